@@ -21,7 +21,9 @@ def system():
 def test_state_on_uniform_and_irregular_grids(system):
     A, x0, b0, b1, sol, _ = system
     seg = Segment(ModalSystem(A), x0, b0, b1)
-    for tau in (np.linspace(0, 2, 401), np.sort(np.random.default_rng(2).uniform(0, 2, 50))):
+    uniform_then_odd = np.append(np.linspace(0.1, 1.9, 500), 1.9 + 1e-3 * np.pi)  # an event grid
+    for tau in (np.linspace(0, 2, 401), np.sort(np.random.default_rng(2).uniform(0, 2, 50)),
+                uniform_then_odd):
         assert np.abs(seg.state(tau) - sol.sol(tau).T).max() < 1e-10
 
 

@@ -164,65 +164,84 @@ class Program:
         self._stacked = np.vstack([poly, self.coef_r, self.coef_c])
 
     def __call__(self, tau: np.ndarray) -> list[np.ndarray]:
+        """The requested functionals at times ``tau`` (K,): a list of (K, F_i) arrays."""
         tau = np.asarray(tau, dtype=float)
         K, nr, nc = tau.size, self.lam_r.size, self.lam_c.size
+        n = _uniform_prefix(tau)
+        P, nb = _blocks(n)
         # one matrix [basis | real exponentials | complex exponentials as (re, im)] and one
-        # product with the stacked coefficients
-        B = np.empty((K, 5 + nr + 2 * nc))
-        B[:, 0] = 1.0
-        B[:, 1] = tau
-        B[:, 2] = tau * tau / 2.0
-        B[:, 3] = B[:, 2] * tau / 3.0
-        B[:, 4] = B[:, 3] * tau / 4.0
+        # product with the stacked coefficients; rows beyond K are scratch for the blocks
+        width = 5 + nr + 2 * nc
+        B = np.empty((max(K, nb * P), width))
+        B[:K, 0] = 1.0
+        B[:K, 1] = tau
+        B[:K, 2] = tau * tau / 2.0
+        B[:K, 3] = B[:K, 2] * tau / 3.0
+        B[:K, 4] = B[:K, 3] * tau / 4.0
         if nr:
-            E = _exp_on_grid(tau, self.lam_r, np.outer(tau, self.lam_r))
-            E[E < 1e-250] = 0.0  # flush instead of denormals, which are slow in the product
-            B[:, 5:5 + nr] = E
+            _exp_into(B[:, 5:5 + nr], tau, n, P, nb, self.lam_r)
         if nc:
-            E = _exp_on_grid(tau, self.lam_c, np.outer(tau, self.lam_c))
-            B[:, 5 + nr:] = E.view(np.float64)
-        out = B @ self._stacked
+            _exp_into(B[:, 5 + nr:].view(complex), tau, n, P, nb, self.lam_c)
+        out = B[:K] @ self._stacked
         results, col = [], 0
-        for n in self.sizes:
-            results.append(out[:, col:col + n])
-            col += n
+        for n_out in self.sizes:
+            results.append(out[:, col:col + n_out])
+            col += n_out
         return results
 
 
-def _real_product(G: np.ndarray, coef: np.ndarray) -> np.ndarray:
-    """Re(G @ coef) for complex G (K, M), coef (M, F) as one real BLAS product.
-
-    G.real and G.imag are strided views that numpy multiplies without BLAS; viewing the
-    complex array as interleaved (re, im) floats avoids the copies.
-    """
-    if not np.iscomplexobj(G):
-        return G @ np.ascontiguousarray(coef.real)
-    G = np.ascontiguousarray(G)
-    c2 = np.empty((2 * coef.shape[0], coef.shape[1]))
-    c2[0::2] = coef.real
-    c2[1::2] = -coef.imag
-    return G.view(np.float64) @ c2
+# Exponents are floored at -287 (e^-287 ~ 1e-125): every exponential, and every product
+# of two in the blocked evaluation, stays above 1e-250, so no denormal (slow on x86) is
+# formed here or in the product with the coefficients. The error is below 1e-125 of a
+# coefficient: nothing a double carries next to the other terms.
+_EXPONENT_FLOOR = -287.0
+_BLOCKED_MIN_POINTS = 32
 
 
-def _exp_on_grid(tau: np.ndarray, lam: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """exp(s) with s = outer(tau, lam); a running product where tau is evenly spaced."""
+def _uniform_prefix(tau: np.ndarray) -> int:
+    """Length of the evenly spaced prefix of tau (the event grids end with one odd point),
+    0 if too short to gain from the blocked evaluation."""
     K = tau.size
-    if K < 16:
-        return np.exp(s)
-    h = tau[1] - tau[0]
+    if K < _BLOCKED_MIN_POINTS:
+        return 0
     d = np.diff(tau)
-    uniform = np.abs(d - h) <= 1e-9 * abs(h)
-    n = K if uniform.all() else int(np.argmin(uniform)) + 1  # uniform prefix tau[:n]
-    if n < 16:
-        return np.exp(s)
-    E = np.empty_like(s)
-    steps = np.empty((n, lam.size), dtype=s.dtype)
-    steps[0] = np.exp(s[0])
-    steps[1:] = np.exp(lam * h)
-    np.cumprod(steps, axis=0, out=E[:n])
+    h = d[0]
+    off = np.abs(d - h) > 1e-9 * abs(h)
+    n = int(np.argmax(off)) + 1 if off.any() else K
+    return n if n >= _BLOCKED_MIN_POINTS else 0
+
+
+def _blocks(n: int) -> tuple[int, int]:
+    """Block length P and count nb (P * nb >= n) for a uniform prefix of n points."""
+    if n < _BLOCKED_MIN_POINTS:
+        return 0, 0
+    P = int(np.sqrt(n)) + 1
+    return P, -(-n // P)
+
+
+def _floored_exp(s: np.ndarray) -> np.ndarray:
+    if s.dtype.kind == "c":
+        np.maximum(s.real, _EXPONENT_FLOOR, out=s.real)
+    else:
+        np.maximum(s, _EXPONENT_FLOOR, out=s)
+    return np.exp(s, out=s)
+
+
+def _exp_into(out: np.ndarray, tau: np.ndarray, n: int, P: int, nb: int, lam: np.ndarray) -> None:
+    """out[:K] = exp(outer(tau, lam)) (floored), out: (>= max(K, nb P), M) view.
+
+    On the uniform prefix tau[:n] (tau_k = tau_0 + k h) the exponentials are products of
+    a block start and an offset in the block, e^{lam (tau_0 + b P h)} e^{lam j h}: 2 sqrt(n)
+    exponentials per mode instead of n, each entry within two roundings of exp.
+    """
+    K = tau.size
+    if n:
+        h = tau[1] - tau[0]
+        offsets = _floored_exp(np.outer(h * np.arange(P), lam))
+        starts = _floored_exp(np.outer(tau[0] + (h * P) * np.arange(nb), lam))
+        np.multiply(starts[:, None, :], offsets[None, :, :], out=out[:nb * P].reshape(nb, P, lam.size, copy=False))
     if n < K:
-        E[n:] = np.exp(s[n:])
-    return E
+        out[n:K] = _floored_exp(np.outer(tau[n:], lam))
 
 
 class Segment:
