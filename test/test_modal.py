@@ -39,11 +39,16 @@ def test_first_and_second_integrals(system):
     assert np.allclose(seg.evaluate(tau, W, 1)[:, 0], I1, rtol=1e-9, atol=1e-12)
     assert np.allclose(seg.evaluate(tau, W, 2)[:, 0], I2, rtol=1e-9, atol=1e-12)
     # the single-point fast path agrees with the grid evaluation, derivative included
-    g, dg = seg.point(1.3, W, 0 * W)
-    assert g[0] == pytest.approx(seg.evaluate(np.array([1.3]), W)[0, 0], rel=1e-12)
-    h = 1e-6
-    num = (seg.evaluate(np.array([1.3 + h]), W)[0, 0] - seg.evaluate(np.array([1.3 - h]), W)[0, 0]) / (2 * h)
-    assert dg[0] == pytest.approx(num, rel=1e-6)
+    prog = seg.program([(W, 0), (W, 1), (W, 2)])
+    t, h = 1.3, 1e-6
+    on_grid = prog(np.array([t - h, t, t + h]))
+    for level in range(3):
+        g, dg = prog.point_function(level)(t)
+        assert g[0] == pytest.approx(on_grid[level][1, 0], rel=1e-12)
+        num = (on_grid[level][2, 0] - on_grid[level][0, 0]) / (2 * h)
+        assert dg[0] == pytest.approx(num, rel=1e-6)
+        if level:  # d/dtau of an integral is the integrand
+            assert dg[0] == pytest.approx(on_grid[level - 1][1, 0], rel=1e-12)
 
 
 def test_stiff_modes_do_not_lose_accuracy():

@@ -31,15 +31,22 @@ def first_crossing(H: np.ndarray):
     return i + 1, np.nonzero(cross[i])[0]
 
 
-def locate_root(f, a: float, b: float) -> float:
+def locate_root(f, a: float, b: float, fa: float | None = None, fb: float | None = None) -> float:
     """Root of f in [a, b] with f(a) <= 0 < f(b); f returns (value, derivative).
 
     Newton steps kept inside the bracket, bisection when a step would leave it (as
-    Numerical Recipes' rtsafe): a few evaluations to 1e-12 s.
+    Numerical Recipes' rtsafe): a few evaluations to 1e-12 s. ``fa``, ``fb``: the values
+    at a and b where known (from the event grid); the first guess is then the secant's root.
     """
-    if f(a)[0] > 0:
+    if fa is None:
+        fa = f(a)[0]
+    if fa > 0:
         return a
     x = 0.5 * (a + b)
+    if fb is not None and fb > fa:
+        x = a + (b - a) * (-fa / (fb - fa))
+        if not (a < x < b):
+            x = 0.5 * (a + b)
     for _ in range(200):
         fx, dfx = f(x)
         if fx > 0:

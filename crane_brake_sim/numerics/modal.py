@@ -77,6 +77,9 @@ class ModalSystem:
                 Vinv[k] = Rinv[j]
         self.A = A
         self.lam = lam            # (M,) representatives: real ones and Im > 0 of each pair
+        self.zero = np.abs(lam) < _ZERO_EIGENVALUE  # (M,) the rigid-body mode(s): lam = 0
+        with np.errstate(divide="ignore"):
+            self.inv = np.where(self.zero, 0.0, 1.0 / np.where(self.zero, 1.0, lam))  # 1/lam, 0 at zero
         self.V = V                # (N, M): x = Re(V z)
         self.Vinv = Vinv          # (M, N): z = Vinv x
         self.condition = cond
@@ -89,79 +92,95 @@ class ModalSystem:
         return U @ self.V
 
 
-class Program:
-    """Precomputed evaluation of several functionals of one Segment on time grids.
+class ProgramTemplate:
+    """Which functionals of a ModalSystem's solution to evaluate, at which integral level.
 
     For eigenvalues away from zero every integral level is a combination of the same
     exponentials plus a polynomial in tau:
 
         int^k z = c e^{lam tau} / lam^k + (polynomial of degree k + 1),
 
-    so all requests share one matrix of exponentials E (K, M) and one product
-    E @ coef, plus a small product with the basis tau^j / j! (j = 0..4). Eigenvalues
-    below 1e-6 1/s are the drivetrain's rigid-body mode, zero to round-off, and are
-    taken as exactly zero: their part is a polynomial.
+    so all requests share one matrix of exponentials E (K, M) and one product with
+    coefficients c_m T_mf, plus a small product with the basis tau^j / j! (j = 0..4).
+    T depends only on the system and the requests (built once per friction/rope mode);
+    :meth:`bind` adds a segment's start state and forcing. Eigenvalues below 1e-6 1/s
+    are the drivetrain's rigid-body mode, zero to round-off, and are taken as exactly
+    zero: their part is a polynomial.
     """
 
-    def __init__(self, seg: "Segment", requests):
-        """``requests``: a list whose items are ``(W, level)``, or ``(terms, poly)`` with
-        ``terms`` a list of ``(W, level)`` summed into the same outputs and ``poly`` (n, 3)
-        the coefficients of 1, tau, tau^2 added to them (or None)."""
-        lam = seg.system.lam
-        self.seg = seg
-        items = [([r], None) if isinstance(r[1], (int, np.integer)) else r for r in requests]
-        self.sizes = [terms[0][0].shape[0] for terms, _ in items]
-        self.zero = np.abs(lam) < _ZERO_EIGENVALUE
-        nz = ~self.zero
-        M = lam.size
-        F = sum(self.sizes)
-        coef = np.zeros((M, F), dtype=complex)
-        poly = np.zeros((5, F))  # on the basis tau^j / j!, j = 0..4
-        c, inv = seg.c, seg._inv
-        mask = nz.astype(float)
-        # per mode: c / lam^k for the exponential part; vectors whose products give the
-        # polynomial part (rows: tau^0 .. tau^4 / j!) for each integral level
-        scaled = [c * mask, c * inv, c * inv * inv]
-        vecs = np.column_stack([seg.p0, seg.p1, c * inv, c * inv * inv]) * mask[:, None]
-        zvecs = np.column_stack([seg.z0, seg.beta0, seg.beta1]) * (1.0 - mask)[:, None]
+    def __init__(self, system: ModalSystem, requests):
+        """``requests``: a list whose items are ``(W, level)`` or a list of ``(W, level)``
+        terms summed into the same outputs; W: (F_i, M) modal rows (:meth:`ModalSystem.rows`),
+        level: number of time integrals from 0 to tau (0, 1 or 2)."""
+        self.system = system
+        items = [[r] if isinstance(r, tuple) else list(r) for r in requests]
+        self.sizes = [terms[0][0].shape[0] for terms in items]
+        F, M = sum(self.sizes), system.lam.size
+        A = np.zeros((3, F, M), dtype=complex)  # the rows of each level
         col = 0
-        for (terms, extra), n in zip(items, self.sizes):
-            sl = slice(col, col + n)
+        for terms, n in zip(items, self.sizes):
             for W, level in terms:
                 if level not in (0, 1, 2):
                     raise ValueError("level must be 0, 1 or 2")
-                coef[:, sl] += (W * scaled[level]).T
-                pv = (W @ vecs).real     # W.p0, W.p1, W.c/lam, W.c/lam^2
-                if level == 0:
-                    poly[0, sl] += pv[:, 0]
-                    poly[1, sl] += pv[:, 1]
-                elif level == 1:
-                    poly[0, sl] -= pv[:, 2]
-                    poly[1, sl] += pv[:, 0]
-                    poly[2, sl] += pv[:, 1]
-                else:
-                    poly[0, sl] -= pv[:, 3]
-                    poly[1, sl] -= pv[:, 2]
-                    poly[2, sl] += pv[:, 0]
-                    poly[3, sl] += pv[:, 1]
-                # modes at zero (to round-off): z = z0 + beta0 tau + beta1 tau^2 / 2, integrated
-                poly[level:level + 3, sl] += (W @ zvecs).real.T
-            if extra is not None:
-                poly[0, sl] += extra[:, 0]
-                poly[1, sl] += extra[:, 1]
-                poly[2, sl] += 2.0 * extra[:, 2]  # basis tau^2 / 2
+                A[level, col:col + n] += W
             col += n
+        self.F = F
+        self._A = A.reshape(3 * F, M)
+        lam, inv, nz = system.lam, system.inv, ~system.zero
+        T = (A[0] * nz + A[1] * inv + A[2] * (inv * inv)).T  # (M, F)
         self.real = (lam.imag == 0.0) & nz
         self.cplx = (lam.imag != 0.0) & nz
         self.lam_r = lam[self.real].real
         self.lam_c = lam[self.cplx]
-        self.coef_r = np.ascontiguousarray(coef[self.real].real)
-        cc = coef[self.cplx]
-        self.coef_c = np.empty((2 * cc.shape[0], F))
-        self.coef_c[0::2] = cc.real
-        self.coef_c[1::2] = -cc.imag
-        self.poly = poly
-        self._stacked = np.vstack([poly, self.coef_r, self.coef_c])
+        self._T_r = np.ascontiguousarray(T[self.real].real)
+        self._T_c = T[self.cplx]
+        self.offsets = np.cumsum([0] + self.sizes)
+
+    def bind(self, seg: "Segment", scale: np.ndarray | None = None,
+             poly: np.ndarray | None = None) -> "Program":
+        """The Program of one segment. ``scale`` (F,) multiplies each output, and ``poly``
+        (F, 3) coefficients of 1, tau, tau^2 are then added to them (None: neither)."""
+        return Program(self, seg, scale, poly)
+
+
+class Program:
+    """The requests of a :class:`ProgramTemplate` on one Segment, evaluated on time grids."""
+
+    def __init__(self, template: ProgramTemplate, seg: "Segment", scale=None, extra=None):
+        tp, sys_ = template, seg.system
+        self.template = tp
+        F = tp.F
+        zm = sys_.zero
+        c, inv = seg.c, sys_.inv
+        ci = c * inv
+        vec = np.column_stack([seg.p0, seg.p1, ci, ci * inv,
+                               np.where(zm, seg.z0, 0), np.where(zm, seg.beta0, 0),
+                               np.where(zm, seg.beta1, 0)])
+        U0, U1, U2 = (tp._A @ vec).real.reshape(3, F, 7).transpose(0, 2, 1)  # (7, F) each
+        nr, nc = tp.lam_r.size, tp.lam_c.size
+        S = np.empty((5 + nr + 2 * nc, F))
+        # polynomial part on the basis tau^j / j! (p: particular solution, -c/lam^k: the
+        # exponential's constant of integration)
+        S[0] = U0[0] - U1[2] - U2[3]
+        S[1] = U0[1] + U1[0] - U2[2]
+        S[2] = U1[1] + U2[0]
+        S[3] = U2[1]
+        S[4] = 0.0
+        # modes at zero (to round-off): z = z0 + beta0 tau + beta1 tau^2 / 2, integrated
+        for level, U in enumerate((U0, U1, U2)):
+            S[level:level + 3] += U[4:7]
+        S[5:5 + nr] = c[tp.real].real[:, None] * tp._T_r
+        cc = c[tp.cplx][:, None] * tp._T_c
+        S[5 + nr::2] = cc.real
+        S[6 + nr::2] = -cc.imag
+        if scale is not None:
+            S *= scale
+        if extra is not None:
+            S[0] += extra[:, 0]
+            S[1] += extra[:, 1]
+            S[2] += 2.0 * extra[:, 2]  # basis tau^2 / 2
+        self.lam_r, self.lam_c = tp.lam_r, tp.lam_c
+        self._stacked = S
 
     def __call__(self, tau: np.ndarray) -> list[np.ndarray]:
         """The requested functionals at times ``tau`` (K,): a list of (K, F_i) arrays."""
@@ -183,11 +202,33 @@ class Program:
         if nc:
             _exp_into(B[:, 5 + nr:].view(complex), tau, n, P, nb, self.lam_c)
         out = B[:K] @ self._stacked
-        results, col = [], 0
-        for n_out in self.sizes:
-            results.append(out[:, col:col + n_out])
-            col += n_out
-        return results
+        o = self.template.offsets
+        return [out[:, o[i]:o[i + 1]] for i in range(len(o) - 1)]
+
+    def point_function(self, request: int, cols=None):
+        """f(tau) -> (values, time derivatives) of request ``request``'s outputs ``cols``
+        (default all) at one time: the fast path for root finding."""
+        o = self.template.offsets
+        idx = np.arange(o[request], o[request + 1])
+        S = np.ascontiguousarray(self._stacked[:, idx if cols is None else idx[cols]])
+        lam_r, lam_c = self.lam_r, self.lam_c
+        nr = lam_r.size
+        row = np.zeros((2, S.shape[0]))
+
+        def f(tau: float):
+            t2 = tau * tau / 2.0
+            row[0, :5] = (1.0, tau, t2, t2 * tau / 3.0, t2 * t2 / 6.0)
+            row[1, 1:5] = (1.0, tau, t2, t2 * tau / 3.0)
+            er = np.exp(lam_r * tau)
+            row[0, 5:5 + nr] = er
+            row[1, 5:5 + nr] = lam_r * er
+            ec = np.exp(lam_c * tau)
+            row[0, 5 + nr:] = ec.view(np.float64)
+            row[1, 5 + nr:] = (lam_c * ec).view(np.float64)
+            v = row @ S
+            return v[0], v[1]
+
+        return f
 
 
 # Exponents are floored at -287 (e^-287 ~ 1e-125): every exponential, and every product
@@ -249,20 +290,16 @@ class Segment:
 
     def __init__(self, system: ModalSystem, x0: np.ndarray, b0: np.ndarray, b1: np.ndarray):
         self.system = system
-        lam = system.lam
         self.z0 = system.project(x0)
         self.beta0 = system.project(b0)
         self.beta1 = system.project(b1)
-        nz = np.abs(lam) >= _ZERO_EIGENVALUE
-        with np.errstate(divide="ignore", invalid="ignore"):
-            p1 = np.where(nz, -self.beta1 / lam, 0.0)
-            p0 = np.where(nz, (p1 - self.beta0) / lam, 0.0)
+        inv = system.inv  # 0 at the zero modes, so p0, p1 vanish there
+        p1 = -self.beta1 * inv
+        p0 = (p1 - self.beta0) * inv
         self.p0, self.p1 = p0, p1
         self.c = self.z0 - p0
-        # for modal_point: 1/lam on the non-zero modes (0 elsewhere) and the zero modes
-        with np.errstate(divide="ignore"):
-            self._inv = np.where(nz, 1.0 / np.where(nz, lam, 1.0), 0.0)
-        self._zero = np.nonzero(~nz)[0]
+        self._inv = inv
+        self._zero = np.nonzero(system.zero)[0]
 
     def evaluate(self, tau: np.ndarray, W: np.ndarray, level: int = 0) -> np.ndarray:
         """Real values of modal functionals W (F, M) at times tau (K,) -> (K, F).
@@ -272,16 +309,16 @@ class Segment:
         return self.evaluate_many(tau, [(W, level)])[0]
 
     def evaluate_many(self, tau: np.ndarray, requests) -> list[np.ndarray]:
-        """Several ``(W, level)`` requests at the same times; see :class:`Program`."""
-        return Program(self, requests)(tau)
+        """Several ``(W, level)`` requests at the same times; see :class:`ProgramTemplate`."""
+        return self.program(requests)(tau)
 
     def program(self, requests) -> "Program":
-        return Program(self, requests)
+        return ProgramTemplate(self.system, requests).bind(self)
 
     def modal_point(self, tau: float, levels: int = 2) -> list[np.ndarray]:
         """z(tau) and its first ``levels`` time integrals at one time (complex (M,) each).
 
-        The fast path for root finding and segment ends: no (K, M) arrays.
+        The fast path for segment ends: no (K, M) arrays.
         """
         s = self.system.lam * tau
         em1 = np.expm1(s)
@@ -297,12 +334,6 @@ class Segment:
                 out[k][i] = (z0 * tau ** k / factorial(k) + b0 * tau ** (k + 1) / factorial(k + 1)
                              + b1 * tau ** (k + 2) / factorial(k + 2))
         return out
-
-    def point(self, tau: float, W0: np.ndarray, W1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """W0 . z(tau) + W1 . int z at one time and its time derivative, both (F,)."""
-        z, zi = self.modal_point(tau, 1)
-        zdot = self.system.lam * z + self.beta0 + self.beta1 * tau
-        return (W0 @ z).real + (W1 @ zi).real, (W0 @ zdot).real + (W1 @ z).real
 
     def state(self, tau: np.ndarray) -> np.ndarray:
         """x(tau), (K, N)."""

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..model.telemetry import BRAKE_FAILED, BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK, Telemetry
 from .events import STUCK, EventFunction
-from .modal import Segment
+from .modal import ProgramTemplate, Segment
 
 if TYPE_CHECKING:
     from .simulator import BrakingSimulator
@@ -56,6 +56,20 @@ class ModeData:
         self.W_l1 = modal.rows(np.vstack([np.array(rows1).reshape(-1, keep.size), self.R1]))
         self.W_ev1 = np.ascontiguousarray(self.W_l1[self.n_l1:])
         self.W_l2 = modal.rows(np.array(rows2).reshape(-1, keep.size))
+        self._templates = {}
+
+    # order of the requests: outputs, event functions, level-1 rows, level-2 rows[, state]
+    EVENTS = 1
+
+    def template(self, with_state: bool) -> ProgramTemplate:
+        tp = self._templates.get(with_state)
+        if tp is None:
+            requests = [(self.W_out, 0), [(self.W_ev0, 0), (self.W_ev1, 1)],
+                        (self.W_l1[:self.n_l1], 1), (self.W_l2, 2)]
+            if with_state:
+                requests.append((self.W_state, 0))
+            tp = self._templates[with_state] = ProgramTemplate(self.modal, requests)
+        return tp
 
     def _build_events(self, sim, stuck, active) -> None:
         mdl, T_row, keep = sim.model, self.T_row, self.keep
@@ -174,18 +188,24 @@ class SegmentPlan:
     def evaluate(self, tau: np.ndarray) -> dict:
         """Outputs (not the full state, unless the state is logged), events, integrals."""
         tau = np.asarray(tau, float)
-        if self.program is None:
-            events = ([(self.W_ev0 * self.sign[:, None], 0), (self.W_ev1 * self.sign[:, None], 1)],
-                      self.P)
-            requests = [(self.data.W_out, 0), events, (self.W_l1[:self.n_l1], 1), (self.W_l2, 2)]
-            if self.sim.state_log is not None:
-                requests.append((self.W_state, 0))
-            self.program = self.seg.program(requests)
-        Y, G, L1, L2, *X = self.program(tau)
+        Y, G, L1, L2, *X = self._program()(tau)
         ev = {"tau": tau, "y": Y, "events": G, "l1": L1, "l2": L2}
         if X:
             ev["x"] = X[0]
         return ev
+
+    def _program(self):
+        if self.program is None:
+            data = self.data
+            tp = data.template(self.sim.state_log is not None)
+            # event functions: sign * (W_ev0 z + W_ev1 int z) + P(tau)
+            scale = np.ones(tp.F)
+            extra = np.zeros((tp.F, 3))
+            ev = slice(tp.offsets[data.EVENTS], tp.offsets[data.EVENTS + 1])
+            scale[ev] = self.sign
+            extra[ev] = self.P
+            self.program = tp.bind(self.seg, scale, extra)
+        return self.program
 
     def evaluate_point(self, tau: float) -> dict:
         """Same as evaluate() at a single time, without the (K, M) machinery."""
@@ -196,13 +216,13 @@ class SegmentPlan:
         return {"tau": np.array([tau]), "x": x[None, :], "l1": l1[None, :], "l2": l2[None, :]}
 
     def events_at(self, tau: float) -> np.ndarray:
-        return self.events_and_slopes(tau)[0]
+        """The event functions at one time, (F,)."""
+        return self._program().point_function(self.data.EVENTS)(tau)[0]
 
-    def events_and_slopes(self, tau: float) -> tuple[np.ndarray, np.ndarray]:
-        P = self.P
-        g, dg = self.seg.point(tau, self.W_ev0, self.W_ev1)
-        return (g * self.sign + P[:, 0] + tau * P[:, 1] + tau ** 2 * P[:, 2],
-                dg * self.sign + P[:, 1] + 2 * tau * P[:, 2])
+    def event_function(self, col: int):
+        """tau -> (value, slope) of event function ``col``: for root finding."""
+        f = self._program().point_function(self.data.EVENTS, [col])
+        return lambda tau: tuple(v[0] for v in f(tau))
 
     def _angle_and_work(self, ev: dict):
         """Drum angle (K,) and cumulative friction work of each brake (K, B)."""

@@ -363,6 +363,7 @@ class BrakingSimulator:
                 t_seg = min(t_seg, tb)
                 break
         t_cur, found, n_points = t0, None, 64
+        prev = None  # event functions at t_cur: the last grid row of the previous chunk
         pieces = []  # (sample times, evaluated outputs) of each chunk
         while t_cur < t_seg - 1e-15 and found is None:
             # grow the chunk while no event shows up, so a short segment costs little
@@ -372,21 +373,21 @@ class BrakingSimulator:
             ev = plan.evaluate(grid - t0)
             if plan.n_events:
                 G = ev["events"]
-                if t_cur > t0:
-                    prev = plan.events_at(t_cur - t0)
-                else:  # the mode is consistent at t0: the functions are non-positive there
+                if prev is None:  # the mode is consistent at t0: the functions are non-positive there
                     prev = np.minimum(plan.events_at(0.0), 0.0)
                 # H row i is the grid point before grid[i] (row 0: the chunk's start)
-                first, cols = first_crossing(np.vstack([prev, G]))
+                H = np.vstack([prev, G])
+                first, cols = first_crossing(H)
                 if first is not None:
                     ta = (t_cur if first == 1 else grid[first - 2]) - t0
                     tb_ = grid[first - 1] - t0
-                    roots = [locate_root(lambda tau, col=col: tuple(
-                        v[col] for v in plan.events_and_slopes(tau)), ta, tb_) for col in cols]
+                    roots = [locate_root(plan.event_function(col), ta, tb_,
+                                         H[first - 1, col], H[first, col]) for col in cols]
                     tau_e = min(roots)
                     found = (tau_e, [plan.funcs[c] for c, r in zip(cols, roots)
                                      if r - tau_e <= _SIMULTANEOUS])
                     t_chunk = t0 + tau_e
+                prev = G[-1]
             # samples of this chunk up to the chunk end (or the event)
             times = self._sample_times(t_cur, t_chunk)
             if times.size:
