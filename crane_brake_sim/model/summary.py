@@ -73,8 +73,7 @@ class SummaryAccumulator:
         sl = slice(int(np.argmax(after)), None) if after[int(np.argmax(after)):].all() else after
         for name in ("shaft_torque_Nm", "rope_force_N", "girder_moment_Nm", "friction_power_W",
                      "brake_torque_Nm"):
-            values = getattr(tel, name)[sl]
-            hi, lo = values.max(axis=0), values.min(axis=0)
+            hi, lo = _column_extremes(getattr(tel, name)[sl])
             self.peaks[name] = hi if name not in self.peaks else np.maximum(self.peaks[name], hi)
             self.mins[name] = lo if name not in self.mins else np.minimum(self.mins[name], lo)
         # the load drives the mechanism backwards before any brake grips (paper Fig. 12)
@@ -130,6 +129,18 @@ class SummaryAccumulator:
     def _transitions_of(self, brake_name: str) -> int:
         body = next(b.body for b in self.config.brakes if b.name == brake_name)
         return self.transitions.get(body, 0)
+
+
+def _column_extremes(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Max and min of each column of (K,) or (K, C) samples.
+
+    Columns are reduced as contiguous rows of the transpose: numpy's reduction over
+    axis 0 of a narrow (K, C) array runs an inner loop of length C, ten times slower.
+    """
+    if values.ndim == 1:
+        return values.max(), values.min()
+    cols = np.ascontiguousarray(values.T)
+    return cols.max(axis=1), cols.min(axis=1)
 
 
 def summarize(tel: Telemetry, events: Iterable[Event], config: Config) -> dict:

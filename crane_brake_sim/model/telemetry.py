@@ -68,9 +68,12 @@ class Telemetry:
 
     @classmethod
     def concatenate(cls, blocks: "list[Telemetry]") -> "Telemetry":
-        """Join blocks in time order (all from the same simulator)."""
+        """Join blocks in time order (all from the same simulator); one block is returned
+        as it is, not copied."""
         if not blocks:
             raise ValueError("no telemetry blocks")
+        if len(blocks) == 1:
+            return blocks[0]
         first = blocks[-1]
         kwargs = {name: np.concatenate([getattr(b, name) for b in blocks])
                   for name in cls.array_fields()}

@@ -50,31 +50,19 @@ class ModalSystem:
         cond = np.linalg.norm(R, 1) * np.linalg.norm(Rinv, 1)  # 1-norm condition number
         if not np.isfinite(cond) or cond > max_condition:
             raise DefectiveSystemError(f"eigenvector condition number {cond:.3g}")
-        reps = []
-        j, n = 0, wr.size
-        while j < n:
-            if wi[j] == 0.0:
-                reps.append((j, False))
-                j += 1
-            else:
-                if j + 1 >= n or wi[j + 1] != -wi[j]:
-                    raise DefectiveSystemError("eigenvalues are not in conjugate pairs")
-                reps.append((j, True))
-                j += 2
-        M = len(reps)
-        lam = np.empty(M, dtype=complex)
-        V = np.empty((n, M), dtype=complex)
-        Vinv = np.empty((M, n), dtype=complex)
-        for k, (j, pair) in enumerate(reps):
-            if pair:
-                lam[k] = complex(wr[j], abs(wi[j]))
-                sign = 1.0 if wi[j] > 0 else -1.0  # column j holds u, j+1 holds w for wi[j] > 0
-                V[:, k] = 2.0 * (R[:, j] + 1j * sign * R[:, j + 1])  # weight 2 for the pair
-                Vinv[k] = 0.5 * (Rinv[j] - 1j * sign * Rinv[j + 1])
-            else:
-                lam[k] = wr[j]
-                V[:, k] = R[:, j]
-                Vinv[k] = Rinv[j]
+        # representatives: the real eigenvalues and the first (Im > 0) of each pair,
+        # which LAPACK stores next to its conjugate
+        pos, neg = np.nonzero(wi > 0)[0], np.nonzero(wi < 0)[0]
+        if not (np.array_equal(neg, pos + 1) and np.array_equal(wi[neg], -wi[pos])):
+            raise DefectiveSystemError("eigenvalues are not in conjugate pairs")
+        reps = np.nonzero(wi >= 0)[0]
+        pair = wi[reps] > 0
+        lam = wr[reps] + 1j * wi[reps]
+        V = R[:, reps].astype(complex)
+        Vinv = Rinv[reps].astype(complex)
+        j = reps[pair]
+        V[:, pair] = 2.0 * (R[:, j] + 1j * R[:, j + 1])  # weight 2 for the pair
+        Vinv[pair] = 0.5 * (Rinv[j] - 1j * Rinv[j + 1])
         self.A = A
         self.lam = lam            # (M,) representatives: real ones and Im > 0 of each pair
         self.zero = np.abs(lam) < _ZERO_EIGENVALUE  # (M,) the rigid-body mode(s): lam = 0
@@ -185,25 +173,41 @@ class Program:
     def __call__(self, tau: np.ndarray) -> list[np.ndarray]:
         """The requested functionals at times ``tau`` (K,): a list of (K, F_i) arrays."""
         tau = np.asarray(tau, dtype=float)
-        K, nr, nc = tau.size, self.lam_r.size, self.lam_c.size
+        K = tau.size
+        lam_r, lam_c, S = self._live(float(tau.min()) if K else 0.0)
+        nr, nc = lam_r.size, lam_c.size
         n = _uniform_prefix(tau)
         P, nb = _blocks(n)
         # one matrix [basis | real exponentials | complex exponentials as (re, im)] and one
         # product with the stacked coefficients; rows beyond K are scratch for the blocks
-        width = 5 + nr + 2 * nc
-        B = np.empty((max(K, nb * P), width))
+        B = np.empty((max(K, nb * P), 5 + nr + 2 * nc))
         B[:K, 0] = 1.0
         B[:K, 1] = tau
         B[:K, 2] = tau * tau / 2.0
         B[:K, 3] = B[:K, 2] * tau / 3.0
         B[:K, 4] = B[:K, 3] * tau / 4.0
         if nr:
-            _exp_into(B[:, 5:5 + nr], tau, n, P, nb, self.lam_r)
+            _exp_into(B[:, 5:5 + nr], tau, n, P, nb, lam_r)
         if nc:
-            _exp_into(B[:, 5 + nr:].view(complex), tau, n, P, nb, self.lam_c)
-        out = B[:K] @ self._stacked
+            _exp_into(B[:, 5 + nr:].view(complex), tau, n, P, nb, lam_c)
+        out = B[:K] @ S
         o = self.template.offsets
         return [out[:, o[i]:o[i + 1]] for i in range(len(o) - 1)]
+
+    def _live(self, tau_min: float):
+        """Eigenvalues and coefficient rows of the modes not yet decayed below e^-80
+        (1.8e-35 of their start value) at tau_min: the stiff girder modes, after a few
+        milliseconds, cost nothing in later chunks."""
+        lam_r, lam_c = self.lam_r, self.lam_c
+        live_r = lam_r * tau_min > _DECAYED
+        live_c = lam_c.real * tau_min > _DECAYED
+        if live_r.all() and live_c.all():
+            return lam_r, lam_c, self._stacked
+        nr = lam_r.size
+        ic = 5 + nr + 2 * np.nonzero(live_c)[0]
+        rows = np.concatenate([np.arange(5), 5 + np.nonzero(live_r)[0],
+                               np.column_stack([ic, ic + 1]).ravel()])
+        return lam_r[live_r], lam_c[live_c], self._stacked[rows]
 
     def point_function(self, request: int, cols=None):
         """f(tau) -> (values, time derivatives) of request ``request``'s outputs ``cols``
@@ -236,6 +240,7 @@ class Program:
 # formed here or in the product with the coefficients. The error is below 1e-125 of a
 # coefficient: nothing a double carries next to the other terms.
 _EXPONENT_FLOOR = -287.0
+_DECAYED = -80.0  # exponent below which a mode is left out of a whole grid
 _BLOCKED_MIN_POINTS = 32
 
 

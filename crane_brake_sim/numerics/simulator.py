@@ -37,7 +37,9 @@ from .modal import ModalSystem
 from .segment import SegmentPlan
 
 _SIMULTANEOUS = 1e-10   # s: events closer than this are handled together
-_CHUNK_POINTS = 4000    # grid points evaluated at once
+_CHUNK_POINTS = 4000    # grid points evaluated at once, at most
+_FIRST_CHUNK_POINTS = 64  # a segment starts with this many (most end soon after an event) ...
+_CHUNK_GROWTH = 4       # ... and grows by this factor while no event shows up
 _CHATTER_EVENTS = 500   # this many switching events ...
 _CHATTER_WINDOW = 1e-3  # ... within this time (s) is reported as chattering
 
@@ -156,7 +158,7 @@ class BrakingSimulator:
         blocks = [b for b in blocks if b is not None and len(b)]
         if not blocks:
             return self._empty()
-        return blocks[0] if len(blocks) == 1 else Telemetry.concatenate(blocks)
+        return Telemetry.concatenate(blocks)
 
     # ------------------------------------------------------------------ sampling helpers
 
@@ -362,13 +364,13 @@ class BrakingSimulator:
             if tb > t0 + 1e-15:
                 t_seg = min(t_seg, tb)
                 break
-        t_cur, found, n_points = t0, None, 64
+        t_cur, found, n_points = t0, None, _FIRST_CHUNK_POINTS
         prev = None  # event functions at t_cur: the last grid row of the previous chunk
         pieces = []  # (sample times, evaluated outputs) of each chunk
         while t_cur < t_seg - 1e-15 and found is None:
             # grow the chunk while no event shows up, so a short segment costs little
             t_chunk = min(t_seg, t_cur + n_points * self._event_step)
-            n_points = min(4 * n_points, _CHUNK_POINTS)
+            n_points = min(_CHUNK_GROWTH * n_points, _CHUNK_POINTS)
             grid = self._grid(t0, t_cur, t_chunk)
             ev = plan.evaluate(grid - t0)
             if plan.n_events:
