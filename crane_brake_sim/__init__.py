@@ -19,4 +19,8 @@ for _var in BLAS_THREAD_VARIABLES:
     _os.environ.setdefault(_var, "1")
 BLAS_LIMITED = "numpy" not in _sys.modules
 
+from .heap import keep_freed_memory as _keep_freed_memory  # noqa: E402
+
+HEAP_KEPT = _keep_freed_memory()  # see heap.py: repeated runs do not page-fault
+
 __version__ = "0.1.0"

@@ -1,0 +1,36 @@
+"""Keep freed heap memory in the process (glibc), so that repeated runs do not page-fault.
+
+A run allocates a few MB of sample arrays and temporaries; glibc returns large freed
+blocks to the OS (mmap threshold, heap trimming) and the next run faults the pages in
+again, about 1,200 minor faults and 2-3 ms of system time per 2 s scenario on the
+development VM, and a source of jitter in the node. The ROS 2 real-time guidelines
+advise the same settings (no trimming, no mmap for large blocks). Applied when the
+package is imported unless ``CRANE_BRAKE_SIM_KEEP_HEAP=0``; a no-op off glibc.
+"""
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+_MMAP_THRESHOLD_MAX = 32 * 1024 * 1024  # glibc's upper limit on 64-bit systems
+_TRIM_THRESHOLD = 1 << 30
+
+ENV_VARIABLE = "CRANE_BRAKE_SIM_KEEP_HEAP"
+
+
+def keep_freed_memory() -> bool:
+    """Set glibc's trim and mmap thresholds high; True if both were accepted."""
+    if os.environ.get(ENV_VARIABLE, "1") == "0":
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+    mallopt.restype = ctypes.c_int
+    return bool(mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_MAX)
+                and mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD))
