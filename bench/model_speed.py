@@ -5,7 +5,10 @@ reports simulated seconds per CPU second on one core, then compares the peaks of
 T_s4 and the rope force with a tight-tolerance solve_ivp Radau reference computed here
 (bench/reference.py). Prints the figures and writes them to bench/results/model_speed.json.
 
-    .venv/bin/python bench/model_speed.py [--repeat 7] [--rtol 1e-9]
+    .venv/bin/python bench/model_speed.py [--repeat 21] [--rtol 1e-9]
+
+The package keeps freed heap memory in the process (crane_brake_sim/heap.py); run with
+CRANE_BRAKE_SIM_KEEP_HEAP=0 to measure without (each repeated run then page-faults).
 """
 from __future__ import annotations
 
@@ -27,6 +30,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
+import crane_brake_sim  # noqa: E402
 from crane_brake_sim.model.parameters import config_dir, load_config  # noqa: E402
 from crane_brake_sim.numerics.simulator import simulate  # noqa: E402
 from reference import reference_run  # noqa: E402
@@ -40,14 +44,14 @@ def peaks(ts, F):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--repeat", type=int, default=21)
     ap.add_argument("--rtol", type=float, default=1e-9)
     ap.add_argument("--reference-duration", type=float, default=1.0,
                     help="simulated seconds of the Radau reference (the peaks occur before)")
     ap.add_argument("--out", default=str(HERE / "results" / "model_speed.json"))
     args = ap.parse_args(argv)
     results = {"machine": platform.processor() or platform.machine(), "python": platform.python_version(),
-               "numpy": np.__version__, "scenarios": {}}
+               "numpy": np.__version__, "heap_kept": crane_brake_sim.HEAP_KEPT, "scenarios": {}}
     for name in ("scenario_a", "scenario_b"):
         cfg = load_config(config_dir() / "scenarios" / f"{name}.yaml")
         simulate(cfg)  # warm imports and caches of the process, not of the run
