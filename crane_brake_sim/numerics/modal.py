@@ -178,21 +178,27 @@ class Program:
         nr, nc = lam_r.size, lam_c.size
         n = _uniform_prefix(tau)
         P, nb = _blocks(n)
-        # one matrix [basis | real exponentials | complex exponentials as (re, im)] and one
-        # product with the stacked coefficients; rows beyond K are scratch for the blocks
-        B = np.empty((max(K, nb * P), 5 + nr + 2 * nc))
-        B[:K, 0] = 1.0
-        B[:K, 1] = tau
-        B[:K, 2] = tau * tau / 2.0
-        B[:K, 3] = B[:K, 2] * tau / 3.0
-        B[:K, 4] = B[:K, 3] * tau / 4.0
+        # one matrix [basis; real exponentials; complex exponentials as (re; im) rows], a
+        # row per basis function (columns beyond K are scratch for the blocks), and one
+        # product with the stacked coefficients, (F, K): the time axis is the long inner
+        # axis of every array here
+        Kp = max(K, nb * P)
+        B = np.empty((5 + nr + 2 * nc, Kp))
+        B[0, :K] = 1.0
+        B[1, :K] = tau
+        np.multiply(tau, tau / 2.0, out=B[2, :K])
+        np.multiply(B[2, :K], tau / 3.0, out=B[3, :K])
+        np.multiply(B[3, :K], tau / 4.0, out=B[4, :K])
         if nr:
-            _exp_into(B[:, 5:5 + nr], tau, n, P, nb, lam_r)
+            _exp_rows(B[5:5 + nr], tau, n, P, nb, lam_r)
         if nc:
-            _exp_into(B[:, 5 + nr:].view(complex), tau, n, P, nb, lam_c)
-        out = B[:K] @ S
+            E = np.empty((nc, Kp), dtype=complex)
+            _exp_rows(E, tau, n, P, nb, lam_c)
+            B[5 + nr::2, :K] = E.real[:, :K]
+            B[6 + nr::2, :K] = E.imag[:, :K]
+        out = S.T @ B[:, :K]
         o = self.template.offsets
-        return [out[:, o[i]:o[i + 1]] for i in range(len(o) - 1)]
+        return [out[o[i]:o[i + 1]].T for i in range(len(o) - 1)]
 
     def _live(self, tau_min: float):
         """Eigenvalues and coefficient rows of the modes not yet decayed below e^-80
@@ -273,21 +279,22 @@ def _floored_exp(s: np.ndarray) -> np.ndarray:
     return np.exp(s, out=s)
 
 
-def _exp_into(out: np.ndarray, tau: np.ndarray, n: int, P: int, nb: int, lam: np.ndarray) -> None:
-    """out[:K] = exp(outer(tau, lam)) (floored), out: (>= max(K, nb P), M) view.
+def _exp_rows(out: np.ndarray, tau: np.ndarray, n: int, P: int, nb: int, lam: np.ndarray) -> None:
+    """out[:, :K] = exp(outer(lam, tau)) (floored); out: (M, >= max(K, nb P)).
 
     On the uniform prefix tau[:n] (tau_k = tau_0 + k h) the exponentials are products of
     a block start and an offset in the block, e^{lam (tau_0 + b P h)} e^{lam j h}: 2 sqrt(n)
     exponentials per mode instead of n, each entry within two roundings of exp.
     """
-    K = tau.size
+    K, M = tau.size, lam.size
     if n:
         h = tau[1] - tau[0]
-        offsets = _floored_exp(np.outer(h * np.arange(P), lam))
-        starts = _floored_exp(np.outer(tau[0] + (h * P) * np.arange(nb), lam))
-        np.multiply(starts[:, None, :], offsets[None, :, :], out=out[:nb * P].reshape(nb, P, lam.size, copy=False))
+        offsets = _floored_exp(np.outer(lam, h * np.arange(P)))
+        starts = _floored_exp(np.outer(lam, tau[0] + (h * P) * np.arange(nb)))
+        np.multiply(starts[:, :, None], offsets[:, None, :],
+                    out=out[:, :nb * P].reshape(M, nb, P, copy=False))
     if n < K:
-        out[n:K] = _floored_exp(np.outer(tau[n:], lam))
+        out[:, n:K] = _floored_exp(np.outer(lam, tau[n:]))
 
 
 class Segment:
