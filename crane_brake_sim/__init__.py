@@ -5,6 +5,7 @@ numerics/   exact modal solution and the event-driven stick-slip simulator (no R
 recording/  MCAP in the ros2 profile (writer, reader, run metadata)
 ros/        the brake_sim_node and its messages
 cli/        the crane-brake-sim command-line tool
+heap.py     keeps freed heap memory in the process (applied on import, like the BLAS limit)
 """
 import os as _os
 import sys as _sys
