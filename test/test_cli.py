@@ -657,3 +657,12 @@ def test_node_killed_before_the_stop_leaves_a_replayable_file(tmp_path, capsys):
     assert rc == 0, stdout + err
     assert "reproduced within the tolerance" in stdout
     assert time.monotonic() - t0 < 30.0
+
+
+def test_summary_text_of_a_run_without_a_stop():
+    from crane_brake_sim.cli.common import summary_text
+    text = summary_text({"stop_time_s": None, "simulated_time_s": 30.1, "final_phase": "running"})
+    assert text.splitlines()[0] == "no emergency stop; 30.1 s simulated; final phase running"
+    text = summary_text({"stop_time_s": 0.0, "stop_source": "topic", "simulated_time_s": 2.0,
+                         "final_phase": "held"})
+    assert text.splitlines()[0].startswith("emergency stop at t = 0 s (topic); 2 s simulated after it")

@@ -194,9 +194,13 @@ def summary_text(s: Mapping[str, Any], title: str = "") -> str:
         out.append(title)
     static = s.get("static_rope_force_N")
     stop = s.get("stop_time_s")
-    out.append(f"emergency stop at t = {fmt_value(stop)} s ({s.get('stop_source') or '?'}); "
-               f"{fmt_value(s.get('simulated_time_s'))} s simulated after it; final phase "
-               f"{s.get('final_phase') or '-'}")
+    simulated = fmt_value(s.get("simulated_time_s"))
+    phase = s.get("final_phase") or "-"
+    if stop is None:  # e.g. a node recording ended before any stop
+        out.append(f"no emergency stop; {simulated} s simulated; final phase {phase}")
+    else:
+        out.append(f"emergency stop at t = {fmt_value(stop)} s ({s.get('stop_source') or '?'}); "
+                   f"{simulated} s simulated after it; final phase {phase}")
     out.append("")
     braking = s.get("braking_time_s")
     rows = [
