@@ -3,9 +3,12 @@
 A run allocates a few MB of sample arrays and temporaries; glibc returns large freed
 blocks to the OS (mmap threshold, heap trimming) and the next run faults the pages in
 again, about 1,200 minor faults and 2-3 ms of system time per 2 s scenario on the
-development VM, and a source of jitter in the node. The ROS 2 real-time guidelines
-advise the same settings (no trimming, no mmap for large blocks). Applied when the
-package is imported unless ``CRANE_BRAKE_SIM_KEEP_HEAP=0``; a no-op off glibc.
+development VM, and a source of jitter in the node. Real-time Linux practice is the
+same: the heap is never trimmed, and blocks up to 32 MiB (glibc's limit for this
+setting) come from the heap, not from fresh mmap'd pages; larger ones still use mmap.
+The memory kept is at most the run's peak. Applied when the package is imported (like
+the BLAS thread limit, so sweep workers and library users get it too) unless
+``CRANE_BRAKE_SIM_KEEP_HEAP=0``; a no-op off glibc.
 """
 from __future__ import annotations
 

@@ -3,7 +3,7 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
+from scipy.integrate import solve_ivp, trapezoid
 
 from crane_brake_sim.model.crane import CraneModel
 from crane_brake_sim.model.parameters import config_dir, load_config
@@ -117,13 +117,13 @@ def test_energy_lost_equals_friction_work_plus_dissipation(name):
     L_e = np.concatenate([np.full(t.size, L) for t, _, _, _, L in sim.state_log])
     assert np.array_equal(times, tel.time_s)
     E, P = _energy_and_dissipation(mdl, times, X, tel.hook_position_m, L_e, taut, tel)
-    dissipated = np.trapezoid(P, times)
+    dissipated = trapezoid(P, times)
     friction = tel.friction_work_J[-1].sum() - tel.friction_work_J[0].sum()
     lost = E[0] - E[-1]
     assert lost > 5e3
     assert friction + dissipated == pytest.approx(lost, rel=2e-3)
     # and the friction work is the integral of the friction power
-    assert np.trapezoid(tel.friction_power_W.sum(axis=1), times) == pytest.approx(friction, rel=1e-4)
+    assert trapezoid(tel.friction_power_W.sum(axis=1), times) == pytest.approx(friction, rel=1e-4)
 
 
 # ------------------------------------------------------------------ numerical convergence
@@ -153,6 +153,32 @@ def test_samples_do_not_depend_on_how_time_is_advanced():
     assert np.array_equal(a.time_s, b.time_s)
     assert np.allclose(a.shaft_torque_Nm, b.shaft_torque_Nm, rtol=1e-9, atol=1e-6)
     assert np.allclose(a.rope_force_N, b.rope_force_N, rtol=1e-12, atol=1e-6)
+
+
+@pytest.mark.parametrize("clock_at_stop_s", [3600.0, 86400.0])
+def test_a_stop_after_hours_of_running_brakes_the_same(clock_at_stop_s):
+    """The node's clock starts at its launch: a stop after a day must give the same run.
+    (At 86400 s a clock reading is only good to ~1e-11 s: capacity breakpoints must still
+    be recognised as such.)"""
+    cfg = load_config(overrides={"rope_length_m": 10.0})
+
+    def braking(t_stop):
+        # what matters is the clock's magnitude; starting at the stop keeps the samples
+        # on the same instants relative to it (t_stop - 0.01 + k dt may round either way)
+        sim = BrakingSimulator(cfg, start_time_s=t_stop)
+        sim.trigger_emergency_stop(t_stop, "test")
+        sim.advance_to(t_stop)
+        tel = sim.advance_to(t_stop + 1.0)
+        return tel, [(e.time_s - t_stop, e.kind, e.subject) for e in sim.events]
+
+    ref, ref_events = braking(0.0)
+    late, late_events = braking(clock_at_stop_s)
+    assert [e[1:] for e in late_events] == [e[1:] for e in ref_events]
+    assert np.allclose([e[0] for e in late_events], [e[0] for e in ref_events], rtol=0, atol=1e-9)
+    assert len(late) == len(ref)
+    for name in ("shaft_torque_Nm", "rope_force_N", "brake_torque_Nm", "girder_moment_Nm"):
+        a, b = getattr(late, name), getattr(ref, name)
+        assert np.abs(a - b).max() <= 1e-6 * np.abs(b).max(), name
 
 
 def test_stop_applied_at_its_instant_between_samples():

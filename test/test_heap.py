@@ -8,12 +8,19 @@ import crane_brake_sim
 from crane_brake_sim import heap
 
 
+opted_out = pytest.mark.skipif(not crane_brake_sim.HEAP_KEPT and
+                               heap.os.environ.get(heap.ENV_VARIABLE) == "0",
+                               reason=f"{heap.ENV_VARIABLE}=0")
+
+
+@opted_out
 def test_applied_at_import_on_glibc():
-    if not hasattr(heap.ctypes, "CDLL") or heap.ctypes.util.find_library("c") is None:
+    if heap.ctypes.util.find_library("c") is None:
         pytest.skip("no C library to configure")
     assert crane_brake_sim.HEAP_KEPT
 
 
+@opted_out
 def test_repeated_large_allocations_do_not_fault():
     def churn():  # like a run: many MB-size arrays alive at once, then all freed
         for _ in range(5):

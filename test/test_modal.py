@@ -68,3 +68,15 @@ def test_stiff_modes_do_not_lose_accuracy():
 def test_defective_matrix_is_refused():
     with pytest.raises(DefectiveSystemError):
         ModalSystem(np.array([[0.0, 1.0], [0.0, 0.0]]))
+
+
+def test_growing_mode_on_a_grid_starting_before_zero():
+    # a grid may start at negative tau: a mode is left out only if it is negligible on
+    # the whole grid, not just at its first point
+    from scipy.linalg import expm
+    A = np.array([[100.0, 0.0], [1.0, -2.0]])
+    x0 = np.array([1.0, 0.5])
+    seg = Segment(ModalSystem(A), x0, np.zeros(2), np.zeros(2))
+    tau = np.array([-1.0, 0.0, 0.1])
+    exact = np.array([expm(A * t) @ x0 for t in tau])
+    assert np.allclose(seg.state(tau), exact, rtol=1e-10, atol=1e-12)

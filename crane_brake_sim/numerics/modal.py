@@ -88,7 +88,7 @@ class ProgramTemplate:
 
         int^k z = c e^{lam tau} / lam^k + (polynomial of degree k + 1),
 
-    so all requests share one matrix of exponentials E (K, M) and one product with
+    so all requests share one matrix of exponentials E (M, K) and one product with
     coefficients c_m T_mf, plus a small product with the basis tau^j / j! (j = 0..4).
     T depends only on the system and the requests (built once per friction/rope mode);
     :meth:`bind` adds a segment's start state and forcing. Eigenvalues below 1e-6 1/s
@@ -174,7 +174,7 @@ class Program:
         """The requested functionals at times ``tau`` (K,): a list of (K, F_i) arrays."""
         tau = np.asarray(tau, dtype=float)
         K = tau.size
-        lam_r, lam_c, S = self._live(float(tau.min()) if K else 0.0)
+        lam_r, lam_c, S = self._live((float(tau.min()), float(tau.max())) if K else (0.0, 0.0))
         nr, nc = lam_r.size, lam_c.size
         n = _uniform_prefix(tau)
         P, nb = _blocks(n)
@@ -200,13 +200,16 @@ class Program:
         o = self.template.offsets
         return [out[o[i]:o[i + 1]].T for i in range(len(o) - 1)]
 
-    def _live(self, tau_min: float):
-        """Eigenvalues and coefficient rows of the modes not yet decayed below e^-80
-        (1.8e-35 of their start value) at tau_min: the stiff girder modes, after a few
+    def _live(self, tau_range: tuple[float, float]):
+        """Eigenvalues and coefficient rows of the modes above e^-80 (1.8e-35 of their
+        value at tau = 0) somewhere in tau_range: the stiff girder modes, after a few
         milliseconds, cost nothing in later chunks."""
         lam_r, lam_c = self.lam_r, self.lam_c
-        live_r = lam_r * tau_min > _DECAYED
-        live_c = lam_c.real * tau_min > _DECAYED
+        t0, t1 = tau_range
+        # the largest exponent on the grid: at its start for decaying modes, at its end
+        # for growing ones (a grid may start at negative tau)
+        live_r = np.maximum(lam_r * t0, lam_r * t1) > _DECAYED
+        live_c = np.maximum(lam_c.real * t0, lam_c.real * t1) > _DECAYED
         if live_r.all() and live_c.all():
             return lam_r, lam_c, self._stacked
         nr = lam_r.size
@@ -247,7 +250,8 @@ class Program:
 # coefficient: nothing a double carries next to the other terms.
 _EXPONENT_FLOOR = -287.0
 _DECAYED = -80.0  # exponent below which a mode is left out of a whole grid
-_BLOCKED_MIN_POINTS = 32
+_BLOCK = 64                  # points per block of the blocked exponentials
+_BLOCKED_MIN_POINTS = 2 * _BLOCK
 
 
 def _uniform_prefix(tau: np.ndarray) -> int:
@@ -264,11 +268,14 @@ def _uniform_prefix(tau: np.ndarray) -> int:
 
 
 def _blocks(n: int) -> tuple[int, int]:
-    """Block length P and count nb (P * nb >= n) for a uniform prefix of n points."""
+    """Block length P and count nb (P * nb >= n) for a uniform prefix of n points.
+
+    P is fixed (not sqrt(n), which would cost about as much) so that a grid's values do
+    not depend on its length: a chunk cut shorter gives the same numbers where it overlaps.
+    """
     if n < _BLOCKED_MIN_POINTS:
         return 0, 0
-    P = int(np.sqrt(n)) + 1
-    return P, -(-n // P)
+    return _BLOCK, -(-n // _BLOCK)
 
 
 def _floored_exp(s: np.ndarray) -> np.ndarray:
@@ -282,17 +289,20 @@ def _floored_exp(s: np.ndarray) -> np.ndarray:
 def _exp_rows(out: np.ndarray, tau: np.ndarray, n: int, P: int, nb: int, lam: np.ndarray) -> None:
     """out[:, :K] = exp(outer(lam, tau)) (floored); out: (M, >= max(K, nb P)).
 
-    On the uniform prefix tau[:n] (tau_k = tau_0 + k h) the exponentials are products of
-    a block start and an offset in the block, e^{lam (tau_0 + b P h)} e^{lam j h}: 2 sqrt(n)
-    exponentials per mode instead of n, each entry within two roundings of exp.
+    On the uniform prefix tau[:n] the exponentials are products of the exponential at a
+    block start tau[bP] and an offset in the block, e^{lam tau[bP]} e^{lam j h}: P + n / P
+    exponentials per mode instead of n, each entry within a few roundings of exp at the
+    grid's own times.
     """
     K, M = tau.size, lam.size
     if n:
-        h = tau[1] - tau[0]
+        h = (tau[P] - tau[0]) / P  # a step independent of n, good to a rounding of tau / P
         offsets = _floored_exp(np.outer(lam, h * np.arange(P)))
-        starts = _floored_exp(np.outer(lam, tau[0] + (h * P) * np.arange(nb)))
-        np.multiply(starts[:, :, None], offsets[:, None, :],
-                    out=out[:, :nb * P].reshape(M, nb, P, copy=False))
+        starts = _floored_exp(np.outer(lam, tau[0:n:P]))  # nb block starts
+        blocks = out[:, :nb * P].reshape(M, nb, P)  # a view: the last axis is contiguous
+        if not np.shares_memory(blocks, out):
+            raise AssertionError("exponential rows must be a view")
+        np.multiply(starts[:, :, None], offsets[:, None, :], out=blocks)
     if n < K:
         out[:, n:K] = _floored_exp(np.outer(lam, tau[n:]))
 

@@ -44,6 +44,12 @@ _CHATTER_EVENTS = 500   # this many switching events ...
 _CHATTER_WINDOW = 1e-3  # ... within this time (s) is reported as chattering
 
 
+def _time_tolerance(t: float) -> float:
+    """How far apart two clock times near t may be and still be the same instant: 1e-12 s,
+    or a few roundings of t where the clock reads more than about 500 s (a long node run)."""
+    return 1e-12 + 8.0 * np.finfo(float).eps * abs(t)
+
+
 class SimulationError(RuntimeError):
     """The simulation cannot continue (e.g. chattering between friction states)."""
 
@@ -249,7 +255,7 @@ class BrakingSimulator:
     def _steady_telemetry(self, times: np.ndarray) -> Telemetry:
         mdl = self.model
         K = times.size
-        x = np.broadcast_to(self._x_run, (K, mdl.size))
+        x = np.broadcast_to(self._x_run, (K, mdl.size))  # read-only view; the fields are copies
         theta5 = self._w0 * (times - self.start_time_s)
         hook = mdl.r * theta5
         T = np.full(K, mdl.m_Q * mdl.g)
@@ -259,8 +265,8 @@ class BrakingSimulator:
         return self._telemetry(times, x[:, mdl.iq], x[:, mdl.iw], x[:, mdl.ivq],
                                x[:, mdl.ia] @ mdl.moment_row, theta5, hook, T, resist,
                                brake_torque=np.zeros((K, B)), capacity=np.zeros((K, B)),
-                               states=np.broadcast_to(states, (K, B)),
-                               work=np.broadcast_to(self._work, (K, B)),
+                               states=np.tile(states, (K, 1)),
+                               work=np.tile(self._work, (K, 1)),
                                phase=np.full(K, PHASE_RUNNING, np.int8))
 
     # ------------------------------------------------------------------ braking
@@ -333,8 +339,9 @@ class BrakingSimulator:
         if bk is None:
             return 0.0, 0.0
         ta = t - self.stop_time_s
+        tol = _time_tolerance(t)
         for tb in bk.breakpoints():  # t_stop + t_bs - t_stop need not round to t_bs
-            if abs(ta - tb) < 1e-12:
+            if abs(ta - tb) < tol:
                 ta = tb
         return bk.capacity(ta), bk.capacity_slope(ta)
 
@@ -371,8 +378,8 @@ class BrakingSimulator:
             # grow the chunk while no event shows up, so a short segment costs little
             t_chunk = min(t_seg, t_cur + n_points * self._event_step)
             n_points = min(_CHUNK_GROWTH * n_points, _CHUNK_POINTS)
-            grid = self._grid(t0, t_cur, t_chunk)
-            ev = plan.evaluate(grid - t0)
+            grid, tau = self._grid(t0, t_cur, t_chunk)
+            ev = plan.evaluate(tau)
             if plan.n_events:
                 G = ev["events"]
                 if prev is None:  # the mode is consistent at t0: the functions are non-positive there
@@ -381,8 +388,8 @@ class BrakingSimulator:
                 H = np.vstack([prev, G])
                 first, cols = first_crossing(H)
                 if first is not None:
-                    ta = (t_cur if first == 1 else grid[first - 2]) - t0
-                    tb_ = grid[first - 1] - t0
+                    ta = t_cur - t0 if first == 1 else tau[first - 2]
+                    tb_ = tau[first - 1]
                     roots = [locate_root(plan.event_function(col), ta, tb_,
                                          H[first - 1, col], H[first, col]) for col in cols]
                     tau_e = min(roots)
@@ -395,7 +402,7 @@ class BrakingSimulator:
             if times.size:
                 idx = np.searchsorted(grid, times)
                 idx = np.minimum(idx, grid.size - 1)
-                exact = np.abs(grid[idx] - times) < 1e-12
+                exact = np.abs(grid[idx] - times) < _time_tolerance(t_chunk)
                 if exact.all():
                     take = (slice(idx[0], idx[-1] + 1) if idx[-1] - idx[0] == idx.size - 1
                             else idx)  # batch: every grid point is a sample, no copy
@@ -422,17 +429,27 @@ class BrakingSimulator:
             self._update_phase(t_new)
         return block
 
-    def _grid(self, t0: float, t_from: float, t_to: float) -> np.ndarray:
+    def _grid(self, t0: float, t_from: float, t_to: float) -> tuple[np.ndarray, np.ndarray]:
         """Event-detection instants in (t_from, t_to]: the sample instants, each sample
-        interval split evenly so that no spacing exceeds ``event_step_s``, and t_to."""
+        interval split evenly so that no spacing exceeds ``event_step_s``, and t_to; as
+        clock times and as times tau since the segment start t0.
+
+        tau is computed from small numbers (not as grid - t0), so that it is evenly spaced
+        to round-off whatever the clock reads: a node that ran for hours keeps the fast
+        evaluation of uniform grids (modal.py). Both depend only on the segment, not on
+        how it is cut into chunks."""
         dt = 1.0 / self.sample_rate_hz
         sub = max(1, int(np.ceil(dt / self._event_step - 1e-9)))
         h = dt / sub
-        j0 = int(np.floor((t_from - self.start_time_s) / h + 1e-9)) + 1
-        j1 = int(np.floor((t_to - self.start_time_s) / h + 1e-9))
-        grid = self.start_time_s + h * np.arange(j0, j1 + 1)
-        grid = grid[(grid > t_from) & (grid < t_to)]
-        return np.append(grid, t_to)
+        start = self.start_time_s
+        j_seg = int(np.floor((t0 - start) / h + 1e-9)) + 1  # the segment's first grid point
+        j0 = int(np.floor((t_from - start) / h + 1e-9)) + 1
+        j1 = int(np.floor((t_to - start) / h + 1e-9))
+        j = np.arange(j0, j1 + 1)
+        grid = start + h * j
+        tau = ((start + h * j_seg) - t0) + h * (j - j_seg)
+        inside = (grid > t_from) & (grid < t_to)
+        return np.append(grid[inside], t_to), np.append(tau[inside], t_to - t0)
 
     # ------------------------------------------------------------------ switching
 
