@@ -52,14 +52,26 @@ def main(argv=None):
     args = ap.parse_args(argv)
     results = {"machine": platform.processor() or platform.machine(), "python": platform.python_version(),
                "numpy": np.__version__, "heap_kept": crane_brake_sim.HEAP_KEPT, "scenarios": {}}
-    for name in ("scenario_a", "scenario_b"):
-        cfg = load_config(config_dir() / "scenarios" / f"{name}.yaml")
+    names = ("scenario_a", "scenario_b")
+    configs = {name: load_config(config_dir() / "scenarios" / f"{name}.yaml") for name in names}
+    durations = (1.0, 2.0, 4.0)
+    cpu = {name: [] for name in names}
+    cpu_by_duration = {(name, d): [] for name in names for d in durations}
+    last = {}
+    for cfg in configs.values():
         simulate(cfg)  # warm imports and caches of the process, not of the run
-        cpu = []
-        for _ in range(args.repeat):
+    # round robin over every measurement, so that the VM's slow spells hit all of them alike
+    for _ in range(args.repeat):
+        for name, cfg in configs.items():
             t0 = time.process_time()
-            res = simulate(cfg)
-            cpu.append(time.process_time() - t0)
+            last[name] = simulate(cfg)
+            cpu[name].append(time.process_time() - t0)
+            for d in durations:
+                t0 = time.process_time()
+                simulate(cfg, duration_s=d)
+                cpu_by_duration[(name, d)].append(time.process_time() - t0)
+    for name, cfg in configs.items():
+        res = last[name]
         dur = cfg.simulation.duration_s
         tel = res.telemetry
         keep = (tel.time_s > 0) & (tel.time_s <= args.reference_duration + 1e-12)
@@ -72,9 +84,10 @@ def main(argv=None):
         err = {k: abs(fast[k] - ref[k]) / abs(ref[k]) for k in fast}
         row = {
             "simulated_s": dur, "samples": len(tel), "events": len(res.events),
-            "cpu_s_median": float(np.median(cpu)), "cpu_s_min": float(np.min(cpu)),
-            "real_time_factor_median": dur / float(np.median(cpu)),
-            "real_time_factor_best": dur / float(np.min(cpu)),
+            "repeats": len(cpu[name]),
+            "cpu_s_median": float(np.median(cpu[name])), "cpu_s_min": float(np.min(cpu[name])),
+            "real_time_factor_median": dur / float(np.median(cpu[name])),
+            "real_time_factor_best": dur / float(np.min(cpu[name])),
             "reference": {"method": "solve_ivp Radau", "rtol": args.rtol,
                           "simulated_s": args.reference_duration, "cpu_s": ref_cpu,
                           "real_time_factor": args.reference_duration / ref_cpu},
@@ -84,14 +97,7 @@ def main(argv=None):
                 "rope_force_N": float(np.abs(tel.rope_force_N[keep] - F_ref).max())},
         }
         # the held phase is cheap: how the factor depends on the simulated time
-        by_duration = {}
-        for d in (1.0, 2.0, 4.0):
-            c = []
-            for _ in range(max(3, args.repeat // 2)):
-                t0 = time.process_time()
-                simulate(cfg, duration_s=d)
-                c.append(time.process_time() - t0)
-            by_duration[f"{d:g}"] = d / float(np.median(c))
+        by_duration = {f"{d:g}": d / float(np.median(cpu_by_duration[(name, d)])) for d in durations}
         row["real_time_factor_by_duration_s"] = by_duration
         results["scenarios"][name] = row
         print(f"{name}: {dur:g} s simulated, {len(tel)} samples, {len(res.events)} events")
