@@ -20,7 +20,7 @@ from rcl_interfaces.msg import ParameterType
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "ros_peers"))
 
-from harness import matched_peer, running_node, wait_for  # noqa: E402
+from harness import node_and_peer_fixtures, wait_for  # noqa: E402
 
 from crane_brake_sim.model.parameters import load_config  # noqa: E402
 from crane_brake_sim.numerics.simulator import BrakingSimulator  # noqa: E402
@@ -29,17 +29,7 @@ from crane_brake_sim.recording import run_metadata as RM  # noqa: E402
 DOMAIN_ID = 62
 
 
-@pytest.fixture(scope="module")
-def node(tmp_path_factory):
-    with running_node(tmp_path_factory.mktemp("node_params"), DOMAIN_ID,
-                      {"rope_length_m": 20.0, "status_rate_hz": 10.0}) as proc:
-        yield proc
-
-
-@pytest.fixture(scope="module")
-def peer(node):
-    with matched_peer(node, DOMAIN_ID) as p:
-        yield p
+node, peer = node_and_peer_fixtures("node_params", DOMAIN_ID, {"rope_length_m": 20.0, "status_rate_hz": 10.0})
 
 
 def still_publishing(peer, n=50):

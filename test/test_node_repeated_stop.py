@@ -28,7 +28,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "ros_peers"))
 
-from harness import NS, matched_peer, run_peer_script, running_node, wait_for  # noqa: E402
+from harness import NS, node_and_peer_fixtures, run_peer_script, wait_for  # noqa: E402
 
 from crane_brake_sim.ros import messages as M  # noqa: E402
 from crane_brake_sim.ros.lookahead import LOOKAHEAD_S  # noqa: E402
@@ -39,17 +39,7 @@ RATE_HZ = 1000.0
 PERIOD_NS = int(1e9 / RATE_HZ)
 
 
-@pytest.fixture(scope="module")
-def node(tmp_path_factory):
-    with running_node(tmp_path_factory.mktemp("node_repeated_stop"), DOMAIN_ID,
-                      {"rope_length_m": ROPE_LENGTH_M}) as proc:
-        yield proc
-
-
-@pytest.fixture(scope="module")
-def peer(node):
-    with matched_peer(node, DOMAIN_ID) as p:
-        yield p
+node, peer = node_and_peer_fixtures("node_repeated_stop", DOMAIN_ID, {"rope_length_m": ROPE_LENGTH_M})
 
 
 @pytest.fixture(scope="module")

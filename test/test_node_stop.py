@@ -25,8 +25,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "ros_peers"))
 
-from harness import (NS, Peer, matched_peer, run_peer_script, running_node,  # noqa: E402
-                     wait_for)
+from harness import NS, Peer, node_and_peer_fixtures, run_peer_script, wait_for  # noqa: E402
 
 from crane_brake_sim.model.parameters import load_config  # noqa: E402
 from crane_brake_sim.recording import run_metadata as RM  # noqa: E402
@@ -37,17 +36,7 @@ ROPE_LENGTH_M = 30.0  # far from both limit switches: only our stops stop the cr
 RATE_HZ = 1000.0
 
 
-@pytest.fixture(scope="module")
-def node(tmp_path_factory):
-    with running_node(tmp_path_factory.mktemp("node_stop"), DOMAIN_ID,
-                      {"rope_length_m": ROPE_LENGTH_M}) as proc:
-        yield proc
-
-
-@pytest.fixture(scope="module")
-def peer(node):
-    with matched_peer(node, DOMAIN_ID) as p:
-        yield p
+node, peer = node_and_peer_fixtures("node_stop", DOMAIN_ID, {"rope_length_m": ROPE_LENGTH_M})
 
 
 @pytest.fixture(scope="module")

@@ -21,6 +21,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Callable
 
+import pytest
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
@@ -125,6 +127,24 @@ def matched_peer(node: NodeProcess, domain_id: int, timeout: float = 60.0):
         yield p
     finally:
         p.close()
+
+
+def node_and_peer_fixtures(name: str, domain_id: int, params: dict[str, Any] | None = None):
+    """Module-scoped ``node`` and ``peer`` fixtures: one node process (working directory
+    ``name`` under pytest's temporary root) and one peer matched to it. In a test module:
+    ``node, peer = node_and_peer_fixtures("node_stop", DOMAIN_ID, {...})``."""
+
+    @pytest.fixture(scope="module")
+    def node(tmp_path_factory):
+        with running_node(tmp_path_factory.mktemp(name), domain_id, params) as proc:
+            yield proc
+
+    @pytest.fixture(scope="module")
+    def peer(node):
+        with matched_peer(node, domain_id) as p:
+            yield p
+
+    return node, peer
 
 
 class Peer:
