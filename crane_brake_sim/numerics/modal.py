@@ -66,8 +66,7 @@ class ModalSystem:
         self.A = A
         self.lam = lam            # (M,) representatives: real ones and Im > 0 of each pair
         self.zero = np.abs(lam) < _ZERO_EIGENVALUE  # (M,) the rigid-body mode(s): lam = 0
-        with np.errstate(divide="ignore"):
-            self.inv = np.where(self.zero, 0.0, 1.0 / np.where(self.zero, 1.0, lam))  # 1/lam, 0 at zero
+        self.inv = np.where(self.zero, 0.0, 1.0 / np.where(self.zero, 1.0, lam))  # 1/lam, 0 at zero
         self.V = V                # (N, M): x = Re(V z)
         self.Vinv = Vinv          # (M, N): z = Vinv x
         self.condition = cond
@@ -177,12 +176,12 @@ class Program:
         lam_r, lam_c, S = self._live((float(tau.min()), float(tau.max())) if K else (0.0, 0.0))
         nr, nc = lam_r.size, lam_c.size
         n = _uniform_prefix(tau)
-        P, nb = _blocks(n)
+        nb = -(-n // _BLOCK)  # blocks of the uniform prefix
         # one matrix [basis; real exponentials; complex exponentials as (re; im) rows], a
         # row per basis function (columns beyond K are scratch for the blocks), and one
         # product with the stacked coefficients, (F, K): the time axis is the long inner
         # axis of every array here
-        Kp = max(K, nb * P)
+        Kp = max(K, nb * _BLOCK)
         B = np.empty((5 + nr + 2 * nc, Kp))
         B[0, :K] = 1.0
         B[1, :K] = tau
@@ -190,10 +189,10 @@ class Program:
         np.multiply(B[2, :K], tau / 3.0, out=B[3, :K])
         np.multiply(B[3, :K], tau / 4.0, out=B[4, :K])
         if nr:
-            _exp_rows(B[5:5 + nr], tau, n, P, nb, lam_r)
+            _exp_rows(B[5:5 + nr], tau, n, lam_r)
         if nc:
             E = np.empty((nc, Kp), dtype=complex)
-            _exp_rows(E, tau, n, P, nb, lam_c)
+            _exp_rows(E, tau, n, lam_c)
             B[5 + nr::2, :K] = E.real[:, :K]
             B[6 + nr::2, :K] = E.imag[:, :K]
         out = S.T @ B[:, :K]
@@ -250,7 +249,10 @@ class Program:
 # coefficient: nothing a double carries next to the other terms.
 _EXPONENT_FLOOR = -287.0
 _DECAYED = -80.0  # exponent below which a mode is left out of a whole grid
-_BLOCK = 64                  # points per block of the blocked exponentials
+# Points per block of the blocked exponentials: fixed (not sqrt(n), which would cost about
+# as much) so that a grid's values do not depend on its length: a chunk cut shorter gives
+# the same numbers where it overlaps.
+_BLOCK = 64
 _BLOCKED_MIN_POINTS = 2 * _BLOCK
 
 
@@ -267,17 +269,6 @@ def _uniform_prefix(tau: np.ndarray) -> int:
     return n if n >= _BLOCKED_MIN_POINTS else 0
 
 
-def _blocks(n: int) -> tuple[int, int]:
-    """Block length P and count nb (P * nb >= n) for a uniform prefix of n points.
-
-    P is fixed (not sqrt(n), which would cost about as much) so that a grid's values do
-    not depend on its length: a chunk cut shorter gives the same numbers where it overlaps.
-    """
-    if n < _BLOCKED_MIN_POINTS:
-        return 0, 0
-    return _BLOCK, -(-n // _BLOCK)
-
-
 def _floored_exp(s: np.ndarray) -> np.ndarray:
     if s.dtype.kind == "c":
         np.maximum(s.real, _EXPONENT_FLOOR, out=s.real)
@@ -286,16 +277,17 @@ def _floored_exp(s: np.ndarray) -> np.ndarray:
     return np.exp(s, out=s)
 
 
-def _exp_rows(out: np.ndarray, tau: np.ndarray, n: int, P: int, nb: int, lam: np.ndarray) -> None:
-    """out[:, :K] = exp(outer(lam, tau)) (floored); out: (M, >= max(K, nb P)).
+def _exp_rows(out: np.ndarray, tau: np.ndarray, n: int, lam: np.ndarray) -> None:
+    """out[:, :K] = exp(outer(lam, tau)) (floored); out: (M, >= K, n rounded up to blocks).
 
     On the uniform prefix tau[:n] the exponentials are products of the exponential at a
     block start tau[bP] and an offset in the block, e^{lam tau[bP]} e^{lam j h}: P + n / P
     exponentials per mode instead of n, each entry within a few roundings of exp at the
     grid's own times.
     """
-    K, M = tau.size, lam.size
+    K, M, P = tau.size, lam.size, _BLOCK
     if n:
+        nb = -(-n // P)
         h = (tau[P] - tau[0]) / P  # a step independent of n, good to a rounding of tau / P
         offsets = _floored_exp(np.outer(lam, h * np.arange(P)))
         starts = _floored_exp(np.outer(lam, tau[0:n:P]))  # nb block starts
@@ -320,8 +312,6 @@ class Segment:
         p0 = (p1 - self.beta0) * inv
         self.p0, self.p1 = p0, p1
         self.c = self.z0 - p0
-        self._inv = inv
-        self._zero = np.nonzero(system.zero)[0]
 
     def evaluate(self, tau: np.ndarray, W: np.ndarray, level: int = 0) -> np.ndarray:
         """Real values of modal functionals W (F, M) at times tau (K,) -> (K, F).
@@ -344,13 +334,13 @@ class Segment:
         """
         s = self.system.lam * tau
         em1 = np.expm1(s)
-        c, p0, p1, inv = self.c, self.p0, self.p1, self._inv
+        c, p0, p1, inv = self.c, self.p0, self.p1, self.system.inv
         out = [(em1 + 1.0) * c + p0 + p1 * tau]
         if levels >= 1:
             out.append(c * em1 * inv + p0 * tau + p1 * (tau * tau / 2))
         if levels >= 2:
             out.append(c * (em1 - s) * inv * inv + p0 * (tau * tau / 2) + p1 * (tau ** 3 / 6))
-        for i in self._zero:  # as in Program: lam = 0 exactly
+        for i in np.flatnonzero(self.system.zero):  # as in Program: lam = 0 exactly
             z0, b0, b1 = self.z0[i], self.beta0[i], self.beta1[i]
             for k in range(levels + 1):
                 out[k][i] = (z0 * tau ** k / factorial(k) + b0 * tau ** (k + 1) / factorial(k + 1)
