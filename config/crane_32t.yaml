@@ -111,3 +111,12 @@ brakes:
     ramp_s: 0.1
     failed: false
     capacity_factor: 1.0
+
+# --- outcomes of a run (held / rope_slack / overload / runaway / load_dropped; README) ---
+safety:
+  overspeed_factor: 1.5       # runaway beyond 1.5 n_e at the drum (scenario B's stop itself reaches 1.23 n_e)
+  max_rope_length_m: 45.0     # rope fully paid out: 2 m beyond the lower limit switch (43 m)
+  ground_rope_length_m: 0.0   # rope length at which the load touches the ground (0: none above the rope's end)
+  design_limits:
+    shaft_torque_Nm: 1500.0   # every shaft, high-speed side: 2.5x the motor torque hoisting the rated load (599 N m)
+    rope_force_N: 6.4e5       # 2x the rated rope force m_Q g = 321.9 kN

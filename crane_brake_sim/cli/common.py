@@ -293,7 +293,10 @@ def summary_text(s: Mapping[str, Any], title: str = "") -> str:
     out.append("")
     braking = s.get("braking_time_s")
     after = (lambda t: None if t is None or stop is None else t - stop)
+    outcome = s.get("outcome")
     rows = [
+        ("outcome", outcome or "undecided", "") if "outcome" in s else None,
+        ("  at t after the stop", after(s.get("outcome_time_s")), "s") if outcome else None,
         ("braking time (stop to held)", braking, "s") if braking is not None
         or s.get("final_phase") in (None, "held") else ("braking time", "not held", ""),
         ("braking distance, rope paid out on the drum",
@@ -313,6 +316,7 @@ def summary_text(s: Mapping[str, Any], title: str = "") -> str:
     ]
     if "drum_reversed_before_brakes_act" not in s:  # e.g. a recording without the figures
         rows.append(("reversed before the stop", s.get("reversed_before_stop"), ""))
+    rows = [r for r in rows if r is not None]  # (the outcome rows where the summary has one)
     out.append(table(("quantity", "value", "unit"), rows, "lrl"))
     shafts = s.get("shafts") or {}
     if shafts:

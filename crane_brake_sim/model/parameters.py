@@ -205,6 +205,18 @@ SCHEMA: dict[str, Field] = {f.key: f for f in [
     _f("crane.rope.upper_limit_rope_length_m", "rope length at the upper limit switch, m", 0, 1000),
     _f("crane.rope.lower_limit_rope_length_m", "rope length at the lower limit switch, m", 0, 1000, gt=True),
     _f("gravity_m_s2", "gravitational acceleration, m/s^2", 0, 100, gt=True),
+    # outcomes of a run (crane_brake_sim.numerics.outcomes; README "The model and its
+    # assumptions"): the limits beyond which a run is a runaway, load_dropped or overload
+    _f("safety.overspeed_factor", "runaway: drum speed beyond this times the rated speed n_e",
+       1, 100, gt=True, required=False, default=1.5),
+    _f("safety.max_rope_length_m", "load_dropped: rope length at which the rope is fully paid "
+       "out (drum capacity), m", 0, 1e4, gt=True, required=False, default=45.0),
+    _f("safety.ground_rope_length_m", "load_dropped: rope length at which the load reaches the "
+       "ground, m (0: no ground above the rope's end)", 0, 1e4, required=False, default=0.0),
+    _f("safety.design_limits.shaft_torque_Nm", "overload: design limit of every shaft torque, "
+       "high-speed side, N m", 0, 1e9, gt=True, required=False, default=1500.0),
+    _f("safety.design_limits.rope_force_N", "overload: design limit of the rope force, N", 0,
+       1e10, gt=True, required=False, default=6.4e5),
 ]}
 
 BRAKE_FIELDS: dict[str, Field] = {f.key: f for f in [
@@ -308,6 +320,16 @@ class Simulation:
 
 
 @dataclass(frozen=True)
+class Safety:
+    """The limits of the run's outcomes (``safety.*``; defaults in SCHEMA)."""
+    overspeed_factor: float = 1.5
+    max_rope_length_m: float = 45.0
+    ground_rope_length_m: float = 0.0
+    shaft_torque_limit_Nm: float = 1500.0
+    rope_force_limit_N: float = 6.4e5
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole validated configuration; ``values`` keeps the flat key -> value map."""
 
@@ -328,10 +350,19 @@ class Config:
     brakes: tuple[Brake, ...]
     simulation: Simulation
     values: Mapping[str, Any] = field(repr=False, compare=False, default_factory=dict)
+    safety: Safety = field(default_factory=Safety)
+    # the scenario's fault schedule (model.faults.ScheduledFault): not a flat key, not a ROS
+    # parameter
+    faults: tuple = ()
 
     def with_overrides(self, overrides: Mapping[str, Any]) -> "Config":
-        """A new validated Config with some flat keys changed."""
-        return build_config({**self.values, **coerce_values(overrides)})
+        """A new validated Config with some flat keys changed (the fault schedule kept)."""
+        return build_config({**self.values, **coerce_values(overrides)}, faults=self.raw_faults)
+
+    @property
+    def raw_faults(self) -> list:
+        """The fault schedule as YAML would give it (for with_overrides, recordings)."""
+        return [fault_entry(f) for f in self.faults]
 
 
 # --------------------------------------------------------------------------- loading
@@ -451,6 +482,7 @@ def read_yaml(path: str | os.PathLike, _chain: tuple[Path, ...] = ()) -> dict[st
     tree = dict(tree)
     base = tree.pop("extends", None)
     tree.pop("description", None)
+    tree.pop("faults", None)  # a list, not flat keys: read_faults
     flat: dict[str, Any] = {}
     if base is not None:
         flat.update(read_yaml((path.parent / str(base)), (*_chain, here)))
@@ -480,7 +512,49 @@ def load_config(*files: str | os.PathLike, overrides: Mapping[str, Any] | None =
             values = {**read_yaml(default_config_file()), **values}
         flat.update(values)
     flat.update(coerce_values(overrides or {}))
-    return build_config(flat)
+    faults, faults_file = None, None
+    for f in files or [default_config_file()]:
+        raw = read_faults(f)
+        if raw is not None:  # a later file's schedule replaces an earlier one's
+            faults, faults_file = raw, f
+    try:
+        return build_config(flat, faults=faults)
+    except ConfigError as exc:
+        if faults_file is not None and str(exc).startswith("faults"):
+            raise ConfigError(f"{faults_file}: {exc}") from None
+        raise
+
+
+def read_faults(path: str | os.PathLike, _chain: tuple[Path, ...] = ()) -> list | None:
+    """The raw ``faults:`` list of a YAML file or of the file it extends (None: none)."""
+    path = Path(path)
+    here = path.resolve()
+    if here in _chain:
+        return None  # read_yaml reports the cycle
+    tree = load_yaml_text(read_text_file(path), path)
+    if not isinstance(tree, Mapping):
+        return None
+    if "faults" in tree:
+        return tree["faults"] if tree["faults"] is not None else []
+    base = tree.get("extends")
+    return read_faults(path.parent / str(base), (*_chain, here)) if base is not None else None
+
+
+def fault_entry(fault) -> dict:
+    """A ScheduledFault as its YAML entry."""
+    from .actions import BrakeRelease, SensorFault
+
+    a = fault.action
+    entry: dict[str, Any] = {"at_s": fault.at_s}
+    if isinstance(a, SensorFault):
+        entry.update(sensor=a.sensor, mode=a.mode, value=a.value)
+    elif isinstance(a, BrakeRelease):
+        entry.update(brake=a.brake, released=a.released)
+    else:
+        entry["brake"] = a.brake
+        entry.update({k: getattr(a, k) for k in ("failed", "capacity_factor", "delay_s")
+                      if getattr(a, k) is not None})
+    return entry
 
 
 def _has_extends(path: str | os.PathLike) -> bool:
@@ -522,8 +596,11 @@ def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
     return out
 
 
-def build_config(flat: Mapping[str, Any]) -> Config:
-    """Validate a complete flat key map (already type-coerced) into a Config."""
+def build_config(flat: Mapping[str, Any], faults: Any = None) -> Config:
+    """Validate a complete flat key map (already type-coerced) into a Config; ``faults``: the
+    raw YAML ``faults:`` list (model.faults.parse_faults)."""
+    from .faults import parse_faults
+
     flat = coerce_values(flat)
     missing = [k for k, f in SCHEMA.items() if f.required and k not in flat]
     if missing:
@@ -547,9 +624,20 @@ def build_config(flat: Mapping[str, Any]) -> Config:
         gravity_m_s2=flat["gravity_m_s2"],
         girder=Girder(**g("crane.girder.")), trolley=Trolley(**g("crane.trolley.")),
         drivetrain=drivetrain, rope=Rope(**g("crane.rope.")), brakes=brakes,
-        simulation=Simulation(**g("simulation.")), values=dict(flat))
+        simulation=Simulation(**g("simulation.")), values=dict(flat),
+        safety=_build_safety(flat),
+        faults=parse_faults(faults, [b.name for b in brakes], flat["simulation.pre_stop_s"]))
     _cross_check(cfg)
     return cfg
+
+
+def _build_safety(flat: Mapping[str, Any]) -> Safety:
+    v = lambda key: flat.get(key, SCHEMA[key].default)
+    return Safety(overspeed_factor=v("safety.overspeed_factor"),
+                  max_rope_length_m=v("safety.max_rope_length_m"),
+                  ground_rope_length_m=v("safety.ground_rope_length_m"),
+                  shaft_torque_limit_Nm=v("safety.design_limits.shaft_torque_Nm"),
+                  rope_force_limit_N=v("safety.design_limits.rope_force_N"))
 
 
 def _build_brakes(flat: Mapping[str, Any]) -> tuple[Brake, ...]:
@@ -598,6 +686,11 @@ def _cross_check(cfg: Config) -> None:
         raise ConfigError(
             f"rope_length_m = {cfg.rope_length_m:g}: must be <= lower limit switch length "
             f"{rope.lower_limit_rope_length_m:g} m")
+    if cfg.safety.max_rope_length_m <= rope.lower_limit_rope_length_m:
+        raise ConfigError(
+            f"safety.max_rope_length_m = {cfg.safety.max_rope_length_m:g}: must be > "
+            f"crane.rope.lower_limit_rope_length_m = {rope.lower_limit_rope_length_m:g} m (the rope "
+            "left on the drum at the lower limit switch)")
     bodies = {b.body for b in cfg.brakes}
     for end, shaft in (("J1", "k1"), ("J6", "k5")):
         if end in bodies:

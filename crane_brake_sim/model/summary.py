@@ -32,6 +32,8 @@ class SummaryAccumulator:
         self.stop_time_s: float | None = None
         self.stop_source = ""
         self.held_time_s: float | None = None
+        self.outcome = ""                         # "" while undecided
+        self.outcome_time_s: float | None = None
         self.last: Telemetry | None = None
         self.first_time_s: float | None = None
         self.length_at_stop: float | None = None
@@ -71,6 +73,9 @@ class SummaryAccumulator:
             elif ev.kind == "braking":
                 self.held_time_s = None
                 self.held_position = None
+            elif ev.kind == "outcome":  # the simulator's verdict (numerics/outcomes.py)
+                self.outcome = ev.subject
+                self.outcome_time_s = ev.time_s if ev.subject else None
             if ev.kind in ("stick", "slip"):
                 self.transitions[ev.subject] = self.transitions.get(ev.subject, 0) + 1
             if ev.kind == "stick" and ev.subject in self.brake_bodies and self.first_grip_s is None:
@@ -214,6 +219,8 @@ class SummaryAccumulator:
             # sample before the first brake sticks); the fields below say it exactly
             "reversed_before_stop": self.reversed,
             "events": len(self.events),
+            "outcome": self.outcome,
+            "outcome_time_s": self.outcome_time_s,
         }
         out.update(self._motion_dict())
         if out["braking_distance_rope_m"] is not None:

@@ -24,16 +24,21 @@ The simulation clock is absolute (the node's clock); the paper's t = 0 is the st
 from __future__ import annotations
 
 from collections import OrderedDict, deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
+from typing import Iterable
 
 import numpy as np
 
+from ..model.actions import (Action, BrakeFault, BrakeRelease, SensorFault, SpeedCommand,
+                             action_to_dict)
 from ..model.crane import CraneModel
-from ..model.parameters import Config
+from ..model.parameters import BRAKE_FIELDS, Config
 from ..model.telemetry import (BRAKE_FAILED, BRAKE_OPEN, PHASE_BRAKING, PHASE_HELD,
                                PHASE_NAMES, PHASE_RUNNING, Event, ExactExtrema, Telemetry)
+from .brake_linings import BrakeLining
 from .events import SLACK_LOOSE, SLACK_STRETCHED, STUCK, first_crossing, locate_root
 from .modal import ModalSystem
+from .outcomes import OutcomeTracker, SafetyLimits
 from .run_length import MAX_DURATION_S, SETTLE_S
 from .segment import SegmentPlan
 
@@ -94,6 +99,14 @@ class SimulationResult:
     events: list
     summary: dict
     config: Config
+    #: every action the run applied, (clock time, Action): the brake actions the simulator
+    #: applied and the sensor faults for the sensors (SensorSet.apply), in time order
+    actions: list = field(default_factory=list)
+
+    @property
+    def sensor_faults(self) -> list:
+        """The (clock time, SensorFault) of the run, for the sensors."""
+        return [(t, a) for t, a in self.actions if isinstance(a, SensorFault)]
 
 
 class BrakingSimulator:
@@ -145,6 +158,21 @@ class BrakingSimulator:
                 self._twist_to_angle[s, b] = 1.0 if b < mdl.drum else -1.0
         self._shaft_w = mdl._shaft_rows[:, mdl.iw]
         self._own_shaft = np.array([1.0 if name == "J5" else mdl.i_g for name in mdl.body_names])
+        # brake commands and faults (apply): each brake's capacity on the clock, the actions
+        # waiting for their instant; the exact integration starts at the stop, or earlier
+        # where a brake drops while the motor runs (_dynamic)
+        self._linings = [BrakeLining(bk, cb.capacity_Nm, mdl.i_g, cb.capacity_factor, cb.failed)
+                         for bk, cb in zip(mdl.brakes, config.brakes)]
+        self._lining_of_body = {ln.body: ln for ln in self._linings}
+        self._pending_actions: list = []  # (time, sequence, action, detail), in time order
+        self._action_count = 0
+        self._dynamic = False
+        self._motor_on = True
+        # the outcome of the run (outcomes.py) and where the model ended (load dropped)
+        self._outcomes = OutcomeTracker()
+        self._limits = SafetyLimits.of(config, 2 * np.pi / 60.0 / mdl.i_g)
+        self._ended_at: float | None = None
+        self._judge_steady()
 
     # ------------------------------------------------------------------ public API
 
@@ -182,6 +210,75 @@ class BrakingSimulator:
         new, self._new_events = self._new_events, []
         return new
 
+    @property
+    def outcome(self) -> str:
+        """The run's outcome so far: "" (undecided), held, rope_slack, overload, runaway or
+        load_dropped (outcomes.py: the most severe so far; held only while held)."""
+        return self._outcomes.outcome
+
+    @property
+    def outcome_time_s(self) -> float | None:
+        """When the outcome happened (clock time; None while undecided)."""
+        return self._outcomes.time_s
+
+    @property
+    def ended_at_s(self) -> float | None:
+        """Where the model ended (the load dropped: later samples repeat that state)."""
+        return self._ended_at
+
+    def apply(self, action: Action, t_s: float) -> Event | None:
+        """Apply a brake command or fault at time ``t_s`` (see model/actions.py).
+
+        As :meth:`trigger_emergency_stop`: a time earlier than the model time acts at the
+        model time (the event's detail says how late); a later one waits and
+        :meth:`advance_to` splits exactly there (the instant is a segment boundary: the
+        exact solution is kept). Returns the Event recorded when it acts (kind
+        ``brake_release`` or ``brake_fault``, subject the brake, ``data["action"]`` the
+        action as :func:`action_to_dict`). The same actions at the same instants give the
+        same run (no randomness, time-ordered, ties in the order applied).
+
+        * ``BrakeRelease(brake, released=False)`` drops that brake at t: its t_bs and t_ba
+          start at t. Before the stop the motor keeps its torque (the steady value; the
+          model leaves the analytic steady motion and integrates from t on). The stop
+          drops the others (a brake dropped already keeps its origin).
+        * ``BrakeRelease(brake, released=True)`` lifts it: the capacity stays for t_bs
+          (the armature is pulled in), then falls at the rate it rises (full to 0 in t_ba).
+          Allowed at any time; with the motor off and every brake lifted the load runs away.
+        * ``BrakeFault``: from t, ``failed`` (no torque; a stuck drum breaks loose),
+          ``capacity_factor`` (times the intact capacity, a jump if it acts) and
+          ``delay_s`` (t_bs: for this engagement while its rise has not begun, else for
+          the next drop / lift). brake_linings.py has the details.
+        * ``SpeedCommand``: the drive's speed loop (not yet: NotImplementedError).
+        * ``SensorFault``: not the crane's (TypeError: SensorSet.apply takes it).
+
+        Unknown brake names and out-of-range values raise ValueError.
+        """
+        if isinstance(action, SensorFault):
+            raise TypeError(f"{action!r} is a sensor fault: the sensors apply it "
+                            "(SensorSet.apply), not the crane model")
+        if isinstance(action, SpeedCommand):
+            # hook for the drive's PI speed loop (issue 9 item 3): a new set-point at t
+            raise NotImplementedError("SpeedCommand: the drive's speed loop is not in the model "
+                                      "yet (the motor keeps its steady torque until the stop)")
+        if not isinstance(action, (BrakeRelease, BrakeFault)):
+            raise TypeError(f"{action!r}: not an action of the crane model (BrakeRelease, "
+                            "BrakeFault, SpeedCommand)")
+        self._lining_named(action.brake)
+        if isinstance(action, BrakeFault):
+            for key in ("capacity_factor", "delay_s"):
+                value = getattr(action, key)
+                if value is not None:
+                    BRAKE_FIELDS[key].coerce(value)  # ConfigError (a ValueError) if out of range
+        late = self.time_s - t_s
+        t = max(float(t_s), self.time_s)
+        detail = f"applied {late * 1e3:.3f} ms late" if late > 0 else ""
+        kind = "brake_release" if isinstance(action, BrakeRelease) else "brake_fault"
+        self._action_count += 1
+        self._pending_actions.append((t, self._action_count, action, detail))
+        self._pending_actions.sort(key=lambda p: (p[0], p[1]))
+        return Event(t, kind, action.brake, _action_detail(action, detail),
+                     {"action": action_to_dict(action)})
+
     def trigger_emergency_stop(self, t_s: float, source: str = "") -> Event | None:
         """Cut the motor and release the brake actuators at time ``t_s``.
 
@@ -203,10 +300,15 @@ class BrakingSimulator:
         """Advance the model to ``t_end_s``; the samples in (previous time, t_end_s]."""
         blocks = []
         while self.time_s < t_end_s - 1e-15:
-            if self.stop_time_s is None:
+            if self._ended_at is not None:
+                blocks.append(self._run_ended(t_end_s))
+            elif not self._dynamic:
                 blocks.append(self._run_steady(t_end_s))
             else:
                 blocks.append(self._run_braking(t_end_s))
+        if self.stop_time_s is None and self._dynamic:
+            # before the stop the summary's extrema are not collected (they count from it)
+            self._found_extrema, self._candidates = [], []
         # (raw blocks, see _raw_block: one Telemetry of all of them)
         blocks = [b for b in blocks if b is not None and len(b[0])]
         tel = self._build_telemetry(blocks) if blocks else self._empty()
@@ -271,6 +373,12 @@ class BrakingSimulator:
         ev = Event(float(t), kind, subject, detail, data)
         self._events.append(ev)
         self._new_events.append(ev)
+        if kind == "held":
+            self._note_outcome("held", t, "every working brake holds its drum")
+        elif kind == "braking" and self._outcomes.unheld():
+            self._record(t, "outcome", self.outcome, "no longer held")
+        elif kind == "slack":
+            self._note_outcome("rope_slack", t, "the rope went slack")
 
     # ------------------------------------------------------------------ steady motion
 
@@ -296,10 +404,18 @@ class BrakingSimulator:
                 which = "upper" if self._w0 > 0 else "lower"
                 stop = (self._limit_time, "limit_switch", f"{which} limit switch")
         t_to = t_end if stop is None or stop[0] > t_end else stop[0]
+        # an action before the stop (at the stop's instant the stop goes first)
+        t_act = self._pending_actions[0][0] if self._pending_actions else None
+        acting = t_act is not None and t_act <= t_to and (stop is None or stop[0] > t_end
+                                                          or t_act < stop[0])
+        if acting:
+            t_to = t_act
         times = self._sample_times(self.time_s, t_to)
         block = self._steady_telemetry(times) if times.size else None
         self.time_s = t_to
-        if stop is not None and stop[0] <= t_end:
+        if acting:
+            self._apply_due(t_to)
+        elif stop is not None and stop[0] <= t_end:
             self._start_braking(*stop)
         return block
 
@@ -329,10 +445,25 @@ class BrakingSimulator:
         self.stop_source = source or "unknown"
         self.time_s = t_stop
         kind = "limit_switch" if source == "limit_switch" else "stop"
+        if self._dynamic:
+            # a brake dropped while the motor ran: the motion goes on from its exact state
+            self._record(t_stop, kind, self.stop_source, detail, self._position_data())
+            self._stop_in_motion(t_stop)
+            return
         theta5 = self._w0 * (t_stop - self.start_time_s)
         free_length = self.config.rope_length_m - mdl.r * theta5
         self._record(t_stop, kind, self.stop_source, detail,  # a stop's subject: its source
                      {"rope_length_m": free_length, "hook_position_m": mdl.r * theta5})
+        self._start_dynamics(t_stop, theta5, free_length)
+        self._drop_all_brakes(t_stop)
+        self._resolve_modes(t_stop, set())
+        self._update_phase(t_stop)
+
+    def _start_dynamics(self, t: float, theta5: float, free_length: float) -> None:
+        """Leave the analytic steady motion at t (the stop, or a brake dropped while the
+        motor runs): the exact integration starts from the steady state there."""
+        mdl = self.model
+        self._dynamic = True
         x, _, _ = mdl.steady_state(free_length)
         # c_w for the rope length at the stop (the paper's reading; model notes, section 8):
         # the same 2 m stop brakes the same whether the hook was hoisted from 2 m or from 10 m.
@@ -363,11 +494,17 @@ class BrakingSimulator:
         self._state = {b: (sign if sign else STUCK) for b in self._friction_bodies}
         self._L_stop = mdl.elastic_length(free_length)
         self._bucket = 0
-        self._breakpoints = sorted({t_stop + tb for bk in mdl.brakes for tb in bk.breakpoints()})
-        self._motor_on = False
+        self._breakpoints = []
         self._drum_backward = False
-        self._resolve_modes(t_stop, set())
-        self._update_phase(t_stop)
+
+    def _drop_all_brakes(self, t_stop: float) -> None:
+        """The emergency stop: the motor torque is cut and every brake drops (one dropped
+        already keeps its own origin)."""
+        self._motor_on = False
+        tol = _time_tolerance(t_stop)
+        for lining in self._linings:
+            lining.drop(t_stop, tol)
+        self._refresh_breakpoints()
 
     def _bucket_length(self, bucket: int) -> float:
         return self._L_stop * (1.0 + self._tol) ** bucket
@@ -406,23 +543,25 @@ class BrakingSimulator:
                 "" if self._taut else self._slack_watch)
 
     def _capacity(self, body: int, t: float) -> tuple[float, float]:
-        """(capacity, slope) of the brake on ``body`` at time t (drum axis)."""
-        bk = self._brake_of_body.get(body)
-        if bk is None:
+        """(capacity, slope) of the brake on ``body`` at time t (drum axis): its lining's
+        profile (brake_linings.py; the paper's from the stop unless commanded otherwise)."""
+        if body not in self._brake_of_body:
             return 0.0, 0.0
-        ta = t - self.stop_time_s
-        tol = _time_tolerance(t)
-        for tb in bk.breakpoints():  # t_stop + t_bs - t_stop need not round to t_bs
-            if abs(ta - tb) < tol:
-                ta = tb
-        return bk.capacity(ta), bk.capacity_slope(ta)
+        return self._lining_of_body[body].capacity(t, _time_tolerance(t))
+
+    def _drive_torque(self, t: float) -> float:
+        """The motor torque on J2 (drum axis) while the motor is on: held at its steady
+        value (the drive's speed loop replaces this term)."""
+        return self._motor_torque
 
     def _forcing(self, t0: float, keep: np.ndarray, c: np.ndarray, caps: dict | None = None):
-        """b0 + b1 tau on the kept states: gravity and slipping brakes' torques (``caps``:
-        the brakes' (capacity, slope) at t0 where already known)."""
+        """b0 + b1 tau on the kept states: gravity, slipping brakes' torques and, before the
+        stop, the motor (``caps``: the brakes' (capacity, slope) at t0 where already known)."""
         mdl = self.model
         b0 = c.copy()
         b1 = np.zeros_like(c)
+        if self._motor_on:
+            b0[mdl.w_index(mdl.motor)] += self._drive_torque(t0) / mdl.J[mdl.motor]
         for body, s in self._state.items():
             if s == STUCK or body not in self._brake_of_body:
                 continue
@@ -438,8 +577,10 @@ class BrakingSimulator:
     def _run_braking(self, t_end: float) -> tuple | None:
         """One segment of constant mode, from the model time to an event or ``t_end``."""
         t0 = self.time_s
+        if self._at_boundary(t0):  # a stop or actions due now: the segment starts after them
+            return None
         plan = SegmentPlan(self, t0)
-        t_seg = t_end
+        t_seg = min(t_end, self._next_boundary(t0))
         for tb in self._breakpoints:
             if tb > t0 + 1e-15:
                 t_seg = min(t_seg, tb)
@@ -488,6 +629,9 @@ class BrakingSimulator:
                 pieces.append((times, sub))
             t_cur = t_chunk
         t_new = t_cur
+        t_new, found, pieces, grid_q, crossing = self._rope_watch(plan, t0, t_new, found, pieces,
+                                                                  grid_q)
+        self._judge_segment(t0, grid_q)
         block = None  # built before the switch changes the rope band and hook constant
         if len(pieces) == 1:
             block = plan.telemetry(*pieces[0])
@@ -504,6 +648,7 @@ class BrakingSimulator:
             self._record(t_new, "capacity", "brakes", "capacity profile breakpoint")
             self._resolve_modes(t_new, set())
             self._update_phase(t_new)
+        self._after_segment(plan, t_new, crossing)
         return block
 
     # ------------------------------------------------------------------ exact extrema
@@ -797,6 +942,8 @@ class BrakingSimulator:
 
     def _update_phase(self, t: float) -> None:
         mdl = self.model
+        if self.stop_time_s is None:
+            return  # before the stop the phase stays running (a brake dropped against the motor)
         working = [b.body for b in mdl.brakes if not b.failed]
         held = bool(working) and all(self._state[b] == STUCK for b in working)
         new = PHASE_HELD if held else PHASE_BRAKING
@@ -819,6 +966,265 @@ class BrakingSimulator:
         hook = mdl.N_d @ x[mdl.ia] + mdl.r * self._theta5 - x[mdl.idelta] + self._hook_const
         return {"rope_length_m": self.config.rope_length_m - mdl.r * self._theta5,
                 "hook_position_m": float(hook)}
+
+    # ------------------------------------------------------------------ actions (apply)
+
+    def _lining_named(self, name: str) -> BrakeLining:
+        for lining in self._linings:
+            if lining.name == name:
+                return lining
+        raise ValueError(f"unknown brake {name!r}; allowed: "
+                         + ", ".join(ln.name for ln in self._linings))
+
+    def _next_boundary(self, t0: float) -> float:
+        """The next instant after t0 where something from outside acts: an action, or a
+        stop pending while the motion is already integrated (a segment ends there)."""
+        t = np.inf
+        if self._pending_actions:
+            t = self._pending_actions[0][0]
+        if self._pending_stop is not None and self.stop_time_s is None:
+            t = min(t, self._pending_stop[0])
+        return t if t > t0 else np.inf
+
+    def _at_boundary(self, t: float) -> bool:
+        """Apply what is due at t (the integrated motion): a pending stop, then the actions.
+        True if anything was applied."""
+        tol = _time_tolerance(t)
+        done = False
+        if (self._pending_stop is not None and self.stop_time_s is None
+                and self._pending_stop[0] <= t + tol):
+            t_stop, source, detail = self._pending_stop
+            self._start_braking(max(t_stop, self.time_s), source, detail)
+            done = True
+        if self._pending_actions and self._pending_actions[0][0] <= t + tol:
+            self._apply_due(t)
+            done = True
+        return done
+
+    def _apply_due(self, t: float) -> None:
+        tol = _time_tolerance(t)
+        while self._pending_actions and self._pending_actions[0][0] <= t + tol:
+            _, _, action, late = self._pending_actions.pop(0)
+            self._act(t, action, late)
+
+    def _act(self, t: float, action: Action, late: str) -> None:
+        """One brake action at the model time t."""
+        mdl = self.model
+        lining = self._lining_named(action.brake)
+        tol = _time_tolerance(t)
+        if isinstance(action, BrakeRelease):
+            changed = lining.lift(t, tol) if action.released else lining.drop(t, tol)
+            effect = ("" if changed else "no change: already " +
+                      ("released" if action.released else "dropped"))
+        else:
+            changed, notes = True, []
+            if action.failed is not None or action.capacity_factor is not None:
+                lining.set_capacity(action.failed, action.capacity_factor)
+                notes.append(f"capacity {lining.capacity_Nm / mdl.i_g:.1f} N m from here")
+            if action.delay_s is not None:
+                notes.append("delay_s " + lining.set_delay(t, action.delay_s, tol))
+            effect = "; ".join(notes)
+        kind = "brake_release" if isinstance(action, BrakeRelease) else "brake_fault"
+        self._record(t, kind, action.brake, _action_detail(action, late),
+                     {"action": action_to_dict(action), "effect": effect})
+        zero_speed = self._sync_brake(lining)
+        if (not self._dynamic and isinstance(action, BrakeRelease) and not action.released
+                and changed):
+            # a brake drops while the motor runs: the motion leaves the analytic steady
+            # state here and is integrated with the motor torque held (_drive_torque)
+            theta5 = self._w0 * (t - self.start_time_s)
+            self._start_dynamics(t, theta5, self.config.rope_length_m - mdl.r * theta5)
+            self._limit_time = None  # the limit switches are watched on the exact motion
+        if self._dynamic:
+            self._refresh_breakpoints()
+            self._resolve_modes(t, zero_speed)
+            self._update_phase(t)
+
+    def _sync_brake(self, lining: BrakeLining) -> set:
+        """Keep the crane model's brake (failed or not: telemetry, held) and the friction
+        elements in step with a lining that changed; the bodies that join the friction
+        elements at rest (for _resolve_modes)."""
+        mdl = self.model
+        i = self._linings.index(lining)
+        bk = mdl.brakes[i]
+        if bk.failed != lining.model.failed or bk.capacity_Nm != lining.capacity_Nm:
+            new = replace(bk, failed=lining.model.failed, capacity_Nm=lining.capacity_Nm)
+            mdl.brakes = mdl.brakes[:i] + (new,) + mdl.brakes[i + 1:]
+        # a failed brake stays a friction element with capacity 0 (no torque, no event); one
+        # that could not act from the start becomes one when it can
+        if lining.model.failed or lining.body in self._brake_of_body:
+            return set()
+        self._brake_of_body[lining.body] = mdl.brakes[i]
+        self._friction_bodies = sorted(set(self._brake_of_body) | {mdl.drum})
+        if not self._dynamic:
+            return set()
+        w = self._x[mdl.w_index(lining.body)]
+        self._state[lining.body] = 1 if w >= 0 else -1
+        return {lining.body} if w == 0.0 else set()
+
+    def _refresh_breakpoints(self) -> None:
+        self._breakpoints = sorted({t for ln in self._linings if ln.body in self._brake_of_body
+                                    for t in ln.breakpoints()})
+
+    def _stop_in_motion(self, t_stop: float) -> None:
+        """The stop when the motion is already integrated (a brake dropped before it): the
+        state goes on; the summary's extrema count from here."""
+        n = self._extreme_hi.size
+        self._extreme_hi, self._extreme_lo = np.full(n, -np.inf), np.full(n, np.inf)
+        self._found_extrema, self._candidates = [], []
+        self._drop_all_brakes(t_stop)
+        self._resolve_modes(t_stop, set())
+        self._update_phase(t_stop)
+
+    # ------------------------------------------------------------------ watches, outcomes
+
+    def _watched_lengths(self) -> list:
+        """(rope length, +1 paying out / -1 winding up through it, what, detail) watched on
+        the integrated motion."""
+        rope, lim = self.config.rope, self._limits
+        out = []
+        if self.stop_time_s is None and self._motor_on:
+            # the limit switches (the steady motion has them in closed form)
+            out.append((rope.upper_limit_rope_length_m, -1, "limit", "upper limit switch"))
+            out.append((rope.lower_limit_rope_length_m, 1, "limit", "lower limit switch"))
+        out.append((lim.max_rope_length_m, 1, "load_dropped",
+                    f"the rope is fully paid out (rope length {lim.max_rope_length_m:g} m, "
+                    "safety.max_rope_length_m)"))
+        if np.isfinite(lim.ground_rope_length_m):
+            out.append((lim.ground_rope_length_m, 1, "load_dropped",
+                        f"the load reached the ground (rope length {lim.ground_rope_length_m:g} m, "
+                        "safety.ground_rope_length_m)"))
+        return out
+
+    def _rope_watch(self, plan: SegmentPlan, t0: float, t_new: float, found, pieces, grid_q):
+        """Cut the segment where the rope length crosses a watched length (_watched_lengths).
+
+        Checked from the segment's end state: within a segment the rope's elastic length
+        moves by less than its band (``rope_length_tolerance``; the refresh events end the
+        segment), so a crossing that turns back within one segment is not missed unless a
+        watched length lies inside that band's turn. The crossing is located by Newton's
+        method on the exact drum angle. Returns the (possibly shortened) segment."""
+        mdl = self.model
+        if not plan.drum_free or t_new <= t0:
+            return t_new, found, pieces, grid_q, None
+        l_run = self.config.rope_length_m
+
+        def length_at(tau):
+            ev = plan.evaluate_point(tau)
+            X, th, _ = plan.full(ev)
+            return l_run - mdl.r * th[0], -mdl.r * X[0, mdl.w_index(mdl.drum)]
+
+        l_a = l_run - mdl.r * plan.theta5_0
+        l_b, _ = length_at(t_new - t0)
+        hit = None
+        for length, sign, what, detail in self._watched_lengths():
+            fa, fb = sign * (l_a - length), sign * (l_b - length)
+            if not (fa < 0.0 <= fb):
+                continue
+            tau = locate_root(lambda x: tuple(sign * v for v in
+                                              (length_at(x)[0] - length, length_at(x)[1])),
+                              0.0, t_new - t0, fa, fb)
+            if hit is None or tau < hit[0]:
+                hit = (tau, what, detail)
+        if hit is None:
+            return t_new, found, pieces, grid_q, None
+        t_x = t0 + hit[0]
+        kept, dropped = [], 0
+        for times, sub in pieces:  # the samples after the crossing are not this segment's
+            keep = times <= t_x + _time_tolerance(t_x)
+            dropped += int((~keep).sum())
+            if keep.any():
+                kept.append((times[keep], {k: v[keep] for k, v in sub.items()}))
+        self._next_sample -= dropped
+        grid_q = [(tau[tau < hit[0]], q[tau < hit[0]]) for tau, q in grid_q]
+        return t_x, None, kept, grid_q, (t_x, hit[1], hit[2])
+
+    def _judge_segment(self, t0: float, grid_q) -> None:
+        """Overload and overspeed on the segment's event grid (spacing <= event_step_s):
+        the first grid instant beyond a limit."""
+        facts = self._outcomes.facts
+        if "overload" in facts and "runaway" in facts:
+            return
+        mdl, lim = self.model, self._limits
+        S = mdl.m - 1
+        for tau, Q in grid_q:
+            if not tau.size:
+                continue
+            if "overload" not in facts:
+                shaft = np.abs(Q[:, :S]) > lim.shaft_torque_Nm
+                rope = Q[:, S] > lim.rope_force_N
+                over = shaft.any(axis=1) | rope
+                if over.any():
+                    k = int(np.argmax(over))
+                    if rope[k]:
+                        what = (f"rope force {Q[k, S]:.0f} N beyond "
+                                f"safety.design_limits.rope_force_N = {lim.rope_force_N:g}")
+                    else:
+                        j = int(np.argmax(shaft[k]))
+                        what = (f"shaft {mdl.shaft_names[j]} torque {Q[k, j]:.1f} N m beyond "
+                                f"safety.design_limits.shaft_torque_Nm = {lim.shaft_torque_Nm:g}")
+                    self._note_outcome("overload", t0 + float(tau[k]), what)
+            if "runaway" not in facts:
+                fast = np.abs(Q[:, -2]) > lim.overspeed_rad_s
+                if fast.any():
+                    k = int(np.argmax(fast))
+                    self._note_outcome("runaway", t0 + float(tau[k]),
+                                       f"drum speed {Q[k, -2]:.3f} rad/s beyond "
+                                       f"safety.overspeed_factor x n_e = {lim.overspeed_rad_s:.3f} rad/s")
+
+    def _judge_steady(self) -> None:
+        """The steady motion's constant loads against the design limits (at the run's start)."""
+        mdl, lim = self.model, self._limits
+        torques = np.abs(self._x_run[mdl.iq] * mdl.k / mdl.i_g)
+        if torques.max(initial=0.0) > lim.shaft_torque_Nm or mdl.m_Q * mdl.g > lim.rope_force_N:
+            self._note_outcome("overload", self.start_time_s,
+                               "the steady motion's loads are beyond the design limits "
+                               "(safety.design_limits.*)")
+
+    def _after_segment(self, plan: SegmentPlan, t: float, crossing) -> None:
+        """What the segment's end brings besides the friction/rope events: a watched rope
+        length crossed, a runaway, actions or a stop due at t."""
+        if crossing is not None:
+            t_x, what, detail = crossing
+            if what == "limit":
+                self._start_braking(t_x, "limit_switch", detail)
+            else:
+                # the rope's end: the model ends here (its samples repeat this state)
+                self._note_outcome("load_dropped", t_x, detail)
+                self._ended_at = t_x
+                return
+        mdl = self.model
+        if not self._motor_on and "runaway" not in self._outcomes.facts:
+            wi = mdl.w_index(mdl.drum)
+            w0, w1 = plan.x0[wi], self._x[wi]
+            if w1 < 0.0 and w1 < w0 and not any(
+                    ln.can_act_after(t, _time_tolerance(t)) for ln in self._linings
+                    if ln.body in self._brake_of_body):
+                self._note_outcome("runaway", t, f"no working brake and the drum accelerating "
+                                   f"downwards ({w1:.3f} rad/s)")
+        self._at_boundary(t)
+
+    def _note_outcome(self, name: str, t: float, detail: str) -> None:
+        if self._outcomes.note(name, t, detail):
+            self._record(t, "outcome", self.outcome, detail)
+
+    def _run_ended(self, t_end: float) -> tuple | None:
+        """After the model ended (load dropped): samples that repeat the state there."""
+        times = self._sample_times(self.time_s, t_end)
+        self.time_s = t_end
+        if not times.size:
+            return None
+        mdl, x, K = self.model, self._x, times.size
+        X = np.broadcast_to(x, (K, mdl.size))
+        B = len(mdl.brakes)
+        hook = self._position_data()["hook_position_m"]
+        states = np.array([BRAKE_FAILED if bk.failed else BRAKE_OPEN for bk in mdl.brakes], np.int8)
+        return self._raw_block(times, X[:, mdl.iq], X[:, mdl.iw], X[:, mdl.ivq],
+                               X[:, mdl.ia] @ mdl.moment_row, np.full(K, self._theta5),
+                               np.full(K, hook), np.zeros(K), np.zeros(K),
+                               brake_torque=np.zeros((K, B)), capacity=np.zeros((K, B)),
+                               states=np.tile(states, (K, 1)), work=np.tile(self._work, (K, 1)),
+                               phase=np.full(K, self.phase_code, np.int8))
 
     # ------------------------------------------------------------------ outputs
 
@@ -870,12 +1276,24 @@ class BrakingSimulator:
             stop_time_s=self.stop_time_s)
 
 
+def _action_detail(action: Action, late: str) -> str:
+    """The event detail of an action: what it sets, and how late it was applied."""
+    if isinstance(action, BrakeRelease):
+        text = "released (lifted)" if action.released else "dropped"
+    else:
+        text = ", ".join(f"{k}={getattr(action, k)!r}" for k in ("failed", "capacity_factor",
+                                                                "delay_s")
+                         if getattr(action, k) is not None)
+    return text + (f", {late}" if late else "")
+
+
 _UNTIL_HELD_STEP_S = 0.05  # advanced this much at a time while waiting for "held"
 
 
 def simulate(config: Config, duration_s: float | None = None, sample_rate_hz: float | None = None,
              stop_time_s: float | None = None, *, until_held: bool = False,
-             settle_s: float = SETTLE_S, max_duration_s: float = MAX_DURATION_S) -> SimulationResult:
+             settle_s: float = SETTLE_S, max_duration_s: float = MAX_DURATION_S,
+             actions: Iterable[tuple[float, Action]] = ()) -> SimulationResult:
     """Batch run: steady motion for ``simulation.pre_stop_s``, the stop, then ``duration_s``
     (default ``simulation.duration_s``) counted from the stop, however it came (the
     ``stop_time_s`` given, or the limit switch during the steady motion before it).
@@ -885,26 +1303,52 @@ def simulate(config: Config, duration_s: float | None = None, sample_rate_hz: fl
 
     ``until_held``: instead of a fixed duration, run until the mechanism has been held for
     ``settle_s`` without breaking loose again, or until ``max_duration_s`` after the stop
-    (the other outcomes: no working brake, a brake too weak to hold the load).
+    (the other outcomes: no working brake, a brake too weak to hold the load), or until the
+    outcome is a runaway or the load dropped.
+
+    The scenario's ``faults:`` schedule (``config.faults``, model/faults.py) is executed, and
+    ``actions`` ((clock time, Action), e.g. a recorded run's) are applied at their instants:
+    the brake actions by the simulator, the sensor faults returned in
+    ``SimulationResult.actions`` for the sensors.
     """
+    from ..model.faults import FaultSchedule
     from ..model.summary import summarize
 
     pre = config.simulation.pre_stop_s
     duration = config.simulation.duration_s if duration_s is None else duration_s
     sim = BrakingSimulator(config, sample_rate_hz, start_time_s=-pre)
+    schedule = FaultSchedule(config, start_time_s=-pre)
+    applied: list = []
+
+    def feed(items) -> None:
+        for t, action in items:
+            applied.append((max(t, sim.time_s), action))
+            if not isinstance(action, SensorFault):
+                sim.apply(action, t)
+
+    actions = sorted(actions, key=lambda ta: ta[0])
+    feed(actions)
+    feed(schedule.due(sim.time_s, np.inf, None))  # the entries before the stop
     t_stop = 0.0 if stop_time_s is None else stop_time_s
     sim.trigger_emergency_stop(t_stop, source="batch")
     limit = sim.limit_switch_time_s
     t_first = t_stop if limit is None else min(t_stop, limit)  # the stop, however it comes
-    if not until_held:
+    if not until_held and not schedule.pending and not actions:
         # one advance_to through the stop to the end: the samples are joined once (the
         # same samples, extrema and events as stopping there first)
         blocks = [sim.advance_to(t_first + duration)]
     else:
         blocks = [sim.advance_to(t_first)]
+        if sim.stop_time_s is None:  # a brake dropped before it moved the limit switch
+            blocks.append(sim.advance_to(t_stop))
         t0 = sim.stop_time_s if sim.stop_time_s is not None else t_stop
+        feed(schedule.due(sim.time_s, np.inf, t0))  # the entries after the stop
+        if not until_held:
+            blocks.append(sim.advance_to(t0 + duration))
         t_end = t0 + max_duration_s
-        while sim.time_s < t_end - 1e-12:
+        while until_held and sim.time_s < t_end - 1e-12:
+            if sim.outcome in ("runaway", "load_dropped"):
+                break
             held_since = sim.held_since_s
             if held_since is not None and sim.time_s >= held_since + settle_s - 1e-12:
                 break
@@ -912,4 +1356,5 @@ def simulate(config: Config, duration_s: float | None = None, sample_rate_hz: fl
             blocks.append(sim.advance_to(min(t_end, sim.time_s + max(step, 1e-9))))
     tel = Telemetry.concatenate([b for b in blocks if len(b)] or [blocks[0]])
     events = sim.events
-    return SimulationResult(tel, events, summarize(tel, events, config), config)
+    applied.sort(key=lambda ta: ta[0])
+    return SimulationResult(tel, events, summarize(tel, events, config), config, applied)

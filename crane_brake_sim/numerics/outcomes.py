@@ -1,0 +1,81 @@
+"""The named outcome of a run: what a test of a safety controller asserts on.
+
+Outcomes, least to most severe: ``held``, ``rope_slack``, ``overload``, ``runaway``,
+``load_dropped`` ("" while undecided). The outcome only gets worse: a run's outcome is the
+most severe fact seen so far, at the instant that fact first happened. ``held`` is the one
+outcome that is not a lasting fact: it holds while the mechanism is held and goes back to
+undecided if a brake slips again; every other outcome, once seen, stays (a run that
+overloaded a shaft and was then held is ``overload``; held and later ran away: ``runaway``).
+The definitions and the limits they use are in the README (the ``safety.*`` keys).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+OUTCOMES = ("held", "rope_slack", "overload", "runaway", "load_dropped")  # by severity
+_RANK = {name: i for i, name in enumerate(OUTCOMES)}
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """The limits of the outcomes, in the simulator's units (drum axis where it is)."""
+
+    overspeed_rad_s: float          # drum speed beyond which the run is a runaway
+    max_rope_length_m: float        # rope fully paid out: the load is dropped
+    ground_rope_length_m: float     # rope length at which the load reaches the ground (inf: none)
+    shaft_torque_Nm: float          # any shaft, high-speed side (as the telemetry)
+    rope_force_N: float
+
+    @classmethod
+    def of(cls, config, drum_speed_per_rpm: float) -> "SafetyLimits":
+        s = config.safety
+        return cls(overspeed_rad_s=s.overspeed_factor * config.drivetrain.rated_speed_rpm
+                   * drum_speed_per_rpm,
+                   max_rope_length_m=s.max_rope_length_m,
+                   ground_rope_length_m=(s.ground_rope_length_m if s.ground_rope_length_m > 0
+                                         else float("inf")),
+                   shaft_torque_Nm=s.shaft_torque_limit_Nm, rope_force_N=s.rope_force_limit_N)
+
+
+class OutcomeTracker:
+    """The outcome so far from the facts the simulator reports (see the module doc)."""
+
+    def __init__(self):
+        self.facts: dict[str, tuple[float, str]] = {}  # lasting facts: first (time, why)
+        self.held: tuple[float, str] | None = None      # held since (time, why)
+
+    @property
+    def outcome(self) -> str:
+        return self._current()[0]
+
+    @property
+    def time_s(self) -> float | None:
+        return self._current()[1]
+
+    @property
+    def detail(self) -> str:
+        return self._current()[2]
+
+    def _current(self) -> tuple[str, float | None, str]:
+        if self.facts:
+            name = max(self.facts, key=_RANK.__getitem__)
+            return (name, *self.facts[name])
+        if self.held is not None:
+            return ("held", *self.held)
+        return ("", None, "")
+
+    def note(self, name: str, t: float, detail: str = "") -> bool:
+        """A fact happened at t; True if the outcome changed."""
+        before = self.outcome
+        if name == "held":
+            if self.held is None:
+                self.held = (t, detail)
+        elif name not in self.facts:
+            self.facts[name] = (t, detail)
+        return self.outcome != before
+
+    def unheld(self) -> bool:
+        """The mechanism is no longer held; True if the outcome changed."""
+        before = self.outcome
+        self.held = None
+        return self.outcome != before
