@@ -1200,8 +1200,18 @@ class BrakingSimulator:
             if w1 < 0.0 and w1 < w0 and not any(
                     ln.can_act_after(t, _time_tolerance(t)) for ln in self._linings
                     if ln.body in self._brake_of_body):
-                self._note_outcome("runaway", t, f"no working brake and the drum accelerating "
-                                   f"downwards ({w1:.3f} rad/s)")
+                # since the segment's start, or since the drum turned downwards in it
+                t_run = plan.t0
+                if w0 >= 0.0:
+                    def w_at(tau):
+                        X, _, _ = plan.full(plan.evaluate_point(tau))
+                        x_dot = plan.data.modal.A @ X[0, plan.keep] + plan.seg_forcing[0] \
+                            + tau * plan.seg_forcing[1]
+                        k = int(np.flatnonzero(plan.keep == wi)[0])
+                        return -X[0, wi], -x_dot[k]
+                    t_run = plan.t0 + locate_root(w_at, 0.0, t - plan.t0, -w0, -w1)
+                self._note_outcome("runaway", t_run, "no working brake and the drum "
+                                   "accelerating downwards")
         self._at_boundary(t)
 
     def _note_outcome(self, name: str, t: float, detail: str) -> None:
