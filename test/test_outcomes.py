@@ -35,7 +35,13 @@ def test_both_brakes_failed_is_a_runaway_within_a_bounded_time(name):
     s = r.summary
     assert s["outcome"] == "runaway"
     assert 0.0 <= s["outcome_time_s"] - s["stop_time_s"] < 1.5
-    assert s["simulated_time_s"] < 2.0 and wall < 20.0
+    # the load runs away until the rope is paid out (45 m, about 25 s): the model ends
+    # there, before the 30 s maximum, with no numeric blow-up
+    drop = next(e for e in r.events if e.kind == "load_dropped")
+    assert 20.0 < drop.time_s < 30.0 and "fully paid out" in drop.detail
+    assert drop.time_s <= r.telemetry.time_s[-1] <= drop.time_s + 0.05 + 1e-9  # (its 50 ms step)
+    assert r.telemetry.rope_length_m.max() == pytest.approx(45.0, abs=1e-9)
+    assert wall < 20.0
     tel = r.telemetry
     drum = tel.body_names.index("J5")
     # lowering: the drum turns downwards faster and faster from the stop; hoisting: it
@@ -48,13 +54,13 @@ def test_both_brakes_failed_is_a_runaway_within_a_bounded_time(name):
     # the runaway goes on, in a bounded time, until the load reaches the ground
     r2 = simulate(cfg.with_overrides({"safety.ground_rope_length_m": 2.5}), duration_s=10.0)
     s2 = r2.summary
-    assert s2["outcome"] == "load_dropped"
-    t_drop = s2["outcome_time_s"]
+    assert s2["outcome"] == "runaway"   # the cause; the drop is an event
+    t_drop = next(e.time_s for e in r2.events if e.kind == "load_dropped")
     k = int(np.searchsorted(r2.telemetry.time_s, t_drop))
     assert r2.telemetry.rope_length_m[k - 1] <= 2.5 + 1e-9
     assert r2.telemetry.rope_length_m[-1] == pytest.approx(2.5, abs=1e-9)  # the model ended there
     assert r2.telemetry.time_s[-1] == pytest.approx(10.0)
-    assert [e.subject for e in r2.events if e.kind == "outcome"] == ["runaway", "load_dropped"]
+    assert [e.subject for e in r2.events if e.kind == "outcome"] == ["runaway"]
 
 
 def test_overspeed_is_a_runaway_even_with_working_brakes():
@@ -90,17 +96,20 @@ def test_overload_with_a_low_design_limit():
                                 if e.kind == "outcome" and e.subject == "overload")
 
 
-def test_outcome_precedence_only_gets_worse_and_held_is_revocable():
+def test_outcome_precedence_loss_of_load_then_limits_then_held():
     o = OutcomeTracker()
     assert o.outcome == "" and o.time_s is None
     assert o.note("held", 1.0) and o.outcome == "held"
     assert o.unheld() and o.outcome == ""
     o.note("held", 2.0)
-    assert o.note("overload", 0.5) and (o.outcome, o.time_s) == ("overload", 0.5)
-    assert not o.unheld() and o.outcome == "overload"
-    assert o.note("runaway", 3.0) and o.outcome == "runaway"
-    assert not o.note("rope_slack", 4.0) and o.outcome == "runaway"
-    assert o.note("load_dropped", 5.0) and (o.outcome, o.time_s) == ("load_dropped", 5.0)
+    assert o.note("rope_slack", 0.5) and (o.outcome, o.time_s) == ("rope_slack", 0.5)
+    assert not o.note("overload", 0.7) and o.outcome == "rope_slack"  # the first limit wins
+    assert not o.unheld() and o.outcome == "rope_slack"
+    assert o.note("runaway", 3.0) and (o.outcome, o.time_s) == ("runaway", 3.0)
+    assert not o.note("load_dropped", 5.0) and o.outcome == "runaway"  # the first loss wins
+    drop = OutcomeTracker()
+    drop.note("overload", 1.0)
+    assert drop.note("load_dropped", 2.0) and drop.outcome == "load_dropped"
 
 
 def test_lifting_both_brakes_after_the_stop_lets_the_load_run_away():

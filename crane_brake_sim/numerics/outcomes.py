@@ -1,19 +1,24 @@
 """The named outcome of a run: what a test of a safety controller asserts on.
 
-Outcomes, least to most severe: ``held``, ``rope_slack``, ``overload``, ``runaway``,
-``load_dropped`` ("" while undecided). The outcome only gets worse: a run's outcome is the
-most severe fact seen so far, at the instant that fact first happened. ``held`` is the one
-outcome that is not a lasting fact: it holds while the mechanism is held and goes back to
-undecided if a brake slips again; every other outcome, once seen, stays (a run that
-overloaded a shaft and was then held is ``overload``; held and later ran away: ``runaway``).
-The definitions and the limits they use are in the README (the ``safety.*`` keys).
+Outcomes: ``held``, ``rope_slack``, ``overload``, ``runaway``, ``load_dropped`` ("" while
+undecided). Precedence, in three classes:
+
+1. the loss of the load, ``runaway`` or ``load_dropped``: the first of them wins (a runaway
+   that ends with the rope paid out stays ``runaway``, the cause; the drop is still an event);
+2. otherwise a limit exceeded, ``rope_slack`` or ``overload``: the first of them wins;
+3. otherwise ``held`` while the mechanism is held: it goes back to undecided if a brake
+   slips again, and any fact of class 1 or 2 overrides it (held with a shaft overloaded on
+   the way is ``overload``).
+
+A lasting fact (1, 2) keeps its first instant as ``outcome_time_s``. The definitions and the
+limits they use are in the README (the ``safety.*`` keys).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-OUTCOMES = ("held", "rope_slack", "overload", "runaway", "load_dropped")  # by severity
-_RANK = {name: i for i, name in enumerate(OUTCOMES)}
+OUTCOMES = ("held", "rope_slack", "overload", "runaway", "load_dropped")
+_CLASS = {"rope_slack": 1, "overload": 1, "runaway": 2, "load_dropped": 2}  # (held: 0)
 
 
 @dataclass(frozen=True)
@@ -58,7 +63,8 @@ class OutcomeTracker:
 
     def _current(self) -> tuple[str, float | None, str]:
         if self.facts:
-            name = max(self.facts, key=_RANK.__getitem__)
+            # the highest class, the first fact within it
+            name = min(self.facts, key=lambda n: (-_CLASS[n], self.facts[n][0]))
             return (name, *self.facts[name])
         if self.held is not None:
             return ("held", *self.held)

@@ -1190,6 +1190,7 @@ class BrakingSimulator:
                 self._start_braking(t_x, "limit_switch", detail)
             else:
                 # the rope's end: the model ends here (its samples repeat this state)
+                self._record(t_x, "load_dropped", "payload", detail)
                 self._note_outcome("load_dropped", t_x, detail)
                 self._ended_at = t_x
                 return
@@ -1314,7 +1315,7 @@ def simulate(config: Config, duration_s: float | None = None, sample_rate_hz: fl
     ``until_held``: instead of a fixed duration, run until the mechanism has been held for
     ``settle_s`` without breaking loose again, or until ``max_duration_s`` after the stop
     (the other outcomes: no working brake, a brake too weak to hold the load), or until the
-    outcome is a runaway or the load dropped.
+    load dropped (the model ends there, ``sim.ended_at_s``).
 
     The scenario's ``faults:`` schedule (``config.faults``, model/faults.py) is executed, and
     ``actions`` ((clock time, Action), e.g. a recorded run's) are applied at their instants:
@@ -1357,7 +1358,7 @@ def simulate(config: Config, duration_s: float | None = None, sample_rate_hz: fl
             blocks.append(sim.advance_to(t0 + duration))
         t_end = t0 + max_duration_s
         while until_held and sim.time_s < t_end - 1e-12:
-            if sim.outcome in ("runaway", "load_dropped"):
+            if sim.ended_at_s is not None:  # the load dropped: nothing left to compute
                 break
             held_since = sim.held_since_s
             if held_since is not None and sim.time_s >= held_since + settle_s - 1e-12:
