@@ -162,7 +162,9 @@ class Event:
 
     time_s: float
     kind: str      # "stop", "stick", "slip", "reverse", "slack", "loose", "taut", "capacity", "held",
-                   # "limit_switch", "rope_refresh", "chatter"
+                   # "limit_switch", "rope_refresh", "chatter", "brake_release", "brake_fault"
+                   # (data["action"]: the action applied), "outcome" (subject: the outcome,
+                   # "" when a held outcome is revoked), "load_dropped"
     subject: str   # body, "brakes", "rope", "mechanism"; for "stop" / "limit_switch" the
                    # stop's source ("topic", "service", "batch", "limit_switch", ...)
     detail: str = ""

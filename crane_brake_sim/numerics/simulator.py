@@ -1221,6 +1221,11 @@ class BrakingSimulator:
 
     def _run_ended(self, t_end: float) -> tuple | None:
         """After the model ended (load dropped): samples that repeat the state there."""
+        while self._pending_actions and self._pending_actions[0][0] <= t_end:
+            t, _, action, late = self._pending_actions.pop(0)  # recorded, nothing to act on
+            self._record(t, "brake_release" if isinstance(action, BrakeRelease) else "brake_fault",
+                         action.brake, _action_detail(action, late),
+                         {"action": action_to_dict(action), "effect": "the model had ended"})
         times = self._sample_times(self.time_s, t_end)
         self.time_s = t_end
         if not times.size:
