@@ -1080,10 +1080,17 @@ class BrakingSimulator:
 
     def _watched_lengths(self) -> list:
         """(rope length, +1 paying out / -1 winding up through it, what, detail) watched on
-        the integrated motion."""
+        the integrated motion (built once per phase: it is asked for every segment)."""
+        key = self.stop_time_s is None and self._motor_on
+        cache = self.__dict__.setdefault("_watch_cache", {})
+        if key not in cache:
+            cache[key] = self._build_watched_lengths(key)
+        return cache[key]
+
+    def _build_watched_lengths(self, limit_switches: bool) -> list:
         rope, lim = self.config.rope, self._limits
         out = []
-        if self.stop_time_s is None and self._motor_on:
+        if limit_switches:
             # the limit switches (the steady motion has them in closed form)
             out.append((rope.upper_limit_rope_length_m, -1, "limit", "upper limit switch"))
             out.append((rope.lower_limit_rope_length_m, 1, "limit", "lower limit switch"))
@@ -1107,6 +1114,15 @@ class BrakingSimulator:
         mdl = self.model
         if not plan.drum_free or t_new <= t0:
             return t_new, found, pieces, grid_q, None
+        watched = self._watched_lengths()
+        if plan.taut:
+            # the refresh events keep the elastic length inside its band on this segment:
+            # nothing to look at unless a watched length lies in the band (the common case)
+            L_b, band = self._bucket_length(self._bucket), (1.0 + self._tol) ** 0.5 * (1 + 1e-9)
+            lo, hi = L_b / band - 2.0 * mdl.l_d, L_b * band - 2.0 * mdl.l_d
+            watched = [w for w in watched if lo <= w[0] <= hi]
+            if not watched:
+                return t_new, found, pieces, grid_q, None
         l_run = self.config.rope_length_m
 
         def length_at(tau):
@@ -1117,7 +1133,7 @@ class BrakingSimulator:
         l_a = l_run - mdl.r * plan.theta5_0
         l_b, _ = length_at(t_new - t0)
         hit = None
-        for length, sign, what, detail in self._watched_lengths():
+        for length, sign, what, detail in watched:
             fa, fb = sign * (l_a - length), sign * (l_b - length)
             if not (fa < 0.0 <= fb):
                 continue
@@ -1150,6 +1166,10 @@ class BrakingSimulator:
         for tau, Q in grid_q:
             if not tau.size:
                 continue
+            if (np.abs(Q[:, :S]).max(initial=0.0) <= lim.shaft_torque_Nm
+                    and Q[:, S].max() <= lim.rope_force_N
+                    and np.abs(Q[:, -2]).max() <= lim.overspeed_rad_s):
+                continue  # (the common case, in three reductions)
             if "overload" not in facts:
                 shaft = np.abs(Q[:, :S]) > lim.shaft_torque_Nm
                 rope = Q[:, S] > lim.rope_force_N
