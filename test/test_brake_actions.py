@@ -191,3 +191,40 @@ def test_runs_without_actions_are_unchanged_by_the_chunking_of_the_schedule():
     b = simulate(cfg, until_held=True, actions=[])
     _same(a.telemetry, b.telemetry)
     assert a.summary == b.summary
+
+
+def test_the_limit_switch_is_found_on_the_motion_a_dropped_brake_slowed():
+    cfg = load_config(SCEN / "node_hoist_to_upper_limit.yaml")
+    sim = BrakingSimulator(cfg, 1000.0)
+    t_steady = sim.limit_switch_time_s
+    sim.apply(BrakeFault("brake4", capacity_factor=0.02), 0.0)   # a weak brake drags ...
+    sim.apply(BrakeRelease("brake4", False), t_steady - 1.0)     # ... from 1 s before the limit
+    sim.advance_to(t_steady + 1.0)
+    stop = next(e for e in sim.events if e.kind == "limit_switch")
+    assert stop.time_s > t_steady + 1e-3                          # reached later, still reached
+    assert stop.data["rope_length_m"] == pytest.approx(cfg.rope.upper_limit_rope_length_m,
+                                                        abs=1e-9)
+    assert sim.stop_time_s == stop.time_s and sim.outcome == "held"
+
+
+def test_a_brake_failed_in_the_config_can_be_restored_during_braking():
+    cfg = load_config(SCEN / "one_brake_failed_lowering.yaml")
+    failed = simulate(cfg, until_held=True).summary
+    r = simulate(cfg, until_held=True, actions=[(0.5, BrakeFault("brake4", failed=False))])
+    assert r.summary["outcome"] == "held"
+    assert r.summary["braking_time_s"] < failed["braking_time_s"]
+    tel = r.telemetry
+    i4 = brake_column(tel, "brake4")
+    assert tel.brake_capacity_Nm[at(tel, 0.49), i4] == 0.0
+    assert tel.brake_capacity_Nm[at(tel, 0.51), i4] == pytest.approx(630.0)  # as dropped at the stop
+
+
+def test_lifting_and_dropping_again_during_braking():
+    r = simulate(load_config(SCEN / "scenario_b.yaml"), until_held=True,
+                 actions=[(0.25, BrakeRelease("brake4", True)), (0.5, BrakeRelease("brake4", False))])
+    tel = r.telemetry
+    c4 = tel.brake_capacity_Nm[:, brake_column(tel, "brake4")]
+    expect = {0.3: 630.0, 0.45: 630.0, 0.5: 315.0, 0.6: 0.0, 0.7: 0.0, 0.75: 315.0, 0.8: 630.0}
+    for t, v in expect.items():
+        assert c4[at(tel, t)] == pytest.approx(v, abs=1e-9)
+    assert r.summary["outcome"] == "held"

@@ -23,6 +23,7 @@ The simulation clock is absolute (the node's clock); the paper's t = 0 is the st
 """
 from __future__ import annotations
 
+import copy
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field, replace
 from typing import Iterable
@@ -1049,6 +1050,9 @@ class BrakingSimulator:
         bk = mdl.brakes[i]
         if bk.failed != lining.model.failed or bk.capacity_Nm != lining.capacity_Nm:
             new = replace(bk, failed=lining.model.failed, capacity_Nm=lining.capacity_Nm)
+            # a new model object (sharing the matrices): the segments already computed keep
+            # the brakes they were computed with (their extrema are refined later)
+            self.model = mdl = copy.copy(mdl)
             mdl.brakes = mdl.brakes[:i] + (new,) + mdl.brakes[i + 1:]
         # a failed brake stays a friction element with capacity 0 (no torque, no event); one
         # that could not act from the start becomes one when it can
