@@ -8,7 +8,7 @@ import pytest
 
 from crane_brake_sim.model.actions import BrakeFault, BrakeRelease, SensorFault, SpeedCommand
 from crane_brake_sim.model.parameters import config_dir, load_config
-from crane_brake_sim.model.telemetry import PHASE_RUNNING, Telemetry
+from crane_brake_sim.model.telemetry import PHASE_BRAKING, PHASE_HELD, PHASE_RUNNING, Telemetry
 from crane_brake_sim.numerics.simulator import BrakingSimulator, simulate
 
 SCEN = config_dir() / "scenarios"
@@ -43,7 +43,10 @@ def test_a_brake_dropped_alone_rises_from_its_own_drop_while_the_motor_runs():
         assert c4[at(tel, 0.5 + t_bs + frac * t_ba)] == pytest.approx(frac * cap, rel=1e-9)
     assert c4[at(tel, 0.5 + t_bs + t_ba)] == pytest.approx(cap, rel=1e-12)
     assert (tel.brake_capacity_Nm[:, i6] == 0.0).all()   # the other brake stays open
-    assert (tel.phase == PHASE_RUNNING).all()             # the motor runs, no stop yet
+    # the motor runs, no stop yet: the phase is braking from the drop (held once the
+    # dropped brake holds its drum against the motor)
+    assert (tel.phase[tel.time_s <= 0.5] == PHASE_RUNNING).all()
+    assert (tel.phase[tel.time_s > 0.5] == PHASE_BRAKING).all() and sim.stop_time_s is None
     # until the lining grips the drive keeps its steady speed (the motor torque is held),
     # then the brake decelerates the drive against it
     k = at(tel, 0.5 + t_bs)
@@ -58,6 +61,23 @@ def test_a_brake_dropped_alone_rises_from_its_own_drop_while_the_motor_runs():
     assert tel2.brake_capacity_Nm[at(tel2, 1.6), i4] == pytest.approx(cap, rel=1e-12)
     kinds = [e.kind for e in sim.events]
     assert kinds.index("brake_release") < kinds.index("stop")
+    assert tel2.phase[-1] == PHASE_HELD and sim.outcome == "held"
+
+
+def test_a_dropped_brake_holds_the_load_against_the_running_motor():
+    """The phase and outcome are held once every dropped brake holds (the drive still
+    running, no stop): what a controller staging its brakes sees."""
+    cfg = load_config(overrides={"rope_length_m": 10.0})
+    sim = BrakingSimulator(cfg, 1000.0)
+    sim.advance_to(0.1)
+    sim.apply(BrakeRelease("brake4", False), 0.1)
+    tel = sim.advance_to(3.0)
+    assert sim.phase == "held" and sim.outcome == "held" and sim.stop_time_s is None
+    i4, i6 = brake_column(tel, "brake4"), brake_column(tel, "brake6")
+    assert abs(tel.brake_torque_Nm[-1, i4]) > 0 and tel.brake_torque_Nm[-1, i6] == 0.0
+    assert abs(tel.motor_speed_rpm[-1]) < 0.1   # (the motor vibrates on its shaft)
+    # held against the motor: the brake takes the motor torque, the load hangs still
+    assert tel.rope_force_N[-1] == pytest.approx(cfg.payload_mass_kg * cfg.gravity_m_s2, rel=0.05)
 
 
 def test_a_lifted_brake_keeps_its_capacity_for_t_bs_then_ramps_down():

@@ -53,7 +53,9 @@ def test_a_schedule_on_disk_is_loaded_kept_out_of_the_flat_keys_and_executed(tmp
     # the sensor faults are handed back for the sensors, at clock time -0.5 (run time 0.5)
     assert r.sensor_faults == [(-0.5, SensorFault("motor_encoder", "stuck")),
                                (-0.5, SensorFault("load_cell", "bias", 1500.0))]
-    assert (0.35, BrakeFault("brake4", capacity_factor=0.0)) in r.actions
+    assert {"t_s": 0.35, "source": "schedule", "type": "BrakeFault", "brake": "brake4",
+            "failed": None, "capacity_factor": 0.0, "delay_s": None} in r.actions
+    assert [a["t_s"] for a in r.actions] == [-0.5, -0.5, 0.35]
     # a brake stop between the intact one and brake 4 failed from the start
     intact = simulate(load_config(SCEN / "scenario_b.yaml"), until_held=True).summary
     assert r.summary["braking_time_s"] > intact["braking_time_s"]
@@ -67,7 +69,7 @@ def test_schedule_entries_relative_to_the_stop_wait_for_it():
     cfg = build_config(cfg.values, faults=[{"at_s": 0.1, "brake": "brake6", "failed": True},
                                            {"at_s": -1.0, "brake": "brake4", "released": False}])
     sched = FaultSchedule(cfg, start_time_s=0.0)   # the node's run clock: the run starts at 0
-    assert sched.due(0.0, 0.5, None) == []
+    assert sched.due(0.5, None) == [] and sched.due(0.0, 0.5, None) == []  # (both forms)
     assert sched.due(0.5, 1.0, None) == [(1.0, BrakeRelease("brake4", False))]  # run time 2 - 1
     assert sched.due(1.0, 5.0, None) == []                       # no stop yet
     assert sched.due(1.0, 5.0, 3.0) == [(3.1, BrakeFault("brake6", failed=True))]

@@ -142,11 +142,18 @@ class FaultSchedule:
             return None if stop_time_s is None else stop_time_s + entry.at_s
         return self.run_origin_s + entry.at_s
 
-    def due(self, t_from: float, t_to: float, stop_time_s: float | None) -> list[tuple[float, Action]]:
-        """The entries not handed out yet whose instant is at or before ``t_to``, as (clock
-        time, action) in time order (an instant before ``t_from`` is late: the caller applies
-        it at once). ``t_from`` is where the caller is; kept for symmetry with advance_to."""
-        del t_from  # an entry is due by its instant alone; each is given once
+    def due(self, *when: float | None) -> list[tuple[float, Action]]:
+        """``due(t_to, stop_time_s)`` or ``due(t_from, t_to, stop_time_s)``: the entries not
+        handed out yet whose instant is at or before ``t_to``, as (clock time, action) in
+        time order. An entry is due by its instant alone (``t_from``, where the caller is,
+        changes nothing: an instant before it is late and the caller applies it at once);
+        each entry is handed out once; ``stop_time_s`` None: the stop has not happened."""
+        if len(when) == 2:
+            t_to, stop_time_s = when
+        elif len(when) == 3:
+            _, t_to, stop_time_s = when
+        else:
+            raise TypeError("due(t_to, stop_time_s) or due(t_from, t_to, stop_time_s)")
         out = []
         for entry in self.entries:
             if entry.index in self._given:

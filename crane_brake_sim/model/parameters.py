@@ -508,7 +508,9 @@ def load_config(*files: str | os.PathLike, overrides: Mapping[str, Any] | None =
     flat: dict[str, Any] = {}
     for i, f in enumerate(files or [default_config_file()]):
         values = read_yaml(f)
-        if i == 0 and not _has_extends(f) and Path(f).resolve() != default_config_file().resolve():
+        # the first file, or the file its chain of extends: ends in, is layered on the
+        # shipped crane unless that is the shipped crane itself
+        if i == 0 and _chain_end(f).resolve() != default_config_file().resolve():
             values = {**read_yaml(default_config_file()), **values}
         flat.update(values)
     flat.update(coerce_values(overrides or {}))
@@ -555,6 +557,16 @@ def fault_entry(fault) -> dict:
         entry.update({k: getattr(a, k) for k in ("failed", "capacity_factor", "delay_s")
                       if getattr(a, k) is not None})
     return entry
+
+
+def _chain_end(path: str | os.PathLike) -> Path:
+    """The last file of ``path``'s chain of ``extends:`` (``path`` itself without one)."""
+    path, seen = Path(path), set()
+    while _has_extends(path) and path.resolve() not in seen:
+        seen.add(path.resolve())
+        tree = yaml.safe_load(path.read_text()) or {}
+        path = path.parent / str(tree["extends"])
+    return path
 
 
 def _has_extends(path: str | os.PathLike) -> bool:

@@ -100,14 +100,22 @@ class SimulationResult:
     events: list
     summary: dict
     config: Config
-    #: every action the run applied, (clock time, Action): the brake actions the simulator
-    #: applied and the sensor faults for the sensors (SensorSet.apply), in time order
+    #: every action the run applied, as the node records them (``applied_actions``):
+    #: {"t_s": clock time, "source": "schedule" / "caller", **action_to_dict(action)}, in time
+    #: order; the brake actions acted on the model, the sensor faults are for the sensors
     actions: list = field(default_factory=list)
 
     @property
     def sensor_faults(self) -> list:
-        """The (clock time, SensorFault) of the run, for the sensors."""
-        return [(t, a) for t, a in self.actions if isinstance(a, SensorFault)]
+        """The (clock time, SensorFault) of the run, for the sensors (SensorSet.apply)."""
+        from ..model.actions import action_from_dict
+
+        out = []
+        for record in self.actions:
+            action = action_from_dict({k: v for k, v in record.items() if k not in ("t_s", "source")})
+            if isinstance(action, SensorFault):
+                out.append((record["t_s"], action))
+        return out
 
 
 class BrakingSimulator:
@@ -307,13 +315,10 @@ class BrakingSimulator:
                 blocks.append(self._run_steady(t_end_s))
             else:
                 blocks.append(self._run_braking(t_end_s))
-        if self.stop_time_s is None and self._dynamic:
-            # before the stop the summary's extrema are not collected (they count from it)
-            self._found_extrema, self._candidates = [], []
         # (raw blocks, see _raw_block: one Telemetry of all of them)
         blocks = [b for b in blocks if b is not None and len(b[0])]
         tel = self._build_telemetry(blocks) if blocks else self._empty()
-        if self.stop_time_s is not None:
+        if self._dynamic:  # (the stop, or a brake dropped before it)
             if tel.extrema is None:
                 tel.extrema = ExactExtrema.empty()
             self._attach_extrema(tel)
@@ -943,9 +948,10 @@ class BrakingSimulator:
 
     def _update_phase(self, t: float) -> None:
         mdl = self.model
-        if self.stop_time_s is None:
-            return  # before the stop the phase stays running (a brake dropped against the motor)
-        working = [b.body for b in mdl.brakes if not b.failed]
+        # the working brakes are those dropped and not failed: after the stop every brake
+        # (unless lifted again); before it, the ones a controller dropped while the motor runs
+        working = [b.body for b, ln in zip(mdl.brakes, self._linings)
+                   if not b.failed and not ln.released]
         held = bool(working) and all(self._state[b] == STUCK for b in working)
         new = PHASE_HELD if held else PHASE_BRAKING
         if new != self.phase_code:
@@ -1072,10 +1078,7 @@ class BrakingSimulator:
 
     def _stop_in_motion(self, t_stop: float) -> None:
         """The stop when the motion is already integrated (a brake dropped before it): the
-        state goes on; the summary's extrema count from here."""
-        n = self._extreme_hi.size
-        self._extreme_hi, self._extreme_lo = np.full(n, -np.inf), np.full(n, np.inf)
-        self._found_extrema, self._candidates = [], []
+        state goes on."""
         self._drop_all_brakes(t_stop)
         self._resolve_modes(t_stop, set())
         self._update_phase(t_stop)
@@ -1360,15 +1363,16 @@ def simulate(config: Config, duration_s: float | None = None, sample_rate_hz: fl
     schedule = FaultSchedule(config, start_time_s=-pre)
     applied: list = []
 
-    def feed(items) -> None:
+    def feed(items, source: str) -> None:
         for t, action in items:
-            applied.append((max(t, sim.time_s), action))
             if not isinstance(action, SensorFault):
-                sim.apply(action, t)
+                t = sim.apply(action, t).time_s  # (late: at the model time)
+            applied.append({"t_s": float(max(t, sim.time_s)), "source": source,
+                            **action_to_dict(action)})
 
     actions = sorted(actions, key=lambda ta: ta[0])
-    feed(actions)
-    feed(schedule.due(sim.time_s, np.inf, None))  # the entries before the stop
+    feed(actions, "caller")
+    feed(schedule.due(np.inf, None), "schedule")  # the entries before the stop
     t_stop = 0.0 if stop_time_s is None else stop_time_s
     sim.trigger_emergency_stop(t_stop, source="batch")
     limit = sim.limit_switch_time_s
@@ -1382,7 +1386,7 @@ def simulate(config: Config, duration_s: float | None = None, sample_rate_hz: fl
         if sim.stop_time_s is None:  # a brake dropped before it moved the limit switch
             blocks.append(sim.advance_to(t_stop))
         t0 = sim.stop_time_s if sim.stop_time_s is not None else t_stop
-        feed(schedule.due(sim.time_s, np.inf, t0))  # the entries after the stop
+        feed(schedule.due(np.inf, t0), "schedule")  # the entries after the stop
         if not until_held:
             blocks.append(sim.advance_to(t0 + duration))
         t_end = t0 + max_duration_s
@@ -1396,5 +1400,5 @@ def simulate(config: Config, duration_s: float | None = None, sample_rate_hz: fl
             blocks.append(sim.advance_to(min(t_end, sim.time_s + max(step, 1e-9))))
     tel = Telemetry.concatenate([b for b in blocks if len(b)] or [blocks[0]])
     events = sim.events
-    applied.sort(key=lambda ta: ta[0])
+    applied.sort(key=lambda record: record["t_s"])  # (stable: ties in the order applied)
     return SimulationResult(tel, events, summarize(tel, events, config), config, applied)
