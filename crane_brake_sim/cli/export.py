@@ -115,7 +115,8 @@ def write_mcap(path: str | os.PathLike, result, *, sample_rate_hz: float, start_
                                  stop_ns)
                     stop_written = True
                 for channel, data in zip(sample_channels, datas):
-                    writer.write(channel, data, ns, ns)
+                    if data is not None:  # None: a sensor in dropout
+                        writer.write(channel, data, ns, ns)
                 if k in status_at:
                     t_k = float(tel.time_s[k])
                     e_to = int(np.searchsorted(ev_times, t_k + 1e-9, side="right"))

@@ -185,7 +185,8 @@ class SensorEncoder:
             self._motor, self._drum, self._load, self._hook))))
 
     def encode_block(self, m, origin_ns: int):
-        """``[(stamp_ns, [bytes per topic in SENSOR_TOPICS order]), ...]`` of the block."""
+        """``[(stamp_ns, [bytes per topic in SENSOR_TOPICS order]), ...]`` of the block; None
+        for a sensor in dropout (NaN reading: nothing is published or recorded)."""
         cols = (m.time_s.tolist(), m.motor_angle_rad.tolist(), m.motor_speed_rad_s.tolist(),
                 m.drum_angle_rad.tolist(), m.drum_speed_rad_s.tolist(), m.load_cell_N.tolist(),
                 m.hook_position_m.tolist())
@@ -194,10 +195,13 @@ class SensorEncoder:
         for t, ma, ms, da, ds, f, h in zip(*cols):
             ns = stamp_ns(origin_ns, t)
             sec, nsec = split(ns)
-            out.append((ns, [self._motor.encode(sec, nsec, (ma,), (ms,)),
-                             self._drum.encode(sec, nsec, (da,), (ds,)),
-                             self._load.encode(sec, nsec, (0.0, 0.0, f, 0.0, 0.0, 0.0)),
-                             self._hook.encode(sec, nsec, (h,))]))
+            datas = [self._motor.encode(sec, nsec, (ma,), (ms,)),
+                     self._drum.encode(sec, nsec, (da,), (ds,)),
+                     self._load.encode(sec, nsec, (0.0, 0.0, f, 0.0, 0.0, 0.0)),
+                     self._hook.encode(sec, nsec, (h,))]
+            if ma != ma or da != da or f != f or h != h:   # NaN: a sensor in dropout
+                datas = [None if v != v else d for d, v in zip(datas, (ma, da, f, h))]
+            out.append((ns, datas))
         return out
 
 
@@ -218,6 +222,12 @@ def encode_status(stamp_ns: int, entries) -> bytes:
             lay.string(key)
             lay.string(value)
     return bytes(lay.buf)
+
+
+def encode_string(text: str) -> bytes:
+    """CDR of a ``std_msgs/String``: length with the NUL, the UTF-8 bytes, the NUL."""
+    data = text.encode("utf-8") + b"\x00"
+    return _ENCAPSULATION + struct.pack("<I", len(data)) + data
 
 
 def encode_bool(value: bool) -> bytes:

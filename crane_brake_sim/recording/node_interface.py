@@ -41,6 +41,18 @@ MOTOR_ENCODER_JOINT, DRUM_ENCODER_JOINT = "J2", "J5"
 STATUS_TOPIC = "status"
 EMERGENCY_STOP_TOPIC = "emergency_stop"
 EMERGENCY_STOP_TYPE = "std_msgs/msg/Bool"
+#: what a controller commands besides the stop (subscriptions): one release output per brake
+#: (std_msgs/Bool: false drops the brake, true lifts it) and the drive's speed set-point
+#: (std_msgs/Float64, motor rpm, signed)
+BRAKE_RELEASE_TOPIC = "brakes/{brake}/release"
+BRAKE_RELEASE_TYPE = "std_msgs/msg/Bool"
+SPEED_COMMAND_TOPIC = "motor/speed_command"
+SPEED_COMMAND_TYPE = "std_msgs/msg/Float64"
+#: every action that acted on the run (brake release, brake or sensor fault, speed command),
+#: as JSON in a std_msgs/String, stamped at the instant it acted: what ``simulate --from``
+#: applies again
+APPLIED_ACTIONS_TOPIC = "applied_actions"
+APPLIED_ACTIONS_TYPE = "std_msgs/msg/String"
 
 #: relative topic name -> message type name as written to MCAP
 TOPIC_TYPES: dict[str, str] = {
@@ -54,6 +66,7 @@ TOPIC_TYPES: dict[str, str] = {
     "sensors/load_cell": "geometry_msgs/msg/WrenchStamped",
     "sensors/hook_position": "sensor_msgs/msg/JointState",
     STATUS_TOPIC: "diagnostic_msgs/msg/DiagnosticArray",
+    APPLIED_ACTIONS_TOPIC: APPLIED_ACTIONS_TYPE,
 }
 
 # DiagnosticStatus levels
@@ -82,8 +95,10 @@ class QosValues:
 #: reliable, keep the last 100 (0.1 s at 1 kHz) for slow readers
 TELEMETRY_QOS = QosValues(depth=100)
 STATUS_QOS = QosValues(depth=10)
-#: the emergency stop must not be lost: reliable, keep 10
+#: the emergency stop must not be lost: reliable, keep 10 (the other commands alike)
 STOP_QOS = QosValues(depth=10)
+COMMAND_QOS = STOP_QOS
+ACTIONS_QOS = QosValues(depth=100)
 
 
 def qos_values() -> dict[str, QosValues]:
@@ -91,7 +106,12 @@ def qos_values() -> dict[str, QosValues]:
     out = {topic: TELEMETRY_QOS for topic in TELEMETRY_TOPICS}
     out[STATUS_TOPIC] = STATUS_QOS
     out[EMERGENCY_STOP_TOPIC] = STOP_QOS
+    out[APPLIED_ACTIONS_TOPIC] = ACTIONS_QOS
     return out
+
+
+def brake_release_topic(brake: str) -> str:
+    return BRAKE_RELEASE_TOPIC.format(brake=brake)
 
 
 def topic_name(relative: str, namespace: str = DEFAULT_NAMESPACE) -> str:

@@ -61,7 +61,8 @@ class RunRecorder:
         write = self._writer.write
         try:
             for topic, data in zip(topics, datas):
-                write(topic, data, stamp_ns, stamp_ns)
+                if data is not None:  # None: a sensor in dropout
+                    write(topic, data, stamp_ns, stamp_ns)
         except Exception as exc:  # noqa: BLE001 - e.g. disk full: reported on status
             self.error = exc
 

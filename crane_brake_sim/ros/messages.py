@@ -36,12 +36,14 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 from crane_brake_sim.model.telemetry import Telemetry
 # The names, frames, stamp rule and status contents are plain data shared with the ROS-free
 # CDR encoder of the CLI (crane_brake_sim.recording.cdr); re-exported here for the node.
 from crane_brake_sim.recording.node_interface import (  # noqa: F401
-    EMERGENCY_STOP_TOPIC, EMERGENCY_STOP_TYPE, FRAME_DRIVETRAIN, FRAME_GIRDER, FRAME_HOOK,
+    APPLIED_ACTIONS_TOPIC, BRAKE_RELEASE_TYPE, SPEED_COMMAND_TOPIC, SPEED_COMMAND_TYPE,
+    brake_release_topic, EMERGENCY_STOP_TOPIC, EMERGENCY_STOP_TYPE, FRAME_DRIVETRAIN, FRAME_GIRDER, FRAME_HOOK,
     FRAME_LOAD_CELL, HOOK_JOINT, NODE_NAME, SAMPLE_TOPICS, SENSOR_TOPICS, STATUS_TOPIC,
     TELEMETRY_TOPICS, TOPIC_TYPES, format_value as _fmt, sample_stamp_ns, split_stamp,
     status_entries)
@@ -56,6 +58,7 @@ TOPICS: dict[str, tuple[type, str]] = {
     **{topic: (WrenchStamped if TOPIC_TYPES[topic].endswith("WrenchStamped") else JointState,
                TOPIC_TYPES[topic]) for topic in SENSOR_TOPICS},
     "status": (DiagnosticArray, TOPIC_TYPES["status"]),
+    APPLIED_ACTIONS_TOPIC: (String, TOPIC_TYPES[APPLIED_ACTIONS_TOPIC]),
 }
 
 

@@ -32,9 +32,10 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
-from std_msgs.msg import Bool
+from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
+from crane_brake_sim.model.actions import BrakeFault, BrakeRelease, SpeedCommand
 from crane_brake_sim.model.parameters import (Config, ConfigError, default_config_file,
                                               field_for, load_config)
 from crane_brake_sim.recording import run_metadata
@@ -45,11 +46,11 @@ from crane_brake_sim.ros.param_bridge import (NEXT_RESET_NOTE, NODE_FLOAT_PARAME
                                               integer_overrides_as_floats, integers_as_floats,
                                               is_live, ros_value)
 from crane_brake_sim.ros.sink import RosSink
-from crane_brake_sim.ros.topics import DEFAULT_NAMESPACE, SERVICE_QOS, STOP_QOS
+from crane_brake_sim.ros.topics import COMMAND_QOS, DEFAULT_NAMESPACE, SERVICE_QOS, STOP_QOS
 from crane_brake_sim.runtime.clock import (CLOCK_MODES, LOCKSTEP, SIM, WALL, LockstepClock,
                                            SimClock, WallClock)
-from crane_brake_sim.runtime.commands import (CommandQueue, EmergencyStop, Reset, Step,
-                                              StopReleased)
+from crane_brake_sim.runtime.commands import (ApplyAction, CommandQueue, EmergencyStop, Reset,
+                                              Step, StopReleased)
 from crane_brake_sim.runtime.loop import SimulationLoop
 from crane_brake_sim.runtime.run import (RecordingSpec, RunRecording, file_prefix, prepare_run,
                                          realtime_status)
@@ -58,6 +59,9 @@ SWITCH_INTERVAL_S = 0.0005
 STOP_REPLY_TIMEOUT_S = 5.0
 RESET_REPLY_TIMEOUT_S = 30.0
 STEP_REPLY_TIMEOUT_S = 120.0
+#: brake settings that act on the current run at the instant they are set (a fault during the
+#: run), besides applying to the runs after it
+BRAKE_FAULT_SETTINGS = ("failed", "capacity_factor", "delay_s")
 
 #: the node's own parameters (not configuration keys): name -> (default, descriptor, live)
 NODE_PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
@@ -137,6 +141,16 @@ class BrakeSimNode(Node):
         self._stop_sub = self.create_subscription(Bool, M.EMERGENCY_STOP_TOPIC, self._on_stop_msg,
                                                   STOP_QOS)
         self.sink.stop_topic_name = self._stop_sub.topic_name
+        # a release output per configured brake, and the drive's speed set-point
+        self._command_subs = [
+            self.create_subscription(
+                Bool, M.brake_release_topic(brake.name),
+                lambda msg, name=brake.name: self._on_action(BrakeRelease(name, bool(msg.data))),
+                COMMAND_QOS)
+            for brake in config.brakes]
+        self._command_subs.append(self.create_subscription(
+            Float64, M.SPEED_COMMAND_TOPIC,
+            lambda msg: self._on_action(SpeedCommand(float(msg.data))), COMMAND_QOS))
         self._service_handles = [
             self.create_service(Trigger, "trigger_emergency_stop", self._on_trigger_service,
                                 qos_profile=SERVICE_QOS),
@@ -266,6 +280,12 @@ class BrakeSimNode(Node):
                 live = [k for k in changes if is_live(k)]
                 held = {k: v for k, v in changes.items() if not is_live(k)}
                 self._pending.update(held)
+            faults = self._brake_faults(changes)
+            for fault in faults:   # the current run gets the fault now, from this instant
+                self._on_action(fault, source="parameter")
+            if faults:
+                parts.append("acting on the current run now: " + ", ".join(
+                    k for k in changes if self._fault_setting(k)))
             if "status_rate_hz" in live:
                 self.loop.status_period_ns = int(1e9 / new_config.status_rate_hz)
             if live:
@@ -283,6 +303,24 @@ class BrakeSimNode(Node):
             self._log.info(f"parameters {reason}")
         self._last_set_reason = reason
         return SetParametersResult(successful=True, reason=reason)
+
+    @staticmethod
+    def _fault_setting(key: str) -> tuple[str, str] | None:
+        parts = key.split(".")
+        if len(parts) == 3 and parts[0] == "brakes" and parts[2] in BRAKE_FAULT_SETTINGS:
+            return parts[1], parts[2]
+        return None
+
+    def _brake_faults(self, changes: dict[str, Any]) -> list[BrakeFault]:
+        """One BrakeFault per brake whose failed / capacity_factor / delay_s changed."""
+        per_brake: dict[str, dict[str, Any]] = {}
+        for key, value in changes.items():
+            hit = self._fault_setting(key)
+            if hit is not None:
+                per_brake.setdefault(hit[0], {})[hit[1]] = value
+        return [BrakeFault(brake, **{k: (bool(v) if k == "failed" else float(v))
+                                     for k, v in settings.items()})
+                for brake, settings in sorted(per_brake.items())]
 
     def set_parameters_atomically(self, parameter_list):
         # rclpy replaces a successful callback result by a bare SetParametersResult(True),
@@ -303,6 +341,11 @@ class BrakeSimNode(Node):
             self.queue.put(EmergencyStop(source="topic", info=dict(info), data=data))
         else:
             self.queue.put(StopReleased(info=dict(info), data=data))
+
+    def _on_action(self, action, source: str = "topic") -> None:
+        """A brake release, speed command or brake fault: applied at its receipt instant by
+        the simulation thread (a refused one is logged there)."""
+        self.queue.put(ApplyAction(action=action, source=source))
 
     @staticmethod
     def _answer(cmd, response, timeout: float, what: str):

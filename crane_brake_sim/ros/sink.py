@@ -13,9 +13,11 @@ import time
 
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
 
 from crane_brake_sim.ros import messages as M
-from crane_brake_sim.ros.topics import CLOCK_QOS, CLOCK_TOPIC, STATUS_QOS, telemetry_qos
+from crane_brake_sim.ros.topics import (ACTIONS_QOS, CLOCK_QOS, CLOCK_TOPIC, STATUS_QOS,
+                                        telemetry_qos)
 
 RETRY_WAIT_S = 0.001
 _CDR_LE = b"\x00\x01\x00\x00"
@@ -29,6 +31,8 @@ class RosSink:
                              for t in M.TELEMETRY_TOPICS]
         self._status_pub = node.create_publisher(M.TOPICS[M.STATUS_TOPIC][0], M.STATUS_TOPIC,
                                                  STATUS_QOS)
+        self._actions_pub = node.create_publisher(String, M.APPLIED_ACTIONS_TOPIC, ACTIONS_QOS)
+        self.actions_topic_name = self._actions_pub.topic_name
         self._clock_pub = (node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
                            if self._lossless else None)
         self._sample_publish = [p.publish for p in self._sample_pubs]
@@ -44,7 +48,12 @@ class RosSink:
         out = [(name, M.TOPICS[t][1], self.telemetry_qos)
                for name, t in zip(self.sample_topic_names, M.TELEMETRY_TOPICS)]
         out.append((self.status_topic_name, M.TOPICS[M.STATUS_TOPIC][1], STATUS_QOS))
+        out.append((self.actions_topic_name, M.TOPICS[M.APPLIED_ACTIONS_TOPIC][1], ACTIONS_QOS))
         return out
+
+    def publish_action(self, data: bytes) -> None:
+        """An applied action (CDR of std_msgs/String, JSON)."""
+        self._publish(self._actions_pub, data)
 
     def _publish(self, pub, data) -> None:
         while True:
@@ -61,6 +70,8 @@ class RosSink:
     def publish_sample(self, datas) -> None:
         # the hot path (nine messages a sample): bound methods, the retry only when refused
         for publish, pub, data in zip(self._sample_publish, self._sample_pubs, datas):
+            if data is None:  # a sensor in dropout
+                continue
             try:
                 publish(data)
             except Exception:  # noqa: BLE001 - refused: count it, or wait and retry

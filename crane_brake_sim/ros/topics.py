@@ -40,8 +40,11 @@ CLOCK_TOPIC = "/clock"
 CLOCK_QOS = _reliable(1)
 #: Services: room for many concurrent callers (the default queue of 10 dropped requests).
 SERVICE_QOS = _reliable(1000)
-#: The emergency stop must not be lost: reliable, keep 10.
+#: The emergency stop must not be lost: reliable, keep 10 (brake and drive commands alike).
 STOP_QOS = _reliable(10)
+COMMAND_QOS = STOP_QOS
+#: ``applied_actions``: reliable, keep 100.
+ACTIONS_QOS = _reliable(100)
 
 
 def telemetry_qos(clock_mode: str, history_depth: int = 100) -> QoSProfile:
@@ -63,4 +66,5 @@ def qos_profiles() -> dict[str, QoSProfile]:
     out = {topic: TELEMETRY_QOS for topic in M.TELEMETRY_TOPICS}
     out[M.STATUS_TOPIC] = STATUS_QOS
     out[M.EMERGENCY_STOP_TOPIC] = STOP_QOS
+    out[M.APPLIED_ACTIONS_TOPIC] = ACTIONS_QOS
     return out

@@ -46,6 +46,15 @@ class StopReleased(Command):
 
 
 @dataclass
+class ApplyAction(Command):
+    """A :mod:`crane_brake_sim.model.actions` action (brake release, brake fault, speed
+    command, sensor fault) at ``t_ns``; ``source``: "topic", "parameter", "schedule"."""
+
+    action: Any = None
+    source: str = ""
+
+
+@dataclass
 class Reset(Command):
     """Start a new run from steady motion with a prepared run."""
 

@@ -140,9 +140,11 @@ class LookaheadWorker:
     def pid(self) -> int | None:
         return self._proc.pid if self._proc is not None else None
 
-    def hand_over(self, run_id: int, sim: Any, now_s: float) -> bool:
+    def hand_over(self, run_id: Any, sim: Any, now_s: float) -> bool:
+        """Send the simulator (or its pickle) to compute ahead as run ``run_id``."""
         try:
-            blob = pickle.dumps(sim, protocol=pickle.HIGHEST_PROTOCOL)
+            blob = sim if isinstance(sim, bytes) else pickle.dumps(
+                sim, protocol=pickle.HIGHEST_PROTOCOL)
             self._conn.send(("run", run_id, blob, now_s, time.monotonic_ns()))
             return True
         except Exception as exc:  # noqa: BLE001 - the node computes it itself then

@@ -6,8 +6,9 @@ and the status, and, in ``sim`` and ``lockstep``, ``/clock``; a lockstep step is
 after all of that. Who computes the model:
 
 * before the stop, the loop, tick by tick (steady motion is closed-form: about 50 us a tick);
-* after the stop nothing from outside changes the run, so the rest is computed ahead of the
-  clock in chunks: in ``wall`` mode by the look-ahead child process (:mod:`.lookahead`; big
+* after the stop the rest is computed ahead of the clock in chunks (an action that comes
+  later, e.g. a brake fault, discards the computed future and re-computes the run from the
+  instant it acts: :meth:`SimulationLoop._rewind_and_apply`): in ``wall`` mode by the look-ahead child process (:mod:`.lookahead`; big
   steps cost a fraction of tick-by-tick stepping and a separate process does not compete for
   the GIL), in ``sim`` and ``lockstep`` by the loop itself (no sample may come late there: the
   loop never publishes ahead of what it has computed, so it computes what it needs first).
@@ -15,7 +16,9 @@ after all of that. Who computes the model:
 from __future__ import annotations
 
 import array
+import json
 import math
+import pickle
 import threading
 import time
 import traceback
@@ -25,8 +28,10 @@ from typing import Any, Callable
 import numpy as np
 
 from crane_brake_sim.runtime.clock import WALL, Tick
-from crane_brake_sim.runtime.commands import (Command, CommandQueue, EmergencyStop, Reset, Step,
-                                              StopReleased)
+from crane_brake_sim.model.actions import SensorFault, action_to_dict
+from crane_brake_sim.recording.cdr import encode_string
+from crane_brake_sim.runtime.commands import (ApplyAction, Command, CommandQueue, EmergencyStop,
+                                              Reset, Step, StopReleased)
 from crane_brake_sim.runtime.lookahead import LookaheadWorker
 from crane_brake_sim.recording.node_interface import sample_stamp_ns
 from crane_brake_sim.runtime.publishing import Publisher
@@ -140,6 +145,7 @@ class SimulationLoop:
             return
         now_ns = tick.now_ns
         now_s = (now_ns - run.origin_ns) / 1e9
+        self._run_schedule(run, now_s)
         self._advance_model(run, now_ns, now_s)
         first_stamp = self.publisher.publish_due(run, now_s)
         if self.clock.mode != WALL:
@@ -205,6 +211,8 @@ class SimulationLoop:
     def _compute_inline(self, run: Run, t_s: float) -> None:
         """Advance the model on this thread and queue the block; hand over after the stop."""
         sim = run.sim
+        if sim.stop_time_s is not None and run.anchor is None:   # (after a limit switch)
+            run.anchor = pickle.dumps(sim, protocol=pickle.HIGHEST_PROTOCOL)
         try:
             tel = sim.advance_to(t_s)
             events = sim.pop_events()
@@ -219,19 +227,27 @@ class SimulationLoop:
 
     def _hand_over(self, run: Run) -> None:
         """The stop is in: let the look-ahead process compute the rest of the run (wall)."""
+        if run.anchor is None:
+            run.anchor = pickle.dumps(run.sim, protocol=pickle.HIGHEST_PROTOCOL)
         worker = self.worker
         if run.ahead or worker is None or not worker.available:
             return
+        self._send_to_worker(run)
+
+    def _send_to_worker(self, run: Run) -> None:
+        """The look-ahead process continues from ``run.anchor`` under a new id."""
         now_s = (self.clock.now_ns() - run.origin_ns) * 1e-9
-        if worker.hand_over(run.index, run.sim, now_s):
-            run.ahead = True
-            self._next_lookahead_clock_ns = 0
+        run.ahead_id = (run.index, len(run.actions))
+        # if it fails, this thread computes the run from run.sim (the anchor's twin)
+        run.ahead = self.worker is not None and self.worker.available and \
+            self.worker.hand_over(run.ahead_id, run.anchor, now_s)
+        self._next_lookahead_clock_ns = 0
 
     def _take_lookahead(self, run: Run, now_ns: int, now_s: float) -> None:
         worker = self.worker
         for msg in worker.poll():
-            if msg[1] != run.index:
-                continue  # a cancelled run
+            if msg[1] != run.ahead_id:
+                continue  # a cancelled run, or a future an action has discarded
             if msg[0] == "block":
                 _, _, tel, events, computed = msg
                 run.blocks.append((tel, events))
@@ -243,7 +259,7 @@ class SimulationLoop:
             run.error = worker.error
             self.log.error(f"run {run.index}: {run.error}")
         if now_ns >= self._next_lookahead_clock_ns:
-            worker.clock(run.index, now_s)
+            worker.clock(run.ahead_id, now_s)
             self._next_lookahead_clock_ns = now_ns + CLOCK_UPDATE_NS
 
     # ------------------------------------------------------------------ commands
@@ -255,10 +271,92 @@ class SimulationLoop:
             self.log.info("emergency_stop with data = false received: no action "
                           "(use the reset service to start a new run)")
             cmd.finish(True, "no action")
+        elif isinstance(cmd, ApplyAction):
+            self._apply_action(run, cmd)
         elif isinstance(cmd, Step):   # a step taken with other commands: the clock's job
             cmd.finish(False, "internal: step outside lockstep")
         else:
             cmd.finish(False, f"unknown command {type(cmd).__name__}")
+
+    # ------------------------------------------------------------------ actions
+    def _run_schedule(self, run: Run, now_s: float) -> None:
+        """Apply the scenario's faults that are due by ``now_s``, each at its own instant."""
+        if run.schedule is None or run.error:
+            return
+        for t_s, action in run.schedule.due(now_s, run.stop_time_s()):
+            cmd = ApplyAction(action=action, source="schedule")
+            cmd.t_ns = run.origin_ns + int(round(t_s * 1e9))
+            self._apply_action(run, cmd)
+
+    def _apply_action(self, run: Run, cmd: ApplyAction) -> None:
+        """Apply one action at its instant, record it (``applied_actions``) and answer."""
+        action = cmd.action
+        t_s = (cmd.t_ns - run.origin_ns) / 1e9
+        if run.error:
+            cmd.finish(False, f"{type(action).__name__} not applied: {run.error}; call reset")
+            return
+        try:
+            if isinstance(action, SensorFault):
+                run.sensors.apply(action, t_s)   # acts on the samples published from t_s on
+                detail = ""
+            else:
+                ev = self._apply_model_action(run, action, t_s)
+                detail = ev.detail if ev is not None else ""
+                if ev is not None:
+                    t_s = float(ev.time_s)
+        except (ValueError, TypeError, NotImplementedError) as exc:
+            msg = f"{type(action).__name__} ({cmd.source}) refused: {exc}"
+            self.log.warning(msg)
+            cmd.finish(False, msg)
+            return
+        record = {"t_s": t_s, "source": cmd.source, **action_to_dict(action)}
+        run.actions.append(record)
+        stamp = sample_stamp_ns(run.origin_ns, t_s)
+        data = encode_string(json.dumps(record, sort_keys=True))
+        self.sink.publish_action(data)
+        if run.recorder is not None:
+            run.recorder.write(self.sink.actions_topic_name, data, stamp, stamp)
+        msg = (f"{type(action).__name__} ({cmd.source}) applied at t = {t_s:.6f} s: "
+               f"{json.dumps(action_to_dict(action), sort_keys=True)}"
+               + (f" ({detail})" if detail else ""))
+        self.log.info(msg)
+        cmd.finish(True, msg)
+
+    def _apply_model_action(self, run: Run, action, t_s: float):
+        """The simulator applies ``action`` at ``t_s``. Before the stop the model is not
+        ahead of the clock: advance it to the instant and apply. After it, the future computed
+        so far is void from ``t_s`` on: re-compute from the anchor."""
+        sim = run.sim
+        if not run.stopped:
+            if t_s > sim.time_s:
+                self._compute_inline(run, t_s)     # the samples up to the instant
+            if not run.stopped:                     # (no limit switch on the way)
+                return sim.apply(action, t_s)
+        return self._rewind_and_apply(run, action, t_s)
+
+    def _rewind_and_apply(self, run: Run, action, t_s: float):
+        """Re-compute the run from ``run.anchor`` to ``t_s``, apply ``action`` there, and put
+        that in place of the queued future (the samples before ``t_s`` come out the same: the
+        model is deterministic); the look-ahead process, if it had the run, gets the new one."""
+        sim = pickle.loads(run.anchor)
+        t_s = max(t_s, run.published_s)
+        tel = sim.advance_to(t_s) if t_s > sim.time_s else None
+        events = sim.pop_events()
+        ev = sim.apply(action, t_s)
+        if self.clock.mode == WALL and run.ahead:
+            self.worker.cancel(run.ahead_id)
+        run.blocks.clear()
+        run.cur = None
+        run.pending_events = []
+        if tel is not None:
+            new = tel.take(tel.time_s > run.published_s + 1e-12)
+            run.blocks.append((new, [e for e in events if e.time_s > run.released_s]))
+        run.anchor = pickle.dumps(sim, protocol=pickle.HIGHEST_PROTOCOL)
+        run.computed_s = float(sim.time_s)
+        run.sim = sim
+        if run.ahead:
+            self._send_to_worker(run)
+        return ev
 
     def _record_stop_msg(self, run: Run, cmd) -> None:
         if run.recorder is not None and cmd.data is not None:
@@ -281,6 +379,7 @@ class SimulationLoop:
                 applied_wall = time.monotonic_ns()
                 if ev is not None:
                     run.computed_s = float(sim.time_s)
+                    run.anchor = pickle.dumps(sim, protocol=pickle.HIGHEST_PROTOCOL)
                     self._hand_over(run)
         if ev is None and run.error and not stopped:
             msg = f"emergency stop ({cmd.source}) not applied: {run.error}; call reset"
@@ -338,7 +437,7 @@ class SimulationLoop:
 
     def _reset(self, run: Run, cmd: Reset) -> None:
         if run.ahead and self.worker is not None:
-            self.worker.cancel(run.index)
+            self.worker.cancel(run.ahead_id)
         summary = finish_run(run, "reset")
         new = cmd.run
         self._begin(new)

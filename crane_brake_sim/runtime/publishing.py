@@ -11,7 +11,8 @@ from __future__ import annotations
 from crane_brake_sim.model.telemetry import PHASE_NAMES
 from crane_brake_sim.recording.node_interface import sample_stamp_ns
 
-EVENT_LOG_KINDS = {"stop", "held", "limit_switch", "chatter", "reverse", "slack", "taut"}
+EVENT_LOG_KINDS = {"stop", "held", "limit_switch", "chatter", "reverse", "slack", "taut",
+                   "outcome"}
 
 
 class Publisher:
@@ -85,6 +86,7 @@ class Publisher:
             n += 1
         now_events = pending[:n]
         del pending[:n]
+        run.released_s = max(run.released_s, due)
         if k1 > k0:
             part = tel if (k0 == 0 and k1 == len(tel)) else tel.take(slice(k0, k1))
             run.acc.update(part, now_events)
@@ -104,6 +106,11 @@ class Publisher:
         if ev.kind in EVENT_LOG_KINDS:
             self.log.info(f"run {run.index}: {ev.kind} {ev.subject} at t = {ev.time_s:.6f} s"
                           + (f" ({ev.detail})" if ev.detail else ""))
+        if ev.kind == "outcome":
+            run.outcome = ev.subject
+            run.status_due = True
+            if run.recording is not None:
+                run.recording.record_event("outcome")
         if ev.kind == "limit_switch" and run.stop is None:
             run.stop = {"source": "limit_switch", "model_time_s": float(ev.time_s),
                         "stamp_ns": sample_stamp_ns(run.origin_ns, ev.time_s),

@@ -9,6 +9,7 @@ braking summary (:meth:`~RunRecording.finish`). No ROS here: the node passes its
 from __future__ import annotations
 
 import collections
+import json
 import math
 import os
 import time
@@ -110,6 +111,14 @@ class Run:
     finished: bool = False
     start_warning: str = ""         # e.g. the run starts at a limit switch
     record_error: str = ""          # recording asked for, and the file could not be set up
+    # after the stop: the simulator pickled at an instant no later than any action still to
+    # come (the stop, or the last action); an action re-computes the run from it
+    anchor: bytes | None = None
+    ahead_id: Any = None            # the look-ahead process's id of this run's model
+    released_s: float = -math.inf   # events up to this model time have been released
+    actions: list = field(default_factory=list)   # applied actions (dicts, JSON-able)
+    schedule: Any = None            # the scenario's faults: schedule (FaultSchedule)
+    outcome: str = ""               # held / runaway / load_dropped / rope_slack / overload
 
     @property
     def path(self) -> str:
@@ -118,6 +127,12 @@ class Run:
     @property
     def recorder(self) -> RunRecorder | None:
         return self.recording.recorder if self.recording is not None else None
+
+    def stop_time_s(self) -> float | None:
+        """Model time of the applied stop (or the limit switch), None before it."""
+        if self.stop is not None:
+            return float(self.stop["model_time_s"])
+        return self.sim.stop_time_s
 
     @property
     def stopped(self) -> bool:
@@ -247,6 +262,10 @@ class RunRecording:
                 data["stop_detail"] = value
             elif key not in ("source", "model_time_s"):
                 data[f"stop.{key}"] = value
+        if run.actions:
+            data["actions"] = json.dumps(run.actions, sort_keys=True)
+        if run.outcome:
+            data["outcome"] = run.outcome
         data.update(extra or {})
         run_meta.write_run(self.recorder, stop_time_s=stop.get("model_time_s"),
                            stop_source=stop.get("source", ""),
@@ -336,7 +355,15 @@ def realtime_status(run: Run, clock_status: dict[str, Any], lookahead: str,
         "stop_requests": s.stop_requests,
         "repeated_stops": s.repeated_stops,
         "last_stop_report": run.last_stop_report,
+        "applied_actions": len(run.actions),
+        "outcome": run.outcome,
     }
+    if run.actions:
+        last = run.actions[-1]
+        rt["last_action"] = (f"{last['type']} ({last['source']}) at t = {last['t_s']:.6f} s: "
+                             + ", ".join(f"{k} = {v}" for k, v in sorted(last.items())
+                                         if k not in ("type", "source", "t_s")
+                                         and v is not None))
     if not wall:
         elapsed = (time.monotonic_ns() - s.started_monotonic_ns) * 1e-9
         rt["achieved_real_time_factor"] = (max(run.published_s, 0.0) / elapsed

@@ -11,6 +11,7 @@ hook_position     hook height, m         resolution_m, noise_m, lag_s, delay_s
 
 ``sensors.seed`` seeds the noise: the same seed gives the same measurements. All values are
 stamped with the sample instant they are published at (a delayed value is an older reading).
+Faults during a run (stuck, dropout, bias) act on the delivered readings: :mod:`.faults`.
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ import numpy as np
 
 from crane_brake_sim.sensors.conditioning import ChainSettings, MeasurementChain
 from crane_brake_sim.sensors.encoder import Encoder, EncoderSettings
+from crane_brake_sim.sensors.faults import SensorFaults
 
 MOTOR_BODY = "J2"
 DRUM_BODY = "J5"
@@ -87,6 +89,12 @@ class SensorSet:
         self.load_cell = chain("load_cell", "N", rngs[2])
         self.hook = chain("hook_position", "m", rngs[3])
         self._bodies: tuple[int, int] | None = None
+        self.faults = SensorFaults()
+
+    def apply(self, fault, t_s: float) -> None:
+        """A :class:`~crane_brake_sim.model.actions.SensorFault` from the sample at or after
+        ``t_s`` on (see :mod:`crane_brake_sim.sensors.faults`); ValueError if invalid."""
+        self.faults.apply(fault, t_s)
 
     def measure(self, tel, k0: int = 0, k1: int | None = None) -> Measurements:
         """The readings of samples k0..k1-1 of a telemetry block (the next ones in time)."""
@@ -95,13 +103,17 @@ class SensorSet:
             self._bodies = (names.index(MOTOR_BODY), names.index(DRUM_BODY))
         m, d = self._bodies
         sl = slice(k0, len(tel) if k1 is None else k1)
-        motor = self.motor.apply(tel.body_angle_rad[sl, m], tel.body_speed_rad_s[sl, m])
-        drum = self.drum.apply(tel.body_angle_rad[sl, d], tel.body_speed_rad_s[sl, d])
-        return Measurements(time_s=tel.time_s[sl], motor_angle_rad=motor[0],
-                            motor_speed_rad_s=motor[1], drum_angle_rad=drum[0],
-                            drum_speed_rad_s=drum[1],
-                            load_cell_N=self.load_cell.apply(tel.rope_force_N[sl]),
-                            hook_position_m=self.hook.apply(tel.hook_position_m[sl]))
+        t = tel.time_s[sl]
+        f = self.faults.filter
+        motor = f("motor_encoder", t, list(self.motor.apply(tel.body_angle_rad[sl, m],
+                                                            tel.body_speed_rad_s[sl, m])))
+        drum = f("drum_encoder", t, list(self.drum.apply(tel.body_angle_rad[sl, d],
+                                                         tel.body_speed_rad_s[sl, d])))
+        load, = f("load_cell", t, [self.load_cell.apply(tel.rope_force_N[sl])])
+        hook, = f("hook_position", t, [self.hook.apply(tel.hook_position_m[sl])])
+        return Measurements(time_s=t, motor_angle_rad=motor[0], motor_speed_rad_s=motor[1],
+                            drum_angle_rad=drum[0], drum_speed_rad_s=drum[1],
+                            load_cell_N=load, hook_position_m=hook)
 
     @property
     def speed_resolution_rad_s(self) -> tuple[float, float]:

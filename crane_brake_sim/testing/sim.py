@@ -116,6 +116,7 @@ class CraneSim:
         self.peer: Peer | None = None
         self.time_ns = 0
         self._stop_pub = None
+        self._command_pubs: dict = {}
         self._closed = False
         try:
             self.peer = Peer(self.domain_id, "crane_sim_client", namespace=namespace,
@@ -266,6 +267,37 @@ class CraneSim:
                                  START_TIMEOUT_S, "the node's emergency_stop subscription")
         return self._stop_pub
 
+    def release_brake(self, brake: str, released: bool) -> None:
+        """``brakes/<brake>/release``: False drops the brake, True lifts it; acts at the
+        start of the next step (published and acknowledged by the node's reader)."""
+        from std_msgs.msg import Bool
+
+        publish_and_wait_acked(self._command_publisher(M.brake_release_topic(brake), Bool),
+                               Bool(data=bool(released)))
+
+    def speed_command(self, rpm: float) -> None:
+        """``motor/speed_command`` (motor rpm, signed); acts at the start of the next step."""
+        from std_msgs.msg import Float64
+
+        publish_and_wait_acked(self._command_publisher(M.SPEED_COMMAND_TOPIC, Float64),
+                               Float64(data=float(rpm)))
+
+    def applied_actions(self) -> int:
+        """How many actions (commands, faults) the node has applied in this run."""
+        return int(self.status().get("real-time", {}).get("applied_actions", "0") or 0)
+
+    def _command_publisher(self, topic: str, msg_type):
+        pub = self._command_pubs.get(topic)
+        if pub is None:
+            from crane_brake_sim.ros.topics import COMMAND_QOS
+
+            pub = self.peer.node.create_publisher(msg_type, f"{self.peer.ns}/{topic}",
+                                                  COMMAND_QOS)
+            self.peer.wait_until(lambda: pub.get_subscription_count() >= 1, START_TIMEOUT_S,
+                                 f"the node's {topic} subscription")
+            self._command_pubs[topic] = pub
+        return pub
+
     def reset(self) -> str:
         """A new run from steady motion (simulated time 0 again)."""
         res = self.peer.trigger("reset", timeout=STEP_TIMEOUT_S)
@@ -288,17 +320,19 @@ class CraneSim:
         return self.peer.set_parameters(values)
 
 
-def publish_and_wait_acked(pub, data: bool, timeout_s: float = 30.0) -> None:
-    """Publish ``std_msgs/Bool(data)`` and wait until every matched reader has acknowledged it
-    (then the node takes it before any later request of the sender)."""
+def publish_and_wait_acked(pub, data, timeout_s: float = 30.0) -> None:
+    """Publish ``data`` (a message, or a bool for ``std_msgs/Bool``) and wait until every
+    matched reader has acknowledged it (then the node takes it before any later request of
+    the sender)."""
     from rclpy.duration import Duration
     from std_msgs.msg import Bool
 
-    pub.publish(Bool(data=data))
+    pub.publish(Bool(data=data) if isinstance(data, bool) else data)
     end = time.monotonic() + timeout_s
     while not pub.wait_for_all_acked(Duration(seconds=1)):
         if time.monotonic() > end:
-            raise RuntimeError(f"the emergency stop was not acknowledged within {timeout_s:g} s")
+            raise RuntimeError(f"{pub.topic_name}: the message was not acknowledged within "
+                               f"{timeout_s:g} s")
 
 
 def module_fixtures(name: str, params: dict[str, Any] | None = None, *, first_step: bool = False):
