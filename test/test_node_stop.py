@@ -254,7 +254,8 @@ def test_run1_mcap_matches_what_the_peer_received(state):
     header, summary, messages, metadata = read_mcap(r1["file"])
     assert header.profile == "ros2"
     assert summary is not None and summary.statistics is not None, "file not finished"
-    topics = {f"{NS}/{t}" for t in M.TELEMETRY_TOPICS} | {f"{NS}/status", f"{NS}/emergency_stop"}
+    topics = {f"{NS}/{t}" for t in M.TELEMETRY_TOPICS} | {
+        f"{NS}/status", f"{NS}/emergency_stop", f"{NS}/{M.APPLIED_ACTIONS_TOPIC}"}
     assert {ch.topic for ch in summary.channels.values()} == topics
     for ch in summary.channels.values():
         assert ch.message_encoding == "cdr"

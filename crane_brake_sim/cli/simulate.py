@@ -238,6 +238,28 @@ def _check_span(rec, start: float, rate: float) -> None:
             f"recorded clock origin (origin_ns = {rec.origin_ns}) does not match the stamps")
 
 
+def _recorded_inputs(rec, meta) -> list:
+    """(model time, apply(sim, t)) of the recorded stop and of every recorded action that acts
+    on the model (the ``applied_actions`` topic; sensor faults change only the sensor topics,
+    which the re-run does not compare), in time order."""
+    from crane_brake_sim.model.actions import SensorFault, action_from_dict
+
+    inputs = []
+    if meta.stop_time_s is not None and not meta.stopped_by_limit_switch:
+        source = meta.stop_source or "replay"
+        inputs.append((float(meta.stop_time_s), 0,
+                       lambda sim, t: sim.trigger_emergency_stop(t, source=source)))
+    for i, record in enumerate(getattr(rec, "actions", []) or []):
+        record = {k: v for k, v in record.items() if k not in ("t_s", "source")}
+        action = action_from_dict(record)
+        if isinstance(action, SensorFault):
+            continue
+        inputs.append((float(rec.actions[i]["t_s"]), 1 + i,
+                       lambda sim, t, a=action: sim.apply(a, t)))
+    inputs.sort(key=lambda x: (x[0], x[1]))
+    return [(t, f) for t, _, f in inputs]
+
+
 def rerun_recording(rec):
     """Re-run a RecordedRun from its metadata: (SimulationResult, sample index per recorded
     sample). Raises CliError."""
@@ -256,12 +278,17 @@ def rerun_recording(rec):
     _check_span(rec, start, rate)
     try:
         sim = BrakingSimulator(config, sample_rate_hz=rate, start_time_s=start)
-        if meta.stop_time_s is not None and not meta.stopped_by_limit_switch:
-            sim.trigger_emergency_stop(meta.stop_time_s, source=meta.stop_source or "replay")
+        blocks = []
+        for t_s, apply in _recorded_inputs(rec, meta):
+            # as the node did: the model up to the instant, then the stop or the action
+            blocks.append(sim.advance_to(t_s))
+            apply(sim, t_s)
         t_end = float(rec.time_s[-1])
-        blocks = [sim.advance_to(t_end + 0.25 / rate)]
+        blocks.append(sim.advance_to(t_end + 0.25 / rate))
     except SimulationError as exc:
         raise CliError(f"the model failed in the re-run: {exc}", EXIT_MODEL) from None
+    except (ValueError, TypeError) as exc:
+        raise CliError(f"{rec.path}: a recorded action cannot be applied again: {exc}") from None
     tel = Telemetry.concatenate([b for b in blocks if len(b)] or blocks)
     k = np.rint((rec.time_s - start) * rate).astype(np.int64)
     bad = (k < 0) | (k >= len(tel))

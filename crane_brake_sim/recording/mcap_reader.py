@@ -15,6 +15,7 @@ killed (no summary section, last chunk cut) is read up to where it ends.
 """
 from __future__ import annotations
 
+import json
 import os
 import struct
 from dataclasses import dataclass, field
@@ -26,6 +27,7 @@ import numpy as np
 SAMPLE_TOPICS = ("shaft_torques", "brake_torques", "rope_force", "joint_states", "girder_moment")
 STATUS_TOPIC = "status"
 STOP_TOPIC = "emergency_stop"
+ACTIONS_TOPIC = "applied_actions"
 EXPECTED_TYPES = {
     "shaft_torques": "sensor_msgs/msg/JointState",
     "brake_torques": "sensor_msgs/msg/JointState",
@@ -74,6 +76,7 @@ class RecordedRun:
     records: dict[str, dict[str, str]] = field(default_factory=dict)  # last metadata record/name
     status: list[tuple[int, dict[str, dict[str, str]]]] = field(default_factory=list)
     stop_messages_ns: list[int] = field(default_factory=list)
+    actions: list[dict] = field(default_factory=list)   # applied_actions records, in time order
     truncated: bool = False
     dropped_samples: int = 0                  # stamps missing on some sample topic
     decoder: str = "mcap_ros2"
@@ -306,6 +309,16 @@ def read_run(path: str | os.PathLike, *, with_status: bool = True) -> RecordedRu
     ch = by_topic.get(full(STOP_TOPIC))
     if ch is not None:
         stop_msgs = [int(t) for t, _ in raw.get(ch.id, [])]
+    actions: list[dict] = []
+    ch = by_topic.get(full(ACTIONS_TOPIC))
+    if ch is not None:
+        dec = decoder_of(ch)
+        for _, data in raw.get(ch.id, []):
+            try:
+                actions.append(json.loads(dec(data).data))
+            except Exception as exc:  # noqa: BLE001 - a replay would differ: say so
+                warnings.append(f"{ch.topic}: a message that is not an action record ({exc})")
+        actions.sort(key=lambda a: float(a.get("t_s", 0.0)))
 
     stop_time = meta.stop_time_s if meta is not None else None
     if stop_time is None:
@@ -339,7 +352,8 @@ def read_run(path: str | os.PathLike, *, with_status: bool = True) -> RecordedRu
         hook_position_m=jpos[:, hook_i] if hook_i is not None else np.full(len(common), np.nan),
         hook_velocity_m_s=jvel[:, hook_i] if hook_i is not None else np.full(len(common), np.nan),
         stop_time_s=stop_time, metadata=meta, metadata_error=meta_error, records=last_meta,
-        status=status, stop_messages_ns=stop_msgs, truncated=truncated, dropped_samples=dropped,
+        status=status, stop_messages_ns=stop_msgs, actions=actions,
+        truncated=truncated, dropped_samples=dropped,
         decoder=decoder_name, warnings=warnings, origin_ns=origin)
     if truncated:
         warnings.append(f"{path.name} is not finished (writer killed?): read "
