@@ -7,9 +7,17 @@ TOPICS = """\
 Topics (relative to the namespace, /crane by default):
   published  shaft_torques, brake_torques, joint_states  sensor_msgs/msg/JointState
              rope_force, girder_moment                   geometry_msgs/msg/WrenchStamped
+             sensors/motor_encoder, sensors/drum_encoder,
+             sensors/hook_position                       sensor_msgs/msg/JointState
+             sensors/load_cell                           geometry_msgs/msg/WrenchStamped
              status                                      diagnostic_msgs/msg/DiagnosticArray
+             applied_actions (JSON of every command and
+             fault that acted on the run)                std_msgs/msg/String
              /clock (sim, lockstep only; global)         rosgraph_msgs/msg/Clock
   subscribed emergency_stop                              std_msgs/msg/Bool (data: true stops)
+             brakes/<brake>/release                      std_msgs/msg/Bool (false drops the
+                                                         brake, true lifts it)
+             motor/speed_command                         std_msgs/msg/Float64 (motor rpm, signed)
 Services:
   trigger_emergency_stop, reset                          std_srvs/srv/Trigger
   step (lockstep: advance by lockstep_step_s)            std_srvs/srv/Trigger
