@@ -59,6 +59,7 @@ class Outcome:
     final_brake_torque_Nm: dict[str, float] = field(default_factory=dict)
     mcap_path: str = ""
     summary: dict[str, str] = field(default_factory=dict)   # every summary value on status
+    outcome: str = ""          # held / runaway / load_dropped / rope_slack / overload ("": none yet)
 
     @classmethod
     def from_status(cls, status: dict[str, dict[str, str]]) -> "Outcome":
@@ -79,7 +80,8 @@ class Outcome:
                    dynamic_factor=_number(mech.get("dynamic_factor")),
                    peak_shaft_torque_Nm=per("peak_shaft_torque_Nm."),
                    final_brake_torque_Nm=per("final_brake_torque_Nm."),
-                   mcap_path=rt.get("mcap_file", ""), summary=dict(mech))
+                   mcap_path=rt.get("mcap_file", ""), summary=dict(mech),
+                   outcome=rt.get("outcome", "") or mech.get("outcome", ""))
 
 
 class SimState:
