@@ -197,3 +197,20 @@ def test_workers_with_other_model_code_are_refused(tmp_path, capsys, monkeypatch
     assert rc == 2
     assert "run other model code (digest " in err and "here 0000000000000000" in err
     assert not (tmp_path / "x.csv").exists()
+
+
+@pytest.mark.parametrize("kind", ["grid", "study"])
+def test_study_files_refuse_duplicate_keys_and_binary_files(tmp_path, kind):
+    from crane_brake_sim.studies import StudyError
+    from crane_brake_sim.studies.grid import load_grid_file
+    from crane_brake_sim.studies.sampling import load_study
+
+    load = load_grid_file if kind == "grid" else load_study
+    dup = tmp_path / "dup.yaml"
+    dup.write_text("runs: 10\nseed: 1\nruns: 20\n")
+    with pytest.raises(StudyError, match=r"key 'runs' given twice \(first at line 1\)"):
+        load(dup)
+    binary = tmp_path / "bin.yaml"
+    binary.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00")
+    with pytest.raises(StudyError, match="not a text file"):
+        load(binary)

@@ -21,3 +21,17 @@ class StudyError(ValueError):
     def __init__(self, message: str, code: int | None = None):
         super().__init__(message)
         self.code = code  # exit status the CLI should use (None: bad input)
+
+
+def read_study_yaml(path, label: str = ""):
+    """The YAML tree of a study or grid file, read as strictly as a configuration (duplicate
+    keys and binary files refused); StudyError naming ``label`` and the file."""
+    from pathlib import Path
+
+    from crane_brake_sim.model.parameters import ConfigError, load_yaml_text, read_text_file
+
+    path = Path(path)
+    try:
+        return load_yaml_text(read_text_file(path), path)
+    except ConfigError as exc:
+        raise StudyError(f"{label}{' ' if label else ''}{' '.join(str(exc).split())}") from None

@@ -27,11 +27,10 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
-import yaml
 
 from crane_brake_sim.model.parameters import ConfigError, field_for, flatten
 
-from . import StudyError
+from . import StudyError, read_study_yaml
 
 
 @dataclass(frozen=True)
@@ -117,13 +116,7 @@ def parse_grid_arg(text: str) -> Axis:
 
 def load_grid_file(path: str | os.PathLike) -> tuple[list[Axis], str | None, dict]:
     path = Path(path)
-    try:
-        tree = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise StudyError(f"--grid-file {path}: cannot read ({exc.strerror or exc})") from None
-    except yaml.YAMLError as exc:
-        raise StudyError(f"--grid-file {path}: not valid YAML ({' '.join(str(exc).split())})") \
-            from None
+    tree = read_study_yaml(path, "--grid-file")
     if not isinstance(tree, Mapping):
         raise StudyError(f"--grid-file {path}: top level must be a mapping")
     tree = dict(tree)

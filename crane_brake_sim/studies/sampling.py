@@ -34,12 +34,11 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-import yaml
 from scipy import special
 
 from crane_brake_sim.model.parameters import ConfigError, field_for, flatten
 
-from . import StudyError
+from . import StudyError, read_study_yaml
 
 DISTRIBUTIONS = {
     "normal": ({"mean", "std"}, {"min", "max"}),
@@ -250,12 +249,7 @@ def _limit(column: Any, spec: Any, where: str) -> Limit:
 
 def load_study(path: str | os.PathLike, runs: int | None = None) -> MonteCarloStudy:
     path = Path(path)
-    try:
-        tree = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise StudyError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    except yaml.YAMLError as exc:
-        raise StudyError(f"{path}: not valid YAML ({' '.join(str(exc).split())})") from None
+    tree = read_study_yaml(path)
     if not isinstance(tree, Mapping):
         raise StudyError(f"{path}: top level must be a mapping ({', '.join(TOP_LEVEL_KEYS)})")
     unknown = [str(k) for k in tree if k not in TOP_LEVEL_KEYS]
