@@ -6,9 +6,10 @@ import json
 import math
 import os
 import sys
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
+
+from crane_brake_sim.files import is_special_file
 
 PROG = "crane-brake-sim"
 
@@ -404,7 +405,7 @@ class Outputs:
         if it is an existing special file (``/dev/stdout``, a FIFO, ``/dev/full``), which a
         rename would replace instead of writing to it."""
         final = Path(final)
-        if _is_special_file(final):
+        if is_special_file(final):
             tmp = final
         else:
             tmp = final.with_name(f".{final.name}.tmp-{os.getpid()}-{len(self._pending)}")
@@ -463,40 +464,6 @@ class Outputs:
             if exc.filename is not None and os.fspath(exc.filename) in (str(tmp), str(final)):
                 return final
         return self._pending[-1][1] if self._pending and exc.filename is None else None
-
-
-def _is_special_file(path: Path) -> bool:
-    try:
-        return path.exists() and not path.is_file() and not path.is_dir()
-    except OSError:
-        return False
-
-
-@contextmanager
-def atomic_write(path: str | os.PathLike, *, newline: str | None = None, fsync: bool = False):
-    """Open ``path`` for writing text (UTF-8) under a temporary name next to it; the file
-    takes its name only when the block ends without an exception (after an ``os.fsync`` if
-    asked), else the temporary file is removed. For files rewritten in place (the sweep's
-    table), where :class:`Outputs` is too much."""
-    path = Path(path)
-    if _is_special_file(path):  # /dev/stdout, a FIFO: write to it, a rename would replace it
-        with open(path, "w", encoding="utf-8", newline=newline) as f:
-            yield f
-        return
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "w", encoding="utf-8", newline=newline) as f:
-            yield f
-            if fsync:
-                f.flush()
-                os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
-        raise
 
 
 # --------------------------------------------------------------------------- progress

@@ -11,6 +11,7 @@ key names).
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import time
@@ -59,8 +60,9 @@ def write_mcap(path: str | os.PathLike, result, *, sample_rate_hz: float, start_
     from crane_brake_sim.model.summary import SummaryAccumulator
     from crane_brake_sim.recording import node_interface as NI
     from crane_brake_sim.recording import run_metadata as RM
+    from crane_brake_sim.model.actions import SensorFault, action_from_dict
     from crane_brake_sim.recording.cdr import (SampleEncoder, SensorEncoder, encode_bool,
-                                               encode_status)
+                                               encode_status, encode_string)
     from crane_brake_sim.sensors import SensorSet
     from crane_brake_sim.recording.mcap_ros2 import Ros2McapWriter
 
@@ -83,6 +85,14 @@ def write_mcap(path: str | os.PathLike, result, *, sample_rate_hz: float, start_
             writer.add_topic(names[topic], NI.TOPIC_TYPES[topic], qos[topic])
         writer.add_topic(names[NI.EMERGENCY_STOP_TOPIC], NI.EMERGENCY_STOP_TYPE,
                          qos[NI.EMERGENCY_STOP_TOPIC])
+        writer.add_topic(names[NI.APPLIED_ACTIONS_TOPIC], NI.APPLIED_ACTIONS_TYPE,
+                         qos[NI.APPLIED_ACTIONS_TOPIC])
+        # the actions that acted on the run (the scenario's faults:), as the node records them
+        actions = list(getattr(result, "actions", None) or [])
+        for record in actions:
+            ns = NI.sample_stamp_ns(origin_ns, float(record["t_s"]))
+            writer.write(names[NI.APPLIED_ACTIONS_TOPIC],
+                         encode_string(json.dumps(record, sort_keys=True)), ns, ns)
         RM.write_parameters(writer, config.values, config_file=config_file, producer=PRODUCER)
         run_extra = {"stop_detail": stop_event.detail if stop_event else "",
                      "duration_s": repr(float(config.simulation.duration_s))}
@@ -103,6 +113,11 @@ def write_mcap(path: str | os.PathLike, result, *, sample_rate_hz: float, start_
         encoder = SampleEncoder(tel.shaft_names, tel.brake_names, tel.body_names)
         sample_channels = [names[topic] for topic in NI.TELEMETRY_TOPICS]
         sensors, sensor_encoder = SensorSet(config, sample_rate_hz), SensorEncoder()
+        for record in actions:
+            action = action_from_dict({k: v for k, v in record.items()
+                                       if k not in ("t_s", "source")})
+            if isinstance(action, SensorFault):
+                sensors.apply(action, float(record["t_s"]))
         block = 1024  # samples encoded at a time: bounded memory for long runs
         for k0 in range(0, n, block):
             k1 = min(n, k0 + block)

@@ -154,7 +154,7 @@ def read_csv_table(path: Path) -> tuple[list[str], list[dict[str, str]], int]:
 
 
 def write_csv_table(path: Path, header: Sequence[str], rows: Iterable[Sequence[str]]) -> None:
-    from crane_brake_sim.cli.common import atomic_write
+    from crane_brake_sim.files import atomic_write
 
     with atomic_write(path, newline="", fsync=True) as f:
         w = csv.writer(f, lineterminator="\n")
@@ -211,16 +211,10 @@ def write_parquet_table(path: Path, header: Sequence[str], rows: Sequence[Mappin
             **dict(description)}
     schema = pa.schema(fields, metadata={TABLE_METADATA_KEY: json.dumps(info, default=str)})
     table = pa.Table.from_arrays(arrays, schema=schema)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        pa.parquet.write_table(table, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
-        raise
+    from crane_brake_sim.files import atomic_write
+
+    with atomic_write(path, binary=True) as f:
+        pa.parquet.write_table(table, f)
 
 
 def read_parquet_table(path: Path) -> tuple[list[str], list[dict[str, str]], int]:
