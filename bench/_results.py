@@ -1,4 +1,4 @@
-"""Shared by the study benchmarks: machine facts and the atomic write of a results JSON."""
+"""Shared by the benchmarks: machine facts and the atomic write of a results JSON."""
 from __future__ import annotations
 
 import json
@@ -27,8 +27,9 @@ def context() -> dict:
             "commit": commit, "date": datetime.now(timezone.utc).isoformat(timespec="seconds")}
 
 
-def write(name: str, result: dict) -> Path:
-    out = RESULTS / f"{name}.json"
+def write(name: str, result: dict, path: str | os.PathLike | None = None) -> Path:
+    """``result`` with the machine facts to ``bench/results/<name>.json`` (or ``path``)."""
+    out = Path(path) if path else RESULTS / f"{name}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
     # numpy scalars (np.bool_, np.float64) come from the study code: plain JSON values

@@ -24,7 +24,6 @@ Usage: ``python bench/sim_time.py [--sim-seconds 60] [--steps 2000]``
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing
 import os
 import platform
@@ -38,6 +37,9 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import _results  # noqa: E402
 
 from crane_brake_sim.model.parameters import config_dir, load_config  # noqa: E402
 from crane_brake_sim.testing import CraneSim  # noqa: E402
@@ -260,10 +262,7 @@ def main(argv=None) -> int:
         print(f"lockstep, same script quiet and with both cores loaded: telemetry identical "
               f"{det['telemetry_identical']} ({det['messages']} messages), summary identical "
               f"{det['summary_identical']}")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2))
-    print(f"written to {out}")
+    _results.write("sim_time", results, args.out)
     return 0 if det["telemetry_identical"] and det["summary_identical"] else 1
 
 

@@ -16,7 +16,6 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"  # one core (set before numpy loads)
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -26,6 +25,9 @@ import numpy as np  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import _results  # noqa: E402
 
 from crane_brake_sim.model.parameters import config_dir, load_config  # noqa: E402
 from crane_brake_sim.model.summary import SummaryAccumulator  # noqa: E402
@@ -71,10 +73,7 @@ def main(argv=None):
           f"{ts.size} calls, {with_extrema} of {n_ticks} per pass with extrema): mean "
           f"{row['cpu_us_mean']:.1f} us, median {row['cpu_us_median']:.1f} us, "
           f"p99 {row['cpu_us_p99']:.1f} us CPU")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2))
-    print(f"written {out}")
+    _results.write("summary_update", results, args.out)
 
 
 if __name__ == "__main__":
