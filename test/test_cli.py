@@ -207,7 +207,22 @@ def test_mcap_has_the_node_topics_types_frames_and_qos(recorded):
     assert meta.parameters == dict(config.values)
     assert meta.stop_time_s == tel.stop_time_s
     assert meta.sample_rate_hz == 1000.0 and meta.start_time_s == -0.05
+    assert float(meta.run_extra["duration_s"]) == pytest.approx(1.2, abs=1e-9)
     assert "braking_summary" in metadata
+
+
+def test_mcap_of_a_run_until_held_records_the_time_it_ran(tmp_path, capsys):
+    out = tmp_path / "a.mcap"
+    rc, _, err = cli(capsys, "simulate", SCENARIOS / "scenario_a.yaml", "--set",
+                     "simulation.sample_rate_hz=1000", "--out", out, "--json",
+                     tmp_path / "a.json", "-q")
+    assert rc == 0, err
+    meta = RM.read_run_metadata(out)
+    data = json.loads((tmp_path / "a.json").read_text())
+    ran = float(meta.run_extra["duration_s"])
+    held = data["braking_time_s"]
+    # held + the settle time, not the configured 2 s
+    assert ran == pytest.approx(held + 1.0, abs=2e-3), (ran, held)
 
 
 # --------------------------------------------------------------------------- report

@@ -94,8 +94,11 @@ def write_mcap(path: str | os.PathLike, result, *, sample_rate_hz: float, start_
             writer.write(names[NI.APPLIED_ACTIONS_TOPIC],
                          encode_string(json.dumps(record, sort_keys=True)), ns, ns)
         RM.write_parameters(writer, config.values, config_file=config_file, producer=PRODUCER)
+        # simulated time after the stop as run (a run until held is not the configured one)
+        duration = (float(tel.time_s[-1]) - stop_time if stop_time is not None and len(tel)
+                    else float(config.simulation.duration_s))
         run_extra = {"stop_detail": stop_event.detail if stop_event else "",
-                     "duration_s": repr(float(config.simulation.duration_s))}
+                     "duration_s": repr(duration)}
         run_extra.update(extra_run or {})
         RM.write_run(writer, stop_time_s=stop_time, stop_source=stop_source,
                      sample_rate_hz=sample_rate_hz, start_time_s=start_time_s,
