@@ -10,6 +10,8 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 from crane_brake_sim.files import is_special_file
+# the summary as flat rows lives with the model (the studies use it too); re-exported here
+from crane_brake_sim.model.summary_rows import extend_summary, flatten_summary  # noqa: F401
 
 PROG = "crane-brake-sim"
 
@@ -177,74 +179,6 @@ def describe_config(config) -> str:
 
 
 # --------------------------------------------------------------------------- summary
-
-def extend_summary(summary: Mapping[str, Any], config) -> dict[str, Any]:
-    """The model's summary plus per-brake and per-shaft dicts and a few derived scalars."""
-    s = dict(summary)
-    brakes = {}
-    for b in config.brakes:
-        name = b.name
-        brakes[name] = {
-            "body": b.body,
-            "failed": b.failed,
-            "capacity_Nm": b.effective_capacity_Nm,
-            "final_torque_Nm": _get(s, "final_brake_torque_Nm", name),
-            "peak_torque_Nm": _get(s, "peak_brake_torque_Nm", name),
-            "friction_work_J": _get(s, "friction_work_J", name),
-            "peak_friction_power_W": _get(s, "peak_friction_power_W", name),
-            "stick_slip_transitions": _get(s, "stick_slip_transitions", name),
-            "peak_torque_time_s": _get(s, "peak_brake_torque_time_s", name),
-            "peak_friction_power_time_s": _get(s, "peak_friction_power_time_s", name),
-        }
-    s["brakes"] = brakes
-    shafts = {}
-    for name in (s.get("peak_shaft_torque_Nm") or {}):
-        shafts[name] = {
-            "peak_Nm": _get(s, "peak_shaft_torque_Nm", name),
-            "min_Nm": _get(s, "min_shaft_torque_Nm", name),
-            "range_Nm": _get(s, "shaft_torque_range_Nm", name),
-            "final_Nm": _get(s, "final_shaft_torque_Nm", name),
-            "peak_time_s": _get(s, "peak_shaft_torque_time_s", name),
-            "min_time_s": _get(s, "min_shaft_torque_time_s", name),
-        }
-    s["shafts"] = shafts
-    peaks = [max(abs(v["peak_Nm"]), abs(v["min_Nm"])) for v in shafts.values()
-             if v["peak_Nm"] is not None and v["min_Nm"] is not None]
-    s["max_abs_shaft_torque_Nm"] = max(peaks) if peaks else None
-    powers = [v["peak_friction_power_W"] for v in brakes.values()
-              if v["peak_friction_power_W"] is not None]
-    s["max_peak_friction_power_W"] = max(powers) if powers else None
-    works = [v["friction_work_J"] for v in brakes.values() if v["friction_work_J"] is not None]
-    s["max_friction_work_J"] = max(works) if works else None
-    return s
-
-
-def _get(summary: Mapping[str, Any], key: str, name: str):
-    table = summary.get(key)
-    if isinstance(table, Mapping):
-        return table.get(name)
-    return None
-
-
-def flatten_summary(summary: Mapping[str, Any], skip: Iterable[str] = ("brakes", "shafts",
-                                                                      "event_log",
-                                                                      "operating_point")) -> dict:
-    """Scalars only: nested dicts become ``key.sub`` (the table columns of a sweep)."""
-    out: dict[str, Any] = {}
-    skip = set(skip)
-    for key, value in summary.items():
-        if key in skip:
-            continue
-        if isinstance(value, Mapping):
-            for sub, v in value.items():
-                if not isinstance(v, Mapping):
-                    out[f"{key}.{sub}"] = v
-        elif isinstance(value, (list, tuple)):
-            continue
-        else:
-            out[key] = value
-    return out
-
 
 def fmt_value(value: Any, digits: int = 6) -> str:
     if value is None:

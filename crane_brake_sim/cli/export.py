@@ -19,15 +19,16 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from crane_brake_sim.model.summary_rows import csv_value, flatten_summary
+
 PRODUCER = "crane-brake-sim simulate"
 SUMMARY_RECORD = "braking_summary"   # same name as the node's
 
 
 def flat_summary_strings(summary: Mapping[str, Any]) -> dict[str, str]:
     """The node's ``braking_summary`` layout (nested dicts -> ``key.sub``), full precision:
-    the scalars of :func:`~crane_brake_sim.cli.common.flatten_summary` as :func:`csv_value`
+    the scalars of :func:`~crane_brake_sim.model.summary_rows.flatten_summary` as :func:`csv_value`
     writes them."""
-    from .common import flatten_summary
 
     return {key: csv_value(value) for key, value in flatten_summary(summary).items()}
 
@@ -200,13 +201,3 @@ def write_summary_csv(path: str | os.PathLike, flat: Mapping[str, Any]) -> None:
             w.writerow([key, csv_value(value)])
 
 
-def csv_value(value: Any) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
-        value = value.item()
-    if isinstance(value, float):
-        return repr(value) if math.isfinite(value) else "nan"
-    return str(value)

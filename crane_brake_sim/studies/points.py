@@ -21,7 +21,7 @@ from typing import Any, Mapping
 
 from crane_brake_sim.model.parameters import build_config
 # the table row of a run is the one `simulate` prints and `sweep` always wrote
-from crane_brake_sim.cli.common import extend_summary, flatten_summary
+from crane_brake_sim.model.summary_rows import extend_summary, flatten_summary
 
 
 @dataclass(frozen=True)

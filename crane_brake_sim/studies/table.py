@@ -22,7 +22,7 @@ import os
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-from crane_brake_sim.cli.export import csv_value  # the one cell formatter of CSV outputs
+from crane_brake_sim.model.summary_rows import csv_value  # the one cell formatter of CSV outputs
 
 from . import StudyError
 from .grid import coerce
