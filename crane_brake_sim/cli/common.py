@@ -7,7 +7,7 @@ import math
 import os
 import sys
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 from crane_brake_sim.files import is_special_file
 # the summary as flat rows lives with the model (the studies use it too); re-exported here
