@@ -6,9 +6,12 @@ import json
 import math
 import os
 import sys
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
+
+from crane_brake_sim.files import is_special_file
+# the summary as flat rows lives with the model (the studies use it too); re-exported here
+from crane_brake_sim.model.summary_rows import extend_summary, flatten_summary  # noqa: F401
 
 PROG = "crane-brake-sim"
 
@@ -177,74 +180,6 @@ def describe_config(config) -> str:
 
 # --------------------------------------------------------------------------- summary
 
-def extend_summary(summary: Mapping[str, Any], config) -> dict[str, Any]:
-    """The model's summary plus per-brake and per-shaft dicts and a few derived scalars."""
-    s = dict(summary)
-    brakes = {}
-    for b in config.brakes:
-        name = b.name
-        brakes[name] = {
-            "body": b.body,
-            "failed": b.failed,
-            "capacity_Nm": b.effective_capacity_Nm,
-            "final_torque_Nm": _get(s, "final_brake_torque_Nm", name),
-            "peak_torque_Nm": _get(s, "peak_brake_torque_Nm", name),
-            "friction_work_J": _get(s, "friction_work_J", name),
-            "peak_friction_power_W": _get(s, "peak_friction_power_W", name),
-            "stick_slip_transitions": _get(s, "stick_slip_transitions", name),
-            "peak_torque_time_s": _get(s, "peak_brake_torque_time_s", name),
-            "peak_friction_power_time_s": _get(s, "peak_friction_power_time_s", name),
-        }
-    s["brakes"] = brakes
-    shafts = {}
-    for name in (s.get("peak_shaft_torque_Nm") or {}):
-        shafts[name] = {
-            "peak_Nm": _get(s, "peak_shaft_torque_Nm", name),
-            "min_Nm": _get(s, "min_shaft_torque_Nm", name),
-            "range_Nm": _get(s, "shaft_torque_range_Nm", name),
-            "final_Nm": _get(s, "final_shaft_torque_Nm", name),
-            "peak_time_s": _get(s, "peak_shaft_torque_time_s", name),
-            "min_time_s": _get(s, "min_shaft_torque_time_s", name),
-        }
-    s["shafts"] = shafts
-    peaks = [max(abs(v["peak_Nm"]), abs(v["min_Nm"])) for v in shafts.values()
-             if v["peak_Nm"] is not None and v["min_Nm"] is not None]
-    s["max_abs_shaft_torque_Nm"] = max(peaks) if peaks else None
-    powers = [v["peak_friction_power_W"] for v in brakes.values()
-              if v["peak_friction_power_W"] is not None]
-    s["max_peak_friction_power_W"] = max(powers) if powers else None
-    works = [v["friction_work_J"] for v in brakes.values() if v["friction_work_J"] is not None]
-    s["max_friction_work_J"] = max(works) if works else None
-    return s
-
-
-def _get(summary: Mapping[str, Any], key: str, name: str):
-    table = summary.get(key)
-    if isinstance(table, Mapping):
-        return table.get(name)
-    return None
-
-
-def flatten_summary(summary: Mapping[str, Any], skip: Iterable[str] = ("brakes", "shafts",
-                                                                      "event_log",
-                                                                      "operating_point")) -> dict:
-    """Scalars only: nested dicts become ``key.sub`` (the table columns of a sweep)."""
-    out: dict[str, Any] = {}
-    skip = set(skip)
-    for key, value in summary.items():
-        if key in skip:
-            continue
-        if isinstance(value, Mapping):
-            for sub, v in value.items():
-                if not isinstance(v, Mapping):
-                    out[f"{key}.{sub}"] = v
-        elif isinstance(value, (list, tuple)):
-            continue
-        else:
-            out[key] = value
-    return out
-
-
 def fmt_value(value: Any, digits: int = 6) -> str:
     if value is None:
         return "-"
@@ -408,7 +343,7 @@ class Outputs:
         if it is an existing special file (``/dev/stdout``, a FIFO, ``/dev/full``), which a
         rename would replace instead of writing to it."""
         final = Path(final)
-        if _is_special_file(final):
+        if is_special_file(final):
             tmp = final
         else:
             tmp = final.with_name(f".{final.name}.tmp-{os.getpid()}-{len(self._pending)}")
@@ -467,40 +402,6 @@ class Outputs:
             if exc.filename is not None and os.fspath(exc.filename) in (str(tmp), str(final)):
                 return final
         return self._pending[-1][1] if self._pending and exc.filename is None else None
-
-
-def _is_special_file(path: Path) -> bool:
-    try:
-        return path.exists() and not path.is_file() and not path.is_dir()
-    except OSError:
-        return False
-
-
-@contextmanager
-def atomic_write(path: str | os.PathLike, *, newline: str | None = None, fsync: bool = False):
-    """Open ``path`` for writing text (UTF-8) under a temporary name next to it; the file
-    takes its name only when the block ends without an exception (after an ``os.fsync`` if
-    asked), else the temporary file is removed. For files rewritten in place (the sweep's
-    table), where :class:`Outputs` is too much."""
-    path = Path(path)
-    if _is_special_file(path):  # /dev/stdout, a FIFO: write to it, a rename would replace it
-        with open(path, "w", encoding="utf-8", newline=newline) as f:
-            yield f
-        return
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "w", encoding="utf-8", newline=newline) as f:
-            yield f
-            if fsync:
-                f.flush()
-                os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
-        raise
 
 
 # --------------------------------------------------------------------------- progress

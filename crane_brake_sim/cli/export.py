@@ -11,12 +11,14 @@ key names).
 from __future__ import annotations
 
 import csv
-import math
+import json
 import os
 import time
 from typing import Any, Iterable, Mapping
 
 import numpy as np
+
+from crane_brake_sim.model.summary_rows import csv_value, flatten_summary
 
 PRODUCER = "crane-brake-sim simulate"
 SUMMARY_RECORD = "braking_summary"   # same name as the node's
@@ -24,9 +26,8 @@ SUMMARY_RECORD = "braking_summary"   # same name as the node's
 
 def flat_summary_strings(summary: Mapping[str, Any]) -> dict[str, str]:
     """The node's ``braking_summary`` layout (nested dicts -> ``key.sub``), full precision:
-    the scalars of :func:`~crane_brake_sim.cli.common.flatten_summary` as :func:`csv_value`
+    the scalars of :func:`~crane_brake_sim.model.summary_rows.flatten_summary` as :func:`csv_value`
     writes them."""
-    from .common import flatten_summary
 
     return {key: csv_value(value) for key, value in flatten_summary(summary).items()}
 
@@ -59,8 +60,9 @@ def write_mcap(path: str | os.PathLike, result, *, sample_rate_hz: float, start_
     from crane_brake_sim.model.summary import SummaryAccumulator
     from crane_brake_sim.recording import node_interface as NI
     from crane_brake_sim.recording import run_metadata as RM
+    from crane_brake_sim.model.actions import SensorFault, action_from_dict
     from crane_brake_sim.recording.cdr import (SampleEncoder, SensorEncoder, encode_bool,
-                                               encode_status)
+                                               encode_status, encode_string)
     from crane_brake_sim.sensors import SensorSet
     from crane_brake_sim.recording.mcap_ros2 import Ros2McapWriter
 
@@ -83,9 +85,20 @@ def write_mcap(path: str | os.PathLike, result, *, sample_rate_hz: float, start_
             writer.add_topic(names[topic], NI.TOPIC_TYPES[topic], qos[topic])
         writer.add_topic(names[NI.EMERGENCY_STOP_TOPIC], NI.EMERGENCY_STOP_TYPE,
                          qos[NI.EMERGENCY_STOP_TOPIC])
+        writer.add_topic(names[NI.APPLIED_ACTIONS_TOPIC], NI.APPLIED_ACTIONS_TYPE,
+                         qos[NI.APPLIED_ACTIONS_TOPIC])
+        # the actions that acted on the run (the scenario's faults:), as the node records them
+        actions = list(getattr(result, "actions", None) or [])
+        for record in actions:
+            ns = NI.sample_stamp_ns(origin_ns, float(record["t_s"]))
+            writer.write(names[NI.APPLIED_ACTIONS_TOPIC],
+                         encode_string(json.dumps(record, sort_keys=True)), ns, ns)
         RM.write_parameters(writer, config.values, config_file=config_file, producer=PRODUCER)
+        # simulated time after the stop as run (a run until held is not the configured one)
+        duration = (float(tel.time_s[-1]) - stop_time if stop_time is not None and len(tel)
+                    else float(config.simulation.duration_s))
         run_extra = {"stop_detail": stop_event.detail if stop_event else "",
-                     "duration_s": repr(float(config.simulation.duration_s))}
+                     "duration_s": repr(duration)}
         run_extra.update(extra_run or {})
         RM.write_run(writer, stop_time_s=stop_time, stop_source=stop_source,
                      sample_rate_hz=sample_rate_hz, start_time_s=start_time_s,
@@ -103,6 +116,11 @@ def write_mcap(path: str | os.PathLike, result, *, sample_rate_hz: float, start_
         encoder = SampleEncoder(tel.shaft_names, tel.brake_names, tel.body_names)
         sample_channels = [names[topic] for topic in NI.TELEMETRY_TOPICS]
         sensors, sensor_encoder = SensorSet(config, sample_rate_hz), SensorEncoder()
+        for record in actions:
+            action = action_from_dict({k: v for k, v in record.items()
+                                       if k not in ("t_s", "source")})
+            if isinstance(action, SensorFault):
+                sensors.apply(action, float(record["t_s"]))
         block = 1024  # samples encoded at a time: bounded memory for long runs
         for k0 in range(0, n, block):
             k1 = min(n, k0 + block)
@@ -115,7 +133,8 @@ def write_mcap(path: str | os.PathLike, result, *, sample_rate_hz: float, start_
                                  stop_ns)
                     stop_written = True
                 for channel, data in zip(sample_channels, datas):
-                    writer.write(channel, data, ns, ns)
+                    if data is not None:  # None: a sensor in dropout
+                        writer.write(channel, data, ns, ns)
                 if k in status_at:
                     t_k = float(tel.time_s[k])
                     e_to = int(np.searchsorted(ev_times, t_k + 1e-9, side="right"))
@@ -181,13 +200,3 @@ def write_summary_csv(path: str | os.PathLike, flat: Mapping[str, Any]) -> None:
             w.writerow([key, csv_value(value)])
 
 
-def csv_value(value: Any) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
-        value = value.item()
-    if isinstance(value, float):
-        return repr(value) if math.isfinite(value) else "nan"
-    return str(value)
