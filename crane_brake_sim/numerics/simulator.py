@@ -248,8 +248,9 @@ class BrakingSimulator:
 
         * ``BrakeRelease(brake, released=False)`` drops that brake at t: its t_bs and t_ba
           start at t. Before the stop the motor keeps its torque (the steady value; the
-          model leaves the analytic steady motion and integrates from t on). The stop
-          drops the others (a brake dropped already keeps its origin).
+          model leaves the analytic steady motion and integrates from t on; the phase is
+          braking, then held when the dropped brakes hold). The stop drops the others (a
+          brake dropped already keeps its origin).
         * ``BrakeRelease(brake, released=True)`` lifts it: the capacity stays for t_bs
           (the armature is pulled in), then falls at the rate it rises (full to 0 in t_ba).
           Allowed at any time; with the motor off and every brake lifted the load runs away.

@@ -157,6 +157,9 @@ def prepare_run(config: Config, index: int, encoder_for) -> Run:
     run.encoder = encoder_for(config, BrakingSimulator)
     run.sensors = SensorSet(config, config.publish_rate_hz)
     run.sensor_encoder = SensorEncoder()
+    from crane_brake_sim.model.faults import FaultSchedule
+
+    run.schedule = FaultSchedule(config, start_time_s=0.0)  # the run clock starts at 0
     at_limit = limit_switch_at_start(config)
     if at_limit:  # the run would end before a controller could act
         run.start_warning = f"limit switch at start: {at_limit}"
