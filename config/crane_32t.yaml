@@ -43,6 +43,23 @@ sensors:
     lag_s: 0.0
     delay_s: 0.0
 
+# --- stops and the hoist drive (not in the paper; IEC 60204-1 stop categories) ---
+stop_category: 0              # every stop (emergency stop, limit switch): 0 = power off at once and
+                              # the brakes drop (the paper); 1 = controlled stop: the drive decelerates
+                              # along drive.decel_rpm_per_s, the brakes drop at drive.brake_speed_rpm,
+                              # power is removed once the brakes are set (t_bs + t_ba later);
+                              # 2 = controlled stop, the drive decelerates to zero and keeps holding
+drive:                        # PI speed loop on the motor speed (J2) with a torque limit
+  speed_loop_bandwidth_rad_s: 20.0  # w_n of the loop on the rigid mechanism: Kp = 2 zeta w_n J,
+  speed_loop_damping: 1.0           # Ki = w_n^2 J (J = all inertias + m_Q r^2, drum axis)
+  torque_limit_Nm: 1200.0     # motor shaft, either direction: 2.0x the full-load hoisting torque (599 N m)
+  accel_rpm_per_s: 712.0      # speed reference ramps: 1 s from standstill to n_e ...
+  decel_rpm_per_s: 712.0      # ... and from n_e to standstill (also the category 1/2 stop)
+  brake_speed_rpm: 20.0       # category 1: the brakes drop when |n| falls to this (2.8 % of n_e)
+  torque_ramp_down_s: 0.2     # category 1: once the brakes are set (t_bs + t_ba after they drop) the
+                              # drive ramps its torque to zero in this time (the load moves onto the
+                              # brakes without a shock), then power is removed; 0: at once
+
 # --- numerics (batch runs; the node samples at publish_rate_hz) ---
 simulation:
   duration_s: 2.0             # fixed simulated time after the stop (sweeps, simulate(config));

@@ -16,7 +16,11 @@ effective length L_e = l + 2 l_d (drum-groove creep zone l_d = R_d / (2 mu m_s))
 State vector (full; a mode removes the speeds of stuck bodies and, while the rope is
 slack, delta and v_Q):
 
-    x = [a (n), q (m-1), delta, a' (n), w (m), v_Q]       length 2n + 2m + 1
+    x = [a (n), q (m-1), delta, a' (n), w (m), v_Q, I]    length 2n + 2m + 2
+
+I is the drive's integrator: the integral part of the PI speed loop's motor torque (drum
+axis, N m). :meth:`CraneModel.system` gives it no dynamics (I' = 0); the simulator adds the
+speed loop's rows where the drive controls the motor and leaves I out of the modes otherwise.
 
 where m is the number of rotating bodies kept (J2..J5, plus J1 / J6 where a brake acts
 on them: the paper's rule deletes brake-less end bodies).
@@ -143,7 +147,8 @@ class CraneModel:
         self.iad = slice(n + m, 2 * n + m)
         self.iw = slice(2 * n + m, 2 * n + 2 * m)
         self.ivq = 2 * n + 2 * m
-        self.size = 2 * n + 2 * m + 1
+        self.iint = 2 * n + 2 * m + 1  # the drive's integrator (see the module docstring)
+        self.size = 2 * n + 2 * m + 2
         self._Minv = np.linalg.inv(self.M_gt)
         self._shaft_rows = self._shaft_torque_rows()
 
@@ -283,6 +288,17 @@ class CraneModel:
             elif self.drum <= s < self.motor:
                 x[self.iq.start + s] = -motor / self.k[s]
         return x, motor, T
+
+    def rigid_inertia(self) -> float:
+        """All rotating inertias and the payload as one rigid body on the drum axis, kg m^2."""
+        return float(self.J.sum() + self.m_Q * self.r ** 2)
+
+    def speed_loop_gains(self, bandwidth_rad_s: float, damping: float) -> tuple[float, float]:
+        """(Kp, Ki) of a PI speed loop on the drum axis (N m per rad/s, N m per rad) that puts
+        the rigid mechanism's closed-loop poles at natural frequency ``bandwidth_rad_s`` and
+        damping ``damping``: J s^2 + Kp s + Ki = J (s^2 + 2 zeta w s + w^2)."""
+        J = self.rigid_inertia()
+        return 2.0 * damping * bandwidth_rad_s * J, bandwidth_rad_s ** 2 * J
 
     def static_girder_deflection(self) -> np.ndarray:
         """Girder modal amplitudes under trolley and payload weight, (n,)."""

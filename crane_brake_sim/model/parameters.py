@@ -166,6 +166,29 @@ SCHEMA: dict[str, Field] = {f.key: f for f in [
                    lag_s=0.008),
     *_chain_fields("hook_position", "hook position", "m", 1, resolution=0.001, noise=0.0,
                    lag_s=0.0),
+    # stop category (IEC 60204-1, 9.2.2) and the hoist drive (not in the paper; README)
+    Field("stop_category", int, "stop category of every stop (emergency stop and limit switch): "
+          "0 = power removed at once, brakes drop (the paper); 1 = the drive decelerates, the "
+          "brakes drop at drive.brake_speed_rpm, then power is removed; 2 = the drive "
+          "decelerates to zero and keeps holding, brakes stay released", 0, 2,
+          required=False, default=0),
+    _f("drive.speed_loop_bandwidth_rad_s", "natural frequency of the PI speed loop on the rigid "
+       "mechanism (Kp = 2 zeta w J, Ki = w^2 J, J: all inertias and the payload on the drum "
+       "axis), rad/s", 0, 1000, gt=True, required=False, default=20.0),
+    _f("drive.speed_loop_damping", "damping ratio zeta of the PI speed loop on the rigid "
+       "mechanism", 0, 10, gt=True, required=False, default=1.0),
+    _f("drive.torque_limit_Nm", "drive torque limit on the motor shaft (either direction), N m",
+       0, 1e7, gt=True, required=False, default=1200.0),
+    _f("drive.accel_rpm_per_s", "ramp of the speed reference while its magnitude rises, rpm/s",
+       0, 1e6, gt=True, required=False, default=712.0),
+    _f("drive.decel_rpm_per_s", "ramp of the speed reference while its magnitude falls (also "
+       "the controlled stop's deceleration), rpm/s", 0, 1e6, gt=True, required=False,
+       default=712.0),
+    _f("drive.torque_ramp_down_s", "category 1: once the brakes are set, the drive ramps its "
+       "torque to zero in this time, then removes power (0: at once), s", 0, 10,
+       required=False, default=0.2),
+    _f("drive.brake_speed_rpm", "category 1 stop: the brakes drop when |motor speed| falls to "
+       "this, rpm", 0, 3000, required=False, default=20.0),
     # numerics
     _f("simulation.duration_s", "simulated time after the emergency stop (batch), s", 0, 3600, gt=True),
     _f("simulation.pre_stop_s", "steady motion simulated before the stop (batch), s", 0, 3600),
@@ -550,6 +573,31 @@ def build_config(flat: Mapping[str, Any]) -> Config:
         simulation=Simulation(**g("simulation.")), values=dict(flat))
     _cross_check(cfg)
     return cfg
+
+
+@dataclass(frozen=True)
+class Drive:
+    """The hoist drive's settings (``drive.*``; not in the paper): a PI speed loop on the
+    motor speed with a torque limit, and the speed reference's ramps. High-speed side."""
+
+    speed_loop_bandwidth_rad_s: float
+    speed_loop_damping: float
+    torque_limit_Nm: float
+    accel_rpm_per_s: float
+    decel_rpm_per_s: float
+    brake_speed_rpm: float
+    torque_ramp_down_s: float
+
+
+def drive_settings(config: Config) -> Drive:
+    """The ``drive.*`` keys of ``config`` (their defaults where not given)."""
+    return Drive(**{f: config.values.get("drive." + f, SCHEMA["drive." + f].default)
+                    for f in Drive.__dataclass_fields__})
+
+
+def stop_category(config: Config) -> int:
+    """IEC 60204-1 stop category of the run's stops (0: the paper's emergency stop)."""
+    return int(config.values.get("stop_category", SCHEMA["stop_category"].default))
 
 
 def _build_brakes(flat: Mapping[str, Any]) -> tuple[Brake, ...]:

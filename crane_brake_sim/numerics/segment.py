@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..model.telemetry import BRAKE_FAILED, BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK
+from .drive import DRIVE_EVENT_KINDS
 from .events import SLACK_LOOSE, STUCK, EventFunction
 from .modal import ProgramTemplate, Segment
 
@@ -28,7 +29,7 @@ class ModeData:
 
     def __init__(self, sim: "BrakingSimulator", key, active: tuple, ramping: tuple):
         mdl = sim.model
-        taut, stuck, drum_sign, bucket, slack_watch = key
+        taut, stuck, drum_sign, bucket, slack_watch = key[:5]
         self.modal, A, self.c, self.keep = sim._system(key)
         keep = self.keep
         self.taut = taut
@@ -53,7 +54,7 @@ class ModeData:
         self.stuck = stuck
         self._quantity_template = None
         self._quantity_rows = None
-        self._build_events(sim, stuck, active, slack_watch)
+        self._build_events(sim, stuck, active, slack_watch, key)
         modal = self.modal
         self.W_state = modal.V
         self.W_out = modal.rows(sim._output_rows[:, keep])
@@ -132,7 +133,7 @@ class ModeData:
             self._quantity_rows = (U, U @ self.modal.A)
         return self._quantity_rows
 
-    def _build_events(self, sim, stuck, active, slack_watch) -> None:
+    def _build_events(self, sim, stuck, active, slack_watch, key) -> None:
         mdl, T_row, keep = sim.model, self.T_row, self.keep
         rows0, rows1, funcs = [], [], []
         zero = np.zeros(mdl.size)
@@ -179,6 +180,8 @@ class ModeData:
                 r0[mdl.iad] = mdl.c_w * mdl.N_d
                 r0[mdl.w_index(mdl.drum)] = mdl.c_w * mdl.r
                 add("taut_tension", -1, r0, mdl.k_w * mdl.r * drum_w)
+        for kind, body, r0, r1 in sim._drive_event_rows(key):  # the drive's (drive.py)
+            add(kind, body, r0, r1)
         self.funcs = funcs
         self.R0 = np.array(rows0).reshape(-1, mdl.size)[:, keep]
         self.R1 = np.array(rows1).reshape(-1, mdl.size)[:, keep]
@@ -257,6 +260,8 @@ class SegmentPlan:
             elif f.kind == "taut_tension":
                 P[f.row] = (mdl.k_w * (d0 - mdl.N_d @ a0) - mdl.c_w * v0,
                             -mdl.k_w * v0 + mdl.c_w * mdl.g, mdl.k_w * mdl.g / 2.0)
+            elif f.kind in DRIVE_EVENT_KINDS:
+                P[f.row] = sim._drive_event_polynomial(f, self.t0)
         return P
 
     # ---------------------------------------------------------------- exact extrema
@@ -514,6 +519,7 @@ class SegmentPlan:
         mdl = self.mdl
         tau = ev["tau"]
         X = np.zeros((tau.size, mdl.size))
+        X[:, mdl.iint] = self.x0[mdl.iint]  # the drive's integrator, where held (not kept)
         X[:, self.keep] = ev["x"]
         theta5, work = self._angle_and_work(ev)
         if not self.taut:

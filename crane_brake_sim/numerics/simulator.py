@@ -12,6 +12,9 @@ located in time by root finding on the exact solution:
 * the rope going slack (tension reaches zero) and taut again;
 * the resistance torque's sign following J5's direction;
 * capacity-profile breakpoints (t_bs, t_bs + t_ba) and the emergency stop itself;
+* the drive (drive.py): its torque limit engaging and releasing, the speed reference's
+  ramp ends, a category 1 stop's brake-drop speed and power removal, the limit switches
+  while a speed command or a controlled stop has left the analytic steady motion;
 * the rope's elastic length l + 2 l_d leaving a band of relative width
   ``simulation.rope_length_tolerance`` (the rope stiffness k_w / (l + 2 l_d) is refreshed).
 
@@ -28,11 +31,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..model.actions import SpeedCommand
 from ..model.crane import CraneModel
-from ..model.parameters import Config
+from ..model.parameters import Config, stop_category
 from ..model.telemetry import (BRAKE_FAILED, BRAKE_OPEN, PHASE_BRAKING, PHASE_HELD,
                                PHASE_NAMES, PHASE_RUNNING, Event, ExactExtrema, Telemetry)
 from .events import SLACK_LOOSE, SLACK_STRETCHED, STUCK, first_crossing, locate_root
+from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, DRIVE_RAMP, EV_BRAKE_SPEED, EV_LIMIT_LOWER,
+                    EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveLoop, SpeedReference,
+                    saturated_mode, saturation_sign)
 from .modal import ModalSystem
 from .run_length import MAX_DURATION_S, SETTLE_S
 from .segment import SegmentPlan
@@ -145,6 +152,7 @@ class BrakingSimulator:
                 self._twist_to_angle[s, b] = 1.0 if b < mdl.drum else -1.0
         self._shaft_w = mdl._shaft_rows[:, mdl.iw]
         self._own_shaft = np.array([1.0 if name == "J5" else mdl.i_g for name in mdl.body_names])
+        self._init_drive()
 
     # ------------------------------------------------------------------ public API
 
@@ -203,7 +211,7 @@ class BrakingSimulator:
         """Advance the model to ``t_end_s``; the samples in (previous time, t_end_s]."""
         blocks = []
         while self.time_s < t_end_s - 1e-15:
-            if self.stop_time_s is None:
+            if not self._dynamic:
                 blocks.append(self._run_steady(t_end_s))
             else:
                 blocks.append(self._run_braking(t_end_s))
@@ -296,10 +304,16 @@ class BrakingSimulator:
                 which = "upper" if self._w0 > 0 else "lower"
                 stop = (self._limit_time, "limit_switch", f"{which} limit switch")
         t_to = t_end if stop is None or stop[0] > t_end else stop[0]
+        t_leave = self._steady_left_at(t_to, stop)
+        if t_leave is not None:
+            t_to, stop = t_leave, None
         times = self._sample_times(self.time_s, t_to)
         block = self._steady_telemetry(times) if times.size else None
         self.time_s = t_to
-        if stop is not None and stop[0] <= t_end:
+        if t_leave is not None:
+            self._enter_dynamic(t_leave)
+            self._handle_due_drive_times(t_leave)
+        elif stop is not None and stop[0] <= t_end:
             self._start_braking(*stop)
         return block
 
@@ -323,17 +337,43 @@ class BrakingSimulator:
     # ------------------------------------------------------------------ braking
 
     def _start_braking(self, t_stop: float, source: str, detail: str) -> None:
+        """The stop at t_stop, from the analytic steady motion or on the dynamic path (a
+        speed command before it); what the drive and the brakes do: stop_category."""
         mdl = self.model
         self._pending_stop = None
         self.stop_time_s = t_stop
         self.stop_source = source or "unknown"
-        self.time_s = t_stop
         kind = "limit_switch" if source == "limit_switch" else "stop"
-        theta5 = self._w0 * (t_stop - self.start_time_s)
+        if self._dynamic:
+            position = self._position_data()
+        else:
+            theta5 = self._w0 * (t_stop - self.start_time_s)
+            position = {"rope_length_m": self.config.rope_length_m - mdl.r * theta5,
+                        "hook_position_m": mdl.r * theta5}
+        self._record(t_stop, kind, self.stop_source, detail, position)  # subject: its source
+        if not self._dynamic:
+            self._enter_dynamic(t_stop)
+        n_cols = len(ExactExtrema.column_names(mdl.shaft_names, self._brake_names))
+        self._extreme_hi = np.full(n_cols, -np.inf)  # the run's exact extrema so far
+        self._extreme_lo = np.full(n_cols, np.inf)
+        # extrema found, not yet given to a sample: [(times, columns, values)]; and the
+        # candidates to refine at the end of advance_to
+        self._found_extrema: list = []
+        self._candidates: list = []
+        self._stop_drive(t_stop)
+        self._resolve_modes(t_stop, set())
+        self._update_phase(t_stop)
+
+    def _enter_dynamic(self, t: float) -> None:
+        """Leave the analytic steady motion at t (a stop, a speed command): the modal
+        solution from the steady state there on, the drive's PI loop in equilibrium (its
+        integrator at the steady motor torque) until the stop says otherwise."""
+        mdl = self.model
+        self.time_s = t
+        theta5 = self._w0 * (t - self.start_time_s)
         free_length = self.config.rope_length_m - mdl.r * theta5
-        self._record(t_stop, kind, self.stop_source, detail,  # a stop's subject: its source
-                     {"rope_length_m": free_length, "hook_position_m": mdl.r * theta5})
-        x, _, _ = mdl.steady_state(free_length)
+        x, motor, _ = mdl.steady_state(free_length)
+        x[mdl.iint] = motor
         # c_w for the rope length at the stop (the paper's reading; model notes, section 8):
         # the same 2 m stop brakes the same whether the hook was hoisted from 2 m or from 10 m.
         # No braking-phase system exists yet (they are built from here on).
@@ -352,22 +392,15 @@ class BrakingSimulator:
         self._hook_const = mdl.r * theta5 - (mdl.N_d @ x[mdl.ia] + mdl.r * theta5 - x[mdl.idelta])
         self._taut = True
         self._slack_watch = ""  # while slack: SLACK_STRETCHED or SLACK_LOOSE
-        n_cols = len(ExactExtrema.column_names(mdl.shaft_names, self._brake_names))
-        self._extreme_hi = np.full(n_cols, -np.inf)  # the run's exact extrema so far
-        self._extreme_lo = np.full(n_cols, np.inf)
-        # extrema found, not yet given to a sample: [(times, columns, values)]; and the
-        # candidates to refine at the end of advance_to
-        self._found_extrema: list = []
-        self._candidates: list = []
         sign = int(np.sign(self._w0))
         self._state = {b: (sign if sign else STUCK) for b in self._friction_bodies}
         self._L_stop = mdl.elastic_length(free_length)
         self._bucket = 0
-        self._breakpoints = sorted({t_stop + tb for bk in mdl.brakes for tb in bk.breakpoints()})
-        self._motor_on = False
+        self._breakpoints = []  # the brakes' capacity profile: from their drop (_drop_brakes)
         self._drum_backward = False
-        self._resolve_modes(t_stop, set())
-        self._update_phase(t_stop)
+        self._limit_time = None  # the limit switches are event functions from here on
+        self._dynamic = True
+        self._settle_drive_mode(t)
 
     def _bucket_length(self, bucket: int) -> float:
         return self._L_stop * (1.0 + self._tol) ** bucket
@@ -383,17 +416,22 @@ class BrakingSimulator:
     def _system(self, key):
         sys_ = self._systems.get(key)
         if sys_ is None:
-            taut, stuck, drum_sign, bucket, _watch = key
+            taut, stuck, drum_sign, bucket, _watch = key[:5]
             mdl = self.model
             A, c = mdl.system(taut, stuck, drum_sign, self._bucket_length(bucket))
-            keep = self._keep(taut, stuck)
+            integrator = key[5][0] == DRIVE_PI  # the PI loop's state and rows (drive.py)
+            if integrator:
+                self._drive.add_loop_rows(A)
+            keep = self._keep(taut, stuck, integrator)
             sys_ = (ModalSystem(A[np.ix_(keep, keep)]), A, c, keep)
             self._systems[key] = sys_
         return sys_
 
-    def _keep(self, taut: bool, stuck: frozenset) -> np.ndarray:
+    def _keep(self, taut: bool, stuck: frozenset, integrator: bool = False) -> np.ndarray:
         mdl = self.model
         drop = {mdl.w_index(j) for j in stuck}
+        if not integrator:  # the drive's integrator is constant (held, unused)
+            drop.add(mdl.iint)
         if not taut:
             drop |= {mdl.idelta, mdl.ivq}
         return np.array([i for i in range(mdl.size) if i not in drop])
@@ -403,14 +441,14 @@ class BrakingSimulator:
         drum = self.model.drum
         drum_sign = 0 if (self._state[drum] == STUCK or not self._taut) else self._state[drum]
         return (self._taut, stuck, drum_sign, self._bucket if self._taut else 0,
-                "" if self._taut else self._slack_watch)
+                "" if self._taut else self._slack_watch, self._drive_key(stuck))
 
     def _capacity(self, body: int, t: float) -> tuple[float, float]:
         """(capacity, slope) of the brake on ``body`` at time t (drum axis)."""
         bk = self._brake_of_body.get(body)
-        if bk is None:
+        if bk is None or self._brake_drop_s is None:  # no brake, or still released
             return 0.0, 0.0
-        ta = t - self.stop_time_s
+        ta = t - self._brake_drop_s
         tol = _time_tolerance(t)
         for tb in bk.breakpoints():  # t_stop + t_bs - t_stop need not round to t_bs
             if abs(ta - tb) < tol:
@@ -430,6 +468,11 @@ class BrakingSimulator:
             wi = mdl.w_index(body)
             b0[wi] -= s * cap / mdl.J[body]
             b1[wi] -= s * slope / mdl.J[body]
+        w_ref, ref_slope = self._reference.at(t0, _time_tolerance(t0))
+        if self._drive_mode == DRIVE_RAMP:
+            self._drive.add_torque(self._ramp_torque(t0), self._ramp[2], b0, b1)
+        else:
+            self._drive.add_forcing(self._drive_mode, w_ref, ref_slope, b0, b1)
         return b0[keep], b1[keep]
 
     def _torque_row(self, body: int, T_row: np.ndarray) -> np.ndarray:
@@ -437,9 +480,10 @@ class BrakingSimulator:
 
     def _run_braking(self, t_end: float) -> tuple | None:
         """One segment of constant mode, from the model time to an event or ``t_end``."""
+        self._handle_due_drive_times(self.time_s)  # (a stop or command at the model time)
         t0 = self.time_s
         plan = SegmentPlan(self, t0)
-        t_seg = t_end
+        t_seg = min(t_end, self._next_drive_time(t0))
         for tb in self._breakpoints:
             if tb > t0 + 1e-15:
                 t_seg = min(t_seg, tb)
@@ -472,7 +516,8 @@ class BrakingSimulator:
                     t_chunk = t0 + tau_e
                 prev = G[-1]
             valid = tau < t_chunk - t0 if found is not None else slice(None)
-            grid_q.append((tau[valid], plan.grid_quantities(tau[valid], ev["y"][valid])))
+            if self.stop_time_s is not None:  # (the extrema are the braking's)
+                grid_q.append((tau[valid], plan.grid_quantities(tau[valid], ev["y"][valid])))
             # samples of this chunk up to the chunk end (or the event)
             times = self._sample_times(t_cur, t_chunk)
             if times.size:
@@ -496,7 +541,8 @@ class BrakingSimulator:
             ev = {k: np.concatenate([p[1][k] for p in pieces]) for k in pieces[0][1]}
             block = plan.telemetry(times, ev)
         plan.commit(plan.evaluate_point(t_new - t0))
-        self._segment_extrema(plan, t0, t_new, grid_q)
+        if self.stop_time_s is not None:
+            self._segment_extrema(plan, t0, t_new, grid_q)
         self.time_s = t_new
         if found is not None:
             self._switch(t_new, found[1])
@@ -504,6 +550,8 @@ class BrakingSimulator:
             self._record(t_new, "capacity", "brakes", "capacity profile breakpoint")
             self._resolve_modes(t_new, set())
             self._update_phase(t_new)
+        if found is None:
+            self._handle_due_drive_times(t_new)
         return block
 
     # ------------------------------------------------------------------ exact extrema
@@ -710,6 +758,8 @@ class BrakingSimulator:
                 self._record(t, "loose", "rope", "slack rope's elongation at zero")
             elif h.kind in ("refresh_shorter", "refresh_longer"):
                 self._refresh_rope(-1 if h.kind == "refresh_shorter" else 1)
+            elif h.kind in DRIVE_EVENT_KINDS:
+                self._drive_event(t, h)
         self._resolve_modes(t, zero_speed)
         self._update_phase(t)
 
@@ -796,6 +846,8 @@ class BrakingSimulator:
                 break
 
     def _update_phase(self, t: float) -> None:
+        if self.stop_time_s is None:  # running on the dynamic path (a speed command)
+            return
         mdl = self.model
         working = [b.body for b in mdl.brakes if not b.failed]
         held = bool(working) and all(self._state[b] == STUCK for b in working)
@@ -819,6 +871,266 @@ class BrakingSimulator:
         hook = mdl.N_d @ x[mdl.ia] + mdl.r * self._theta5 - x[mdl.idelta] + self._hook_const
         return {"rope_length_m": self.config.rope_length_m - mdl.r * self._theta5,
                 "hook_position_m": float(hook)}
+
+    # ------------------------------------------------------------------ drive, stop categories
+
+    def apply(self, action, t_s: float) -> None:
+        """Apply a controller's action (model/actions.py) at time ``t_s``; a time earlier
+        than the model time acts at the model time, a later one when advance_to reaches
+        it (the solution is split exactly there). Each action is recorded as an event."""
+        if isinstance(action, SpeedCommand):
+            return self._apply_speed_command(action, t_s)
+        raise TypeError(f"{type(action).__name__}: not an action the crane model applies")
+
+    @property
+    def drive_mode(self) -> str:
+        """The drive now: "pi" (speed loop within its limit), "limit+" / "limit-" (at the
+        torque limit) or "off" (power removed). The analytic steady motion counts as "pi"."""
+        return self._drive_mode
+
+    @property
+    def motor_torque_Nm(self) -> float:
+        """The drive's motor torque now, on the motor shaft (N m, + hoisting)."""
+        if not self._dynamic:
+            return self._motor_torque / self.model.i_g
+        if self._drive_mode == DRIVE_RAMP:
+            return self._ramp_torque(self.time_s) / self.model.i_g
+        w_ref, _ = self._reference.at(self.time_s)
+        return self._drive.torque(self._drive_mode, w_ref, self._x) / self.model.i_g
+
+    @property
+    def speed_reference_rpm(self) -> float:
+        """The drive's speed reference now, on the motor shaft (rpm)."""
+        return self._reference.at(self.time_s)[0] * self.model.i_g / RPM
+
+    def _init_drive(self) -> None:
+        self._drive = DriveLoop.from_config(self.config, self.model)
+        self.stop_category = stop_category(self.config)
+        self._dynamic = False        # False: the analytic steady motion (_run_steady)
+        self._drive_mode = DRIVE_PI  # the steady motion is the PI loop in equilibrium
+        self._reference = SpeedReference(self.start_time_s, self._w0)
+        self._pending_commands: list = []  # [(t, rpm, how late)], in time order
+        self._brake_drop_s: float | None = None  # the brakes' capacity profile starts here
+        self._power_off_s: float | None = None   # category 1: power removal, scheduled
+        self._brake_speed_sign = 0   # category 1: direction of the motor speed watched (0: none)
+        self._reference_reached_s: float | None = None
+        self._ramp = (0.0, 0.0, 0.0)  # category 1 torque ramp-down: (start, torque, slope)
+
+    def _apply_speed_command(self, command: SpeedCommand, t_s: float) -> None:
+        rpm = float(command.rpm)
+        if not np.isfinite(rpm):
+            raise ValueError(f"SpeedCommand rpm = {command.rpm!r}: must be a finite number")
+        t = max(float(t_s), self.time_s)
+        late = self.time_s - float(t_s)
+        self._pending_commands.append((t, rpm, late))
+        self._pending_commands.sort(key=lambda c: c[0])  # stable: equal times keep their order
+
+    def _speed_command_now(self, t: float, rpm: float, late: float) -> None:
+        """A speed command at the model time t: the reference ramps to it (drive.py), or it
+        is ignored after a stop (a stop ends the run's motion until a reset)."""
+        late_text = f", applied {late * 1e3:.3f} ms late" if late > 0 else ""
+        if self.stop_time_s is not None:
+            self._record(t, "speed_command", "drive", f"ignored: {rpm:g} rpm after the "
+                         f"category {self.stop_category} stop{late_text}")
+            return
+        w = rpm * RPM / self.model.i_g
+        if w == self._reference.target:
+            self._record(t, "speed_command", "drive", f"{rpm:g} rpm: unchanged{late_text}")
+            return
+        d = self._drive
+        self._reference.ramp_to(t, w, d.accel, d.decel)
+        self._record(t, "speed_command", "drive", f"{rpm:g} rpm, reached at "
+                     f"{self._reference.pieces[-1][0]:.6f} s{late_text}")
+
+    def _steady_left_at(self, t_to: float, stop) -> float | None:
+        """The first speed command in (model time, t_to] that changes the reference and
+        comes before the stop (the analytic steady path ends there); the commands before
+        it that change nothing are recorded."""
+        while self._pending_commands:
+            t, rpm, late = self._pending_commands[0]
+            if t > t_to or (stop is not None and t >= stop[0]):
+                return None
+            if rpm * RPM / self.model.i_g != self._reference.target:
+                return t
+            self._pending_commands.pop(0)
+            self._speed_command_now(t, rpm, late)
+        return None
+
+    def _stop_drive(self, t: float) -> None:
+        """What the drive and the brakes do at the stop (IEC 60204-1 stop categories)."""
+        if self.stop_category == 0:  # the paper: power off, brakes drop at once
+            self._drive_mode = DRIVE_OFF
+            self._drop_brakes(t)
+            return
+        d = self._drive
+        self._pending_commands = [c for c in self._pending_commands if c[0] <= t]
+        self._reference.ramp_to(t, 0.0, d.accel, d.decel)
+        self._record(t, "controlled_stop", "drive", f"category {self.stop_category}: "
+                     f"decelerating to 0 rpm by {self._reference.pieces[-1][0]:.6f} s")
+        if self.stop_category == 1:
+            motor = self._x[self.model.w_index(self.model.motor)]
+            if abs(motor) <= d.brake_speed:
+                self._drop_brakes(t)
+            else:
+                self._brake_speed_sign = 1 if motor > 0 else -1
+
+    def _drop_brakes(self, t: float) -> None:
+        """The brake actuators are switched off at t: each brake's delay t_bs and ramp t_ba
+        start here. In a category 1 stop the drive keeps its torque until the brakes are
+        set, t_bs + t_ba of the slowest configured brake later (the drive does not know
+        whether a brake works: it removes power after its brake-closing time)."""
+        mdl = self.model
+        self._brake_drop_s = t
+        self._breakpoints = sorted({t + tb for bk in mdl.brakes for tb in bk.breakpoints()})
+        self._brake_speed_sign = 0
+        if self.stop_category == 1:
+            speed = self._x[mdl.w_index(mdl.motor)] * mdl.i_g / RPM
+            self._power_off_s = t + max(bk.delay_s + bk.ramp_s for bk in mdl.brakes)
+            self._record(t, "brakes_dropped", "drive", f"motor speed {speed:.3f} rpm; power "
+                         f"removed at {self._power_off_s:.6f} s")
+
+    def _cut_power(self, t: float) -> None:
+        """Category 1, the brakes set: ramp the torque down (drive.torque_ramp_down_s), then
+        remove power."""
+        d = self._drive
+        if self._drive_mode != DRIVE_RAMP and d.ramp_down_s > 0.0:
+            torque = d.torque(self._drive_mode, self._reference.at(t)[0], self._x)
+            self._ramp = (t, torque, -torque / d.ramp_down_s)
+            self._drive_mode = DRIVE_RAMP
+            self._power_off_s = t + d.ramp_down_s
+            self._record(t, "torque_ramp_down", "drive", f"from {torque / self.model.i_g:.1f} "
+                         f"N m to 0 by {self._power_off_s:.6f} s")
+            return
+        self._power_off_s = None
+        self._drive_mode = DRIVE_OFF
+        self._record(t, "power_off", "drive", "brakes set: motor torque removed")
+
+    def _ramp_torque(self, t: float) -> float:
+        t_start, torque, slope = self._ramp
+        return torque + slope * (t - t_start)
+
+    def _settle_drive_mode(self, t: float) -> None:
+        """Make the drive's mode consistent with the state at t: the PI output beyond the
+        limit saturates, a saturated loop whose output is back within it leaves."""
+        d, mode = self._drive, self._drive_mode
+        if mode in (DRIVE_OFF, DRIVE_RAMP):
+            return
+        u = d.output(self._reference.at(t, _time_tolerance(t))[0], self._x)
+        if mode == DRIVE_PI and abs(u) > d.torque_limit:
+            self._set_saturated(t, 1 if u > 0 else -1)
+        elif mode != DRIVE_PI and saturation_sign(mode) * u < d.torque_limit:
+            self._set_unsaturated(t)
+
+    def _set_saturated(self, t: float, sign: int) -> None:
+        self._drive_mode = saturated_mode(sign)
+        self._record(t, "torque_limit", "drive", f"motor torque at {sign * self._drive.torque_limit / self.model.i_g:+.1f} N m; integrator held")
+
+    def _set_unsaturated(self, t: float) -> None:
+        self._drive_mode = DRIVE_PI
+        self._record(t, "torque_limit_end", "drive", "speed loop within its torque limit")
+
+    def _drive_key(self, stuck: frozenset) -> tuple:
+        """The drive's part of a mode key: its mode and the event functions it watches."""
+        watch_upper = watch_lower = False
+        if self.stop_time_s is None and self.model.drum not in stuck:
+            watch_upper, watch_lower = (self._theta5 < self._limit_angle("upper"),
+                                        self._theta5 > self._limit_angle("lower"))
+        return (self._drive_mode, self._brake_speed_sign, watch_upper, watch_lower)
+
+    def _limit_angle(self, which: str) -> float:
+        """Drum angle (from the run's start) at which the rope reaches a limit switch."""
+        rope = self.config.rope
+        length = rope.upper_limit_rope_length_m if which == "upper" else rope.lower_limit_rope_length_m
+        return (self.config.rope_length_m - length) / self.model.r
+
+    def _drive_event_rows(self, key) -> list:
+        """The drive's event functions of mode ``key``: (kind, body, level-0 row, level-1 row),
+        full state; their constant and time parts: _drive_event_polynomial."""
+        mdl, d = self.model, self._drive
+        mode, brake_sign, watch_upper, watch_lower = key[5]
+        rows = []
+        unit = np.eye(mdl.size)
+        motor = unit[d.motor_w]
+        if mode == DRIVE_PI:  # +-(Kp (w_ref - w_m) + I) - T_max
+            for sign in (1, -1):
+                rows.append((EV_SATURATE, sign, sign * (unit[d.integrator] - d.kp * motor), None))
+        elif mode not in (DRIVE_OFF, DRIVE_RAMP):  # T_max - s (Kp (w_ref - w_m) + I_held)
+            sign = saturation_sign(mode)
+            rows.append((EV_UNSATURATE, sign, sign * d.kp * motor, None))
+        if brake_sign:  # w_brake - s w_m: the speed falls to the brake-drop speed
+            rows.append((EV_BRAKE_SPEED, brake_sign, -brake_sign * motor, None))
+        drum = unit[mdl.w_index(mdl.drum)]  # integrated: the drum angle since the segment start
+        zero = np.zeros(mdl.size)
+        if watch_upper:
+            rows.append((EV_LIMIT_UPPER, -1, zero, drum))
+        if watch_lower:
+            rows.append((EV_LIMIT_LOWER, -1, zero, -drum))
+        return rows
+
+    def _drive_event_polynomial(self, f, t0: float) -> tuple:
+        """(p0, p1, p2) of drive event function ``f`` on the segment from t0 (the state now)."""
+        d = self._drive
+        w_ref, slope = self._reference.at(t0, _time_tolerance(t0))
+        if f.kind == EV_SATURATE:
+            return (f.body * d.kp * w_ref - d.torque_limit, f.body * d.kp * slope, 0.0)
+        if f.kind == EV_UNSATURATE:
+            held = self._x[d.integrator]
+            return (d.torque_limit - f.body * (d.kp * w_ref + held), -f.body * d.kp * slope, 0.0)
+        if f.kind == EV_BRAKE_SPEED:
+            return (d.brake_speed, 0.0, 0.0)
+        if f.kind == EV_LIMIT_UPPER:
+            return (-(self._limit_angle("upper") - self._theta5), 0.0, 0.0)
+        return (self._limit_angle("lower") - self._theta5, 0.0, 0.0)
+
+    def _drive_event(self, t: float, hit) -> None:
+        if hit.kind == EV_SATURATE:
+            self._set_saturated(t, hit.body)
+        elif hit.kind == EV_UNSATURATE:
+            self._set_unsaturated(t)
+        elif hit.kind == EV_BRAKE_SPEED:
+            self._drop_brakes(t)
+        elif self.stop_time_s is None:  # a limit switch: the stop (its category's)
+            which = "upper" if hit.kind == EV_LIMIT_UPPER else "lower"
+            self._start_braking(t, "limit_switch", f"{which} limit switch")
+
+    def _drive_times(self) -> list:
+        """The instants the drive acts at (a stop, a command, power removal, a ramp end)."""
+        times = [c[0] for c in self._pending_commands]
+        if self._pending_stop is not None:
+            times.append(self._pending_stop[0])
+        if self._power_off_s is not None:
+            times.append(self._power_off_s)
+        return times + self._reference.boundaries_after(self.start_time_s)
+
+    def _next_drive_time(self, t0: float) -> float:
+        later = [t for t in self._drive_times() if t > t0 + 1e-15]
+        return min(later) if later else np.inf
+
+    def _handle_due_drive_times(self, t: float) -> None:
+        """Act on what is due at the model time t (within round-off): the stop first, then
+        power removal and speed commands; make the modes consistent afterwards."""
+        tol = _time_tolerance(t)
+        acted = False
+        if self._pending_stop is not None and self._pending_stop[0] <= t + tol:
+            _, source, detail = self._pending_stop
+            self._start_braking(t, source, detail)
+            acted = True
+        if self._power_off_s is not None and self._power_off_s <= t + tol:
+            self._cut_power(t)
+            acted = True
+        while self._pending_commands and self._pending_commands[0][0] <= t + tol:
+            _, rpm, late = self._pending_commands.pop(0)
+            self._speed_command_now(t, rpm, late)
+            acted = True
+        if self._reference.reaches_target_at(t, tol) and t != self._reference_reached_s:
+            self._reference_reached_s = t  # (recorded once: the next segment starts here too)
+            rpm = self._reference.target * self.model.i_g / RPM
+            self._record(t, "speed_reference", "drive", f"at {rpm:g} rpm")
+            acted = True
+        if acted or any(abs(b - t) <= tol for b in self._reference.boundaries_after(t - 2 * tol)):
+            self._settle_drive_mode(t)
+            self._resolve_modes(t, set())
+            self._update_phase(t)
 
     # ------------------------------------------------------------------ outputs
 
