@@ -137,7 +137,7 @@ class CraneModel:
                        bk.effective_capacity_Nm * self.i_g, bk.delay_s, bk.ramp_s,
                        bk.failed or bk.effective_capacity_Nm == 0.0)
             for bk in config.brakes)
-        self.omega_0 = config.motor_speed_rpm * 2 * np.pi / 60.0 / self.i_g  # drum axis
+        self.omega_0 = self.drum_speed(config.motor_speed_rpm)  # drum axis
 
         # state layout
         m = self.m
@@ -153,6 +153,10 @@ class CraneModel:
         self._shaft_rows = self._shaft_torque_rows()
 
     # ------------------------------------------------------------------ helpers
+
+    def drum_speed(self, motor_rpm: float) -> float:
+        """Drum-axis speed (rad/s) of a motor speed in rpm."""
+        return motor_rpm * 2 * np.pi / 60.0 / self.i_g
 
     def w_index(self, body: int) -> int:
         return self.iw.start + body

@@ -12,7 +12,7 @@ from typing import Iterable
 
 import numpy as np
 
-from .parameters import Config
+from .parameters import Config, stop_category
 from .telemetry import PHASE_HELD, PHASE_NAMES, PHASE_RUNNING, Event, ExactExtrema, Telemetry
 
 _REVERSAL_RPM = 0.5  # motor speed against n0 beyond this counts as a reversal
@@ -54,6 +54,11 @@ class SummaryAccumulator:
         working = [b for b in config.brakes if not b.failed and b.effective_capacity_Nm > 0]
         #: when the first brake torque appears, after the stop
         self.first_brake_torque_after_s = min((b.delay_s for b in working), default=None)
+        # stop categories 1 and 2 (numerics/drive.py): the brakes drop at the stop (0), when
+        # the drive has slowed down to drive.brake_speed_rpm (1) or not at all (2)
+        self.stop_category = stop_category(config)
+        self.brakes_dropped_time_s: float | None = None
+        self.power_off_time_s: float | None = None
         # a drum speed against n0 beyond this is backward motion: 0.5 rpm at the motor
         self.backward_threshold_rad_s = (_REVERSAL_RPM * 2 * math.pi / 60.0
                                          / config.drivetrain.gear_ratio)
@@ -71,6 +76,10 @@ class SummaryAccumulator:
             elif ev.kind == "braking":
                 self.held_time_s = None
                 self.held_position = None
+            elif ev.kind == "brakes_dropped":
+                self.brakes_dropped_time_s = ev.time_s
+            elif ev.kind == "power_off":
+                self.power_off_time_s = ev.time_s
             if ev.kind in ("stick", "slip"):
                 self.transitions[ev.subject] = self.transitions.get(ev.subject, 0) + 1
             if ev.kind == "stick" and ev.subject in self.brake_bodies and self.first_grip_s is None:
@@ -214,6 +223,12 @@ class SummaryAccumulator:
             # sample before the first brake sticks); the fields below say it exactly
             "reversed_before_stop": self.reversed,
             "events": len(self.events),
+            # stop category and, from the stop: when the brakes dropped and power was removed
+            # (category 0: both at the stop; 2: neither, the drive keeps holding)
+            "stop_category": self.stop_category,
+            "brakes_dropped_s": self._since_stop(self._brakes_dropped_at()),
+            "power_removed_s": self._since_stop(self.stop_time_s if self.stop_category == 0
+                                                else self.power_off_time_s),
         }
         out.update(self._motion_dict())
         if out["braking_distance_rope_m"] is not None:
@@ -258,10 +273,16 @@ class SummaryAccumulator:
         })
         return out
 
+    def _brakes_dropped_at(self) -> float | None:
+        return self.stop_time_s if self.stop_category == 0 else self.brakes_dropped_time_s
+
+    def _since_stop(self, t: float | None) -> float | None:
+        return t - self.stop_time_s if t is not None and self.stop_time_s is not None else None
+
     def _motion_dict(self) -> dict:
         """Backward motion and braking distances, defined so that they cannot be misread."""
         held = self.held_time_s
-        stop = self.stop_time_s
+        stop = self._brakes_dropped_at()  # (the brakes' delay counts from their drop)
         t_first = (stop + self.first_brake_torque_after_s
                    if stop is not None and self.first_brake_torque_after_s is not None else None)
         thr = self.backward_threshold_rad_s

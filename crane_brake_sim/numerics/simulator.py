@@ -933,7 +933,7 @@ class BrakingSimulator:
             self._record(t, "speed_command", "drive", f"ignored: {rpm:g} rpm after the "
                          f"category {self.stop_category} stop{late_text}")
             return
-        w = rpm * RPM / self.model.i_g
+        w = self.model.drum_speed(rpm)
         if w == self._reference.target:
             self._record(t, "speed_command", "drive", f"{rpm:g} rpm: unchanged{late_text}")
             return
@@ -950,7 +950,7 @@ class BrakingSimulator:
             t, rpm, late = self._pending_commands[0]
             if t > t_to or (stop is not None and t >= stop[0]):
                 return None
-            if rpm * RPM / self.model.i_g != self._reference.target:
+            if self.model.drum_speed(rpm) != self._reference.target:
                 return t
             self._pending_commands.pop(0)
             self._speed_command_now(t, rpm, late)
