@@ -75,7 +75,8 @@ def test_neighbour_grid_is_clipped_to_the_envelope():
     (["--bound", "rope_length_m=2:3", "--maximize", "a", "--minimize", "b"], "give one"),
     ([], "no envelope"),
     (["--bound", "rope_length_m=2:3", "--maximize", "peak_nothing_N"],
-     "--maximize peak_nothing_N: not a numeric summary column (columns: braking_distance_m"),
+     "--maximize peak_nothing_N: not a numeric summary column (columns: brakes_dropped_s, "
+     "braking_distance_m"),
 ])
 def test_bad_envelopes_are_one_line_input_errors(capsys, args, message):
     rc, _, err = cli(capsys, "worstcase", *args, "--jobs", "1")
