@@ -99,6 +99,28 @@ def test_a_command_before_the_model_time_acts_at_the_model_time():
     assert ev.time_s == 1.0 and "100.000 ms late" in ev.detail
 
 
+def test_a_command_at_the_model_time_acts_at_once_and_returns_its_event():
+    sim = BrakingSimulator(load_config(), RATE, 0.0)
+    sim.advance_to(0.25)
+    ev = sim.apply(SpeedCommand(600.0), 0.25)
+    assert ev in sim.events and ev.time_s == 0.25 and "reached at" in ev.detail
+    assert sim._dynamic and sim.speed_reference_rpm == pytest.approx(712.0)
+    later = sim.apply(SpeedCommand(500.0), 0.5)  # a later instant: scheduled
+    assert later not in sim.events and "scheduled" in later.detail
+    sim.advance_to(0.6)
+    assert [e.time_s for e in kinds(sim.events, "speed_command")] == [0.25, 0.5]
+
+
+def test_at_the_limit_switch_the_stop_comes_before_a_command():
+    cfg = load_config(SCEN / "scenario_a.yaml")  # starts at the upper limit, hoisting
+    sim = BrakingSimulator(cfg, RATE, 0.0)
+    sim.apply(SpeedCommand(300.0), 0.0)
+    sim.advance_to(0.5)
+    (stop,) = kinds(sim.events, "limit_switch")
+    (cmd,) = kinds(sim.events, "speed_command")
+    assert stop.time_s == cmd.time_s == 0.0 and "ignored" in cmd.detail
+
+
 def test_speed_command_after_a_category_0_stop_is_ignored_with_an_event():
     sim = BrakingSimulator(load_config(), RATE, 0.0)
     sim.trigger_emergency_stop(0.5, "test")

@@ -37,9 +37,9 @@ from ..model.parameters import Config, stop_category
 from ..model.telemetry import (BRAKE_FAILED, BRAKE_OPEN, PHASE_BRAKING, PHASE_HELD,
                                PHASE_NAMES, PHASE_RUNNING, Event, ExactExtrema, Telemetry)
 from .events import SLACK_LOOSE, SLACK_STRETCHED, STUCK, first_crossing, locate_root
-from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, DRIVE_RAMP, EV_BRAKE_SPEED, EV_LIMIT_LOWER,
-                    EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveLoop, SpeedReference,
-                    saturated_mode, saturation_sign)
+from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, DRIVE_RAMP, EV_BRAKE_SPEED,
+                    EV_LIMIT_LOWER, EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveLoop,
+                    SpeedReference, saturated_mode, saturation_sign)
 from .modal import ModalSystem
 from .run_length import MAX_DURATION_S, SETTLE_S
 from .segment import SegmentPlan
@@ -874,10 +874,13 @@ class BrakingSimulator:
 
     # ------------------------------------------------------------------ drive, stop categories
 
-    def apply(self, action, t_s: float) -> None:
+    def apply(self, action, t_s: float) -> Event:
         """Apply a controller's action (model/actions.py) at time ``t_s``; a time earlier
         than the model time acts at the model time, a later one when advance_to reaches
-        it (the solution is split exactly there). Each action is recorded as an event."""
+        it (the solution is split exactly there). Each action is recorded as an event when
+        it acts; returned: that event, or for a later time the one it will be (a schedule).
+        ValueError for an action that cannot be applied, TypeError for one this model does
+        not know."""
         if isinstance(action, SpeedCommand):
             return self._apply_speed_command(action, t_s)
         raise TypeError(f"{type(action).__name__}: not an action the crane model applies")
@@ -916,31 +919,50 @@ class BrakingSimulator:
         self._reference_reached_s: float | None = None
         self._ramp = (0.0, 0.0, 0.0)  # category 1 torque ramp-down: (start, torque, slope)
 
-    def _apply_speed_command(self, command: SpeedCommand, t_s: float) -> None:
+    def _apply_speed_command(self, command: SpeedCommand, t_s: float) -> Event:
         rpm = float(command.rpm)
         if not np.isfinite(rpm):
             raise ValueError(f"SpeedCommand rpm = {command.rpm!r}: must be a finite number")
         t = max(float(t_s), self.time_s)
         late = self.time_s - float(t_s)
+        if t <= self.time_s and not self._stop_due_by(t):  # at the model time: act now
+            if not self._dynamic and self.model.drum_speed(rpm) != self._reference.target:
+                self._enter_dynamic(t)
+            event = self._speed_command_now(t, rpm, late)
+            if self._dynamic:
+                self._settle_drive_mode(t)
+                self._resolve_modes(t, set())
+                self._update_phase(t)
+            return event
         self._pending_commands.append((t, rpm, late))
         self._pending_commands.sort(key=lambda c: c[0])  # stable: equal times keep their order
+        return Event(t, "speed_command", "drive", f"{rpm:g} rpm: scheduled")
 
-    def _speed_command_now(self, t: float, rpm: float, late: float) -> None:
+    def _stop_due_by(self, t: float) -> bool:
+        """A stop (the emergency stop or, on the steady path, the limit switch) is due at or
+        before t but not yet applied: it comes first."""
+        tol = _time_tolerance(t)
+        due = self._pending_stop is not None and self._pending_stop[0] <= t + tol
+        limit = not self._dynamic and self._limit_time is not None and self._limit_time <= t + tol
+        return due or limit
+
+    def _speed_command_now(self, t: float, rpm: float, late: float) -> Event:
         """A speed command at the model time t: the reference ramps to it (drive.py), or it
         is ignored after a stop (a stop ends the run's motion until a reset)."""
         late_text = f", applied {late * 1e3:.3f} ms late" if late > 0 else ""
         if self.stop_time_s is not None:
             self._record(t, "speed_command", "drive", f"ignored: {rpm:g} rpm after the "
                          f"category {self.stop_category} stop{late_text}")
-            return
+            return self._events[-1]
         w = self.model.drum_speed(rpm)
         if w == self._reference.target:
             self._record(t, "speed_command", "drive", f"{rpm:g} rpm: unchanged{late_text}")
-            return
+            return self._events[-1]
         d = self._drive
         self._reference.ramp_to(t, w, d.accel, d.decel)
         self._record(t, "speed_command", "drive", f"{rpm:g} rpm, reached at "
                      f"{self._reference.pieces[-1][0]:.6f} s{late_text}")
+        return self._events[-1]
 
     def _steady_left_at(self, t_to: float, stop) -> float | None:
         """The first speed command in (model time, t_to] that changes the reference and
@@ -1023,7 +1045,9 @@ class BrakingSimulator:
 
     def _set_saturated(self, t: float, sign: int) -> None:
         self._drive_mode = saturated_mode(sign)
-        self._record(t, "torque_limit", "drive", f"motor torque at {sign * self._drive.torque_limit / self.model.i_g:+.1f} N m; integrator held")
+        limit = sign * self._drive.torque_limit / self.model.i_g
+        self._record(t, "torque_limit", "drive",
+                     f"motor torque at {limit:+.1f} N m; integrator held")
 
     def _set_unsaturated(self, t: float) -> None:
         self._drive_mode = DRIVE_PI
@@ -1033,14 +1057,16 @@ class BrakingSimulator:
         """The drive's part of a mode key: its mode and the event functions it watches."""
         watch_upper = watch_lower = False
         if self.stop_time_s is None and self.model.drum not in stuck:
-            watch_upper, watch_lower = (self._theta5 < self._limit_angle("upper"),
-                                        self._theta5 > self._limit_angle("lower"))
+            # (at a limit: watched, it fires if the motion goes on beyond it)
+            watch_upper, watch_lower = (self._theta5 <= self._limit_angle("upper"),
+                                        self._theta5 >= self._limit_angle("lower"))
         return (self._drive_mode, self._brake_speed_sign, watch_upper, watch_lower)
 
     def _limit_angle(self, which: str) -> float:
         """Drum angle (from the run's start) at which the rope reaches a limit switch."""
         rope = self.config.rope
-        length = rope.upper_limit_rope_length_m if which == "upper" else rope.lower_limit_rope_length_m
+        length = (rope.upper_limit_rope_length_m if which == "upper"
+                  else rope.lower_limit_rope_length_m)
         return (self.config.rope_length_m - length) / self.model.r
 
     def _drive_event_rows(self, key) -> list:
