@@ -174,3 +174,33 @@ def test_wall_clock_fault_during_braking_recomputes_the_look_ahead(tmp_path):
     assert np.array_equal(np.diff(k), np.ones(len(k) - 1, dtype=np.int64)), "a sample twice/lost"
     res = _replay(path)
     assert res.returncode == 0, res.stdout + res.stderr
+
+
+def test_speed_command_and_a_category_1_stop_through_the_node(tmp_path):
+    from crane_brake_sim.model.actions import SpeedCommand
+
+    params = {"rope_length_m": 10.0, "stop_category": 1}
+    with CraneSim(tmp_path, params, step_s=0.005) as sim:
+        sim.run_for(0.1)
+        sim.speed_command(356.0)
+        sim.run_for(2.0)
+        j2 = sim.latest("joint_states")
+        rpm = j2.velocity[list(j2.name).index("J2")] * 60 / (2 * np.pi)
+        sim.stop()
+        assert sim.step_until(lambda s: s.phase == "held", max_s=10.0)
+        sim.run_for(0.1)
+        path = sim.status()["real-time"]["mcap_file"]
+        outcome = sim.outcome()
+    rec = read_run(path)
+    [action] = rec.actions
+    assert action["type"] == "SpeedCommand" and action["rpm"] == 356.0
+    assert action["t_s"] == pytest.approx(0.1, abs=1e-12)
+    cfg = load_config(overrides=params)
+    tel, _ = _batch(cfg, [(0.1, SpeedCommand(356.0)), (rec.stop_time_s, "stop")],
+                        float(rec.time_s[-1]))
+    k = np.rint(rec.time_s * RATE_HZ).astype(int)
+    assert np.max(np.abs(rec.shaft_torque_Nm - tel.shaft_torque_Nm[k])) < 1e-6
+    # the drive followed the command (J2 is on the motor shaft)
+    assert rpm == pytest.approx(356.0, abs=1.0)
+    assert outcome.summary.get("stop_category") == "1", outcome.summary
+    assert _replay(path).returncode == 0
