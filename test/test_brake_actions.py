@@ -47,11 +47,12 @@ def test_a_brake_dropped_alone_rises_from_its_own_drop_while_the_motor_runs():
     # dropped brake holds its drum against the motor)
     assert (tel.phase[tel.time_s <= 0.5] == PHASE_RUNNING).all()
     assert (tel.phase[tel.time_s > 0.5] == PHASE_BRAKING).all() and sim.stop_time_s is None
-    # until the lining grips the drive keeps its steady speed (the motor torque is held),
-    # then the brake decelerates the drive against it
+    # until the lining grips the drive keeps its steady speed, then its speed loop fights
+    # the brake at its torque limit and the brake decelerates the drive
     k = at(tel, 0.5 + t_bs)
     assert tel.motor_speed_rpm[:k + 1] == pytest.approx(cfg.motor_speed_rpm, rel=1e-6)
-    assert tel.motor_speed_rpm[at(tel, 1.0)] < 0.8 * cfg.motor_speed_rpm
+    assert tel.motor_speed_rpm[at(tel, 1.2)] < cfg.motor_speed_rpm - 10.0
+    assert sim.drive_mode == "limit+"
     # the stop later drops brake6 from the stop; brake4 keeps its origin
     sim.trigger_emergency_stop(1.5)
     tel2 = sim.advance_to(2.0)
@@ -66,8 +67,9 @@ def test_a_brake_dropped_alone_rises_from_its_own_drop_while_the_motor_runs():
 
 def test_a_dropped_brake_holds_the_load_against_the_running_motor():
     """The phase and outcome are held once every dropped brake holds (the drive still
-    running, no stop): what a controller staging its brakes sees."""
-    cfg = load_config(overrides={"rope_length_m": 10.0})
+    running, no stop): what a controller staging its brakes sees. (A drive whose torque
+    limit is below load + one brake's capacity: the brake wins.)"""
+    cfg = load_config(overrides={"rope_length_m": 10.0, "drive.torque_limit_Nm": 700.0})
     sim = BrakingSimulator(cfg, 1000.0)
     sim.advance_to(0.1)
     sim.apply(BrakeRelease("brake4", False), 0.1)
@@ -76,6 +78,7 @@ def test_a_dropped_brake_holds_the_load_against_the_running_motor():
     i4, i6 = brake_column(tel, "brake4"), brake_column(tel, "brake6")
     assert abs(tel.brake_torque_Nm[-1, i4]) > 0 and tel.brake_torque_Nm[-1, i6] == 0.0
     assert abs(tel.motor_speed_rpm[-1]) < 0.1   # (the motor vibrates on its shaft)
+    assert sim.drive_mode == "limit+"          # the drive pushes at its limit, held
     # held against the motor: the brake takes the motor torque, the load hangs still
     assert tel.rope_force_N[-1] == pytest.approx(cfg.payload_mass_kg * cfg.gravity_m_s2, rel=0.05)
 
@@ -200,8 +203,9 @@ def test_late_actions_act_at_the_model_time_and_bad_ones_are_refused():
         sim.apply(BrakeFault("brake4", capacity_factor=1.5), 1.0)
     with pytest.raises(TypeError, match="SensorSet"):
         sim.apply(SensorFault("load_cell", "stuck"), 1.0)
-    with pytest.raises(NotImplementedError):
-        sim.apply(SpeedCommand(100.0), 1.0)
+    # (a speed command is the drive's, drive.py: at the model time, after the stop, it is
+    # recorded and ignored)
+    assert "ignored" in sim.apply(SpeedCommand(100.0), sim.time_s).detail
 
 
 def test_runs_without_actions_are_unchanged_by_the_chunking_of_the_schedule():
@@ -214,10 +218,12 @@ def test_runs_without_actions_are_unchanged_by_the_chunking_of_the_schedule():
 
 
 def test_the_limit_switch_is_found_on_the_motion_a_dropped_brake_slowed():
-    cfg = load_config(SCEN / "node_hoist_to_upper_limit.yaml")
+    # a drive with little torque reserve (its limit just above the hoisting torque, 599 N m)
+    cfg = load_config(SCEN / "node_hoist_to_upper_limit.yaml",
+                      overrides={"drive.torque_limit_Nm": 620.0})
     sim = BrakingSimulator(cfg, 1000.0)
     t_steady = sim.limit_switch_time_s
-    sim.apply(BrakeFault("brake4", capacity_factor=0.02), 0.0)   # a weak brake drags ...
+    sim.apply(BrakeFault("brake4", capacity_factor=0.1), 0.0)    # a weak brake drags ...
     sim.apply(BrakeRelease("brake4", False), t_steady - 1.0)     # ... from 1 s before the limit
     sim.advance_to(t_steady + 1.0)
     stop = next(e for e in sim.events if e.kind == "limit_switch")

@@ -12,6 +12,9 @@ located in time by root finding on the exact solution:
 * the rope going slack (tension reaches zero) and taut again;
 * the resistance torque's sign following J5's direction;
 * capacity-profile breakpoints (t_bs, t_bs + t_ba) and the emergency stop itself;
+* the drive (drive.py): its torque limit engaging and releasing, the speed reference's
+  ramp ends, a category 1 stop's brake-drop speed and power removal, the limit switches
+  while a speed command or a controlled stop has left the analytic steady motion;
 * the rope's elastic length l + 2 l_d leaving a band of relative width
   ``simulation.rope_length_tolerance`` (the rope stiffness k_w / (l + 2 l_d) is refreshed).
 
@@ -33,11 +36,14 @@ import numpy as np
 from ..model.actions import (Action, BrakeFault, BrakeRelease, SensorFault, SpeedCommand,
                              action_to_dict)
 from ..model.crane import CraneModel
-from ..model.parameters import BRAKE_FIELDS, Config
+from ..model.parameters import BRAKE_FIELDS, Config, stop_category
 from ..model.telemetry import (BRAKE_FAILED, BRAKE_OPEN, PHASE_BRAKING, PHASE_HELD,
                                PHASE_NAMES, PHASE_RUNNING, Event, ExactExtrema, Telemetry)
 from .brake_linings import BrakeLining
 from .events import SLACK_LOOSE, SLACK_STRETCHED, STUCK, first_crossing, locate_root
+from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, DRIVE_RAMP, EV_BRAKE_SPEED,
+                    EV_LIMIT_LOWER, EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveLoop,
+                    SpeedReference, saturated_mode, saturation_sign)
 from .modal import ModalSystem
 from .outcomes import OutcomeTracker, SafetyLimits
 from .run_length import MAX_DURATION_S, SETTLE_S
@@ -167,6 +173,7 @@ class BrakingSimulator:
                 self._twist_to_angle[s, b] = 1.0 if b < mdl.drum else -1.0
         self._shaft_w = mdl._shaft_rows[:, mdl.iw]
         self._own_shaft = np.array([1.0 if name == "J5" else mdl.i_g for name in mdl.body_names])
+        self._init_drive()
         # brake commands and faults (apply): each brake's capacity on the clock, the actions
         # waiting for their instant; the exact integration starts at the stop, or earlier
         # where a brake drops while the motor runs (_dynamic)
@@ -175,8 +182,6 @@ class BrakingSimulator:
         self._lining_of_body = {ln.body: ln for ln in self._linings}
         self._pending_actions: list = []  # (time, sequence, action, detail), in time order
         self._action_count = 0
-        self._dynamic = False
-        self._motor_on = True
         # the outcome of the run (outcomes.py) and where the model ended (load dropped)
         self._outcomes = OutcomeTracker()
         self._limits = SafetyLimits.of(config, 2 * np.pi / 60.0 / mdl.i_g)
@@ -258,7 +263,8 @@ class BrakingSimulator:
           ``capacity_factor`` (times the intact capacity, a jump if it acts) and
           ``delay_s`` (t_bs: for this engagement while its rise has not begun, else for
           the next drop / lift). brake_linings.py has the details.
-        * ``SpeedCommand``: the drive's speed loop (not yet: NotImplementedError).
+        * ``SpeedCommand``: the drive's speed set-point (drive.py): at the model time it
+          acts at once and returns its event.
         * ``SensorFault``: not the crane's (TypeError: SensorSet.apply takes it).
 
         Unknown brake names and out-of-range values raise ValueError.
@@ -267,9 +273,7 @@ class BrakingSimulator:
             raise TypeError(f"{action!r} is a sensor fault: the sensors apply it "
                             "(SensorSet.apply), not the crane model")
         if isinstance(action, SpeedCommand):
-            # hook for the drive's PI speed loop (issue 9 item 3): a new set-point at t
-            raise NotImplementedError("SpeedCommand: the drive's speed loop is not in the model "
-                                      "yet (the motor keeps its steady torque until the stop)")
+            return self._apply_speed_command(action, t_s)
         if not isinstance(action, (BrakeRelease, BrakeFault)):
             raise TypeError(f"{action!r}: not an action of the crane model (BrakeRelease, "
                             "BrakeFault, SpeedCommand)")
@@ -319,7 +323,7 @@ class BrakingSimulator:
         # (raw blocks, see _raw_block: one Telemetry of all of them)
         blocks = [b for b in blocks if b is not None and len(b[0])]
         tel = self._build_telemetry(blocks) if blocks else self._empty()
-        if self._dynamic:  # (the stop, or a brake dropped before it)
+        if self.stop_time_s is not None:
             if tel.extrema is None:
                 tel.extrema = ExactExtrema.empty()
             self._attach_extrema(tel)
@@ -411,17 +415,24 @@ class BrakingSimulator:
                 which = "upper" if self._w0 > 0 else "lower"
                 stop = (self._limit_time, "limit_switch", f"{which} limit switch")
         t_to = t_end if stop is None or stop[0] > t_end else stop[0]
-        # an action before the stop (at the stop's instant the stop goes first)
+        t_leave = self._steady_left_at(t_to, stop)
+        if t_leave is not None:
+            t_to, stop = t_leave, None
+        # a brake action before the stop (at the stop's instant the stop goes first) or at
+        # a speed command's instant (the action first)
         t_act = self._pending_actions[0][0] if self._pending_actions else None
         acting = t_act is not None and t_act <= t_to and (stop is None or stop[0] > t_end
                                                           or t_act < stop[0])
         if acting:
-            t_to = t_act
+            t_to, t_leave = t_act, None
         times = self._sample_times(self.time_s, t_to)
         block = self._steady_telemetry(times) if times.size else None
         self.time_s = t_to
         if acting:
             self._apply_due(t_to)
+        elif t_leave is not None:
+            self._enter_dynamic(t_leave)
+            self._handle_due_drive_times(t_leave)
         elif stop is not None and stop[0] <= t_end:
             self._start_braking(*stop)
         return block
@@ -446,32 +457,43 @@ class BrakingSimulator:
     # ------------------------------------------------------------------ braking
 
     def _start_braking(self, t_stop: float, source: str, detail: str) -> None:
+        """The stop at t_stop, from the analytic steady motion or on the dynamic path (a
+        speed command before it); what the drive and the brakes do: stop_category."""
         mdl = self.model
         self._pending_stop = None
         self.stop_time_s = t_stop
         self.stop_source = source or "unknown"
-        self.time_s = t_stop
         kind = "limit_switch" if source == "limit_switch" else "stop"
         if self._dynamic:
-            # a brake dropped while the motor ran: the motion goes on from its exact state
-            self._record(t_stop, kind, self.stop_source, detail, self._position_data())
-            self._stop_in_motion(t_stop)
-            return
-        theta5 = self._w0 * (t_stop - self.start_time_s)
-        free_length = self.config.rope_length_m - mdl.r * theta5
-        self._record(t_stop, kind, self.stop_source, detail,  # a stop's subject: its source
-                     {"rope_length_m": free_length, "hook_position_m": mdl.r * theta5})
-        self._start_dynamics(t_stop, theta5, free_length)
-        self._drop_all_brakes(t_stop)
+            position = self._position_data()
+        else:
+            theta5 = self._w0 * (t_stop - self.start_time_s)
+            position = {"rope_length_m": self.config.rope_length_m - mdl.r * theta5,
+                        "hook_position_m": mdl.r * theta5}
+        self._record(t_stop, kind, self.stop_source, detail, position)  # subject: its source
+        if not self._dynamic:
+            self._enter_dynamic(t_stop)
+        n_cols = len(ExactExtrema.column_names(mdl.shaft_names, self._brake_names))
+        self._extreme_hi = np.full(n_cols, -np.inf)  # the run's exact extrema so far
+        self._extreme_lo = np.full(n_cols, np.inf)
+        # extrema found, not yet given to a sample: [(times, columns, values)]; and the
+        # candidates to refine at the end of advance_to
+        self._found_extrema: list = []
+        self._candidates: list = []
+        self._stop_drive(t_stop)
         self._resolve_modes(t_stop, set())
         self._update_phase(t_stop)
 
-    def _start_dynamics(self, t: float, theta5: float, free_length: float) -> None:
-        """Leave the analytic steady motion at t (the stop, or a brake dropped while the
-        motor runs): the exact integration starts from the steady state there."""
+    def _enter_dynamic(self, t: float) -> None:
+        """Leave the analytic steady motion at t (a stop, a speed command): the modal
+        solution from the steady state there on, the drive's PI loop in equilibrium (its
+        integrator at the steady motor torque) until the stop says otherwise."""
         mdl = self.model
-        self._dynamic = True
-        x, _, _ = mdl.steady_state(free_length)
+        self.time_s = t
+        theta5 = self._w0 * (t - self.start_time_s)
+        free_length = self.config.rope_length_m - mdl.r * theta5
+        x, motor, _ = mdl.steady_state(free_length)
+        x[mdl.iint] = motor
         # c_w for the rope length at the stop (the paper's reading; model notes, section 8):
         # the same 2 m stop brakes the same whether the hook was hoisted from 2 m or from 10 m.
         # No braking-phase system exists yet (they are built from here on).
@@ -490,28 +512,15 @@ class BrakingSimulator:
         self._hook_const = mdl.r * theta5 - (mdl.N_d @ x[mdl.ia] + mdl.r * theta5 - x[mdl.idelta])
         self._taut = True
         self._slack_watch = ""  # while slack: SLACK_STRETCHED or SLACK_LOOSE
-        n_cols = len(ExactExtrema.column_names(mdl.shaft_names, self._brake_names))
-        self._extreme_hi = np.full(n_cols, -np.inf)  # the run's exact extrema so far
-        self._extreme_lo = np.full(n_cols, np.inf)
-        # extrema found, not yet given to a sample: [(times, columns, values)]; and the
-        # candidates to refine at the end of advance_to
-        self._found_extrema: list = []
-        self._candidates: list = []
         sign = int(np.sign(self._w0))
         self._state = {b: (sign if sign else STUCK) for b in self._friction_bodies}
         self._L_stop = mdl.elastic_length(free_length)
         self._bucket = 0
-        self._breakpoints = []
+        self._breakpoints = []  # the brakes' capacity profile: from their drop (_drop_brakes)
         self._drum_backward = False
-
-    def _drop_all_brakes(self, t_stop: float) -> None:
-        """The emergency stop: the motor torque is cut and every brake drops (one dropped
-        already keeps its own origin)."""
-        self._motor_on = False
-        tol = _time_tolerance(t_stop)
-        for lining in self._linings:
-            lining.drop(t_stop, tol)
-        self._refresh_breakpoints()
+        self._limit_time = None  # the limit switches are event functions from here on
+        self._dynamic = True
+        self._settle_drive_mode(t)
 
     def _bucket_length(self, bucket: int) -> float:
         return self._L_stop * (1.0 + self._tol) ** bucket
@@ -527,17 +536,22 @@ class BrakingSimulator:
     def _system(self, key):
         sys_ = self._systems.get(key)
         if sys_ is None:
-            taut, stuck, drum_sign, bucket, _watch = key
+            taut, stuck, drum_sign, bucket, _watch = key[:5]
             mdl = self.model
             A, c = mdl.system(taut, stuck, drum_sign, self._bucket_length(bucket))
-            keep = self._keep(taut, stuck)
+            integrator = key[5][0] == DRIVE_PI  # the PI loop's state and rows (drive.py)
+            if integrator:
+                self._drive.add_loop_rows(A)
+            keep = self._keep(taut, stuck, integrator)
             sys_ = (ModalSystem(A[np.ix_(keep, keep)]), A, c, keep)
             self._systems[key] = sys_
         return sys_
 
-    def _keep(self, taut: bool, stuck: frozenset) -> np.ndarray:
+    def _keep(self, taut: bool, stuck: frozenset, integrator: bool = False) -> np.ndarray:
         mdl = self.model
         drop = {mdl.w_index(j) for j in stuck}
+        if not integrator:  # the drive's integrator is constant (held, unused)
+            drop.add(mdl.iint)
         if not taut:
             drop |= {mdl.idelta, mdl.ivq}
         return np.array([i for i in range(mdl.size) if i not in drop])
@@ -547,28 +561,21 @@ class BrakingSimulator:
         drum = self.model.drum
         drum_sign = 0 if (self._state[drum] == STUCK or not self._taut) else self._state[drum]
         return (self._taut, stuck, drum_sign, self._bucket if self._taut else 0,
-                "" if self._taut else self._slack_watch)
+                "" if self._taut else self._slack_watch, self._drive_key(stuck))
 
     def _capacity(self, body: int, t: float) -> tuple[float, float]:
         """(capacity, slope) of the brake on ``body`` at time t (drum axis): its lining's
-        profile (brake_linings.py; the paper's from the stop unless commanded otherwise)."""
+        profile (brake_linings.py: from its drop, the stop's or its own release output's)."""
         if body not in self._brake_of_body:
             return 0.0, 0.0
         return self._lining_of_body[body].capacity(t, _time_tolerance(t))
 
-    def _drive_torque(self, t: float) -> float:
-        """The motor torque on J2 (drum axis) while the motor is on: held at its steady
-        value (the drive's speed loop replaces this term)."""
-        return self._motor_torque
-
     def _forcing(self, t0: float, keep: np.ndarray, c: np.ndarray, caps: dict | None = None):
-        """b0 + b1 tau on the kept states: gravity, slipping brakes' torques and, before the
-        stop, the motor (``caps``: the brakes' (capacity, slope) at t0 where already known)."""
+        """b0 + b1 tau on the kept states: gravity and slipping brakes' torques (``caps``:
+        the brakes' (capacity, slope) at t0 where already known)."""
         mdl = self.model
         b0 = c.copy()
         b1 = np.zeros_like(c)
-        if self._motor_on:
-            b0[mdl.w_index(mdl.motor)] += self._drive_torque(t0) / mdl.J[mdl.motor]
         for body, s in self._state.items():
             if s == STUCK or body not in self._brake_of_body:
                 continue
@@ -576,6 +583,11 @@ class BrakingSimulator:
             wi = mdl.w_index(body)
             b0[wi] -= s * cap / mdl.J[body]
             b1[wi] -= s * slope / mdl.J[body]
+        w_ref, ref_slope = self._reference.at(t0, _time_tolerance(t0))
+        if self._drive_mode == DRIVE_RAMP:
+            self._drive.add_torque(self._ramp_torque(t0), self._ramp[2], b0, b1)
+        else:
+            self._drive.add_forcing(self._drive_mode, w_ref, ref_slope, b0, b1)
         return b0[keep], b1[keep]
 
     def _torque_row(self, body: int, T_row: np.ndarray) -> np.ndarray:
@@ -583,11 +595,12 @@ class BrakingSimulator:
 
     def _run_braking(self, t_end: float) -> tuple | None:
         """One segment of constant mode, from the model time to an event or ``t_end``."""
+        self._handle_due_drive_times(self.time_s)  # (a stop or command at the model time)
         t0 = self.time_s
-        if self._at_boundary(t0):  # a stop or actions due now: the segment starts after them
+        if self._at_boundary(t0):  # brake actions due now: the segment starts after them
             return None
         plan = SegmentPlan(self, t0)
-        t_seg = min(t_end, self._next_boundary(t0))
+        t_seg = min(t_end, self._next_drive_time(t0), self._next_boundary(t0))
         for tb in self._breakpoints:
             if tb > t0 + 1e-15:
                 t_seg = min(t_seg, tb)
@@ -620,7 +633,8 @@ class BrakingSimulator:
                     t_chunk = t0 + tau_e
                 prev = G[-1]
             valid = tau < t_chunk - t0 if found is not None else slice(None)
-            grid_q.append((tau[valid], plan.grid_quantities(tau[valid], ev["y"][valid])))
+            if self.stop_time_s is not None:  # (the extrema are the braking's)
+                grid_q.append((tau[valid], plan.grid_quantities(tau[valid], ev["y"][valid])))
             # samples of this chunk up to the chunk end (or the event)
             times = self._sample_times(t_cur, t_chunk)
             if times.size:
@@ -647,7 +661,8 @@ class BrakingSimulator:
             ev = {k: np.concatenate([p[1][k] for p in pieces]) for k in pieces[0][1]}
             block = plan.telemetry(times, ev)
         plan.commit(plan.evaluate_point(t_new - t0))
-        self._segment_extrema(plan, t0, t_new, grid_q)
+        if self.stop_time_s is not None:
+            self._segment_extrema(plan, t0, t_new, grid_q)
         self.time_s = t_new
         if found is not None:
             self._switch(t_new, found[1])
@@ -655,6 +670,8 @@ class BrakingSimulator:
             self._record(t_new, "capacity", "brakes", "capacity profile breakpoint")
             self._resolve_modes(t_new, set())
             self._update_phase(t_new)
+        if found is None:
+            self._handle_due_drive_times(t_new)
         self._after_segment(plan, t_new, crossing)
         return block
 
@@ -862,6 +879,8 @@ class BrakingSimulator:
                 self._record(t, "loose", "rope", "slack rope's elongation at zero")
             elif h.kind in ("refresh_shorter", "refresh_longer"):
                 self._refresh_rope(-1 if h.kind == "refresh_shorter" else 1)
+            elif h.kind in DRIVE_EVENT_KINDS:
+                self._drive_event(t, h)
         self._resolve_modes(t, zero_speed)
         self._update_phase(t)
 
@@ -948,11 +967,14 @@ class BrakingSimulator:
                 break
 
     def _update_phase(self, t: float) -> None:
-        mdl = self.model
         # the working brakes are those dropped and not failed: after the stop every brake
-        # (unless lifted again); before it, the ones a controller dropped while the motor runs
-        working = [b.body for b, ln in zip(mdl.brakes, self._linings)
-                   if not b.failed and not ln.released]
+        # (unless lifted again or not yet dropped by a controlled stop); before it, the ones
+        # a controller dropped while the drive runs
+        dropped = [not ln.released for ln in self._linings]
+        if self.stop_time_s is None and not any(dropped):
+            return  # running (on the dynamic path: a speed command)
+        mdl = self.model
+        working = [b.body for b, d in zip(mdl.brakes, dropped) if d and not b.failed]
         held = bool(working) and all(self._state[b] == STUCK for b in working)
         new = PHASE_HELD if held else PHASE_BRAKING
         if new != self.phase_code:
@@ -974,6 +996,284 @@ class BrakingSimulator:
         hook = mdl.N_d @ x[mdl.ia] + mdl.r * self._theta5 - x[mdl.idelta] + self._hook_const
         return {"rope_length_m": self.config.rope_length_m - mdl.r * self._theta5,
                 "hook_position_m": float(hook)}
+
+    # ------------------------------------------------------------------ drive, stop categories
+
+    @property
+    def drive_mode(self) -> str:
+        """The drive now: "pi" (speed loop within its limit), "limit+" / "limit-" (at the
+        torque limit) or "off" (power removed). The analytic steady motion counts as "pi"."""
+        return self._drive_mode
+
+    @property
+    def motor_torque_Nm(self) -> float:
+        """The drive's motor torque now, on the motor shaft (N m, + hoisting)."""
+        if not self._dynamic:
+            return self._motor_torque / self.model.i_g
+        if self._drive_mode == DRIVE_RAMP:
+            return self._ramp_torque(self.time_s) / self.model.i_g
+        w_ref, _ = self._reference.at(self.time_s)
+        return self._drive.torque(self._drive_mode, w_ref, self._x) / self.model.i_g
+
+    @property
+    def speed_reference_rpm(self) -> float:
+        """The drive's speed reference now, on the motor shaft (rpm)."""
+        return self._reference.at(self.time_s)[0] * self.model.i_g / RPM
+
+    def _init_drive(self) -> None:
+        self._drive = DriveLoop.from_config(self.config, self.model)
+        self.stop_category = stop_category(self.config)
+        self._dynamic = False        # False: the analytic steady motion (_run_steady)
+        self._drive_mode = DRIVE_PI  # the steady motion is the PI loop in equilibrium
+        self._reference = SpeedReference(self.start_time_s, self._w0)
+        self._pending_commands: list = []  # [(t, rpm, how late)], in time order
+        self._brake_drop_s: float | None = None  # the brakes' capacity profile starts here
+        self._power_off_s: float | None = None   # category 1: power removal, scheduled
+        self._brake_speed_sign = 0   # category 1: direction of the motor speed watched (0: none)
+        self._reference_reached_s: float | None = None
+        self._ramp = (0.0, 0.0, 0.0)  # category 1 torque ramp-down: (start, torque, slope)
+
+    def _apply_speed_command(self, command: SpeedCommand, t_s: float) -> Event:
+        rpm = float(command.rpm)
+        if not np.isfinite(rpm):
+            raise ValueError(f"SpeedCommand rpm = {command.rpm!r}: must be a finite number")
+        t = max(float(t_s), self.time_s)
+        late = self.time_s - float(t_s)
+        if t <= self.time_s and not self._stop_due_by(t):  # at the model time: act now
+            if not self._dynamic and self.model.drum_speed(rpm) != self._reference.target:
+                self._enter_dynamic(t)
+            event = self._speed_command_now(t, rpm, late)
+            if self._dynamic:
+                self._settle_drive_mode(t)
+                self._resolve_modes(t, set())
+                self._update_phase(t)
+            return event
+        self._pending_commands.append((t, rpm, late))
+        self._pending_commands.sort(key=lambda c: c[0])  # stable: equal times keep their order
+        return Event(t, "speed_command", "drive", f"{rpm:g} rpm: scheduled")
+
+    def _stop_due_by(self, t: float) -> bool:
+        """A stop (the emergency stop or, on the steady path, the limit switch) is due at or
+        before t but not yet applied: it comes first."""
+        tol = _time_tolerance(t)
+        due = self._pending_stop is not None and self._pending_stop[0] <= t + tol
+        limit = not self._dynamic and self._limit_time is not None and self._limit_time <= t + tol
+        return due or limit
+
+    def _speed_command_now(self, t: float, rpm: float, late: float) -> Event:
+        """A speed command at the model time t: the reference ramps to it (drive.py), or it
+        is ignored after a stop (a stop ends the run's motion until a reset)."""
+        late_text = f", applied {late * 1e3:.3f} ms late" if late > 0 else ""
+        if self.stop_time_s is not None:
+            self._record(t, "speed_command", "drive", f"ignored: {rpm:g} rpm after the "
+                         f"category {self.stop_category} stop{late_text}")
+            return self._events[-1]
+        w = self.model.drum_speed(rpm)
+        if w == self._reference.target:
+            self._record(t, "speed_command", "drive", f"{rpm:g} rpm: unchanged{late_text}")
+            return self._events[-1]
+        d = self._drive
+        self._reference.ramp_to(t, w, d.accel, d.decel)
+        self._record(t, "speed_command", "drive", f"{rpm:g} rpm, reached at "
+                     f"{self._reference.pieces[-1][0]:.6f} s{late_text}")
+        return self._events[-1]
+
+    def _steady_left_at(self, t_to: float, stop) -> float | None:
+        """The first speed command in (model time, t_to] that changes the reference and
+        comes before the stop (the analytic steady path ends there); the commands before
+        it that change nothing are recorded."""
+        while self._pending_commands:
+            t, rpm, late = self._pending_commands[0]
+            if t > t_to or (stop is not None and t >= stop[0]):
+                return None
+            if self.model.drum_speed(rpm) != self._reference.target:
+                return t
+            self._pending_commands.pop(0)
+            self._speed_command_now(t, rpm, late)
+        return None
+
+    def _stop_drive(self, t: float) -> None:
+        """What the drive and the brakes do at the stop (IEC 60204-1 stop categories)."""
+        if self.stop_category == 0:  # the paper: power off, brakes drop at once
+            self._drive_mode = DRIVE_OFF
+            self._drop_brakes(t)
+            return
+        d = self._drive
+        self._pending_commands = [c for c in self._pending_commands if c[0] <= t]
+        self._reference.ramp_to(t, 0.0, d.accel, d.decel)
+        self._record(t, "controlled_stop", "drive", f"category {self.stop_category}: "
+                     f"decelerating to 0 rpm by {self._reference.pieces[-1][0]:.6f} s")
+        if self.stop_category == 1:
+            motor = self._x[self.model.w_index(self.model.motor)]
+            if abs(motor) <= d.brake_speed:
+                self._drop_brakes(t)
+            else:
+                self._brake_speed_sign = 1 if motor > 0 else -1
+
+    def _drop_brakes(self, t: float) -> None:
+        """The brake actuators are switched off at t: each brake's delay t_bs and ramp t_ba
+        start here. In a category 1 stop the drive keeps its torque until the brakes are
+        set, t_bs + t_ba of the slowest configured brake later (the drive does not know
+        whether a brake works: it removes power after its brake-closing time)."""
+        mdl = self.model
+        self._brake_drop_s = t
+        tol = _time_tolerance(t)
+        for lining in self._linings:  # (one dropped already keeps its own origin)
+            lining.drop(t, tol)
+        self._refresh_breakpoints()
+        self._brake_speed_sign = 0
+        if self.stop_category == 1:
+            speed = self._x[mdl.w_index(mdl.motor)] * mdl.i_g / RPM
+            self._power_off_s = t + max(bk.delay_s + bk.ramp_s for bk in mdl.brakes)
+            self._record(t, "brakes_dropped", "drive", f"motor speed {speed:.3f} rpm; power "
+                         f"removed at {self._power_off_s:.6f} s")
+
+    def _cut_power(self, t: float) -> None:
+        """Category 1, the brakes set: ramp the torque down (drive.torque_ramp_down_s), then
+        remove power."""
+        d = self._drive
+        if self._drive_mode != DRIVE_RAMP and d.ramp_down_s > 0.0:
+            torque = d.torque(self._drive_mode, self._reference.at(t)[0], self._x)
+            self._ramp = (t, torque, -torque / d.ramp_down_s)
+            self._drive_mode = DRIVE_RAMP
+            self._power_off_s = t + d.ramp_down_s
+            self._record(t, "torque_ramp_down", "drive", f"from {torque / self.model.i_g:.1f} "
+                         f"N m to 0 by {self._power_off_s:.6f} s")
+            return
+        self._power_off_s = None
+        self._drive_mode = DRIVE_OFF
+        self._record(t, "power_off", "drive", "brakes set: motor torque removed")
+
+    def _ramp_torque(self, t: float) -> float:
+        t_start, torque, slope = self._ramp
+        return torque + slope * (t - t_start)
+
+    def _settle_drive_mode(self, t: float) -> None:
+        """Make the drive's mode consistent with the state at t: the PI output beyond the
+        limit saturates, a saturated loop whose output is back within it leaves."""
+        d, mode = self._drive, self._drive_mode
+        if mode in (DRIVE_OFF, DRIVE_RAMP):
+            return
+        u = d.output(self._reference.at(t, _time_tolerance(t))[0], self._x)
+        if mode == DRIVE_PI and abs(u) > d.torque_limit:
+            self._set_saturated(t, 1 if u > 0 else -1)
+        elif mode != DRIVE_PI and saturation_sign(mode) * u < d.torque_limit:
+            self._set_unsaturated(t)
+
+    def _set_saturated(self, t: float, sign: int) -> None:
+        self._drive_mode = saturated_mode(sign)
+        limit = sign * self._drive.torque_limit / self.model.i_g
+        self._record(t, "torque_limit", "drive",
+                     f"motor torque at {limit:+.1f} N m; integrator held")
+
+    def _set_unsaturated(self, t: float) -> None:
+        self._drive_mode = DRIVE_PI
+        self._record(t, "torque_limit_end", "drive", "speed loop within its torque limit")
+
+    def _drive_key(self, stuck: frozenset) -> tuple:
+        """The drive's part of a mode key: its mode and the event functions it watches."""
+        watch_upper = watch_lower = False
+        if self.stop_time_s is None and self.model.drum not in stuck:
+            # (at a limit: watched, it fires if the motion goes on beyond it)
+            watch_upper, watch_lower = (self._theta5 <= self._limit_angle("upper"),
+                                        self._theta5 >= self._limit_angle("lower"))
+        return (self._drive_mode, self._brake_speed_sign, watch_upper, watch_lower)
+
+    def _limit_angle(self, which: str) -> float:
+        """Drum angle (from the run's start) at which the rope reaches a limit switch."""
+        rope = self.config.rope
+        length = (rope.upper_limit_rope_length_m if which == "upper"
+                  else rope.lower_limit_rope_length_m)
+        return (self.config.rope_length_m - length) / self.model.r
+
+    def _drive_event_rows(self, key) -> list:
+        """The drive's event functions of mode ``key``: (kind, body, level-0 row, level-1 row),
+        full state; their constant and time parts: _drive_event_polynomial."""
+        mdl, d = self.model, self._drive
+        mode, brake_sign, watch_upper, watch_lower = key[5]
+        rows = []
+        unit = np.eye(mdl.size)
+        motor = unit[d.motor_w]
+        if mode == DRIVE_PI:  # +-(Kp (w_ref - w_m) + I) - T_max
+            for sign in (1, -1):
+                rows.append((EV_SATURATE, sign, sign * (unit[d.integrator] - d.kp * motor), None))
+        elif mode not in (DRIVE_OFF, DRIVE_RAMP):  # T_max - s (Kp (w_ref - w_m) + I_held)
+            sign = saturation_sign(mode)
+            rows.append((EV_UNSATURATE, sign, sign * d.kp * motor, None))
+        if brake_sign:  # w_brake - s w_m: the speed falls to the brake-drop speed
+            rows.append((EV_BRAKE_SPEED, brake_sign, -brake_sign * motor, None))
+        drum = unit[mdl.w_index(mdl.drum)]  # integrated: the drum angle since the segment start
+        zero = np.zeros(mdl.size)
+        if watch_upper:
+            rows.append((EV_LIMIT_UPPER, -1, zero, drum))
+        if watch_lower:
+            rows.append((EV_LIMIT_LOWER, -1, zero, -drum))
+        return rows
+
+    def _drive_event_polynomial(self, f, t0: float) -> tuple:
+        """(p0, p1, p2) of drive event function ``f`` on the segment from t0 (the state now)."""
+        d = self._drive
+        w_ref, slope = self._reference.at(t0, _time_tolerance(t0))
+        if f.kind == EV_SATURATE:
+            return (f.body * d.kp * w_ref - d.torque_limit, f.body * d.kp * slope, 0.0)
+        if f.kind == EV_UNSATURATE:
+            held = self._x[d.integrator]
+            return (d.torque_limit - f.body * (d.kp * w_ref + held), -f.body * d.kp * slope, 0.0)
+        if f.kind == EV_BRAKE_SPEED:
+            return (d.brake_speed, 0.0, 0.0)
+        if f.kind == EV_LIMIT_UPPER:
+            return (-(self._limit_angle("upper") - self._theta5), 0.0, 0.0)
+        return (self._limit_angle("lower") - self._theta5, 0.0, 0.0)
+
+    def _drive_event(self, t: float, hit) -> None:
+        if hit.kind == EV_SATURATE:
+            self._set_saturated(t, hit.body)
+        elif hit.kind == EV_UNSATURATE:
+            self._set_unsaturated(t)
+        elif hit.kind == EV_BRAKE_SPEED:
+            self._drop_brakes(t)
+        elif self.stop_time_s is None:  # a limit switch: the stop (its category's)
+            which = "upper" if hit.kind == EV_LIMIT_UPPER else "lower"
+            self._start_braking(t, "limit_switch", f"{which} limit switch")
+
+    def _drive_times(self) -> list:
+        """The instants the drive acts at (a stop, a command, power removal, a ramp end)."""
+        times = [c[0] for c in self._pending_commands]
+        if self._pending_stop is not None:
+            times.append(self._pending_stop[0])
+        if self._power_off_s is not None:
+            times.append(self._power_off_s)
+        return times + self._reference.boundaries_after(self.start_time_s)
+
+    def _next_drive_time(self, t0: float) -> float:
+        later = [t for t in self._drive_times() if t > t0 + 1e-15]
+        return min(later) if later else np.inf
+
+    def _handle_due_drive_times(self, t: float) -> None:
+        """Act on what is due at the model time t (within round-off): the stop first, then
+        power removal and speed commands; make the modes consistent afterwards."""
+        tol = _time_tolerance(t)
+        acted = False
+        if self._pending_stop is not None and self._pending_stop[0] <= t + tol:
+            _, source, detail = self._pending_stop
+            self._start_braking(t, source, detail)
+            acted = True
+        if self._power_off_s is not None and self._power_off_s <= t + tol:
+            self._cut_power(t)
+            acted = True
+        while self._pending_commands and self._pending_commands[0][0] <= t + tol:
+            _, rpm, late = self._pending_commands.pop(0)
+            self._speed_command_now(t, rpm, late)
+            acted = True
+        if self._reference.reaches_target_at(t, tol) and t != self._reference_reached_s:
+            self._reference_reached_s = t  # (recorded once: the next segment starts here too)
+            rpm = self._reference.target * self.model.i_g / RPM
+            self._record(t, "speed_reference", "drive", f"at {rpm:g} rpm")
+            acted = True
+        if acted or any(abs(b - t) <= tol for b in self._reference.boundaries_after(t - 2 * tol)):
+            self._settle_drive_mode(t)
+            self._resolve_modes(t, set())
+            self._update_phase(t)
 
     # ------------------------------------------------------------------ actions (apply)
 
@@ -1038,13 +1338,13 @@ class BrakingSimulator:
         zero_speed = self._sync_brake(lining)
         if (not self._dynamic and isinstance(action, BrakeRelease) and not action.released
                 and changed):
-            # a brake drops while the motor runs: the motion leaves the analytic steady
-            # state here and is integrated with the motor torque held (_drive_torque)
-            theta5 = self._w0 * (t - self.start_time_s)
-            self._start_dynamics(t, theta5, self.config.rope_length_m - mdl.r * theta5)
-            self._limit_time = None  # the limit switches are watched on the exact motion
+            # a brake drops while the drive runs: the motion leaves the analytic steady
+            # state here (the speed loop in equilibrium, drive.py; the limit switches become
+            # event functions)
+            self._enter_dynamic(t)
         if self._dynamic:
             self._refresh_breakpoints()
+            self._settle_drive_mode(t)
             self._resolve_modes(t, zero_speed)
             self._update_phase(t)
 
@@ -1077,31 +1377,20 @@ class BrakingSimulator:
         self._breakpoints = sorted({t for ln in self._linings if ln.body in self._brake_of_body
                                     for t in ln.breakpoints()})
 
-    def _stop_in_motion(self, t_stop: float) -> None:
-        """The stop when the motion is already integrated (a brake dropped before it): the
-        state goes on."""
-        self._drop_all_brakes(t_stop)
-        self._resolve_modes(t_stop, set())
-        self._update_phase(t_stop)
-
     # ------------------------------------------------------------------ watches, outcomes
 
     def _watched_lengths(self) -> list:
         """(rope length, +1 paying out / -1 winding up through it, what, detail) watched on
-        the integrated motion (built once per phase: it is asked for every segment)."""
-        key = self.stop_time_s is None and self._motor_on
-        cache = self.__dict__.setdefault("_watch_cache", {})
-        if key not in cache:
-            cache[key] = self._build_watched_lengths(key)
-        return cache[key]
+        the integrated motion (built once: it is asked for every segment; the limit switches
+        are the drive's event functions, drive.py)."""
+        cache = self.__dict__.get("_watch_cache")
+        if cache is None:
+            cache = self.__dict__["_watch_cache"] = self._build_watched_lengths()
+        return cache
 
-    def _build_watched_lengths(self, limit_switches: bool) -> list:
-        rope, lim = self.config.rope, self._limits
+    def _build_watched_lengths(self) -> list:
+        lim = self._limits
         out = []
-        if limit_switches:
-            # the limit switches (the steady motion has them in closed form)
-            out.append((rope.upper_limit_rope_length_m, -1, "limit", "upper limit switch"))
-            out.append((rope.lower_limit_rope_length_m, 1, "limit", "lower limit switch"))
         out.append((lim.max_rope_length_m, 1, "load_dropped",
                     f"the rope is fully paid out (rope length {lim.max_rope_length_m:g} m, "
                     "safety.max_rope_length_m)"))
@@ -1213,17 +1502,14 @@ class BrakingSimulator:
         """What the segment's end brings besides the friction/rope events: a watched rope
         length crossed, a runaway, actions or a stop due at t."""
         if crossing is not None:
-            t_x, what, detail = crossing
-            if what == "limit":
-                self._start_braking(t_x, "limit_switch", detail)
-            else:
-                # the rope's end: the model ends here (its samples repeat this state)
-                self._record(t_x, "load_dropped", "payload", detail)
-                self._note_outcome("load_dropped", t_x, detail)
-                self._ended_at = t_x
-                return
+            # the rope's end or the ground: the model ends here (its samples repeat this state)
+            t_x, _, detail = crossing
+            self._record(t_x, "load_dropped", "payload", detail)
+            self._note_outcome("load_dropped", t_x, detail)
+            self._ended_at = t_x
+            return
         mdl = self.model
-        if not self._motor_on and "runaway" not in self._outcomes.facts:
+        if self._drive_mode == DRIVE_OFF and "runaway" not in self._outcomes.facts:
             wi = mdl.w_index(mdl.drum)
             w0, w1 = plan.x0[wi], self._x[wi]
             if w1 < 0.0 and w1 < w0 and not any(
