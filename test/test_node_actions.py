@@ -88,27 +88,37 @@ def test_brake_fault_parameter_during_braking_is_exact_and_replayed(tmp_path):
     assert res.returncode == 0, res.stdout + res.stderr
 
 
-def test_brake_release_output_drops_one_brake_while_the_motor_runs(tmp_path):
+def test_brake_release_output_drops_one_brake_while_the_drive_holds(tmp_path):
+    """A brake test as a controller runs it: the drive brings the hook to rest and holds it,
+    one brake is dropped, then the emergency stop removes the drive and the brakes carry."""
+    from crane_brake_sim.model.actions import SpeedCommand
+
     with CraneSim(tmp_path, {"rope_length_m": 10.0}, step_s=0.005) as sim:
         sim.run_for(0.1)
+        sim.speed_command(0.0)
+        sim.run_for(1.5)
         sim.release_brake("brake4", False)
         assert sim.step_until(lambda s: s.phase == "held", max_s=5.0)
-        torques = sim.latest("brake_torques")
-        assert abs(torques.effort[0]) > 0 and torques.effort[1] == 0.0
         assert sim.status()["mechanism"].get("stop_time_s", "") in ("", "nan", "None")
-        sim.stop()            # the emergency stop drops the other brake too
+        sim.stop()            # drive off, the other brake drops too
+        assert sim.step_until(lambda s: s.phase == "held", max_s=5.0)
         sim.run_for(0.5)
-        assert sim.applied_actions() == 1
+        held = sim.latest("brake_torques")
+        assert sim.applied_actions() == 2
         path = sim.status()["real-time"]["mcap_file"]
+    # both brakes carry the load once the drive is off
+    assert held.effort[0] > 0 and held.effort[1] > 0
     rec = read_run(path)
-    [action] = rec.actions
-    assert action == {"t_s": pytest.approx(0.1, abs=1e-12), "source": "topic",
-                      "type": "BrakeRelease", "brake": "brake4", "released": False}
+    assert [a["type"] for a in rec.actions] == ["SpeedCommand", "BrakeRelease"]
+    release = rec.actions[1]
+    assert release == {"t_s": pytest.approx(1.6, abs=1e-12), "source": "topic",
+                       "type": "BrakeRelease", "brake": "brake4", "released": False}
     cfg = load_config(overrides={"rope_length_m": 10.0})
-    tel, _ = _batch(cfg, [(0.1, BrakeRelease("brake4", False)), (rec.stop_time_s, "stop")],
-                    float(rec.time_s[-1]))
+    tel, _ = _batch(cfg, [(0.1, SpeedCommand(0.0)), (1.6, BrakeRelease("brake4", False)),
+                          (rec.stop_time_s, "stop")], float(rec.time_s[-1]))
     k = np.rint(rec.time_s * RATE_HZ).astype(int)
     assert np.max(np.abs(rec.brake_torque_Nm - tel.brake_torque_Nm[k])) < 1e-6
+    assert np.max(np.abs(rec.shaft_torque_Nm - tel.shaft_torque_Nm[k])) < 1e-6
     assert _replay(path).returncode == 0
 
 
