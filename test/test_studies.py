@@ -214,3 +214,29 @@ def test_study_files_refuse_duplicate_keys_and_binary_files(tmp_path, kind):
     binary.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00")
     with pytest.raises(StudyError, match="not a text file"):
         load(binary)
+
+
+def test_a_scenario_fault_schedule_reaches_the_sweep_workers(tmp_path, capsys):
+    """The scenario's faults: go with the base configuration to every worker process."""
+    import yaml
+
+    scenario = tmp_path / "faulty.yaml"
+    scenario.write_text(yaml.safe_dump({
+        "extends": str(Path(__file__).resolve().parents[1] / "config" / "scenarios"
+                       / "scenario_b.yaml"),
+        "faults": [{"at_s": 0.35, "brake": "brake4", "capacity_factor": 0.0}]}))
+    rows = {}
+    for name, args in (("faulty", [scenario]), ("intact", [])):
+        out = tmp_path / f"{name}.csv"
+        rc, _, err = cli(capsys, "sweep", *args, "--grid", "payload_mass_kg=32816,30000",
+                         "--duration", "6", "--jobs", "2", "--out", out, "-q")
+        assert rc == 0, err
+        rows[name] = read_csv(out)
+    from crane_brake_sim.model.parameters import load_config
+    from crane_brake_sim.numerics.simulator import simulate
+
+    expected = simulate(load_config(scenario, overrides={"simulation.duration_s": 6.0})
+                        ).summary["braking_time_s"]
+    assert float(rows["faulty"][0]["braking_time_s"]) == pytest.approx(expected, rel=1e-12)
+    assert float(rows["faulty"][0]["braking_time_s"]) > 2 * float(
+        rows["intact"][0]["braking_time_s"])

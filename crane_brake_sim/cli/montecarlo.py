@@ -17,6 +17,7 @@ from typing import Any, Mapping, Sequence
 
 from crane_brake_sim.studies import sampling, statistics
 from crane_brake_sim.studies.engine import StudyPoint, run_study, study_hash
+from crane_brake_sim.studies.points import base_values_of
 from crane_brake_sim.studies.table import STATUS_COLUMN, typed_rows, unit_of
 
 from .common import (EXIT_MODEL, EXIT_OK, CliError, Outputs, fmt_value, info, json_text,
@@ -108,7 +109,7 @@ def run(args) -> int:
     out = Path(args.out) if args.out else Path(Path(args.study).stem + ".parquet")
     points = study_points(study)
     _check_bounds(base, study)
-    res = run_study(base, points, out, bhash=study_hash(base.values, study.keys, study.spec()),
+    res = run_study(base, points, out, bhash=study_hash(base_values_of(base), study.keys, study.spec()),
                     parameter_columns=study.keys,
                     description={"kind": "montecarlo", "study": str(study.path),
                                  "seed": study.seed},

@@ -20,6 +20,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from crane_brake_sim.studies.engine import StudyPoint, run_study, study_hash
+from crane_brake_sim.studies.points import base_values_of
 from crane_brake_sim.studies.grid import (Axis, expand, grid_keys, load_grid_file,
                                           parse_grid_arg)
 from crane_brake_sim.studies.table import STATUS_COLUMN, typed_rows
@@ -39,7 +40,7 @@ def run_sweep(base, axes: Sequence[Axis], out, *, jobs: int | None = None,
               fresh: bool = False):
     """The grid's runs not yet in the table ``out``; returns the engine's StudyResult."""
     keys = grid_keys(axes)
-    return run_study(base, sweep_points(axes), out, bhash=study_hash(base.values, keys),
+    return run_study(base, sweep_points(axes), out, bhash=study_hash(base_values_of(base), keys),
                      parameter_columns=keys, description={"kind": "sweep"},
                      scheduler=scheduler, jobs=jobs, fresh=fresh, quiet=quiet,
                      progress_stream=progress_stream, label="sweep")

@@ -19,6 +19,7 @@ from typing import Any, Callable, Mapping, Sequence
 from crane_brake_sim.model.parameters import ConfigError
 
 from . import StudyError
+from . import points as P
 from . import table as T
 from .runner import make_runner
 
@@ -190,7 +191,7 @@ def run_study(base, points: Sequence[StudyPoint], out: str | Path, *, bhash: str
                  f"{skipped} already in the table, {len(todo)} to run on {runner.description}")
             bar = Progress(len(todo), label, stream=progress_stream, quiet=quiet)
             items = ((i, points[i].overrides) for i in todo)
-            for n, (index, result) in enumerate(runner.map(dict(base.values), items), 1):
+            for n, (index, result) in enumerate(runner.map(P.base_values_of(base), items), 1):
                 record(index, result)
                 bar.update(n)
         if waiting:  # every run failed: a table of failures

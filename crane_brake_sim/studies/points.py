@@ -46,6 +46,17 @@ def run_point(base, overrides: Mapping[str, Any]) -> PointResult:
                            f"{type(exc).__name__}: {' '.join(str(exc).split())}")
 
 
+FAULTS_KEY = "faults"   # not a flat config key: the scenario's faults: schedule, as YAML gives it
+
+
+def base_values_of(config) -> dict[str, Any]:
+    """What a worker needs to rebuild ``config``: its flat values and its fault schedule."""
+    values = dict(config.values)
+    if config.faults:
+        values[FAULTS_KEY] = config.raw_faults
+    return values
+
+
 def base_key(base_values: Mapping[str, Any]) -> str:
     """A short stable digest of a flat parameter map (identifies a base configuration)."""
     text = json.dumps(dict(sorted(base_values.items())), sort_keys=True, default=repr)
@@ -62,7 +73,9 @@ def cached_base(base_values: Mapping[str, Any], key: str | None = None):
     if config is None:
         if len(_BASE_CACHE) > 8:  # a long-lived Dask worker serving many studies
             _BASE_CACHE.clear()
-        config = _BASE_CACHE[key] = build_config(base_values)
+        values = dict(base_values)
+        faults = values.pop(FAULTS_KEY, None)
+        config = _BASE_CACHE[key] = build_config(values, faults=faults)
     return config
 
 

@@ -149,8 +149,8 @@ def search(base, bounds: Sequence[Bound], column: str, *, maximize: bool = True,
     twice = sorted({k for k in keys if keys.count(k) > 1})
     if twice:
         raise StudyError(f"--bound given twice for {', '.join(twice)}")
-    objective = Objective(tuple(bounds), column, maximize, dict(base.values),
-                          P.base_key(base.values))
+    objective = Objective(tuple(bounds), column, maximize, P.base_values_of(base),
+                          P.base_key(P.base_values_of(base)))
     counting = _CountingObjective(objective, map_function)
     generations = 0
 
@@ -202,8 +202,8 @@ def confirm(base, worst: WorstCase, bounds: Sequence[Bound], *, map_function: Ca
             ) -> Confirmation:
     """Run the grid around the search's optimum; confirmed when no grid point is worse by
     more than ``tolerance`` (relative)."""
-    objective = Objective(tuple(bounds), worst.column, worst.maximize, dict(base.values),
-                          P.base_key(base.values))
+    objective = Objective(tuple(bounds), worst.column, worst.maximize, P.base_values_of(base),
+                          P.base_key(P.base_values_of(base)))
     grid = neighbour_grid(bounds, worst.overrides, step, points_per_axis)
     xs = [tuple(float(p[b.key]) for b in bounds) for p in grid]
     t0 = time.perf_counter()
