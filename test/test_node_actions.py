@@ -214,3 +214,25 @@ def test_speed_command_and_a_category_1_stop_through_the_node(tmp_path):
     assert rpm == pytest.approx(356.0, abs=1.0)
     assert outcome.summary.get("stop_category") == "1", outcome.summary
     assert _replay(path).returncode == 0
+
+
+def test_a_runaway_is_a_named_outcome_and_the_node_goes_on(tmp_path):
+    params = {"motor_speed_rpm": -712.0, "rope_length_m": 10.0,
+              "crane.rope.lower_limit_rope_length_m": 12.0, "safety.max_rope_length_m": 13.0,
+              "brakes.brake4.failed": True, "brakes.brake6.failed": True}
+    with CraneSim(tmp_path, params, step_s=0.01) as sim:
+        sim.run_for(0.1)
+        sim.stop()
+        assert sim.step_until(lambda s: s.status.get("real-time", {}).get("outcome") != "",
+                              max_s=5.0)
+        assert sim.outcome().outcome == "runaway"
+        t_end = sim.run_for(3.0)   # the rope is paid out meanwhile: the node goes on
+        rt = sim.status()["real-time"]
+        assert "model failed" not in rt.get("message", "")
+        msg = sim.latest("rope_force")
+        # every sample up to the end of the last step has come, with a finite value
+        assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == round(t_end * 1e9)
+        assert np.isfinite(msg.wrench.force.z)
+        path = rt["mcap_file"]
+    meta = read_run(path).metadata
+    assert meta.run_extra.get("outcome") == "runaway"
