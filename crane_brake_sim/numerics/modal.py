@@ -22,6 +22,7 @@ the simulation fast: between two events nothing is stepped.
 """
 from __future__ import annotations
 
+from bisect import bisect_left
 from math import factorial
 
 import numpy as np
@@ -93,6 +94,12 @@ class ProgramTemplate:
     :meth:`bind` adds a segment's start state and forcing. Eigenvalues below 1e-6 1/s
     are the drivetrain's rigid-body mode, zero to round-off, and are taken as exactly
     zero: their part is a polynomial.
+
+    The modes away from zero are kept in one complex array, the real ones first, each
+    group ordered from the slowest decay to the fastest: the modes still alive on a grid
+    (Program._live) are then a prefix of each group, found by bisection, and the rows
+    of the evaluation matrix are [basis (5); Re e^{lam tau} of every mode; Im of the
+    complex ones].
     """
 
     def __init__(self, system: ModalSystem, requests):
@@ -115,36 +122,70 @@ class ProgramTemplate:
         self._A = A.reshape(3 * F, M)
         lam, inv, nz = system.lam, system.inv, ~system.zero
         T = (A[0] * nz + A[1] * inv + A[2] * (inv * inv)).T  # (M, F)
-        self.real = (lam.imag == 0.0) & nz
-        self.cplx = (lam.imag != 0.0) & nz
-        self.lam_r = lam[self.real].real
-        self.lam_c = lam[self.cplx]
-        self._T_r = np.ascontiguousarray(T[self.real].real)
-        self._T_c = T[self.cplx]
+        real = np.flatnonzero((lam.imag == 0.0) & nz)
+        cplx = np.flatnonzero((lam.imag != 0.0) & nz)
+        real = real[np.argsort(-lam.real[real], kind="stable")]  # slowest decay first
+        cplx = cplx[np.argsort(-lam.real[cplx], kind="stable")]
+        self.order = np.concatenate([real, cplx])  # the modes away from zero, as stored
+        self.nr, self.nc = real.size, cplx.size
+        self.lam = lam[self.order]
+        self._T = T[self.order]
+        # a mode of decay rate -Re lam is alive on a grid starting at t0 >= 0 while
+        # -Re lam t0 < 80: its rank in the group by bisection of these rates
+        rate = -self.lam.real
+        self._rates_r = rate[:self.nr].tolist()
+        self._rates_c = rate[self.nr:].tolist()
         self.offsets = [0]
         for n in self.sizes:
             self.offsets.append(self.offsets[-1] + n)
-        self._offsets: dict = {}  # h -> block offsets of (lam_r, lam_c), see block_offsets
-        # the most negative real part (0.0 if none decays): Program._live's fast path
-        lam_re = lam.real[nz]
-        self.fastest = min(0.0, float(lam_re.min())) if lam_re.size else 0.0
+        self._offsets: dict = {}  # h -> block offsets e^{lam j h} of every mode
+        self._subsets: dict = {}  # (live real, live complex) -> rows, eigenvalues
 
-    def block_offsets(self, h: float) -> tuple[np.ndarray, np.ndarray]:
-        """The blocked evaluation's in-block exponentials e^{lam j h} of the real and the
-        complex modes for grid step h (the value of h as computed from a grid; kept, as
-        every segment of this mode on the event grid has the same few values)."""
+    def block_offsets(self, h: float) -> np.ndarray:
+        """The blocked evaluation's in-block exponentials e^{lam j h} of every mode for
+        grid step h (the value of h as computed from a grid; kept, as every segment of
+        this mode on the event grid has the same few values), (M, _BLOCK) complex."""
         off = self._offsets.get(h)
         if off is None:
             if len(self._offsets) >= 16:
                 self._offsets.clear()
-            off = self._offsets[h] = (_block_offsets(self.lam_r, h), _block_offsets(self.lam_c, h))
+            off = self._offsets[h] = _block_offsets(self.lam, h)
         return off
+
+    def subset(self, lr: int, lc: int):
+        """(modes, rows of the coefficient matrix) of the first ``lr`` real and ``lc``
+        complex modes (the live ones), None for all."""
+        if lr == self.nr and lc == self.nc:
+            return None
+        sub = self._subsets.get((lr, lc))
+        if sub is None:
+            nr, m = self.nr, self.nr + self.nc
+            modes = np.r_[0:lr, nr:nr + lc]
+            rows = np.r_[0:5, 5 + modes, 5 + m:5 + m + lc]
+            sub = self._subsets[(lr, lc)] = (modes, rows)
+        return sub
 
     def bind(self, seg: "Segment", scale: np.ndarray | None = None,
              poly: np.ndarray | None = None) -> "Program":
         """The Program of one segment. ``scale`` (F,) multiplies each output, and ``poly``
         (F, 3) coefficients of 1, tau, tau^2 are then added to them (None: neither)."""
         return Program(self, seg, scale, poly)
+
+
+# The polynomial part of the solution on the basis tau^j / j! (j = 0..4) from the seven
+# per-mode coefficient columns of Program (p0, p1, c / lam, c / lam^2, and z0, beta0, beta1
+# of the modes at zero) at each integral level: _POLY[j, level, column]. p is the
+# particular solution, -c / lam^k the exponential's constant of integration; a mode at
+# zero (to round-off) is z0 + beta0 tau + beta1 tau^2 / 2, integrated.
+_POLY = np.zeros((5, 3, 7))
+_POLY[0, 0, 0], _POLY[0, 1, 2], _POLY[0, 2, 3] = 1.0, -1.0, -1.0
+_POLY[1, 0, 1], _POLY[1, 1, 0], _POLY[1, 2, 2] = 1.0, 1.0, -1.0
+_POLY[2, 1, 1], _POLY[2, 2, 0] = 1.0, 1.0
+_POLY[3, 2, 1] = 1.0
+for _level in range(3):
+    for _k in range(3):
+        _POLY[_level + _k, _level, 4 + _k] += 1.0
+_POLY_T = np.ascontiguousarray(_POLY.transpose(1, 2, 0).reshape(21, 5))  # (level, column) x j
 
 
 class Program:
@@ -154,125 +195,100 @@ class Program:
         tp, sys_ = template, seg.system
         self.template = tp
         F = tp.F
-        zm = sys_.zero
-        c, inv = seg.c, sys_.inv
+        c = seg.c
         vec = seg.__dict__.get("_program_vec")
         if vec is None:  # the same for every program bound to this segment
+            zm, inv = sys_.zero, sys_.inv
             ci = c * inv
-            vec = np.empty((c.size, 7), dtype=complex)
+            vec = np.zeros((c.size, 7), dtype=complex)
             vec[:, 0], vec[:, 1], vec[:, 2], vec[:, 3] = seg.p0, seg.p1, ci, ci * inv
-            vec[:, 4:] = 0.0
-            for j, z in ((4, seg.z0), (5, seg.beta0), (6, seg.beta1)):
-                vec[zm, j] = z[zm]
+            if zm.any():
+                vec[zm, 4], vec[zm, 5], vec[zm, 6] = seg.z0[zm], seg.beta0[zm], seg.beta1[zm]
             seg._program_vec = vec
-        U0, U1, U2 = (tp._A @ vec).real.reshape(3, F, 7).transpose(0, 2, 1)  # (7, F) each
-        nr, nc = tp.lam_r.size, tp.lam_c.size
-        S = np.empty((5 + nr + 2 * nc, F))
-        # polynomial part on the basis tau^j / j! (p: particular solution, -c/lam^k: the
-        # exponential's constant of integration)
-        S[0] = U0[0] - U1[2] - U2[3]
-        S[1] = U0[1] + U1[0] - U2[2]
-        S[2] = U1[1] + U2[0]
-        S[3] = U2[1]
-        S[4] = 0.0
-        # modes at zero (to round-off): z = z0 + beta0 tau + beta1 tau^2 / 2, integrated
-        for level, U in enumerate((U0, U1, U2)):
-            S[level:level + 3] += U[4:7]
-        S[5:5 + nr] = c[tp.real].real[:, None] * tp._T_r
-        cc = c[tp.cplx][:, None] * tp._T_c
-        S[5 + nr::2] = cc.real
-        S[6 + nr::2] = -cc.imag
+        m = tp.nr + tp.nc
+        S = np.empty((5 + m + tp.nc, F))
+        # (3 F, 7) per level and column -> (F, 21) @ (21, 5): the polynomial rows
+        U = (tp._A @ vec).real.reshape(3, F, 7).transpose(1, 0, 2).reshape(F, 21)
+        np.matmul(U, _POLY_T, out=S[:5].T)
+        cc = c[tp.order][:, None] * tp._T
+        S[5:5 + m] = cc.real
+        S[5 + m:] = -cc.imag[tp.nr:]
         if scale is not None:
             S *= scale
         if extra is not None:
             S[0] += extra[:, 0]
             S[1] += extra[:, 1]
             S[2] += 2.0 * extra[:, 2]  # basis tau^2 / 2
-        self.lam_r, self.lam_c = tp.lam_r, tp.lam_c
         self._stacked = S
-        self._fastest = tp.fastest
 
     def __call__(self, tau: np.ndarray) -> list[np.ndarray]:
         """The requested functionals at times ``tau`` (K,): a list of (K, F_i) arrays."""
         tau = np.asarray(tau, dtype=float)
         K = tau.size
-        lam_r, lam_c, S, live_r, live_c = self._live(
-            (float(tau.min()), float(tau.max())) if K else (0.0, 0.0))
-        nr, nc = lam_r.size, lam_c.size
+        tp = self.template
+        lam, S = tp.lam, self._stacked
+        lr, lc = self._live(float(tau.min())) if K else (tp.nr, tp.nc)
+        sub = tp.subset(lr, lc)
+        if sub is not None:
+            lam, S = lam[sub[0]], S[sub[1]]
+        m = lr + lc
         n = _uniform_prefix(tau)
         nb = -(-n // _BLOCK)  # blocks of the uniform prefix
-        off_r = off_c = None
+        off = None
         if n:  # the in-block offsets e^{lam j h}: the same for every grid of step h
-            h = (tau[_BLOCK] - tau[0]) / _BLOCK
-            off_r, off_c = self.template.block_offsets(h)
-            if live_r is not None:
-                off_r, off_c = off_r[live_r], off_c[live_c]
-        # one matrix [basis; real exponentials; complex exponentials as (re; im) rows], a
-        # row per basis function (columns beyond K are scratch for the blocks), and one
-        # product with the stacked coefficients, (F, K): the time axis is the long inner
-        # axis of every array here
-        Kp = max(K, nb * _BLOCK)
-        B = np.empty((5 + nr + 2 * nc, Kp))
-        B[0, :K] = 1.0
-        B[1, :K] = tau
-        np.multiply(tau, tau / 2.0, out=B[2, :K])
-        np.multiply(B[2, :K], tau / 3.0, out=B[3, :K])
-        np.multiply(B[3, :K], tau / 4.0, out=B[4, :K])
-        if nr:
-            _exp_rows(B[5:5 + nr], tau, n, lam_r, off_r)
-        if nc:
-            E = np.empty((nc, Kp), dtype=complex)
-            _exp_rows(E, tau, n, lam_c, off_c)
-            B[5 + nr::2, :K] = E.real[:, :K]
-            B[6 + nr::2, :K] = E.imag[:, :K]
-        out = S.T @ B[:, :K]
-        o = self.template.offsets
+            off = tp.block_offsets((tau[_BLOCK] - tau[0]) / _BLOCK)
+            if sub is not None:
+                off = off[sub[0]]
+        # one matrix [basis; Re of the exponentials; Im of the complex ones], a row per
+        # basis function, and one product with the stacked coefficients, (F, K): the time
+        # axis is the long inner axis of every array here
+        B = np.empty((5 + m + lc, K))
+        B[0] = 1.0
+        B[1] = tau
+        np.multiply(tau, tau / 2.0, out=B[2])
+        np.multiply(B[2], tau / 3.0, out=B[3])
+        np.multiply(B[3], tau / 4.0, out=B[4])
+        if m:
+            E = np.empty((m, max(K, nb * _BLOCK)), dtype=complex)  # (columns beyond K: scratch)
+            _exp_rows(E, tau, n, lam, off)
+            B[5:5 + m] = E.real[:, :K]
+            B[5 + m:] = E.imag[lr:, :K]
+        out = S.T @ B
+        o = tp.offsets
         return [out[o[i]:o[i + 1]].T for i in range(len(o) - 1)]
 
-    def _live(self, tau_range: tuple[float, float]):
-        """Eigenvalues and coefficient rows of the modes above e^-80 (1.8e-35 of their
-        value at tau = 0) somewhere in tau_range: the stiff girder modes, after a few
-        milliseconds, cost nothing in later chunks."""
-        lam_r, lam_c = self.lam_r, self.lam_c
-        t0, t1 = tau_range
-        # fast path (the same answer): a grid from t0 >= 0 on which even the fastest
-        # decaying mode is above the threshold at both ends keeps every mode (rounding
-        # is monotonic, so no slower mode can fall below it)
-        fastest = self._fastest
-        if t0 >= 0.0 and fastest * t0 > _DECAYED and fastest * t1 > _DECAYED:
-            return lam_r, lam_c, self._stacked, None, None
-        # the largest exponent on the grid: at its start for decaying modes, at its end
-        # for growing ones (a grid may start at negative tau)
-        live_r = np.maximum(lam_r * t0, lam_r * t1) > _DECAYED
-        live_c = np.maximum(lam_c.real * t0, lam_c.real * t1) > _DECAYED
-        if live_r.all() and live_c.all():
-            return lam_r, lam_c, self._stacked, None, None
-        nr = lam_r.size
-        ic = 5 + nr + 2 * np.nonzero(live_c)[0]
-        rows = np.concatenate([np.arange(5), 5 + np.nonzero(live_r)[0],
-                               np.column_stack([ic, ic + 1]).ravel()])
-        return lam_r[live_r], lam_c[live_c], self._stacked[rows], live_r, live_c
+    def _live(self, t0: float) -> tuple[int, int]:
+        """How many real and complex modes (the first of each group) are above e^-80
+        (1.8e-35 of their value at tau = 0) somewhere on a grid whose earliest time is t0:
+        the stiff girder modes, after a few milliseconds, cost nothing in later chunks.
+        A decaying mode is largest at t0, a growing one is never left out, and a grid
+        that starts at or before zero keeps every mode."""
+        tp = self.template
+        if t0 <= 0.0:
+            return tp.nr, tp.nc
+        limit = -_DECAYED / t0  # alive: decay rate below this
+        return bisect_left(tp._rates_r, limit), bisect_left(tp._rates_c, limit)
 
     def point_function(self, request: int, cols=None):
         """f(tau) -> (values, time derivatives) of request ``request``'s outputs ``cols``
         (default all) at one time: the fast path for root finding."""
-        o = self.template.offsets
+        tp = self.template
+        o = tp.offsets
         idx = np.arange(o[request], o[request + 1])
         S = np.ascontiguousarray(self._stacked[:, idx if cols is None else idx[cols]])
-        lam_r, lam_c = self.lam_r, self.lam_c
-        nr = lam_r.size
+        lam, nr, m = tp.lam, tp.nr, tp.nr + tp.nc
         row = np.zeros((2, S.shape[0]))
 
         def f(tau: float):
             t2 = tau * tau / 2.0
             row[0, :5] = (1.0, tau, t2, t2 * tau / 3.0, t2 * t2 / 6.0)
             row[1, 1:5] = (1.0, tau, t2, t2 * tau / 3.0)
-            er = np.exp(lam_r * tau)
-            row[0, 5:5 + nr] = er
-            row[1, 5:5 + nr] = lam_r * er
-            ec = np.exp(lam_c * tau)
-            row[0, 5 + nr:] = ec.view(np.float64)
-            row[1, 5 + nr:] = (lam_c * ec).view(np.float64)
+            e = np.exp(lam * tau)
+            le = lam * e
+            row[0, 5:5 + m] = e.real
+            row[0, 5 + m:] = e.imag[nr:]
+            row[1, 5:5 + m] = le.real
+            row[1, 5 + m:] = le.imag[nr:]
             v = row @ S
             return v[0], v[1]
 
@@ -335,7 +351,7 @@ def _exp_rows(out: np.ndarray, tau: np.ndarray, n: int, lam: np.ndarray,
             offsets = _block_offsets(lam, h)
         starts = _floored_exp(np.outer(lam, tau[0:n:P]))  # nb block starts
         blocks = out[:, :nb * P].reshape(M, nb, P)  # a view: the last axis is contiguous
-        if not np.shares_memory(blocks, out):
+        if not np.may_share_memory(blocks, out):  # (bounds only: a copy would not overlap)
             raise AssertionError("exponential rows must be a view")
         np.multiply(starts[:, :, None], offsets[:, None, :], out=blocks)
     if n < K:
