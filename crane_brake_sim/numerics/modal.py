@@ -269,6 +269,40 @@ class Program:
         limit = -_DECAYED / t0  # alive: decay rate below this
         return bisect_left(tp._rates_r, limit), bisect_left(tp._rates_c, limit)
 
+    def bracket_columns(self, lo: np.ndarray, step: np.ndarray, points: int,
+                        cols: np.ndarray) -> np.ndarray:
+        """Outputs ``cols[i]`` (n, R: indices into all the requests' outputs, stacked) of
+        bracket i at its own times lo[i] + j step[i], j = 0 .. points - 1: (n, points, R).
+
+        The fast path for locating extrema: only the outputs asked for, and per mode two
+        exponentials per bracket (at lo and of the step), the others their products
+        (within ~``points`` roundings of exp at each time); no time grid is shared."""
+        tp = self.template
+        n, P = lo.size, points
+        lam, S = tp.lam, self._stacked
+        lr, lc = self._live(float(lo.min())) if n else (tp.nr, tp.nc)
+        sub = tp.subset(lr, lc)
+        if sub is not None:
+            lam, S = lam[sub[0]], S[sub[1]]
+        m = lr + lc
+        tau = lo[:, None] + step[:, None] * np.arange(P)  # (n, P)
+        B = np.empty((n, P, 5 + m + lc))
+        B[:, :, 0] = 1.0
+        B[:, :, 1] = tau
+        B[:, :, 2] = tau * tau / 2.0
+        B[:, :, 3] = B[:, :, 2] * tau / 3.0
+        B[:, :, 4] = B[:, :, 3] * tau / 4.0
+        if m:
+            E = np.empty((n, P, m), dtype=complex)
+            E[:, 0] = _floored_exp(np.outer(lo, lam))
+            if P > 1:
+                E[:, 1:] = _floored_exp(np.outer(step, lam))[:, None, :]
+                np.multiply.accumulate(E, axis=1, out=E)
+            B[:, :, 5:5 + m] = E.real
+            B[:, :, 5 + m:] = E.imag[:, :, lr:]
+        # (n, P, rows) @ (n, rows, R): each bracket with its own coefficient columns
+        return np.matmul(B, S[:, cols].transpose(1, 0, 2))
+
     def point_function(self, request: int, cols=None):
         """f(tau) -> (values, time derivatives) of request ``request``'s outputs ``cols``
         (default all) at one time: the fast path for root finding."""

@@ -20,7 +20,6 @@ if TYPE_CHECKING:
     from .simulator import BrakingSimulator
 
 _REFINE_POINTS = 17  # points across a candidate's bracket of two event-grid steps (0.4 ms)
-_REFINE_FRACTIONS = np.linspace(0.0, 1.0, _REFINE_POINTS)
 
 
 class ModeData:
@@ -382,15 +381,16 @@ class SegmentPlan:
             return np.column_stack([a[:, :S + 2 + B], pw, a[:, S + 2 + 2 * B:]])
         return cols(v, p), cols(d1, p1), cols(d2, p2)
 
-    def _exact_columns(self, tau: np.ndarray, col: np.ndarray, derivatives: bool = False):
-        """Quantity column col[i] at time tau[i] (and its first two time derivatives): the
-        entries of :meth:`exact_quantities` (tau, all columns) that are asked for, with the
-        same arithmetic, without building the other columns."""
+    def _exact_brackets(self, lo: np.ndarray, step: np.ndarray, points: int, col: np.ndarray):
+        """Quantity col[i] and its first two time derivatives at lo[i] + j step[i],
+        j = 0 .. points - 1, (n, points) each: the entries of :meth:`exact_quantities`
+        that are asked for, without building the other columns."""
         mdl = self.mdl
-        v, d1, d2 = self._quantity_program()(tau)
+        prog = self._quantity_program()
+        F = prog.template.F // 3  # the requests: values, first, second derivatives
+        out = prog.bracket_columns(lo, step, points, np.column_stack([col, col + F, col + 2 * F]))
+        out_v, out_1, out_2 = out[:, :, 0], out[:, :, 1], out[:, :, 2]
         S, B = mdl.m - 1, len(mdl.brakes)
-        r = np.arange(tau.size)
-        out_v, out_1, out_2 = v[r, col], d1[r, col], d2[r, col]
         # friction power columns S+2+B+ib: p = s cap(t) w(t) of a slipping brake (its w is
         # the raw column of the same index), 0 otherwise
         is_power = (col >= S + 2 + B) & (col < S + 2 + 2 * B)
@@ -404,12 +404,12 @@ class SegmentPlan:
                     continue
                 s = self.state[bk.body]
                 cap0, slope = self.caps[bk.body]
-                cap = cap0 + slope * tau[m]
+                cap = cap0 + slope * (lo[m, None] + step[m, None] * np.arange(points))
                 w, w1, w2 = out_v[m], out_1[m], out_2[m]
                 out_v[m] = s * cap * w
                 out_1[m] = s * (slope * w + cap * w1)
                 out_2[m] = s * (2.0 * slope * w1 + cap * w2)
-        return (out_v, out_1, out_2) if derivatives else out_v
+        return out_v, out_1, out_2
 
     def refine_extrema(self, tau_lo: np.ndarray, tau_hi: np.ndarray, tau_start: np.ndarray,
                        col: np.ndarray, sign: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -424,22 +424,20 @@ class SegmentPlan:
         neither improves on it."""
         n = col.size
         P = _REFINE_POINTS
-        frac = _REFINE_FRACTIONS
-        fine = (tau_lo[:, None] + (tau_hi - tau_lo)[:, None] * frac).ravel()
-        # only each candidate's own column, at its own points (as exact_quantities)
-        rows = np.arange(n * P).reshape(n, P)
-        v, d1, d2 = self._exact_columns(fine, np.repeat(col, P), derivatives=True)
-        j = np.argmax(v.reshape(n, P) * sign[:, None], axis=1)
-        idx = rows[np.arange(n), j]
-        t_best, v_best = fine[idx], v[idx]
-        g = sign * d1[idx]
-        h = sign * d2[idx]
         spacing = (tau_hi - tau_lo) / (P - 1)
+        # only each candidate's own column, at its own points
+        v, d1, d2 = self._exact_brackets(tau_lo, spacing, P, col)
+        j = np.argmax(v * sign[:, None], axis=1)
+        r = np.arange(n)
+        t_best, v_best = tau_lo + spacing * j, v[r, j]
+        g = sign * d1[r, j]
+        h = sign * d2[r, j]
         with np.errstate(divide="ignore", invalid="ignore"):
             step = np.where(h < 0, -g / h, 0.0)
         step = np.where(np.abs(step) <= spacing, step, 0.0)
         t_new = np.clip(t_best + step, tau_lo, tau_hi)
-        v_new = self._exact_columns(np.concatenate([t_new, tau_start]), np.concatenate([col, col]))
+        v_new = self._exact_brackets(np.concatenate([t_new, tau_start]), np.zeros(2 * n), 1,
+                                     np.concatenate([col, col]))[0][:, 0]
         v_at, v_start = v_new[:n], v_new[n:]
         improved = sign * v_at >= sign * v_best
         t_out, v_out = np.where(improved, t_new, t_best), np.where(improved, v_at, v_best)
