@@ -23,7 +23,6 @@ the simulation fast: between two events nothing is stepped.
 from __future__ import annotations
 
 from bisect import bisect_left
-from math import factorial
 
 import numpy as np
 import scipy.linalg
@@ -48,15 +47,17 @@ class ModalSystem:
         if info != 0:
             raise DefectiveSystemError(f"LAPACK dgeev failed (info = {info})")
         Rinv = np.linalg.inv(R)
-        cond = np.linalg.norm(R, 1) * np.linalg.norm(Rinv, 1)  # 1-norm condition number
+        # 1-norm condition number (largest column sum of |R| times that of |R^-1|)
+        cond = float(np.abs(R).sum(axis=0).max() * np.abs(Rinv).sum(axis=0).max())
         if not np.isfinite(cond) or cond > max_condition:
             raise DefectiveSystemError(f"eigenvector condition number {cond:.3g}")
         # representatives: the real eigenvalues and the first (Im > 0) of each pair,
-        # which LAPACK stores next to its conjugate
-        pos, neg = np.nonzero(wi > 0)[0], np.nonzero(wi < 0)[0]
-        if not (np.array_equal(neg, pos + 1) and np.array_equal(wi[neg], -wi[pos])):
+        # which LAPACK stores next to its conjugate (as many Im < 0, each right after)
+        pos = np.flatnonzero(wi > 0)
+        if (np.count_nonzero(wi < 0) != pos.size
+                or pos.size and (pos[-1] + 1 >= wi.size or not (wi[pos + 1] == -wi[pos]).all())):
             raise DefectiveSystemError("eigenvalues are not in conjugate pairs")
-        reps = np.nonzero(wi >= 0)[0]
+        reps = np.flatnonzero(wi >= 0)
         pair = wi[reps] > 0
         lam = wr[reps] + 1j * wi[reps]
         V = R[:, reps].astype(complex)
@@ -67,6 +68,7 @@ class ModalSystem:
         self.A = A
         self.lam = lam            # (M,) representatives: real ones and Im > 0 of each pair
         self.zero = np.abs(lam) < _ZERO_EIGENVALUE  # (M,) the rigid-body mode(s): lam = 0
+        self.zero_index = np.flatnonzero(self.zero).tolist()
         self.inv = np.where(self.zero, 0.0, 1.0 / np.where(self.zero, 1.0, lam))  # 1/lam, 0 at zero
         self.V = V                # (N, M): x = Re(V z)
         self.Vinv = Vinv          # (M, N): z = Vinv x
@@ -425,19 +427,22 @@ class Segment:
 
         The fast path for segment ends: no (K, M) arrays.
         """
-        s = self.system.lam * tau
+        sys_ = self.system
+        s = sys_.lam * tau
         em1 = np.expm1(s)
-        c, p0, p1, inv = self.c, self.p0, self.p1, self.system.inv
+        c, p0, p1, inv = self.c, self.p0, self.p1, sys_.inv
+        t2 = tau * tau / 2.0
         out = [(em1 + 1.0) * c + p0 + p1 * tau]
         if levels >= 1:
-            out.append(c * em1 * inv + p0 * tau + p1 * (tau * tau / 2))
+            out.append(c * em1 * inv + p0 * tau + p1 * t2)
         if levels >= 2:
-            out.append(c * (em1 - s) * inv * inv + p0 * (tau * tau / 2) + p1 * (tau ** 3 / 6))
-        for i in np.flatnonzero(self.system.zero):  # as in Program: lam = 0 exactly
-            z0, b0, b1 = self.z0[i], self.beta0[i], self.beta1[i]
-            for k in range(levels + 1):
-                out[k][i] = (z0 * tau ** k / factorial(k) + b0 * tau ** (k + 1) / factorial(k + 1)
-                             + b1 * tau ** (k + 2) / factorial(k + 2))
+            out.append(c * (em1 - s) * (inv * inv) + p0 * t2 + p1 * (t2 * tau / 3.0))
+        if sys_.zero_index:  # as in Program: lam = 0 exactly, a polynomial
+            powers = (1.0, tau, t2, t2 * tau / 3.0, t2 * t2 / 6.0)  # tau^k / k!
+            for i in sys_.zero_index:
+                z0, b0, b1 = self.z0[i], self.beta0[i], self.beta1[i]
+                for k in range(levels + 1):
+                    out[k][i] = z0 * powers[k] + b0 * powers[k + 1] + b1 * powers[k + 2]
         return out
 
     def state(self, tau: np.ndarray) -> np.ndarray:
