@@ -541,32 +541,32 @@ class BrakingSimulator:
         n, ncol = Q.shape
         cols = np.arange(ncol)
         hi, lo = self._extreme_hi, self._extreme_lo  # true values found so far (-inf / +inf)
+        # both directions at once, row 0 the largest (sign +1), row 1 the smallest (-1);
         # columns reduced as contiguous rows of the transpose (numpy's reduction over axis 0
         # of a narrow (n, Q) array runs an inner loop of length Q: several times slower)
         QT = np.ascontiguousarray(Q.T)
-        for sign in (1.0, -1.0):
-            # (argmin of Q: the first of the smallest, as argmax of -Q would give)
-            k = QT.argmax(axis=1) if sign > 0 else QT.argmin(axis=1)
-            v = Q[k, cols]
-            # the true extremum exceeds the grid value by less than a grid step's change
-            margin = np.maximum(np.abs(Q[np.minimum(k + 1, n - 1), cols] - v),
-                                np.abs(Q[np.maximum(k - 1, 0), cols] - v))
-            worth = (v + margin >= hi) if sign > 0 else (v - margin <= lo)
-            if n < 2:
-                worth[:] = False
-            keep = ~worth
-            self._found_extrema.append((t0 + tau[k[keep]], cols[keep], v[keep]))
-            if sign > 0:  # (every column once: no ufunc.at needed)
-                np.maximum(hi, v, out=hi)
-            else:
-                np.minimum(lo, v, out=lo)
-            if worth.any():
-                c = cols[worth]
-                kc = k[worth]
-                ka, kb = np.maximum(kc - 1, 0), np.minimum(kc + 1, n - 1)
-                self._candidates.append((plan, t0, tau_end, c, np.full(c.size, sign),
-                                         tau[ka], tau[kc], tau[kb], Q[ka, c], Q[kc, c],
-                                         Q[kb, c], margin[worth], kc == 0, kc == n - 1))
+        # (argmin of Q: the first of the smallest, as argmax of -Q would give)
+        k = np.stack([QT.argmax(axis=1), QT.argmin(axis=1)])  # (2, Q)
+        v = Q[k, cols]
+        sign = np.array([[1.0], [-1.0]])
+        # the true extremum exceeds the grid value by less than a grid step's change
+        ka, kb = np.maximum(k - 1, 0), np.minimum(k + 1, n - 1)
+        fa, fb = Q[ka, cols], Q[kb, cols]
+        margin = np.maximum(np.abs(fb - v), np.abs(fa - v))
+        worth = sign * v + margin >= np.stack([hi, -lo])
+        if n < 2:
+            worth[:] = False
+        keep = ~worth
+        c2 = np.broadcast_to(cols, k.shape)
+        self._found_extrema.append((t0 + tau[k[keep]], c2[keep], v[keep]))
+        np.maximum(hi, v[0], out=hi)  # (every column once: no ufunc.at needed)
+        np.minimum(lo, v[1], out=lo)
+        if worth.any():
+            kc = k[worth]
+            self._candidates.append((plan, t0, tau_end, c2[worth],
+                                     np.broadcast_to(sign, k.shape)[worth],
+                                     tau[ka[worth]], tau[kc], tau[kb[worth]], fa[worth],
+                                     v[worth], fb[worth], margin[worth], kc == 0, kc == n - 1))
 
     def _refine_candidates(self) -> None:
         """Locate the candidates' extrema (see :meth:`_segment_extrema`) that can still
