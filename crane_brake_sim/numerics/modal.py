@@ -162,8 +162,8 @@ class ProgramTemplate:
         sub = self._subsets.get((lr, lc))
         if sub is None:
             nr, m = self.nr, self.nr + self.nc
-            modes = np.r_[0:lr, nr:nr + lc]
-            rows = np.r_[0:5, 5 + modes, 5 + m:5 + m + lc]
+            modes = np.concatenate([np.arange(lr), np.arange(nr, nr + lc)])
+            rows = np.concatenate([np.arange(5), 5 + modes, np.arange(5 + m, 5 + m + lc)])
             sub = self._subsets[(lr, lc)] = (modes, rows)
         return sub
 
@@ -350,10 +350,12 @@ def _uniform_prefix(tau: np.ndarray) -> int:
     K = tau.size
     if K < _BLOCKED_MIN_POINTS:
         return 0
-    d = np.diff(tau)
+    d = tau[1:] - tau[:-1]
     h = d[0]
-    off = np.abs(d - h) > 1e-9 * abs(h)
-    n = int(np.argmax(off)) + 1 if off.any() else K
+    d -= h
+    off = np.abs(d, out=d) > 1e-9 * abs(h)
+    first = int(off.argmax())  # the first uneven step, or 0 if none
+    n = first + 1 if off[first] else K
     return n if n >= _BLOCKED_MIN_POINTS else 0
 
 
