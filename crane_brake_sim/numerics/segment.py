@@ -55,7 +55,11 @@ class ModeData:
         self._build_events(sim, stuck, active, slack_watch)
         modal = self.modal
         self.W_state = modal.V
-        self.W_out = modal.rows(sim._output_rows[:, keep])
+        # the outputs y = O x the telemetry needs, then the reported quantities' rows (the
+        # extrema's grid values come out of the same product)
+        self.n_out = sim._output_rows.shape[0]
+        U, _ = self.quantity_rows(sim)
+        self.W_out = modal.rows(np.vstack([sim._output_rows[:, keep], U]))
         self.W_ev0 = modal.rows(self.R0)
         self.n_l1 = len(rows1)
         self.W_l1 = modal.rows(np.vstack([np.array(rows1).reshape(-1, keep.size), self.R1]))
@@ -262,41 +266,56 @@ class SegmentPlan:
 
     def grid_quantities(self, tau: np.ndarray, Y: np.ndarray) -> np.ndarray:
         """The quantity columns of :class:`~crane_brake_sim.model.telemetry.ExactExtrema`
-        at times ``tau`` from the evaluated outputs Y, (K, Q)."""
-        sim, mdl = self.sim, self.mdl
-        o = sim._output_index
-        q, w = Y[:, o["q"]], Y[:, o["w"]]
-        K, S, B = tau.size, mdl.m - 1, len(mdl.brakes)
-        ig = mdl.i_g
-        # columns: shaft torques (S), rope force, girder moment, brake torques (B), friction
-        # powers (B), drum speed, payload velocity; filled in place
-        out = np.empty((K, S + 4 + 2 * B))
-        np.multiply(q, mdl.k / ig, out=out[:, :S])
-        if self.taut:
-            L = sim._bucket_length(sim._bucket)
-            out[:, S] = (mdl.k_w * Y[:, o["delta"]] + mdl.c_w * (Y[:, o["Nd_ad"]] + mdl.r * w[:, mdl.drum]
-                                                                 - Y[:, o["vq"]])) / L
-            out[:, -1] = Y[:, o["vq"]]
-        else:
-            out[:, S] = 0.0
-            out[:, -1] = self.x0[mdl.ivq] - mdl.g * tau
-        out[:, S + 1] = Y[:, o["moment"]]
-        torque, power = out[:, S + 2:S + 2 + B], out[:, S + 2 + B:S + 2 + 2 * B]
-        torque[:] = 0.0
-        power[:] = 0.0
-        for ib, bk in enumerate(mdl.brakes):
-            if bk.failed:
-                continue
-            s = self.state[bk.body]
-            if s == STUCK:
-                torque[:, ib] = -(q @ sim._shaft_q[bk.body] + w @ sim._shaft_w[bk.body]) / ig
-            else:
+        at times ``tau`` from the evaluated outputs Y (whose columns after the telemetry's
+        outputs are the quantity rows, ModeData.quantity_rows), (K, Q)."""
+        return self._with_powers(tau, np.array(Y[:, self.data.n_out:]))
+
+    def end_quantities(self) -> np.ndarray:
+        """The quantity columns at the segment's start and end, (2, Q), from the states
+        there (the start state and the state committed at the end): no evaluation of the
+        solution."""
+        U, _ = self.data.quantity_rows(self.sim)
+        keep = self.keep
+        tau = np.array([0.0, self.tau_end])
+        poly = self._quantity_poly()
+        Q = np.vstack([self.x0[keep], self.x_end[keep]]) @ U.T
+        Q += poly[:, 0] + tau[:, None] * poly[:, 1]
+        return self._with_powers(tau, Q)
+
+    def _quantity_poly(self) -> np.ndarray:
+        """The parts of the quantity columns that are polynomials in tau, not functionals
+        of the state, (Q, 3): a slipping brake's torque -s cap(tau) / i_g, the payload's
+        speed in free flight v0 - g tau."""
+        poly = self.__dict__.get("_qpoly")
+        if poly is None:
+            mdl = self.mdl
+            poly = np.zeros((len(self.data.quantity_rows(self.sim)[0]), 3))
+            S, ig = mdl.m - 1, mdl.i_g
+            for ib, bk in enumerate(mdl.brakes):
+                if bk.failed or self.state[bk.body] == STUCK:
+                    continue
+                s = self.state[bk.body]
                 cap0, slope = self.caps[bk.body]
-                cap = cap0 + slope * tau
-                torque[:, ib] = (-s * cap) / ig
-                power[:, ib] = np.abs(cap * w[:, bk.body])
-        out[:, -2] = w[:, mdl.drum]
-        return out
+                poly[S + 2 + ib, :2] = (-s * cap0 / ig, -s * slope / ig)
+            if not self.taut:  # free flight: v = v0 - g t
+                poly[-1, :2] = (self.x0[mdl.ivq], -mdl.g)
+            self._qpoly = poly
+        return poly
+
+    def _with_powers(self, tau: np.ndarray, Q: np.ndarray) -> np.ndarray:
+        """Q with the brake drum speed columns made friction powers |cap(tau) w| of the
+        slipping brakes (0 for the others), in place."""
+        mdl = self.mdl
+        S, B = mdl.m - 1, len(mdl.brakes)
+        for ib, bk in enumerate(mdl.brakes):
+            col = S + 2 + B + ib
+            if bk.failed or self.state[bk.body] == STUCK:
+                Q[:, col] = 0.0
+                continue
+            cap0, slope = self.caps[bk.body]
+            cap = cap0 + slope * tau if slope else cap0
+            np.abs(cap * Q[:, col], out=Q[:, col])
+        return Q
 
     def _quantity_program(self):
         """Values and first two derivatives of the quantity rows (ModeData.quantity_template)
@@ -312,20 +331,9 @@ class SegmentPlan:
             extra[F:2 * F, 1] = U @ b1
             extra[2 * F:, 0] = UA @ b0 + U @ b1
             extra[2 * F:, 1] = UA @ b1
-            S, B = mdl.m - 1, len(mdl.brakes)
-            ig = mdl.i_g
-            for ib, bk in enumerate(mdl.brakes):
-                if bk.failed or self.state[bk.body] == STUCK:
-                    continue
-                s = self.state[bk.body]
-                cap0, slope = self.caps[bk.body]
-                row = S + 2 + ib
-                extra[row, :2] = (-s * cap0 / ig, -s * slope / ig)
-                extra[F + row, 0] = -s * slope / ig
-            if not self.taut:  # free flight: v = v0 - g t
-                row = F - 1
-                extra[row, :2] = (self.x0[mdl.ivq], -mdl.g)
-                extra[F + row, 0] = -mdl.g
+            poly = self._quantity_poly()
+            extra[:F] = poly
+            extra[F:2 * F, 0] += poly[:, 1]  # (its derivative)
             self._qprogram = tp.bind(self.seg, None, extra)
         return self._qprogram
 
@@ -460,6 +468,7 @@ class SegmentPlan:
             # event functions: sign * (W_ev0 z + W_ev1 int z) + P(tau)
             scale = np.ones(tp.F)
             extra = np.zeros((tp.F, 3))
+            extra[data.n_out:tp.offsets[1]] = self._quantity_poly()
             ev = slice(tp.offsets[data.EVENTS], tp.offsets[data.EVENTS + 1])
             scale[ev] = self.sign
             extra[ev] = self.P

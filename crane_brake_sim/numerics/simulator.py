@@ -520,10 +520,7 @@ class BrakingSimulator:
         exact values and are recorded as they are."""
         tau_end = t_end - t0
         ends = np.array([0.0, tau_end])
-        # the outputs at the ends from the states there (the start state and the state
-        # committed at the end): no evaluation of the solution
-        Y_ends = np.vstack([plan.x0, plan.x_end]) @ self._output_rows.T
-        q_ends = plan.grid_quantities(ends, Y_ends)
+        q_ends = plan.end_quantities()  # (from the states there)
         # the grid ends at the segment's end too: keep one of the two (distinct instants
         # around a grid maximum bracket a zero of the derivative); chunk by chunk, so that
         # only a chunk that has such a point is copied
