@@ -271,16 +271,18 @@ class Program:
         limit = -_DECAYED / t0  # alive: decay rate below this
         return bisect_left(tp._rates_r, limit), bisect_left(tp._rates_c, limit)
 
-    def bracket_columns(self, lo: np.ndarray, step: np.ndarray, points: int,
-                        cols: np.ndarray) -> np.ndarray:
-        """Outputs ``cols[i]`` (n, R: indices into all the requests' outputs, stacked) of
-        bracket i at its own times lo[i] + j step[i], j = 0 .. points - 1: (n, points, R).
+    def bracket_columns(self, lo: np.ndarray, step: np.ndarray, points: int, cols: np.ndarray,
+                        derivatives: int = 0) -> np.ndarray:
+        """Output ``cols[i]`` (an index into all the requests' outputs, stacked) of bracket
+        i and its first ``derivatives`` time derivatives at the bracket's own times
+        lo[i] + j step[i], j = 0 .. points - 1: (n, points, 1 + derivatives).
 
-        The fast path for locating extrema: only the outputs asked for, and per mode two
+        The fast path for locating extrema: only the output asked for; per mode two
         exponentials per bracket (at lo and of the step), the others their products
-        (within ~``points`` roundings of exp at each time); no time grid is shared."""
+        (within ~``points`` roundings of exp at each time); the derivatives are those of
+        the closed form (the basis tau^j / j! shifts down, e^{lam tau} gains a lam)."""
         tp = self.template
-        n, P = lo.size, points
+        n, P, D = lo.size, points, 1 + derivatives
         lam, S = tp.lam, self._stacked
         lr, lc = self._live(float(lo.min())) if n else (tp.nr, tp.nc)
         sub = tp.subset(lr, lc)
@@ -288,22 +290,26 @@ class Program:
             lam, S = lam[sub[0]], S[sub[1]]
         m = lr + lc
         tau = lo[:, None] + step[:, None] * np.arange(P)  # (n, P)
-        B = np.empty((n, P, 5 + m + lc))
-        B[:, :, 0] = 1.0
-        B[:, :, 1] = tau
-        B[:, :, 2] = tau * tau / 2.0
-        B[:, :, 3] = B[:, :, 2] * tau / 3.0
-        B[:, :, 4] = B[:, :, 3] * tau / 4.0
+        B = np.zeros((n, P, D, 5 + m + lc))
+        powers = [np.ones_like(tau), tau, tau * tau / 2.0]  # tau^j / j!
+        powers += [powers[2] * tau / 3.0, powers[2] * powers[2] / 6.0]
+        for d in range(D):
+            for j in range(d, 5):
+                B[:, :, d, j] = powers[j - d]
         if m:
             E = np.empty((n, P, m), dtype=complex)
             E[:, 0] = _floored_exp(np.outer(lo, lam))
             if P > 1:
                 E[:, 1:] = _floored_exp(np.outer(step, lam))[:, None, :]
                 np.multiply.accumulate(E, axis=1, out=E)
-            B[:, :, 5:5 + m] = E.real
-            B[:, :, 5 + m:] = E.imag[:, :, lr:]
-        # (n, P, rows) @ (n, rows, R): each bracket with its own coefficient columns
-        return np.matmul(B, S[:, cols].transpose(1, 0, 2))
+            for d in range(D):
+                if d:
+                    E *= lam
+                B[:, :, d, 5:5 + m] = E.real
+                B[:, :, d, 5 + m:] = E.imag[:, :, lr:]
+        # (n, P D, rows) @ (n, rows, 1): each bracket with its own coefficient column
+        out = np.matmul(B.reshape(n, P * D, -1), S[:, cols].T[:, :, None])
+        return out.reshape(n, P, D)
 
     def point_function(self, request: int, cols=None):
         """f(tau) -> (values, time derivatives) of request ``request``'s outputs ``cols``

@@ -50,7 +50,6 @@ class ModeData:
                 r2 = len(rows2) - 1
             self.work_rows.append((ib, len(rows1) - 1, r2))
         self.stuck = stuck
-        self._quantity_template = None
         self._quantity_rows = None
         self._build_events(sim, stuck, active, slack_watch)
         modal = self.modal
@@ -80,27 +79,16 @@ class ModeData:
             tp = self._templates[with_state] = ProgramTemplate(self.modal, requests)
         return tp
 
-    def quantity_template(self, sim) -> tuple[ProgramTemplate, np.ndarray, np.ndarray]:
-        """The reported quantities as functionals of the kept states, with their first and
-        second time derivatives: (template, U, U A) with U (F, kept) the rows of
+    def quantity_rows(self, sim) -> tuple[np.ndarray, np.ndarray]:
+        """The reported quantities as functionals of the kept states, U (F, kept), the rows
+        of
 
             shaft torques (S), rope force, girder moment, brake torques (B),
             brake drum speeds (B, drum axis), drum speed, payload velocity
 
-        (high-speed side where the telemetry is). The derivatives of U x follow from the
-        modal form, d/dtau (W z) = (W Lambda) z + U (b0 + b1 tau) (the forcing), so they are
-        exact too. Built when a segment first needs an extremum located (cached per mode)."""
-        if self._quantity_template is None:
-            U, UA = self.quantity_rows(sim)
-            modal = self.modal
-            W0 = modal.rows(U)
-            lam = modal.lam * ~modal.zero  # the rigid-body mode's derivative is in the forcing
-            tp = ProgramTemplate(modal, [(W0, 0), (W0 * lam, 0), (W0 * lam * lam, 0)])
-            self._quantity_template = (tp, U, UA)
-        return self._quantity_template
-
-    def quantity_rows(self, sim) -> tuple[np.ndarray, np.ndarray]:
-        """U (F, kept) of :meth:`quantity_template` and U A (for the time derivatives)."""
+        (high-speed side where the telemetry is; a slipping brake's torque and the payload
+        in free flight are polynomials, SegmentPlan._quantity_poly), and U A (for the time
+        derivatives at the segment's ends)."""
         if self._quantity_rows is None:
             mdl, keep = sim.model, self.keep
             ig = mdl.i_g
@@ -223,7 +211,6 @@ class SegmentPlan:
         b0, b1 = sim._forcing(t0, data.keep, data.c, caps)
         self.seg = Segment(data.modal, x0[data.keep], b0, b1)
         self.seg_forcing = (b0, b1)
-        self._qprogram = None
         self.work_terms = [(ib, self.state[mdl.brakes[ib].body], *caps[mdl.brakes[ib].body], r1, r2)
                            for ib, r1, r2 in data.work_rows]
         self.funcs = data.funcs
@@ -317,26 +304,6 @@ class SegmentPlan:
             np.abs(cap * Q[:, col], out=Q[:, col])
         return Q
 
-    def _quantity_program(self):
-        """Values and first two derivatives of the quantity rows (ModeData.quantity_template)
-        on this segment: the forcing's part and the slipping brakes' polynomials bound."""
-        if getattr(self, "_qprogram", None) is None:
-            mdl, data = self.mdl, self.data
-            tp, U, UA = data.quantity_template(self.sim)
-            b0, b1 = self.seg_forcing
-            F = U.shape[0]
-            extra = np.zeros((3 * F, 3))  # the three requests' outputs, stacked
-            # d/dt (U x) = U A x + U b0 + U b1 t ; d2/dt2 = U A^2 x + U A b0 + U b1 + U A b1 t
-            extra[F:2 * F, 0] = U @ b0
-            extra[F:2 * F, 1] = U @ b1
-            extra[2 * F:, 0] = UA @ b0 + U @ b1
-            extra[2 * F:, 1] = UA @ b1
-            poly = self._quantity_poly()
-            extra[:F] = poly
-            extra[F:2 * F, 0] += poly[:, 1]  # (its derivative)
-            self._qprogram = tp.bind(self.seg, None, extra)
-        return self._qprogram
-
     def end_slopes(self) -> np.ndarray:
         """Time derivatives of the quantity columns at the segment's start and end, (2, Q),
         from the states there (x' = A x + b0 + b1 tau): no evaluation of the solution."""
@@ -364,39 +331,14 @@ class SegmentPlan:
             rate[:, -1] = -mdl.g
         return np.column_stack([rate[:, :S + 2 + B], power, rate[:, S + 2 + 2 * B:]])
 
-    def exact_quantities(self, tau: np.ndarray):
-        """(values, first, second derivatives) of the quantity columns at times tau,
-        (K, Q) each, from the closed-form solution."""
-        mdl = self.mdl
-        prog = self._quantity_program()
-        v, d1, d2 = prog(tau)
-        S, B = mdl.m - 1, len(mdl.brakes)
-        w_cols = slice(S + 2 + B, S + 2 + 2 * B)
-        # friction power of a slipping brake: p = s cap(t) w(t) (>= 0), drum axis
-        p, p1, p2 = (np.zeros((tau.size, B)) for _ in range(3))
-        for ib, bk in enumerate(mdl.brakes):
-            if bk.failed or self.state[bk.body] == STUCK:
-                continue
-            s = self.state[bk.body]
-            cap0, slope = self.caps[bk.body]
-            cap = cap0 + slope * tau
-            w, w1, w2 = v[:, w_cols][:, ib], d1[:, w_cols][:, ib], d2[:, w_cols][:, ib]
-            p[:, ib] = s * cap * w
-            p1[:, ib] = s * (slope * w + cap * w1)
-            p2[:, ib] = s * (2.0 * slope * w1 + cap * w2)
-
-        def cols(a, pw):
-            return np.column_stack([a[:, :S + 2 + B], pw, a[:, S + 2 + 2 * B:]])
-        return cols(v, p), cols(d1, p1), cols(d2, p2)
-
     def _exact_brackets(self, lo: np.ndarray, step: np.ndarray, points: int, col: np.ndarray):
         """Quantity col[i] and its first two time derivatives at lo[i] + j step[i],
-        j = 0 .. points - 1, (n, points) each: the entries of :meth:`exact_quantities`
-        that are asked for, without building the other columns."""
+        j = 0 .. points - 1, (n, points) each, from the closed-form solution (the
+        friction powers from the brake speeds: p = s cap(t) w(t), with its derivatives),
+        without building the other columns."""
         mdl = self.mdl
-        prog = self._quantity_program()
-        F = prog.template.F // 3  # the requests: values, first, second derivatives
-        out = prog.bracket_columns(lo, step, points, np.column_stack([col, col + F, col + 2 * F]))
+        # the quantity rows follow the telemetry's outputs in the program's first request
+        out = self._program().bracket_columns(lo, step, points, self.data.n_out + col, 2)
         out_v, out_1, out_2 = out[:, :, 0], out[:, :, 1], out[:, :, 2]
         S, B = mdl.m - 1, len(mdl.brakes)
         # friction power columns S+2+B+ib: p = s cap(t) w(t) of a slipping brake (its w is
