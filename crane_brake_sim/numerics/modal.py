@@ -35,6 +35,17 @@ class DefectiveSystemError(RuntimeError):
     """The system matrix has no well-conditioned eigenbasis."""
 
 
+def _inverse(R: np.ndarray) -> np.ndarray:
+    """R^-1 by LAPACK's LU (dgetrf, dgetri) directly: numpy's inv adds as much again in
+    checks and dispatch for a matrix this small."""
+    lu, piv, info = scipy.linalg.lapack.dgetrf(R)
+    if info == 0:
+        inv, info = scipy.linalg.lapack.dgetri(lu, piv)
+    if info != 0:
+        raise DefectiveSystemError(f"eigenvector matrix is singular (LAPACK info = {info})")
+    return inv
+
+
 class ModalSystem:
     """Eigendecomposition of one system matrix A, (N, N)."""
 
@@ -46,7 +57,7 @@ class ModalSystem:
                                                        compute_vl=0, compute_vr=1)
         if info != 0:
             raise DefectiveSystemError(f"LAPACK dgeev failed (info = {info})")
-        Rinv = np.linalg.inv(R)
+        Rinv = _inverse(R)
         # 1-norm condition number (largest column sum of |R| times that of |R^-1|)
         cond = float(np.abs(R).sum(axis=0).max() * np.abs(Rinv).sum(axis=0).max())
         if not np.isfinite(cond) or cond > max_condition:
