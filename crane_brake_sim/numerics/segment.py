@@ -261,13 +261,21 @@ class SegmentPlan:
         """The quantity columns at the segment's start and end, (2, Q), from the states
         there (the start state and the state committed at the end): no evaluation of the
         solution."""
-        U, _ = self.data.quantity_rows(self.sim)
-        keep = self.keep
-        tau = np.array([0.0, self.tau_end])
+        X, tau, U_x = self._end_states()
         poly = self._quantity_poly()
-        Q = np.vstack([self.x0[keep], self.x_end[keep]]) @ U.T
-        Q += poly[:, 0] + tau[:, None] * poly[:, 1]
+        Q = U_x + poly[:, 0] + tau[:, None] * poly[:, 1]
         return self._with_powers(tau, Q)
+
+    def _end_states(self):
+        """(kept states, tau, quantity rows times the states) at the segment's start and
+        end, (2, ...) each: shared by end_quantities and end_slopes."""
+        ends = self.__dict__.get("_ends")
+        if ends is None:
+            U, _ = self.data.quantity_rows(self.sim)
+            X = np.empty((2, self.keep.size))
+            X[0], X[1] = self.x0[self.keep], self.x_end[self.keep]
+            ends = self._ends = (X, np.array([0.0, self.tau_end]), X @ U.T)
+        return ends
 
     def _quantity_poly(self) -> np.ndarray:
         """The parts of the quantity columns that are polynomials in tau, not functionals
@@ -307,29 +315,23 @@ class SegmentPlan:
     def end_slopes(self) -> np.ndarray:
         """Time derivatives of the quantity columns at the segment's start and end, (2, Q),
         from the states there (x' = A x + b0 + b1 tau): no evaluation of the solution."""
-        mdl, data = self.mdl, self.data
-        U, _ = data.quantity_rows(self.sim)
-        A = data.modal.A
+        mdl = self.mdl
+        U, UA = self.data.quantity_rows(self.sim)
         b0, b1 = self.seg_forcing
-        keep = data.keep
-        tau = np.array([0.0, self.tau_end])
-        X = np.vstack([self.x0[keep], self.x_end[keep]])
-        value = X @ U.T
-        rate = (X @ A.T + b0 + tau[:, None] * b1) @ U.T
+        X, tau, value = self._end_states()
+        rate = X @ UA.T + (b0 + tau[:, None] * b1) @ U.T
+        rate += self._quantity_poly()[:, 1]  # slipping brakes' capacity ramps, free fall
+        # friction power of a slipping brake: p' = s (slope w + cap w'), 0 otherwise
         S, B = mdl.m - 1, len(mdl.brakes)
-        power = np.zeros((2, B))
-        w_cols = slice(S + 2 + B, S + 2 + 2 * B)
         for ib, bk in enumerate(mdl.brakes):
+            col = S + 2 + B + ib
             if bk.failed or self.state[bk.body] == STUCK:
+                rate[:, col] = 0.0
                 continue
             s = self.state[bk.body]
             cap0, slope = self.caps[bk.body]
-            rate[:, S + 2 + ib] += -s * slope / mdl.i_g
-            w, w1 = value[:, w_cols][:, ib], rate[:, w_cols][:, ib]
-            power[:, ib] = s * (slope * w + (cap0 + slope * tau) * w1)
-        if not self.taut:
-            rate[:, -1] = -mdl.g
-        return np.column_stack([rate[:, :S + 2 + B], power, rate[:, S + 2 + 2 * B:]])
+            rate[:, col] = s * (slope * value[:, col] + (cap0 + slope * tau) * rate[:, col])
+        return rate
 
     def _exact_brackets(self, lo: np.ndarray, step: np.ndarray, points: int, col: np.ndarray):
         """Quantity col[i] and its first two time derivatives at lo[i] + j step[i],
