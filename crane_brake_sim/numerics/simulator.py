@@ -359,6 +359,7 @@ class BrakingSimulator:
         # candidates to refine at the end of advance_to
         self._found_extrema: list = []
         self._candidates: list = []
+        self._segment_values: list = []  # each segment's grid values until advance_to's end
         sign = int(np.sign(self._w0))
         self._state = {b: (sign if sign else STUCK) for b in self._friction_bodies}
         self._L_stop = mdl.elastic_length(free_length)
@@ -517,7 +518,8 @@ class BrakingSimulator:
         step's change of it, may hide the true extremum between grid points: it becomes a
         candidate, refined at the end of :meth:`advance_to` (:meth:`_refine_candidates`)
         if it can still beat the largest / smallest value found by then. The others are
-        exact values and are recorded as they are."""
+        exact values and are recorded as they are. The segments of one advance_to are
+        reduced together (:meth:`_grid_extrema`); here their values are collected."""
         tau_end = t_end - t0
         ends = np.array([0.0, tau_end])
         q_ends = plan.end_quantities()  # (from the states there)
@@ -535,35 +537,58 @@ class BrakingSimulator:
         vals.append(q_ends[1:])
         tau = np.concatenate(taus)
         Q = np.concatenate(vals)
-        n, ncol = Q.shape
-        cols = np.arange(ncol)
-        hi, lo = self._extreme_hi, self._extreme_lo  # true values found so far (-inf / +inf)
-        # both directions at once, row 0 the largest (sign +1), row 1 the smallest (-1);
-        # columns reduced as contiguous rows of the transpose (numpy's reduction over axis 0
-        # of a narrow (n, Q) array runs an inner loop of length Q: several times slower)
+        # each column's first largest and first smallest value (columns reduced as
+        # contiguous rows of the transpose: numpy's reduction over axis 0 of a narrow
+        # (n, Q) array runs an inner loop of length Q, several times slower)
         QT = np.ascontiguousarray(Q.T)
-        # (argmin of Q: the first of the smallest, as argmax of -Q would give)
         k = np.stack([QT.argmax(axis=1), QT.argmin(axis=1)])  # (2, Q)
+        self._segment_values.append((plan, t0, tau_end, tau, Q, k))
+
+    def _grid_extrema(self) -> None:
+        """The grid extrema of the segments collected by :meth:`_segment_extrema`, all of
+        them at once, in their order: per segment and column the first largest and the
+        first smallest grid value (row 0 / row 1 of the (segments, 2, Q) arrays), compared
+        with the largest / smallest value known before that segment."""
+        segs, self._segment_values = self._segment_values, []
+        tau = np.concatenate([seg[3] for seg in segs])
+        Q = np.concatenate([seg[4] for seg in segs])
+        lengths = np.array([len(seg[3]) for seg in segs])
+        first = np.cumsum(lengths) - lengths  # each segment's first row
+        last = first + lengths - 1
+        k = np.stack([seg[5] for seg in segs]) + first[:, None, None]  # (segments, 2, Q)
+        cols = np.arange(Q.shape[1])
         v = Q[k, cols]
-        sign = np.array([[1.0], [-1.0]])
         # the true extremum exceeds the grid value by less than a grid step's change
-        ka, kb = np.maximum(k - 1, 0), np.minimum(k + 1, n - 1)
+        ka = np.maximum(k - 1, first[:, None, None])
+        kb = np.minimum(k + 1, last[:, None, None])
         fa, fb = Q[ka, cols], Q[kb, cols]
         margin = np.maximum(np.abs(fb - v), np.abs(fa - v))
-        worth = sign * v + margin >= np.stack([hi, -lo])
-        if n < 2:
-            worth[:] = False
+        # the largest / smallest true value found before each segment
+        hi, lo = self._extreme_hi, self._extreme_lo  # (-inf / +inf at first)
+        before = np.empty_like(v)
+        before[0, 0], before[0, 1] = hi, -lo
+        np.maximum(np.maximum.accumulate(v[:-1, 0], axis=0), hi, out=before[1:, 0])
+        np.maximum(np.maximum.accumulate(-v[:-1, 1], axis=0), -lo, out=before[1:, 1])
+        sign = np.array([1.0, -1.0])[None, :, None]
+        worth = sign * v + margin >= before
+        worth[lengths < 2] = False
         keep = ~worth
-        c2 = np.broadcast_to(cols, k.shape)
-        self._found_extrema.append((t0 + tau[k[keep]], c2[keep], v[keep]))
-        np.maximum(hi, v[0], out=hi)  # (every column once: no ufunc.at needed)
-        np.minimum(lo, v[1], out=lo)
-        if worth.any():
-            kc = k[worth]
-            self._candidates.append((plan, t0, tau_end, c2[worth],
-                                     np.broadcast_to(sign, k.shape)[worth],
-                                     tau[ka[worth]], tau[kc], tau[kb[worth]], fa[worth],
-                                     v[worth], fb[worth], margin[worth], kc == 0, kc == n - 1))
+        t0 = np.array([seg[1] for seg in segs])[:, None, None]
+        c3 = np.broadcast_to(cols, k.shape)
+        self._found_extrema.append(((t0 + tau[k])[keep], c3[keep], v[keep]))
+        np.maximum(hi, v[:, 0].max(axis=0), out=hi)
+        np.minimum(lo, v[:, 1].min(axis=0), out=lo)
+        # the candidates, segment by segment (worth's entries in order are grouped so)
+        count = worth.sum(axis=(1, 2))
+        kc = k[worth]
+        fields = (c3[worth], np.broadcast_to(sign, k.shape)[worth], tau[ka[worth]], tau[kc],
+                  tau[kb[worth]], fa[worth], v[worth], fb[worth], margin[worth],
+                  kc == np.repeat(first, count), kc == np.repeat(last, count))
+        end = np.cumsum(count)
+        for i in np.flatnonzero(count):
+            a, b = end[i] - count[i], end[i]
+            plan, t0_i, tau_end = segs[i][:3]
+            self._candidates.append((plan, t0_i, tau_end, *(f[a:b] for f in fields)))
 
     def _refine_candidates(self) -> None:
         """Locate the candidates' extrema (see :meth:`_segment_extrema`) that can still
@@ -612,6 +637,8 @@ class BrakingSimulator:
     def _attach_extrema(self, tel: Telemetry) -> Telemetry:
         """Give each extremum found (times, columns, values) to the first sample of ``tel``
         at or after it; those after its last sample wait for the next samples."""
+        if self._segment_values:
+            self._grid_extrema()
         if self._candidates:
             self._refine_candidates()
         found = self._found_extrema
