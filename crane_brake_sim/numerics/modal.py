@@ -301,12 +301,16 @@ class Program:
             lam, S = lam[sub[0]], S[sub[1]]
         m = lr + lc
         tau = lo[:, None] + step[:, None] * np.arange(P)  # (n, P)
-        B = np.zeros((n, P, D, 5 + m + lc))
-        powers = [np.ones_like(tau), tau, tau * tau / 2.0]  # tau^j / j!
-        powers += [powers[2] * tau / 3.0, powers[2] * powers[2] / 6.0]
-        for d in range(D):
-            for j in range(d, 5):
-                B[:, :, d, j] = powers[j - d]
+        B = np.empty((n, P, D, 5 + m + lc))
+        basis = B[:, :, 0, :5]  # tau^j / j!
+        basis[..., 0] = 1.0
+        basis[..., 1] = tau
+        np.multiply(tau, tau / 2.0, out=basis[..., 2])
+        np.multiply(basis[..., 2], tau / 3.0, out=basis[..., 3])
+        np.multiply(basis[..., 3], tau / 4.0, out=basis[..., 4])
+        for d in range(1, D):  # d-th derivative: the basis shifted by d
+            B[:, :, d, :d] = 0.0
+            B[:, :, d, d:5] = basis[..., :5 - d]
         if m:
             E = np.empty((n, P, m), dtype=complex)
             E[:, 0] = _floored_exp(np.outer(lo, lam))

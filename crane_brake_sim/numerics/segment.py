@@ -333,15 +333,15 @@ class SegmentPlan:
             rate[:, col] = s * (slope * value[:, col] + (cap0 + slope * tau) * rate[:, col])
         return rate
 
-    def _exact_brackets(self, lo: np.ndarray, step: np.ndarray, points: int, col: np.ndarray):
-        """Quantity col[i] and its first two time derivatives at lo[i] + j step[i],
-        j = 0 .. points - 1, (n, points) each, from the closed-form solution (the
-        friction powers from the brake speeds: p = s cap(t) w(t), with its derivatives),
-        without building the other columns."""
+    def _exact_brackets(self, lo: np.ndarray, step: np.ndarray, points: int, col: np.ndarray,
+                        derivatives: int = 2) -> np.ndarray:
+        """Quantity col[i] and its first ``derivatives`` time derivatives at lo[i] + j step[i],
+        j = 0 .. points - 1, (n, points, 1 + derivatives), from the closed-form solution
+        (the friction powers from the brake speeds: p = s cap(t) w(t), with its
+        derivatives), without building the other columns."""
         mdl = self.mdl
         # the quantity rows follow the telemetry's outputs in the program's first request
-        out = self._program().bracket_columns(lo, step, points, self.data.n_out + col, 2)
-        out_v, out_1, out_2 = out[:, :, 0], out[:, :, 1], out[:, :, 2]
+        out = self._program().bracket_columns(lo, step, points, self.data.n_out + col, derivatives)
         S, B = mdl.m - 1, len(mdl.brakes)
         # friction power columns S+2+B+ib: p = s cap(t) w(t) of a slipping brake (its w is
         # the raw column of the same index), 0 otherwise
@@ -352,16 +352,20 @@ class SegmentPlan:
                 if not m.any():
                     continue
                 if bk.failed or self.state[bk.body] == STUCK:
-                    out_v[m] = out_1[m] = out_2[m] = 0.0
+                    out[m] = 0.0
                     continue
                 s = self.state[bk.body]
                 cap0, slope = self.caps[bk.body]
                 cap = cap0 + slope * (lo[m, None] + step[m, None] * np.arange(points))
-                w, w1, w2 = out_v[m], out_1[m], out_2[m]
-                out_v[m] = s * cap * w
-                out_1[m] = s * (slope * w + cap * w1)
-                out_2[m] = s * (2.0 * slope * w1 + cap * w2)
-        return out_v, out_1, out_2
+                w = out[m]
+                p = np.empty_like(w)
+                p[..., 0] = s * cap * w[..., 0]
+                if derivatives >= 1:
+                    p[..., 1] = s * (slope * w[..., 0] + cap * w[..., 1])
+                if derivatives >= 2:
+                    p[..., 2] = s * (2.0 * slope * w[..., 1] + cap * w[..., 2])
+                out[m] = p
+        return out
 
     def refine_extrema(self, tau_lo: np.ndarray, tau_hi: np.ndarray, tau_start: np.ndarray,
                        col: np.ndarray, sign: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -378,7 +382,8 @@ class SegmentPlan:
         P = _REFINE_POINTS
         spacing = (tau_hi - tau_lo) / (P - 1)
         # only each candidate's own column, at its own points
-        v, d1, d2 = self._exact_brackets(tau_lo, spacing, P, col)
+        out = self._exact_brackets(tau_lo, spacing, P, col)
+        v, d1, d2 = out[:, :, 0], out[:, :, 1], out[:, :, 2]
         j = np.argmax(v * sign[:, None], axis=1)
         r = np.arange(n)
         t_best, v_best = tau_lo + spacing * j, v[r, j]
@@ -389,7 +394,7 @@ class SegmentPlan:
         step = np.where(np.abs(step) <= spacing, step, 0.0)
         t_new = np.clip(t_best + step, tau_lo, tau_hi)
         v_new = self._exact_brackets(np.concatenate([t_new, tau_start]), np.zeros(2 * n), 1,
-                                     np.concatenate([col, col]))[0][:, 0]
+                                     np.concatenate([col, col]), 0)[:, 0, 0]
         v_at, v_start = v_new[:n], v_new[n:]
         improved = sign * v_at >= sign * v_best
         t_out, v_out = np.where(improved, t_new, t_best), np.where(improved, v_at, v_best)
