@@ -433,7 +433,10 @@ class SegmentPlan:
         return {"tau": np.array([tau]), "x": x[None, :], "l1": l1[None, :], "l2": l2[None, :]}
 
     def events_at(self, tau: float) -> np.ndarray:
-        """The event functions at one time, (F,)."""
+        """The event functions at one time, (F,); at the start from the start state (the
+        integral parts vanish there), without the closed form."""
+        if tau == 0.0:
+            return self.sign * (self.data.R0 @ self.x0[self.keep]) + self.P[:, 0]
         return self._program().point_function(self.data.EVENTS)(tau)[0]
 
     def event_function(self, col: int):
