@@ -497,10 +497,12 @@ class SegmentPlan:
         theta5, work = self._angle_and_work(ev)
         q, w = Y[:, o["q"]], Y[:, o["w"]]
         Nd_a, Nd_ad, moment = Y[:, o["Nd_a"]], Y[:, o["Nd_ad"]], Y[:, o["moment"]]
+        # the quantity rows (after the outputs): rope force, brake torques (ModeData.quantity_rows)
+        S, B = mdl.m - 1, len(mdl.brakes)
+        quantity = Y[:, self.data.n_out:]
         if self.taut:
             vq, delta = Y[:, o["vq"]], Y[:, o["delta"]]
-            L = sim._bucket_length(sim._bucket)
-            T = (mdl.k_w * delta + mdl.c_w * (Nd_ad + mdl.r * w[:, mdl.drum] - vq)) / L
+            T = quantity[:, S]
         else:
             vq, delta = self._slack_payload(tau, theta5, Nd_a)
             T = np.zeros(tau.size)
@@ -509,10 +511,10 @@ class SegmentPlan:
             sim.state_log.append((times.copy(), X, theta5.copy(), self.taut,
                                   sim._bucket_length(sim._bucket)))
         hook = Nd_a + mdl.r * theta5 - delta + sim._hook_const
-        K, B = times.size, len(mdl.brakes)
-        # torques from the shafts alone (twists and speeds), (K, m)
-        shaft = q @ sim._shaft_q.T + w @ sim._shaft_w.T
-        brake_torque = np.zeros((K, B))
+        K = times.size
+        # brake torques (drum axis): a stuck brake's holding torque, a slipping one's -s cap,
+        # 0 for a failed one (the quantity columns are on the high-speed side)
+        brake_torque = quantity[:, S + 2:S + 2 + B] * mdl.i_g
         capacity = np.zeros((K, B))
         states = np.zeros((K, B), np.int8)
         for ib, bk in enumerate(mdl.brakes):
@@ -522,14 +524,15 @@ class SegmentPlan:
             cap0, slope = self.caps[bk.body]
             cap = cap0 + slope * (times - self.t0)
             capacity[:, ib] = cap
-            s = self.state[bk.body]
-            if s == STUCK:
-                brake_torque[:, ib] = -shaft[:, bk.body]
+            if self.state[bk.body] == STUCK:
                 states[:, ib] = BRAKE_STUCK
             else:
-                brake_torque[:, ib] = -s * cap
                 states[:, ib] = np.where(cap > 0.0, BRAKE_SLIPPING, BRAKE_OPEN)
         sd = self.state[mdl.drum]
-        resist = -(shaft[:, mdl.drum] - mdl.r * T) if sd == STUCK else -sd * (1.0 - mdl.eta) * mdl.r * T
+        if sd == STUCK:  # held by the resistance: the shafts' torque on J5 less the rope's
+            shaft = q @ sim._shaft_q[mdl.drum] + w @ sim._shaft_w[mdl.drum]
+            resist = -(shaft - mdl.r * T)
+        else:
+            resist = -sd * (1.0 - mdl.eta) * mdl.r * T
         return sim._raw_block(times, q, w, vq, moment, theta5, hook, T, resist, brake_torque,
                               capacity, states, work, np.full(K, self.phase_code, np.int8))
