@@ -480,13 +480,27 @@ class SegmentPlan:
         return X, theta5, work
 
     def commit(self, ev: dict) -> None:
-        """Make the state at the (single) time in ``ev`` the simulator's current state."""
-        X, theta5, work = self.full(ev)
-        sim = self.sim
-        self.x_end, self.tau_end = X[0].copy(), float(ev["tau"][0])
-        sim._x = X[0]
-        sim._theta5 = float(theta5[0])
-        sim._work = work[0]
+        """Make the state at the (single) time in ``ev`` the simulator's current state (as
+        :meth:`full` at that time, on scalars)."""
+        mdl, sim = self.mdl, self.sim
+        tau = float(ev["tau"][0])
+        l1, l2 = ev["l1"][0], ev["l2"][0]
+        x = np.zeros(mdl.size)
+        x[self.keep] = ev["x"][0]
+        theta5 = self.theta5_0 + float(l1[0]) if self.drum_free else self.theta5_0
+        work = self.work0.copy()
+        for ib, s, cap, slope, r1, r2 in self.work_terms:  # as _angle_and_work
+            theta = l1[r1]
+            w = cap * theta
+            if slope:
+                w = w + slope * (tau * theta - l2[r2])
+            work[ib] += s * w
+        if not self.taut:
+            x[mdl.ivq], x[mdl.idelta] = self._slack_payload(tau, theta5, x[mdl.ia] @ mdl.N_d)
+        self.x_end, self.tau_end = x.copy(), tau
+        sim._x = x
+        sim._theta5 = float(theta5)
+        sim._work = work
 
     def telemetry(self, times: np.ndarray, ev: dict) -> tuple:
         """The block's samples as BrakingSimulator._raw_block arrays."""
