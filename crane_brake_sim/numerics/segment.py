@@ -58,12 +58,19 @@ class ModeData:
         # extrema's grid values come out of the same product)
         self.n_out = sim._output_rows.shape[0]
         U, _ = self.quantity_rows(sim)
-        self.W_out = modal.rows(np.vstack([sim._output_rows[:, keep], U]))
-        self.W_ev0 = modal.rows(self.R0)
         self.n_l1 = len(rows1)
-        self.W_l1 = modal.rows(np.vstack([np.array(rows1).reshape(-1, keep.size), self.R1]))
-        self.W_ev1 = np.ascontiguousarray(self.W_l1[self.n_l1:])
-        self.W_l2 = modal.rows(np.array(rows2).reshape(-1, keep.size))
+        # all the modal rows in one product: outputs and quantities; event functions;
+        # level-1 rows and the event functions' integral parts; level-2 rows
+        parts = [sim._output_rows[:, keep], U, self.R0,
+                 np.array(rows1).reshape(-1, keep.size), self.R1,
+                 np.array(rows2).reshape(-1, keep.size)]
+        W = modal.rows(np.vstack(parts))
+        ends = np.cumsum([len(p) for p in parts])
+        self.W_out = W[:ends[1]]
+        self.W_ev0 = W[ends[1]:ends[2]]
+        self.W_l1 = W[ends[2]:ends[4]]
+        self.W_ev1 = W[ends[3]:ends[4]]
+        self.W_l2 = W[ends[4]:]
         self._templates = {}
 
     # order of the requests: outputs, event functions, level-1 rows, level-2 rows[, state]
