@@ -58,18 +58,24 @@ class ModalSystem:
         if info != 0:
             raise DefectiveSystemError(f"LAPACK dgeev failed (info = {info})")
         Rinv = _inverse(R)
-        # 1-norm condition number (largest column sum of |R| times that of |R^-1|)
-        cond = float(np.abs(R).sum(axis=0).max() * np.abs(Rinv).sum(axis=0).max())
+        # 1-norm condition number (LAPACK dlange: the largest column sum of |.|)
+        lange = scipy.linalg.lapack.dlange
+        cond = float(lange("1", R) * lange("1", Rinv))
         if not np.isfinite(cond) or cond > max_condition:
             raise DefectiveSystemError(f"eigenvector condition number {cond:.3g}")
         # representatives: the real eigenvalues and the first (Im > 0) of each pair,
-        # which LAPACK stores next to its conjugate (as many Im < 0, each right after)
-        pos = np.flatnonzero(wi > 0)
-        if (np.count_nonzero(wi < 0) != pos.size
-                or pos.size and (pos[-1] + 1 >= wi.size or not (wi[pos + 1] == -wi[pos]).all())):
-            raise DefectiveSystemError("eigenvalues are not in conjugate pairs")
-        reps = np.flatnonzero(wi >= 0)
-        pair = wi[reps] > 0
+        # which LAPACK stores next to its conjugate (a few dozen: on Python scalars)
+        wil = wi.tolist()
+        reps, first = [], []  # columns of R kept; which of them are the first of a pair
+        for i, w in enumerate(wil):
+            if ((w > 0.0 and not (i + 1 < len(wil) and wil[i + 1] == -w))
+                    or (w < 0.0 and not (i > 0 and wil[i - 1] == -w))):
+                raise DefectiveSystemError("eigenvalues are not in conjugate pairs")
+            if w >= 0.0:
+                reps.append(i)
+                first.append(w > 0.0)
+        reps = np.array(reps)
+        pair = np.array(first)
         lam = wr[reps] + 1j * wi[reps]
         V = R[:, reps].astype(complex)
         Vinv = Rinv[reps].astype(complex)
