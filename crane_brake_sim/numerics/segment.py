@@ -73,7 +73,8 @@ class ModeData:
         self.W_l2 = W[ends[4]:]
         self._templates = {}
 
-    # order of the requests: outputs, event functions, level-1 rows, level-2 rows[, state]
+    # order of the requests: outputs (the quantity rows after them), event functions,
+    # level-1 rows, level-2 rows[, state]
     EVENTS = 1
 
     def template(self, with_state: bool) -> ProgramTemplate:
