@@ -542,7 +542,13 @@ class BrakingSimulator:
         # (n, Q) array runs an inner loop of length Q, several times slower)
         QT = np.ascontiguousarray(Q.T)
         k = np.stack([QT.argmax(axis=1), QT.argmin(axis=1)])  # (2, Q)
-        self._segment_values.append((plan, t0, tau_end, tau, Q, k))
+        # kept until the end of advance_to: those values, their grid neighbours', the
+        # instants (not the whole grid)
+        n = len(tau)
+        ka, kb = np.maximum(k - 1, 0), np.minimum(k + 1, n - 1)
+        cols = np.arange(Q.shape[1])
+        self._segment_values.append((plan, t0, tau_end, n, k, Q[ka, cols], Q[k, cols],
+                                     Q[kb, cols], tau[ka], tau[k], tau[kb]))
 
     def _grid_extrema(self) -> None:
         """The grid extrema of the segments collected by :meth:`_segment_extrema`, all of
@@ -550,18 +556,11 @@ class BrakingSimulator:
         first smallest grid value (row 0 / row 1 of the (segments, 2, Q) arrays), compared
         with the largest / smallest value known before that segment."""
         segs, self._segment_values = self._segment_values, []
-        tau = np.concatenate([seg[3] for seg in segs])
-        Q = np.concatenate([seg[4] for seg in segs])
-        lengths = np.array([len(seg[3]) for seg in segs])
-        first = np.cumsum(lengths) - lengths  # each segment's first row
-        last = first + lengths - 1
-        k = np.stack([seg[5] for seg in segs]) + first[:, None, None]  # (segments, 2, Q)
-        cols = np.arange(Q.shape[1])
-        v = Q[k, cols]
+        # (segments, 2, Q) each: the grid extremum's index in its segment, the values at
+        # the grid point before it, at it and after it, and the three instants
+        k, fa, v, fb, ta, tk, tb = (np.stack([seg[i] for seg in segs]) for i in range(4, 11))
+        n = np.array([seg[3] for seg in segs])[:, None, None]
         # the true extremum exceeds the grid value by less than a grid step's change
-        ka = np.maximum(k - 1, first[:, None, None])
-        kb = np.minimum(k + 1, last[:, None, None])
-        fa, fb = Q[ka, cols], Q[kb, cols]
         margin = np.maximum(np.abs(fb - v), np.abs(fa - v))
         # the largest / smallest true value found before each segment
         hi, lo = self._extreme_hi, self._extreme_lo  # (-inf / +inf at first)
@@ -570,20 +569,18 @@ class BrakingSimulator:
         np.maximum(np.maximum.accumulate(v[:-1, 0], axis=0), hi, out=before[1:, 0])
         np.maximum(np.maximum.accumulate(-v[:-1, 1], axis=0), -lo, out=before[1:, 1])
         sign = np.array([1.0, -1.0])[None, :, None]
-        worth = sign * v + margin >= before
-        worth[lengths < 2] = False
+        worth = (sign * v + margin >= before) & (n >= 2)
         keep = ~worth
         t0 = np.array([seg[1] for seg in segs])[:, None, None]
-        c3 = np.broadcast_to(cols, k.shape)
-        self._found_extrema.append(((t0 + tau[k])[keep], c3[keep], v[keep]))
+        cols = np.broadcast_to(np.arange(k.shape[2]), k.shape)
+        self._found_extrema.append(((t0 + tk)[keep], cols[keep], v[keep]))
         np.maximum(hi, v[:, 0].max(axis=0), out=hi)
         np.minimum(lo, v[:, 1].min(axis=0), out=lo)
         # the candidates, segment by segment (worth's entries in order are grouped so)
         count = worth.sum(axis=(1, 2))
-        kc = k[worth]
-        fields = (c3[worth], np.broadcast_to(sign, k.shape)[worth], tau[ka[worth]], tau[kc],
-                  tau[kb[worth]], fa[worth], v[worth], fb[worth], margin[worth],
-                  kc == np.repeat(first, count), kc == np.repeat(last, count))
+        fields = (cols[worth], np.broadcast_to(sign, k.shape)[worth], ta[worth], tk[worth],
+                  tb[worth], fa[worth], v[worth], fb[worth], margin[worth], k[worth] == 0,
+                  (k == n - 1)[worth])
         end = np.cumsum(count)
         for i in np.flatnonzero(count):
             a, b = end[i] - count[i], end[i]
