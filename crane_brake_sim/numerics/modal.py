@@ -319,9 +319,9 @@ class Program:
             B[:, :, d, d:5] = basis[..., :5 - d]
         if m:
             E = np.empty((n, P, m), dtype=complex)
-            E[:, 0] = _floored_exp(np.outer(lo, lam))
+            E[:, 0] = _floored_exp(lo[:, None] * lam)
             if P > 1:
-                E[:, 1:] = _floored_exp(np.outer(step, lam))[:, None, :]
+                E[:, 1:] = _floored_exp(step[:, None] * lam)[:, None, :]
                 np.multiply.accumulate(E, axis=1, out=E)
             for d in range(D):
                 if d:
@@ -396,7 +396,7 @@ def _floored_exp(s: np.ndarray) -> np.ndarray:
 
 def _block_offsets(lam: np.ndarray, h: float) -> np.ndarray:
     """e^{lam j h}, j = 0 .. _BLOCK - 1 (floored): (M, _BLOCK)."""
-    return _floored_exp(np.outer(lam, h * np.arange(_BLOCK)))
+    return _floored_exp(lam[:, None] * (h * np.arange(_BLOCK)))
 
 
 def _exp_rows(out: np.ndarray, tau: np.ndarray, n: int, lam: np.ndarray,
@@ -414,13 +414,13 @@ def _exp_rows(out: np.ndarray, tau: np.ndarray, n: int, lam: np.ndarray,
         if offsets is None:
             h = (tau[P] - tau[0]) / P  # a step independent of n, good to a rounding of tau / P
             offsets = _block_offsets(lam, h)
-        starts = _floored_exp(np.outer(lam, tau[0:n:P]))  # nb block starts
+        starts = _floored_exp(lam[:, None] * tau[0:n:P])  # nb block starts
         blocks = out[:, :nb * P].reshape(M, nb, P)  # a view: the last axis is contiguous
         if not np.may_share_memory(blocks, out):  # (bounds only: a copy would not overlap)
             raise AssertionError("exponential rows must be a view")
         np.multiply(starts[:, :, None], offsets[:, None, :], out=blocks)
     if n < K:
-        out[:, n:K] = _floored_exp(np.outer(lam, tau[n:]))
+        out[:, n:K] = _floored_exp(lam[:, None] * tau[n:])
 
 
 class Segment:
