@@ -21,7 +21,6 @@ if TYPE_CHECKING:
     from .simulator import BrakingSimulator
 
 _REFINE_POINTS = 17  # points across a candidate's bracket of two event-grid steps (0.4 ms)
-_REFINE_FRACTIONS = np.linspace(0.0, 1.0, _REFINE_POINTS)
 
 
 class ModeData:
@@ -52,20 +51,31 @@ class ModeData:
                 r2 = len(rows2) - 1
             self.work_rows.append((ib, len(rows1) - 1, r2))
         self.stuck = stuck
-        self._quantity_template = None
         self._quantity_rows = None
         self._build_events(sim, stuck, active, slack_watch, key)
         modal = self.modal
         self.W_state = modal.V
-        self.W_out = modal.rows(sim._output_rows[:, keep])
-        self.W_ev0 = modal.rows(self.R0)
+        # the outputs y = O x the telemetry needs, then the reported quantities' rows (the
+        # extrema's grid values come out of the same product)
+        self.n_out = sim._output_rows.shape[0]
+        U, _ = self.quantity_rows(sim)
         self.n_l1 = len(rows1)
-        self.W_l1 = modal.rows(np.vstack([np.array(rows1).reshape(-1, keep.size), self.R1]))
-        self.W_ev1 = np.ascontiguousarray(self.W_l1[self.n_l1:])
-        self.W_l2 = modal.rows(np.array(rows2).reshape(-1, keep.size))
+        # all the modal rows in one product: outputs and quantities; event functions;
+        # level-1 rows and the event functions' integral parts; level-2 rows
+        parts = [sim._output_rows[:, keep], U, self.R0,
+                 np.array(rows1).reshape(-1, keep.size), self.R1,
+                 np.array(rows2).reshape(-1, keep.size)]
+        W = modal.rows(np.vstack(parts))
+        ends = np.cumsum([len(p) for p in parts])
+        self.W_out = W[:ends[1]]
+        self.W_ev0 = W[ends[1]:ends[2]]
+        self.W_l1 = W[ends[2]:ends[4]]
+        self.W_ev1 = W[ends[3]:ends[4]]
+        self.W_l2 = W[ends[4]:]
         self._templates = {}
 
-    # order of the requests: outputs, event functions, level-1 rows, level-2 rows[, state]
+    # order of the requests: outputs (the quantity rows after them), event functions,
+    # level-1 rows, level-2 rows[, state]
     EVENTS = 1
 
     def template(self, with_state: bool) -> ProgramTemplate:
@@ -78,27 +88,16 @@ class ModeData:
             tp = self._templates[with_state] = ProgramTemplate(self.modal, requests)
         return tp
 
-    def quantity_template(self, sim) -> tuple[ProgramTemplate, np.ndarray, np.ndarray]:
-        """The reported quantities as functionals of the kept states, with their first and
-        second time derivatives: (template, U, U A) with U (F, kept) the rows of
+    def quantity_rows(self, sim) -> tuple[np.ndarray, np.ndarray]:
+        """The reported quantities as functionals of the kept states, U (F, kept), the rows
+        of
 
             shaft torques (S), rope force, girder moment, brake torques (B),
             brake drum speeds (B, drum axis), drum speed, payload velocity
 
-        (high-speed side where the telemetry is). The derivatives of U x follow from the
-        modal form, d/dtau (W z) = (W Lambda) z + U (b0 + b1 tau) (the forcing), so they are
-        exact too. Built when a segment first needs an extremum located (cached per mode)."""
-        if self._quantity_template is None:
-            U, UA = self.quantity_rows(sim)
-            modal = self.modal
-            W0 = modal.rows(U)
-            lam = modal.lam * ~modal.zero  # the rigid-body mode's derivative is in the forcing
-            tp = ProgramTemplate(modal, [(W0, 0), (W0 * lam, 0), (W0 * lam * lam, 0)])
-            self._quantity_template = (tp, U, UA)
-        return self._quantity_template
-
-    def quantity_rows(self, sim) -> tuple[np.ndarray, np.ndarray]:
-        """U (F, kept) of :meth:`quantity_template` and U A (for the time derivatives)."""
+        (high-speed side where the telemetry is; a slipping brake's torque and the payload
+        in free flight are polynomials, SegmentPlan._quantity_poly), and U A (for the time
+        derivatives at the segment's ends)."""
         if self._quantity_rows is None:
             mdl, keep = sim.model, self.keep
             ig = mdl.i_g
@@ -223,7 +222,6 @@ class SegmentPlan:
         b0, b1 = sim._forcing(t0, data.keep, data.c, caps)
         self.seg = Segment(data.modal, x0[data.keep], b0, b1)
         self.seg_forcing = (b0, b1)
-        self._qprogram = None
         self.work_terms = [(ib, self.state[mdl.brakes[ib].body], *caps[mdl.brakes[ib].body], r1, r2)
                            for ib, r1, r2 in data.work_rows]
         self.funcs = data.funcs
@@ -268,134 +266,96 @@ class SegmentPlan:
 
     def grid_quantities(self, tau: np.ndarray, Y: np.ndarray) -> np.ndarray:
         """The quantity columns of :class:`~crane_brake_sim.model.telemetry.ExactExtrema`
-        at times ``tau`` from the evaluated outputs Y, (K, Q)."""
-        sim, mdl = self.sim, self.mdl
-        o = sim._output_index
-        q, w = Y[:, o["q"]], Y[:, o["w"]]
-        K, S, B = tau.size, mdl.m - 1, len(mdl.brakes)
-        ig = mdl.i_g
-        # columns: shaft torques (S), rope force, girder moment, brake torques (B), friction
-        # powers (B), drum speed, payload velocity; filled in place
-        out = np.empty((K, S + 4 + 2 * B))
-        np.multiply(q, mdl.k / ig, out=out[:, :S])
-        if self.taut:
-            L = sim._bucket_length(sim._bucket)
-            out[:, S] = (mdl.k_w * Y[:, o["delta"]] + mdl.c_w * (Y[:, o["Nd_ad"]] + mdl.r * w[:, mdl.drum]
-                                                                 - Y[:, o["vq"]])) / L
-            out[:, -1] = Y[:, o["vq"]]
-        else:
-            out[:, S] = 0.0
-            out[:, -1] = self.x0[mdl.ivq] - mdl.g * tau
-        out[:, S + 1] = Y[:, o["moment"]]
-        torque, power = out[:, S + 2:S + 2 + B], out[:, S + 2 + B:S + 2 + 2 * B]
-        torque[:] = 0.0
-        power[:] = 0.0
-        for ib, bk in enumerate(mdl.brakes):
-            if bk.failed:
-                continue
-            s = self.state[bk.body]
-            if s == STUCK:
-                torque[:, ib] = -(q @ sim._shaft_q[bk.body] + w @ sim._shaft_w[bk.body]) / ig
-            else:
-                cap0, slope = self.caps[bk.body]
-                cap = cap0 + slope * tau
-                torque[:, ib] = (-s * cap) / ig
-                power[:, ib] = np.abs(cap * w[:, bk.body])
-        out[:, -2] = w[:, mdl.drum]
-        return out
+        at times ``tau`` from the evaluated outputs Y (whose columns after the telemetry's
+        outputs are the quantity rows, ModeData.quantity_rows), (K, Q)."""
+        return self._with_powers(tau, np.array(Y[:, self.data.n_out:]))
 
-    def _quantity_program(self):
-        """Values and first two derivatives of the quantity rows (ModeData.quantity_template)
-        on this segment: the forcing's part and the slipping brakes' polynomials bound."""
-        if getattr(self, "_qprogram", None) is None:
-            mdl, data = self.mdl, self.data
-            tp, U, UA = data.quantity_template(self.sim)
-            b0, b1 = self.seg_forcing
-            F = U.shape[0]
-            extra = np.zeros((3 * F, 3))  # the three requests' outputs, stacked
-            # d/dt (U x) = U A x + U b0 + U b1 t ; d2/dt2 = U A^2 x + U A b0 + U b1 + U A b1 t
-            extra[F:2 * F, 0] = U @ b0
-            extra[F:2 * F, 1] = U @ b1
-            extra[2 * F:, 0] = UA @ b0 + U @ b1
-            extra[2 * F:, 1] = UA @ b1
-            S, B = mdl.m - 1, len(mdl.brakes)
-            ig = mdl.i_g
+    def end_quantities(self) -> np.ndarray:
+        """The quantity columns at the segment's start and end, (2, Q), from the states
+        there (the start state and the state committed at the end): no evaluation of the
+        solution."""
+        X, tau, U_x = self._end_states()
+        poly = self._quantity_poly()
+        Q = U_x + poly[:, 0] + tau[:, None] * poly[:, 1]
+        return self._with_powers(tau, Q)
+
+    def _end_states(self):
+        """(kept states, tau, quantity rows times the states) at the segment's start and
+        end, (2, ...) each: shared by end_quantities and end_slopes."""
+        ends = self.__dict__.get("_ends")
+        if ends is None:
+            U, _ = self.data.quantity_rows(self.sim)
+            X = np.empty((2, self.keep.size))
+            X[0], X[1] = self.x0[self.keep], self.x_end[self.keep]
+            ends = self._ends = (X, np.array([0.0, self.tau_end]), X @ U.T)
+        return ends
+
+    def _quantity_poly(self) -> np.ndarray:
+        """The parts of the quantity columns that are polynomials in tau, not functionals
+        of the state, (Q, 3): a slipping brake's torque -s cap(tau) / i_g, the payload's
+        speed in free flight v0 - g tau."""
+        poly = self.__dict__.get("_qpoly")
+        if poly is None:
+            mdl = self.mdl
+            poly = np.zeros((len(self.data.quantity_rows(self.sim)[0]), 3))
+            S, ig = mdl.m - 1, mdl.i_g
             for ib, bk in enumerate(mdl.brakes):
                 if bk.failed or self.state[bk.body] == STUCK:
                     continue
                 s = self.state[bk.body]
                 cap0, slope = self.caps[bk.body]
-                row = S + 2 + ib
-                extra[row, :2] = (-s * cap0 / ig, -s * slope / ig)
-                extra[F + row, 0] = -s * slope / ig
+                poly[S + 2 + ib, :2] = (-s * cap0 / ig, -s * slope / ig)
             if not self.taut:  # free flight: v = v0 - g t
-                row = F - 1
-                extra[row, :2] = (self.x0[mdl.ivq], -mdl.g)
-                extra[F + row, 0] = -mdl.g
-            self._qprogram = tp.bind(self.seg, None, extra)
-        return self._qprogram
+                poly[-1, :2] = (self.x0[mdl.ivq], -mdl.g)
+            self._qpoly = poly
+        return poly
+
+    def _with_powers(self, tau: np.ndarray, Q: np.ndarray) -> np.ndarray:
+        """Q with the brake drum speed columns made friction powers |cap(tau) w| of the
+        slipping brakes (0 for the others), in place."""
+        mdl = self.mdl
+        S, B = mdl.m - 1, len(mdl.brakes)
+        for ib, bk in enumerate(mdl.brakes):
+            col = S + 2 + B + ib
+            if bk.failed or self.state[bk.body] == STUCK:
+                Q[:, col] = 0.0
+                continue
+            cap0, slope = self.caps[bk.body]
+            cap = cap0 + slope * tau if slope else cap0
+            np.abs(cap * Q[:, col], out=Q[:, col])
+        return Q
 
     def end_slopes(self) -> np.ndarray:
         """Time derivatives of the quantity columns at the segment's start and end, (2, Q),
         from the states there (x' = A x + b0 + b1 tau): no evaluation of the solution."""
-        mdl, data = self.mdl, self.data
-        U, _ = data.quantity_rows(self.sim)
-        A = data.modal.A
+        mdl = self.mdl
+        U, UA = self.data.quantity_rows(self.sim)
         b0, b1 = self.seg_forcing
-        keep = data.keep
-        tau = np.array([0.0, self.tau_end])
-        X = np.vstack([self.x0[keep], self.x_end[keep]])
-        value = X @ U.T
-        rate = (X @ A.T + b0 + tau[:, None] * b1) @ U.T
+        X, tau, value = self._end_states()
+        rate = X @ UA.T + (b0 + tau[:, None] * b1) @ U.T
+        rate += self._quantity_poly()[:, 1]  # slipping brakes' capacity ramps, free fall
+        # friction power of a slipping brake: p' = s (slope w + cap w'), 0 otherwise
         S, B = mdl.m - 1, len(mdl.brakes)
-        power = np.zeros((2, B))
-        w_cols = slice(S + 2 + B, S + 2 + 2 * B)
         for ib, bk in enumerate(mdl.brakes):
+            col = S + 2 + B + ib
             if bk.failed or self.state[bk.body] == STUCK:
+                rate[:, col] = 0.0
                 continue
             s = self.state[bk.body]
             cap0, slope = self.caps[bk.body]
-            rate[:, S + 2 + ib] += -s * slope / mdl.i_g
-            w, w1 = value[:, w_cols][:, ib], rate[:, w_cols][:, ib]
-            power[:, ib] = s * (slope * w + (cap0 + slope * tau) * w1)
-        if not self.taut:
-            rate[:, -1] = -mdl.g
-        return np.column_stack([rate[:, :S + 2 + B], power, rate[:, S + 2 + 2 * B:]])
+            rate[:, col] = s * (slope * value[:, col] + (cap0 + slope * tau) * rate[:, col])
+        return rate
 
-    def exact_quantities(self, tau: np.ndarray):
-        """(values, first, second derivatives) of the quantity columns at times tau,
-        (K, Q) each, from the closed-form solution."""
+    def _exact_brackets(self, lo: np.ndarray, step: np.ndarray, points: int, col: np.ndarray,
+                        derivatives: int = 2) -> np.ndarray:
+        """Quantity col[i] and its first ``derivatives`` time derivatives at lo[i] + j step[i],
+        j = 0 .. points - 1, (n, points, 1 + derivatives), from the closed-form solution
+        (the friction powers from the brake speeds: p = s cap(t) w(t), with its
+        derivatives), without building the other columns."""
         mdl = self.mdl
-        prog = self._quantity_program()
-        v, d1, d2 = prog(tau)
+        # the quantity rows follow the telemetry's outputs in the program's first request
+        out = self._program().bracket_columns(lo, step, points, self.data.n_out + col, derivatives)
         S, B = mdl.m - 1, len(mdl.brakes)
-        w_cols = slice(S + 2 + B, S + 2 + 2 * B)
-        # friction power of a slipping brake: p = s cap(t) w(t) (>= 0), drum axis
-        p, p1, p2 = (np.zeros((tau.size, B)) for _ in range(3))
-        for ib, bk in enumerate(mdl.brakes):
-            if bk.failed or self.state[bk.body] == STUCK:
-                continue
-            s = self.state[bk.body]
-            cap0, slope = self.caps[bk.body]
-            cap = cap0 + slope * tau
-            w, w1, w2 = v[:, w_cols][:, ib], d1[:, w_cols][:, ib], d2[:, w_cols][:, ib]
-            p[:, ib] = s * cap * w
-            p1[:, ib] = s * (slope * w + cap * w1)
-            p2[:, ib] = s * (2.0 * slope * w1 + cap * w2)
-
-        def cols(a, pw):
-            return np.column_stack([a[:, :S + 2 + B], pw, a[:, S + 2 + 2 * B:]])
-        return cols(v, p), cols(d1, p1), cols(d2, p2)
-
-    def _exact_columns(self, tau: np.ndarray, col: np.ndarray, derivatives: bool = False):
-        """Quantity column col[i] at time tau[i] (and its first two time derivatives): the
-        entries of :meth:`exact_quantities` (tau, all columns) that are asked for, with the
-        same arithmetic, without building the other columns."""
-        mdl = self.mdl
-        v, d1, d2 = self._quantity_program()(tau)
-        S, B = mdl.m - 1, len(mdl.brakes)
-        r = np.arange(tau.size)
-        out_v, out_1, out_2 = v[r, col], d1[r, col], d2[r, col]
         # friction power columns S+2+B+ib: p = s cap(t) w(t) of a slipping brake (its w is
         # the raw column of the same index), 0 otherwise
         is_power = (col >= S + 2 + B) & (col < S + 2 + 2 * B)
@@ -405,16 +365,20 @@ class SegmentPlan:
                 if not m.any():
                     continue
                 if bk.failed or self.state[bk.body] == STUCK:
-                    out_v[m] = out_1[m] = out_2[m] = 0.0
+                    out[m] = 0.0
                     continue
                 s = self.state[bk.body]
                 cap0, slope = self.caps[bk.body]
-                cap = cap0 + slope * tau[m]
-                w, w1, w2 = out_v[m], out_1[m], out_2[m]
-                out_v[m] = s * cap * w
-                out_1[m] = s * (slope * w + cap * w1)
-                out_2[m] = s * (2.0 * slope * w1 + cap * w2)
-        return (out_v, out_1, out_2) if derivatives else out_v
+                cap = cap0 + slope * (lo[m, None] + step[m, None] * np.arange(points))
+                w = out[m]
+                p = np.empty_like(w)
+                p[..., 0] = s * cap * w[..., 0]
+                if derivatives >= 1:
+                    p[..., 1] = s * (slope * w[..., 0] + cap * w[..., 1])
+                if derivatives >= 2:
+                    p[..., 2] = s * (2.0 * slope * w[..., 1] + cap * w[..., 2])
+                out[m] = p
+        return out
 
     def refine_extrema(self, tau_lo: np.ndarray, tau_hi: np.ndarray, tau_start: np.ndarray,
                        col: np.ndarray, sign: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -429,22 +393,21 @@ class SegmentPlan:
         neither improves on it."""
         n = col.size
         P = _REFINE_POINTS
-        frac = _REFINE_FRACTIONS
-        fine = (tau_lo[:, None] + (tau_hi - tau_lo)[:, None] * frac).ravel()
-        # only each candidate's own column, at its own points (as exact_quantities)
-        rows = np.arange(n * P).reshape(n, P)
-        v, d1, d2 = self._exact_columns(fine, np.repeat(col, P), derivatives=True)
-        j = np.argmax(v.reshape(n, P) * sign[:, None], axis=1)
-        idx = rows[np.arange(n), j]
-        t_best, v_best = fine[idx], v[idx]
-        g = sign * d1[idx]
-        h = sign * d2[idx]
         spacing = (tau_hi - tau_lo) / (P - 1)
+        # only each candidate's own column, at its own points
+        out = self._exact_brackets(tau_lo, spacing, P, col)
+        v, d1, d2 = out[:, :, 0], out[:, :, 1], out[:, :, 2]
+        j = np.argmax(v * sign[:, None], axis=1)
+        r = np.arange(n)
+        t_best, v_best = tau_lo + spacing * j, v[r, j]
+        g = sign * d1[r, j]
+        h = sign * d2[r, j]
         with np.errstate(divide="ignore", invalid="ignore"):
             step = np.where(h < 0, -g / h, 0.0)
         step = np.where(np.abs(step) <= spacing, step, 0.0)
         t_new = np.clip(t_best + step, tau_lo, tau_hi)
-        v_new = self._exact_columns(np.concatenate([t_new, tau_start]), np.concatenate([col, col]))
+        v_new = self._exact_brackets(np.concatenate([t_new, tau_start]), np.zeros(2 * n), 1,
+                                     np.concatenate([col, col]), 0)[:, 0, 0]
         v_at, v_start = v_new[:n], v_new[n:]
         improved = sign * v_at >= sign * v_best
         t_out, v_out = np.where(improved, t_new, t_best), np.where(improved, v_at, v_best)
@@ -467,6 +430,7 @@ class SegmentPlan:
             # event functions: sign * (W_ev0 z + W_ev1 int z) + P(tau)
             scale = np.ones(tp.F)
             extra = np.zeros((tp.F, 3))
+            extra[data.n_out:tp.offsets[1]] = self._quantity_poly()
             ev = slice(tp.offsets[data.EVENTS], tp.offsets[data.EVENTS + 1])
             scale[ev] = self.sign
             extra[ev] = self.P
@@ -482,7 +446,10 @@ class SegmentPlan:
         return {"tau": np.array([tau]), "x": x[None, :], "l1": l1[None, :], "l2": l2[None, :]}
 
     def events_at(self, tau: float) -> np.ndarray:
-        """The event functions at one time, (F,)."""
+        """The event functions at one time, (F,); at the start from the start state (the
+        integral parts vanish there), without the closed form."""
+        if tau == 0.0:
+            return self.sign * (self.data.R0 @ self.x0[self.keep]) + self.P[:, 0]
         return self._program().point_function(self.data.EVENTS)(tau)[0]
 
     def event_function(self, col: int):
@@ -527,13 +494,28 @@ class SegmentPlan:
         return X, theta5, work
 
     def commit(self, ev: dict) -> None:
-        """Make the state at the (single) time in ``ev`` the simulator's current state."""
-        X, theta5, work = self.full(ev)
-        sim = self.sim
-        self.x_end, self.tau_end = X[0].copy(), float(ev["tau"][0])
-        sim._x = X[0]
-        sim._theta5 = float(theta5[0])
-        sim._work = work[0]
+        """Make the state at the (single) time in ``ev`` the simulator's current state (as
+        :meth:`full` at that time, on scalars)."""
+        mdl, sim = self.mdl, self.sim
+        tau = float(ev["tau"][0])
+        l1, l2 = ev["l1"][0], ev["l2"][0]
+        x = np.zeros(mdl.size)
+        x[mdl.iint] = self.x0[mdl.iint]  # the drive's integrator, where held (not kept)
+        x[self.keep] = ev["x"][0]
+        theta5 = self.theta5_0 + float(l1[0]) if self.drum_free else self.theta5_0
+        work = self.work0.copy()
+        for ib, s, cap, slope, r1, r2 in self.work_terms:  # as _angle_and_work
+            theta = l1[r1]
+            w = cap * theta
+            if slope:
+                w = w + slope * (tau * theta - l2[r2])
+            work[ib] += s * w
+        if not self.taut:
+            x[mdl.ivq], x[mdl.idelta] = self._slack_payload(tau, theta5, x[mdl.ia] @ mdl.N_d)
+        self.x_end, self.tau_end = x.copy(), tau
+        sim._x = x
+        sim._theta5 = float(theta5)
+        sim._work = work
 
     def telemetry(self, times: np.ndarray, ev: dict) -> tuple:
         """The block's samples as BrakingSimulator._raw_block arrays."""
@@ -544,10 +526,12 @@ class SegmentPlan:
         theta5, work = self._angle_and_work(ev)
         q, w = Y[:, o["q"]], Y[:, o["w"]]
         Nd_a, Nd_ad, moment = Y[:, o["Nd_a"]], Y[:, o["Nd_ad"]], Y[:, o["moment"]]
+        # the quantity rows (after the outputs): rope force, brake torques (ModeData.quantity_rows)
+        S, B = mdl.m - 1, len(mdl.brakes)
+        quantity = Y[:, self.data.n_out:]
         if self.taut:
             vq, delta = Y[:, o["vq"]], Y[:, o["delta"]]
-            L = sim._bucket_length(sim._bucket)
-            T = (mdl.k_w * delta + mdl.c_w * (Nd_ad + mdl.r * w[:, mdl.drum] - vq)) / L
+            T = quantity[:, S]
         else:
             vq, delta = self._slack_payload(tau, theta5, Nd_a)
             T = np.zeros(tau.size)
@@ -556,10 +540,10 @@ class SegmentPlan:
             sim.state_log.append((times.copy(), X, theta5.copy(), self.taut,
                                   sim._bucket_length(sim._bucket)))
         hook = Nd_a + mdl.r * theta5 - delta + sim._hook_const
-        K, B = times.size, len(mdl.brakes)
-        # torques from the shafts alone (twists and speeds), (K, m)
-        shaft = q @ sim._shaft_q.T + w @ sim._shaft_w.T
-        brake_torque = np.zeros((K, B))
+        K = times.size
+        # brake torques (drum axis): a stuck brake's holding torque, a slipping one's -s cap,
+        # 0 for a failed one (the quantity columns are on the high-speed side)
+        brake_torque = quantity[:, S + 2:S + 2 + B] * mdl.i_g
         capacity = np.zeros((K, B))
         states = np.zeros((K, B), np.int8)
         for ib, bk in enumerate(mdl.brakes):
@@ -569,14 +553,15 @@ class SegmentPlan:
             cap0, slope = self.caps[bk.body]
             cap = cap0 + slope * (times - self.t0)
             capacity[:, ib] = cap
-            s = self.state[bk.body]
-            if s == STUCK:
-                brake_torque[:, ib] = -shaft[:, bk.body]
+            if self.state[bk.body] == STUCK:
                 states[:, ib] = BRAKE_STUCK
             else:
-                brake_torque[:, ib] = -s * cap
                 states[:, ib] = np.where(cap > 0.0, BRAKE_SLIPPING, BRAKE_OPEN)
         sd = self.state[mdl.drum]
-        resist = -(shaft[:, mdl.drum] - mdl.r * T) if sd == STUCK else -sd * (1.0 - mdl.eta) * mdl.r * T
+        if sd == STUCK:  # held by the resistance: the shafts' torque on J5 less the rope's
+            shaft = q @ sim._shaft_q[mdl.drum] + w @ sim._shaft_w[mdl.drum]
+            resist = -(shaft - mdl.r * T)
+        else:
+            resist = -sd * (1.0 - mdl.eta) * mdl.r * T
         return sim._raw_block(times, q, w, vq, moment, theta5, hook, T, resist, brake_torque,
                               capacity, states, work, np.full(K, self.phase_code, np.int8))

@@ -480,6 +480,7 @@ class BrakingSimulator:
         # candidates to refine at the end of advance_to
         self._found_extrema: list = []
         self._candidates: list = []
+        self._segment_values: list = []  # each segment's grid values until advance_to's end
         self._stop_drive(t_stop)
         self._resolve_modes(t_stop, set())
         self._update_phase(t_stop)
@@ -686,13 +687,11 @@ class BrakingSimulator:
         step's change of it, may hide the true extremum between grid points: it becomes a
         candidate, refined at the end of :meth:`advance_to` (:meth:`_refine_candidates`)
         if it can still beat the largest / smallest value found by then. The others are
-        exact values and are recorded as they are."""
+        exact values and are recorded as they are. The segments of one advance_to are
+        reduced together (:meth:`_grid_extrema`); here their values are collected."""
         tau_end = t_end - t0
         ends = np.array([0.0, tau_end])
-        # the outputs at the ends from the states there (the start state and the state
-        # committed at the end): no evaluation of the solution
-        Y_ends = np.vstack([plan.x0, plan.x_end]) @ self._output_rows.T
-        q_ends = plan.grid_quantities(ends, Y_ends)
+        q_ends = plan.end_quantities()  # (from the states there)
         # the grid ends at the segment's end too: keep one of the two (distinct instants
         # around a grid maximum bracket a zero of the derivative); chunk by chunk, so that
         # only a chunk that has such a point is copied
@@ -707,35 +706,55 @@ class BrakingSimulator:
         vals.append(q_ends[1:])
         tau = np.concatenate(taus)
         Q = np.concatenate(vals)
-        n, ncol = Q.shape
-        cols = np.arange(ncol)
-        hi, lo = self._extreme_hi, self._extreme_lo  # true values found so far (-inf / +inf)
-        # columns reduced as contiguous rows of the transpose (numpy's reduction over axis 0
-        # of a narrow (n, Q) array runs an inner loop of length Q: several times slower)
+        # each column's first largest and first smallest value (columns reduced as
+        # contiguous rows of the transpose: numpy's reduction over axis 0 of a narrow
+        # (n, Q) array runs an inner loop of length Q, several times slower)
         QT = np.ascontiguousarray(Q.T)
-        for sign in (1.0, -1.0):
-            # (argmin of Q: the first of the smallest, as argmax of -Q would give)
-            k = QT.argmax(axis=1) if sign > 0 else QT.argmin(axis=1)
-            v = Q[k, cols]
-            # the true extremum exceeds the grid value by less than a grid step's change
-            margin = np.maximum(np.abs(Q[np.minimum(k + 1, n - 1), cols] - v),
-                                np.abs(Q[np.maximum(k - 1, 0), cols] - v))
-            worth = (v + margin >= hi) if sign > 0 else (v - margin <= lo)
-            if n < 2:
-                worth[:] = False
-            keep = ~worth
-            self._found_extrema.append((t0 + tau[k[keep]], cols[keep], v[keep]))
-            if sign > 0:  # (every column once: no ufunc.at needed)
-                np.maximum(hi, v, out=hi)
-            else:
-                np.minimum(lo, v, out=lo)
-            if worth.any():
-                c = cols[worth]
-                kc = k[worth]
-                ka, kb = np.maximum(kc - 1, 0), np.minimum(kc + 1, n - 1)
-                self._candidates.append((plan, t0, tau_end, c, np.full(c.size, sign),
-                                         tau[ka], tau[kc], tau[kb], Q[ka, c], Q[kc, c],
-                                         Q[kb, c], margin[worth], kc == 0, kc == n - 1))
+        k = np.stack([QT.argmax(axis=1), QT.argmin(axis=1)])  # (2, Q)
+        # kept until the end of advance_to: those values, their grid neighbours', the
+        # instants (not the whole grid)
+        n = len(tau)
+        ka, kb = np.maximum(k - 1, 0), np.minimum(k + 1, n - 1)
+        cols = np.arange(Q.shape[1])
+        self._segment_values.append((plan, t0, tau_end, n, k, Q[ka, cols], Q[k, cols],
+                                     Q[kb, cols], tau[ka], tau[k], tau[kb]))
+
+    def _grid_extrema(self) -> None:
+        """The grid extrema of the segments collected by :meth:`_segment_extrema`, all of
+        them at once, in their order: per segment and column the first largest and the
+        first smallest grid value (row 0 / row 1 of the (segments, 2, Q) arrays), compared
+        with the largest / smallest value known before that segment."""
+        segs, self._segment_values = self._segment_values, []
+        # (segments, 2, Q) each: the grid extremum's index in its segment, the values at
+        # the grid point before it, at it and after it, and the three instants
+        k, fa, v, fb, ta, tk, tb = (np.stack([seg[i] for seg in segs]) for i in range(4, 11))
+        n = np.array([seg[3] for seg in segs])[:, None, None]
+        # the true extremum exceeds the grid value by less than a grid step's change
+        margin = np.maximum(np.abs(fb - v), np.abs(fa - v))
+        # the largest / smallest true value found before each segment
+        hi, lo = self._extreme_hi, self._extreme_lo  # (-inf / +inf at first)
+        before = np.empty_like(v)
+        before[0, 0], before[0, 1] = hi, -lo
+        np.maximum(np.maximum.accumulate(v[:-1, 0], axis=0), hi, out=before[1:, 0])
+        np.maximum(np.maximum.accumulate(-v[:-1, 1], axis=0), -lo, out=before[1:, 1])
+        sign = np.array([1.0, -1.0])[None, :, None]
+        worth = (sign * v + margin >= before) & (n >= 2)
+        keep = ~worth
+        t0 = np.array([seg[1] for seg in segs])[:, None, None]
+        cols = np.broadcast_to(np.arange(k.shape[2]), k.shape)
+        self._found_extrema.append(((t0 + tk)[keep], cols[keep], v[keep]))
+        np.maximum(hi, v[:, 0].max(axis=0), out=hi)
+        np.minimum(lo, v[:, 1].min(axis=0), out=lo)
+        # the candidates, segment by segment (worth's entries in order are grouped so)
+        count = worth.sum(axis=(1, 2))
+        fields = (cols[worth], np.broadcast_to(sign, k.shape)[worth], ta[worth], tk[worth],
+                  tb[worth], fa[worth], v[worth], fb[worth], margin[worth], k[worth] == 0,
+                  (k == n - 1)[worth])
+        end = np.cumsum(count)
+        for i in np.flatnonzero(count):
+            a, b = end[i] - count[i], end[i]
+            plan, t0_i, tau_end = segs[i][:3]
+            self._candidates.append((plan, t0_i, tau_end, *(f[a:b] for f in fields)))
 
     def _refine_candidates(self) -> None:
         """Locate the candidates' extrema (see :meth:`_segment_extrema`) that can still
@@ -784,6 +803,8 @@ class BrakingSimulator:
     def _attach_extrema(self, tel: Telemetry) -> Telemetry:
         """Give each extremum found (times, columns, values) to the first sample of ``tel``
         at or after it; those after its last sample wait for the next samples."""
+        if self._segment_values:
+            self._grid_extrema()
         if self._candidates:
             self._refine_candidates()
         found = self._found_extrema
