@@ -79,8 +79,34 @@ _NOT_IN_MODES = ("simulation.duration_s", "simulation.pre_stop_s", "simulation.s
 
 
 def clear_mode_cache() -> None:
-    """Forget the modes kept across runs (benchmarks measure runs from nothing with it)."""
+    """Forget the modes (and crane models) kept across runs (benchmarks measure runs from
+    nothing with it)."""
     _MODE_CACHE.clear()
+    _MODEL_CACHE.clear()
+
+
+# The CraneModel of a configuration (its matrices, girder eigenproblem, mode shapes) is the
+# same in every run of that crane: built once per process, each simulator gets a shallow
+# copy (what a simulator changes on its model, c_w at the stop and a brake after a fault,
+# it rebinds on its copy; the shared arrays are read-only, so that nothing can write them).
+_MODEL_CACHE: "OrderedDict" = OrderedDict()
+_MODEL_CACHE_SIZE = 32
+
+
+def _crane_model(config: Config) -> CraneModel:
+    key = tuple(sorted(config.values.items()))
+    mdl = _MODEL_CACHE.get(key)
+    if mdl is None:
+        mdl = CraneModel(config)
+        for value in vars(mdl).values():
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+        _MODEL_CACHE[key] = mdl
+        if len(_MODEL_CACHE) > _MODEL_CACHE_SIZE:
+            _MODEL_CACHE.popitem(last=False)
+    else:
+        _MODEL_CACHE.move_to_end(key)
+    return copy.copy(mdl)
 
 
 def cached_mode(key, build):
@@ -137,7 +163,7 @@ class BrakingSimulator:
     def __init__(self, config: Config, sample_rate_hz: float | None = None,
                  start_time_s: float = 0.0):
         self.config = config
-        self.model = mdl = CraneModel(config)
+        self.model = mdl = _crane_model(config)
         self.sample_rate_hz = float(sample_rate_hz or config.simulation.sample_rate_hz)
         self.start_time_s = float(start_time_s)
         self.time_s = self.start_time_s
@@ -621,7 +647,9 @@ class BrakingSimulator:
                 if prev is None:  # the mode is consistent at t0: the functions are non-positive there
                     prev = np.minimum(plan.events_at(0.0), 0.0)
                 # H row i is the grid point before grid[i] (row 0: the chunk's start)
-                H = np.vstack([prev, G])
+                H = np.empty((G.shape[0] + 1, G.shape[1]))
+                H[0] = prev
+                H[1:] = G
                 first, cols = first_crossing(H)
                 if first is not None:
                     ta = t_cur - t0 if first == 1 else tau[first - 2]
@@ -639,7 +667,7 @@ class BrakingSimulator:
             # samples of this chunk up to the chunk end (or the event)
             times = self._sample_times(t_cur, t_chunk)
             if times.size:
-                idx = np.searchsorted(grid, times)
+                idx = grid.searchsorted(times)
                 idx = np.minimum(idx, grid.size - 1)
                 exact = np.abs(grid[idx] - times) < _time_tolerance(t_chunk)
                 if exact.all():
@@ -710,7 +738,9 @@ class BrakingSimulator:
         # contiguous rows of the transpose: numpy's reduction over axis 0 of a narrow
         # (n, Q) array runs an inner loop of length Q, several times slower)
         QT = np.ascontiguousarray(Q.T)
-        k = np.stack([QT.argmax(axis=1), QT.argmin(axis=1)])  # (2, Q)
+        k = np.empty((2, QT.shape[0]), dtype=np.intp)  # (2, Q)
+        QT.argmax(axis=1, out=k[0])
+        QT.argmin(axis=1, out=k[1])
         # kept until the end of advance_to: those values, their grid neighbours', the
         # instants (not the whole grid)
         n = len(tau)
