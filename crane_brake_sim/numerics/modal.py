@@ -240,8 +240,13 @@ class Program:
             S[2] += 2.0 * extra[:, 2]  # basis tau^2 / 2
         self._stacked = S
 
-    def __call__(self, tau: np.ndarray) -> list[np.ndarray]:
-        """The requested functionals at times ``tau`` (K,): a list of (K, F_i) arrays."""
+    def __call__(self, tau: np.ndarray, step: float | None = None) -> list[np.ndarray]:
+        """The requested functionals at times ``tau`` (K,): a list of (K, F_i) arrays.
+
+        ``step``: the caller's grid step where it knows tau[:-1] to be evenly spaced by it
+        (an event grid, whose last point is the chunk's end): the blocked evaluation then
+        uses the in-block offsets of that exact step, one set per mode and step, instead
+        of a step estimated from tau (which differs by a rounding from grid to grid)."""
         tau = np.asarray(tau, dtype=float)
         K = tau.size
         tp = self.template
@@ -251,11 +256,14 @@ class Program:
         if sub is not None:
             lam, S = lam[sub[0]], S[sub[1]]
         m = lr + lc
-        n = _uniform_prefix(tau)
+        if step is None:
+            n = _uniform_prefix(tau)
+        else:
+            n = K - 1 if K - 1 >= _BLOCKED_MIN_POINTS else 0
         nb = -(-n // _BLOCK)  # blocks of the uniform prefix
         off = None
         if n:  # the in-block offsets e^{lam j h}: the same for every grid of step h
-            off = tp.block_offsets((tau[_BLOCK] - tau[0]) / _BLOCK)
+            off = tp.block_offsets((tau[_BLOCK] - tau[0]) / _BLOCK if step is None else step)
             if sub is not None:
                 off = off[sub[0]]
         # one matrix [basis; Re of the exponentials; Im of the complex ones], a row per

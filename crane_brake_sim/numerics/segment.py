@@ -414,10 +414,11 @@ class SegmentPlan:
         keep = sign * v_out >= sign * v_start
         return np.where(keep, t_out, tau_start), np.where(keep, v_out, v_start)
 
-    def evaluate(self, tau: np.ndarray) -> dict:
-        """Outputs (not the full state, unless the state is logged), events, integrals."""
+    def evaluate(self, tau: np.ndarray, step: float | None = None) -> dict:
+        """Outputs (not the full state, unless the state is logged), events, integrals;
+        ``step``: see :meth:`~crane_brake_sim.numerics.modal.Program.__call__`."""
         tau = np.asarray(tau, float)
-        Y, G, L1, L2, *X = self._program()(tau)
+        Y, G, L1, L2, *X = self._program()(tau, step)
         ev = {"tau": tau, "y": Y, "events": G, "l1": L1, "l2": L2}
         if X:
             ev["x"] = X[0]

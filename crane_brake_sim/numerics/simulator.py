@@ -640,8 +640,8 @@ class BrakingSimulator:
             # grow the chunk while no event shows up, so a short segment costs little
             t_chunk = min(t_seg, t_cur + n_points * self._event_step)
             n_points = min(_CHUNK_GROWTH * n_points, _CHUNK_POINTS)
-            grid, tau = self._grid(t0, t_cur, t_chunk)
-            ev = plan.evaluate(tau)
+            grid, tau, step = self._grid(t0, t_cur, t_chunk)
+            ev = plan.evaluate(tau, step)
             if plan.n_events:
                 G = ev["events"]
                 if prev is None:  # the mode is consistent at t0: the functions are non-positive there
@@ -860,10 +860,11 @@ class BrakingSimulator:
         self._found_extrema = [(t[~here], c[~here], v[~here])] if (~here).any() else []
         return tel
 
-    def _grid(self, t0: float, t_from: float, t_to: float) -> tuple[np.ndarray, np.ndarray]:
+    def _grid(self, t0: float, t_from: float, t_to: float) -> tuple[np.ndarray, np.ndarray, float]:
         """Event-detection instants in (t_from, t_to]: the sample instants, each sample
         interval split evenly so that no spacing exceeds ``event_step_s``, and t_to; as
-        clock times and as times tau since the segment start t0.
+        clock times and as times tau since the segment start t0; and the grid step (of
+        all but the last point).
 
         tau is computed from small numbers (not as grid - t0), so that it is evenly spaced
         to round-off whatever the clock reads: a node that ran for hours keeps the fast
@@ -888,7 +889,7 @@ class BrakingSimulator:
         np.multiply(h, j[lo:lo + n] - j_seg, out=tau[:n])
         tau[:n] += (start + h * j_seg) - t0
         tau[n] = t_to - t0
-        return g, tau
+        return g, tau, h
 
     # ------------------------------------------------------------------ switching
 
@@ -984,13 +985,14 @@ class BrakingSimulator:
         # throughout the loop, which changes only friction states
         T_row = self._T_row()
         torque_rows = mdl.body_torque_rows(T_row)
+        brake_caps = {body: self._capacity(body, t)[0] for body in self._brake_of_body}
         for _ in range(4):
             changed = False
             for body in self._friction_bodies:
                 s = self._state[body]
                 w = self._x[mdl.w_index(body)]
                 tq = float(torque_rows[body] @ self._x)  # as _holding_torque(body)
-                cap = (self._capacity(body, t)[0] if body in self._brake_of_body
+                cap = (brake_caps[body] if body in brake_caps
                        else float(mdl.resistance_capacity_row(T_row) @ self._x))  # _capacity_now
                 name = mdl.body_names[body]
                 if s == STUCK:
