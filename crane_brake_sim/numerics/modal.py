@@ -64,18 +64,13 @@ class ModalSystem:
         if not np.isfinite(cond) or cond > max_condition:
             raise DefectiveSystemError(f"eigenvector condition number {cond:.3g}")
         # representatives: the real eigenvalues and the first (Im > 0) of each pair,
-        # which LAPACK stores next to its conjugate (a few dozen: on Python scalars)
-        wil = wi.tolist()
-        reps, first = [], []  # columns of R kept; which of them are the first of a pair
-        for i, w in enumerate(wil):
-            if ((w > 0.0 and not (i + 1 < len(wil) and wil[i + 1] == -w))
-                    or (w < 0.0 and not (i > 0 and wil[i - 1] == -w))):
-                raise DefectiveSystemError("eigenvalues are not in conjugate pairs")
-            if w >= 0.0:
-                reps.append(i)
-                first.append(w > 0.0)
-        reps = np.array(reps)
-        pair = np.array(first)
+        # which LAPACK stores next to its conjugate
+        mirrored = wi[1:] == -wi[:-1]  # entry i: wi[i + 1] is the conjugate of wi[i]
+        if ((wi[:-1] > 0.0) & ~mirrored).any() or wi[-1] > 0.0 \
+                or ((wi[1:] < 0.0) & ~mirrored).any() or wi[0] < 0.0:
+            raise DefectiveSystemError("eigenvalues are not in conjugate pairs")
+        reps = np.flatnonzero(wi >= 0.0)  # columns of R kept
+        pair = wi[reps] > 0.0  # which of them are the first of a pair
         lam = wr[reps] + 1j * wi[reps]
         V = R[:, reps].astype(complex)
         Vinv = Rinv[reps].astype(complex)

@@ -15,7 +15,7 @@ import numpy as np
 from ..model.telemetry import BRAKE_FAILED, BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK
 from .drive import DRIVE_EVENT_KINDS
 from .events import SLACK_LOOSE, STUCK, EventFunction
-from .modal import ProgramTemplate, Segment
+from .modal import ProgramTemplate, Segment, _floored_exp
 
 if TYPE_CHECKING:
     from .simulator import BrakingSimulator
@@ -346,73 +346,30 @@ class SegmentPlan:
             rate[:, col] = s * (slope * value[:, col] + (cap0 + slope * tau) * rate[:, col])
         return rate
 
-    def _exact_brackets(self, lo: np.ndarray, step: np.ndarray, points: int, col: np.ndarray,
-                        derivatives: int = 2) -> np.ndarray:
-        """Quantity col[i] and its first ``derivatives`` time derivatives at lo[i] + j step[i],
-        j = 0 .. points - 1, (n, points, 1 + derivatives), from the closed-form solution
-        (the friction powers from the brake speeds: p = s cap(t) w(t), with its
-        derivatives), without building the other columns."""
-        mdl = self.mdl
-        # the quantity rows follow the telemetry's outputs in the program's first request
-        out = self._program().bracket_columns(lo, step, points, self.data.n_out + col, derivatives)
-        S, B = mdl.m - 1, len(mdl.brakes)
-        # friction power columns S+2+B+ib: p = s cap(t) w(t) of a slipping brake (its w is
-        # the raw column of the same index), 0 otherwise
-        is_power = (col >= S + 2 + B) & (col < S + 2 + 2 * B)
-        if is_power.any():
-            for ib, bk in enumerate(mdl.brakes):
-                m = col == S + 2 + B + ib
-                if not m.any():
-                    continue
-                if bk.failed or self.state[bk.body] == STUCK:
-                    out[m] = 0.0
-                    continue
-                s = self.state[bk.body]
-                cap0, slope = self.caps[bk.body]
-                cap = cap0 + slope * (lo[m, None] + step[m, None] * np.arange(points))
-                w = out[m]
-                p = np.empty_like(w)
-                p[..., 0] = s * cap * w[..., 0]
-                if derivatives >= 1:
-                    p[..., 1] = s * (slope * w[..., 0] + cap * w[..., 1])
-                if derivatives >= 2:
-                    p[..., 2] = s * (2.0 * slope * w[..., 1] + cap * w[..., 2])
-                out[m] = p
-        return out
-
     def refine_extrema(self, tau_lo: np.ndarray, tau_hi: np.ndarray, tau_start: np.ndarray,
                        col: np.ndarray, sign: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The maximum (sign = +1) or minimum (-1) of quantity ``col`` in the brackets
-        [tau_lo, tau_hi] (two event-grid steps around a grid extremum), all candidates at
-        once, in two closed-form evaluations: the quantities and their first two time
-        derivatives on _REFINE_POINTS points across each bracket; from the best of them
-        one Newton step on the derivative, t* = t - f'/f'' (the extremum is within half a
-        sub-step, about 12 us, of that point, where f is a parabola up to its third
-        derivative times the sub-step cubed, so t* is good to ~1e-12 s); the value there
-        is the second evaluation, exact to round-off. ``tau_start`` is the fallback where
-        neither improves on it."""
-        n = col.size
-        P = _REFINE_POINTS
-        spacing = (tau_hi - tau_lo) / (P - 1)
-        # only each candidate's own column, at its own points
-        out = self._exact_brackets(tau_lo, spacing, P, col)
-        v, d1, d2 = out[:, :, 0], out[:, :, 1], out[:, :, 2]
-        j = np.argmax(v * sign[:, None], axis=1)
-        r = np.arange(n)
-        t_best, v_best = tau_lo + spacing * j, v[r, j]
-        g = sign * d1[r, j]
-        h = sign * d2[r, j]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            step = np.where(h < 0, -g / h, 0.0)
-        step = np.where(np.abs(step) <= spacing, step, 0.0)
-        t_new = np.clip(t_best + step, tau_lo, tau_hi)
-        v_new = self._exact_brackets(np.concatenate([t_new, tau_start]), np.zeros(2 * n), 1,
-                                     np.concatenate([col, col]), 0)[:, 0, 0]
-        v_at, v_start = v_new[:n], v_new[n:]
-        improved = sign * v_at >= sign * v_best
-        t_out, v_out = np.where(improved, t_new, t_best), np.where(improved, v_at, v_best)
-        keep = sign * v_out >= sign * v_start
-        return np.where(keep, t_out, tau_start), np.where(keep, v_out, v_start)
+        [tau_lo, tau_hi]: :func:`refine_extrema` of this segment's candidates alone."""
+        return refine_extrema([(self, tau_lo, tau_hi, tau_start, col, sign)])
+
+    def power_columns(self) -> tuple[int, int]:
+        """The quantity columns [first, end) that are friction powers p = s cap(t) w(t) of
+        the brakes (the quantity rows give their drum speeds w)."""
+        S, B = self.mdl.m - 1, len(self.mdl.brakes)
+        return S + 2 + B, S + 2 + 2 * B
+
+    def power_factors(self, col: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """s, cap0 and the capacity's slope of the brake of each friction power column in
+        ``col`` (0 for a failed or stuck brake, whose power is 0, and for other columns)."""
+        first, _ = self.power_columns()
+        s, cap0, slope = (np.zeros(col.size) for _ in range(3))
+        for ib, bk in enumerate(self.mdl.brakes):
+            if bk.failed or self.state[bk.body] == STUCK:
+                continue
+            m = col == first + ib
+            s[m] = self.state[bk.body]
+            cap0[m], slope[m] = self.caps[bk.body]
+        return s, cap0, slope
 
     def evaluate(self, tau: np.ndarray, step: float | None = None) -> dict:
         """Outputs (not the full state, unless the state is logged), events, integrals;
@@ -566,3 +523,129 @@ class SegmentPlan:
             resist = -sd * (1.0 - mdl.eta) * mdl.r * T
         return sim._raw_block(times, q, w, vq, moment, theta5, hook, T, resist, brake_torque,
                               capacity, states, work, np.full(K, self.phase_code, np.int8))
+
+
+class _Brackets:
+    """One quantity column each of candidates from any number of segments, and its time
+    derivatives, from the closed-form solution at the candidates' own times, all at once.
+
+    Candidate i has its segment's eigenvalues (padded with zeros to the most modes of
+    any segment, their coefficients 0) and its column's coefficients on the rows
+    [tau^j / j! (j = 0..4); Re e^{lam tau}; Im e^{lam tau}] of the segment's Program; the
+    derivatives are those of the closed form (the basis tau^j / j! shifts down, e^{lam tau}
+    gains a lam). The friction powers come from the brake speeds: p = s cap(t) w(t)."""
+
+    def __init__(self, items):
+        """``items``: [(SegmentPlan, quantity columns)], the candidates in that order."""
+        sizes = [col.size for _, col in items]
+        programs = [plan._program() for plan, _ in items]
+        M = max(p.template.lam.size for p in programs)
+        n = sum(sizes)
+        self.lam = np.zeros((n, M), dtype=complex)
+        self.coef = np.zeros((n, 5 + 2 * M))  # basis, Re parts, Im parts
+        first, end = items[0][0].power_columns()  # (the same in every segment of a run)
+        cols = np.concatenate([col for _, col in items])
+        self.is_power = (cols >= first) & (cols < end)
+        self.s, self.cap0, self.slope = (np.zeros(n) for _ in range(3))
+        i = 0
+        for (plan, col), program, k in zip(items, programs, sizes):
+            tp, S = program.template, program._stacked
+            m, nr = tp.nr + tp.nc, tp.nr
+            # the quantity rows follow the telemetry's outputs in the program's first request
+            Sc = S[:, plan.data.n_out + col].T  # (k, rows)
+            rows = slice(i, i + k)
+            self.lam[rows, :m] = tp.lam
+            self.coef[rows, :5 + m] = Sc[:, :5 + m]
+            self.coef[rows, 5 + M + nr:5 + M + m] = Sc[:, 5 + m:]
+            if self.is_power[rows].any():
+                self.s[rows], self.cap0[rows], self.slope[rows] = plan.power_factors(col)
+            i += k
+        self.M = M
+
+    def evaluate(self, lo: np.ndarray, step: np.ndarray, points: int, derivatives: int,
+                 copies: int = 1) -> np.ndarray:
+        """At lo[i] + j step[i], j = 0 .. points - 1: (n, points, 1 + derivatives); ``copies``
+        of the candidates in a row (lo, step then have copies * n entries)."""
+        lam, coef = self.lam, self.coef
+        is_power, s, cap0, slope = self.is_power, self.s, self.cap0, self.slope
+        if copies > 1:
+            lam, coef, is_power, s, cap0, slope = (np.concatenate([a] * copies) for a in
+                                                   (lam, coef, is_power, s, cap0, slope))
+        n, P, D, M = lo.size, points, 1 + derivatives, self.M
+        tau = lo[:, None] + step[:, None] * np.arange(P)  # (n, P)
+        B = np.empty((n, P, D, 5 + 2 * M))
+        basis = B[:, :, 0, :5]  # tau^j / j!
+        basis[..., 0] = 1.0
+        basis[..., 1] = tau
+        np.multiply(tau, tau / 2.0, out=basis[..., 2])
+        np.multiply(basis[..., 2], tau / 3.0, out=basis[..., 3])
+        np.multiply(basis[..., 3], tau / 4.0, out=basis[..., 4])
+        for d in range(1, D):  # d-th derivative: the basis shifted by d
+            B[:, :, d, :d] = 0.0
+            B[:, :, d, d:5] = basis[..., :5 - d]
+        if M:
+            # per candidate two exponentials per mode (at lo and of the step), the others
+            # their products (within ~points roundings of exp at each time)
+            E = np.empty((n, P, M), dtype=complex)
+            E[:, 0] = _floored_exp(lo[:, None] * lam)
+            if P > 1:
+                E[:, 1:] = _floored_exp(step[:, None] * lam)[:, None, :]
+                np.multiply.accumulate(E, axis=1, out=E)
+            for d in range(D):
+                if d:
+                    E *= lam[:, None, :]
+                B[:, :, d, 5:5 + M] = E.real
+                B[:, :, d, 5 + M:] = E.imag
+        # (n, P D, rows) @ (n, rows, 1): each candidate with its own coefficients
+        out = np.matmul(B.reshape(n, P * D, -1), coef[:, :, None]).reshape(n, P, D)
+        if is_power.any():
+            cap = cap0[:, None] + slope[:, None] * tau
+            w = out[is_power]
+            c, sl, sg = cap[is_power], slope[is_power, None], s[is_power, None]
+            p = np.empty_like(w)
+            p[..., 0] = sg * c * w[..., 0]
+            if derivatives >= 1:
+                p[..., 1] = sg * (sl * w[..., 0] + c * w[..., 1])
+            if derivatives >= 2:
+                p[..., 2] = sg * (2.0 * sl * w[..., 1] + c * w[..., 2])
+            out[is_power] = p
+        return out
+
+
+def refine_extrema(requests) -> tuple[np.ndarray, np.ndarray]:
+    """The maximum (sign = +1) or minimum (-1) of quantity ``col`` in the brackets
+    [tau_lo, tau_hi] (two event-grid steps around a grid extremum) of the candidates of
+    any number of segments, ``requests``: [(SegmentPlan, tau_lo, tau_hi, tau_start, col,
+    sign)], all at once (each candidate's result is its own), in two closed-form
+    evaluations: the quantities and their first two time derivatives on _REFINE_POINTS
+    points across each bracket; from the best of them one Newton step on the
+    derivative, t* = t - f'/f'' (the extremum is within half a sub-step, about 12 us, of
+    that point, where f is a parabola up to its third derivative times the sub-step
+    cubed, so t* is good to ~1e-12 s); the value there is the second evaluation, exact
+    to round-off. ``tau_start`` is the fallback where neither improves on it. Returns
+    the instants and values, the requests' candidates in order."""
+    tau_lo, tau_hi, tau_start, col, sign = (np.concatenate([r[i] for r in requests])
+                                            for i in range(1, 6))
+    brackets = _Brackets([(r[0], r[4]) for r in requests])
+    n = col.size
+    P = _REFINE_POINTS
+    spacing = (tau_hi - tau_lo) / (P - 1)
+    # only each candidate's own column, at its own points
+    out = brackets.evaluate(tau_lo, spacing, P, 2)
+    v, d1, d2 = out[:, :, 0], out[:, :, 1], out[:, :, 2]
+    j = np.argmax(v * sign[:, None], axis=1)
+    r = np.arange(n)
+    t_best, v_best = tau_lo + spacing * j, v[r, j]
+    g = sign * d1[r, j]
+    h = sign * d2[r, j]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        step = np.where(h < 0, -g / h, 0.0)
+    step = np.where(np.abs(step) <= spacing, step, 0.0)
+    t_new = np.clip(t_best + step, tau_lo, tau_hi)
+    v_new = brackets.evaluate(np.concatenate([t_new, tau_start]), np.zeros(2 * n), 1, 0,
+                              copies=2)[:, 0, 0]
+    v_at, v_start = v_new[:n], v_new[n:]
+    improved = sign * v_at >= sign * v_best
+    t_out, v_out = np.where(improved, t_new, t_best), np.where(improved, v_at, v_best)
+    keep = sign * v_out >= sign * v_start
+    return np.where(keep, t_out, tau_start), np.where(keep, v_out, v_start)

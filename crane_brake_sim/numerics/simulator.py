@@ -47,7 +47,7 @@ from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, DRIVE_RAMP, EV_BRAKE
 from .modal import ModalSystem
 from .outcomes import OutcomeTracker, SafetyLimits
 from .run_length import MAX_DURATION_S, SETTLE_S
-from .segment import SegmentPlan
+from .segment import SegmentPlan, refine_extrema
 
 _SIMULTANEOUS = 1e-10   # s: events closer than this are handled together
 _CHUNK_POINTS = 4000    # grid points evaluated at once, at most
@@ -789,29 +789,67 @@ class BrakingSimulator:
     def _refine_candidates(self) -> None:
         """Locate the candidates' extrema (see :meth:`_segment_extrema`) that can still
         beat the largest / smallest value found so far: Newton's method on the exact time
-        derivative, all candidates of a segment at once; an end is the extremum only if
-        the quantity moves away from it into the segment (else the extremum lies between
-        the end and its grid neighbour). Refining only here, not segment by segment, skips
-        the many local extrema a later, larger one makes irrelevant."""
+        derivative; an end is the extremum only if the quantity moves away from it into
+        the segment (else the extremum lies between the end and its grid neighbour).
+        Refining only here, not segment by segment, skips the many local extrema a later,
+        larger one makes irrelevant.
+
+        Segment by segment, a refined value raises the largest / smallest value, which
+        can make a later segment's candidate irrelevant. The candidates that can beat the
+        values known before any refinement are refined all at once (segment.refine_extrema:
+        each one's result is its own), and then taken segment by segment as refined only
+        where they can still beat the values as raised by the segments before: the
+        result of refining one segment after the other, in one evaluation."""
+        hopeful, requests = self._hopeful_candidates()
+        t_all, v_all = refine_extrema(requests) if requests else (None, None)
+        hi, lo = self._extreme_hi, self._extreme_lo
+        i = 0  # the group's first candidate in the refined arrays
+        for (plan, t0, tau_end, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start,
+             at_end), mask in zip(self._candidates, hopeful):
+            if mask is None:
+                self._found_extrema.append((t0 + tb, c, fb))
+                continue
+            k = int(mask.sum())
+            t_ex, v_ex = t_all[i:i + k], v_all[i:i + k]
+            i += k
+            live = mask.copy()  # the hopeful ones that can still beat the values known now
+            best = np.where(sg > 0, hi[c], -lo[c])
+            live[mask] = still = sg[mask] * fb[mask] + margin[mask] >= best[mask]
+            done = ~live
+            self._found_extrema.append((t0 + tb[done], c[done], fb[done]))
+            if not live.any():
+                continue
+            c, sg, tb, fb = (x[live] for x in (c, sg, tb, fb))
+            t_ex, v_ex = t_ex[still], v_ex[still]
+            better = sg * v_ex >= sg * fb  # (the grid point, should the iteration fail)
+            t_new, v_new = np.where(better, t_ex, tb), np.where(better, v_ex, fb)
+            self._found_extrema.append((t0 + t_new, c, v_new))
+            up = sg > 0  # a column at most once per direction in a segment
+            hi[c[up]] = np.maximum(hi[c[up]], v_new[up])
+            lo[c[~up]] = np.minimum(lo[c[~up]], v_new[~up])
+        self._candidates = []
+
+    def _hopeful_candidates(self) -> tuple[list, list]:
+        """Per candidate group (segment): which candidates can beat the largest / smallest
+        value known now and, at an end, move into the segment (None: none of them); and
+        the refinement requests of those (segment.refine_extrema), in group order."""
         hi, lo = self._extreme_hi, self._extreme_lo
         slopes = {}  # id(plan) -> plan.end_slopes() (the plans stay referenced meanwhile)
+        hopeful, requests = [], []
         for (plan, t0, tau_end, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start,
              at_end) in self._candidates:
             best = np.where(sg > 0, hi[c], -lo[c])
             live = sg * fb + margin >= best
-            if not live.any():
-                self._found_extrema.append((t0 + tb, c, fb))
-                continue
-            if (live & (at_start | at_end)).any():
+            if live.any() and (live & (at_start | at_end)).any():
                 slope = slopes.get(id(plan))
                 if slope is None:  # (both directions of a segment share them)
                     slope = slopes[id(plan)] = plan.end_slopes()
                 inward = np.where(at_start, sg * slope[0, c], -sg * slope[1, c])
                 live &= ~(at_start | at_end) | (inward > 0)
-            done = ~live
-            self._found_extrema.append((t0 + tb[done], c[done], fb[done]))
             if not live.any():
+                hopeful.append(None)
                 continue
+            hopeful.append(live)
             c, sg, ta, tb, tc, fa, fb, fc = (x[live] for x in (c, sg, ta, tb, tc, fa, fb, fc))
             # start at the vertex of the parabola through the three grid points (inside
             # the segment), or halfway to the neighbour from an end
@@ -821,14 +859,8 @@ class BrakingSimulator:
                 vertex = tb - 0.5 * num / den
             start = np.where(np.isfinite(vertex) & (vertex > ta) & (vertex < tc), vertex,
                              0.5 * (ta + tc))
-            t_ex, v_ex = plan.refine_extrema(ta, tc, start, c, sg)
-            better = sg * v_ex >= sg * fb  # (the grid point, should the iteration fail)
-            t_new, v_new = np.where(better, t_ex, tb), np.where(better, v_ex, fb)
-            self._found_extrema.append((t0 + t_new, c, v_new))
-            up = sg > 0  # a column at most once per direction in a segment
-            hi[c[up]] = np.maximum(hi[c[up]], v_new[up])
-            lo[c[~up]] = np.minimum(lo[c[~up]], v_new[~up])
-        self._candidates = []
+            requests.append((plan, ta, tc, start, c, sg))
+        return hopeful, requests
 
     def _attach_extrema(self, tel: Telemetry) -> Telemetry:
         """Give each extremum found (times, columns, values) to the first sample of ``tel``
