@@ -246,7 +246,9 @@ class Program:
         K = tau.size
         tp = self.template
         lam, S = tp.lam, self._stacked
-        lr, lc = self._live(float(tau.min())) if K else (tp.nr, tp.nc)
+        # (an event grid, step given, is increasing: its first time is the earliest)
+        t_min = (tau[0] if step is not None else tau.min()) if K else 0.0
+        lr, lc = self._live(float(t_min)) if K else (tp.nr, tp.nc)
         sub = tp.subset(lr, lc)
         if sub is not None:
             lam, S = lam[sub[0]], S[sub[1]]
@@ -290,50 +292,6 @@ class Program:
             return tp.nr, tp.nc
         limit = -_DECAYED / t0  # alive: decay rate below this
         return bisect_left(tp._rates_r, limit), bisect_left(tp._rates_c, limit)
-
-    def bracket_columns(self, lo: np.ndarray, step: np.ndarray, points: int, cols: np.ndarray,
-                        derivatives: int = 0) -> np.ndarray:
-        """Output ``cols[i]`` (an index into all the requests' outputs, stacked) of bracket
-        i and its first ``derivatives`` time derivatives at the bracket's own times
-        lo[i] + j step[i], j = 0 .. points - 1: (n, points, 1 + derivatives).
-
-        The fast path for locating extrema: only the output asked for; per mode two
-        exponentials per bracket (at lo and of the step), the others their products
-        (within ~``points`` roundings of exp at each time); the derivatives are those of
-        the closed form (the basis tau^j / j! shifts down, e^{lam tau} gains a lam)."""
-        tp = self.template
-        n, P, D = lo.size, points, 1 + derivatives
-        lam, S = tp.lam, self._stacked
-        lr, lc = self._live(float(lo.min())) if n else (tp.nr, tp.nc)
-        sub = tp.subset(lr, lc)
-        if sub is not None:
-            lam, S = lam[sub[0]], S[sub[1]]
-        m = lr + lc
-        tau = lo[:, None] + step[:, None] * np.arange(P)  # (n, P)
-        B = np.empty((n, P, D, 5 + m + lc))
-        basis = B[:, :, 0, :5]  # tau^j / j!
-        basis[..., 0] = 1.0
-        basis[..., 1] = tau
-        np.multiply(tau, tau / 2.0, out=basis[..., 2])
-        np.multiply(basis[..., 2], tau / 3.0, out=basis[..., 3])
-        np.multiply(basis[..., 3], tau / 4.0, out=basis[..., 4])
-        for d in range(1, D):  # d-th derivative: the basis shifted by d
-            B[:, :, d, :d] = 0.0
-            B[:, :, d, d:5] = basis[..., :5 - d]
-        if m:
-            E = np.empty((n, P, m), dtype=complex)
-            E[:, 0] = _floored_exp(lo[:, None] * lam)
-            if P > 1:
-                E[:, 1:] = _floored_exp(step[:, None] * lam)[:, None, :]
-                np.multiply.accumulate(E, axis=1, out=E)
-            for d in range(D):
-                if d:
-                    E *= lam
-                B[:, :, d, 5:5 + m] = E.real
-                B[:, :, d, 5 + m:] = E.imag[:, :, lr:]
-        # (n, P D, rows) @ (n, rows, 1): each bracket with its own coefficient column
-        out = np.matmul(B.reshape(n, P * D, -1), S[:, cols].T[:, :, None])
-        return out.reshape(n, P, D)
 
     def point_function(self, request: int, cols=None):
         """f(tau) -> (values, time derivatives) of request ``request``'s outputs ``cols``

@@ -205,15 +205,7 @@ class SegmentPlan:
         active = tuple(b for b, (cap, slope) in caps.items()
                        if self.state[b] != STUCK and (cap or slope))
         ramping = tuple(b for b in active if caps[b][1])
-        key = sim._mode_key()
-        data = sim._modes.get((key, active, ramping))
-        if data is None:
-            from .simulator import cached_mode
-
-            data = sim._modes[(key, active, ramping)] = cached_mode(
-                (sim._crane_key, key, active, ramping),
-                lambda: ModeData(sim, key, active, ramping))
-        self.data = data
+        self.data = data = sim._mode_data(active, ramping)
         self.keep, self.taut, self.T_row, self.drum_free = data.keep, data.taut, data.T_row, data.drum_free
         self.x0 = x0 = sim._x.copy()
         self.theta5_0 = sim._theta5

@@ -47,7 +47,7 @@ from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, DRIVE_RAMP, EV_BRAKE
 from .modal import ModalSystem
 from .outcomes import OutcomeTracker, SafetyLimits
 from .run_length import MAX_DURATION_S, SETTLE_S
-from .segment import SegmentPlan, refine_extrema
+from .segment import ModeData, SegmentPlan, refine_extrema
 
 _SIMULTANEOUS = 1e-10   # s: events closer than this are handled together
 _CHUNK_POINTS = 4000    # grid points evaluated at once, at most
@@ -574,6 +574,18 @@ class BrakingSimulator:
             self._systems[key] = sys_
         return sys_
 
+    def _mode_data(self, active: tuple, ramping: tuple) -> ModeData:
+        """The ModeData of the mode now, with the slipping brakes ``active`` that have a
+        capacity (``ramping``: those whose capacity ramps): this run's, or the process's
+        (cached_mode), or built."""
+        key = self._mode_key()
+        data = self._modes.get((key, active, ramping))
+        if data is None:
+            data = self._modes[(key, active, ramping)] = cached_mode(
+                (self._crane_key, key, active, ramping),
+                lambda: ModeData(self, key, active, ramping))
+        return data
+
     def _keep(self, taut: bool, stuck: frozenset, integrator: bool = False) -> np.ndarray:
         mdl = self.model
         drop = {mdl.w_index(j) for j in stuck}
@@ -1069,7 +1081,8 @@ class BrakingSimulator:
         # the drum turning against the direction of the motion before the stop, or with it
         # again (the summary's backward motion; a held or resting drum is neither)
         s = self._state[mdl.drum]
-        against = bool(s) and np.sign(self._w0) != 0 and s == -np.sign(self._w0)
+        w0_sign = int(self._w0 > 0) - int(self._w0 < 0)
+        against = bool(s) and w0_sign != 0 and s == -w0_sign
         if against != self._drum_backward:
             self._drum_backward = against
             self._record(t, "backward" if against else "forward", "J5",
