@@ -137,3 +137,33 @@ def test_braking_distance_on_the_drum_and_of_the_payload(name):
     assert s["braking_distance_rope_m"] == pytest.approx(rope, rel=1e-3)
     assert s["braking_distance_payload_m"] == pytest.approx(payload, rel=1e-3)
     assert s["braking_distance_m"] == s["braking_distance_rope_m"]
+
+
+def test_candidates_of_all_segments_refined_at_once_as_one_by_one():
+    """The extrema's candidates of all segments are refined in one evaluation
+    (segment.refine_extrema): each candidate's result is its own, as refining the
+    segments one by one, whatever their modes (eigenvalue counts) and columns."""
+    from crane_brake_sim.numerics import simulator as simulator_module
+    from crane_brake_sim.numerics.segment import refine_extrema
+
+    captured = []
+    original = simulator_module.refine_extrema
+
+    def capture(requests):
+        captured.extend(requests)
+        return original(requests)
+
+    simulator_module.refine_extrema = capture
+    try:
+        simulate(load_config(SCEN / "one_brake_failed_hoisting.yaml"), duration_s=1.0)
+    finally:
+        simulator_module.refine_extrema = original
+    assert len({id(r[0]) for r in captured}) >= 3  # several segments, different modes
+    t_all, v_all = refine_extrema(captured)
+    i = 0
+    for request in captured:
+        t, v = refine_extrema([request])
+        n = t.size
+        np.testing.assert_allclose(t_all[i:i + n], t, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(v_all[i:i + n], v, rtol=1e-12, atol=1e-9)
+        i += n
