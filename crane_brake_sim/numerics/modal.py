@@ -239,9 +239,10 @@ class Program:
         """The requested functionals at times ``tau`` (K,): a list of (K, F_i) arrays.
 
         ``step``: the caller's grid step where it knows tau[:-1] to be evenly spaced by it
-        (an event grid, whose last point is the chunk's end): the blocked evaluation then
-        uses the in-block offsets of that exact step, one set per mode and step, instead
-        of a step estimated from tau (which differs by a rounding from grid to grid)."""
+        (an event grid, whose last point is the chunk's end): only the last step is then
+        checked, and the blocked evaluation uses the in-block offsets of that exact step,
+        one set per mode and step, instead of a step estimated from tau (which differs by
+        a rounding from grid to grid)."""
         tau = np.asarray(tau, dtype=float)
         K = tau.size
         tp = self.template
@@ -253,10 +254,7 @@ class Program:
         if sub is not None:
             lam, S = lam[sub[0]], S[sub[1]]
         m = lr + lc
-        if step is None:
-            n = _uniform_prefix(tau)
-        else:
-            n = K - 1 if K - 1 >= _BLOCKED_MIN_POINTS else 0
+        n = _uniform_prefix(tau) if step is None else _uniform_grid_prefix(tau)
         nb = -(-n // _BLOCK)  # blocks of the uniform prefix
         off = None
         if n:  # the in-block offsets e^{lam j h}: the same for every grid of step h
@@ -344,6 +342,19 @@ def _uniform_prefix(tau: np.ndarray) -> int:
     off = np.abs(d, out=d) > 1e-9 * abs(h)
     first = int(off.argmax())  # the first uneven step, or 0 if none
     n = first + 1 if off[first] else K
+    return n if n >= _BLOCKED_MIN_POINTS else 0
+
+
+def _uniform_grid_prefix(tau: np.ndarray) -> int:
+    """:func:`_uniform_prefix` of an event grid, whose points but the last are evenly
+    spaced (to round-off): only the last step is checked. The last point, where it falls
+    on the grid (a chunk that ends at a sample instant), is in the prefix, so that the
+    values there do not depend on where a chunk ends."""
+    K = tau.size
+    if K < _BLOCKED_MIN_POINTS:
+        return 0
+    h = tau[1] - tau[0]
+    n = K if abs((tau[-1] - tau[-2]) - h) <= 1e-9 * abs(h) else K - 1
     return n if n >= _BLOCKED_MIN_POINTS else 0
 
 
