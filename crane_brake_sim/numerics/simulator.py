@@ -174,6 +174,7 @@ class BrakingSimulator:
         self._next_sample = 0
         self._systems: dict = {}
         self._modes: dict = {}
+        self._rope_rows_of: dict = {}  # (taut, rope band) -> _rope_rows()
         self._recent_switches: deque = deque(maxlen=_CHATTER_EVENTS)
         self._tol = config.simulation.rope_length_tolerance
         self._event_step = config.simulation.event_step_s
@@ -527,6 +528,7 @@ class BrakingSimulator:
         mdl.set_rope_damping_for(free_length)
         self._systems.clear()
         self._modes.clear()
+        self._rope_rows_of = {}  # (taut, band) -> _rope_rows(): c_w and the band lengths are new
         # the modes depend on the crane, the rope length at the stop and c_w (from it)
         self._crane_key = (tuple(sorted((k, v) for k, v in self.config.values.items()
                                         if k not in _NOT_IN_MODES)),
@@ -1007,18 +1009,32 @@ class BrakingSimulator:
         return int(np.round(np.log(L / self._L_stop) / np.log1p(self._tol)))
 
     def _T_row(self) -> np.ndarray:
-        mdl = self.model
-        return mdl.tension_row(self._bucket_length(self._bucket)) if self._taut else np.zeros(mdl.size)
+        return self._rope_rows()[0]
+
+    def _rope_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The rope tension row as the rope is now (taut or slack, its band), the bodies'
+        torque rows with it (CraneModel.body_torque_rows) and the resistance's capacity
+        row; kept per rope state of the run (read-only: shared by the callers)."""
+        key = (self._taut, self._bucket if self._taut else 0)
+        rows = self._rope_rows_of.get(key)
+        if rows is None:
+            mdl = self.model
+            T_row = (mdl.tension_row(self._bucket_length(self._bucket)) if self._taut
+                     else np.zeros(mdl.size))
+            rows = (T_row, mdl.body_torque_rows(T_row), mdl.resistance_capacity_row(T_row))
+            for r in rows:
+                r.setflags(write=False)
+            self._rope_rows_of[key] = rows
+        return rows
 
     def _holding_torque(self, body: int) -> float:
         """Sum of all torques on ``body`` except its brake / resistance (drum axis)."""
-        return float(self._torque_row(body, self._T_row()) @ self._x)
+        return float(self._rope_rows()[1][body] @ self._x)
 
     def _capacity_now(self, body: int, t: float) -> float:
-        mdl = self.model
         if body in self._brake_of_body:
             return self._capacity(body, t)[0]
-        return float(mdl.resistance_capacity_row(self._T_row()) @ self._x)
+        return float(self._rope_rows()[2] @ self._x)
 
     def _resolve_modes(self, t: float, zero_speed: set) -> None:
         """Make the friction states consistent with the state at time t."""
@@ -1027,8 +1043,7 @@ class BrakingSimulator:
             self._set_slack(t)
         # the torque rows for the rope as it is now (taut or slack, its band): the same
         # throughout the loop, which changes only friction states
-        T_row = self._T_row()
-        torque_rows = mdl.body_torque_rows(T_row)
+        T_row, torque_rows, resist_row = self._rope_rows()
         brake_caps = {body: self._capacity(body, t)[0] for body in self._brake_of_body}
         for _ in range(4):
             changed = False
@@ -1037,7 +1052,7 @@ class BrakingSimulator:
                 w = self._x[mdl.w_index(body)]
                 tq = float(torque_rows[body] @ self._x)  # as _holding_torque(body)
                 cap = (brake_caps[body] if body in brake_caps
-                       else float(mdl.resistance_capacity_row(T_row) @ self._x))  # _capacity_now
+                       else float(resist_row @ self._x))  # _capacity_now
                 name = mdl.body_names[body]
                 if s == STUCK:
                     if abs(tq) > cap:
