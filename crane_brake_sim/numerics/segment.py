@@ -407,6 +407,19 @@ class SegmentPlan:
         f = self._program().point_function(self.data.EVENTS, [col])
         return lambda tau: tuple(v[0] for v in f(tau))
 
+    def _brake_columns(self):
+        """Per brake (B,): capacity and slope at the segment's start (0 for a failed one),
+        and which are failed and which stuck: the telemetry's capacity and state columns."""
+        mdl = self.mdl
+        cap0, slope = np.zeros(len(mdl.brakes)), np.zeros(len(mdl.brakes))
+        failed = np.array([bk.failed for bk in mdl.brakes], dtype=bool)
+        stuck = np.array([not bk.failed and self.state[bk.body] == STUCK for bk in mdl.brakes],
+                         dtype=bool)
+        for ib, bk in enumerate(mdl.brakes):
+            if not bk.failed:
+                cap0[ib], slope[ib] = self.caps[bk.body]
+        return cap0, slope, failed, stuck
+
     def _angle_and_work(self, ev: dict):
         """Drum angle (K,) and cumulative friction work of each brake (K, B)."""
         tau = ev["tau"]
@@ -494,19 +507,11 @@ class SegmentPlan:
         # brake torques (drum axis): a stuck brake's holding torque, a slipping one's -s cap,
         # 0 for a failed one (the quantity columns are on the high-speed side)
         brake_torque = quantity[:, S + 2:S + 2 + B] * mdl.i_g
-        capacity = np.zeros((K, B))
-        states = np.zeros((K, B), np.int8)
-        for ib, bk in enumerate(mdl.brakes):
-            if bk.failed:
-                states[:, ib] = BRAKE_FAILED
-                continue
-            cap0, slope = self.caps[bk.body]
-            cap = cap0 + slope * (times - self.t0)
-            capacity[:, ib] = cap
-            if self.state[bk.body] == STUCK:
-                states[:, ib] = BRAKE_STUCK
-            else:
-                states[:, ib] = np.where(cap > 0.0, BRAKE_SLIPPING, BRAKE_OPEN)
+        cap0, slope, failed, stuck = self._brake_columns()
+        capacity = cap0 + slope * (times - self.t0)[:, None]  # (K, B); 0 where failed
+        states = np.where(capacity > 0.0, BRAKE_SLIPPING, BRAKE_OPEN).astype(np.int8)
+        states[:, stuck] = BRAKE_STUCK
+        states[:, failed] = BRAKE_FAILED
         sd = self.state[mdl.drum]
         if sd == STUCK:  # held by the resistance: the shafts' torque on J5 less the rope's
             shaft = q @ sim._shaft_q[mdl.drum] + w @ sim._shaft_w[mdl.drum]

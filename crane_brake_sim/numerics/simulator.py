@@ -27,6 +27,7 @@ The simulation clock is absolute (the node's clock); the paper's t = 0 is the st
 from __future__ import annotations
 
 import copy
+import math
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field, replace
 from typing import Iterable
@@ -917,16 +918,16 @@ class BrakingSimulator:
         evaluation of uniform grids (modal.py). Both depend only on the segment, not on
         how it is cut into chunks."""
         dt = 1.0 / self.sample_rate_hz
-        sub = max(1, int(np.ceil(dt / self._event_step - 1e-9)))
+        sub = max(1, math.ceil(dt / self._event_step - 1e-9))
         h = dt / sub
         start = self.start_time_s
-        j_seg = int(np.floor((t0 - start) / h + 1e-9)) + 1  # the segment's first grid point
-        j0 = int(np.floor((t_from - start) / h + 1e-9)) + 1
-        j1 = int(np.floor((t_to - start) / h + 1e-9))
+        j_seg = math.floor((t0 - start) / h + 1e-9) + 1  # the segment's first grid point
+        j0 = math.floor((t_from - start) / h + 1e-9) + 1
+        j1 = math.floor((t_to - start) / h + 1e-9)
         j = np.arange(j0, j1 + 1)
         grid = start + h * j  # increasing: the points inside (t_from, t_to) are a range
-        lo = int(np.searchsorted(grid, t_from, side="right"))
-        hi = int(np.searchsorted(grid, t_to, side="left"))
+        lo = int(grid.searchsorted(t_from, side="right"))
+        hi = int(grid.searchsorted(t_to, side="left"))
         n = max(hi - lo, 0)
         g = np.empty(n + 1)
         g[:n] = grid[lo:lo + n]
