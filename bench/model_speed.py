@@ -1,9 +1,9 @@
 """Benchmark: real-time factor of the braking model and accuracy of its peaks.
 
 Runs scenarios A and B (n = 10 girder modes, 5 kHz output, the configured duration) and
-reports simulated seconds per CPU second on one core, cold (the process's cache of the
-crane's modes cleared before every run: a run from nothing) and warm (the same crane run
-again, its modes kept from the run before), then compares the peaks of T_s3,
+reports simulated seconds per CPU second on one core, cold (the process's caches of the
+crane's modes and model cleared before every run: a run from nothing) and warm (the same
+crane run again, its modes and model kept from the run before), then compares the peaks of T_s3,
 T_s4 and the rope force with a tight-tolerance solve_ivp Radau reference computed here
 (bench/reference.py). Prints the figures and writes them to bench/results/model_speed.json.
 
