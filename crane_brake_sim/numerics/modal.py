@@ -64,18 +64,13 @@ class ModalSystem:
         if not np.isfinite(cond) or cond > max_condition:
             raise DefectiveSystemError(f"eigenvector condition number {cond:.3g}")
         # representatives: the real eigenvalues and the first (Im > 0) of each pair,
-        # which LAPACK stores next to its conjugate (a few dozen: on Python scalars)
-        wil = wi.tolist()
-        reps, first = [], []  # columns of R kept; which of them are the first of a pair
-        for i, w in enumerate(wil):
-            if ((w > 0.0 and not (i + 1 < len(wil) and wil[i + 1] == -w))
-                    or (w < 0.0 and not (i > 0 and wil[i - 1] == -w))):
-                raise DefectiveSystemError("eigenvalues are not in conjugate pairs")
-            if w >= 0.0:
-                reps.append(i)
-                first.append(w > 0.0)
-        reps = np.array(reps)
-        pair = np.array(first)
+        # which LAPACK stores next to its conjugate
+        mirrored = wi[1:] == -wi[:-1]  # entry i: wi[i + 1] is the conjugate of wi[i]
+        if ((wi[:-1] > 0.0) & ~mirrored).any() or wi[-1] > 0.0 \
+                or ((wi[1:] < 0.0) & ~mirrored).any() or wi[0] < 0.0:
+            raise DefectiveSystemError("eigenvalues are not in conjugate pairs")
+        reps = np.flatnonzero(wi >= 0.0)  # columns of R kept
+        pair = wi[reps] > 0.0  # which of them are the first of a pair
         lam = wr[reps] + 1j * wi[reps]
         V = R[:, reps].astype(complex)
         Vinv = Rinv[reps].astype(complex)
@@ -240,22 +235,30 @@ class Program:
             S[2] += 2.0 * extra[:, 2]  # basis tau^2 / 2
         self._stacked = S
 
-    def __call__(self, tau: np.ndarray) -> list[np.ndarray]:
-        """The requested functionals at times ``tau`` (K,): a list of (K, F_i) arrays."""
+    def __call__(self, tau: np.ndarray, step: float | None = None) -> list[np.ndarray]:
+        """The requested functionals at times ``tau`` (K,): a list of (K, F_i) arrays.
+
+        ``step``: the caller's grid step where it knows tau[:-1] to be evenly spaced by it
+        (an event grid, whose last point is the chunk's end): only the last step is then
+        checked, and the blocked evaluation uses the in-block offsets of that exact step,
+        one set per mode and step, instead of a step estimated from tau (which differs by
+        a rounding from grid to grid)."""
         tau = np.asarray(tau, dtype=float)
         K = tau.size
         tp = self.template
         lam, S = tp.lam, self._stacked
-        lr, lc = self._live(float(tau.min())) if K else (tp.nr, tp.nc)
+        # (an event grid, step given, is increasing: its first time is the earliest)
+        t_min = (tau[0] if step is not None else tau.min()) if K else 0.0
+        lr, lc = self._live(float(t_min)) if K else (tp.nr, tp.nc)
         sub = tp.subset(lr, lc)
         if sub is not None:
             lam, S = lam[sub[0]], S[sub[1]]
         m = lr + lc
-        n = _uniform_prefix(tau)
+        n = _uniform_prefix(tau) if step is None else _uniform_grid_prefix(tau)
         nb = -(-n // _BLOCK)  # blocks of the uniform prefix
         off = None
         if n:  # the in-block offsets e^{lam j h}: the same for every grid of step h
-            off = tp.block_offsets((tau[_BLOCK] - tau[0]) / _BLOCK)
+            off = tp.block_offsets((tau[_BLOCK] - tau[0]) / _BLOCK if step is None else step)
             if sub is not None:
                 off = off[sub[0]]
         # one matrix [basis; Re of the exponentials; Im of the complex ones], a row per
@@ -287,50 +290,6 @@ class Program:
             return tp.nr, tp.nc
         limit = -_DECAYED / t0  # alive: decay rate below this
         return bisect_left(tp._rates_r, limit), bisect_left(tp._rates_c, limit)
-
-    def bracket_columns(self, lo: np.ndarray, step: np.ndarray, points: int, cols: np.ndarray,
-                        derivatives: int = 0) -> np.ndarray:
-        """Output ``cols[i]`` (an index into all the requests' outputs, stacked) of bracket
-        i and its first ``derivatives`` time derivatives at the bracket's own times
-        lo[i] + j step[i], j = 0 .. points - 1: (n, points, 1 + derivatives).
-
-        The fast path for locating extrema: only the output asked for; per mode two
-        exponentials per bracket (at lo and of the step), the others their products
-        (within ~``points`` roundings of exp at each time); the derivatives are those of
-        the closed form (the basis tau^j / j! shifts down, e^{lam tau} gains a lam)."""
-        tp = self.template
-        n, P, D = lo.size, points, 1 + derivatives
-        lam, S = tp.lam, self._stacked
-        lr, lc = self._live(float(lo.min())) if n else (tp.nr, tp.nc)
-        sub = tp.subset(lr, lc)
-        if sub is not None:
-            lam, S = lam[sub[0]], S[sub[1]]
-        m = lr + lc
-        tau = lo[:, None] + step[:, None] * np.arange(P)  # (n, P)
-        B = np.empty((n, P, D, 5 + m + lc))
-        basis = B[:, :, 0, :5]  # tau^j / j!
-        basis[..., 0] = 1.0
-        basis[..., 1] = tau
-        np.multiply(tau, tau / 2.0, out=basis[..., 2])
-        np.multiply(basis[..., 2], tau / 3.0, out=basis[..., 3])
-        np.multiply(basis[..., 3], tau / 4.0, out=basis[..., 4])
-        for d in range(1, D):  # d-th derivative: the basis shifted by d
-            B[:, :, d, :d] = 0.0
-            B[:, :, d, d:5] = basis[..., :5 - d]
-        if m:
-            E = np.empty((n, P, m), dtype=complex)
-            E[:, 0] = _floored_exp(lo[:, None] * lam)
-            if P > 1:
-                E[:, 1:] = _floored_exp(step[:, None] * lam)[:, None, :]
-                np.multiply.accumulate(E, axis=1, out=E)
-            for d in range(D):
-                if d:
-                    E *= lam
-                B[:, :, d, 5:5 + m] = E.real
-                B[:, :, d, 5 + m:] = E.imag[:, :, lr:]
-        # (n, P D, rows) @ (n, rows, 1): each bracket with its own coefficient column
-        out = np.matmul(B.reshape(n, P * D, -1), S[:, cols].T[:, :, None])
-        return out.reshape(n, P, D)
 
     def point_function(self, request: int, cols=None):
         """f(tau) -> (values, time derivatives) of request ``request``'s outputs ``cols``
@@ -383,6 +342,19 @@ def _uniform_prefix(tau: np.ndarray) -> int:
     off = np.abs(d, out=d) > 1e-9 * abs(h)
     first = int(off.argmax())  # the first uneven step, or 0 if none
     n = first + 1 if off[first] else K
+    return n if n >= _BLOCKED_MIN_POINTS else 0
+
+
+def _uniform_grid_prefix(tau: np.ndarray) -> int:
+    """:func:`_uniform_prefix` of an event grid, whose points but the last are evenly
+    spaced (to round-off): only the last step is checked. The last point, where it falls
+    on the grid (a chunk that ends at a sample instant), is in the prefix, so that the
+    values there do not depend on where a chunk ends."""
+    K = tau.size
+    if K < _BLOCKED_MIN_POINTS:
+        return 0
+    h = tau[1] - tau[0]
+    n = K if abs((tau[-1] - tau[-2]) - h) <= 1e-9 * abs(h) else K - 1
     return n if n >= _BLOCKED_MIN_POINTS else 0
 
 

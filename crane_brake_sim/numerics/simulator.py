@@ -27,6 +27,7 @@ The simulation clock is absolute (the node's clock); the paper's t = 0 is the st
 from __future__ import annotations
 
 import copy
+import math
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field, replace
 from typing import Iterable
@@ -47,11 +48,11 @@ from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, DRIVE_RAMP, EV_BRAKE
 from .modal import ModalSystem
 from .outcomes import OutcomeTracker, SafetyLimits
 from .run_length import MAX_DURATION_S, SETTLE_S
-from .segment import SegmentPlan
+from .segment import ModeData, SegmentPlan, refine_extrema
 
 _SIMULTANEOUS = 1e-10   # s: events closer than this are handled together
 _CHUNK_POINTS = 4000    # grid points evaluated at once, at most
-_FIRST_CHUNK_POINTS = 256  # a segment starts with this many grid points ...
+_FIRST_CHUNK_POINTS = 128  # a segment starts with this many grid points ...
 _CHUNK_GROWTH = 4       # ... and grows by this factor while no event shows up
 _CHATTER_EVENTS = 500   # this many switching events ...
 _CHATTER_WINDOW = 1e-3  # ... within this time (s) is reported as chattering
@@ -79,8 +80,34 @@ _NOT_IN_MODES = ("simulation.duration_s", "simulation.pre_stop_s", "simulation.s
 
 
 def clear_mode_cache() -> None:
-    """Forget the modes kept across runs (benchmarks measure runs from nothing with it)."""
+    """Forget the modes (and crane models) kept across runs (benchmarks measure runs from
+    nothing with it)."""
     _MODE_CACHE.clear()
+    _MODEL_CACHE.clear()
+
+
+# The CraneModel of a configuration (its matrices, girder eigenproblem, mode shapes) is the
+# same in every run of that crane: built once per process, each simulator gets a shallow
+# copy (what a simulator changes on its model, c_w at the stop and a brake after a fault,
+# it rebinds on its copy; the shared arrays are read-only, so that nothing can write them).
+_MODEL_CACHE: "OrderedDict" = OrderedDict()
+_MODEL_CACHE_SIZE = 32
+
+
+def _crane_model(config: Config) -> CraneModel:
+    key = tuple(sorted(config.values.items()))
+    mdl = _MODEL_CACHE.get(key)
+    if mdl is None:
+        mdl = CraneModel(config)
+        for value in vars(mdl).values():
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+        _MODEL_CACHE[key] = mdl
+        if len(_MODEL_CACHE) > _MODEL_CACHE_SIZE:
+            _MODEL_CACHE.popitem(last=False)
+    else:
+        _MODEL_CACHE.move_to_end(key)
+    return copy.copy(mdl)
 
 
 def cached_mode(key, build):
@@ -137,7 +164,7 @@ class BrakingSimulator:
     def __init__(self, config: Config, sample_rate_hz: float | None = None,
                  start_time_s: float = 0.0):
         self.config = config
-        self.model = mdl = CraneModel(config)
+        self.model = mdl = _crane_model(config)
         self.sample_rate_hz = float(sample_rate_hz or config.simulation.sample_rate_hz)
         self.start_time_s = float(start_time_s)
         self.time_s = self.start_time_s
@@ -148,6 +175,7 @@ class BrakingSimulator:
         self._next_sample = 0
         self._systems: dict = {}
         self._modes: dict = {}
+        self._rope_rows_of: dict = {}  # (taut, rope band) -> _rope_rows()
         self._recent_switches: deque = deque(maxlen=_CHATTER_EVENTS)
         self._tol = config.simulation.rope_length_tolerance
         self._event_step = config.simulation.event_step_s
@@ -501,6 +529,7 @@ class BrakingSimulator:
         mdl.set_rope_damping_for(free_length)
         self._systems.clear()
         self._modes.clear()
+        self._rope_rows_of = {}  # (taut, band) -> _rope_rows(): c_w and the band lengths are new
         # the modes depend on the crane, the rope length at the stop and c_w (from it)
         self._crane_key = (tuple(sorted((k, v) for k, v in self.config.values.items()
                                         if k not in _NOT_IN_MODES)),
@@ -547,6 +576,18 @@ class BrakingSimulator:
             sys_ = (ModalSystem(A[np.ix_(keep, keep)]), A, c, keep)
             self._systems[key] = sys_
         return sys_
+
+    def _mode_data(self, active: tuple, ramping: tuple) -> ModeData:
+        """The ModeData of the mode now, with the slipping brakes ``active`` that have a
+        capacity (``ramping``: those whose capacity ramps): this run's, or the process's
+        (cached_mode), or built."""
+        key = self._mode_key()
+        data = self._modes.get((key, active, ramping))
+        if data is None:
+            data = self._modes[(key, active, ramping)] = cached_mode(
+                (self._crane_key, key, active, ramping),
+                lambda: ModeData(self, key, active, ramping))
+        return data
 
     def _keep(self, taut: bool, stuck: frozenset, integrator: bool = False) -> np.ndarray:
         mdl = self.model
@@ -614,14 +655,16 @@ class BrakingSimulator:
             # grow the chunk while no event shows up, so a short segment costs little
             t_chunk = min(t_seg, t_cur + n_points * self._event_step)
             n_points = min(_CHUNK_GROWTH * n_points, _CHUNK_POINTS)
-            grid, tau = self._grid(t0, t_cur, t_chunk)
-            ev = plan.evaluate(tau)
+            grid, tau, step = self._grid(t0, t_cur, t_chunk)
+            ev = plan.evaluate(tau, step)
             if plan.n_events:
                 G = ev["events"]
                 if prev is None:  # the mode is consistent at t0: the functions are non-positive there
                     prev = np.minimum(plan.events_at(0.0), 0.0)
                 # H row i is the grid point before grid[i] (row 0: the chunk's start)
-                H = np.vstack([prev, G])
+                H = np.empty((G.shape[0] + 1, G.shape[1]))
+                H[0] = prev
+                H[1:] = G
                 first, cols = first_crossing(H)
                 if first is not None:
                     ta = t_cur - t0 if first == 1 else tau[first - 2]
@@ -639,7 +682,7 @@ class BrakingSimulator:
             # samples of this chunk up to the chunk end (or the event)
             times = self._sample_times(t_cur, t_chunk)
             if times.size:
-                idx = np.searchsorted(grid, times)
+                idx = grid.searchsorted(times)
                 idx = np.minimum(idx, grid.size - 1)
                 exact = np.abs(grid[idx] - times) < _time_tolerance(t_chunk)
                 if exact.all():
@@ -710,7 +753,9 @@ class BrakingSimulator:
         # contiguous rows of the transpose: numpy's reduction over axis 0 of a narrow
         # (n, Q) array runs an inner loop of length Q, several times slower)
         QT = np.ascontiguousarray(Q.T)
-        k = np.stack([QT.argmax(axis=1), QT.argmin(axis=1)])  # (2, Q)
+        k = np.empty((2, QT.shape[0]), dtype=np.intp)  # (2, Q)
+        QT.argmax(axis=1, out=k[0])
+        QT.argmin(axis=1, out=k[1])
         # kept until the end of advance_to: those values, their grid neighbours', the
         # instants (not the whole grid)
         n = len(tau)
@@ -759,29 +804,67 @@ class BrakingSimulator:
     def _refine_candidates(self) -> None:
         """Locate the candidates' extrema (see :meth:`_segment_extrema`) that can still
         beat the largest / smallest value found so far: Newton's method on the exact time
-        derivative, all candidates of a segment at once; an end is the extremum only if
-        the quantity moves away from it into the segment (else the extremum lies between
-        the end and its grid neighbour). Refining only here, not segment by segment, skips
-        the many local extrema a later, larger one makes irrelevant."""
+        derivative; an end is the extremum only if the quantity moves away from it into
+        the segment (else the extremum lies between the end and its grid neighbour).
+        Refining only here, not segment by segment, skips the many local extrema a later,
+        larger one makes irrelevant.
+
+        Segment by segment, a refined value raises the largest / smallest value, which
+        can make a later segment's candidate irrelevant. The candidates that can beat the
+        values known before any refinement are refined all at once (segment.refine_extrema:
+        each one's result is its own), and then taken segment by segment as refined only
+        where they can still beat the values as raised by the segments before: the
+        result of refining one segment after the other, in one evaluation."""
+        hopeful, requests = self._hopeful_candidates()
+        t_all, v_all = refine_extrema(requests) if requests else (None, None)
+        hi, lo = self._extreme_hi, self._extreme_lo
+        i = 0  # the group's first candidate in the refined arrays
+        for (plan, t0, tau_end, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start,
+             at_end), mask in zip(self._candidates, hopeful):
+            if mask is None:
+                self._found_extrema.append((t0 + tb, c, fb))
+                continue
+            k = int(mask.sum())
+            t_ex, v_ex = t_all[i:i + k], v_all[i:i + k]
+            i += k
+            live = mask.copy()  # the hopeful ones that can still beat the values known now
+            best = np.where(sg > 0, hi[c], -lo[c])
+            live[mask] = still = sg[mask] * fb[mask] + margin[mask] >= best[mask]
+            done = ~live
+            self._found_extrema.append((t0 + tb[done], c[done], fb[done]))
+            if not live.any():
+                continue
+            c, sg, tb, fb = (x[live] for x in (c, sg, tb, fb))
+            t_ex, v_ex = t_ex[still], v_ex[still]
+            better = sg * v_ex >= sg * fb  # (the grid point, should the iteration fail)
+            t_new, v_new = np.where(better, t_ex, tb), np.where(better, v_ex, fb)
+            self._found_extrema.append((t0 + t_new, c, v_new))
+            up = sg > 0  # a column at most once per direction in a segment
+            hi[c[up]] = np.maximum(hi[c[up]], v_new[up])
+            lo[c[~up]] = np.minimum(lo[c[~up]], v_new[~up])
+        self._candidates = []
+
+    def _hopeful_candidates(self) -> tuple[list, list]:
+        """Per candidate group (segment): which candidates can beat the largest / smallest
+        value known now and, at an end, move into the segment (None: none of them); and
+        the refinement requests of those (segment.refine_extrema), in group order."""
         hi, lo = self._extreme_hi, self._extreme_lo
         slopes = {}  # id(plan) -> plan.end_slopes() (the plans stay referenced meanwhile)
+        hopeful, requests = [], []
         for (plan, t0, tau_end, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start,
              at_end) in self._candidates:
             best = np.where(sg > 0, hi[c], -lo[c])
             live = sg * fb + margin >= best
-            if not live.any():
-                self._found_extrema.append((t0 + tb, c, fb))
-                continue
-            if (live & (at_start | at_end)).any():
+            if live.any() and (live & (at_start | at_end)).any():
                 slope = slopes.get(id(plan))
                 if slope is None:  # (both directions of a segment share them)
                     slope = slopes[id(plan)] = plan.end_slopes()
                 inward = np.where(at_start, sg * slope[0, c], -sg * slope[1, c])
                 live &= ~(at_start | at_end) | (inward > 0)
-            done = ~live
-            self._found_extrema.append((t0 + tb[done], c[done], fb[done]))
             if not live.any():
+                hopeful.append(None)
                 continue
+            hopeful.append(live)
             c, sg, ta, tb, tc, fa, fb, fc = (x[live] for x in (c, sg, ta, tb, tc, fa, fb, fc))
             # start at the vertex of the parabola through the three grid points (inside
             # the segment), or halfway to the neighbour from an end
@@ -791,14 +874,8 @@ class BrakingSimulator:
                 vertex = tb - 0.5 * num / den
             start = np.where(np.isfinite(vertex) & (vertex > ta) & (vertex < tc), vertex,
                              0.5 * (ta + tc))
-            t_ex, v_ex = plan.refine_extrema(ta, tc, start, c, sg)
-            better = sg * v_ex >= sg * fb  # (the grid point, should the iteration fail)
-            t_new, v_new = np.where(better, t_ex, tb), np.where(better, v_ex, fb)
-            self._found_extrema.append((t0 + t_new, c, v_new))
-            up = sg > 0  # a column at most once per direction in a segment
-            hi[c[up]] = np.maximum(hi[c[up]], v_new[up])
-            lo[c[~up]] = np.minimum(lo[c[~up]], v_new[~up])
-        self._candidates = []
+            requests.append((plan, ta, tc, start, c, sg))
+        return hopeful, requests
 
     def _attach_extrema(self, tel: Telemetry) -> Telemetry:
         """Give each extremum found (times, columns, values) to the first sample of ``tel``
@@ -830,26 +907,27 @@ class BrakingSimulator:
         self._found_extrema = [(t[~here], c[~here], v[~here])] if (~here).any() else []
         return tel
 
-    def _grid(self, t0: float, t_from: float, t_to: float) -> tuple[np.ndarray, np.ndarray]:
+    def _grid(self, t0: float, t_from: float, t_to: float) -> tuple[np.ndarray, np.ndarray, float]:
         """Event-detection instants in (t_from, t_to]: the sample instants, each sample
         interval split evenly so that no spacing exceeds ``event_step_s``, and t_to; as
-        clock times and as times tau since the segment start t0.
+        clock times and as times tau since the segment start t0; and the grid step (of
+        all but the last point).
 
         tau is computed from small numbers (not as grid - t0), so that it is evenly spaced
         to round-off whatever the clock reads: a node that ran for hours keeps the fast
         evaluation of uniform grids (modal.py). Both depend only on the segment, not on
         how it is cut into chunks."""
         dt = 1.0 / self.sample_rate_hz
-        sub = max(1, int(np.ceil(dt / self._event_step - 1e-9)))
+        sub = max(1, math.ceil(dt / self._event_step - 1e-9))
         h = dt / sub
         start = self.start_time_s
-        j_seg = int(np.floor((t0 - start) / h + 1e-9)) + 1  # the segment's first grid point
-        j0 = int(np.floor((t_from - start) / h + 1e-9)) + 1
-        j1 = int(np.floor((t_to - start) / h + 1e-9))
+        j_seg = math.floor((t0 - start) / h + 1e-9) + 1  # the segment's first grid point
+        j0 = math.floor((t_from - start) / h + 1e-9) + 1
+        j1 = math.floor((t_to - start) / h + 1e-9)
         j = np.arange(j0, j1 + 1)
         grid = start + h * j  # increasing: the points inside (t_from, t_to) are a range
-        lo = int(np.searchsorted(grid, t_from, side="right"))
-        hi = int(np.searchsorted(grid, t_to, side="left"))
+        lo = int(grid.searchsorted(t_from, side="right"))
+        hi = int(grid.searchsorted(t_to, side="left"))
         n = max(hi - lo, 0)
         g = np.empty(n + 1)
         g[:n] = grid[lo:lo + n]
@@ -858,7 +936,7 @@ class BrakingSimulator:
         np.multiply(h, j[lo:lo + n] - j_seg, out=tau[:n])
         tau[:n] += (start + h * j_seg) - t0
         tau[n] = t_to - t0
-        return g, tau
+        return g, tau, h
 
     # ------------------------------------------------------------------ switching
 
@@ -932,18 +1010,32 @@ class BrakingSimulator:
         return int(np.round(np.log(L / self._L_stop) / np.log1p(self._tol)))
 
     def _T_row(self) -> np.ndarray:
-        mdl = self.model
-        return mdl.tension_row(self._bucket_length(self._bucket)) if self._taut else np.zeros(mdl.size)
+        return self._rope_rows()[0]
+
+    def _rope_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The rope tension row as the rope is now (taut or slack, its band), the bodies'
+        torque rows with it (CraneModel.body_torque_rows) and the resistance's capacity
+        row; kept per rope state of the run (read-only: shared by the callers)."""
+        key = (self._taut, self._bucket if self._taut else 0)
+        rows = self._rope_rows_of.get(key)
+        if rows is None:
+            mdl = self.model
+            T_row = (mdl.tension_row(self._bucket_length(self._bucket)) if self._taut
+                     else np.zeros(mdl.size))
+            rows = (T_row, mdl.body_torque_rows(T_row), mdl.resistance_capacity_row(T_row))
+            for r in rows:
+                r.setflags(write=False)
+            self._rope_rows_of[key] = rows
+        return rows
 
     def _holding_torque(self, body: int) -> float:
         """Sum of all torques on ``body`` except its brake / resistance (drum axis)."""
-        return float(self._torque_row(body, self._T_row()) @ self._x)
+        return float(self._rope_rows()[1][body] @ self._x)
 
     def _capacity_now(self, body: int, t: float) -> float:
-        mdl = self.model
         if body in self._brake_of_body:
             return self._capacity(body, t)[0]
-        return float(mdl.resistance_capacity_row(self._T_row()) @ self._x)
+        return float(self._rope_rows()[2] @ self._x)
 
     def _resolve_modes(self, t: float, zero_speed: set) -> None:
         """Make the friction states consistent with the state at time t."""
@@ -952,16 +1044,16 @@ class BrakingSimulator:
             self._set_slack(t)
         # the torque rows for the rope as it is now (taut or slack, its band): the same
         # throughout the loop, which changes only friction states
-        T_row = self._T_row()
-        torque_rows = mdl.body_torque_rows(T_row)
+        T_row, torque_rows, resist_row = self._rope_rows()
+        brake_caps = {body: self._capacity(body, t)[0] for body in self._brake_of_body}
         for _ in range(4):
             changed = False
             for body in self._friction_bodies:
                 s = self._state[body]
                 w = self._x[mdl.w_index(body)]
                 tq = float(torque_rows[body] @ self._x)  # as _holding_torque(body)
-                cap = (self._capacity(body, t)[0] if body in self._brake_of_body
-                       else float(mdl.resistance_capacity_row(T_row) @ self._x))  # _capacity_now
+                cap = (brake_caps[body] if body in brake_caps
+                       else float(resist_row @ self._x))  # _capacity_now
                 name = mdl.body_names[body]
                 if s == STUCK:
                     if abs(tq) > cap:
@@ -1005,7 +1097,8 @@ class BrakingSimulator:
         # the drum turning against the direction of the motion before the stop, or with it
         # again (the summary's backward motion; a held or resting drum is neither)
         s = self._state[mdl.drum]
-        against = bool(s) and np.sign(self._w0) != 0 and s == -np.sign(self._w0)
+        w0_sign = int(self._w0 > 0) - int(self._w0 < 0)
+        against = bool(s) and w0_sign != 0 and s == -w0_sign
         if against != self._drum_backward:
             self._drum_backward = against
             self._record(t, "backward" if against else "forward", "J5",
