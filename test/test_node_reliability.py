@@ -231,3 +231,28 @@ def test_a_signalled_node_leaves_a_readable_file(tmp_path, sig):
         assert meta["crane_brake_sim.run"]["finished_by"] == "shutdown"
     else:
         assert rc == -9
+
+
+def test_a_signal_while_the_sim_clock_publishes_flat_out_is_a_clean_shutdown(tmp_path):
+    """In sim mode at factor 0 the simulation thread publishes all the time, so a SIGINT
+    shuts the context down under its publishes: that is the shutdown (exit 0), not a fatal
+    error, and a lossless publish does not retry forever on a dead context."""
+    from crane_brake_sim.testing.harness import NodeProcess, reserve_domain
+
+    for attempt in range(3):   # the window is narrow: several tries
+        domain = reserve_domain()
+        node = NodeProcess(tmp_path / f"n{attempt}", domain.domain_id,
+                           {"clock_mode": "sim", "real_time_factor": 0.0, "record": False})
+        try:
+            deadline = time.monotonic() + WAIT_S
+            while "brake_sim_node up" not in node.log():
+                assert time.monotonic() < deadline and node.proc.poll() is None, node.log()
+                time.sleep(0.05)
+            time.sleep(0.3)
+            rc = node.stop()
+        finally:
+            node.stop()
+            domain.release()
+        log = node.log()
+        assert rc == 0, log
+        assert "simulation thread failed" not in log, log

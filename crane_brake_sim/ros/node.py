@@ -246,6 +246,10 @@ class BrakeSimNode(Node):
         return realtime_status(run, clock, lookahead, pending)
 
     def _on_fatal(self, message: str) -> None:
+        if not self.context.ok():
+            # a signal shut the context down while the simulation thread was publishing (its
+            # publishers are invalid from then on): that is the shutdown, not a failure
+            return
         self._fatal = message
         self._log.fatal(message)
         self.context.try_shutdown()   # ends the executor's spin; main() finishes the run

@@ -26,6 +26,7 @@ _CDR_LE = b"\x00\x01\x00\x00"
 class RosSink:
     def __init__(self, node, clock_mode: str, history_depth: int = 100):
         self._lossless = clock_mode != "wall"
+        self._context = node.context
         self.telemetry_qos = telemetry_qos(clock_mode, history_depth)
         self._sample_pubs = [node.create_publisher(M.TOPICS[t][0], t, self.telemetry_qos)
                              for t in M.TELEMETRY_TOPICS]
@@ -61,6 +62,8 @@ class RosSink:
                 pub.publish(data)
                 return
             except Exception:  # noqa: BLE001 - rclpy raises RCLError on a refused publish
+                if not self._context.ok():
+                    raise   # shutting down: no retry can succeed (the loop thread ends)
                 if not self._lossless:
                     self.unpublished += 1
                     return

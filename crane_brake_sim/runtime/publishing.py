@@ -104,7 +104,8 @@ class Publisher:
 
     def _on_event(self, run, ev) -> None:
         if ev.kind in EVENT_LOG_KINDS:
-            self.log.info(f"run {run.index}: {ev.kind} {ev.subject} at t = {ev.time_s:.6f} s"
+            subject = ev.subject or "(none)"   # an outcome that no longer holds
+            self.log.info(f"run {run.index}: {ev.kind} {subject} at t = {ev.time_s:.6f} s"
                           + (f" ({ev.detail})" if ev.detail else ""))
         if ev.kind == "outcome":
             run.outcome = ev.subject
