@@ -60,7 +60,6 @@ def write_mcap(path: str | os.PathLike, result, *, sample_rate_hz: float, start_
     from crane_brake_sim.model.summary import SummaryAccumulator
     from crane_brake_sim.recording import node_interface as NI
     from crane_brake_sim.recording import run_metadata as RM
-    from crane_brake_sim.model.actions import SensorFault, action_from_dict
     from crane_brake_sim.recording.cdr import (SampleEncoder, SensorEncoder, encode_bool,
                                                encode_status, encode_string)
     from crane_brake_sim.sensors import SensorSet
@@ -116,11 +115,8 @@ def write_mcap(path: str | os.PathLike, result, *, sample_rate_hz: float, start_
         encoder = SampleEncoder(tel.shaft_names, tel.brake_names, tel.body_names)
         sample_channels = [names[topic] for topic in NI.TELEMETRY_TOPICS]
         sensors, sensor_encoder = SensorSet(config, sample_rate_hz), SensorEncoder()
-        for record in actions:
-            action = action_from_dict({k: v for k, v in record.items()
-                                       if k not in ("t_s", "source")})
-            if isinstance(action, SensorFault):
-                sensors.apply(action, float(record["t_s"]))
+        for t_s, fault in result.sensor_faults:
+            sensors.apply(fault, float(t_s))
         block = 1024  # samples encoded at a time: bounded memory for long runs
         for k0 in range(0, n, block):
             k1 = min(n, k0 + block)

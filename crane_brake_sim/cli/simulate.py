@@ -242,7 +242,7 @@ def _recorded_inputs(rec, meta) -> list:
     """(model time, apply(sim, t)) of the recorded stop and of every recorded action that acts
     on the model (the ``applied_actions`` topic; sensor faults change only the sensor topics,
     which the re-run does not compare), in time order."""
-    from crane_brake_sim.model.actions import SensorFault, action_from_dict
+    from crane_brake_sim.model.actions import SensorFault, action_of_record
 
     inputs = []
     if meta.stop_time_s is not None and not meta.stopped_by_limit_switch:
@@ -250,11 +250,10 @@ def _recorded_inputs(rec, meta) -> list:
         inputs.append((float(meta.stop_time_s), 0,
                        lambda sim, t: sim.trigger_emergency_stop(t, source=source)))
     for i, record in enumerate(getattr(rec, "actions", []) or []):
-        record = {k: v for k, v in record.items() if k not in ("t_s", "source")}
-        action = action_from_dict(record)
+        action = action_of_record(record)
         if isinstance(action, SensorFault):
             continue
-        inputs.append((float(rec.actions[i]["t_s"]), 1 + i,
+        inputs.append((float(record["t_s"]), 1 + i,
                        lambda sim, t, a=action: sim.apply(a, t)))
     inputs.sort(key=lambda x: (x[0], x[1]))
     return [(t, f) for t, _, f in inputs]

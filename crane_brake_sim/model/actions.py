@@ -47,6 +47,10 @@ class SensorFault:
 
 Action = Union[BrakeRelease, BrakeFault, SpeedCommand, SensorFault]
 ACTION_TYPES = {cls.__name__: cls for cls in (BrakeRelease, BrakeFault, SpeedCommand, SensorFault)}
+#: the brake settings a BrakeFault changes (also node parameters and faults: keys)
+BRAKE_FAULT_SETTINGS = tuple(f.name for f in fields(BrakeFault) if f.name != "brake")
+#: what an applied-action record holds besides the action (``applied_actions``)
+_RECORD_KEYS = ("t_s", "source")
 
 
 def action_to_dict(action: Action) -> dict[str, Any]:
@@ -54,6 +58,17 @@ def action_to_dict(action: Action) -> dict[str, Any]:
     out: dict[str, Any] = {"type": type(action).__name__}
     out.update({f.name: getattr(action, f.name) for f in fields(action)})
     return out
+
+
+def action_record(action: Action, t_s: float, source: str) -> dict[str, Any]:
+    """The record of an action that acted at model time ``t_s`` (``applied_actions``, the run
+    record, ``SimulationResult.actions``); ``source``: topic, parameter, schedule, caller."""
+    return {"t_s": float(t_s), "source": source, **action_to_dict(action)}
+
+
+def action_of_record(record: dict[str, Any]) -> Action:
+    """The action of an :func:`action_record`."""
+    return action_from_dict({k: v for k, v in record.items() if k not in _RECORD_KEYS})
 
 
 def action_from_dict(record: dict[str, Any]) -> Action:

@@ -28,10 +28,10 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any, Mapping, Sequence
 
-from .actions import SENSOR_FAULT_MODES, Action, BrakeFault, BrakeRelease, SensorFault
+from .actions import (BRAKE_FAULT_SETTINGS as _BRAKE_FAULT_KEYS, SENSOR_FAULT_MODES, Action,
+                      BrakeFault, BrakeRelease, SensorFault)
 
 SENSOR_NAMES = ("motor_encoder", "drum_encoder", "load_cell", "hook_position")
-_BRAKE_FAULT_KEYS = ("failed", "capacity_factor", "delay_s")
 _ENTRY_KEYS = ("at_s", "brake", "released", *_BRAKE_FAULT_KEYS, "sensor", "mode", "value")
 
 

@@ -254,6 +254,12 @@ BRAKE_FIELDS: dict[str, Field] = {f.key: f for f in [
 _BRAKE_KEY = re.compile(r"^brakes\.([A-Za-z][A-Za-z0-9_]*)\.([A-Za-z_]+)$")
 
 
+def brake_setting(key: str) -> tuple[str, str] | None:
+    """(brake name, setting) of a ``brakes.<name>.<setting>`` key, else None."""
+    m = _BRAKE_KEY.match(key)
+    return (m.group(1), m.group(2)) if m else None
+
+
 def field_for(key: str) -> Field:
     """Schema entry for a flat key (brake keys included); ConfigError if unknown."""
     if key in SCHEMA:

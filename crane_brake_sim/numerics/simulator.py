@@ -35,7 +35,7 @@ from typing import Iterable
 import numpy as np
 
 from ..model.actions import (Action, BrakeFault, BrakeRelease, SensorFault, SpeedCommand,
-                             action_to_dict)
+                             action_of_record, action_record, action_to_dict)
 from ..model.crane import CraneModel
 from ..model.parameters import BRAKE_FIELDS, Config, stop_category
 from ..model.telemetry import (BRAKE_FAILED, BRAKE_OPEN, PHASE_BRAKING, PHASE_HELD,
@@ -141,11 +141,9 @@ class SimulationResult:
     @property
     def sensor_faults(self) -> list:
         """The (clock time, SensorFault) of the run, for the sensors (SensorSet.apply)."""
-        from ..model.actions import action_from_dict
-
         out = []
         for record in self.actions:
-            action = action_from_dict({k: v for k, v in record.items() if k not in ("t_s", "source")})
+            action = action_of_record(record)
             if isinstance(action, SensorFault):
                 out.append((record["t_s"], action))
         return out
@@ -1768,8 +1766,7 @@ def simulate(config: Config, duration_s: float | None = None, sample_rate_hz: fl
         for t, action in items:
             if not isinstance(action, SensorFault):
                 t = sim.apply(action, t).time_s  # (late: at the model time)
-            applied.append({"t_s": float(max(t, sim.time_s)), "source": source,
-                            **action_to_dict(action)})
+            applied.append(action_record(action, max(t, sim.time_s), source))
 
     actions = sorted(actions, key=lambda ta: ta[0])
     feed(actions, "caller")

@@ -35,9 +35,10 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
-from crane_brake_sim.model.actions import BrakeFault, BrakeRelease, SpeedCommand
-from crane_brake_sim.model.parameters import (Config, ConfigError, default_config_file,
-                                              field_for, load_config)
+from crane_brake_sim.model.actions import (BRAKE_FAULT_SETTINGS, BrakeFault, BrakeRelease,
+                                           SpeedCommand)
+from crane_brake_sim.model.parameters import (Config, ConfigError, brake_setting,
+                                              default_config_file, field_for, load_config)
 from crane_brake_sim.recording import run_metadata
 from crane_brake_sim.recording.cdr import SampleEncoder
 from crane_brake_sim.ros import messages as M
@@ -59,9 +60,6 @@ SWITCH_INTERVAL_S = 0.0005
 STOP_REPLY_TIMEOUT_S = 5.0
 RESET_REPLY_TIMEOUT_S = 30.0
 STEP_REPLY_TIMEOUT_S = 120.0
-#: brake settings that act on the current run at the instant they are set (a fault during the
-#: run), besides applying to the runs after it
-BRAKE_FAULT_SETTINGS = ("failed", "capacity_factor", "delay_s")
 
 #: the node's own parameters (not configuration keys): name -> (default, descriptor, live)
 NODE_PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
@@ -310,10 +308,10 @@ class BrakeSimNode(Node):
 
     @staticmethod
     def _fault_setting(key: str) -> tuple[str, str] | None:
-        parts = key.split(".")
-        if len(parts) == 3 and parts[0] == "brakes" and parts[2] in BRAKE_FAULT_SETTINGS:
-            return parts[1], parts[2]
-        return None
+        """(brake, setting) of a brake setting that also acts on the current run at once (a
+        fault during the run: BRAKE_FAULT_SETTINGS), else None."""
+        hit = brake_setting(key)
+        return hit if hit is not None and hit[1] in BRAKE_FAULT_SETTINGS else None
 
     def _brake_faults(self, changes: dict[str, Any]) -> list[BrakeFault]:
         """One BrakeFault per brake whose failed / capacity_factor / delay_s changed."""

@@ -28,7 +28,7 @@ from typing import Any, Callable
 import numpy as np
 
 from crane_brake_sim.runtime.clock import WALL, Tick
-from crane_brake_sim.model.actions import SensorFault, action_to_dict
+from crane_brake_sim.model.actions import SensorFault, action_record, action_to_dict
 from crane_brake_sim.recording.cdr import encode_string
 from crane_brake_sim.runtime.commands import (ApplyAction, Command, CommandQueue, EmergencyStop,
                                               Reset, Step, StopReleased)
@@ -212,7 +212,7 @@ class SimulationLoop:
         """Advance the model on this thread and queue the block; hand over after the stop."""
         sim = run.sim
         if sim.stop_time_s is not None and run.anchor is None:   # (after a limit switch)
-            run.anchor = pickle.dumps(sim, protocol=pickle.HIGHEST_PROTOCOL)
+            run.anchor = _pickled(sim)
         try:
             tel = sim.advance_to(t_s)
             events = sim.pop_events()
@@ -228,7 +228,7 @@ class SimulationLoop:
     def _hand_over(self, run: Run) -> None:
         """The stop is in: let the look-ahead process compute the rest of the run (wall)."""
         if run.anchor is None:
-            run.anchor = pickle.dumps(run.sim, protocol=pickle.HIGHEST_PROTOCOL)
+            run.anchor = _pickled(run.sim)
         worker = self.worker
         if run.ahead or worker is None or not worker.available:
             return
@@ -309,7 +309,7 @@ class SimulationLoop:
             self.log.warning(msg)
             cmd.finish(False, msg)
             return
-        record = {"t_s": t_s, "source": cmd.source, **action_to_dict(action)}
+        record = action_record(action, t_s, cmd.source)
         run.actions.append(record)
         stamp = sample_stamp_ns(run.origin_ns, t_s)
         data = encode_string(json.dumps(record, sort_keys=True))
@@ -343,7 +343,7 @@ class SimulationLoop:
         tel = sim.advance_to(t_s) if t_s > sim.time_s else None
         events = sim.pop_events()
         ev = sim.apply(action, t_s)
-        if self.clock.mode == WALL and run.ahead:
+        if run.ahead:
             self.worker.cancel(run.ahead_id)
         run.blocks.clear()
         run.cur = None
@@ -351,7 +351,7 @@ class SimulationLoop:
         if tel is not None:
             new = tel.take(tel.time_s > run.published_s + 1e-12)
             run.blocks.append((new, [e for e in events if e.time_s > run.released_s]))
-        run.anchor = pickle.dumps(sim, protocol=pickle.HIGHEST_PROTOCOL)
+        run.anchor = _pickled(sim)
         run.computed_s = float(sim.time_s)
         run.sim = sim
         if run.ahead:
@@ -379,7 +379,7 @@ class SimulationLoop:
                 applied_wall = time.monotonic_ns()
                 if ev is not None:
                     run.computed_s = float(sim.time_s)
-                    run.anchor = pickle.dumps(sim, protocol=pickle.HIGHEST_PROTOCOL)
+                    run.anchor = _pickled(sim)
                     self._hand_over(run)
         if ev is None and run.error and not stopped:
             msg = f"emergency stop ({cmd.source}) not applied: {run.error}; call reset"
@@ -450,6 +450,11 @@ class SimulationLoop:
         else:
             self.log.info(msg)
         cmd.finish(not new.record_error, msg)
+
+
+def _pickled(sim) -> bytes:
+    """A run's anchor: the simulator as the look-ahead process receives it."""
+    return pickle.dumps(sim, protocol=pickle.HIGHEST_PROTOCOL)
 
 
 class TimingLog:

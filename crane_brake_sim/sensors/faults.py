@@ -20,8 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from crane_brake_sim.model.actions import SENSOR_FAULT_MODES, SensorFault
-
-SENSOR_NAMES = ("motor_encoder", "drum_encoder", "load_cell", "hook_position")
+from crane_brake_sim.model.faults import SENSOR_NAMES
 ENCODERS = ("motor_encoder", "drum_encoder")
 
 
