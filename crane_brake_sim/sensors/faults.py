@@ -79,8 +79,7 @@ class _SensorFaultTrack:
         if fault.mode == "stuck":
             # the last value delivered before the fault: earlier in this block, else in an
             # earlier block, else (a fault at the very first sample) that sample's reading
-            self.held = [next(v for v in (b, last, f) if np.isfinite(v))
-                         if np.isfinite(f) or np.isfinite(b) or np.isfinite(last) else np.nan
+            self.held = [next((v for v in (b, last, f) if np.isfinite(v)), np.nan)
                          for b, last, f in zip(before, self.last, first)]
 
     def _act(self, t: np.ndarray, parts: list[np.ndarray]) -> None:
