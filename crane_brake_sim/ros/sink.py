@@ -62,11 +62,11 @@ class RosSink:
                 pub.publish(data)
                 return
             except Exception:  # noqa: BLE001 - rclpy raises RCLError on a refused publish
-                if not self._context.ok():
-                    raise   # shutting down: no retry can succeed (the loop thread ends)
                 if not self._lossless:
                     self.unpublished += 1
                     return
+                if not self._context.ok():
+                    raise   # shutting down: no retry can succeed (the loop thread ends)
                 self.retries += 1
                 time.sleep(RETRY_WAIT_S)
 
