@@ -28,6 +28,8 @@ import numpy as np
 import scipy.linalg
 import scipy.linalg.lapack
 
+from . import kernels
+
 _ZERO_EIGENVALUE = 1e-6  # 1/s: modes this slow (the rigid-body mode) use the phi series
 
 
@@ -81,6 +83,7 @@ class ModalSystem:
         self.lam = lam            # (M,) representatives: real ones and Im > 0 of each pair
         self.zero = np.abs(lam) < _ZERO_EIGENVALUE  # (M,) the rigid-body mode(s): lam = 0
         self.zero_index = np.flatnonzero(self.zero).tolist()
+        self.zero_array = np.flatnonzero(self.zero).astype(np.intp)  # (the kernels')
         self.inv = np.where(self.zero, 0.0, 1.0 / np.where(self.zero, 1.0, lam))  # 1/lam, 0 at zero
         self.V = V                # (N, M): x = Re(V z)
         self.Vinv = Vinv          # (M, N): z = Vinv x
@@ -153,6 +156,7 @@ class ProgramTemplate:
         for n in self.sizes:
             self.offsets.append(self.offsets[-1] + n)
         self._offsets: dict = {}  # h -> block offsets e^{lam j h} of every mode
+        self._no_offsets = np.ones((self.lam.size, _BLOCK), dtype=complex)  # (kernel, n = 0)
         self._subsets: dict = {}  # (live real, live complex) -> rows, eigenvalues
 
     def block_offsets(self, h: float) -> np.ndarray:
@@ -243,13 +247,20 @@ class Program:
         checked, and the blocked evaluation uses the in-block offsets of that exact step,
         one set per mode and step, instead of a step estimated from tau (which differs by
         a rounding from grid to grid)."""
-        tau = np.asarray(tau, dtype=float)
+        tau = np.ascontiguousarray(tau, dtype=float)
         K = tau.size
         tp = self.template
         lam, S = tp.lam, self._stacked
         # (an event grid, step given, is increasing: its first time is the earliest)
         t_min = (tau[0] if step is not None else tau.min()) if K else 0.0
         lr, lc = self._live(float(t_min)) if K else (tp.nr, tp.nc)
+        if kernels.ENABLED:
+            n = _uniform_prefix(tau) if step is None else _uniform_grid_prefix(tau)
+            off = tp._no_offsets if not n else tp.block_offsets(
+                (tau[_BLOCK] - tau[0]) / _BLOCK if step is None else step)
+            out = kernels.eval_grid(S, lam, tp.nr, lr, lc, tau, n, off, _BLOCK)
+            o = tp.offsets
+            return [out[o[i]:o[i + 1]].T for i in range(len(o) - 1)]
         sub = tp.subset(lr, lc)
         if sub is not None:
             lam, S = lam[sub[0]], S[sub[1]]
@@ -290,6 +301,15 @@ class Program:
             return tp.nr, tp.nc
         limit = -_DECAYED / t0  # alive: decay rate below this
         return bisect_left(tp._rates_r, limit), bisect_left(tp._rates_c, limit)
+
+    def column_root(self, request: int, col: int, a: float, b: float, fa: float,
+                    fb: float, xtol: float) -> float:
+        """The kernel's events.locate_root of output ``col`` of request ``request``, with
+        f(a) = fa <= 0 < f(b) = fb (kernels.column_root)."""
+        tp = self.template
+        S = np.ascontiguousarray(self._stacked[:, tp.offsets[request] + col])
+        return kernels.column_root(S, tp.lam, tp.nr, float(a), float(b), float(fa),
+                                   float(fb), xtol)
 
     def point_function(self, request: int, cols=None):
         """f(tau) -> (values, time derivatives) of request ``request``'s outputs ``cols``
@@ -429,6 +449,10 @@ class Segment:
         The fast path for segment ends: no (K, M) arrays.
         """
         sys_ = self.system
+        if kernels.ENABLED and levels == 2:
+            return list(kernels.modal_point(sys_.lam, self.c, self.p0, self.p1, sys_.inv,
+                                            sys_.zero_array, self.z0, self.beta0, self.beta1,
+                                            float(tau)))
         s = sys_.lam * tau
         em1 = np.expm1(s)
         c, p0, p1, inv = self.c, self.p0, self.p1, sys_.inv

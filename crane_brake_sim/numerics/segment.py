@@ -14,7 +14,8 @@ import numpy as np
 
 from ..model.telemetry import BRAKE_FAILED, BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK
 from .drive import DRIVE_EVENT_KINDS
-from .events import SLACK_LOOSE, STUCK, EventFunction
+from . import kernels
+from .events import ROOT_XTOL, SLACK_LOOSE, STUCK, EventFunction, locate_root
 from .modal import ProgramTemplate, Segment, _floored_exp
 
 if TYPE_CHECKING:
@@ -401,6 +402,13 @@ class SegmentPlan:
         if tau == 0.0:
             return self.sign * (self.data.R0 @ self.x0[self.keep]) + self.P[:, 0]
         return self._program().point_function(self.data.EVENTS)(tau)[0]
+
+    def event_root(self, col: int, a: float, b: float, fa: float, fb: float) -> float:
+        """Root of event function ``col`` in [a, b] from the grid values fa <= 0 < fb
+        (events.locate_root; compiled where the kernels are on)."""
+        if kernels.ENABLED:
+            return self._program().column_root(self.data.EVENTS, col, a, b, fa, fb, ROOT_XTOL)
+        return locate_root(self.event_function(col), a, b, fa, fb)
 
     def event_function(self, col: int):
         """tau -> (value, slope) of event function ``col``: for root finding."""

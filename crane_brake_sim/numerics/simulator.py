@@ -45,6 +45,7 @@ from .events import SLACK_LOOSE, SLACK_STRETCHED, STUCK, first_crossing, locate_
 from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, DRIVE_RAMP, EV_BRAKE_SPEED,
                     EV_LIMIT_LOWER, EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveLoop,
                     SpeedReference, saturated_mode, saturation_sign)
+from . import kernels
 from .modal import ModalSystem
 from .outcomes import OutcomeTracker, SafetyLimits
 from .run_length import MAX_DURATION_S, SETTLE_S
@@ -659,16 +660,14 @@ class BrakingSimulator:
                 G = ev["events"]
                 if prev is None:  # the mode is consistent at t0: the functions are non-positive there
                     prev = np.minimum(plan.events_at(0.0), 0.0)
-                # H row i is the grid point before grid[i] (row 0: the chunk's start)
-                H = np.empty((G.shape[0] + 1, G.shape[1]))
-                H[0] = prev
-                H[1:] = G
-                first, cols = first_crossing(H)
+                # the rows [prev; G]: row i is the grid point before grid[i]
+                first, cols = self._first_crossing(prev, G)
                 if first is not None:
                     ta = t_cur - t0 if first == 1 else tau[first - 2]
                     tb_ = tau[first - 1]
-                    roots = [locate_root(plan.event_function(col), ta, tb_,
-                                         H[first - 1, col], H[first, col]) for col in cols]
+                    before = prev if first == 1 else G[first - 2]
+                    roots = [plan.event_root(col, ta, tb_, before[col], G[first - 1, col])
+                             for col in cols]
                     tau_e = min(roots)
                     found = (tau_e, [plan.funcs[c] for c, r in zip(cols, roots)
                                      if r - tau_e <= _SIMULTANEOUS])
@@ -717,6 +716,17 @@ class BrakingSimulator:
         self._after_segment(plan, t_new, crossing)
         return block
 
+    @staticmethod
+    def _first_crossing(prev: np.ndarray, G: np.ndarray):
+        """events.first_crossing of the rows [prev; G] (compiled where the kernels are on)."""
+        if kernels.ENABLED:
+            first, cols = kernels.first_crossing(prev, G)
+            return (None, None) if first < 0 else (first, np.flatnonzero(cols))
+        H = np.empty((G.shape[0] + 1, G.shape[1]))
+        H[0] = prev
+        H[1:] = G
+        return first_crossing(H)
+
     # ------------------------------------------------------------------ exact extrema
 
     def _segment_extrema(self, plan: SegmentPlan, t0: float, t_end: float, grid_q) -> None:
@@ -747,6 +757,11 @@ class BrakingSimulator:
         vals.append(q_ends[1:])
         tau = np.concatenate(taus)
         Q = np.concatenate(vals)
+        n = len(tau)
+        if kernels.ENABLED:
+            k, fa, fv, fb, ta, tk, tb = kernels.column_extrema(tau, Q)
+            self._segment_values.append((plan, t0, tau_end, n, k, fa, fv, fb, ta, tk, tb))
+            return
         # each column's first largest and first smallest value (columns reduced as
         # contiguous rows of the transpose: numpy's reduction over axis 0 of a narrow
         # (n, Q) array runs an inner loop of length Q, several times slower)
@@ -756,7 +771,6 @@ class BrakingSimulator:
         QT.argmin(axis=1, out=k[1])
         # kept until the end of advance_to: those values, their grid neighbours', the
         # instants (not the whole grid)
-        n = len(tau)
         ka, kb = np.maximum(k - 1, 0), np.minimum(k + 1, n - 1)
         cols = np.arange(Q.shape[1])
         self._segment_values.append((plan, t0, tau_end, n, k, Q[ka, cols], Q[k, cols],

@@ -1,0 +1,242 @@
+"""Compiled kernels (numba) of the segment loop's hottest numerics, where numba is installed.
+
+A braking run is tens of segments of constant mode, and each segment makes a few hundred
+small numpy calls, so the run's time is mostly call overhead, not arithmetic. The kernels
+here do the pieces that are many numpy calls each in one compiled call: the closed-form
+solution on a time grid (modal.Program), the root of an event function, the solution at
+one instant (modal.Segment.modal_point), the first zero crossing on the event grid and a
+segment's grid extrema. Each one computes what the numpy code next to its caller computes,
+to round-off (test/test_kernels.py runs every scenario both ways).
+
+numba is optional (``pip install numba``, the ``fast`` extra; rosdep has no key for it on
+Ubuntu 24.04, Jazzy's platform): without it, or with CRANE_BRAKE_SIM_KERNELS=numpy in the
+environment, ``ENABLED`` is False and the callers use their numpy code. Compiled code is
+cached on disk (numba's cache=True, next to this file or in the user's cache directory),
+so only the first process after an install compiles; :func:`warm_up` loads the kernels
+ahead of a time-critical first use (the node calls it at start-up).
+"""
+from __future__ import annotations
+
+import cmath
+import os
+
+import numpy as np
+
+try:  # optional dependency
+    if os.environ.get("CRANE_BRAKE_SIM_KERNELS", "").lower() == "numpy":
+        raise ImportError("numpy path chosen by CRANE_BRAKE_SIM_KERNELS")
+    import numba
+except ImportError:  # pragma: no cover - depends on the installation
+    numba = None
+
+AVAILABLE = numba is not None
+ENABLED = AVAILABLE  # the callers' switch (set_enabled: tests compare both paths)
+
+# as modal._EXPONENT_FLOOR: every exponential stays above 1e-125 (no denormals)
+_EXPONENT_FLOOR = -287.0
+
+
+def set_enabled(on: bool) -> bool:
+    """Use the kernels (True, where numba is installed) or the numpy code; returns the
+    previous setting."""
+    global ENABLED
+    previous = ENABLED
+    ENABLED = bool(on) and AVAILABLE
+    return previous
+
+
+def _jit(func):
+    if numba is None:
+        return func
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(func)
+
+
+@_jit
+def _floored(s):
+    if s.real < _EXPONENT_FLOOR:
+        return complex(_EXPONENT_FLOOR, s.imag)
+    return s
+
+
+@_jit
+def eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block):
+    """modal.Program.__call__'s product: the stacked coefficients S (5 + m + nc, F) of the
+    live modes (the first ``lr`` real and ``lc`` complex ones of lam, stored real first)
+    times the rows [tau^j / j!; Re e^{lam tau}; Im e^{lam tau}] at times tau (K,): (F, K).
+    On the uniform prefix tau[:n] the exponentials are block starts times ``offsets``
+    (e^{lam j h}, (m, block)), as modal._exp_rows."""
+    K = tau.size
+    F = S.shape[1]
+    m_all = lam.size
+    rows = 5 + lr + 2 * lc
+    B = np.empty((rows, K))
+    Sub = np.empty((F, rows))
+    for f in range(F):
+        for j in range(5 + lr):
+            Sub[f, j] = S[j, f]
+        for i in range(lc):
+            Sub[f, 5 + lr + i] = S[5 + nr + i, f]
+            Sub[f, 5 + lr + lc + i] = S[5 + m_all + i, f]
+    for k in range(K):
+        t = tau[k]
+        t2 = t * t / 2.0
+        t3 = t2 * t / 3.0
+        B[0, k] = 1.0
+        B[1, k] = t
+        B[2, k] = t2
+        B[3, k] = t3
+        B[4, k] = t3 * t / 4.0
+    n_blocks = (n + block - 1) // block
+    for i in range(lr + lc):
+        mode = i if i < lr else nr + (i - lr)
+        lm = lam[mode]
+        for b in range(n_blocks):
+            start = cmath.exp(_floored(lm * tau[b * block]))
+            for j in range(block):
+                k = b * block + j
+                if k >= n:
+                    break
+                e = start * offsets[mode, j]
+                B[5 + i, k] = e.real
+                if i >= lr:
+                    B[5 + lc + i, k] = e.imag
+        for k in range(n, K):
+            e = cmath.exp(_floored(lm * tau[k]))
+            B[5 + i, k] = e.real
+            if i >= lr:
+                B[5 + lc + i, k] = e.imag
+    return Sub @ B
+
+
+@_jit
+def _column_at(S, lam, nr, tau):
+    """(value, time derivative) at tau of one stacked column S (5 + m + nc,)."""
+    m = lam.size
+    t2 = tau * tau / 2.0
+    t3 = t2 * tau / 3.0
+    value = S[0] + tau * S[1] + t2 * S[2] + t3 * S[3] + t3 * tau / 4.0 * S[4]
+    slope = S[1] + tau * S[2] + t2 * S[3] + t3 * S[4]
+    for i in range(m):
+        e = cmath.exp(lam[i] * tau)
+        le = lam[i] * e
+        value += e.real * S[5 + i]
+        slope += le.real * S[5 + i]
+        if i >= nr:
+            value += e.imag * S[5 + m + i - nr]
+            slope += le.imag * S[5 + m + i - nr]
+    return value, slope
+
+
+@_jit
+def column_root(S, lam, nr, a, b, fa, fb, xtol):
+    """events.locate_root of one stacked column S (the event function): Newton steps kept
+    inside [a, b] with f(a) <= 0 < f(b), bisection where a step would leave it, the first
+    guess the secant's root from the grid values fa, fb."""
+    if fa > 0:
+        return a
+    x = 0.5 * (a + b)
+    if fb > fa:
+        x = a + (b - a) * (-fa / (fb - fa))
+        if not (a < x < b):
+            x = 0.5 * (a + b)
+    for _ in range(200):
+        fx, dfx = _column_at(S, lam, nr, x)
+        if fx > 0:
+            b = x
+        else:
+            a = x
+        step = fx / dfx if dfx != 0.0 else np.inf
+        if abs(step) <= xtol and a <= x - step <= b:
+            return x - step
+        x = x - step
+        if not (a < x < b):
+            x = 0.5 * (a + b)
+        if b - a <= xtol:
+            break
+    return 0.5 * (a + b)
+
+
+@_jit
+def modal_point(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau):
+    """modal.Segment.modal_point(tau, 2): z(tau) and its first two time integrals, (3, M)."""
+    M = lam.size
+    out = np.empty((3, M), dtype=np.complex128)
+    t2 = tau * tau / 2.0
+    t3 = t2 * tau / 3.0
+    for i in range(M):
+        s = lam[i] * tau
+        # expm1 of a complex s: e^a (cos b + i sin b) - 1 without cancellation
+        a, bb = s.real, s.imag
+        half = np.sin(0.5 * bb)
+        em1 = complex(np.expm1(a) * np.cos(bb) - 2.0 * half * half, np.exp(a) * np.sin(bb))
+        ii = inv[i]
+        out[0, i] = (em1 + 1.0) * c[i] + p0[i] + p1[i] * tau
+        out[1, i] = c[i] * em1 * ii + p0[i] * tau + p1[i] * t2
+        out[2, i] = c[i] * (em1 - s) * (ii * ii) + p0[i] * t2 + p1[i] * t3
+    powers = np.array([1.0, tau, t2, t3, t2 * t2 / 6.0])
+    for i in zero_index:  # lam = 0 to round-off: a polynomial
+        for k in range(3):
+            out[k, i] = z0[i] * powers[k] + beta0[i] * powers[k + 1] + beta1[i] * powers[k + 2]
+    return out
+
+
+@_jit
+def first_crossing(prev, G):
+    """events.first_crossing of the rows [prev; G]: the first row i >= 1 where some column
+    goes from <= 0 to > 0 (-1 if none) and which columns do there."""
+    K, F = G.shape
+    cols = np.zeros(F, dtype=np.bool_)
+    for k in range(K):
+        found = False
+        for f in range(F):
+            before = prev[f] if k == 0 else G[k - 1, f]
+            if before <= 0.0 and G[k, f] > 0.0:
+                cols[f] = True
+                found = True
+        if found:
+            return k + 1, cols
+    return -1, cols
+
+
+@_jit
+def column_extrema(tau, Q):
+    """Each column's first largest and first smallest value of Q (n, C) at times tau (n,),
+    with its grid neighbours, as simulator._segment_extrema keeps them: the indices k
+    (2, C), the values before / at / after and the three instants, (2, C) each."""
+    n, C = Q.shape
+    k = np.zeros((2, C), dtype=np.intp)
+    for c in range(C):
+        hi, lo = 0, 0
+        for i in range(1, n):
+            v = Q[i, c]
+            if v > Q[hi, c]:
+                hi = i
+            if v < Q[lo, c]:
+                lo = i
+        k[0, c], k[1, c] = hi, lo
+    fa, fv, fb = np.empty((2, C)), np.empty((2, C)), np.empty((2, C))
+    ta, tk, tb = np.empty((2, C)), np.empty((2, C)), np.empty((2, C))
+    for d in range(2):
+        for c in range(C):
+            i = k[d, c]
+            ia, ib = max(i - 1, 0), min(i + 1, n - 1)
+            fa[d, c], fv[d, c], fb[d, c] = Q[ia, c], Q[i, c], Q[ib, c]
+            ta[d, c], tk[d, c], tb[d, c] = tau[ia], tau[i], tau[ib]
+    return k, fa, fv, fb, ta, tk, tb
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) every kernel now, on small inputs of the types the
+    model passes, so that the first braking segment does not wait for it."""
+    if not ENABLED:
+        return
+    lam = np.array([-1.0 + 0.0j, -2.0 + 3.0j])
+    S = np.ones((5 + 2 + 1, 2))
+    tau = np.linspace(0.0, 1e-3, 4)
+    offsets = np.ones((2, 64), dtype=np.complex128)
+    eval_grid(S, lam, 1, 1, 1, tau, 0, offsets, 64)
+    column_root(np.ascontiguousarray(S[:, 0]), lam, 1, 0.0, 1e-3, -1.0, 1.0, 1e-12)
+    z = np.zeros(2, dtype=np.complex128)
+    modal_point(lam, z, z, z, z, np.zeros(1, dtype=np.intp), z, z, z, 1e-3)
+    first_crossing(np.zeros(2), np.ones((3, 2)))
+    column_extrema(tau, np.ones((4, 2)))
