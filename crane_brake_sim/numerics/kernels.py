@@ -109,6 +109,48 @@ def eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block):
 
 
 @_jit
+def bind_stacked(A, poly, T, order, nr, c, p0, p1, inv, zero, z0, beta0, beta1, scale, extra):
+    """modal.Program.__init__'s stacked coefficients (5 + m + nc, F) of one segment: the
+    polynomial rows from the requests' rows A (3 F, M) and the per-mode columns (p0, p1,
+    c / lam, c / lam^2; z0, beta0, beta1 at the zero modes) through poly (5, 3, 7), then
+    Re / -Im of c_m T_mf (T: (m, F), the modes in template order), times ``scale`` (F,)
+    plus ``extra`` (F, 3) on 1, tau, tau^2."""
+    M = c.size
+    F = A.shape[0] // 3
+    m = order.size
+    vec = np.zeros((M, 7), dtype=np.complex128)
+    for i in range(M):
+        ci = c[i] * inv[i]
+        vec[i, 0], vec[i, 1], vec[i, 2], vec[i, 3] = p0[i], p1[i], ci, ci * inv[i]
+        if zero[i]:
+            vec[i, 4], vec[i, 5], vec[i, 6] = z0[i], beta0[i], beta1[i]
+    U = np.dot(A, vec)  # (3 F, 7)
+    S = np.zeros((5 + m + (m - nr), F))
+    for j in range(5):
+        for level in range(3):
+            for col in range(7):
+                w = poly[j, level, col]
+                if w != 0.0:
+                    for f in range(F):
+                        S[j, f] += w * U[level * F + f, col].real
+    for r in range(m):
+        cr = c[order[r]]
+        for f in range(F):
+            cc = cr * T[r, f]
+            S[5 + r, f] = cc.real
+            if r >= nr:
+                S[5 + m + r - nr, f] = -cc.imag
+    for f in range(F):
+        sc = scale[f]
+        for r in range(S.shape[0]):
+            S[r, f] *= sc
+        S[0, f] += extra[f, 0]
+        S[1, f] += extra[f, 1]
+        S[2, f] += 2.0 * extra[f, 2]  # basis tau^2 / 2
+    return S
+
+
+@_jit
 def _column_at(S, lam, nr, tau):
     """(value, time derivative) at tau of one stacked column S (5 + m + nc,)."""
     m = lam.size
@@ -239,4 +281,8 @@ def warm_up() -> None:
     z = np.zeros(2, dtype=np.complex128)
     modal_point(lam, z, z, z, z, np.zeros(1, dtype=np.intp), z, z, z, 1e-3)
     first_crossing(np.zeros(2), np.ones((3, 2)))
+    A = np.ones((6, 2), dtype=np.complex128)
+    bind_stacked(A, np.ones((5, 3, 7)), np.ones((2, 2), dtype=np.complex128),
+                 np.arange(2), 1, z, z, z, z, np.zeros(2, dtype=np.bool_), z, z, z,
+                 np.ones(2), np.zeros((2, 3)))
     column_extrema(tau, np.ones((4, 2)))

@@ -214,6 +214,12 @@ class Program:
         self.template = tp
         F = tp.F
         c = seg.c
+        if kernels.ENABLED:
+            self._stacked = kernels.bind_stacked(
+                tp._A, _POLY, tp._T, tp.order, tp.nr, c, seg.p0, seg.p1, sys_.inv, sys_.zero,
+                seg.z0, seg.beta0, seg.beta1, np.ones(F) if scale is None else scale,
+                np.zeros((F, 3)) if extra is None else extra)
+            return
         vec = seg.__dict__.get("_program_vec")
         if vec is None:  # the same for every program bound to this segment
             zm, inv = sys_.zero, sys_.inv
