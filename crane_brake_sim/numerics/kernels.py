@@ -267,6 +267,48 @@ def column_extrema(tau, Q):
     return k, fa, fv, fb, ta, tk, tb
 
 
+@_jit
+def settle_candidates(group, c, sg, tb, fb, margin, hopeful, t_ex, v_ex, t0, hi, lo):
+    """simulator._refine_candidates' last step, segment by segment (``group``: each
+    candidate's segment, in order): a hopeful candidate whose refined value (t_ex, v_ex)
+    can still beat the largest (sg > 0) / smallest value known before its segment counts
+    with the refined value, where that is not worse than the grid value; every other one
+    with its grid value (tb, fb). Raises hi / lo in place; returns the instants (t0 + tau),
+    columns and values, per segment the grid values first, then the refined ones."""
+    n = c.size
+    out_t = np.empty(n)
+    out_c = np.empty(n, dtype=c.dtype)
+    out_v = np.empty(n)
+    live = np.zeros(n, dtype=np.bool_)
+    w = 0
+    a = 0
+    while a < n:
+        b = a
+        while b < n and group[b] == group[a]:
+            b += 1
+        for i in range(a, b):
+            best = hi[c[i]] if sg[i] > 0 else -lo[c[i]]
+            live[i] = hopeful[i] and sg[i] * fb[i] + margin[i] >= best
+            if not live[i]:
+                out_t[w], out_c[w], out_v[w] = t0[i] + tb[i], c[i], fb[i]
+                w += 1
+        for i in range(a, b):
+            if not live[i]:
+                continue
+            if sg[i] * v_ex[i] >= sg[i] * fb[i]:
+                t, v = t0[i] + t_ex[i], v_ex[i]
+            else:  # (the grid point, should the iteration fail)
+                t, v = t0[i] + tb[i], fb[i]
+            out_t[w], out_c[w], out_v[w] = t, c[i], v
+            w += 1
+            if sg[i] > 0:  # a column at most once per direction in a segment
+                hi[c[i]] = max(hi[c[i]], v)
+            else:
+                lo[c[i]] = min(lo[c[i]], v)
+        a = b
+    return out_t, out_c, out_v
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel now, on small inputs of the types the
     model passes, so that the first braking segment does not wait for it."""
@@ -286,3 +328,6 @@ def warm_up() -> None:
                  np.arange(2), 1, z, z, z, z, np.zeros(2, dtype=np.bool_), z, z, z,
                  np.ones(2), np.zeros((2, 3)))
     column_extrema(tau, np.ones((4, 2)))
+    ones, cols = np.ones(2), np.zeros(2, dtype=np.intp)
+    settle_candidates(cols, cols, ones, ones, ones, ones, np.ones(2, dtype=np.bool_), ones,
+                      ones, ones, ones.copy(), ones.copy())

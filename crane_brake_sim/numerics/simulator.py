@@ -506,7 +506,7 @@ class BrakingSimulator:
         # extrema found, not yet given to a sample: [(times, columns, values)]; and the
         # candidates to refine at the end of advance_to
         self._found_extrema: list = []
-        self._candidates: list = []
+        self._candidates = None  # _Candidates of the segments since the last refinement
         self._segment_values: list = []  # each segment's grid values until advance_to's end
         self._stop_drive(t_stop)
         self._resolve_modes(t_stop, set())
@@ -802,16 +802,15 @@ class BrakingSimulator:
         self._found_extrema.append(((t0 + tk)[keep], cols[keep], v[keep]))
         np.maximum(hi, v[:, 0].max(axis=0), out=hi)
         np.minimum(lo, v[:, 1].min(axis=0), out=lo)
-        # the candidates, segment by segment (worth's entries in order are grouped so)
-        count = worth.sum(axis=(1, 2))
-        fields = (cols[worth], np.broadcast_to(sign, k.shape)[worth], ta[worth], tk[worth],
-                  tb[worth], fa[worth], v[worth], fb[worth], margin[worth], k[worth] == 0,
-                  (k == n - 1)[worth])
-        end = np.cumsum(count)
-        for i in np.flatnonzero(count):
-            a, b = end[i] - count[i], end[i]
-            plan, t0_i, tau_end = segs[i][:3]
-            self._candidates.append((plan, t0_i, tau_end, *(f[a:b] for f in fields)))
+        # the candidates, in segment order (worth's entries in order are grouped so): one
+        # array per field over all of them, and each one's segment
+        if not worth.any():
+            return
+        group = np.broadcast_to(np.arange(len(segs))[:, None, None], k.shape)[worth]
+        self._candidates = _Candidates(
+            [seg[:3] for seg in segs], group, cols[worth],
+            np.broadcast_to(sign, k.shape)[worth], ta[worth], tk[worth], tb[worth], fa[worth],
+            v[worth], fb[worth], margin[worth], k[worth] == 0, (k == n - 1)[worth])
 
     def _refine_candidates(self) -> None:
         """Locate the candidates' extrema (see :meth:`_segment_extrema`) that can still
@@ -827,74 +826,62 @@ class BrakingSimulator:
         each one's result is its own), and then taken segment by segment as refined only
         where they can still beat the values as raised by the segments before: the
         result of refining one segment after the other, in one evaluation."""
-        hopeful, requests = self._hopeful_candidates()
-        t_all, v_all = refine_extrema(requests) if requests else (None, None)
-        hi, lo = self._extreme_hi, self._extreme_lo
-        i = 0  # the group's first candidate in the refined arrays
-        for (plan, t0, tau_end, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start,
-             at_end), mask in zip(self._candidates, hopeful):
-            if mask is None:
-                self._found_extrema.append((t0 + tb, c, fb))
-                continue
-            k = int(mask.sum())
-            t_ex, v_ex = t_all[i:i + k], v_all[i:i + k]
-            i += k
-            live = mask.copy()  # the hopeful ones that can still beat the values known now
-            best = np.where(sg > 0, hi[c], -lo[c])
-            live[mask] = still = sg[mask] * fb[mask] + margin[mask] >= best[mask]
-            done = ~live
-            self._found_extrema.append((t0 + tb[done], c[done], fb[done]))
-            if not live.any():
-                continue
-            c, sg, tb, fb = (x[live] for x in (c, sg, tb, fb))
-            t_ex, v_ex = t_ex[still], v_ex[still]
-            better = sg * v_ex >= sg * fb  # (the grid point, should the iteration fail)
-            t_new, v_new = np.where(better, t_ex, tb), np.where(better, v_ex, fb)
-            self._found_extrema.append((t0 + t_new, c, v_new))
-            up = sg > 0  # a column at most once per direction in a segment
-            hi[c[up]] = np.maximum(hi[c[up]], v_new[up])
-            lo[c[~up]] = np.minimum(lo[c[~up]], v_new[~up])
-        self._candidates = []
-
-    def _hopeful_candidates(self) -> tuple[list, list]:
-        """Per candidate group (segment): which candidates can beat the largest / smallest
-        value known now and, at an end, move into the segment (None: none of them); and
-        the refinement requests of those (segment.refine_extrema), in group order."""
-        hi, lo = self._extreme_hi, self._extreme_lo
-        slopes = {}  # id(plan) -> plan.end_slopes() (the plans stay referenced meanwhile)
-        hopeful, requests = [], []
-        for (plan, t0, tau_end, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start,
-             at_end) in self._candidates:
-            best = np.where(sg > 0, hi[c], -lo[c])
-            live = sg * fb + margin >= best
-            if live.any() and (live & (at_start | at_end)).any():
-                slope = slopes.get(id(plan))
-                if slope is None:  # (both directions of a segment share them)
-                    slope = slopes[id(plan)] = plan.end_slopes()
-                inward = np.where(at_start, sg * slope[0, c], -sg * slope[1, c])
-                live &= ~(at_start | at_end) | (inward > 0)
-            if not live.any():
-                hopeful.append(None)
-                continue
-            hopeful.append(live)
-            c, sg, ta, tb, tc, fa, fb, fc = (x[live] for x in (c, sg, ta, tb, tc, fa, fb, fc))
+        cand, self._candidates = self._candidates, None
+        hopeful = self._hopeful_candidates(cand)
+        t_ex = np.zeros(cand.c.size)
+        v_ex = np.zeros(cand.c.size)
+        if hopeful.any():
             # start at the vertex of the parabola through the three grid points (inside
             # the segment), or halfway to the neighbour from an end
+            ta, tb, tc, fa, fb, fc = (x[hopeful] for x in (cand.ta, cand.tb, cand.tc,
+                                                           cand.fa, cand.fb, cand.fc))
             with np.errstate(divide="ignore", invalid="ignore"):
                 num = (tb - ta) ** 2 * (fb - fc) - (tb - tc) ** 2 * (fb - fa)
                 den = (tb - ta) * (fb - fc) - (tb - tc) * (fb - fa)
                 vertex = tb - 0.5 * num / den
             start = np.where(np.isfinite(vertex) & (vertex > ta) & (vertex < tc), vertex,
                              0.5 * (ta + tc))
-            requests.append((plan, ta, tc, start, c, sg))
-        return hopeful, requests
+            group, c, sg = cand.group[hopeful], cand.c[hopeful], cand.sg[hopeful]
+            cuts = np.flatnonzero(np.diff(group)) + 1  # hopeful ones, segment by segment
+            requests = [(cand.segments[group[a]][0], ta[a:b], tc[a:b], start[a:b], c[a:b],
+                         sg[a:b]) for a, b in zip(np.r_[0, cuts], np.r_[cuts, group.size])]
+            t_ex[hopeful], v_ex[hopeful] = refine_extrema(requests)
+        t0 = np.array([seg[1] for seg in cand.segments])[cand.group]
+        hi, lo = self._extreme_hi, self._extreme_lo
+        if kernels.ENABLED:
+            found = kernels.settle_candidates(cand.group, cand.c, cand.sg, cand.tb, cand.fb,
+                                              cand.margin, hopeful, t_ex, v_ex, t0, hi, lo)
+        else:
+            found = _settle_candidates(cand.group, cand.c, cand.sg, cand.tb, cand.fb,
+                                       cand.margin, hopeful, t_ex, v_ex, t0, hi, lo)
+        self._found_extrema.append(found)
+
+    def _hopeful_candidates(self, cand: "_Candidates") -> np.ndarray:
+        """Which candidates can beat the largest / smallest value known now and, at an end
+        of their segment, move into the segment (the quantity's slope there)."""
+        hi, lo = self._extreme_hi, self._extreme_lo
+        c, sg = cand.c, cand.sg
+        live = sg * cand.fb + cand.margin >= np.where(sg > 0, hi[c], -lo[c])
+        ends = live & (cand.at_start | cand.at_end)
+        if ends.any():
+            idx = np.flatnonzero(ends)
+            inward = np.empty(idx.size)
+            g = cand.group[idx]
+            for i in np.unique(g):  # (both directions of a segment share its slopes)
+                slope = cand.segments[i][0].end_slopes()
+                m = g == i
+                j = idx[m]
+                inward[m] = np.where(cand.at_start[j], sg[j] * slope[0, c[j]],
+                                     -sg[j] * slope[1, c[j]])
+            live[idx] = inward > 0
+        return live
 
     def _attach_extrema(self, tel: Telemetry) -> Telemetry:
         """Give each extremum found (times, columns, values) to the first sample of ``tel``
         at or after it; those after its last sample wait for the next samples."""
         if self._segment_values:
             self._grid_extrema()
-        if self._candidates:
+        if self._candidates is not None:
             self._refine_candidates()
         found = self._found_extrema
         if not found:
@@ -1730,6 +1717,48 @@ class BrakingSimulator:
             resistance_torque_Nm=np.asarray(resist, float),
             body_angle_rad=theta * self._own_shaft, body_speed_rad_s=w * self._own_shaft,
             stop_time_s=self.stop_time_s)
+
+
+class _Candidates:
+    """The grid extrema that may hide a larger one between grid points (one advance_to's):
+    their segments [(plan, t0, tau_end)] and, per candidate, its segment's index, column,
+    direction (+1 largest, -1 smallest), the instants and values before / at / after the
+    grid extremum, the margin a true extremum can exceed it by, and whether the grid point
+    is the segment's start or end."""
+
+    __slots__ = ("segments", "group", "c", "sg", "ta", "tb", "tc", "fa", "fb", "fc",
+                 "margin", "at_start", "at_end")
+
+    def __init__(self, *fields):
+        for name, value in zip(self.__slots__, fields):
+            setattr(self, name, value)
+
+
+def _settle_candidates(group, c, sg, tb, fb, margin, hopeful, t_ex, v_ex, t0, hi, lo):
+    """kernels.settle_candidates in numpy, segment by segment (its docstring)."""
+    out_t, out_c, out_v = [], [], []
+    cuts = np.flatnonzero(np.diff(group)) + 1
+    for a, b in zip(np.r_[0, cuts], np.r_[cuts, group.size]):
+        cc, s, tg, fg = c[a:b], sg[a:b], t0[a:b] + tb[a:b], fb[a:b]
+        best = np.where(s > 0, hi[cc], -lo[cc])
+        live = hopeful[a:b] & (s * fg + margin[a:b] >= best)
+        done = ~live
+        out_t.append(tg[done])
+        out_c.append(cc[done])
+        out_v.append(fg[done])
+        if not live.any():
+            continue
+        cc, s, tg, fg = cc[live], s[live], tg[live], fg[live]
+        te, ve = t0[a:b][live] + t_ex[a:b][live], v_ex[a:b][live]
+        better = s * ve >= s * fg  # (the grid point, should the iteration fail)
+        t_new, v_new = np.where(better, te, tg), np.where(better, ve, fg)
+        out_t.append(t_new)
+        out_c.append(cc)
+        out_v.append(v_new)
+        up = s > 0  # a column at most once per direction in a segment
+        hi[cc[up]] = np.maximum(hi[cc[up]], v_new[up])
+        lo[cc[~up]] = np.minimum(lo[cc[~up]], v_new[~up])
+    return np.concatenate(out_t), np.concatenate(out_c), np.concatenate(out_v)
 
 
 def _action_detail(action: Action, late: str) -> str:
