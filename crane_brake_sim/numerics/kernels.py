@@ -109,6 +109,54 @@ def eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block):
 
 
 @_jit
+def scan_chunk(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, t0, t_from,
+               t_to, ev_lo, ev_hi, prev):
+    """One chunk of a segment's event grid, evaluated and scanned, as simulator._grid,
+    modal.Program.__call__ (with step h) and first_crossing one after the other: the grid
+    points start + h j strictly inside (t_from, t_to) and t_to, as clock times (K,) and as
+    tau since the segment start t0; the stacked program S at those times, (F, K); the
+    first row i >= 1 of [prev; event rows ev_lo:ev_hi] where an event function crosses
+    zero upwards (-1 if none) and which ones do."""
+    j0 = int(np.floor((t_from - start) / h + 1e-9)) + 1
+    j1 = int(np.floor((t_to - start) / h + 1e-9))
+    while j0 <= j1 and start + h * j0 <= t_from:
+        j0 += 1
+    while j1 >= j0 and start + h * j1 >= t_to:
+        j1 -= 1
+    n_in = max(j1 - j0 + 1, 0)
+    K = n_in + 1
+    grid = np.empty(K)
+    tau = np.empty(K)
+    c0 = (start + h * j_seg) - t0
+    for i in range(n_in):
+        j = j0 + i
+        grid[i] = start + h * j
+        tau[i] = h * float(j - j_seg) + c0
+    grid[n_in] = t_to
+    tau[n_in] = t_to - t0
+    # the evenly spaced prefix (modal._uniform_grid_prefix) and the live modes (Program._live)
+    n = 0
+    if K >= 2 * block:
+        h1 = tau[1] - tau[0]
+        n = K if abs((tau[K - 1] - tau[K - 2]) - h1) <= 1e-9 * abs(h1) else K - 1
+        if n < 2 * block:
+            n = 0
+    lr, lc = rates_r.size, rates_c.size
+    if tau[0] > 0.0:
+        limit = 80.0 / tau[0]
+        lr = 0
+        while lr < rates_r.size and rates_r[lr] < limit:
+            lr += 1
+        lc = 0
+        while lc < rates_c.size and rates_c[lc] < limit:
+            lc += 1
+    out = eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block)
+    first, cols = first_crossing(prev, out[ev_lo:ev_hi].T) if ev_hi > ev_lo else (
+        -1, np.zeros(0, dtype=np.bool_))
+    return grid, tau, out, first, cols
+
+
+@_jit
 def bind_stacked(A, poly, T, order, nr, c, p0, p1, inv, zero, z0, beta0, beta1, scale, extra):
     """modal.Program.__init__'s stacked coefficients (5 + m + nc, F) of one segment: the
     polynomial rows from the requests' rows A (3 F, M) and the per-mode columns (p0, p1,
@@ -309,11 +357,17 @@ def settle_candidates(group, c, sg, tb, fb, margin, hopeful, t_ex, v_ex, t0, hi,
     return out_t, out_c, out_v
 
 
+_warm = False
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel now, on small inputs of the types the
-    model passes, so that the first braking segment does not wait for it."""
-    if not ENABLED:
+    model passes, so that the first braking segment does not wait for it: about 0.3 s from
+    the cache, several seconds the first time after an install. Once per process."""
+    global _warm
+    if not ENABLED or _warm:
         return
+    _warm = True
     lam = np.array([-1.0 + 0.0j, -2.0 + 3.0j])
     S = np.ones((5 + 2 + 1, 2))
     tau = np.linspace(0.0, 1e-3, 4)
@@ -323,6 +377,8 @@ def warm_up() -> None:
     z = np.zeros(2, dtype=np.complex128)
     modal_point(lam, z, z, z, z, np.zeros(1, dtype=np.intp), z, z, z, 1e-3)
     first_crossing(np.zeros(2), np.ones((3, 2)))
+    scan_chunk(S, lam, 1, np.ones(1), np.ones(1), offsets, 64, 0.0, 2e-4, 1, 0.0, 0.0, 1e-3,
+               0, 1, np.zeros(1))
     A = np.ones((6, 2), dtype=np.complex128)
     bind_stacked(A, np.ones((5, 3, 7)), np.ones((2, 2), dtype=np.complex128),
                  np.arange(2), 1, z, z, z, z, np.zeros(2, dtype=np.bool_), z, z, z,

@@ -152,6 +152,8 @@ class ProgramTemplate:
         rate = -self.lam.real
         self._rates_r = rate[:self.nr].tolist()
         self._rates_c = rate[self.nr:].tolist()
+        self._rate_arrays = (np.ascontiguousarray(rate[:self.nr]),
+                             np.ascontiguousarray(rate[self.nr:]))  # (the kernels')
         self.offsets = [0]
         for n in self.sizes:
             self.offsets.append(self.offsets[-1] + n)
@@ -307,6 +309,18 @@ class Program:
             return tp.nr, tp.nc
         limit = -_DECAYED / t0  # alive: decay rate below this
         return bisect_left(tp._rates_r, limit), bisect_left(tp._rates_c, limit)
+
+    def scan(self, start: float, h: float, j_seg: int, t0: float, t_from: float, t_to: float,
+             events: int, prev: np.ndarray):
+        """kernels.scan_chunk of this program: the event grid of step h in (t_from, t_to]
+        (clock times and tau, simulator._grid), the requests there (as :meth:`__call__`)
+        and the first upward zero crossing of request ``events`` after ``prev``."""
+        tp = self.template
+        o = tp.offsets
+        grid, tau, out, first, cols = kernels.scan_chunk(
+            self._stacked, tp.lam, tp.nr, *tp._rate_arrays, tp.block_offsets(h), _BLOCK,
+            start, h, j_seg, t0, t_from, t_to, o[events], o[events + 1], prev)
+        return grid, tau, [out[o[i]:o[i + 1]].T for i in range(len(o) - 1)], first, cols
 
     def column_root(self, request: int, col: int, a: float, b: float, fa: float,
                     fb: float, xtol: float) -> float:

@@ -52,6 +52,7 @@ from .run_length import MAX_DURATION_S, SETTLE_S
 from .segment import ModeData, SegmentPlan, refine_extrema
 
 _SIMULTANEOUS = 1e-10   # s: events closer than this are handled together
+_NO_EVENTS = np.zeros(0)  # (a mode without event functions)
 _CHUNK_POINTS = 4000    # grid points evaluated at once, at most
 _FIRST_CHUNK_POINTS = 128  # a segment starts with this many grid points ...
 _CHUNK_GROWTH = 4       # ... and grows by this factor while no event shows up
@@ -163,6 +164,7 @@ class BrakingSimulator:
     def __init__(self, config: Config, sample_rate_hz: float | None = None,
                  start_time_s: float = 0.0):
         self.config = config
+        kernels.warm_up()  # (once per process: the braking must not wait for a compilation)
         self.model = mdl = _crane_model(config)
         self.sample_rate_hz = float(sample_rate_hz or config.simulation.sample_rate_hz)
         self.start_time_s = float(start_time_s)
@@ -654,14 +656,21 @@ class BrakingSimulator:
             # grow the chunk while no event shows up, so a short segment costs little
             t_chunk = min(t_seg, t_cur + n_points * self._event_step)
             n_points = min(_CHUNK_GROWTH * n_points, _CHUNK_POINTS)
-            grid, tau, step = self._grid(t0, t_cur, t_chunk)
-            ev = plan.evaluate(tau, step)
+            if plan.n_events and prev is None:
+                # the mode is consistent at t0: the functions are non-positive there
+                prev = np.minimum(plan.events_at(0.0), 0.0)
+            if kernels.ENABLED:  # the grid, its evaluation and the crossing in one call
+                grid, tau, ev, first, cols = plan.scan(
+                    *self._grid_origin(t0), t_cur, t_chunk,
+                    np.ascontiguousarray(prev) if plan.n_events else _NO_EVENTS)
+            else:
+                grid, tau, step = self._grid(t0, t_cur, t_chunk)
+                ev = plan.evaluate(tau, step)
+                # the rows [prev; G]: row i is the grid point before grid[i]
+                first, cols = (self._first_crossing(prev, ev["events"]) if plan.n_events
+                               else (None, None))
             if plan.n_events:
                 G = ev["events"]
-                if prev is None:  # the mode is consistent at t0: the functions are non-positive there
-                    prev = np.minimum(plan.events_at(0.0), 0.0)
-                # the rows [prev; G]: row i is the grid point before grid[i]
-                first, cols = self._first_crossing(prev, G)
                 if first is not None:
                     ta = t_cur - t0 if first == 1 else tau[first - 2]
                     tb_ = tau[first - 1]
@@ -906,6 +915,15 @@ class BrakingSimulator:
         self._found_extrema = [(t[~here], c[~here], v[~here])] if (~here).any() else []
         return tel
 
+    def _grid_origin(self, t0: float) -> tuple[float, float, int]:
+        """The event grid start + h j of a segment from t0: (start, h, the index j of its
+        first point after t0). h divides the sample interval evenly, h <= event_step_s."""
+        dt = 1.0 / self.sample_rate_hz
+        sub = max(1, math.ceil(dt / self._event_step - 1e-9))
+        h = dt / sub
+        start = self.start_time_s
+        return start, h, math.floor((t0 - start) / h + 1e-9) + 1
+
     def _grid(self, t0: float, t_from: float, t_to: float) -> tuple[np.ndarray, np.ndarray, float]:
         """Event-detection instants in (t_from, t_to]: the sample instants, each sample
         interval split evenly so that no spacing exceeds ``event_step_s``, and t_to; as
@@ -916,11 +934,7 @@ class BrakingSimulator:
         to round-off whatever the clock reads: a node that ran for hours keeps the fast
         evaluation of uniform grids (modal.py). Both depend only on the segment, not on
         how it is cut into chunks."""
-        dt = 1.0 / self.sample_rate_hz
-        sub = max(1, math.ceil(dt / self._event_step - 1e-9))
-        h = dt / sub
-        start = self.start_time_s
-        j_seg = math.floor((t0 - start) / h + 1e-9) + 1  # the segment's first grid point
+        start, h, j_seg = self._grid_origin(t0)
         j0 = math.floor((t_from - start) / h + 1e-9) + 1
         j1 = math.floor((t_to - start) / h + 1e-9)
         j = np.arange(j0, j1 + 1)

@@ -49,6 +49,8 @@ def _worker_main(conn) -> None:  # pragma: no cover - runs in the child process
     # stop, and the first samples of the braking would be published that much late
     try:
         import crane_brake_sim.numerics.simulator  # noqa: F401
+        from crane_brake_sim.numerics import kernels
+        kernels.warm_up()  # (the compiled kernels too: numerics/kernels.py)
     except Exception:  # noqa: BLE001 - unpickling reports it then
         pass
     try:

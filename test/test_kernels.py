@@ -1,0 +1,104 @@
+"""The compiled kernels (numerics/kernels.py) against the numpy code they replace: the same
+runs to round-off, no compilation during a run, and the switch that turns them off."""
+import dataclasses
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from crane_brake_sim.model.parameters import config_dir, load_config
+from crane_brake_sim.model.summary import summarize
+from crane_brake_sim.numerics import kernels
+from crane_brake_sim.numerics.simulator import simulate
+
+needs_numba = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
+
+SCENARIOS = config_dir() / "scenarios"
+SLACK = {"rope_length_m": 2, "motor_speed_rpm": 712, "payload_mass_kg": 500,
+         "brakes.brake4.capacity_Nm": 7000, "brakes.brake6.capacity_Nm": 7000,
+         "brakes.brake4.ramp_s": 0.01, "brakes.brake6.ramp_s": 0.01}
+CASES = [(p.stem, p, {}) for p in sorted(SCENARIOS.glob("*.yaml"))] + [
+    ("scenario_a_category_1", SCENARIOS / "scenario_a.yaml", {"stop_category": 1}),
+    ("scenario_b_category_2", SCENARIOS / "scenario_b.yaml", {"stop_category": 2}),
+    ("slack_rope", SCENARIOS / "scenario_a.yaml", SLACK),
+    ("brake4_failed_lowering", SCENARIOS / "scenario_b.yaml", {"brakes.brake4.failed": True}),
+]
+
+
+def _run(path, overrides, compiled: bool):
+    previous = kernels.set_enabled(compiled)
+    try:
+        cfg = load_config(path, overrides=overrides)
+        result = simulate(cfg, until_held=True)
+        return result, summarize(result.telemetry, result.events, cfg)
+    finally:
+        kernels.set_enabled(previous)
+
+
+def _numbers(summary, prefix=""):
+    """The summary's numbers by key (the instants of peaks left out: where a quantity
+    stays at its peak, a brake's torque at its capacity, which instant is first is
+    decided by round-off)."""
+    out = {}
+    for key, value in summary.items():
+        if isinstance(value, dict):
+            out.update(_numbers(value, f"{prefix}{key}."))
+        elif isinstance(value, (int, float)) and not isinstance(value, bool) \
+                and "time_s" not in prefix + key:
+            out[prefix + key] = float(value)
+    return out
+
+
+@needs_numba
+@pytest.mark.parametrize("name,path,overrides", CASES, ids=[c[0] for c in CASES])
+def test_the_kernels_give_the_numpy_run_to_round_off(name, path, overrides):
+    fast, fast_summary = _run(path, overrides, True)
+    slow, slow_summary = _run(path, overrides, False)
+    assert [(e.kind, e.subject) for e in fast.events] == [(e.kind, e.subject) for e in slow.events]
+    np.testing.assert_allclose([e.time_s for e in fast.events], [e.time_s for e in slow.events],
+                               rtol=0, atol=1e-10)
+    a, b = fast.telemetry, slow.telemetry
+    assert len(a) == len(b) and len(a) > 1000
+    for field in dataclasses.fields(a):
+        x, y = getattr(a, field.name), getattr(b, field.name)
+        if not isinstance(x, np.ndarray):
+            continue
+        if x.dtype.kind != "f":
+            np.testing.assert_array_equal(x, y, err_msg=field.name)
+            continue
+        # within 1e-9 of each column's largest value (round-off, and event instants that
+        # differ by ~1e-13 s)
+        scale = np.maximum(np.abs(y).max(axis=0), 1e-6)
+        assert np.all(np.abs(x - y) <= 1e-9 * scale), field.name
+    for key, value in _numbers(slow_summary).items():
+        assert _numbers(fast_summary)[key] == pytest.approx(value, rel=1e-9, abs=1e-6), key
+    # each quantity's exact largest and smallest value
+    for col in np.unique(b.extrema.column):
+        for pick in (np.max, np.min):
+            ref = pick(b.extrema.value[b.extrema.column == col])
+            got = pick(a.extrema.value[a.extrema.column == col])
+            assert got == pytest.approx(ref, rel=1e-9, abs=1e-6), (col, pick.__name__)
+
+
+@needs_numba
+def test_a_run_compiles_nothing_after_the_warm_up():
+    """The warm-up compiles every kernel for the types the model passes: a run after it
+    compiles no new specialisation (which would stall the node's first braking segment)."""
+    kernels.warm_up()
+    dispatchers = {name: getattr(kernels, name) for name in dir(kernels)
+                   if hasattr(getattr(kernels, name), "signatures") and not name.startswith("_")}
+    before = {name: len(d.signatures) for name, d in dispatchers.items()}
+    assert all(before.values()), before
+    for _, path, overrides in CASES:
+        _run(path, overrides, True)
+    assert {name: len(d.signatures) for name, d in dispatchers.items()} == before
+
+
+def test_the_environment_selects_the_numpy_code():
+    env = dict(os.environ, CRANE_BRAKE_SIM_KERNELS="numpy")
+    out = subprocess.run([sys.executable, "-c", "from crane_brake_sim.numerics import kernels; "
+                          "print(kernels.AVAILABLE, kernels.ENABLED)"],
+                         env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
