@@ -102,3 +102,31 @@ def test_the_environment_selects_the_numpy_code():
                           "print(kernels.AVAILABLE, kernels.ENABLED)"],
                          env=env, capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
+
+
+@pytest.mark.parametrize("compiled", [True, False], ids=["kernels", "numpy"])
+def test_a_sample_does_not_depend_on_where_the_run_is_cut(compiled):
+    """The sample at t has the same value, to the last bit, whether the model was advanced
+    to t or past it (a chunk that ends at a sample or runs on; BLAS must not treat the
+    product's last column differently): what lets `simulate --from` reproduce a recording
+    exactly."""
+    if compiled and not kernels.AVAILABLE:
+        pytest.skip("numba is not installed")
+    from crane_brake_sim.numerics.simulator import BrakingSimulator
+    previous = kernels.set_enabled(compiled)
+    try:
+        cfg = load_config(SCENARIOS / "scenario_b.yaml",
+                          overrides={"simulation.sample_rate_hz": 1000.0, "rope_length_m": 20.0})
+        for t_cut in (0.4, 0.7, 1.1, 1.2, 1.3):
+            values = []
+            for beyond in (0.0, 0.25e-3, 0.6e-3):
+                sim = BrakingSimulator(cfg, sample_rate_hz=1000.0, start_time_s=-0.05)
+                sim.trigger_emergency_stop(0.0, "test")
+                tel = sim.advance_to(t_cut + beyond)
+                k = int(np.argmin(np.abs(tel.time_s - t_cut)))
+                values.append((tel.shaft_torque_Nm[k].copy(), tel.rope_force_N[k]))
+            for shaft, rope in values[1:]:
+                np.testing.assert_array_equal(shaft, values[0][0])
+                assert rope == values[0][1]
+    finally:
+        kernels.set_enabled(previous)

@@ -69,7 +69,9 @@ def eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block):
     F = S.shape[1]
     m_all = lam.size
     rows = 5 + lr + 2 * lc
-    B = np.empty((rows, K))
+    # the product's columns padded to whole blocks (zeros; modal._PRODUCT_COLUMNS): a
+    # sample's value must not depend on where its chunk ends
+    B = np.zeros((rows, -(-K // 16) * 16))
     Sub = np.empty((F, rows))
     for f in range(F):
         for j in range(5 + lr):
@@ -105,7 +107,7 @@ def eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block):
             B[5 + i, k] = e.real
             if i >= lr:
                 B[5 + lc + i, k] = e.imag
-    return Sub @ B
+    return (Sub @ B)[:, :K]
 
 
 @_jit
@@ -133,7 +135,10 @@ def scan_chunk(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, t0
         grid[i] = start + h * j
         tau[i] = h * float(j - j_seg) + c0
     grid[n_in] = t_to
-    tau[n_in] = t_to - t0
+    # (simulator._end_tau: on the grid as the grid's other points)
+    x = (t_to - start) / h
+    j_end = np.round(x)
+    tau[n_in] = (h * float(int(j_end) - j_seg) + c0) if abs(x - j_end) <= 1e-9 else t_to - t0
     # the evenly spaced prefix (modal._uniform_grid_prefix) and the live modes (Program._live)
     n = 0
     if K >= 2 * block:
@@ -271,6 +276,25 @@ def modal_point(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau):
 
 
 @_jit
+def _real_product(W, z):
+    out = np.empty(W.shape[0])
+    for r in range(W.shape[0]):
+        acc = 0.0
+        for i in range(W.shape[1]):
+            acc += W[r, i].real * z[i].real - W[r, i].imag * z[i].imag
+        out[r] = acc
+    return out
+
+
+@_jit
+def point_values(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau, W0, W1, W2):
+    """segment.SegmentPlan.evaluate_point: Re(W0 z), Re(W1 int z), Re(W2 int int z) at
+    tau (modal_point)."""
+    z = modal_point(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau)
+    return _real_product(W0, z[0]), _real_product(W1, z[1]), _real_product(W2, z[2])
+
+
+@_jit
 def first_crossing(prev, G):
     """events.first_crossing of the rows [prev; G]: the first row i >= 1 where some column
     goes from <= 0 to > 0 (-1 if none) and which columns do there."""
@@ -376,6 +400,8 @@ def warm_up() -> None:
     column_root(np.ascontiguousarray(S[:, 0]), lam, 1, 0.0, 1e-3, -1.0, 1.0, 1e-12)
     z = np.zeros(2, dtype=np.complex128)
     modal_point(lam, z, z, z, z, np.zeros(1, dtype=np.intp), z, z, z, 1e-3)
+    W = np.ones((3, 2), dtype=np.complex128)
+    point_values(lam, z, z, z, z, np.zeros(1, dtype=np.intp), z, z, z, 1e-3, W, W, W[:0])
     first_crossing(np.zeros(2), np.ones((3, 2)))
     scan_chunk(S, lam, 1, np.ones(1), np.ones(1), offsets, 64, 0.0, 2e-4, 1, 0.0, 0.0, 1e-3,
                0, 1, np.zeros(1))

@@ -283,7 +283,10 @@ class Program:
         # one matrix [basis; Re of the exponentials; Im of the complex ones], a row per
         # basis function, and one product with the stacked coefficients, (F, K): the time
         # axis is the long inner axis of every array here
-        B = np.empty((5 + m + lc, K))
+        # (columns padded to whole blocks of _PRODUCT_COLUMNS: see there)
+        Bp = np.empty((5 + m + lc, -(-K // _PRODUCT_COLUMNS) * _PRODUCT_COLUMNS))
+        Bp[:, K:] = 0.0
+        B = Bp[:, :K]
         B[0] = 1.0
         B[1] = tau
         np.multiply(tau, tau / 2.0, out=B[2])
@@ -294,7 +297,7 @@ class Program:
             _exp_rows(E, tau, n, lam, off)
             B[5:5 + m] = E.real[:, :K]
             B[5 + m:] = E.imag[lr:, :K]
-        out = S.T @ B
+        out = (S.T @ Bp)[:, :K]
         o = tp.offsets
         return [out[o[i]:o[i + 1]].T for i in range(len(o) - 1)]
 
@@ -368,6 +371,11 @@ _DECAYED = -80.0  # exponent below which a mode is left out of a whole grid
 # the same numbers where it overlaps.
 _BLOCK = 64
 _BLOCKED_MIN_POINTS = 2 * _BLOCK
+# The evaluation's product has its time columns padded to a multiple of this (zeros): BLAS
+# computes a column at the edge of a product with other instructions than one inside it
+# (a round-off apart), so without it a sample's value would depend on where its chunk
+# ends, and a replay that advances further would not reproduce a recording exactly.
+_PRODUCT_COLUMNS = 16
 
 
 def _uniform_prefix(tau: np.ndarray) -> int:

@@ -73,6 +73,7 @@ class ModeData:
         self.W_l1 = W[ends[2]:ends[4]]
         self.W_ev1 = W[ends[3]:ends[4]]
         self.W_l2 = W[ends[4]:]
+        self.W_l1_kept = np.ascontiguousarray(self.W_l1[:self.n_l1])  # (the level-1 outputs)
         self._templates = {}
 
     # order of the requests: outputs (the quantity rows after them), event functions,
@@ -222,6 +223,7 @@ class SegmentPlan:
         self.W_state, self.W_ev0, self.W_l1, self.W_ev1, self.W_l2 = (
             data.W_state, data.W_ev0, data.W_l1, data.W_ev1, data.W_l2)
         self.n_l1 = data.n_l1
+        self.W_l1_kept = data.W_l1_kept
         self.P = self._polynomials(caps)
         self.program = None
 
@@ -402,6 +404,14 @@ class SegmentPlan:
 
     def evaluate_point(self, tau: float) -> dict:
         """Same as evaluate() at a single time, without the (K, M) machinery."""
+        if kernels.ENABLED:
+            seg, sys_ = self.seg, self.seg.system
+            x, l1, l2 = kernels.point_values(sys_.lam, seg.c, seg.p0, seg.p1, sys_.inv,
+                                             sys_.zero_array, seg.z0, seg.beta0, seg.beta1,
+                                             float(tau), self.W_state, self.W_l1_kept,
+                                             self.W_l2)
+            return {"tau": np.array([tau]), "x": x[None, :], "l1": l1[None, :],
+                    "l2": l2[None, :]}
         z, z1, z2 = self.seg.modal_point(tau, 2)
         l1 = (self.W_l1[:self.n_l1] @ z1).real
         l2 = (self.W_l2 @ z2).real

@@ -948,7 +948,7 @@ class BrakingSimulator:
         tau = np.empty(n + 1)
         np.multiply(h, j[lo:lo + n] - j_seg, out=tau[:n])
         tau[:n] += (start + h * j_seg) - t0
-        tau[n] = t_to - t0
+        tau[n] = _end_tau(start, h, j_seg, t0, t_to)
         return g, tau, h
 
     # ------------------------------------------------------------------ switching
@@ -1731,6 +1731,18 @@ class BrakingSimulator:
             resistance_torque_Nm=np.asarray(resist, float),
             body_angle_rad=theta * self._own_shaft, body_speed_rad_s=w * self._own_shaft,
             stop_time_s=self.stop_time_s)
+
+
+def _end_tau(start: float, h: float, j_seg: int, t0: float, t_to: float) -> float:
+    """tau of a chunk's end t_to: on the event grid (to 1e-9 of a step) as the grid's
+    other points, h (j - j_seg) + (start + h j_seg - t0), so that a sample there has the
+    same value whether a chunk ends at it or runs past it (a replay that advances further
+    reproduces the recording exactly); off the grid t_to - t0."""
+    x = (t_to - start) / h
+    j = round(x)
+    if abs(x - j) <= 1e-9:
+        return h * (j - j_seg) + ((start + h * j_seg) - t0)
+    return t_to - t0
 
 
 class _Candidates:
