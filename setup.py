@@ -62,6 +62,9 @@ setup(
         # Parquet tables and Dask clusters for sweep / montecarlo / worstcase; optional
         # because rosdep has no keys for them (README, "Dependencies and why")
         "studies": ["pyarrow", "dask[distributed]"],
+        # the compiled kernels of the model (numerics/kernels.py), ~1.7x faster runs;
+        # optional because rosdep has no key for numba on Ubuntu 24.04 (README)
+        "fast": ["numba"],
         "test": ["pytest"],
     },
     zip_safe=True,
