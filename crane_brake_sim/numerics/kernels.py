@@ -384,6 +384,109 @@ def settle_candidates(group, c, sg, tb, fb, margin, hopeful, t_ex, v_ex, t0, hi,
 _warm = False
 
 
+@_jit
+def end_slopes(X, UA, U, b0, b1, tau, poly_slope, value, first_power, s, cap0, slope):
+    """segment.SegmentPlan.end_slopes: the quantities' time derivatives at the segment's
+    two ends, U (A x + b0 + b1 tau) plus the polynomial parts' slopes; the friction power
+    columns (from first_power, one per brake) s (slope w + cap w'), 0 where s = 0."""
+    Q, N = U.shape
+    rate = np.empty((2, Q))
+    for e in range(2):
+        for q in range(Q):
+            acc = 0.0
+            for i in range(N):
+                acc += X[e, i] * UA[q, i] + (b0[i] + tau[e] * b1[i]) * U[q, i]
+            rate[e, q] = acc + poly_slope[q]
+        for ib in range(s.size):
+            col = first_power + ib
+            rate[e, col] = s[ib] * (slope[ib] * value[e, col]
+                                    + (cap0[ib] + slope[ib] * tau[e]) * rate[e, col])
+    return rate
+
+
+@_jit
+def _bracket_point(lam, coef, M, t, e, is_power, s, cap0, slope, D, out):
+    """segment._Brackets.evaluate at one point t of one candidate, with e = e^{lam t}
+    (M,): the value and its first D - 1 time derivatives into out (D,)."""
+    t2 = t * (t / 2.0)
+    t3 = t2 * (t / 3.0)
+    basis = (1.0, t, t2, t3, t3 * (t / 4.0))
+    for d in range(D):
+        acc = 0.0
+        for j in range(d, 5):
+            acc += basis[j - d] * coef[j]
+        for i in range(M):
+            ed = e[i]
+            for _ in range(d):
+                ed = ed * lam[i]
+            acc += ed.real * coef[5 + i] + ed.imag * coef[5 + M + i]
+        out[d] = acc
+    if is_power:  # a friction power p = s cap(t) w(t) from the brake's speed w
+        cap = cap0 + slope * t
+        w0, w1 = out[0], out[1] if D > 1 else 0.0
+        w2 = out[2] if D > 2 else 0.0
+        out[0] = s * cap * w0
+        if D > 1:
+            out[1] = s * (slope * w0 + cap * w1)
+        if D > 2:
+            out[2] = s * (2.0 * slope * w1 + cap * w2)
+
+
+@_jit
+def refine_brackets(lam, coef, is_power, s, cap0, slope, tau_lo, tau_hi, tau_start, sign,
+                    points):
+    """segment.refine_extrema on the candidates' padded rows (segment._Brackets): the
+    value and two derivatives at ``points`` points across each bracket (exponentials as
+    e^{lam lo} times powers of e^{lam step}), one Newton step from the best point, the
+    value there and at tau_start; the best of the three (the instants, the values)."""
+    n, M = lam.shape
+    t_out = np.empty(n)
+    v_out = np.empty(n)
+    vals = np.empty((points, 3))
+    e = np.empty(M, dtype=np.complex128)
+    step_e = np.empty(M, dtype=np.complex128)
+    one = np.empty(1)
+    for c in range(n):
+        lo, hi, sg = tau_lo[c], tau_hi[c], sign[c]
+        spacing = (hi - lo) / (points - 1)
+        for i in range(M):
+            e[i] = cmath.exp(_floored(lo * lam[c, i]))
+            step_e[i] = cmath.exp(_floored(spacing * lam[c, i]))
+        best, j_best = -np.inf, 0
+        for p in range(points):
+            if p:
+                for i in range(M):
+                    e[i] = e[i] * step_e[i]
+            t = lo + spacing * p
+            _bracket_point(lam[c], coef[c], M, t, e, is_power[c], s[c], cap0[c], slope[c], 3,
+                           vals[p])
+            if vals[p, 0] * sg > best:
+                best, j_best = vals[p, 0] * sg, p
+        t_best, v_best = lo + spacing * j_best, vals[j_best, 0]
+        g, h = sg * vals[j_best, 1], sg * vals[j_best, 2]
+        step = -g / h if h < 0 else 0.0
+        if not abs(step) <= spacing:
+            step = 0.0
+        t_new = min(max(t_best + step, lo), hi)
+        for i in range(M):
+            e[i] = cmath.exp(_floored(t_new * lam[c, i]))
+        _bracket_point(lam[c], coef[c], M, t_new, e, is_power[c], s[c], cap0[c], slope[c], 1,
+                       one)
+        v_at = one[0]
+        ts = tau_start[c]
+        for i in range(M):
+            e[i] = cmath.exp(_floored(ts * lam[c, i]))
+        _bracket_point(lam[c], coef[c], M, ts, e, is_power[c], s[c], cap0[c], slope[c], 1, one)
+        v_start = one[0]
+        if sg * v_at >= sg * v_best:
+            t_best, v_best = t_new, v_at
+        if sg * v_best >= sg * v_start:
+            t_out[c], v_out[c] = t_best, v_best
+        else:
+            t_out[c], v_out[c] = ts, v_start
+    return t_out, v_out
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel now, on small inputs of the types the
     model passes, so that the first braking segment does not wait for it: about 0.3 s from
@@ -410,6 +513,11 @@ def warm_up() -> None:
                  np.arange(2), 1, z, z, z, z, np.zeros(2, dtype=np.bool_), z, z, z,
                  np.ones(2), np.zeros((2, 3)))
     column_extrema(tau, np.ones((4, 2)))
+    refine_brackets(np.ones((2, 3), dtype=np.complex128), np.ones((2, 11)),
+                    np.array([True, False]), np.ones(2), np.ones(2), np.ones(2), np.zeros(2),
+                    np.ones(2), np.zeros(2), np.ones(2), 17)
     ones, cols = np.ones(2), np.zeros(2, dtype=np.intp)
+    end_slopes(np.ones((2, 2)), np.ones((3, 2)), np.ones((3, 2)), ones, ones, ones, np.ones(3),
+               np.ones((2, 3)), 1, ones, ones, ones)
     settle_candidates(cols, cols, ones, ones, ones, ones, np.ones(2, dtype=np.bool_), ones,
                       ones, ones, ones.copy(), ones.copy())

@@ -327,6 +327,10 @@ class SegmentPlan:
         U, UA = self.data.quantity_rows(self.sim)
         b0, b1 = self.seg_forcing
         X, tau, value = self._end_states()
+        if kernels.ENABLED:
+            s, cap0, slope = self._power_brakes()
+            return kernels.end_slopes(X, UA, U, b0, b1, tau, self._quantity_poly()[:, 1],
+                                      value, self.power_columns()[0], s, cap0, slope)
         rate = X @ UA.T + (b0 + tau[:, None] * b1) @ U.T
         rate += self._quantity_poly()[:, 1]  # slipping brakes' capacity ramps, free fall
         # friction power of a slipping brake: p' = s (slope w + cap w'), 0 otherwise
@@ -352,6 +356,18 @@ class SegmentPlan:
         the brakes (the quantity rows give their drum speeds w)."""
         S, B = self.mdl.m - 1, len(self.mdl.brakes)
         return S + 2 + B, S + 2 + 2 * B
+
+    def _power_brakes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per brake: the slip direction s (0 for a failed or stuck brake, whose friction
+        power is 0), the capacity at the segment's start and its slope."""
+        mdl = self.mdl
+        s, cap0, slope = (np.zeros(len(mdl.brakes)) for _ in range(3))
+        for ib, bk in enumerate(mdl.brakes):
+            if bk.failed or self.state[bk.body] == STUCK:
+                continue
+            s[ib] = self.state[bk.body]
+            cap0[ib], slope[ib] = self.caps[bk.body]
+        return s, cap0, slope
 
     def power_factors(self, col: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """s, cap0 and the capacity's slope of the brake of each friction power column in
@@ -654,6 +670,10 @@ def refine_extrema(requests) -> tuple[np.ndarray, np.ndarray]:
     tau_lo, tau_hi, tau_start, col, sign = (np.concatenate([r[i] for r in requests])
                                             for i in range(1, 6))
     brackets = _Brackets([(r[0], r[4]) for r in requests])
+    if kernels.ENABLED:
+        b = brackets
+        return kernels.refine_brackets(b.lam, b.coef, b.is_power, b.s, b.cap0, b.slope, tau_lo,
+                                       tau_hi, tau_start, sign.astype(float), _REFINE_POINTS)
     n = col.size
     P = _REFINE_POINTS
     spacing = (tau_hi - tau_lo) / (P - 1)

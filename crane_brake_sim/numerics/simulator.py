@@ -874,15 +874,12 @@ class BrakingSimulator:
         ends = live & (cand.at_start | cand.at_end)
         if ends.any():
             idx = np.flatnonzero(ends)
-            inward = np.empty(idx.size)
-            g = cand.group[idx]
+            g, cj, sj = cand.group[idx], c[idx], sg[idx]
+            slopes = np.zeros((len(cand.segments), 2, self._extreme_hi.size))
             for i in np.unique(g):  # (both directions of a segment share its slopes)
-                slope = cand.segments[i][0].end_slopes()
-                m = g == i
-                j = idx[m]
-                inward[m] = np.where(cand.at_start[j], sg[j] * slope[0, c[j]],
-                                     -sg[j] * slope[1, c[j]])
-            live[idx] = inward > 0
+                slopes[i] = cand.segments[i][0].end_slopes()
+            live[idx] = np.where(cand.at_start[idx], sj * slopes[g, 0, cj],
+                                 -sj * slopes[g, 1, cj]) > 0
         return live
 
     def _attach_extrema(self, tel: Telemetry) -> Telemetry:
