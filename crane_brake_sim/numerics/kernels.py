@@ -1,19 +1,21 @@
 """Compiled kernels (numba) of the segment loop's hottest numerics, where numba is installed.
 
-A braking run is tens of segments of constant mode, and each segment makes a few hundred
-small numpy calls, so the run's time is mostly call overhead, not arithmetic. The kernels
-here do the pieces that are many numpy calls each in one compiled call: the closed-form
-solution on a time grid (modal.Program), the root of an event function, the solution at
-one instant (modal.Segment.modal_point), the first zero crossing on the event grid and a
-segment's grid extrema. Each one computes what the numpy code next to its caller computes,
-to round-off (test/test_kernels.py runs every scenario both ways).
+A braking run is tens of segments of constant mode, and each segment made a few hundred
+small numpy calls, so the run's time was mostly call overhead, not arithmetic. Each kernel
+here does in one compiled call what was a dozen or more numpy calls: a chunk of the event
+grid evaluated in closed form with its first upward zero crossing (modal.Program), an
+event's root, the state at a segment's end, a segment's program coefficients and its grid
+extrema, the slopes at its ends, and the refinement and settling of the extremum
+candidates. Each computes what the numpy code next to its caller computes, to round-off
+(test/test_kernels.py runs every shipped scenario both ways).
 
 numba is optional (``pip install numba``, the ``fast`` extra; rosdep has no key for it on
 Ubuntu 24.04, Jazzy's platform): without it, or with CRANE_BRAKE_SIM_KERNELS=numpy in the
 environment, ``ENABLED`` is False and the callers use their numpy code. Compiled code is
 cached on disk (numba's cache=True, next to this file or in the user's cache directory),
 so only the first process after an install compiles; :func:`warm_up` loads the kernels
-ahead of a time-critical first use (the node calls it at start-up).
+before a time-critical first use (the simulator's constructor and the node's look-ahead
+child call it).
 """
 from __future__ import annotations
 
@@ -313,33 +315,6 @@ def first_crossing(prev, G):
 
 
 @_jit
-def column_extrema(tau, Q):
-    """Each column's first largest and first smallest value of Q (n, C) at times tau (n,),
-    with its grid neighbours, as simulator._segment_extrema keeps them: the indices k
-    (2, C), the values before / at / after and the three instants, (2, C) each."""
-    n, C = Q.shape
-    k = np.zeros((2, C), dtype=np.intp)
-    for c in range(C):
-        hi, lo = 0, 0
-        for i in range(1, n):
-            v = Q[i, c]
-            if v > Q[hi, c]:
-                hi = i
-            if v < Q[lo, c]:
-                lo = i
-        k[0, c], k[1, c] = hi, lo
-    fa, fv, fb = np.empty((2, C)), np.empty((2, C)), np.empty((2, C))
-    ta, tk, tb = np.empty((2, C)), np.empty((2, C)), np.empty((2, C))
-    for d in range(2):
-        for c in range(C):
-            i = k[d, c]
-            ia, ib = max(i - 1, 0), min(i + 1, n - 1)
-            fa[d, c], fv[d, c], fb[d, c] = Q[ia, c], Q[i, c], Q[ib, c]
-            ta[d, c], tk[d, c], tb[d, c] = tau[ia], tau[i], tau[ib]
-    return k, fa, fv, fb, ta, tk, tb
-
-
-@_jit
 def settle_candidates(group, c, sg, tb, fb, margin, hopeful, t_ex, v_ex, t0, hi, lo):
     """simulator._refine_candidates' last step, segment by segment (``group``: each
     candidate's segment, in order): a hopeful candidate whose refined value (t_ex, v_ex)
@@ -487,6 +462,58 @@ def refine_brackets(lam, coef, is_power, s, cap0, slope, tau_lo, tau_hi, tau_sta
     return t_out, v_out
 
 
+@_jit
+def segment_extrema(g_tau, g_Q, q_ends, tau_end):
+    """simulator._segment_extrema: each quantity column's first largest and first smallest
+    value over a segment's start (q_ends[0] at tau 0), its event grid's points strictly
+    inside (0, tau_end - 1e-15) (g_tau, g_Q, in order) and its end (q_ends[1] at tau_end),
+    without joining them: the number n of those points, the indices k (2, C) into that
+    sequence, and the values before / at / after and the three instants, (2, C) each."""
+    a = 0
+    while a < g_tau.size and not g_tau[a] > 0.0:
+        a += 1
+    b = g_tau.size
+    while b > a and not g_tau[b - 1] < tau_end - 1e-15:
+        b -= 1
+    n = b - a + 2
+    C = q_ends.shape[1]
+
+    def value(i, c):
+        if i == 0:
+            return q_ends[0, c]
+        if i == n - 1:
+            return q_ends[1, c]
+        return g_Q[a + i - 1, c]
+
+    def instant(i):
+        if i == 0:
+            return 0.0
+        if i == n - 1:
+            return tau_end
+        return g_tau[a + i - 1]
+
+    k = np.zeros((2, C), dtype=np.intp)
+    for c in range(C):
+        hi, lo = 0, 0
+        v_hi, v_lo = value(0, c), value(0, c)
+        for i in range(1, n):
+            v = value(i, c)
+            if v > v_hi:
+                hi, v_hi = i, v
+            if v < v_lo:
+                lo, v_lo = i, v
+        k[0, c], k[1, c] = hi, lo
+    fa, fv, fb = np.empty((2, C)), np.empty((2, C)), np.empty((2, C))
+    ta, tk, tb = np.empty((2, C)), np.empty((2, C)), np.empty((2, C))
+    for d in range(2):
+        for c in range(C):
+            i = k[d, c]
+            ia, ib = max(i - 1, 0), min(i + 1, n - 1)
+            fa[d, c], fv[d, c], fb[d, c] = value(ia, c), value(i, c), value(ib, c)
+            ta[d, c], tk[d, c], tb[d, c] = instant(ia), instant(i), instant(ib)
+    return n, k, fa, fv, fb, ta, tk, tb
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel now, on small inputs of the types the
     model passes, so that the first braking segment does not wait for it: about 0.3 s from
@@ -512,7 +539,7 @@ def warm_up() -> None:
     bind_stacked(A, np.ones((5, 3, 7)), np.ones((2, 2), dtype=np.complex128),
                  np.arange(2), 1, z, z, z, z, np.zeros(2, dtype=np.bool_), z, z, z,
                  np.ones(2), np.zeros((2, 3)))
-    column_extrema(tau, np.ones((4, 2)))
+    segment_extrema(tau, np.ones((4, 2)), np.ones((2, 2)), 1e-3)
     refine_brackets(np.ones((2, 3), dtype=np.complex128), np.ones((2, 11)),
                     np.array([True, False]), np.ones(2), np.ones(2), np.ones(2), np.zeros(2),
                     np.ones(2), np.zeros(2), np.ones(2), 17)

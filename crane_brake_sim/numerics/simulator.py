@@ -727,10 +727,7 @@ class BrakingSimulator:
 
     @staticmethod
     def _first_crossing(prev: np.ndarray, G: np.ndarray):
-        """events.first_crossing of the rows [prev; G] (compiled where the kernels are on)."""
-        if kernels.ENABLED:
-            first, cols = kernels.first_crossing(prev, G)
-            return (None, None) if first < 0 else (first, np.flatnonzero(cols))
+        """events.first_crossing of the rows [prev; G]."""
         H = np.empty((G.shape[0] + 1, G.shape[1]))
         H[0] = prev
         H[1:] = G
@@ -750,8 +747,19 @@ class BrakingSimulator:
         exact values and are recorded as they are. The segments of one advance_to are
         reduced together (:meth:`_grid_extrema`); here their values are collected."""
         tau_end = t_end - t0
-        ends = np.array([0.0, tau_end])
         q_ends = plan.end_quantities()  # (from the states there)
+        if kernels.ENABLED:
+            if len(grid_q) == 1:
+                g_tau, g_q = grid_q[0]
+            else:
+                g_tau = np.concatenate([g[0] for g in grid_q]) if grid_q else np.zeros(0)
+                g_q = (np.concatenate([g[1] for g in grid_q]) if grid_q
+                       else np.zeros((0, q_ends.shape[1])))
+            n, k, fa, fv, fb, ta, tk, tb = kernels.segment_extrema(
+                np.ascontiguousarray(g_tau), np.ascontiguousarray(g_q), q_ends, tau_end)
+            self._segment_values.append((plan, t0, tau_end, n, k, fa, fv, fb, ta, tk, tb))
+            return
+        ends = np.array([0.0, tau_end])
         # the grid ends at the segment's end too: keep one of the two (distinct instants
         # around a grid maximum bracket a zero of the derivative); chunk by chunk, so that
         # only a chunk that has such a point is copied
@@ -767,10 +775,6 @@ class BrakingSimulator:
         tau = np.concatenate(taus)
         Q = np.concatenate(vals)
         n = len(tau)
-        if kernels.ENABLED:
-            k, fa, fv, fb, ta, tk, tb = kernels.column_extrema(tau, Q)
-            self._segment_values.append((plan, t0, tau_end, n, k, fa, fv, fb, ta, tk, tb))
-            return
         # each column's first largest and first smallest value (columns reduced as
         # contiguous rows of the transpose: numpy's reduction over axis 0 of a narrow
         # (n, Q) array runs an inner loop of length Q, several times slower)
