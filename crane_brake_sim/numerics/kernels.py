@@ -514,6 +514,84 @@ def segment_extrema(g_tau, g_Q, q_ends, tau_end):
     return n, k, fa, fv, fb, ta, tk, tb
 
 
+@_jit
+def block_telemetry(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slope, failed,
+                    stuck, shaft_q, shaft_w, twist, codes):
+    """segment.SegmentPlan.telemetry and simulator._raw_block of a taut-rope block: from
+    the evaluated outputs Yt (n_y, K), level-1 and level-2 rows L1t, L2t (each (., K)),
+    the arrays of BrakingSimulator._raw_block. ``idx``: the output rows (q start / end, w
+    start / end, vq, delta, N_d a, moment), the first quantity row, shafts S, brakes B,
+    drum free, drum stuck, phase code; ``fpar``: theta5_0, the hook constant, r, i_g, the
+    segment's t0, eta, the drum's slip direction; ``terms``: the friction work terms
+    (brake, s, cap, slope, level-1 row, level-2 row or -1); ``codes``: the brake state
+    codes open, slipping, stuck, failed."""
+    K = times.size
+    q0, q1, w0, w1, i_vq, i_delta, i_nda, i_moment = idx[0], idx[1], idx[2], idx[3], \
+        idx[4], idx[5], idx[6], idx[7]
+    n_out, S, B, drum_free, drum_stuck, phase_code = idx[8], idx[9], idx[10], idx[11], \
+        idx[12], idx[13]
+    theta5_0, hook_const, r, ig, t0, eta, sd = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], \
+        fpar[5], fpar[6]
+    nq, nw = q1 - q0, w1 - w0
+    q = np.empty((K, nq))
+    w = np.empty((K, nw))
+    vq, moment, theta5, hook = np.empty(K), np.empty(K), np.empty(K), np.empty(K)
+    T, resist = np.empty(K), np.empty(K)
+    brake_torque, capacity = np.empty((K, B)), np.empty((K, B))
+    states = np.empty((K, B), dtype=np.int8)
+    work = np.empty((K, B))
+    phase = np.full(K, phase_code, dtype=np.int8)
+    theta = np.empty((K, nw))
+    for k in range(K):
+        for j in range(nq):
+            q[k, j] = Yt[q0 + j, k]
+        for j in range(nw):
+            w[k, j] = Yt[w0 + j, k]
+        vq[k] = Yt[i_vq, k]
+        moment[k] = Yt[i_moment, k]
+        th5 = theta5_0 + L1t[0, k] if drum_free else theta5_0
+        theta5[k] = th5
+        hook[k] = Yt[i_nda, k] + r * th5 - Yt[i_delta, k] + hook_const
+        Tk = Yt[n_out + S, k]
+        T[k] = Tk
+        for ib in range(B):
+            work[k, ib] = work0[ib]
+        for t in range(terms.shape[0]):
+            ib, sgn, cap, sl = int(terms[t, 0]), terms[t, 1], terms[t, 2], terms[t, 3]
+            th = L1t[int(terms[t, 4]), k]
+            wk = cap * th
+            if sl != 0.0:
+                wk = wk + sl * (tau[k] * th - L2t[int(terms[t, 5]), k])
+            work[k, ib] += sgn * wk
+        dt = times[k] - t0
+        for ib in range(B):
+            brake_torque[k, ib] = Yt[n_out + S + 2 + ib, k] * ig
+            c = cap0[ib] + slope[ib] * dt
+            capacity[k, ib] = c
+            if failed[ib]:
+                states[k, ib] = codes[3]
+            elif stuck[ib]:
+                states[k, ib] = codes[2]
+            else:
+                states[k, ib] = codes[1] if c > 0.0 else codes[0]
+        if drum_stuck:  # held by the resistance: the shafts' torque on J5 less the rope's
+            shaft = 0.0
+            for j in range(nq):
+                shaft += q[k, j] * shaft_q[j]
+            for j in range(nw):
+                shaft += w[k, j] * shaft_w[j]
+            resist[k] = -(shaft - r * Tk)
+        else:
+            resist[k] = -sd * (1.0 - eta) * r * Tk
+        for b in range(nw):
+            acc = th5
+            for j in range(nq):
+                acc += q[k, j] * twist[j, b]
+            theta[k, b] = acc
+    return (times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity, states,
+            work, phase, theta)
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel now, on small inputs of the types the
     model passes, so that the first braking segment does not wait for it: about 0.3 s from
@@ -544,6 +622,11 @@ def warm_up() -> None:
                     np.array([True, False]), np.ones(2), np.ones(2), np.ones(2), np.zeros(2),
                     np.ones(2), np.zeros(2), np.ones(2), 17)
     ones, cols = np.ones(2), np.zeros(2, dtype=np.intp)
+    block_telemetry(tau, tau, np.ones((12, 4)), np.ones((1, 4)), np.ones((1, 4)),
+                    np.array([0, 1, 1, 3, 3, 4, 5, 6, 7, 1, 2, 1, 0, 1]), np.ones(7), ones,
+                    np.array([[0, 1.0, 1.0, 0.0, 0, -1]]), ones, ones,
+                    np.zeros(2, dtype=np.bool_), np.zeros(2, dtype=np.bool_), np.ones(1),
+                    ones, np.ones((1, 2)), np.arange(4, dtype=np.int8))
     end_slopes(np.ones((2, 2)), np.ones((3, 2)), np.ones((3, 2)), ones, ones, ones, np.ones(3),
                np.ones((2, 3)), 1, ones, ones, ones)
     settle_candidates(cols, cols, ones, ones, ones, ones, np.ones(2, dtype=np.bool_), ones,

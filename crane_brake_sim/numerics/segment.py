@@ -21,6 +21,7 @@ from .modal import ProgramTemplate, Segment, _floored_exp
 if TYPE_CHECKING:
     from .simulator import BrakingSimulator
 
+_BRAKE_CODES = np.array([BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK, BRAKE_FAILED], np.int8)
 _REFINE_POINTS = 17  # points across a candidate's bracket of two event-grid steps (0.4 ms)
 
 
@@ -532,6 +533,8 @@ class SegmentPlan:
         tau = ev["tau"]
         Y = ev["y"]
         o = sim._output_index
+        if kernels.ENABLED and self.taut and sim.state_log is None:
+            return self._compiled_telemetry(times, ev)
         theta5, work = self._angle_and_work(ev)
         q, w = Y[:, o["q"]], Y[:, o["w"]]
         Nd_a, Nd_ad, moment = Y[:, o["Nd_a"]], Y[:, o["Nd_ad"]], Y[:, o["moment"]]
@@ -566,6 +569,26 @@ class SegmentPlan:
             resist = -sd * (1.0 - mdl.eta) * mdl.r * T
         return sim._raw_block(times, q, w, vq, moment, theta5, hook, T, resist, brake_torque,
                               capacity, states, work, np.full(K, self.phase_code, np.int8))
+
+
+    def _compiled_telemetry(self, times: np.ndarray, ev: dict) -> tuple:
+        """:meth:`telemetry` of a taut rope in one call (kernels.block_telemetry)."""
+        sim, mdl = self.sim, self.mdl
+        o = sim._output_index
+        S, B = mdl.m - 1, len(mdl.brakes)
+        cap0, slope, failed, stuck = self._brake_columns()
+        idx = np.array([o["q"].start, o["q"].stop, o["w"].start, o["w"].stop, o["vq"],
+                        o["delta"], o["Nd_a"], o["moment"], self.data.n_out, S, B,
+                        self.drum_free, self.state[mdl.drum] == STUCK, self.phase_code])
+        fpar = np.array([self.theta5_0, sim._hook_const, mdl.r, mdl.i_g, self.t0, mdl.eta,
+                         float(self.state[mdl.drum])])
+        terms = np.array([t[:4] + t[4:] for t in self.work_terms], dtype=float).reshape(-1, 6)
+        return kernels.block_telemetry(
+            np.ascontiguousarray(times, dtype=float), np.ascontiguousarray(ev["tau"]),
+            np.ascontiguousarray(ev["y"].T), np.ascontiguousarray(ev["l1"].T),
+            np.ascontiguousarray(ev["l2"].T), idx, fpar, self.work0, terms, cap0, slope,
+            failed, stuck, sim._shaft_q[mdl.drum], sim._shaft_w[mdl.drum],
+            sim._twist_to_angle, _BRAKE_CODES)
 
 
 class _Brackets:
