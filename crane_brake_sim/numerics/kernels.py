@@ -477,40 +477,47 @@ def segment_extrema(g_tau, g_Q, q_ends, tau_end):
         b -= 1
     n = b - a + 2
     C = q_ends.shape[1]
-
-    def value(i, c):
-        if i == 0:
-            return q_ends[0, c]
-        if i == n - 1:
-            return q_ends[1, c]
-        return g_Q[a + i - 1, c]
-
-    def instant(i):
-        if i == 0:
-            return 0.0
-        if i == n - 1:
-            return tau_end
-        return g_tau[a + i - 1]
-
+    # row by row (the grid's rows are contiguous): index and value of each column's first
+    # largest / smallest so far; sequence index i is grid row a + i - 1 inside
     k = np.zeros((2, C), dtype=np.intp)
+    v_hi = q_ends[0].copy()
+    v_lo = q_ends[0].copy()
+    for r in range(a, b):
+        i = r - a + 1
+        for c in range(C):
+            v = g_Q[r, c]
+            if v > v_hi[c]:
+                v_hi[c] = v
+                k[0, c] = i
+            if v < v_lo[c]:
+                v_lo[c] = v
+                k[1, c] = i
     for c in range(C):
-        hi, lo = 0, 0
-        v_hi, v_lo = value(0, c), value(0, c)
-        for i in range(1, n):
-            v = value(i, c)
-            if v > v_hi:
-                hi, v_hi = i, v
-            if v < v_lo:
-                lo, v_lo = i, v
-        k[0, c], k[1, c] = hi, lo
+        v = q_ends[1, c]
+        if v > v_hi[c]:
+            v_hi[c] = v
+            k[0, c] = n - 1
+        if v < v_lo[c]:
+            v_lo[c] = v
+            k[1, c] = n - 1
     fa, fv, fb = np.empty((2, C)), np.empty((2, C)), np.empty((2, C))
     ta, tk, tb = np.empty((2, C)), np.empty((2, C)), np.empty((2, C))
     for d in range(2):
         for c in range(C):
             i = k[d, c]
-            ia, ib = max(i - 1, 0), min(i + 1, n - 1)
-            fa[d, c], fv[d, c], fb[d, c] = value(ia, c), value(i, c), value(ib, c)
-            ta[d, c], tk[d, c], tb[d, c] = instant(ia), instant(i), instant(ib)
+            for slot, j in ((0, max(i - 1, 0)), (1, i), (2, min(i + 1, n - 1))):
+                if j == 0:
+                    v, t = q_ends[0, c], 0.0
+                elif j == n - 1:
+                    v, t = q_ends[1, c], tau_end
+                else:
+                    v, t = g_Q[a + j - 1, c], g_tau[a + j - 1]
+                if slot == 0:
+                    fa[d, c], ta[d, c] = v, t
+                elif slot == 1:
+                    fv[d, c], tk[d, c] = v, t
+                else:
+                    fb[d, c], tb[d, c] = v, t
     return n, k, fa, fv, fb, ta, tk, tb
 
 
