@@ -649,6 +649,7 @@ class BrakingSimulator:
                 t_seg = min(t_seg, tb)
                 break
         t_cur, found, n_points = t0, None, _FIRST_CHUNK_POINTS
+        origin = self._grid_origin(t0)  # (the event grid of this segment)
         prev = None  # event functions at t_cur: the last grid row of the previous chunk
         pieces = []  # (sample times, evaluated outputs) of each chunk
         grid_q = []  # (tau, quantities) on the event grid, for the extrema
@@ -661,7 +662,7 @@ class BrakingSimulator:
                 prev = np.minimum(plan.events_at(0.0), 0.0)
             if kernels.ENABLED:  # the grid, its evaluation and the crossing in one call
                 grid, tau, ev, first, cols = plan.scan(
-                    *self._grid_origin(t0), t_cur, t_chunk,
+                    *origin, t_cur, t_chunk,
                     np.ascontiguousarray(prev) if plan.n_events else _NO_EVENTS)
             else:
                 grid, tau, step = self._grid(t0, t_cur, t_chunk)
