@@ -233,6 +233,50 @@ def test_a_signalled_node_leaves_a_readable_file(tmp_path, sig):
         assert rc == -9
 
 
+_SIGTERM_SCRIPT = """
+import os, signal, threading, time
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions, get_current_signal_handlers_options
+from crane_brake_sim.ros.node import install_signal_handlers
+
+install_signal_handlers()          # as main() does, before rclpy.init
+rclpy.init()
+assert get_current_signal_handlers_options() == SignalHandlerOptions.ALL
+executor = SingleThreadedExecutor()
+try:
+    threading.Thread(target=os.kill, args=(os.getpid(), signal.SIGTERM)).start()
+    executor.spin()
+    print("spin returned")
+except KeyboardInterrupt:
+    print("KeyboardInterrupt")
+finally:
+    while rclpy.ok():   # rclpy's handler thread shuts the context down too: let it, first
+        time.sleep(0.01)
+    executor.shutdown()
+    rclpy.try_shutdown()
+"""
+
+
+def test_sigterm_ends_the_spin_by_keyboard_interrupt_whatever_rclpy_does_first():
+    """rclpy's SIGTERM handler wakes the executor and then, from another thread, shuts the
+    context down; an executor that wakes before the shutdown finds the context up and waits
+    again, with no timeout, for ever (a node under load that did not exit on SIGTERM). The
+    node's handler makes SIGTERM a KeyboardInterrupt in the main thread, as SIGINT is: the
+    spin ends by it whenever the signal comes, whichever of the two rclpy does first (the
+    context shutdown alone ends it without KeyboardInterrupt)."""
+    from crane_brake_sim.testing.harness import reserve_domain, ros_env
+
+    domain = reserve_domain()
+    try:
+        res = subprocess.run([sys.executable, "-c", _SIGTERM_SCRIPT], capture_output=True,
+                             text=True, timeout=WAIT_S, env=ros_env(domain.domain_id))
+    finally:
+        domain.release()
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ["KeyboardInterrupt"], (res.stdout, res.stderr)
+
+
 def test_a_signal_while_the_sim_clock_publishes_flat_out_is_a_clean_shutdown(tmp_path):
     """In sim mode at factor 0 the simulation thread publishes all the time, so a SIGINT
     shuts the context down under its publishes: that is the shutdown (exit 0), not a fatal

@@ -19,6 +19,7 @@ The GIL is the one resource the threads share; the node lowers Python's switch i
 from __future__ import annotations
 
 import gc
+import signal
 import sys
 import threading
 from datetime import datetime
@@ -445,6 +446,19 @@ class BrakeSimNode(Node):
         return self.loop.run
 
 
+def install_signal_handlers() -> None:
+    """SIGTERM ends the node as SIGINT does: by KeyboardInterrupt in the main thread.
+
+    Call before ``rclpy.init``. rclpy's own SIGTERM handler (installed by ``rclpy.init``)
+    wakes the executor by its signal guard condition and only then, from another thread, shuts
+    the contexts down; the executor checks the context once when it wakes, so if it wakes
+    first (a busy machine) it finds the context still up, waits again with no timeout, and no
+    one wakes it: the node never exits. rclpy's handler calls the one it replaced, as it does
+    for SIGINT (Python's KeyboardInterrupt); with this one installed first, the executor, woken
+    by the guard condition, raises KeyboardInterrupt whatever the order inside rclpy."""
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+
+
 def main(args=None) -> int:
     """Console-script entry point ``brake_sim_node``."""
     argv = sys.argv[1:] if args is None else list(args)[1:]
@@ -455,6 +469,7 @@ def main(args=None) -> int:
         print(usage_text())
         return 0
     sys.setswitchinterval(SWITCH_INTERVAL_S)
+    install_signal_handlers()
     rclpy.init(args=args)
     executor = SingleThreadedExecutor()
     node = None
@@ -479,7 +494,13 @@ def main(args=None) -> int:
                 rc = 1
             node.destroy_node()
         executor.shutdown()
-        rclpy.try_shutdown()
+        try:
+            rclpy.try_shutdown()
+        except Exception:  # noqa: BLE001 - RCLError
+            # after a signal, rclpy's handler thread shuts the context down too: between
+            # try_shutdown's check and its own shutdown, that is "already shut down"
+            if rclpy.ok():
+                raise
     return rc
 
 
