@@ -185,12 +185,16 @@ class SummaryAccumulator:
             last = steps_v[-1] if steps_v else 0.0
             if all(not v.size or v.max() <= last for v in v_parts):
                 continue
-            times, speeds = ((t_parts[0], v_parts[0]) if len(t_parts) == 1
-                             else (np.concatenate(t_parts), np.concatenate(v_parts)))
+            # only values above the record so far can make a step (the others never
+            # exceed the running record): those, in time order
+            ups = [(t_[v_ > last], v_[v_ > last]) for t_, v_ in zip(t_parts, v_parts)]
+            times, speeds = ((ups[0][0], ups[0][1]) if len(ups) == 1
+                             else (np.concatenate([u[0] for u in ups]),
+                                   np.concatenate([u[1] for u in ups])))
             order = np.argsort(times, kind="stable")
             times, speeds = times[order], speeds[order]
-            record = np.maximum.accumulate(np.maximum(speeds, steps_v[-1] if steps_v else 0.0))
-            prev = np.concatenate([[steps_v[-1] if steps_v else 0.0], record[:-1]])
+            record = np.maximum.accumulate(speeds)
+            prev = np.concatenate([[last], record[:-1]])
             grew = record > prev
             steps_t.extend(times[grew].tolist())
             steps_v.extend(record[grew].tolist())
