@@ -540,61 +540,69 @@ def block_telemetry(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slo
     theta5_0, hook_const, r, ig, t0, eta, sd = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], \
         fpar[5], fpar[6]
     nq, nw = q1 - q0, w1 - w0
-    q = np.empty((K, nq))
-    w = np.empty((K, nw))
-    vq, moment, theta5, hook = np.empty(K), np.empty(K), np.empty(K), np.empty(K)
-    T, resist = np.empty(K), np.empty(K)
-    brake_torque, capacity = np.empty((K, B)), np.empty((K, B))
-    states = np.empty((K, B), dtype=np.int8)
-    work = np.empty((K, B))
-    phase = np.full(K, phase_code, dtype=np.int8)
-    theta = np.empty((K, nw))
+    # the (K, .) arrays as transposes of (., K) ones, as the numpy code's views of the
+    # evaluation: every loop below runs along a contiguous row
+    qT, wT = np.empty((nq, K)), np.empty((nw, K))
+    for j in range(nq):
+        qT[j] = Yt[q0 + j]
+    for j in range(nw):
+        wT[j] = Yt[w0 + j]
+    vq, moment = Yt[i_vq].copy(), Yt[i_moment].copy()
+    T = Yt[n_out + S].copy()
+    theta5 = np.empty(K)
     for k in range(K):
-        for j in range(nq):
-            q[k, j] = Yt[q0 + j, k]
-        for j in range(nw):
-            w[k, j] = Yt[w0 + j, k]
-        vq[k] = Yt[i_vq, k]
-        moment[k] = Yt[i_moment, k]
-        th5 = theta5_0 + L1t[0, k] if drum_free else theta5_0
-        theta5[k] = th5
-        hook[k] = Yt[i_nda, k] + r * th5 - Yt[i_delta, k] + hook_const
-        Tk = Yt[n_out + S, k]
-        T[k] = Tk
-        for ib in range(B):
-            work[k, ib] = work0[ib]
-        for t in range(terms.shape[0]):
-            ib, sgn, cap, sl = int(terms[t, 0]), terms[t, 1], terms[t, 2], terms[t, 3]
-            th = L1t[int(terms[t, 4]), k]
+        theta5[k] = theta5_0 + L1t[0, k] if drum_free else theta5_0
+    hook = np.empty(K)
+    for k in range(K):
+        hook[k] = Yt[i_nda, k] + r * theta5[k] - Yt[i_delta, k] + hook_const
+    workT, torqueT, capT = np.empty((B, K)), np.empty((B, K)), np.empty((B, K))
+    statesT = np.empty((B, K), dtype=np.int8)
+    for ib in range(B):
+        workT[ib] = work0[ib]
+        for k in range(K):
+            torqueT[ib, k] = Yt[n_out + S + 2 + ib, k] * ig
+            c = cap0[ib] + slope[ib] * (times[k] - t0)
+            capT[ib, k] = c
+            if failed[ib]:
+                statesT[ib, k] = codes[3]
+            elif stuck[ib]:
+                statesT[ib, k] = codes[2]
+            else:
+                statesT[ib, k] = codes[1] if c > 0.0 else codes[0]
+    for t in range(terms.shape[0]):
+        ib, sgn, cap, sl = int(terms[t, 0]), terms[t, 1], terms[t, 2], terms[t, 3]
+        r1, r2 = int(terms[t, 4]), int(terms[t, 5])
+        for k in range(K):
+            th = L1t[r1, k]
             wk = cap * th
             if sl != 0.0:
-                wk = wk + sl * (tau[k] * th - L2t[int(terms[t, 5]), k])
-            work[k, ib] += sgn * wk
-        dt = times[k] - t0
-        for ib in range(B):
-            brake_torque[k, ib] = Yt[n_out + S + 2 + ib, k] * ig
-            c = cap0[ib] + slope[ib] * dt
-            capacity[k, ib] = c
-            if failed[ib]:
-                states[k, ib] = codes[3]
-            elif stuck[ib]:
-                states[k, ib] = codes[2]
-            else:
-                states[k, ib] = codes[1] if c > 0.0 else codes[0]
-        if drum_stuck:  # held by the resistance: the shafts' torque on J5 less the rope's
-            shaft = 0.0
-            for j in range(nq):
-                shaft += q[k, j] * shaft_q[j]
-            for j in range(nw):
-                shaft += w[k, j] * shaft_w[j]
-            resist[k] = -(shaft - r * Tk)
-        else:
-            resist[k] = -sd * (1.0 - eta) * r * Tk
-        for b in range(nw):
-            acc = th5
-            for j in range(nq):
-                acc += q[k, j] * twist[j, b]
-            theta[k, b] = acc
+                wk = wk + sl * (tau[k] * th - L2t[r2, k])
+            workT[ib, k] += sgn * wk
+    resist = np.empty(K)
+    if drum_stuck:  # held by the resistance: the shafts' torque on J5 less the rope's
+        shaft = np.zeros(K)
+        for j in range(nq):
+            for k in range(K):
+                shaft[k] += qT[j, k] * shaft_q[j]
+        for j in range(nw):
+            for k in range(K):
+                shaft[k] += wT[j, k] * shaft_w[j]
+        for k in range(K):
+            resist[k] = -(shaft[k] - r * T[k])
+    else:
+        for k in range(K):
+            resist[k] = -sd * (1.0 - eta) * r * T[k]
+    thetaT = np.empty((nw, K))
+    for b in range(nw):
+        thetaT[b] = theta5
+        for j in range(nq):
+            tw = twist[j, b]
+            if tw != 0.0:
+                for k in range(K):
+                    thetaT[b, k] += qT[j, k] * tw
+    phase = np.full(K, phase_code, dtype=np.int8)
+    q, w, brake_torque, capacity = qT.T, wT.T, torqueT.T, capT.T
+    states, work, theta = statesT.T, workT.T, thetaT.T
     return (times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity, states,
             work, phase, theta)
 
