@@ -260,11 +260,15 @@ class SegmentPlan:
 
     # ---------------------------------------------------------------- exact extrema
 
-    def grid_quantities(self, tau: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    def grid_quantities(self, tau: np.ndarray, Y: np.ndarray, out=None) -> np.ndarray:
         """The quantity columns of :class:`~crane_brake_sim.model.telemetry.ExactExtrema`
         at times ``tau`` from the evaluated outputs Y (whose columns after the telemetry's
-        outputs are the quantity rows, ModeData.quantity_rows), (K, Q)."""
-        return self._with_powers(tau, np.array(Y[:, self.data.n_out:]))
+        outputs are the quantity rows, ModeData.quantity_rows), (K, Q); into ``out``
+        where given."""
+        if out is None:
+            return self._with_powers(tau, np.array(Y[:, self.data.n_out:]))
+        out[...] = Y[:, self.data.n_out:]
+        return self._with_powers(tau, out)
 
     def end_quantities(self) -> np.ndarray:
         """The quantity columns at the segment's start and end, (2, Q), from the states

@@ -652,7 +652,7 @@ class BrakingSimulator:
         origin = self._grid_origin(t0)  # (the event grid of this segment)
         prev = None  # event functions at t_cur: the last grid row of the previous chunk
         pieces = []  # (sample times, evaluated outputs) of each chunk
-        grid_q = []  # (tau, quantities) on the event grid, for the extrema
+        grid_values = _GridValues()  # (tau, quantities) on the event grid, for the extrema
         while t_cur < t_seg - 1e-15 and found is None:
             # grow the chunk while no event shows up, so a short segment costs little
             t_chunk = min(t_seg, t_cur + n_points * self._event_step)
@@ -685,7 +685,8 @@ class BrakingSimulator:
                 prev = G[-1]
             valid = tau < t_chunk - t0 if found is not None else slice(None)
             if self.stop_time_s is not None:  # (the extrema are the braking's)
-                grid_q.append((tau[valid], plan.grid_quantities(tau[valid], ev["y"][valid])))
+                grid_values.add(plan, tau[valid], ev["y"][valid],
+                                int((t_seg - t_chunk) / origin[1]) + 16)
             # samples of this chunk up to the chunk end (or the event)
             times = self._sample_times(t_cur, t_chunk)
             if times.size:
@@ -702,7 +703,7 @@ class BrakingSimulator:
             t_cur = t_chunk
         t_new = t_cur
         t_new, found, pieces, grid_q, crossing = self._rope_watch(plan, t0, t_new, found, pieces,
-                                                                  grid_q)
+                                                                  grid_values.chunks())
         self._judge_segment(t0, grid_q)
         block = None  # built before the switch changes the rope band and hook constant
         if len(pieces) == 1:
@@ -1745,6 +1746,35 @@ def _end_tau(start: float, h: float, j_seg: int, t0: float, t_to: float) -> floa
     if abs(x - j) <= 1e-9:
         return h * (j - j_seg) + ((start + h * j_seg) - t0)
     return t_to - t0
+
+
+class _GridValues:
+    """A segment's instants and quantity columns on its event grid, chunk after chunk, in
+    one array (the extrema and the outcome checks read them as one chunk: no joining)."""
+
+    __slots__ = ("tau", "Q", "n")
+
+    def __init__(self):
+        self.tau, self.Q, self.n = None, None, 0
+
+    def add(self, plan: SegmentPlan, tau: np.ndarray, Y: np.ndarray, room: int) -> None:
+        """Append a chunk (its instants and evaluated outputs); ``room``: about how many
+        grid points the rest of the segment can add (the array grows once, after the
+        first chunk, by that much)."""
+        m, n = tau.size, self.n
+        if self.tau is None or n + m > self.tau.size:
+            size = m if self.tau is None else n + m + room
+            grown_tau = np.empty(size)
+            grown_Q = np.empty((size, Y.shape[1] - plan.data.n_out))
+            if n:
+                grown_tau[:n], grown_Q[:n] = self.tau[:n], self.Q[:n]
+            self.tau, self.Q = grown_tau, grown_Q
+        self.tau[n:n + m] = tau
+        plan.grid_quantities(tau, Y, out=self.Q[n:n + m])
+        self.n = n + m
+
+    def chunks(self) -> list:
+        return [(self.tau[:self.n], self.Q[:self.n])] if self.n else []
 
 
 class _Candidates:
