@@ -206,6 +206,28 @@ def bind_stacked(A, poly, T, order, nr, c, p0, p1, inv, zero, z0, beta0, beta1, 
 
 
 @_jit
+def project_segment(Vinv, inv, x0, b0, b1):
+    """modal.Segment: the start state and the forcing b0 + b1 tau in modal coordinates
+    (z = Vinv x) and the particular solution p0 + p1 tau: z0, beta0, beta1, p0, p1 and
+    c = z0 - p0, (M,) each."""
+    M, N = Vinv.shape
+    z0 = np.zeros(M, dtype=np.complex128)
+    beta0 = np.zeros(M, dtype=np.complex128)
+    beta1 = np.zeros(M, dtype=np.complex128)
+    for i in range(M):
+        a, b, c = 0j, 0j, 0j
+        for j in range(N):
+            v = Vinv[i, j]
+            a += v * x0[j]
+            b += v * b0[j]
+            c += v * b1[j]
+        z0[i], beta0[i], beta1[i] = a, b, c
+    p1 = -beta1 * inv  # (inv is 0 at the zero modes: p0, p1 vanish there)
+    p0 = (p1 - beta0) * inv
+    return z0, beta0, beta1, p0, p1, z0 - p0
+
+
+@_jit
 def _column_at(S, lam, nr, tau):
     """(value, time derivative) at tau of one stacked column S (5 + m + nc,)."""
     m = lam.size
@@ -623,6 +645,7 @@ def warm_up() -> None:
     column_root(np.ascontiguousarray(S[:, 0]), lam, 1, 0.0, 1e-3, -1.0, 1.0, 1e-12)
     z = np.zeros(2, dtype=np.complex128)
     modal_point(lam, z, z, z, z, np.zeros(1, dtype=np.intp), z, z, z, 1e-3)
+    project_segment(np.ones((2, 3), dtype=np.complex128), z, np.ones(3), np.ones(3), np.ones(3))
     W = np.ones((3, 2), dtype=np.complex128)
     point_values(lam, z, z, z, z, np.zeros(1, dtype=np.intp), z, z, z, 1e-3, W, W, W[:0])
     first_crossing(np.zeros(2), np.ones((3, 2)))

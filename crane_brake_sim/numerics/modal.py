@@ -448,6 +448,10 @@ class Segment:
 
     def __init__(self, system: ModalSystem, x0: np.ndarray, b0: np.ndarray, b1: np.ndarray):
         self.system = system
+        if kernels.ENABLED:
+            (self.z0, self.beta0, self.beta1, self.p0, self.p1,
+             self.c) = kernels.project_segment(system.Vinv, system.inv, x0, b0, b1)
+            return
         self.z0 = system.project(x0)
         self.beta0 = system.project(b0)
         self.beta1 = system.project(b1)
