@@ -120,7 +120,7 @@ def scan_chunk(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, t0
     points start + h j strictly inside (t_from, t_to) and t_to, as clock times (K,) and as
     tau since the segment start t0; the stacked program S at those times, (F, K); the
     first row i >= 1 of [prev; event rows ev_lo:ev_hi] where an event function crosses
-    zero upwards (-1 if none) and which ones do."""
+    zero upwards (-1 if none) and which ones do; and the grid index j of the first point."""
     j0 = int(np.floor((t_from - start) / h + 1e-9)) + 1
     j1 = int(np.floor((t_to - start) / h + 1e-9))
     while j0 <= j1 and start + h * j0 <= t_from:
@@ -160,7 +160,7 @@ def scan_chunk(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, t0
     out = eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block)
     first, cols = first_crossing(prev, out[ev_lo:ev_hi].T) if ev_hi > ev_lo else (
         -1, np.zeros(0, dtype=np.bool_))
-    return grid, tau, out, first, cols
+    return grid, tau, out, first, cols, j0
 
 
 @_jit

@@ -317,13 +317,14 @@ class Program:
              events: int, prev: np.ndarray):
         """kernels.scan_chunk of this program: the event grid of step h in (t_from, t_to]
         (clock times and tau, simulator._grid), the requests there (as :meth:`__call__`)
-        and the first upward zero crossing of request ``events`` after ``prev``."""
+        and the first upward zero crossing of request ``events`` after ``prev``; the grid
+        index of the first point."""
         tp = self.template
         o = tp.offsets
-        grid, tau, out, first, cols = kernels.scan_chunk(
+        grid, tau, out, first, cols, j0 = kernels.scan_chunk(
             self._stacked, tp.lam, tp.nr, *tp._rate_arrays, tp.block_offsets(h), _BLOCK,
             start, h, j_seg, t0, t_from, t_to, o[events], o[events + 1], prev)
-        return grid, tau, [out[o[i]:o[i + 1]].T for i in range(len(o) - 1)], first, cols
+        return grid, tau, [out[o[i]:o[i + 1]].T for i in range(len(o) - 1)], first, cols, j0
 
     def column_root(self, request: int, col: int, a: float, b: float, fa: float,
                     fb: float, xtol: float) -> float:

@@ -401,13 +401,13 @@ class SegmentPlan:
              prev: np.ndarray):
         """The event grid of step h in (t_from, t_to] evaluated and scanned in one
         compiled call (modal.Program.scan): (grid, tau, the evaluate() dict, the first
-        crossing row or None, the crossing event functions)."""
-        grid, tau, (Y, G, L1, L2, *X), first, cols = self._program().scan(
+        crossing row or None, the crossing event functions, the grid index of grid[0])."""
+        grid, tau, (Y, G, L1, L2, *X), first, cols, j0 = self._program().scan(
             start, h, j_seg, self.t0, t_from, t_to, self.data.EVENTS, prev)
         ev = {"tau": tau, "y": Y, "events": G, "l1": L1, "l2": L2}
         if X:
             ev["x"] = X[0]
-        return grid, tau, ev, (None if first < 0 else first), np.flatnonzero(cols)
+        return grid, tau, ev, (None if first < 0 else first), np.flatnonzero(cols), j0
 
     def _program(self):
         if self.program is None:

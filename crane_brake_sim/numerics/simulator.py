@@ -660,9 +660,10 @@ class BrakingSimulator:
             if plan.n_events and prev is None:
                 # the mode is consistent at t0: the functions are non-positive there
                 prev = np.minimum(plan.events_at(0.0), 0.0)
+            j0 = None  # (the grid index of grid[0], where known)
             if kernels.ENABLED:  # the grid, its evaluation and the crossing in one call
-                grid, tau, ev, first, cols = plan.scan(
-                    *origin, t_cur, t_chunk,
+                grid, tau, ev, first, cols, j0 = plan.scan(
+                    *origin[:3], t_cur, t_chunk,
                     np.ascontiguousarray(prev) if plan.n_events else _NO_EVENTS)
             else:
                 grid, tau, step = self._grid(t0, t_cur, t_chunk)
@@ -688,8 +689,22 @@ class BrakingSimulator:
                 grid_values.add(plan, tau[valid], ev["y"][valid],
                                 int((t_seg - t_chunk) / origin[1]) + 16)
             # samples of this chunk up to the chunk end (or the event)
+            k_first = self._next_sample
             times = self._sample_times(t_cur, t_chunk)
-            if times.size:
+            take = None
+            if times.size and j0 is not None:
+                # sample k is grid point k sub: a strided slice of the grid, where its ends
+                # check out (the general search below otherwise)
+                sub = origin[3]
+                p0 = k_first * sub - j0
+                take = slice(p0, p0 + (times.size - 1) * sub + 1, sub)
+                tol = _time_tolerance(t_chunk)
+                if not (p0 >= 0 and take.stop <= grid.size and abs(grid[p0] - times[0]) < tol
+                        and abs(grid[take.stop - 1] - times[-1]) < tol):
+                    take = None
+            if take is not None:
+                pieces.append((times, {k: v[take] for k, v in ev.items()}))
+            elif times.size:
                 idx = grid.searchsorted(times)
                 idx = np.minimum(idx, grid.size - 1)
                 exact = np.abs(grid[idx] - times) < _time_tolerance(t_chunk)
@@ -918,14 +933,14 @@ class BrakingSimulator:
         self._found_extrema = [(t[~here], c[~here], v[~here])] if (~here).any() else []
         return tel
 
-    def _grid_origin(self, t0: float) -> tuple[float, float, int]:
+    def _grid_origin(self, t0: float) -> tuple[float, float, int, int]:
         """The event grid start + h j of a segment from t0: (start, h, the index j of its
-        first point after t0). h divides the sample interval evenly, h <= event_step_s."""
+        first point after t0, sub). h = the sample interval / sub, h <= event_step_s."""
         dt = 1.0 / self.sample_rate_hz
         sub = max(1, math.ceil(dt / self._event_step - 1e-9))
         h = dt / sub
         start = self.start_time_s
-        return start, h, math.floor((t0 - start) / h + 1e-9) + 1
+        return start, h, math.floor((t0 - start) / h + 1e-9) + 1, sub
 
     def _grid(self, t0: float, t_from: float, t_to: float) -> tuple[np.ndarray, np.ndarray, float]:
         """Event-detection instants in (t_from, t_to]: the sample instants, each sample
@@ -937,7 +952,7 @@ class BrakingSimulator:
         to round-off whatever the clock reads: a node that ran for hours keeps the fast
         evaluation of uniform grids (modal.py). Both depend only on the segment, not on
         how it is cut into chunks."""
-        start, h, j_seg = self._grid_origin(t0)
+        start, h, j_seg, _ = self._grid_origin(t0)
         j0 = math.floor((t_from - start) / h + 1e-9) + 1
         j1 = math.floor((t_to - start) / h + 1e-9)
         j = np.arange(j0, j1 + 1)
