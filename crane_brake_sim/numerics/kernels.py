@@ -544,6 +544,21 @@ def segment_extrema(g_tau, g_Q, q_ends, tau_end):
 
 
 @_jit
+def within_limits(Q, S, shaft_limit, rope_limit, speed_limit):
+    """simulator._judge_segment's common case: no |shaft torque| (columns :S) above
+    shaft_limit, no rope force (column S) above rope_limit, no |drum speed| (column -2)
+    above speed_limit on the grid values Q."""
+    C = Q.shape[1]
+    for k in range(Q.shape[0]):
+        for j in range(S):
+            if abs(Q[k, j]) > shaft_limit:
+                return False
+        if Q[k, S] > rope_limit or abs(Q[k, C - 2]) > speed_limit:
+            return False
+    return True
+
+
+@_jit
 def block_telemetry(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slope, failed,
                     stuck, shaft_q, shaft_w, twist, codes):
     """segment.SegmentPlan.telemetry and simulator._raw_block of a taut-rope block: from
@@ -660,6 +675,7 @@ def warm_up() -> None:
                     np.array([True, False]), np.ones(2), np.ones(2), np.ones(2), np.zeros(2),
                     np.ones(2), np.zeros(2), np.ones(2), 17)
     ones, cols = np.ones(2), np.zeros(2, dtype=np.intp)
+    within_limits(np.ones((3, 4)), 1, 1.0, 1.0, 1.0)
     block_telemetry(tau, tau, np.ones((12, 4)), np.ones((1, 4)), np.ones((1, 4)),
                     np.array([0, 1, 1, 3, 3, 4, 5, 6, 7, 1, 2, 1, 0, 1]), np.ones(7), ones,
                     np.array([[0, 1.0, 1.0, 0.0, 0, -1]]), ones, ones,

@@ -185,6 +185,13 @@ class ModeData:
         for kind, body, r0, r1 in sim._drive_event_rows(key):  # the drive's (drive.py)
             add(kind, body, r0, r1)
         self.funcs = funcs
+        # the event functions by kind, for SegmentPlan._polynomials (no string tests per
+        # segment): the brakes' break-loose rows (capacity in the polynomial), the zero-speed
+        # rows (sign), and the rest in order
+        self.capacity_rows = [(f.row, f.body) for f in funcs
+                              if f.kind == "break_loose" and f.body in sim._brake_of_body]
+        self.speed_rows = [(f.row, f.body) for f in funcs if f.kind == "zero_speed"]
+        self.other_funcs = [f for f in funcs if f.kind not in ("break_loose", "zero_speed")]
         self.R0 = np.array(rows0).reshape(-1, mdl.size)[:, keep]
         self.R1 = np.array(rows1).reshape(-1, mdl.size)[:, keep]
 
@@ -231,17 +238,19 @@ class SegmentPlan:
     def _polynomials(self, caps) -> np.ndarray:
         """Per-segment parts of the event functions: p0 + p1 tau + p2 tau^2, (F, 3); and the
         sign of the zero-speed functions (which depends on the slip direction)."""
-        sim, mdl, x0 = self.sim, self.mdl, self.x0
+        sim, mdl, x0, data = self.sim, self.mdl, self.x0, self.data
         P = np.zeros((self.n_events, 3))
         self.sign = np.ones(self.n_events)
+        for row, body in data.capacity_rows:
+            cap, slope = caps[body]
+            P[row, 0], P[row, 1] = -cap, -slope
+        for row, body in data.speed_rows:
+            self.sign[row] = -self.state[body]
+        if not data.other_funcs:
+            return P
         d0, v0, a0 = x0[mdl.idelta], x0[mdl.ivq], x0[mdl.ia]
-        for f in self.funcs:
-            if f.kind == "break_loose" and f.body in sim._brake_of_body:
-                cap, slope = caps[f.body]
-                P[f.row] = (-cap, -slope, 0.0)
-            elif f.kind == "zero_speed":
-                self.sign[f.row] = -self.state[f.body]
-            elif f.kind in ("refresh_shorter", "refresh_longer"):
+        for f in data.other_funcs:
+            if f.kind in ("refresh_shorter", "refresh_longer"):
                 L_e = sim._bucket_length(sim._bucket)
                 if f.kind == "refresh_shorter":
                     P[f.row, 0] = -(sim._theta5_for_length(L_e * (1 + sim._tol) ** -0.5) - self.theta5_0)

@@ -618,7 +618,7 @@ class BrakingSimulator:
         the brakes' (capacity, slope) at t0 where already known)."""
         mdl = self.model
         b0 = c.copy()
-        b1 = np.zeros_like(c)
+        b1 = np.zeros(c.shape)
         for body, s in self._state.items():
             if s == STUCK or body not in self._brake_of_body:
                 continue
@@ -1608,7 +1608,11 @@ class BrakingSimulator:
         for tau, Q in grid_q:
             if not tau.size:
                 continue
-            if (np.abs(Q[:, :S]).max(initial=0.0) <= lim.shaft_torque_Nm
+            if kernels.ENABLED:
+                if kernels.within_limits(Q, S, lim.shaft_torque_Nm, lim.rope_force_N,
+                                         lim.overspeed_rad_s):
+                    continue  # (the common case, in one pass)
+            elif (np.abs(Q[:, :S]).max(initial=0.0) <= lim.shaft_torque_Nm
                     and Q[:, S].max() <= lim.rope_force_N
                     and np.abs(Q[:, -2]).max() <= lim.overspeed_rad_s):
                 continue  # (the common case, in three reductions)
