@@ -76,6 +76,7 @@ def main(argv=None):
     cpu = {name: [] for name in names}
     cpu_warm = {name: [] for name in names}
     cpu_by_duration = {(name, d): [] for name in names for d in durations}
+    warm_by_duration = {(name, d): [] for name in names for d in durations}
     last = {}
     for cfg in configs.values():
         simulate(cfg)  # warm imports and caches of the process, not of the run
@@ -94,6 +95,9 @@ def main(argv=None):
                 t0 = time.process_time()
                 simulate(cfg, duration_s=d)
                 cpu_by_duration[(name, d)].append(time.process_time() - t0)
+                t0 = time.process_time()
+                simulate(cfg, duration_s=d)  # warm: the modes of the run just before
+                warm_by_duration[(name, d)].append(time.process_time() - t0)
     for name, cfg in configs.items():
         res = last[name]
         dur = cfg.simulation.duration_s
@@ -125,14 +129,17 @@ def main(argv=None):
         # the held phase is cheap: how the factor depends on the simulated time
         by_duration = {f"{d:g}": d / float(np.median(cpu_by_duration[(name, d)])) for d in durations}
         row["real_time_factor_by_duration_s"] = by_duration
+        warm_by = {f"{d:g}": d / float(np.median(warm_by_duration[(name, d)])) for d in durations}
+        row["warm_real_time_factor_by_duration_s"] = warm_by
         results["scenarios"][name] = row
         print(f"{name}: {dur:g} s simulated, {len(tel)} samples, {len(res.events)} events")
         print(f"  CPU per run: median {row['cpu_s_median'] * 1e3:.1f} ms, best {row['cpu_s_min'] * 1e3:.1f} ms"
               f" -> real-time factor {row['real_time_factor_median']:.0f}x (best {row['real_time_factor_best']:.0f}x)")
         print(f"  warm (the crane's modes kept from the run before): median "
               f"{row['warm_cpu_s_median'] * 1e3:.1f} ms -> {row['warm_real_time_factor_median']:.0f}x")
-        print("  real-time factor by simulated time after the stop: "
-              + ", ".join(f"{d} s: {f:.0f}x" for d, f in by_duration.items()))
+        print("  real-time factor by simulated time after the stop, cold: "
+              + ", ".join(f"{d} s: {f:.0f}x" for d, f in by_duration.items())
+              + "; warm: " + ", ".join(f"{d} s: {f:.0f}x" for d, f in warm_by.items()))
         print(f"  Radau reference (rtol {args.rtol:g}): {ref_cpu:.1f} s CPU for {args.reference_duration:g} s")
         for k in fast:
             print(f"  {k:18s} {fast[k]:14.3f}  ref {ref[k]:14.3f}  rel. error {err[k]:.2e}")
