@@ -402,6 +402,35 @@ def end_slopes(X, UA, U, b0, b1, tau, poly_slope, value, first_power, s, cap0, s
 
 
 @_jit
+def end_values(X, U, UA, b0, b1, tau_end, poly, first_power, s, cap0, slope):
+    """segment.SegmentPlan.end_quantities and end_slopes at once: the quantity columns
+    at the segment's start and end (U x plus the polynomial parts; a slipping brake's
+    friction power |cap(tau) w|, 0 where s = 0) and their time derivatives, (2, Q) each."""
+    Q, N = U.shape
+    value = np.empty((2, Q))
+    rate = np.empty((2, Q))
+    for e in range(2):
+        tau = tau_end if e else 0.0
+        for q in range(Q):
+            v, r = 0.0, 0.0
+            for i in range(N):
+                v += X[e, i] * U[q, i]
+                r += X[e, i] * UA[q, i] + (b0[i] + tau * b1[i]) * U[q, i]
+            value[e, q] = v
+            rate[e, q] = r + poly[q, 1]
+        for ib in range(s.size):
+            col = first_power + ib
+            cap = cap0[ib] + slope[ib] * tau
+            rate[e, col] = s[ib] * (slope[ib] * value[e, col] + cap * rate[e, col])
+        for q in range(Q):
+            value[e, q] += poly[q, 0] + tau * poly[q, 1]
+        for ib in range(s.size):
+            col = first_power + ib
+            value[e, col] = abs((cap0[ib] + slope[ib] * tau) * value[e, col]) if s[ib] else 0.0
+    return value, rate
+
+
+@_jit
 def _bracket_point(lam, coef, M, t, e, is_power, s, cap0, slope, D, out):
     """segment._Brackets.evaluate at one point t of one candidate, with e = e^{lam t}
     (M,): the value and its first D - 1 time derivatives into out (D,)."""
@@ -683,5 +712,7 @@ def warm_up() -> None:
                     ones, np.ones((1, 2)), np.arange(4, dtype=np.int8))
     end_slopes(np.ones((2, 2)), np.ones((3, 2)), np.ones((3, 2)), ones, ones, ones, np.ones(3),
                np.ones((2, 3)), 1, ones, ones, ones)
+    end_values(np.ones((2, 2)), np.ones((3, 2)), np.ones((3, 2)), ones, ones, 1e-3,
+               np.ones((3, 3)), 1, ones, ones, ones)
     settle_candidates(cols, cols, ones, ones, ones, ones, np.ones(2, dtype=np.bool_), ones,
                       ones, ones, ones.copy(), ones.copy())

@@ -288,6 +288,16 @@ class SegmentPlan:
         Q = U_x + poly[:, 0] + tau[:, None] * poly[:, 1]
         return self._with_powers(tau, Q)
 
+    def end_values(self) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`end_quantities` and :meth:`end_slopes` in one compiled call."""
+        U, UA = self.data.quantity_rows(self.sim)
+        X = np.empty((2, self.keep.size))
+        X[0], X[1] = self.x0[self.keep], self.x_end[self.keep]
+        b0, b1 = self.seg_forcing
+        s, cap0, slope = self._power_brakes()
+        return kernels.end_values(X, U, UA, b0, b1, self.tau_end, self._quantity_poly(),
+                                  self.power_columns()[0], s, cap0, slope)
+
     def _end_states(self):
         """(kept states, tau, quantity rows times the states) at the segment's start and
         end, (2, ...) each: shared by end_quantities and end_slopes."""

@@ -764,8 +764,8 @@ class BrakingSimulator:
         exact values and are recorded as they are. The segments of one advance_to are
         reduced together (:meth:`_grid_extrema`); here their values are collected."""
         tau_end = t_end - t0
-        q_ends = plan.end_quantities()  # (from the states there)
         if kernels.ENABLED:
+            q_ends, slopes = plan.end_values()  # (from the states there)
             if len(grid_q) == 1:
                 g_tau, g_q = grid_q[0]
             else:
@@ -774,8 +774,10 @@ class BrakingSimulator:
                        else np.zeros((0, q_ends.shape[1])))
             n, k, fa, fv, fb, ta, tk, tb = kernels.segment_extrema(
                 np.ascontiguousarray(g_tau), np.ascontiguousarray(g_q), q_ends, tau_end)
-            self._segment_values.append((plan, t0, tau_end, n, k, fa, fv, fb, ta, tk, tb))
+            self._segment_values.append((plan, t0, tau_end, n, k, fa, fv, fb, ta, tk, tb,
+                                         slopes))
             return
+        q_ends = plan.end_quantities()  # (from the states there)
         ends = np.array([0.0, tau_end])
         # the grid ends at the segment's end too: keep one of the two (distinct instants
         # around a grid maximum bracket a zero of the derivative); chunk by chunk, so that
@@ -804,7 +806,7 @@ class BrakingSimulator:
         ka, kb = np.maximum(k - 1, 0), np.minimum(k + 1, n - 1)
         cols = np.arange(Q.shape[1])
         self._segment_values.append((plan, t0, tau_end, n, k, Q[ka, cols], Q[k, cols],
-                                     Q[kb, cols], tau[ka], tau[k], tau[kb]))
+                                     Q[kb, cols], tau[ka], tau[k], tau[kb], None))
 
     def _grid_extrema(self) -> None:
         """The grid extrema of the segments collected by :meth:`_segment_extrema`, all of
@@ -838,7 +840,7 @@ class BrakingSimulator:
             return
         group = np.broadcast_to(np.arange(len(segs))[:, None, None], k.shape)[worth]
         self._candidates = _Candidates(
-            [seg[:3] for seg in segs], group, cols[worth],
+            [seg[:3] + seg[11:] for seg in segs], group, cols[worth],
             np.broadcast_to(sign, k.shape)[worth], ta[worth], tk[worth], tb[worth], fa[worth],
             v[worth], fb[worth], margin[worth], k[worth] == 0, (k == n - 1)[worth])
 
@@ -898,7 +900,8 @@ class BrakingSimulator:
             g, cj, sj = cand.group[idx], c[idx], sg[idx]
             slopes = np.zeros((len(cand.segments), 2, self._extreme_hi.size))
             for i in np.unique(g):  # (both directions of a segment share its slopes)
-                slopes[i] = cand.segments[i][0].end_slopes()
+                plan, _, _, known = cand.segments[i]
+                slopes[i] = plan.end_slopes() if known is None else known
             live[idx] = np.where(cand.at_start[idx], sj * slopes[g, 0, cj],
                                  -sj * slopes[g, 1, cj]) > 0
         return live
@@ -1798,7 +1801,7 @@ class _GridValues:
 
 class _Candidates:
     """The grid extrema that may hide a larger one between grid points (one advance_to's):
-    their segments [(plan, t0, tau_end)] and, per candidate, its segment's index, column,
+    their segments [(plan, t0, tau_end, the end slopes or None)] and, per candidate, its segment's index, column,
     direction (+1 largest, -1 smallest), the instants and values before / at / after the
     grid extremum, the margin a true extremum can exceed it by, and whether the grid point
     is the segment's start or end."""
