@@ -514,12 +514,13 @@ def refine_brackets(lam, coef, is_power, s, cap0, slope, tau_lo, tau_hi, tau_sta
 
 
 @_jit
-def segment_extrema(g_tau, g_Q, q_ends, tau_end):
+def segment_extrema(g_tau, g_Q, q_ends, tau_end, k_out, f_out):
     """simulator._segment_extrema: each quantity column's first largest and first smallest
     value over a segment's start (q_ends[0] at tau 0), its event grid's points strictly
     inside (0, tau_end - 1e-15) (g_tau, g_Q, in order) and its end (q_ends[1] at tau_end),
-    without joining them: the number n of those points, the indices k (2, C) into that
-    sequence, and the values before / at / after and the three instants, (2, C) each."""
+    without joining them: the number n of those points; into k_out (2, C) the indices into
+    that sequence, into f_out (6, 2, C) the values before / at / after and the three
+    instants."""
     a = 0
     while a < g_tau.size and not g_tau[a] > 0.0:
         a += 1
@@ -530,7 +531,8 @@ def segment_extrema(g_tau, g_Q, q_ends, tau_end):
     C = q_ends.shape[1]
     # row by row (the grid's rows are contiguous): index and value of each column's first
     # largest / smallest so far; sequence index i is grid row a + i - 1 inside
-    k = np.zeros((2, C), dtype=np.intp)
+    k = k_out
+    k[:] = 0
     v_hi = q_ends[0].copy()
     v_lo = q_ends[0].copy()
     for r in range(a, b):
@@ -551,8 +553,7 @@ def segment_extrema(g_tau, g_Q, q_ends, tau_end):
         if v < v_lo[c]:
             v_lo[c] = v
             k[1, c] = n - 1
-    fa, fv, fb = np.empty((2, C)), np.empty((2, C)), np.empty((2, C))
-    ta, tk, tb = np.empty((2, C)), np.empty((2, C)), np.empty((2, C))
+    fa, fv, fb, ta, tk, tb = f_out[0], f_out[1], f_out[2], f_out[3], f_out[4], f_out[5]
     for d in range(2):
         for c in range(C):
             i = k[d, c]
@@ -569,7 +570,58 @@ def segment_extrema(g_tau, g_Q, q_ends, tau_end):
                     fv[d, c], tk[d, c] = v, t
                 else:
                     fb[d, c], tb[d, c] = v, t
-    return n, k, fa, fv, fb, ta, tk, tb
+    return n
+
+
+@_jit
+def grid_extrema(k, f, n, t0, hi, lo):
+    """simulator._grid_extrema over the segments' buffers (k (S, 2, C); f (S, 6, 2, C): the
+    values before / at / after the grid extremum and the three instants; n (S,) their
+    points; t0 (S,) their starts): a grid extremum that cannot hide a larger one between
+    grid points (its margin, a grid step's change, does not reach the value known before
+    its segment) is found as it is, the others are candidates. Raises hi / lo in place;
+    returns the found (instants, columns, values) and the candidates' segment, column,
+    direction, the three instants and values, margin, and whether at the start / end."""
+    S, _, C = k.shape
+    best_hi, best_lo = hi.copy(), -lo  # the largest / (minus) smallest grid value before
+    total = S * 2 * C
+    out_t, out_v = np.empty(total), np.empty(total)
+    out_c = np.empty(total, dtype=np.intp)
+    group, col = np.empty(total, dtype=np.intp), np.empty(total, dtype=np.intp)
+    sign = np.empty(total)
+    ta, tb, tc, fa, fb, fc, margin = (np.empty(total), np.empty(total), np.empty(total),
+                                      np.empty(total), np.empty(total), np.empty(total),
+                                      np.empty(total))
+    at_start = np.empty(total, dtype=np.bool_)
+    at_end = np.empty(total, dtype=np.bool_)
+    w_found, w_cand = 0, 0
+    for i in range(S):
+        for d in range(2):
+            sg = 1.0 if d == 0 else -1.0
+            for c in range(C):
+                a, v, b = f[i, 0, d, c], f[i, 1, d, c], f[i, 2, d, c]
+                m = max(abs(b - v), abs(a - v))
+                before = best_hi[c] if d == 0 else best_lo[c]
+                if sg * v + m >= before and n[i] >= 2:
+                    group[w_cand], col[w_cand], sign[w_cand] = i, c, sg
+                    ta[w_cand], tb[w_cand], tc[w_cand] = f[i, 3, d, c], f[i, 4, d, c], f[i, 5, d, c]
+                    fa[w_cand], fb[w_cand], fc[w_cand], margin[w_cand] = a, v, b, m
+                    at_start[w_cand] = k[i, d, c] == 0
+                    at_end[w_cand] = k[i, d, c] == n[i] - 1
+                    w_cand += 1
+                else:
+                    out_t[w_found] = t0[i] + f[i, 4, d, c]
+                    out_c[w_found], out_v[w_found] = c, v
+                    w_found += 1
+        for c in range(C):  # (the next segment compares with this one's grid values too)
+            best_hi[c] = max(best_hi[c], f[i, 1, 0, c])
+            best_lo[c] = max(best_lo[c], -f[i, 1, 1, c])
+            hi[c] = max(hi[c], f[i, 1, 0, c])
+            lo[c] = min(lo[c], f[i, 1, 1, c])
+    w = w_cand
+    return (out_t[:w_found], out_c[:w_found], out_v[:w_found], group[:w], col[:w], sign[:w],
+            ta[:w], tb[:w], tc[:w], fa[:w], fb[:w], fc[:w], margin[:w], at_start[:w],
+            at_end[:w])
 
 
 @_jit
@@ -699,7 +751,9 @@ def warm_up() -> None:
     bind_stacked(A, np.ones((5, 3, 7)), np.ones((2, 2), dtype=np.complex128),
                  np.arange(2), 1, z, z, z, z, np.zeros(2, dtype=np.bool_), z, z, z,
                  np.ones(2), np.zeros((2, 3)))
-    segment_extrema(tau, np.ones((4, 2)), np.ones((2, 2)), 1e-3)
+    kb, fb_ = np.zeros((3, 2, 2), dtype=np.intp), np.zeros((3, 6, 2, 2))
+    segment_extrema(tau, np.ones((4, 2)), np.ones((2, 2)), 1e-3, kb[0], fb_[0])
+    grid_extrema(kb, fb_, np.full(3, 4, dtype=np.intp), np.zeros(3), np.zeros(2), np.zeros(2))
     refine_brackets(np.ones((2, 3), dtype=np.complex128), np.ones((2, 11)),
                     np.array([True, False]), np.ones(2), np.ones(2), np.ones(2), np.zeros(2),
                     np.ones(2), np.zeros(2), np.ones(2), 17)

@@ -510,6 +510,9 @@ class BrakingSimulator:
         self._found_extrema: list = []
         self._candidates = None  # _Candidates of the segments since the last refinement
         self._segment_values: list = []  # each segment's grid values until advance_to's end
+        # (the compiled path's: each segment's grid extrema, indices and values, by row)
+        self._segment_k = np.zeros((32, 2, n_cols), dtype=np.intp)
+        self._segment_f = np.zeros((32, 6, 2, n_cols))
         self._stop_drive(t_stop)
         self._resolve_modes(t_stop, set())
         self._update_phase(t_stop)
@@ -772,10 +775,13 @@ class BrakingSimulator:
                 g_tau = np.concatenate([g[0] for g in grid_q]) if grid_q else np.zeros(0)
                 g_q = (np.concatenate([g[1] for g in grid_q]) if grid_q
                        else np.zeros((0, q_ends.shape[1])))
-            n, k, fa, fv, fb, ta, tk, tb = kernels.segment_extrema(
-                np.ascontiguousarray(g_tau), np.ascontiguousarray(g_q), q_ends, tau_end)
-            self._segment_values.append((plan, t0, tau_end, n, k, fa, fv, fb, ta, tk, tb,
-                                         slopes))
+            i = len(self._segment_values)
+            if i == self._segment_k.shape[0]:  # (room for twice as many segments)
+                self._segment_k = np.concatenate([self._segment_k, np.empty_like(self._segment_k)])
+                self._segment_f = np.concatenate([self._segment_f, np.empty_like(self._segment_f)])
+            n = kernels.segment_extrema(np.ascontiguousarray(g_tau), np.ascontiguousarray(g_q),
+                                        q_ends, tau_end, self._segment_k[i], self._segment_f[i])
+            self._segment_values.append((plan, t0, tau_end, n, slopes))
             return
         q_ends = plan.end_quantities()  # (from the states there)
         ends = np.array([0.0, tau_end])
@@ -814,6 +820,20 @@ class BrakingSimulator:
         first smallest grid value (row 0 / row 1 of the (segments, 2, Q) arrays), compared
         with the largest / smallest value known before that segment."""
         segs, self._segment_values = self._segment_values, []
+        if kernels.ENABLED:  # (the grid values are in the buffers of _segment_extrema)
+            S = len(segs)
+            (t_found, c_found, v_found, group, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start,
+             at_end) = kernels.grid_extrema(
+                self._segment_k[:S], self._segment_f[:S],
+                np.array([seg[3] for seg in segs], dtype=np.intp),
+                np.array([seg[1] for seg in segs], dtype=float),
+                self._extreme_hi, self._extreme_lo)
+            self._found_extrema.append((t_found, c_found, v_found))
+            if group.size:
+                self._candidates = _Candidates([(p, t, e, sl) for p, t, e, _, sl in segs],
+                                               group, c, sg, ta, tb, tc, fa, fb, fc, margin,
+                                               at_start, at_end)
+            return
         # (segments, 2, Q) each: the grid extremum's index in its segment, the values at
         # the grid point before it, at it and after it, and the three instants
         k, fa, v, fb, ta, tk, tb = (np.stack([seg[i] for seg in segs]) for i in range(4, 11))
