@@ -625,6 +625,20 @@ def grid_extrema(k, f, n, t0, hi, lo):
 
 
 @_jit
+def quantities_into(Y, n_out, tau, out, first_power, s, cap0, slope):
+    """segment.SegmentPlan.grid_quantities into ``out``: the quantity columns of the
+    evaluated outputs Y (K, n_out + Q), a slipping brake's speed column made its friction
+    power |cap(tau) w| (0 where s = 0)."""
+    K, Q = out.shape
+    for k in range(K):
+        for q in range(Q):
+            out[k, q] = Y[k, n_out + q]
+        for ib in range(s.size):
+            c = first_power + ib
+            out[k, c] = abs((cap0[ib] + slope[ib] * tau[k]) * out[k, c]) if s[ib] else 0.0
+
+
+@_jit
 def within_limits(Q, S, shaft_limit, rope_limit, speed_limit):
     """simulator._judge_segment's common case: no |shaft torque| (columns :S) above
     shaft_limit, no rope force (column S) above rope_limit, no |drum speed| (column -2)
@@ -759,6 +773,10 @@ def warm_up() -> None:
                     np.ones(2), np.zeros(2), np.ones(2), 17)
     ones, cols = np.ones(2), np.zeros(2, dtype=np.intp)
     within_limits(np.ones((3, 4)), 1, 1.0, 1.0, 1.0)
+    # (the evaluation's outputs come as views of its (F, K) product: strided, or a
+    # transpose where K fills whole column blocks; and C-contiguous)
+    for Y in (np.ones((6, 16))[:, :3].T, np.ones((6, 3)).T, np.ones((3, 6))):
+        quantities_into(Y, 1, tau[:3], np.ones((3, 5)), 1, ones, ones, ones)
     block_telemetry(tau, tau, np.ones((12, 4)), np.ones((1, 4)), np.ones((1, 4)),
                     np.array([0, 1, 1, 3, 3, 4, 5, 6, 7, 1, 2, 1, 0, 1]), np.ones(7), ones,
                     np.array([[0, 1.0, 1.0, 0.0, 0, -1]]), ones, ones,

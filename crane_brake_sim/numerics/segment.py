@@ -294,7 +294,7 @@ class SegmentPlan:
         X = np.empty((2, self.keep.size))
         X[0], X[1] = self.x0[self.keep], self.x_end[self.keep]
         b0, b1 = self.seg_forcing
-        s, cap0, slope = self._power_brakes()
+        s, cap0, slope = self.power_brakes()
         return kernels.end_values(X, U, UA, b0, b1, self.tau_end, self._quantity_poly(),
                                   self.power_columns()[0], s, cap0, slope)
 
@@ -352,7 +352,7 @@ class SegmentPlan:
         b0, b1 = self.seg_forcing
         X, tau, value = self._end_states()
         if kernels.ENABLED:
-            s, cap0, slope = self._power_brakes()
+            s, cap0, slope = self.power_brakes()
             return kernels.end_slopes(X, UA, U, b0, b1, tau, self._quantity_poly()[:, 1],
                                       value, self.power_columns()[0], s, cap0, slope)
         rate = X @ UA.T + (b0 + tau[:, None] * b1) @ U.T
@@ -381,7 +381,7 @@ class SegmentPlan:
         S, B = self.mdl.m - 1, len(self.mdl.brakes)
         return S + 2 + B, S + 2 + 2 * B
 
-    def _power_brakes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def power_brakes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per brake: the slip direction s (0 for a failed or stuck brake, whose friction
         power is 0), the capacity at the segment's start and its slope."""
         mdl = self.mdl

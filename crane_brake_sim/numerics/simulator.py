@@ -687,7 +687,9 @@ class BrakingSimulator:
                                      if r - tau_e <= _SIMULTANEOUS])
                     t_chunk = t0 + tau_e
                 prev = G[-1]
-            valid = tau < t_chunk - t0 if found is not None else slice(None)
+            # (the grid points before the event: a prefix)
+            valid = (slice(int(np.count_nonzero(tau < t_chunk - t0))) if found is not None
+                     else slice(None))
             if self.stop_time_s is not None:  # (the extrema are the braking's)
                 grid_values.add(plan, tau[valid], ev["y"][valid],
                                 int((t_seg - t_chunk) / origin[1]) + 16)
@@ -705,8 +707,8 @@ class BrakingSimulator:
                 if not (p0 >= 0 and take.stop <= grid.size and abs(grid[p0] - times[0]) < tol
                         and abs(grid[take.stop - 1] - times[-1]) < tol):
                     take = None
-            if take is not None:
-                pieces.append((times, {k: v[take] for k, v in ev.items()}))
+            if take is not None:  # (the samples need no event functions)
+                pieces.append((times, {k: v[take] for k, v in ev.items() if k != "events"}))
             elif times.size:
                 idx = grid.searchsorted(times)
                 idx = np.minimum(idx, grid.size - 1)
@@ -1812,7 +1814,12 @@ class _GridValues:
                 grown_tau[:n], grown_Q[:n] = self.tau[:n], self.Q[:n]
             self.tau, self.Q = grown_tau, grown_Q
         self.tau[n:n + m] = tau
-        plan.grid_quantities(tau, Y, out=self.Q[n:n + m])
+        if kernels.ENABLED:
+            s, cap0, slope = plan.power_brakes()
+            kernels.quantities_into(Y, plan.data.n_out, tau, self.Q[n:n + m],
+                                    plan.power_columns()[0], s, cap0, slope)
+        else:
+            plan.grid_quantities(tau, Y, out=self.Q[n:n + m])
         self.n = n + m
 
     def chunks(self) -> list:
