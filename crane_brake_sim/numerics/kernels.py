@@ -4,10 +4,11 @@ A braking run is tens of segments of constant mode, and each segment made a few 
 small numpy calls, so the run's time was mostly call overhead, not arithmetic. Each kernel
 here does in one compiled call what was a dozen or more numpy calls: a chunk of the event
 grid evaluated in closed form with its first upward zero crossing (modal.Program), an
-event's root, the state at a segment's end, a segment's program coefficients and its grid
-extrema, the slopes at its ends, and the refinement and settling of the extremum
-candidates. Each computes what the numpy code next to its caller computes, to round-off
-(test/test_kernels.py runs every shipped scenario both ways).
+event's root, a segment's projection onto the modes, its program coefficients, its end
+state, values and slopes at its ends, its grid quantities and extrema, its telemetry, the
+outcome limits, and the grid extrema, refinement and settling of the extremum candidates
+of an advance_to. Each computes what the numpy code next to its caller computes, to
+round-off (test/test_kernels.py runs every shipped scenario both ways).
 
 numba is optional (``pip install numba``, the ``fast`` extra; rosdep has no key for it on
 Ubuntu 24.04, Jazzy's platform): without it, or with CRANE_BRAKE_SIM_KERNELS=numpy in the
@@ -382,28 +383,8 @@ _warm = False
 
 
 @_jit
-def end_slopes(X, UA, U, b0, b1, tau, poly_slope, value, first_power, s, cap0, slope):
-    """segment.SegmentPlan.end_slopes: the quantities' time derivatives at the segment's
-    two ends, U (A x + b0 + b1 tau) plus the polynomial parts' slopes; the friction power
-    columns (from first_power, one per brake) s (slope w + cap w'), 0 where s = 0."""
-    Q, N = U.shape
-    rate = np.empty((2, Q))
-    for e in range(2):
-        for q in range(Q):
-            acc = 0.0
-            for i in range(N):
-                acc += X[e, i] * UA[q, i] + (b0[i] + tau[e] * b1[i]) * U[q, i]
-            rate[e, q] = acc + poly_slope[q]
-        for ib in range(s.size):
-            col = first_power + ib
-            rate[e, col] = s[ib] * (slope[ib] * value[e, col]
-                                    + (cap0[ib] + slope[ib] * tau[e]) * rate[e, col])
-    return rate
-
-
-@_jit
 def end_values(X, U, UA, b0, b1, tau_end, poly, first_power, s, cap0, slope):
-    """segment.SegmentPlan.end_quantities and end_slopes at once: the quantity columns
+    """segment.SegmentPlan.end_quantities and end_slopes in one call: the quantity columns
     at the segment's start and end (U x plus the polynomial parts; a slipping brake's
     friction power |cap(tau) w|, 0 where s = 0) and their time derivatives, (2, Q) each."""
     Q, N = U.shape
@@ -782,8 +763,6 @@ def warm_up() -> None:
                     np.array([[0, 1.0, 1.0, 0.0, 0, -1]]), ones, ones,
                     np.zeros(2, dtype=np.bool_), np.zeros(2, dtype=np.bool_), np.ones(1),
                     ones, np.ones((1, 2)), np.arange(4, dtype=np.int8))
-    end_slopes(np.ones((2, 2)), np.ones((3, 2)), np.ones((3, 2)), ones, ones, ones, np.ones(3),
-               np.ones((2, 3)), 1, ones, ones, ones)
     end_values(np.ones((2, 2)), np.ones((3, 2)), np.ones((3, 2)), ones, ones, 1e-3,
                np.ones((3, 3)), 1, ones, ones, ones)
     settle_candidates(cols, cols, ones, ones, ones, ones, np.ones(2, dtype=np.bool_), ones,

@@ -351,10 +351,6 @@ class SegmentPlan:
         U, UA = self.data.quantity_rows(self.sim)
         b0, b1 = self.seg_forcing
         X, tau, value = self._end_states()
-        if kernels.ENABLED:
-            s, cap0, slope = self.power_brakes()
-            return kernels.end_slopes(X, UA, U, b0, b1, tau, self._quantity_poly()[:, 1],
-                                      value, self.power_columns()[0], s, cap0, slope)
         rate = X @ UA.T + (b0 + tau[:, None] * b1) @ U.T
         rate += self._quantity_poly()[:, 1]  # slipping brakes' capacity ramps, free fall
         # friction power of a slipping brake: p' = s (slope w + cap w'), 0 otherwise
