@@ -130,3 +130,23 @@ def test_a_sample_does_not_depend_on_where_the_run_is_cut(compiled):
                 assert rope == values[0][1]
     finally:
         kernels.set_enabled(previous)
+
+
+@needs_numba
+def test_kernels_that_do_not_compile_leave_the_numpy_code(monkeypatch):
+    """A numba that cannot compile the kernels (another version, a broken cache) must not
+    stop the model: the warm-up warns and the numpy code runs."""
+    def broken():
+        raise TypeError("no such signature")
+
+    monkeypatch.setattr(kernels, "_compile_all", broken)
+    monkeypatch.setattr(kernels, "_warm", False)
+    previous = kernels.ENABLED
+    try:
+        with pytest.warns(RuntimeWarning, match="numpy code"):
+            kernels.warm_up()
+        assert not kernels.ENABLED
+        result = simulate(load_config(SCENARIOS / "scenario_b.yaml"), duration_s=0.5)
+        assert len(result.telemetry) > 1000
+    finally:
+        kernels.set_enabled(previous)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import cmath
 import os
+import warnings
 
 import numpy as np
 
@@ -317,6 +318,31 @@ def point_values(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau, W0, W1,
     tau (modal_point)."""
     z = modal_point(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau)
     return _real_product(W0, z[0]), _real_product(W1, z[1]), _real_product(W2, z[2])
+
+
+@_jit
+def end_state(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau, W0, W1, W2, keep,
+              x_start, i_int, theta5_0, drum_free, work0, terms):
+    """segment.SegmentPlan.commit(evaluate_point(tau)) of a taut rope: the full state
+    (the kept states from point_values, the drive's held integrator from x_start, the
+    others 0), the drum angle and each brake's friction work at tau (``terms`` as in
+    block_telemetry)."""
+    xk, l1, l2 = point_values(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau, W0, W1,
+                              W2)
+    x = np.zeros(x_start.size)
+    x[i_int] = x_start[i_int]
+    for j in range(keep.size):
+        x[keep[j]] = xk[j]
+    theta5 = theta5_0 + l1[0] if drum_free else theta5_0
+    work = work0.copy()
+    for t in range(terms.shape[0]):
+        ib, sgn, cap, sl = int(terms[t, 0]), terms[t, 1], terms[t, 2], terms[t, 3]
+        th = l1[int(terms[t, 4])]
+        wk = cap * th
+        if sl != 0.0:
+            wk = wk + sl * (tau * th - l2[int(terms[t, 5])])
+        work[ib] += sgn * wk
+    return x, theta5, work
 
 
 @_jit
@@ -728,6 +754,15 @@ def warm_up() -> None:
     if not ENABLED or _warm:
         return
     _warm = True
+    try:
+        _compile_all()
+    except Exception as exc:  # noqa: BLE001 - a numba that cannot compile them: numpy code
+        set_enabled(False)
+        warnings.warn(f"crane_brake_sim: the compiled kernels are not available ({exc!r}); "
+                      "the model runs its numpy code", RuntimeWarning, stacklevel=2)
+
+
+def _compile_all() -> None:
     lam = np.array([-1.0 + 0.0j, -2.0 + 3.0j])
     S = np.ones((5 + 2 + 1, 2))
     tau = np.linspace(0.0, 1e-3, 4)
@@ -739,6 +774,9 @@ def warm_up() -> None:
     project_segment(np.ones((2, 3), dtype=np.complex128), z, np.ones(3), np.ones(3), np.ones(3))
     W = np.ones((3, 2), dtype=np.complex128)
     point_values(lam, z, z, z, z, np.zeros(1, dtype=np.intp), z, z, z, 1e-3, W, W, W[:0])
+    end_state(lam, z, z, z, z, np.zeros(1, dtype=np.intp), z, z, z, 1e-3, W, W, W[:0],
+              np.arange(3), np.ones(4), 3, 0.0, True, np.ones(2),
+              np.array([[0, 1.0, 1.0, 0.0, 0, -1]]))
     first_crossing(np.zeros(2), np.ones((3, 2)))
     scan_chunk(S, lam, 1, np.ones(1), np.ones(1), offsets, 64, 0.0, 2e-4, 1, 0.0, 0.0, 1e-3,
                0, 1, np.zeros(1))

@@ -522,6 +522,31 @@ class SegmentPlan:
             X[:, mdl.ivq], X[:, mdl.idelta] = self._slack_payload(tau, theta5, X[:, mdl.ia] @ mdl.N_d)
         return X, theta5, work
 
+    def commit_end(self, tau: float) -> None:
+        """:meth:`commit` of :meth:`evaluate_point` (tau): compiled in one call for a taut
+        rope where the kernels are on."""
+        if not (kernels.ENABLED and self.taut):
+            self.commit(self.evaluate_point(tau))
+            return
+        mdl, sim, seg, sys_ = self.mdl, self.sim, self.seg, self.seg.system
+        x, theta5, work = kernels.end_state(
+            sys_.lam, seg.c, seg.p0, seg.p1, sys_.inv, sys_.zero_array, seg.z0, seg.beta0,
+            seg.beta1, float(tau), self.W_state, self.W_l1_kept, self.W_l2, self.keep,
+            self.x0, mdl.iint, self.theta5_0, self.drum_free, self.work0, self.work_array())
+        self.x_end, self.tau_end = x.copy(), float(tau)
+        sim._x = x
+        sim._theta5 = float(theta5)
+        sim._work = work
+
+    def work_array(self) -> np.ndarray:
+        """The friction work terms (brake, s, cap, slope, level-1 row, level-2 row or -1)
+        as a (terms, 6) float array (the kernels')."""
+        arr = self.__dict__.get("_work_array")
+        if arr is None:
+            arr = self._work_array = np.array([t[:4] + t[4:] for t in self.work_terms],
+                                              dtype=float).reshape(-1, 6)
+        return arr
+
     def commit(self, ev: dict) -> None:
         """Make the state at the (single) time in ``ev`` the simulator's current state (as
         :meth:`full` at that time, on scalars)."""
@@ -601,7 +626,7 @@ class SegmentPlan:
                         self.drum_free, self.state[mdl.drum] == STUCK, self.phase_code])
         fpar = np.array([self.theta5_0, sim._hook_const, mdl.r, mdl.i_g, self.t0, mdl.eta,
                          float(self.state[mdl.drum])])
-        terms = np.array([t[:4] + t[4:] for t in self.work_terms], dtype=float).reshape(-1, 6)
+        terms = self.work_array()
         return kernels.block_telemetry(
             np.ascontiguousarray(times, dtype=float), np.ascontiguousarray(ev["tau"]),
             np.ascontiguousarray(ev["y"].T), np.ascontiguousarray(ev["l1"].T),

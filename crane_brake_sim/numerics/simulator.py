@@ -732,7 +732,7 @@ class BrakingSimulator:
             times = np.concatenate([p[0] for p in pieces])
             ev = {k: np.concatenate([p[1][k] for p in pieces]) for k in pieces[0][1]}
             block = plan.telemetry(times, ev)
-        plan.commit(plan.evaluate_point(t_new - t0))
+        plan.commit_end(t_new - t0)
         if self.stop_time_s is not None:
             self._segment_extrema(plan, t0, t_new, grid_q)
         self.time_s = t_new
