@@ -150,3 +150,21 @@ def test_kernels_that_do_not_compile_leave_the_numpy_code(monkeypatch):
         assert len(result.telemetry) > 1000
     finally:
         kernels.set_enabled(previous)
+
+
+MODEL_TESTS = ["test_braking.py", "test_drive.py", "test_slack_rope.py", "test_brake_actions.py",
+               "test_outcomes.py", "test_summary_exact.py", "test_findings.py", "test_modal.py",
+               "test_model_statics.py", "test_faults_schedule.py"]
+
+
+@needs_numba
+def test_the_model_tests_pass_on_the_numpy_code_too():
+    """The suite runs the compiled kernels; the numpy code is what a ROS workspace without
+    numba runs: the model's own tests on it, in a process of its own (~25 s)."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    env = dict(os.environ, CRANE_BRAKE_SIM_KERNELS="numpy")
+    out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                          *[os.path.join(here, name) for name in MODEL_TESTS]],
+                         env=env, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
+    assert " passed" in out.stdout and "failed" not in out.stdout.splitlines()[-1]

@@ -730,7 +730,8 @@ class BrakingSimulator:
             block = plan.telemetry(*pieces[0])
         elif pieces:
             times = np.concatenate([p[0] for p in pieces])
-            ev = {k: np.concatenate([p[1][k] for p in pieces]) for k in pieces[0][1]}
+            ev = {k: np.concatenate([p[1][k] for p in pieces]) for k in pieces[0][1]
+                  if k != "events"}  # (the samples need no event functions)
             block = plan.telemetry(times, ev)
         plan.commit_end(t_new - t0)
         if self.stop_time_s is not None:
