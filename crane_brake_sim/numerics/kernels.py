@@ -52,7 +52,10 @@ def set_enabled(on: bool) -> bool:
 def _jit(func):
     if numba is None:
         return func
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(func)
+    try:
+        return numba.njit(cache=True, nogil=True, error_model="numpy")(func)
+    except RuntimeError:  # no writable cache directory at all: compile in each process
+        return numba.njit(nogil=True, error_model="numpy")(func)
 
 
 @_jit
