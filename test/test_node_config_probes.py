@@ -114,17 +114,24 @@ def test_integer_for_a_float_parameter_at_start_up_and_live(start_node):
             executor.spin_once(timeout_sec=0.1)
         assert client.services_are_ready(), "parameter services of the node not found"
 
-        def call(future):
-            executor.spin_until_future_complete(future, timeout_sec=20)
-            assert future.done(), "no reply from the node's parameter service"
-            return future.result()
+        def call(send):
+            # a request sent while discovery is still matching the service's reply path can
+            # be lost for good (the client sees the service, the reply finds no reader yet;
+            # seen once under load): sent again after a while; each request here is
+            # idempotent (the same set or get), so a late first reply changes nothing
+            for _ in range(6):
+                future = send()
+                executor.spin_until_future_complete(future, timeout_sec=5)
+                if future.done():
+                    return future.result()
+            raise AssertionError("no reply from the node's parameter service in 30 s")
 
-        reply = call(client.set_parameters([Parameter("payload_mass_kg", value=20000)]))
+        reply = call(lambda: client.set_parameters([Parameter("payload_mass_kg", value=20000)]))
         assert reply.results[0].successful, reply.results[0].reason
         assert "applies at next reset" in reply.results[0].reason
-        reply = call(client.set_parameters([Parameter("payload_mass_kg", value="heavy")]))
+        reply = call(lambda: client.set_parameters([Parameter("payload_mass_kg", value="heavy")]))
         assert not reply.results[0].successful and reply.results[0].reason
-        values = call(client.get_parameters(["payload_mass_kg", "motor_speed_rpm"])).values
+        values = call(lambda: client.get_parameters(["payload_mass_kg", "motor_speed_rpm"])).values
         assert [(v.type, v.double_value) for v in values] == [(3, 20000.0), (3, -712.0)]
         peer.destroy_node()
         executor.shutdown()
