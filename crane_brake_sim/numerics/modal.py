@@ -482,10 +482,6 @@ class Segment:
         The fast path for segment ends: no (K, M) arrays.
         """
         sys_ = self.system
-        if kernels.ENABLED and levels == 2:
-            return list(kernels.modal_point(sys_.lam, self.c, self.p0, self.p1, sys_.inv,
-                                            sys_.zero_array, self.z0, self.beta0, self.beta1,
-                                            float(tau)))
         s = sys_.lam * tau
         em1 = np.expm1(s)
         c, p0, p1, inv = self.c, self.p0, self.p1, sys_.inv

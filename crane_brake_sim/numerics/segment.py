@@ -332,14 +332,12 @@ class SegmentPlan:
     def _with_powers(self, tau: np.ndarray, Q: np.ndarray) -> np.ndarray:
         """Q with the brake drum speed columns made friction powers |cap(tau) w| of the
         slipping brakes (0 for the others), in place."""
-        mdl = self.mdl
-        S, B = mdl.m - 1, len(mdl.brakes)
-        for ib, bk in enumerate(mdl.brakes):
-            col = S + 2 + B + ib
-            if bk.failed or self.state[bk.body] == STUCK:
+        first, _ = self.power_columns()
+        for ib, (s, cap0, slope) in enumerate(zip(*self.power_brakes())):
+            col = first + ib
+            if not s:
                 Q[:, col] = 0.0
                 continue
-            cap0, slope = self.caps[bk.body]
             cap = cap0 + slope * tau if slope else cap0
             np.abs(cap * Q[:, col], out=Q[:, col])
         return Q
@@ -347,21 +345,18 @@ class SegmentPlan:
     def end_slopes(self) -> np.ndarray:
         """Time derivatives of the quantity columns at the segment's start and end, (2, Q),
         from the states there (x' = A x + b0 + b1 tau): no evaluation of the solution."""
-        mdl = self.mdl
         U, UA = self.data.quantity_rows(self.sim)
         b0, b1 = self.seg_forcing
         X, tau, value = self._end_states()
         rate = X @ UA.T + (b0 + tau[:, None] * b1) @ U.T
         rate += self._quantity_poly()[:, 1]  # slipping brakes' capacity ramps, free fall
         # friction power of a slipping brake: p' = s (slope w + cap w'), 0 otherwise
-        S, B = mdl.m - 1, len(mdl.brakes)
-        for ib, bk in enumerate(mdl.brakes):
-            col = S + 2 + B + ib
-            if bk.failed or self.state[bk.body] == STUCK:
+        first, _ = self.power_columns()
+        for ib, (s, cap0, slope) in enumerate(zip(*self.power_brakes())):
+            col = first + ib
+            if not s:
                 rate[:, col] = 0.0
                 continue
-            s = self.state[bk.body]
-            cap0, slope = self.caps[bk.body]
             rate[:, col] = s * (slope * value[:, col] + (cap0 + slope * tau) * rate[:, col])
         return rate
 
@@ -392,14 +387,11 @@ class SegmentPlan:
     def power_factors(self, col: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """s, cap0 and the capacity's slope of the brake of each friction power column in
         ``col`` (0 for a failed or stuck brake, whose power is 0, and for other columns)."""
-        first, _ = self.power_columns()
+        first, end = self.power_columns()
         s, cap0, slope = (np.zeros(col.size) for _ in range(3))
-        for ib, bk in enumerate(self.mdl.brakes):
-            if bk.failed or self.state[bk.body] == STUCK:
-                continue
-            m = col == first + ib
-            s[m] = self.state[bk.body]
-            cap0[m], slope[m] = self.caps[bk.body]
+        m = (col >= first) & (col < end)
+        per_brake = self.power_brakes()
+        s[m], cap0[m], slope[m] = (a[col[m] - first] for a in per_brake)
         return s, cap0, slope
 
     def evaluate(self, tau: np.ndarray, step: float | None = None) -> dict:
