@@ -38,6 +38,7 @@ ENABLED = AVAILABLE  # the callers' switch (set_enabled: tests compare both path
 
 # as modal._EXPONENT_FLOOR: every exponential stays above 1e-125 (no denormals)
 _EXPONENT_FLOOR = -287.0
+_EIGHT_EPS = 8.0 * float(np.finfo(float).eps)  # (as simulator._time_tolerance)
 
 
 def set_enabled(on: bool) -> bool:
@@ -646,6 +647,121 @@ def quantities_into(Y, n_out, tau, out, first_power, s, cap0, slope):
         for ib in range(s.size):
             c = first_power + ib
             out[k, c] = abs((cap0[ib] + slope[ib] * tau[k]) * out[k, c]) if s[ib] else 0.0
+
+
+@_jit
+def _grown(a, need):
+    """``a`` (n, ...) with room for at least ``need`` rows, the first ones kept."""
+    if need <= a.shape[0]:
+        return a
+    shape = (max(need, 2 * a.shape[0]),) + a.shape[1:]
+    b = np.empty(shape, dtype=a.dtype)
+    b[:a.shape[0]] = a
+    return b
+
+
+@_jit
+def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, sub, t0,
+                 t_seg, event_step, first_points, growth, max_points, ev_lo, ev_hi, prev,
+                 xtol, simultaneous, sample_start, dt, next_sample, want_q, n_out, n_q,
+                 first_power, s, cap0, slope):
+    """simulator.BrakingSimulator._run_braking's chunk loop in one call: chunks of the
+    segment's event grid from t0 (first_points grid steps, growing by ``growth`` up to
+    ``max_points``) scanned (scan_chunk) until an event function crosses zero upwards or
+    t_seg is reached; the crossing's root (column_root) of each function that crosses,
+    the earliest and those within ``simultaneous`` of it; the samples on the way (sample
+    k at sample_start + k dt, from ``next_sample`` on, grid point k sub: a strided slice
+    of each chunk) and, where ``want_q``, the ``n_q`` quantity columns (the rows after the
+    first n_out) on the grid points before the event (quantities_into).
+
+    Returns (status, tau of the event, which event functions it is, the segment's end,
+    the sample instants (n,), the samples of every output row (F, n), the next sample,
+    the grid instants (g,) and their quantities (g, Q)); status 1: an event, 0: none,
+    -1: a chunk's samples were not the expected grid points (the caller then runs its
+    own loop, which handles that case)."""
+    F = S.shape[1]
+    n_ev = ev_hi - ev_lo
+    # room for every grid point and sample up to t_seg (grown if round-off adds one)
+    room = int((t_seg - t0) / h) + 64
+    g_tau = np.empty(room if want_q else 0)
+    g_Q = np.empty((room if want_q else 0, n_q))
+    n_g = 0
+    room = max(int((t_seg - sample_start) / dt + 1e-9) - next_sample + 2, 1)
+    s_tau = np.empty(room)
+    s_time = np.empty(room)
+    s_out = np.empty((F, room))
+    n_s = 0
+    hit = np.zeros(n_ev, dtype=np.bool_)
+    t_cur, n_points, status, tau_e = t0, first_points, 0, 0.0
+    prev = prev.copy()
+    while t_cur < t_seg - 1e-15 and status == 0:
+        t_chunk = min(t_seg, t_cur + n_points * event_step)
+        n_points = min(growth * n_points, max_points)
+        grid, tau, out, first, cols, j0 = scan_chunk(
+            S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, t0, t_cur, t_chunk,
+            ev_lo, ev_hi, prev)
+        K = tau.size
+        if n_ev:
+            if first >= 0:
+                ta = t_cur - t0 if first == 1 else tau[first - 2]
+                tb = tau[first - 1]
+                roots = np.full(n_ev, np.inf)
+                for col in range(n_ev):
+                    if cols[col]:
+                        before = prev[col] if first == 1 else out[ev_lo + col, first - 2]
+                        roots[col] = column_root(S[:, ev_lo + col].copy(), lam, nr, ta, tb,
+                                                 before, out[ev_lo + col, first - 1], xtol)
+                tau_e = roots.min()
+                for col in range(n_ev):
+                    hit[col] = cols[col] and roots[col] - tau_e <= simultaneous
+                t_chunk = t0 + tau_e
+                status = 1
+            for col in range(n_ev):
+                prev[col] = out[ev_lo + col, K - 1]
+        valid = K
+        if status == 1:
+            valid = 0
+            while valid < K and tau[valid] < t_chunk - t0:
+                valid += 1
+        if want_q and valid:
+            g_tau = _grown(g_tau, n_g + valid)
+            g_Q = _grown(g_Q, n_g + valid)
+            for k in range(valid):
+                g_tau[n_g + k] = tau[k]
+                for q in range(n_q):
+                    g_Q[n_g + k, q] = out[n_out + q, k]
+                for ib in range(s.size):
+                    c = first_power + ib
+                    g_Q[n_g + k, c] = (abs((cap0[ib] + slope[ib] * tau[k]) * g_Q[n_g + k, c])
+                                       if s[ib] else 0.0)
+            n_g += valid
+        # (simulator._sample_times and the strided slice of _run_braking)
+        k_last = int(np.floor((t_chunk - sample_start) / dt + 1e-9))
+        if k_last >= next_sample:
+            n = k_last - next_sample + 1
+            p0 = next_sample * sub - j0
+            stop = p0 + (n - 1) * sub + 1
+            tol = 1e-12 + _EIGHT_EPS * abs(t_chunk)
+            t_first = sample_start + float(next_sample) * dt
+            t_last = sample_start + float(k_last) * dt
+            if not (p0 >= 0 and stop <= K and abs(grid[p0] - t_first) < tol
+                    and abs(grid[stop - 1] - t_last) < tol):
+                status = -1
+                break
+            if n_s + n > s_tau.size:
+                s_tau, s_time = _grown(s_tau, n_s + n), _grown(s_time, n_s + n)
+                s_out = _grown(s_out.T.copy(), n_s + n).T.copy()
+            for i in range(n):
+                s_tau[n_s + i] = tau[p0 + i * sub]
+                s_time[n_s + i] = sample_start + float(next_sample + i) * dt
+            for f in range(F):
+                for i in range(n):
+                    s_out[f, n_s + i] = out[f, p0 + i * sub]
+            n_s += n
+            next_sample = k_last + 1
+        t_cur = t_chunk
+    return (status, tau_e, hit, t_cur, s_time[:n_s], s_tau[:n_s], s_out[:, :n_s].copy(),
+            next_sample, g_tau[:n_g], g_Q[:n_g])
 
 
 @_jit

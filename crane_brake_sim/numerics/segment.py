@@ -416,6 +416,16 @@ class SegmentPlan:
             ev["x"] = X[0]
         return grid, tau, ev, (None if first < 0 else first), np.flatnonzero(cols), j0
 
+    def samples(self, tau: np.ndarray, out: np.ndarray) -> dict:
+        """The evaluate() dict, less the event functions, of the rows ``out`` (F, K) of
+        every request at times tau (kernels.scan_segment's samples)."""
+        o = self._program().template.offsets
+        Y, _, L1, L2, *X = (out[o[i]:o[i + 1]].T for i in range(len(o) - 1))
+        ev = {"tau": tau, "y": Y, "l1": L1, "l2": L2}
+        if X:
+            ev["x"] = X[0]
+        return ev
+
     def _program(self):
         if self.program is None:
             data = self.data

@@ -41,7 +41,8 @@ from ..model.parameters import BRAKE_FIELDS, Config, stop_category
 from ..model.telemetry import (BRAKE_FAILED, BRAKE_OPEN, PHASE_BRAKING, PHASE_HELD,
                                PHASE_NAMES, PHASE_RUNNING, Event, ExactExtrema, Telemetry)
 from .brake_linings import BrakeLining
-from .events import SLACK_LOOSE, SLACK_STRETCHED, STUCK, first_crossing, locate_root
+from .events import (ROOT_XTOL, SLACK_LOOSE, SLACK_STRETCHED, STUCK, first_crossing,
+                     locate_root)
 from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, DRIVE_RAMP, EV_BRAKE_SPEED,
                     EV_LIMIT_LOWER, EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveLoop,
                     SpeedReference, saturated_mode, saturation_sign)
@@ -651,8 +652,40 @@ class BrakingSimulator:
             if tb > t0 + 1e-15:
                 t_seg = min(t_seg, tb)
                 break
-        t_cur, found, n_points = t0, None, _FIRST_CHUNK_POINTS
         origin = self._grid_origin(t0)  # (the event grid of this segment)
+        scanned = self._scan_compiled(plan, t0, t_seg, origin) if kernels.ENABLED else None
+        if scanned is None:
+            scanned = self._scan_chunks(plan, t0, t_seg, origin)
+        t_new, found, pieces, grid_q, crossing = self._rope_watch(plan, t0, *scanned)
+        self._judge_segment(t0, grid_q)
+        block = None  # built before the switch changes the rope band and hook constant
+        if len(pieces) == 1:
+            block = plan.telemetry(*pieces[0])
+        elif pieces:
+            times = np.concatenate([p[0] for p in pieces])
+            ev = {k: np.concatenate([p[1][k] for p in pieces]) for k in pieces[0][1]
+                  if k != "events"}  # (the samples need no event functions)
+            block = plan.telemetry(times, ev)
+        plan.commit_end(t_new - t0)
+        if self.stop_time_s is not None:
+            self._segment_extrema(plan, t0, t_new, grid_q)
+        self.time_s = t_new
+        if found is not None:
+            self._switch(t_new, found[1])
+        elif any(abs(t_new - tb) < 1e-15 for tb in self._breakpoints):
+            self._record(t_new, "capacity", "brakes", "capacity profile breakpoint")
+            self._resolve_modes(t_new, set())
+            self._update_phase(t_new)
+        if found is None:
+            self._handle_due_drive_times(t_new)
+        self._after_segment(plan, t_new, crossing)
+        return block
+
+    def _scan_chunks(self, plan: SegmentPlan, t0: float, t_seg: float, origin: tuple):
+        """The segment's event grid from t0, chunk by chunk, up to the first event or
+        t_seg: (the segment's end, the event (tau, functions) or None, the samples
+        [(times, outputs)] on the way, the grid values [(tau, quantities)] of a braking)."""
+        t_cur, found, n_points = t0, None, _FIRST_CHUNK_POINTS
         prev = None  # event functions at t_cur: the last grid row of the previous chunk
         pieces = []  # (sample times, evaluated outputs) of each chunk
         grid_values = _GridValues()  # (tau, quantities) on the event grid, for the extrema
@@ -721,32 +754,31 @@ class BrakingSimulator:
                     sub = plan.evaluate(times - t0)
                 pieces.append((times, sub))
             t_cur = t_chunk
-        t_new = t_cur
-        t_new, found, pieces, grid_q, crossing = self._rope_watch(plan, t0, t_new, found, pieces,
-                                                                  grid_values.chunks())
-        self._judge_segment(t0, grid_q)
-        block = None  # built before the switch changes the rope band and hook constant
-        if len(pieces) == 1:
-            block = plan.telemetry(*pieces[0])
-        elif pieces:
-            times = np.concatenate([p[0] for p in pieces])
-            ev = {k: np.concatenate([p[1][k] for p in pieces]) for k in pieces[0][1]
-                  if k != "events"}  # (the samples need no event functions)
-            block = plan.telemetry(times, ev)
-        plan.commit_end(t_new - t0)
-        if self.stop_time_s is not None:
-            self._segment_extrema(plan, t0, t_new, grid_q)
-        self.time_s = t_new
-        if found is not None:
-            self._switch(t_new, found[1])
-        elif any(abs(t_new - tb) < 1e-15 for tb in self._breakpoints):
-            self._record(t_new, "capacity", "brakes", "capacity profile breakpoint")
-            self._resolve_modes(t_new, set())
-            self._update_phase(t_new)
-        if found is None:
-            self._handle_due_drive_times(t_new)
-        self._after_segment(plan, t_new, crossing)
-        return block
+        return t_cur, found, pieces, grid_values.chunks()
+
+    def _scan_compiled(self, plan: SegmentPlan, t0: float, t_seg: float, origin: tuple):
+        """:meth:`_scan_chunks` in one compiled call (kernels.scan_segment), the samples
+        one block; None where the kernel finds a chunk's samples off the grid (the loop
+        of _scan_chunks handles that)."""
+        start, h, j_seg, sub = origin
+        prev = np.minimum(plan.events_at(0.0), 0.0) if plan.n_events else _NO_EVENTS
+        n_out = plan.data.n_out
+        program = plan._program()
+        s, cap0, slope = plan.power_brakes()
+        (status, tau_e, hit, t_new, times, s_tau, s_out, next_sample, g_tau,
+         g_Q) = program.scan_segment(
+            start, h, j_seg, sub, t0, t_seg,
+            (self._event_step, _FIRST_CHUNK_POINTS, _CHUNK_GROWTH, _CHUNK_POINTS),
+            plan.data.EVENTS, prev, (ROOT_XTOL, _SIMULTANEOUS),
+            (self.start_time_s, 1.0 / self.sample_rate_hz, self._next_sample),
+            (self.stop_time_s is not None, n_out, program.template.offsets[1] - n_out,
+             plan.power_columns()[0], s, cap0, slope))
+        if status < 0:
+            return None
+        self._next_sample = next_sample
+        found = (tau_e, [plan.funcs[c] for c in np.flatnonzero(hit)]) if status else None
+        pieces = [(times, plan.samples(s_tau, s_out))] if times.size else []
+        return t_new, found, pieces, [(g_tau, g_Q)] if g_tau.size else []
 
     @staticmethod
     def _first_crossing(prev: np.ndarray, G: np.ndarray):
