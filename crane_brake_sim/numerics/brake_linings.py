@@ -52,6 +52,7 @@ class BrakeLining:
         # linear in between, constant outside; None while the plain profile holds
         self.knots: list[tuple[float, float]] | None = None
         self.released = True      # the release output: True = lining lifted (or lifting)
+        self._last_capacity: tuple | None = None  # (capacity's memo)
 
     # ------------------------------------------------------------------ the profile
 
@@ -63,6 +64,18 @@ class BrakeLining:
     def capacity(self, t: float, tol: float) -> tuple[float, float]:
         """(capacity, slope) at time t on the interval that starts there (drum axis); times
         within ``tol`` of a breakpoint count as the breakpoint."""
+        # the simulator asks several times per instant (the friction states, then the
+        # segment): the last answer, while the profile is the same objects (every change
+        # replaces self.model or self.knots, or sets origin_s)
+        last = self._last_capacity
+        if (last is not None and last[0] == t and last[1] == tol and last[2] is self.model
+                and last[3] is self.knots and last[4] == self.origin_s):
+            return last[5]
+        result = self._capacity_at(t, tol)
+        self._last_capacity = (t, tol, self.model, self.knots, self.origin_s, result)
+        return result
+
+    def _capacity_at(self, t: float, tol: float) -> tuple[float, float]:
         if self.model.failed:
             return 0.0, 0.0
         if self.knots is None:

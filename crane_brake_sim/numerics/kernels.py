@@ -350,6 +350,29 @@ def end_state(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau, W0, W1, W2
 
 
 @_jit
+def finish_segment(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau, W0, W1, W2, keep,
+                   x_start, i_int, theta5_0, drum_free, work0, terms, want_extrema, U, UA,
+                   b0, b1, poly, first_power, s, cap0, slope, g_tau, g_Q, k_out, f_out):
+    """A taut-rope segment's end in one call: end_state at tau (the end), then, where
+    ``want_extrema``, end_values from the start state x_start and that end state, and
+    segment_extrema of the grid values g_tau, g_Q with them into k_out, f_out. Returns
+    the end state, drum angle and friction work, the quantities' slopes at both ends
+    (2, Q) and segment_extrema's n (0 where not wanted)."""
+    x, theta5, work = end_state(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau, W0,
+                                W1, W2, keep, x_start, i_int, theta5_0, drum_free, work0,
+                                terms)
+    if not want_extrema:
+        return x, theta5, work, np.zeros((2, U.shape[0])), 0
+    X = np.empty((2, keep.size))
+    for j in range(keep.size):
+        X[0, j] = x_start[keep[j]]
+        X[1, j] = x[keep[j]]
+    q_ends, slopes = end_values(X, U, UA, b0, b1, tau, poly, first_power, s, cap0, slope)
+    n = segment_extrema(g_tau, g_Q, q_ends, tau, k_out, f_out)
+    return x, theta5, work, slopes, n
+
+
+@_jit
 def first_crossing(prev, G):
     """events.first_crossing of the rows [prev; G]: the first row i >= 1 where some column
     goes from <= 0 to > 0 (-1 if none) and which columns do there."""

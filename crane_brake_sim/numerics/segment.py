@@ -22,6 +22,8 @@ if TYPE_CHECKING:
     from .simulator import BrakingSimulator
 
 _BRAKE_CODES = np.array([BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK, BRAKE_FAILED], np.int8)
+# SegmentPlan.finish without extrema: empty grid values and outputs of the kernel's types
+_NO_EXTREMA = (np.zeros(0), np.zeros((0, 1)), np.zeros((2, 1), dtype=np.intp), np.zeros((6, 2, 1)))
 _REFINE_POINTS = 17  # points across a candidate's bracket of two event-grid steps (0.4 ms)
 
 
@@ -374,15 +376,19 @@ class SegmentPlan:
 
     def power_brakes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per brake: the slip direction s (0 for a failed or stuck brake, whose friction
-        power is 0), the capacity at the segment's start and its slope."""
-        mdl = self.mdl
-        s, cap0, slope = (np.zeros(len(mdl.brakes)) for _ in range(3))
-        for ib, bk in enumerate(mdl.brakes):
-            if bk.failed or self.state[bk.body] == STUCK:
-                continue
-            s[ib] = self.state[bk.body]
-            cap0[ib], slope[ib] = self.caps[bk.body]
-        return s, cap0, slope
+        power is 0), the capacity at the segment's start and its slope (the same arrays at
+        every call: fixed for the segment, read only)."""
+        per_brake = self.__dict__.get("_power_brakes")
+        if per_brake is None:
+            mdl = self.mdl
+            s, cap0, slope = (np.zeros(len(mdl.brakes)) for _ in range(3))
+            for ib, bk in enumerate(mdl.brakes):
+                if bk.failed or self.state[bk.body] == STUCK:
+                    continue
+                s[ib] = self.state[bk.body]
+                cap0[ib], slope[ib] = self.caps[bk.body]
+            per_brake = self._power_brakes = (s, cap0, slope)
+        return per_brake
 
     def power_factors(self, col: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """s, cap0 and the capacity's slope of the brake of each friction power column in
@@ -477,16 +483,20 @@ class SegmentPlan:
 
     def _brake_columns(self):
         """Per brake (B,): capacity and slope at the segment's start (0 for a failed one),
-        and which are failed and which stuck: the telemetry's capacity and state columns."""
-        mdl = self.mdl
-        cap0, slope = np.zeros(len(mdl.brakes)), np.zeros(len(mdl.brakes))
-        failed = np.array([bk.failed for bk in mdl.brakes], dtype=bool)
-        stuck = np.array([not bk.failed and self.state[bk.body] == STUCK for bk in mdl.brakes],
-                         dtype=bool)
-        for ib, bk in enumerate(mdl.brakes):
-            if not bk.failed:
-                cap0[ib], slope[ib] = self.caps[bk.body]
-        return cap0, slope, failed, stuck
+        and which are failed and which stuck: the telemetry's capacity and state columns
+        (the same arrays at every call: fixed for the segment, read only)."""
+        columns = self.__dict__.get("_columns")
+        if columns is None:
+            mdl = self.mdl
+            cap0, slope = np.zeros(len(mdl.brakes)), np.zeros(len(mdl.brakes))
+            failed = np.array([bk.failed for bk in mdl.brakes], dtype=bool)
+            stuck = np.array([not bk.failed and self.state[bk.body] == STUCK
+                              for bk in mdl.brakes], dtype=bool)
+            for ib, bk in enumerate(mdl.brakes):
+                if not bk.failed:
+                    cap0[ib], slope[ib] = self.caps[bk.body]
+            columns = self._columns = (cap0, slope, failed, stuck)
+        return columns
 
     def _angle_and_work(self, ev: dict):
         """Drum angle (K,) and cumulative friction work of each brake (K, B)."""
@@ -539,6 +549,29 @@ class SegmentPlan:
         sim._x = x
         sim._theta5 = float(theta5)
         sim._work = work
+
+    def finish(self, tau: float, extrema: tuple | None):
+        """:meth:`commit_end` of a taut rope with the kernels on, and where ``extrema`` =
+        (grid instants, grid quantities, index and value outputs) is given, the segment's
+        extrema over its grid and ends into the outputs (kernels.finish_segment). Returns
+        the quantities' slopes at both ends and the number of extremum points (0 without
+        ``extrema``)."""
+        mdl, sim, seg, sys_ = self.mdl, self.sim, self.seg, self.seg.system
+        U, UA = self.data.quantity_rows(sim)
+        b0, b1 = self.seg_forcing
+        s, cap0, slope = self.power_brakes()
+        g_tau, g_Q, k_out, f_out = extrema if extrema is not None else _NO_EXTREMA
+        x, theta5, work, slopes, n = kernels.finish_segment(
+            sys_.lam, seg.c, seg.p0, seg.p1, sys_.inv, sys_.zero_array, seg.z0, seg.beta0,
+            seg.beta1, float(tau), self.W_state, self.W_l1_kept, self.W_l2, self.keep,
+            self.x0, mdl.iint, self.theta5_0, self.drum_free, self.work0, self.work_array(),
+            extrema is not None, U, UA, b0, b1, self._quantity_poly(), self.power_columns()[0],
+            s, cap0, slope, g_tau, g_Q, k_out, f_out)
+        self.x_end, self.tau_end = x.copy(), float(tau)
+        sim._x = x
+        sim._theta5 = float(theta5)
+        sim._work = work
+        return slopes, n
 
     def work_array(self) -> np.ndarray:
         """The friction work terms (brake, s, cap, slope, level-1 row, level-2 row or -1)

@@ -666,9 +666,12 @@ class BrakingSimulator:
             ev = {k: np.concatenate([p[1][k] for p in pieces]) for k in pieces[0][1]
                   if k != "events"}  # (the samples need no event functions)
             block = plan.telemetry(times, ev)
-        plan.commit_end(t_new - t0)
-        if self.stop_time_s is not None:
-            self._segment_extrema(plan, t0, t_new, grid_q)
+        if kernels.ENABLED and plan.taut:  # the end state and the extrema in one call
+            self._finish_compiled(plan, t0, t_new, grid_q)
+        else:
+            plan.commit_end(t_new - t0)
+            if self.stop_time_s is not None:
+                self._segment_extrema(plan, t0, t_new, grid_q)
         self.time_s = t_new
         if found is not None:
             self._switch(t_new, found[1])
@@ -804,18 +807,8 @@ class BrakingSimulator:
         tau_end = t_end - t0
         if kernels.ENABLED:
             q_ends, slopes = plan.end_values()  # (from the states there)
-            if len(grid_q) == 1:
-                g_tau, g_q = grid_q[0]
-            else:
-                g_tau = np.concatenate([g[0] for g in grid_q]) if grid_q else np.zeros(0)
-                g_q = (np.concatenate([g[1] for g in grid_q]) if grid_q
-                       else np.zeros((0, q_ends.shape[1])))
-            i = len(self._segment_values)
-            if i == self._segment_k.shape[0]:  # (room for twice as many segments)
-                self._segment_k = np.concatenate([self._segment_k, np.empty_like(self._segment_k)])
-                self._segment_f = np.concatenate([self._segment_f, np.empty_like(self._segment_f)])
-            n = kernels.segment_extrema(np.ascontiguousarray(g_tau), np.ascontiguousarray(g_q),
-                                        q_ends, tau_end, self._segment_k[i], self._segment_f[i])
+            g_tau, g_q, k_out, f_out = self._extrema_buffers(grid_q, q_ends.shape[1])
+            n = kernels.segment_extrema(g_tau, g_q, q_ends, tau_end, k_out, f_out)
             self._segment_values.append((plan, t0, tau_end, n, slopes))
             return
         q_ends = plan.end_quantities()  # (from the states there)
@@ -848,6 +841,30 @@ class BrakingSimulator:
         cols = np.arange(Q.shape[1])
         self._segment_values.append((plan, t0, tau_end, n, k, Q[ka, cols], Q[k, cols],
                                      Q[kb, cols], tau[ka], tau[k], tau[kb], None))
+
+    def _extrema_buffers(self, grid_q: list, n_cols: int) -> tuple:
+        """The kernels' inputs and outputs of the next segment's extrema: its grid values
+        as one (instants, quantities) pair and its rows of _segment_k / _segment_f."""
+        if len(grid_q) == 1:
+            g_tau, g_q = grid_q[0]
+        else:
+            g_tau = np.concatenate([g[0] for g in grid_q]) if grid_q else np.zeros(0)
+            g_q = np.concatenate([g[1] for g in grid_q]) if grid_q else np.zeros((0, n_cols))
+        i = len(self._segment_values)
+        if i == self._segment_k.shape[0]:  # (room for twice as many segments)
+            self._segment_k = np.concatenate([self._segment_k, np.empty_like(self._segment_k)])
+            self._segment_f = np.concatenate([self._segment_f, np.empty_like(self._segment_f)])
+        return (np.ascontiguousarray(g_tau), np.ascontiguousarray(g_q), self._segment_k[i],
+                self._segment_f[i])
+
+    def _finish_compiled(self, plan: SegmentPlan, t0: float, t_end: float, grid_q) -> None:
+        """plan.commit_end and, in a braking, :meth:`_segment_extrema` of a taut-rope
+        segment in one compiled call (SegmentPlan.finish)."""
+        if self.stop_time_s is None:
+            plan.finish(t_end - t0, None)
+            return
+        slopes, n = plan.finish(t_end - t0, self._extrema_buffers(grid_q, self._extreme_hi.size))
+        self._segment_values.append((plan, t0, t_end - t0, n, slopes))
 
     def _grid_extrema(self) -> None:
         """The grid extrema of the segments collected by :meth:`_segment_extrema`, all of
