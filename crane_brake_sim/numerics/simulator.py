@@ -97,20 +97,24 @@ _MODEL_CACHE: "OrderedDict" = OrderedDict()
 _MODEL_CACHE_SIZE = 32
 
 
-def _crane_model(config: Config) -> CraneModel:
+def _crane_model(config: Config) -> tuple[CraneModel, dict]:
+    """The configuration's CraneModel (a shallow copy of the process's) and what the
+    simulators derive from the crane alone, kept with it (read-only; filled by them)."""
     key = tuple(sorted(config.values.items()))
-    mdl = _MODEL_CACHE.get(key)
-    if mdl is None:
+    entry = _MODEL_CACHE.get(key)
+    if entry is None:
         mdl = CraneModel(config)
         for value in vars(mdl).values():
             if isinstance(value, np.ndarray):
                 value.setflags(write=False)
-        _MODEL_CACHE[key] = mdl
+        # (the modes depend on the crane, not on how long or how finely a run is sampled)
+        modes_key = tuple((k, v) for k, v in key if k not in _NOT_IN_MODES)
+        entry = _MODEL_CACHE[key] = (mdl, {"modes_key": modes_key})
         if len(_MODEL_CACHE) > _MODEL_CACHE_SIZE:
             _MODEL_CACHE.popitem(last=False)
     else:
         _MODEL_CACHE.move_to_end(key)
-    return copy.copy(mdl)
+    return copy.copy(entry[0]), entry[1]
 
 
 def cached_mode(key, build):
@@ -166,7 +170,7 @@ class BrakingSimulator:
                  start_time_s: float = 0.0):
         self.config = config
         kernels.warm_up()  # (once per process: the braking must not wait for a compilation)
-        self.model = mdl = _crane_model(config)
+        self.model, self._crane_parts = mdl, crane = _crane_model(config)
         self.sample_rate_hz = float(sample_rate_hz or config.simulation.sample_rate_hz)
         self.start_time_s = float(start_time_s)
         self.time_s = self.start_time_s
@@ -194,15 +198,19 @@ class BrakingSimulator:
         # for energy checks and debugging, not needed for the outputs
         self.state_log: list | None = None
         self._brake_names = tuple(b.name for b in mdl.brakes)
-        self._output_rows, self._output_index = self._outputs()
+        if "outputs" not in crane:  # (the same for every simulator of this crane)
+            crane["outputs"] = self._outputs()
+            crane["twist_to_angle"] = self._twists_to_angles()
+            crane["own_shaft"] = np.array([1.0 if name == "J5" else mdl.i_g
+                                           for name in mdl.body_names])
+            crane["drive"] = DriveLoop.from_config(config, mdl)
+            for part in (*crane["outputs"][:1], crane["twist_to_angle"], crane["own_shaft"]):
+                part.setflags(write=False)
+        self._output_rows, self._output_index = crane["outputs"]
         self._shaft_q = mdl._shaft_rows[:, mdl.iq]
-        # theta_b - theta_5 as a sum of twists: (m-1, m)
-        self._twist_to_angle = np.zeros((mdl.m - 1, mdl.m))
-        for b in range(mdl.m):
-            for s in range(min(b, mdl.drum), max(b, mdl.drum)):
-                self._twist_to_angle[s, b] = 1.0 if b < mdl.drum else -1.0
+        self._twist_to_angle = crane["twist_to_angle"]
         self._shaft_w = mdl._shaft_rows[:, mdl.iw]
-        self._own_shaft = np.array([1.0 if name == "J5" else mdl.i_g for name in mdl.body_names])
+        self._own_shaft = crane["own_shaft"]
         self._init_drive()
         # brake commands and faults (apply): each brake's capacity on the clock, the actions
         # waiting for their instant; the exact integration starts at the stop, or earlier
@@ -409,6 +417,15 @@ class BrakingSimulator:
             add(name, r)
         return np.array(rows), index
 
+    def _twists_to_angles(self) -> np.ndarray:
+        """theta_b - theta_5 as a sum of the twists q_s = theta_s - theta_s+1: (m-1, m)."""
+        mdl = self.model
+        twist_to_angle = np.zeros((mdl.m - 1, mdl.m))
+        for b in range(mdl.m):
+            for s in range(min(b, mdl.drum), max(b, mdl.drum)):
+                twist_to_angle[s, b] = 1.0 if b < mdl.drum else -1.0
+        return twist_to_angle
+
     def _record(self, t: float, kind: str, subject: str, detail: str = "",
                 data: dict | None = None) -> None:
         ev = Event(float(t), kind, subject, detail, data)
@@ -536,8 +553,7 @@ class BrakingSimulator:
         self._modes.clear()
         self._rope_rows_of = {}  # (taut, band) -> _rope_rows(): c_w and the band lengths are new
         # the modes depend on the crane, the rope length at the stop and c_w (from it)
-        self._crane_key = (tuple(sorted((k, v) for k, v in self.config.values.items()
-                                        if k not in _NOT_IN_MODES)),
+        self._crane_key = (self._crane_parts["modes_key"],
                            float(mdl.elastic_length(free_length)), float(mdl.c_w))
         self._x = x
         self._theta5 = theta5
@@ -1241,7 +1257,7 @@ class BrakingSimulator:
         return self._reference.at(self.time_s)[0] * self.model.i_g / RPM
 
     def _init_drive(self) -> None:
-        self._drive = DriveLoop.from_config(self.config, self.model)
+        self._drive = self._crane_parts["drive"]  # (DriveLoop.from_config of this crane)
         self.stop_category = stop_category(self.config)
         self._dynamic = False        # False: the analytic steady motion (_run_steady)
         self._drive_mode = DRIVE_PI  # the steady motion is the PI loop in equilibrium
