@@ -685,12 +685,14 @@ def _grown(a, need):
 
 @_jit
 def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, sub, t0,
-                 t_seg, event_step, first_points, growth, max_points, ev_lo, ev_hi, prev,
-                 xtol, simultaneous, sample_start, dt, next_sample, want_q, n_out, n_q,
+                 t_seg, event_step, first_points, growth, max_points, ev_lo, ev_hi, R0, x0,
+                 sign, P, xtol, simultaneous, sample_start, dt, next_sample, want_q, n_out, n_q,
                  first_power, s, cap0, slope):
     """simulator.BrakingSimulator._run_braking's chunk loop in one call: chunks of the
     segment's event grid from t0 (first_points grid steps, growing by ``growth`` up to
-    ``max_points``) scanned (scan_chunk) until an event function crosses zero upwards or
+    ``max_points``) scanned (scan_chunk) until an event function (sign (R0 x) + P[:, 0]
+    at t0 from the kept start state x0, non-positive: the mode is consistent there, as
+    SegmentPlan.events_at(0)) crosses zero upwards or
     t_seg is reached; the crossing's root (column_root) of each function that crosses,
     the earliest and those within ``simultaneous`` of it; the samples on the way (sample
     k at sample_start + k dt, from ``next_sample`` on, grid point k sub: a strided slice
@@ -716,7 +718,11 @@ def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, 
     n_s = 0
     hit = np.zeros(n_ev, dtype=np.bool_)
     t_cur, n_points, status, tau_e = t0, first_points, 0, 0.0
-    prev = prev.copy()
+    prev = np.zeros(n_ev)
+    if n_ev:
+        r0 = np.dot(R0, x0)
+        for i in range(n_ev):
+            prev[i] = min(sign[i] * r0[i] + P[i, 0], 0.0)
     while t_cur < t_seg - 1e-15 and status == 0:
         t_chunk = min(t_seg, t_cur + n_points * event_step)
         n_points = min(growth * n_points, max_points)
@@ -920,6 +926,17 @@ def _compile_all() -> None:
               np.arange(3), np.ones(4), 3, 0.0, True, np.ones(2),
               np.array([[0, 1.0, 1.0, 0.0, 0, -1]]))
     first_crossing(np.zeros(2), np.ones((3, 2)))
+    scan_segment(np.ones((8, 2)), lam, 1, np.ones(1), np.ones(1), offsets, 64, 0.0, 2e-4, 1, 1,
+                 0.0, 1e-3, 2e-4, 128, 4, 4000, 1, 2, np.ones((1, 3)), np.ones(3), np.ones(1),
+                 np.zeros((1, 3)), 1e-12, 1e-10, 0.0, 2e-4, 0, True, 0, 1, 0, np.ones(1),
+                 np.ones(1), np.ones(1))
+    for want in (False, True):
+        finish_segment(lam, z, z, z, z, np.zeros(1, dtype=np.intp), z, z, z, 1e-3, W, W, W[:0],
+                       np.arange(3), np.ones(4), 3, 0.0, True, np.ones(2),
+                       np.array([[0, 1.0, 1.0, 0.0, 0, -1]]), want, np.ones((3, 3)),
+                       np.ones((3, 3)), np.ones(3), np.ones(3), np.ones((3, 3)), 1, np.ones(1),
+                       np.ones(1), np.ones(1), tau, np.ones((4, 3)),
+                       np.zeros((2, 3), dtype=np.intp), np.zeros((6, 2, 3)))
     scan_chunk(S, lam, 1, np.ones(1), np.ones(1), offsets, 64, 0.0, 2e-4, 1, 0.0, 0.0, 1e-3,
                0, 1, np.zeros(1))
     A = np.ones((6, 2), dtype=np.complex128)

@@ -327,12 +327,13 @@ class Program:
         return grid, tau, [out[o[i]:o[i + 1]].T for i in range(len(o) - 1)], first, cols, j0
 
     def scan_segment(self, start: float, h: float, j_seg: int, sub: int, t0: float,
-                     t_seg: float, chunks: tuple, events: int, prev: np.ndarray, roots: tuple,
+                     t_seg: float, chunks: tuple, events: int, at_start: tuple, roots: tuple,
                      samples: tuple, quantities: tuple):
         """kernels.scan_segment of this program: a segment's chunk loop in one call. The
         event grid start + h j (j_seg: the segment's first point; a sample every ``sub``
         points) from t0 to t_seg; ``chunks``: (grid step, first points, growth, most
-        points); the event functions: request ``events``, at t0 ``prev``; ``roots``:
+        points); the event functions: request ``events``, at t0 from ``at_start`` (R0,
+        kept start state, sign, polynomial parts: SegmentPlan.events_at); ``roots``:
         (xtol, simultaneous); ``samples``: (first sample's time, interval, next sample);
         ``quantities``: (wanted, first quantity row, how many, first power column, and
         the brakes' slip directions, capacities and slopes)."""
@@ -340,7 +341,7 @@ class Program:
         o = tp.offsets
         return kernels.scan_segment(
             self._stacked, tp.lam, tp.nr, *tp._rate_arrays, tp.block_offsets(h), _BLOCK, start,
-            h, j_seg, sub, t0, t_seg, *chunks, o[events], o[events + 1], prev, *roots,
+            h, j_seg, sub, t0, t_seg, *chunks, o[events], o[events + 1], *at_start, *roots,
             *samples, *quantities)
 
     def column_root(self, request: int, col: int, a: float, b: float, fa: float,

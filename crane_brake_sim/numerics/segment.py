@@ -535,20 +535,9 @@ class SegmentPlan:
         return X, theta5, work
 
     def commit_end(self, tau: float) -> None:
-        """:meth:`commit` of :meth:`evaluate_point` (tau): compiled in one call for a taut
-        rope where the kernels are on."""
-        if not (kernels.ENABLED and self.taut):
-            self.commit(self.evaluate_point(tau))
-            return
-        mdl, sim, seg, sys_ = self.mdl, self.sim, self.seg, self.seg.system
-        x, theta5, work = kernels.end_state(
-            sys_.lam, seg.c, seg.p0, seg.p1, sys_.inv, sys_.zero_array, seg.z0, seg.beta0,
-            seg.beta1, float(tau), self.W_state, self.W_l1_kept, self.W_l2, self.keep,
-            self.x0, mdl.iint, self.theta5_0, self.drum_free, self.work0, self.work_array())
-        self.x_end, self.tau_end = x.copy(), float(tau)
-        sim._x = x
-        sim._theta5 = float(theta5)
-        sim._work = work
+        """:meth:`commit` of :meth:`evaluate_point` (tau) (with the kernels on, a taut
+        rope's segment ends in :meth:`finish` instead)."""
+        self.commit(self.evaluate_point(tau))
 
     def finish(self, tau: float, extrema: tuple | None):
         """:meth:`commit_end` of a taut rope with the kernels on, and where ``extrema`` =

@@ -780,7 +780,6 @@ class BrakingSimulator:
         one block; None where the kernel finds a chunk's samples off the grid (the loop
         of _scan_chunks handles that)."""
         start, h, j_seg, sub = origin
-        prev = np.minimum(plan.events_at(0.0), 0.0) if plan.n_events else _NO_EVENTS
         n_out = plan.data.n_out
         program = plan._program()
         s, cap0, slope = plan.power_brakes()
@@ -788,7 +787,8 @@ class BrakingSimulator:
          g_Q) = program.scan_segment(
             start, h, j_seg, sub, t0, t_seg,
             (self._event_step, _FIRST_CHUNK_POINTS, _CHUNK_GROWTH, _CHUNK_POINTS),
-            plan.data.EVENTS, prev, (ROOT_XTOL, _SIMULTANEOUS),
+            plan.data.EVENTS, (plan.data.R0, plan.x0[plan.keep], plan.sign, plan.P),
+            (ROOT_XTOL, _SIMULTANEOUS),
             (self.start_time_s, 1.0 / self.sample_rate_hz, self._next_sample),
             (self.stop_time_s is not None, n_out, program.template.offsets[1] - n_out,
              plan.power_columns()[0], s, cap0, slope))
