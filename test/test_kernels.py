@@ -83,17 +83,71 @@ def test_the_kernels_give_the_numpy_run_to_round_off(name, path, overrides):
 
 
 @needs_numba
+@pytest.mark.parametrize("name", ["scenario_a", "one_brake_failed_hoisting", "slow_brake_ramp"])
+def test_the_compiled_refinement_settles_the_candidates_as_the_numpy_code(name, monkeypatch):
+    """kernels.refine_candidates (hopeful candidates, their refinement, settling) gives
+    what the numpy code's _refine_candidates gives from the same candidates and values
+    known before them, in every advance_to of a run until held."""
+    from crane_brake_sim.numerics.simulator import BrakingSimulator
+    compared = []
+    original = BrakingSimulator._refine_compiled
+
+    def both(self, cand):
+        hi, lo = self._extreme_hi.copy(), self._extreme_lo.copy()
+        fast = original(self, cand)
+        fast_hi, fast_lo = self._extreme_hi.copy(), self._extreme_lo.copy()
+        self._extreme_hi[:], self._extreme_lo[:] = hi, lo
+        kept, self._found_extrema = self._found_extrema, []
+        previous = kernels.set_enabled(False)
+        try:
+            self._candidates = cand
+            self._refine_candidates()  # (the numpy code)
+        finally:
+            kernels.set_enabled(previous)
+        slow = self._found_extrema[0]
+        self._found_extrema = kept
+        np.testing.assert_array_equal(fast[1], slow[1])  # the same columns, in order
+        np.testing.assert_allclose(fast[2], slow[2], rtol=1e-12, atol=1e-9)
+        # the same instants, but where a quantity stays at its extremum (a brake's torque
+        # at its capacity): round-off may then pick another point of that plateau
+        other = np.abs(fast[0] - slow[0]) > 1e-12
+        assert other.sum() <= max(1, other.size // 10)
+        np.testing.assert_allclose(fast_hi, self._extreme_hi, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(fast_lo, self._extreme_lo, rtol=1e-12, atol=1e-9)
+        self._extreme_hi[:], self._extreme_lo[:] = fast_hi, fast_lo
+        compared.append(fast[1].size)
+        return fast
+
+    monkeypatch.setattr(BrakingSimulator, "_refine_compiled", both)
+    simulate(load_config(SCENARIOS / f"{name}.yaml"), until_held=True)
+    assert compared and sum(compared) >= 10
+
+
+@needs_numba
 def test_a_run_compiles_nothing_after_the_warm_up():
-    """The warm-up compiles every kernel for the types the model passes: a run after it
-    compiles no new specialisation (which would stall the node's first braking segment)."""
-    kernels.warm_up()
-    dispatchers = {name: getattr(kernels, name) for name in dir(kernels)
-                   if hasattr(getattr(kernels, name), "signatures") and not name.startswith("_")}
-    before = {name: len(d.signatures) for name, d in dispatchers.items()}
-    assert all(before.values()), before
-    for _, path, overrides in CASES:
-        _run(path, overrides, True)
-    assert {name: len(d.signatures) for name, d in dispatchers.items()} == before
+    """The warm-up compiles every kernel for the types the model passes (layouts, read-only
+    flags): a run after it compiles no new specialisation (which would stall the node's
+    first braking segment). In a process of its own: one where other tests have run
+    would have compiled what the warm-up misses already."""
+    script = """
+import json, sys
+sys.path[:0] = [%r]
+from test_kernels import CASES, _run
+from crane_brake_sim.numerics import kernels
+kernels.warm_up()
+dispatchers = {name: getattr(kernels, name) for name in dir(kernels)
+               if hasattr(getattr(kernels, name), "signatures") and not name.startswith("_")}
+before = {name: list(d.signatures) for name, d in dispatchers.items()}
+assert all(before.values()), before
+for _, path, overrides in CASES:
+    _run(path, overrides, True)
+print(json.dumps({name: [str(sig) for sig in d.signatures if sig not in before[name]]
+                  for name, d in dispatchers.items() if len(d.signatures) > len(before[name])}))
+""" % os.path.dirname(os.path.abspath(__file__))
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.strip().splitlines()[-1] == "{}"
 
 
 def test_the_environment_selects_the_numpy_code():

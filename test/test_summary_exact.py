@@ -143,6 +143,7 @@ def test_candidates_of_all_segments_refined_at_once_as_one_by_one():
     """The extrema's candidates of all segments are refined in one evaluation
     (segment.refine_extrema): each candidate's result is its own, as refining the
     segments one by one, whatever their modes (eigenvalue counts) and columns."""
+    from crane_brake_sim.numerics import kernels
     from crane_brake_sim.numerics import simulator as simulator_module
     from crane_brake_sim.numerics.segment import refine_extrema
 
@@ -153,11 +154,15 @@ def test_candidates_of_all_segments_refined_at_once_as_one_by_one():
         captured.extend(requests)
         return original(requests)
 
+    # (the numpy code's refinement; the kernels refine in kernels.refine_candidates, which
+    # test_kernels.py compares with it)
     simulator_module.refine_extrema = capture
+    previous = kernels.set_enabled(False)
     try:
         simulate(load_config(SCEN / "one_brake_failed_hoisting.yaml"), duration_s=1.0)
     finally:
         simulator_module.refine_extrema = original
+        kernels.set_enabled(previous)
     assert len({id(r[0]) for r in captured}) >= 3  # several segments, different modes
     t_all, v_all = refine_extrema(captured)
     i = 0

@@ -493,6 +493,45 @@ def _bracket_point(lam, coef, M, t, e, is_power, s, cap0, slope, D, out):
 
 
 @_jit
+def _refine_one(lam, coef, M, is_power, s, cap0, slope, lo, hi, ts, sg, points, vals, e, step_e,
+                one):
+    """refine_brackets of one candidate (lam (M,), coef (5 + 2 M,) its rows; vals, e,
+    step_e, one: scratch): (instant, value)."""
+    spacing = (hi - lo) / (points - 1)
+    for i in range(M):
+        e[i] = cmath.exp(_floored(lo * lam[i]))
+        step_e[i] = cmath.exp(_floored(spacing * lam[i]))
+    best, j_best = -np.inf, 0
+    for p in range(points):
+        if p:
+            for i in range(M):
+                e[i] = e[i] * step_e[i]
+        t = lo + spacing * p
+        _bracket_point(lam, coef, M, t, e, is_power, s, cap0, slope, 3, vals[p])
+        if vals[p, 0] * sg > best:
+            best, j_best = vals[p, 0] * sg, p
+    t_best, v_best = lo + spacing * j_best, vals[j_best, 0]
+    g, h = sg * vals[j_best, 1], sg * vals[j_best, 2]
+    step = -g / h if h < 0 else 0.0
+    if not abs(step) <= spacing:
+        step = 0.0
+    t_new = min(max(t_best + step, lo), hi)
+    for i in range(M):
+        e[i] = cmath.exp(_floored(t_new * lam[i]))
+    _bracket_point(lam, coef, M, t_new, e, is_power, s, cap0, slope, 1, one)
+    v_at = one[0]
+    for i in range(M):
+        e[i] = cmath.exp(_floored(ts * lam[i]))
+    _bracket_point(lam, coef, M, ts, e, is_power, s, cap0, slope, 1, one)
+    v_start = one[0]
+    if sg * v_at >= sg * v_best:
+        t_best, v_best = t_new, v_at
+    if sg * v_best >= sg * v_start:
+        return t_best, v_best
+    return ts, v_start
+
+
+@_jit
 def refine_brackets(lam, coef, is_power, s, cap0, slope, tau_lo, tau_hi, tau_start, sign,
                     points):
     """segment.refine_extrema on the candidates' padded rows (segment._Brackets): the
@@ -507,44 +546,75 @@ def refine_brackets(lam, coef, is_power, s, cap0, slope, tau_lo, tau_hi, tau_sta
     step_e = np.empty(M, dtype=np.complex128)
     one = np.empty(1)
     for c in range(n):
-        lo, hi, sg = tau_lo[c], tau_hi[c], sign[c]
-        spacing = (hi - lo) / (points - 1)
-        for i in range(M):
-            e[i] = cmath.exp(_floored(lo * lam[c, i]))
-            step_e[i] = cmath.exp(_floored(spacing * lam[c, i]))
-        best, j_best = -np.inf, 0
-        for p in range(points):
-            if p:
-                for i in range(M):
-                    e[i] = e[i] * step_e[i]
-            t = lo + spacing * p
-            _bracket_point(lam[c], coef[c], M, t, e, is_power[c], s[c], cap0[c], slope[c], 3,
-                           vals[p])
-            if vals[p, 0] * sg > best:
-                best, j_best = vals[p, 0] * sg, p
-        t_best, v_best = lo + spacing * j_best, vals[j_best, 0]
-        g, h = sg * vals[j_best, 1], sg * vals[j_best, 2]
-        step = -g / h if h < 0 else 0.0
-        if not abs(step) <= spacing:
-            step = 0.0
-        t_new = min(max(t_best + step, lo), hi)
-        for i in range(M):
-            e[i] = cmath.exp(_floored(t_new * lam[c, i]))
-        _bracket_point(lam[c], coef[c], M, t_new, e, is_power[c], s[c], cap0[c], slope[c], 1,
-                       one)
-        v_at = one[0]
-        ts = tau_start[c]
-        for i in range(M):
-            e[i] = cmath.exp(_floored(ts * lam[c, i]))
-        _bracket_point(lam[c], coef[c], M, ts, e, is_power[c], s[c], cap0[c], slope[c], 1, one)
-        v_start = one[0]
-        if sg * v_at >= sg * v_best:
-            t_best, v_best = t_new, v_at
-        if sg * v_best >= sg * v_start:
-            t_out[c], v_out[c] = t_best, v_best
-        else:
-            t_out[c], v_out[c] = ts, v_start
+        t_out[c], v_out[c] = _refine_one(lam[c], coef[c], M, is_power[c], s[c], cap0[c],
+                                         slope[c], tau_lo[c], tau_hi[c], tau_start[c],
+                                         sign[c], points, vals, e, step_e, one)
     return t_out, v_out
+
+
+@_jit
+def pack_brackets(S, lam, nr, n_out, lam_out, coef_out):
+    """segment._Brackets' rows of one segment, for every quantity column: its eigenvalues
+    into lam_out (M,) (zeros beyond its m modes) and into coef_out (Q, 5 + 2 M) each
+    quantity column's coefficients of the program S (5 + m + nc, F; the quantity rows
+    from n_out on) on [tau^j / j!; Re e^{lam tau} (M); Im e^{lam tau} (M)]."""
+    m = lam.size
+    M = lam_out.size
+    for i in range(m):
+        lam_out[i] = lam[i]
+    for q in range(coef_out.shape[0]):
+        f = n_out + q
+        for j in range(5 + m):
+            coef_out[q, j] = S[j, f]
+        for j in range(m - nr):
+            coef_out[q, 5 + M + nr + j] = S[5 + m + j, f]
+
+
+@_jit
+def refine_candidates(group, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start, at_end, t0,
+                      slopes, hi, lo, lam, coef, power, first_power, points):
+    """simulator._refine_candidates in one call, from the candidates' segments' rows
+    (pack_brackets: lam (S, M), coef (S, Q, 5 + 2 M)), their brakes' slip directions,
+    capacities and slopes (power (S, 3, B)) and their quantities' slopes at both ends
+    (slopes (S, 2, Q)): which candidates are hopeful (_hopeful_candidates), each one's
+    start (the vertex of the parabola through its three grid points, or its bracket's
+    middle), its refinement (refine_brackets), and settle_candidates with the segments'
+    starts t0 (S,). Returns the found (instants, columns, values); raises hi / lo."""
+    n = c.size
+    M = lam.shape[1]
+    B = power.shape[2]
+    hopeful = np.zeros(n, dtype=np.bool_)
+    t_ex = np.zeros(n)
+    v_ex = np.zeros(n)
+    vals = np.empty((points, 3))
+    e = np.empty(M, dtype=np.complex128)
+    step_e = np.empty(M, dtype=np.complex128)
+    one = np.empty(1)
+    for i in range(n):
+        ci, g = c[i], group[i]
+        best = hi[ci] if sg[i] > 0 else -lo[ci]
+        live = sg[i] * fb[i] + margin[i] >= best
+        if live and (at_start[i] or at_end[i]):  # an end: only if it moves into the segment
+            live = (sg[i] * slopes[g, 0, ci] if at_start[i] else -sg[i] * slopes[g, 1, ci]) > 0
+        hopeful[i] = live
+        if not live:
+            continue
+        num = (tb[i] - ta[i]) ** 2 * (fb[i] - fc[i]) - (tb[i] - tc[i]) ** 2 * (fb[i] - fa[i])
+        den = (tb[i] - ta[i]) * (fb[i] - fc[i]) - (tb[i] - tc[i]) * (fb[i] - fa[i])
+        vertex = tb[i] - 0.5 * num / den if den != 0.0 else np.nan
+        start = (vertex if np.isfinite(vertex) and ta[i] < vertex < tc[i]
+                 else 0.5 * (ta[i] + tc[i]))
+        k = ci - first_power
+        is_power = 0 <= k < B
+        s_, cap0, slope = ((power[g, 0, k], power[g, 1, k], power[g, 2, k]) if is_power
+                           else (0.0, 0.0, 0.0))
+        t_ex[i], v_ex[i] = _refine_one(lam[g], coef[g, ci], M, is_power, s_, cap0, slope,
+                                       ta[i], tc[i], start, sg[i], points, vals, e, step_e,
+                                       one)
+    starts = np.empty(n)
+    for i in range(n):
+        starts[i] = t0[group[i]]
+    return settle_candidates(group, c, sg, tb, fb, margin, hopeful, t_ex, v_ex, starts, hi, lo)
 
 
 @_jit
@@ -951,6 +1021,12 @@ def _compile_all() -> None:
                     np.ones(2), np.zeros(2), np.ones(2), 17)
     ones, cols = np.ones(2), np.zeros(2, dtype=np.intp)
     within_limits(np.ones((3, 4)), 1, 1.0, 1.0, 1.0)
+    lam_rows, coef_rows = np.zeros((3, 2), dtype=np.complex128), np.zeros((3, 2, 9))
+    pack_brackets(S, lam, 1, 0, lam_rows[0], coef_rows[0])
+    flags = np.array([False, True])
+    refine_candidates(cols, cols, ones, ones * 0.0, ones * 0.5, ones, ones, ones, ones, ones,
+                      flags, flags, np.zeros(3), np.ones((3, 2, 2)), ones.copy(), ones.copy(),
+                      lam_rows, coef_rows, np.ones((3, 3, 1)), 1, 17)
     # (the evaluation's outputs come as views of its (F, K) product: strided, or a
     # transpose where K fills whole column blocks; and C-contiguous)
     for Y in (np.ones((6, 16))[:, :3].T, np.ones((6, 3)).T, np.ones((3, 6))):

@@ -24,7 +24,7 @@ if TYPE_CHECKING:
 _BRAKE_CODES = np.array([BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK, BRAKE_FAILED], np.int8)
 # SegmentPlan.finish without extrema: empty grid values and outputs of the kernel's types
 _NO_EXTREMA = (np.zeros(0), np.zeros((0, 1)), np.zeros((2, 1), dtype=np.intp), np.zeros((6, 2, 1)))
-_REFINE_POINTS = 17  # points across a candidate's bracket of two event-grid steps (0.4 ms)
+REFINE_POINTS = 17  # points across a candidate's bracket of two event-grid steps (0.4 ms)
 
 
 class ModeData:
@@ -58,7 +58,8 @@ class ModeData:
         self._quantity_rows = None
         self._build_events(sim, stuck, active, slack_watch, key)
         modal = self.modal
-        self.W_state = modal.V
+        # (the kernels take C-contiguous arrays: one specialisation, compiled at warm-up)
+        self.W_state = np.ascontiguousarray(modal.V)
         # the outputs y = O x the telemetry needs, then the reported quantities' rows (the
         # extrema's grid values come out of the same product)
         self.n_out = sim._output_rows.shape[0]
@@ -133,7 +134,7 @@ class ModeData:
             if self.taut:
                 r[mdl.ivq] = 1.0
             rows.append(r)
-            U = np.array(rows)[:, keep]
+            U = np.ascontiguousarray(np.array(rows)[:, keep])
             self._quantity_rows = (U, U @ self.modal.A)
         return self._quantity_rows
 
@@ -194,7 +195,7 @@ class ModeData:
                               if f.kind == "break_loose" and f.body in sim._brake_of_body]
         self.speed_rows = [(f.row, f.body) for f in funcs if f.kind == "zero_speed"]
         self.other_funcs = [f for f in funcs if f.kind not in ("break_loose", "zero_speed")]
-        self.R0 = np.array(rows0).reshape(-1, mdl.size)[:, keep]
+        self.R0 = np.ascontiguousarray(np.array(rows0).reshape(-1, mdl.size)[:, keep])
         self.R1 = np.array(rows1).reshape(-1, mdl.size)[:, keep]
 
 
@@ -751,7 +752,7 @@ def refine_extrema(requests) -> tuple[np.ndarray, np.ndarray]:
     [tau_lo, tau_hi] (two event-grid steps around a grid extremum) of the candidates of
     any number of segments, ``requests``: [(SegmentPlan, tau_lo, tau_hi, tau_start, col,
     sign)], all at once (each candidate's result is its own), in two closed-form
-    evaluations: the quantities and their first two time derivatives on _REFINE_POINTS
+    evaluations: the quantities and their first two time derivatives on REFINE_POINTS
     points across each bracket; from the best of them one Newton step on the
     derivative, t* = t - f'/f'' (the extremum is within half a sub-step, about 12 us, of
     that point, where f is a parabola up to its third derivative times the sub-step
@@ -764,9 +765,9 @@ def refine_extrema(requests) -> tuple[np.ndarray, np.ndarray]:
     if kernels.ENABLED:
         b = brackets
         return kernels.refine_brackets(b.lam, b.coef, b.is_power, b.s, b.cap0, b.slope, tau_lo,
-                                       tau_hi, tau_start, sign.astype(float), _REFINE_POINTS)
+                                       tau_hi, tau_start, sign.astype(float), REFINE_POINTS)
     n = col.size
-    P = _REFINE_POINTS
+    P = REFINE_POINTS
     spacing = (tau_hi - tau_lo) / (P - 1)
     # only each candidate's own column, at its own points
     out = brackets.evaluate(tau_lo, spacing, P, 2)

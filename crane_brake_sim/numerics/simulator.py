@@ -50,7 +50,7 @@ from . import kernels
 from .modal import ModalSystem
 from .outcomes import OutcomeTracker, SafetyLimits
 from .run_length import MAX_DURATION_S, SETTLE_S
-from .segment import ModeData, SegmentPlan, refine_extrema
+from .segment import REFINE_POINTS, ModeData, SegmentPlan, refine_extrema
 
 _SIMULTANEOUS = 1e-10   # s: events closer than this are handled together
 _NO_EVENTS = np.zeros(0)  # (a mode without event functions)
@@ -204,12 +204,13 @@ class BrakingSimulator:
             crane["own_shaft"] = np.array([1.0 if name == "J5" else mdl.i_g
                                            for name in mdl.body_names])
             crane["drive"] = DriveLoop.from_config(config, mdl)
-            for part in (*crane["outputs"][:1], crane["twist_to_angle"], crane["own_shaft"]):
+            for part in (crane["outputs"][0], crane["own_shaft"]):  # (numpy only)
                 part.setflags(write=False)
         self._output_rows, self._output_index = crane["outputs"]
-        self._shaft_q = mdl._shaft_rows[:, mdl.iq]
+        # (writable copies of the read-only model's rows: the kernels take writable arrays)
+        self._shaft_q = np.array(mdl._shaft_rows[:, mdl.iq])
         self._twist_to_angle = crane["twist_to_angle"]
-        self._shaft_w = mdl._shaft_rows[:, mdl.iw]
+        self._shaft_w = np.array(mdl._shaft_rows[:, mdl.iw])
         self._own_shaft = crane["own_shaft"]
         self._init_drive()
         # brake commands and faults (apply): each brake's capacity on the clock, the actions
@@ -947,6 +948,9 @@ class BrakingSimulator:
         where they can still beat the values as raised by the segments before: the
         result of refining one segment after the other, in one evaluation."""
         cand, self._candidates = self._candidates, None
+        if kernels.ENABLED and all(seg[3] is not None for seg in cand.segments):
+            self._found_extrema.append(self._refine_compiled(cand))
+            return
         hopeful = self._hopeful_candidates(cand)
         t_ex = np.zeros(cand.c.size)
         v_ex = np.zeros(cand.c.size)
@@ -975,6 +979,32 @@ class BrakingSimulator:
             found = _settle_candidates(cand.group, cand.c, cand.sg, cand.tb, cand.fb,
                                        cand.margin, hopeful, t_ex, v_ex, t0, hi, lo)
         self._found_extrema.append(found)
+
+    def _refine_compiled(self, cand: "_Candidates") -> tuple:
+        """:meth:`_refine_candidates` in one compiled call (kernels.refine_candidates),
+        from the rows of the candidates' segments (kernels.pack_brackets: each segment's
+        eigenvalues padded to the most modes of any of them, as segment._Brackets) and
+        their end slopes (known: the kernels' segment ends give them)."""
+        segs = cand.segments
+        used = np.unique(cand.group).tolist()
+        programs = {i: segs[i][0]._program() for i in used}
+        M = max(p.template.lam.size for p in programs.values())
+        Q, B = self._extreme_hi.size, len(self.model.brakes)
+        lam = np.zeros((len(segs), M), dtype=complex)
+        coef = np.zeros((len(segs), Q, 5 + 2 * M))
+        power = np.zeros((len(segs), 3, B))
+        slopes = np.zeros((len(segs), 2, Q))
+        for i, program in programs.items():
+            plan, tp = segs[i][0], program.template
+            kernels.pack_brackets(program._stacked, tp.lam, tp.nr, plan.data.n_out, lam[i],
+                                  coef[i])
+            power[i] = plan.power_brakes()
+            slopes[i] = segs[i][3]
+        return kernels.refine_candidates(
+            cand.group, cand.c, cand.sg, cand.ta, cand.tb, cand.tc, cand.fa, cand.fb, cand.fc,
+            cand.margin, cand.at_start, cand.at_end, np.array([seg[1] for seg in segs]),
+            slopes, self._extreme_hi, self._extreme_lo, lam, coef, power,
+            segs[used[0]][0].power_columns()[0], REFINE_POINTS)
 
     def _hopeful_candidates(self, cand: "_Candidates") -> np.ndarray:
         """Which candidates can beat the largest / smallest value known now and, at an end
