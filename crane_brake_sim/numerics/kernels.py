@@ -964,6 +964,49 @@ def block_telemetry(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slo
             work, phase, theta)
 
 
+@_jit
+def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slope, failed,
+                   stuck, shaft_q, shaft_w, twist, codes, row0, kk, consts, brake_bodies, motor,
+                   own, t_time, t_phase, t_shaft, t_brake, t_capacity, t_brake_angle,
+                   t_brake_speed, t_state, t_power, t_work, t_rope, t_relative, t_moment,
+                   t_motor, t_hook, t_hook_speed, t_length, t_resist, t_angle, t_speed):
+    """block_telemetry, made into the Telemetry's fields (simulator._final_fields) in the
+    rows row0 on of the advance_to's arrays t_* (simulator._TelemetryBuffer): kk (S,) the
+    shafts' k / i_g, consts (i_g, m_Q g, rpm per rad/s on the motor shaft, the run's rope
+    length, r), the brakes' bodies, the motor's body, own (R,) each body's own-shaft
+    factor."""
+    (_, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity, states, work,
+     phase, theta) = block_telemetry(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0,
+                                     slope, failed, stuck, shaft_q, shaft_w, twist, codes)
+    ig, mqg, rpm, length, r = consts[0], consts[1], consts[2], consts[3], consts[4]
+    for k in range(times.size):
+        i = row0 + k
+        t_time[i] = times[k]
+        t_phase[i] = phase[k]
+        for j in range(kk.size):
+            t_shaft[i, j] = q[k, j] * kk[j]
+        for b in range(brake_bodies.size):
+            body = brake_bodies[b]
+            t_brake[i, b] = brake_torque[k, b] / ig
+            t_capacity[i, b] = capacity[k, b] / ig
+            t_brake_angle[i, b] = theta[k, body] * ig
+            t_brake_speed[i, b] = w[k, body] * ig
+            t_state[i, b] = states[k, b]
+            t_power[i, b] = abs(brake_torque[k, b] * w[k, body])
+            t_work[i, b] = work[k, b]
+        t_rope[i] = T[k]
+        t_relative[i] = T[k] / mqg
+        t_moment[i] = moment[k]
+        t_motor[i] = w[k, motor] * rpm
+        t_hook[i] = hook[k]
+        t_hook_speed[i] = vq[k]
+        t_length[i] = length - r * theta5[k]
+        t_resist[i] = resist[k]
+        for b in range(own.size):
+            t_angle[i, b] = theta[k, b] * own[b]
+            t_speed[i, b] = w[k, b] * own[b]
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel now, on small inputs of the types the
     model passes, so that the first braking segment does not wait for it: about 0.3 s from
@@ -1036,6 +1079,14 @@ def _compile_all() -> None:
                     np.array([[0, 1.0, 1.0, 0.0, 0, -1]]), ones, ones,
                     np.zeros(2, dtype=np.bool_), np.zeros(2, dtype=np.bool_), np.ones(1),
                     ones, np.ones((1, 2)), np.arange(4, dtype=np.int8))
+    K, f1, f2, i1, i2 = 4, np.zeros(4), np.zeros((4, 2)), np.zeros(4, np.int8), np.zeros((4, 2), np.int8)
+    telemetry_into(tau, tau, np.ones((12, 4)), np.ones((1, 4)), np.ones((1, 4)),
+                   np.array([0, 1, 1, 3, 3, 4, 5, 6, 7, 1, 2, 1, 0, 1]), np.ones(7), ones,
+                   np.array([[0, 1.0, 1.0, 0.0, 0, -1]]), ones, ones,
+                   np.zeros(2, dtype=np.bool_), np.zeros(2, dtype=np.bool_), np.ones(1),
+                   ones, np.ones((1, 2)), np.arange(4, dtype=np.int8), 0, np.ones(1),
+                   np.ones(5), np.zeros(2, dtype=np.intp), 0, ones, f1, i1, np.zeros((K, 1)),
+                   f2, f2, f2, f2, i2, f2, f2, f1, f1, f1, f1, f1, f1, f1, f1, f2, f2)
     end_values(np.ones((2, 2)), np.ones((3, 2)), np.ones((3, 2)), ones, ones, 1e-3,
                np.ones((3, 3)), 1, ones, ones, ones)
     settle_candidates(cols, cols, ones, ones, ones, ones, np.ones(2, dtype=np.bool_), ones,

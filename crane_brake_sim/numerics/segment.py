@@ -642,6 +642,19 @@ class SegmentPlan:
 
     def _compiled_telemetry(self, times: np.ndarray, ev: dict) -> tuple:
         """:meth:`telemetry` of a taut rope in one call (kernels.block_telemetry)."""
+        return kernels.block_telemetry(*self._telemetry_arguments(times, ev))
+
+    def telemetry_into(self, times: np.ndarray, ev: dict, buffer) -> None:
+        """:meth:`telemetry` of a taut rope made into the Telemetry's arrays in the next
+        rows of ``buffer`` (simulator._TelemetryBuffer), in one call (kernels.telemetry_into)."""
+        K = times.size
+        row = buffer.room(K)
+        kernels.telemetry_into(*self._telemetry_arguments(times, ev), row,
+                               *self.sim._telemetry_constants(), *buffer.arrays)
+        buffer.n += K
+
+    def _telemetry_arguments(self, times: np.ndarray, ev: dict) -> tuple:
+        """kernels.block_telemetry's arguments for the samples ``ev`` at ``times``."""
         sim, mdl = self.sim, self.mdl
         o = sim._output_index
         S, B = mdl.m - 1, len(mdl.brakes)
@@ -651,13 +664,11 @@ class SegmentPlan:
                         self.drum_free, self.state[mdl.drum] == STUCK, self.phase_code])
         fpar = np.array([self.theta5_0, sim._hook_const, mdl.r, mdl.i_g, self.t0, mdl.eta,
                          float(self.state[mdl.drum])])
-        terms = self.work_array()
-        return kernels.block_telemetry(
-            np.ascontiguousarray(times, dtype=float), np.ascontiguousarray(ev["tau"]),
-            np.ascontiguousarray(ev["y"].T), np.ascontiguousarray(ev["l1"].T),
-            np.ascontiguousarray(ev["l2"].T), idx, fpar, self.work0, terms, cap0, slope,
-            failed, stuck, sim._shaft_q[mdl.drum], sim._shaft_w[mdl.drum],
-            sim._twist_to_angle, _BRAKE_CODES)
+        return (np.ascontiguousarray(times, dtype=float), np.ascontiguousarray(ev["tau"]),
+                np.ascontiguousarray(ev["y"].T), np.ascontiguousarray(ev["l1"].T),
+                np.ascontiguousarray(ev["l2"].T), idx, fpar, self.work0, self.work_array(),
+                cap0, slope, failed, stuck, sim._shaft_q[mdl.drum], sim._shaft_w[mdl.drum],
+                sim._twist_to_angle, _BRAKE_CODES)
 
 
 class _Brackets:

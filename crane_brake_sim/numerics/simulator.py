@@ -351,17 +351,24 @@ class BrakingSimulator:
 
     def advance_to(self, t_end_s: float) -> Telemetry:
         """Advance the model to ``t_end_s``; the samples in (previous time, t_end_s]."""
-        blocks = []
-        while self.time_s < t_end_s - 1e-15:
-            if self._ended_at is not None:
-                blocks.append(self._run_ended(t_end_s))
-            elif not self._dynamic:
-                blocks.append(self._run_steady(t_end_s))
-            else:
-                blocks.append(self._run_braking(t_end_s))
-        # (raw blocks, see _raw_block: one Telemetry of all of them)
-        blocks = [b for b in blocks if b is not None and len(b[0])]
-        tel = self._build_telemetry(blocks) if blocks else self._empty()
+        # the samples to come, in the Telemetry's arrays: each block's go in as it comes
+        # (raw blocks, see _raw_block; a compiled block writes its own: no joining)
+        dt = 1.0 / self.sample_rate_hz
+        rows = int(np.floor((t_end_s - self.start_time_s) / dt + 1e-9)) - self._next_sample + 1
+        self._buffer = buffer = _TelemetryBuffer(self, max(rows, 0))
+        try:
+            while self.time_s < t_end_s - 1e-15:
+                if self._ended_at is not None:
+                    raw = self._run_ended(t_end_s)
+                elif not self._dynamic:
+                    raw = self._run_steady(t_end_s)
+                else:
+                    raw = self._run_braking(t_end_s)
+                if raw is not None and len(raw[0]):
+                    buffer.add_raw(self, raw)
+        finally:
+            self._buffer = None
+        tel = buffer.telemetry(self) if buffer.n else self._empty()
         if self.stop_time_s is not None:
             if tel.extrema is None:
                 tel.extrema = ExactExtrema.empty()
@@ -442,6 +449,7 @@ class BrakingSimulator:
     # ------------------------------------------------------------------ steady motion
 
     _pending_stop: tuple | None = None
+    _buffer: "_TelemetryBuffer | None" = None  # (the arrays of the advance_to under way)
 
     def _limit_switch_time(self) -> float | None:
         mdl, rope = self.model, self.config.rope
@@ -676,7 +684,10 @@ class BrakingSimulator:
         t_new, found, pieces, grid_q, crossing = self._rope_watch(plan, t0, *scanned)
         self._judge_segment(t0, grid_q)
         block = None  # built before the switch changes the rope band and hook constant
-        if len(pieces) == 1:
+        if (len(pieces) == 1 and kernels.ENABLED and plan.taut and self.state_log is None
+                and self._buffer is not None):  # (straight into the advance_to's arrays)
+            plan.telemetry_into(*pieces[0], self._buffer)
+        elif len(pieces) == 1:
             block = plan.telemetry(*pieces[0])
         elif pieces:
             times = np.concatenate([p[0] for p in pieces])
@@ -1847,33 +1858,40 @@ class BrakingSimulator:
                 work, phase, theta)
 
     def _build_telemetry(self, raws: list) -> Telemetry:
-        if len(raws) == 1:
-            parts = raws[0]
-        else:
-            parts = tuple(np.concatenate([r[i] for r in raws]) for i in range(len(raws[0])))
+        buffer = _TelemetryBuffer(self, sum(len(r[0]) for r in raws))
+        for raw in raws:
+            buffer.add_raw(self, raw)
+        return buffer.telemetry(self)
+
+    def _final_fields(self, raw: tuple) -> tuple:
+        """The Telemetry's arrays (in Telemetry.array_fields' order) of a raw block, each
+        computed sample by sample from it (kernels.telemetry_into is the compiled twin)."""
         (times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity, states, work,
-         phase, theta) = parts
+         phase, theta) = raw
         mdl = self.model
         ig = mdl.i_g
         bi = [bk.body for bk in mdl.brakes]
         brake_speed = w[:, bi]
-        return Telemetry(
-            shaft_names=mdl.shaft_names, brake_names=self._brake_names,
-            body_names=mdl.body_names, time_s=np.asarray(times, float), phase=phase,
-            shaft_torque_Nm=q * (mdl.k / ig),
-            brake_torque_Nm=brake_torque / ig, brake_capacity_Nm=capacity / ig,
-            brake_angle_rad=theta[:, bi] * ig, brake_speed_rad_s=brake_speed * ig,
-            brake_state=np.asarray(states, np.int8),
-            friction_power_W=np.abs(brake_torque * brake_speed),
-            friction_work_J=np.asarray(work, float),
-            rope_force_N=np.asarray(T, float), relative_rope_force=np.asarray(T, float) / (mdl.m_Q * mdl.g),
-            girder_moment_Nm=np.asarray(moment, float),
-            motor_speed_rpm=w[:, mdl.motor] * (ig * 60.0 / (2 * np.pi)),
-            hook_position_m=np.asarray(hook, float), hook_velocity_m_s=np.array(vq, float),
-            rope_length_m=self.config.rope_length_m - mdl.r * theta5,
-            resistance_torque_Nm=np.asarray(resist, float),
-            body_angle_rad=theta * self._own_shaft, body_speed_rad_s=w * self._own_shaft,
-            stop_time_s=self.stop_time_s)
+        return (times, phase, q * (mdl.k / ig), brake_torque / ig, capacity / ig,
+                theta[:, bi] * ig, brake_speed * ig, states, np.abs(brake_torque * brake_speed),
+                work, T, np.asarray(T, float) / (mdl.m_Q * mdl.g), moment,
+                w[:, mdl.motor] * (ig * 60.0 / (2 * np.pi)), hook, vq,
+                self.config.rope_length_m - mdl.r * theta5, resist, theta * self._own_shaft,
+                w * self._own_shaft)
+
+    def _telemetry_constants(self) -> tuple:
+        """kernels.telemetry_into's constants of this simulator's crane (_final_fields')."""
+        consts = self.__dict__.get("_tel_consts")
+        if consts is None:
+            mdl = self.model
+            ig = mdl.i_g
+            consts = self._tel_consts = (
+                np.ascontiguousarray(mdl.k / ig, dtype=float),
+                np.array([ig, mdl.m_Q * mdl.g, ig * 60.0 / (2 * np.pi),
+                          self.config.rope_length_m, mdl.r]),
+                np.array([bk.body for bk in mdl.brakes], dtype=np.intp), int(mdl.motor),
+                np.array(self._own_shaft, dtype=float))
+        return consts
 
 
 def _end_tau(start: float, h: float, j_seg: int, t0: float, t_to: float) -> float:
@@ -1886,6 +1904,49 @@ def _end_tau(start: float, h: float, j_seg: int, t0: float, t_to: float) -> floa
     if abs(x - j) <= 1e-9:
         return h * (j - j_seg) + ((start + h * j_seg) - t0)
     return t_to - t0
+
+
+class _TelemetryBuffer:
+    """The Telemetry arrays of one advance_to, filled block after block in time order: rows
+    for the samples still to come (grown should a block bring more)."""
+
+    __slots__ = ("arrays", "n")
+
+    def __init__(self, sim: BrakingSimulator, rows: int):
+        mdl = sim.model
+        S, B, R = mdl.m - 1, len(mdl.brakes), mdl.m
+        shapes = {"shaft_torque_Nm": (S,), "brake_torque_Nm": (B,), "brake_capacity_Nm": (B,),
+                  "brake_angle_rad": (B,), "brake_speed_rad_s": (B,), "brake_state": (B,),
+                  "friction_power_W": (B,), "friction_work_J": (B,), "body_angle_rad": (R,),
+                  "body_speed_rad_s": (R,)}
+        int8 = ("phase", "brake_state")
+        self.arrays = [np.empty((rows,) + shapes.get(name, ()), np.int8 if name in int8 else float)
+                       for name in Telemetry.array_fields()]
+        self.n = 0
+
+    def room(self, K: int) -> int:
+        """Make room for K more rows; the first of them."""
+        if self.n + K > self.arrays[0].shape[0]:
+            size = max(self.n + K, 2 * self.arrays[0].shape[0])
+            grown = [np.empty((size,) + a.shape[1:], a.dtype) for a in self.arrays]
+            for new, old in zip(grown, self.arrays):
+                new[:self.n] = old[:self.n]
+            self.arrays = grown
+        return self.n
+
+    def add_raw(self, sim: BrakingSimulator, raw: tuple) -> None:
+        K = len(raw[0])
+        row = self.room(K)
+        for out, values in zip(self.arrays, sim._final_fields(raw)):
+            out[row:row + K] = values
+        self.n += K
+
+    def telemetry(self, sim: BrakingSimulator) -> Telemetry:
+        mdl = sim.model
+        return Telemetry(shaft_names=mdl.shaft_names, brake_names=sim._brake_names,
+                         body_names=mdl.body_names, stop_time_s=sim.stop_time_s,
+                         **{name: a[:self.n] for name, a in
+                            zip(Telemetry.array_fields(), self.arrays)})
 
 
 class _GridValues:
