@@ -532,6 +532,13 @@ def _refine_one(lam, coef, M, is_power, s, cap0, slope, lo, hi, ts, sg, points, 
 
 
 @_jit
+def _refine_scratch(points, M):
+    """_refine_one's scratch arrays: values, exponentials and their steps, one value."""
+    return (np.empty((points, 3)), np.empty(M, dtype=np.complex128),
+            np.empty(M, dtype=np.complex128), np.empty(1))
+
+
+@_jit
 def refine_brackets(lam, coef, is_power, s, cap0, slope, tau_lo, tau_hi, tau_start, sign,
                     points):
     """segment.refine_extrema on the candidates' padded rows (segment._Brackets): the
@@ -541,10 +548,7 @@ def refine_brackets(lam, coef, is_power, s, cap0, slope, tau_lo, tau_hi, tau_sta
     n, M = lam.shape
     t_out = np.empty(n)
     v_out = np.empty(n)
-    vals = np.empty((points, 3))
-    e = np.empty(M, dtype=np.complex128)
-    step_e = np.empty(M, dtype=np.complex128)
-    one = np.empty(1)
+    vals, e, step_e, one = _refine_scratch(points, M)
     for c in range(n):
         t_out[c], v_out[c] = _refine_one(lam[c], coef[c], M, is_power[c], s[c], cap0[c],
                                          slope[c], tau_lo[c], tau_hi[c], tau_start[c],
@@ -586,10 +590,7 @@ def refine_candidates(group, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start, at
     hopeful = np.zeros(n, dtype=np.bool_)
     t_ex = np.zeros(n)
     v_ex = np.zeros(n)
-    vals = np.empty((points, 3))
-    e = np.empty(M, dtype=np.complex128)
-    step_e = np.empty(M, dtype=np.complex128)
-    one = np.empty(1)
+    vals, e, step_e, one = _refine_scratch(points, M)
     for i in range(n):
         ci, g = c[i], group[i]
         best = hi[ci] if sg[i] > 0 else -lo[ci]
