@@ -2,12 +2,14 @@
 
 A braking run is tens of segments of constant mode, and each segment made a few hundred
 small numpy calls, so the run's time was mostly call overhead, not arithmetic. Each kernel
-here does in one compiled call what was a dozen or more numpy calls: a chunk of the event
-grid evaluated in closed form with its first upward zero crossing (modal.Program), an
-event's root, a segment's projection onto the modes, its program coefficients, its end
-state, values and slopes at its ends, its grid quantities and extrema, its telemetry, the
-outcome limits, and the grid extrema, refinement and settling of the extremum candidates
-of an advance_to. Each computes what the numpy code next to its caller computes, to
+here does in one compiled call what was a dozen or more numpy calls: a segment's whole chunk
+loop (scan_segment: each chunk of the event grid evaluated in closed form, its first
+upward zero crossing and the crossing's roots, the grid quantities and the samples), a
+segment's projection onto the modes and its program coefficients, a taut segment's end
+(finish_segment: end state, values and slopes at its ends, its extrema), its telemetry
+written into the run's arrays (telemetry_into), the outcome limits, and the grid extrema
+and the refinement and settling of the extremum candidates of an advance_to
+(refine_candidates). Each computes what the numpy code next to its caller computes, to
 round-off (test/test_kernels.py runs every shipped scenario both ways).
 
 numba is optional (``pip install numba``, the ``fast`` extra; rosdep has no key for it on
