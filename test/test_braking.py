@@ -409,3 +409,16 @@ def test_modes_kept_across_runs_change_nothing():
         assert np.array_equal(again.telemetry.rope_force_N, ref.telemetry.rope_force_N)
         assert again.summary["peak_rope_force_N"] == ref.summary["peak_rope_force_N"]
     assert ref_ten.summary["peak_rope_force_N"] != ref_a.summary["peak_rope_force_N"]
+
+
+def test_advancing_to_no_later_time_gives_no_samples():
+    """advance_to a time not after the model's (the same time, an earlier one, NaN from a
+    broken clock) returns an empty block and leaves the model where it is."""
+    sim = BrakingSimulator(load_config(SCEN / "scenario_a.yaml"))
+    sim.trigger_emergency_stop(0.0, "test")
+    first = sim.advance_to(0.1)
+    for t in (0.1, 0.05, float("nan")):
+        tel = sim.advance_to(t)
+        assert len(tel) == 0 and sim.time_s == pytest.approx(0.1)
+    # and then on as if nothing had been asked: the samples in (0.1, 0.2]
+    assert len(first) and len(sim.advance_to(0.2)) == round(0.1 * sim.sample_rate_hz)

@@ -141,6 +141,12 @@ before = {name: list(d.signatures) for name, d in dispatchers.items()}
 assert all(before.values()), before
 for _, path, overrides in CASES:
     _run(path, overrides, True)
+# times given as ints (a stop at 0, advancing to whole seconds) are the model's floats too
+from crane_brake_sim.model.parameters import load_config
+from crane_brake_sim.numerics.simulator import BrakingSimulator
+sim = BrakingSimulator(load_config(CASES[0][1]))
+sim.trigger_emergency_stop(0, "test")
+sim.advance_to(1)
 print(json.dumps({name: [str(sig) for sig in d.signatures if sig not in before[name]]
                   for name, d in dispatchers.items() if len(d.signatures) > len(before[name])}))
 """ % os.path.dirname(os.path.abspath(__file__))

@@ -497,8 +497,11 @@ def _bracket_point(lam, coef, M, t, e, is_power, s, cap0, slope, D, out):
 @_jit
 def _refine_one(lam, coef, M, is_power, s, cap0, slope, lo, hi, ts, sg, points, vals, e, step_e,
                 one):
-    """refine_brackets of one candidate (lam (M,), coef (5 + 2 M,) its rows; vals, e,
-    step_e, one: scratch): (instant, value)."""
+    """segment.refine_extrema of one candidate (lam (M,), coef (5 + 2 M,): its rows, as
+    segment._Brackets; vals, e, step_e, one: scratch): the value and two derivatives at
+    ``points`` points across its bracket [lo, hi] (exponentials as e^{lam lo} times powers
+    of e^{lam step}), one Newton step from the best point, the value there and at ``ts``;
+    the best of the three (instant, value)."""
     spacing = (hi - lo) / (points - 1)
     for i in range(M):
         e[i] = cmath.exp(_floored(lo * lam[i]))
@@ -534,31 +537,6 @@ def _refine_one(lam, coef, M, is_power, s, cap0, slope, lo, hi, ts, sg, points, 
 
 
 @_jit
-def _refine_scratch(points, M):
-    """_refine_one's scratch arrays: values, exponentials and their steps, one value."""
-    return (np.empty((points, 3)), np.empty(M, dtype=np.complex128),
-            np.empty(M, dtype=np.complex128), np.empty(1))
-
-
-@_jit
-def refine_brackets(lam, coef, is_power, s, cap0, slope, tau_lo, tau_hi, tau_start, sign,
-                    points):
-    """segment.refine_extrema on the candidates' padded rows (segment._Brackets): the
-    value and two derivatives at ``points`` points across each bracket (exponentials as
-    e^{lam lo} times powers of e^{lam step}), one Newton step from the best point, the
-    value there and at tau_start; the best of the three (the instants, the values)."""
-    n, M = lam.shape
-    t_out = np.empty(n)
-    v_out = np.empty(n)
-    vals, e, step_e, one = _refine_scratch(points, M)
-    for c in range(n):
-        t_out[c], v_out[c] = _refine_one(lam[c], coef[c], M, is_power[c], s[c], cap0[c],
-                                         slope[c], tau_lo[c], tau_hi[c], tau_start[c],
-                                         sign[c], points, vals, e, step_e, one)
-    return t_out, v_out
-
-
-@_jit
 def pack_brackets(S, lam, nr, n_out, lam_out, coef_out):
     """segment._Brackets' rows of one segment, for every quantity column: its eigenvalues
     into lam_out (M,) (zeros beyond its m modes) and into coef_out (Q, 5 + 2 M) each
@@ -584,7 +562,7 @@ def refine_candidates(group, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start, at
     capacities and slopes (power (S, 3, B)) and their quantities' slopes at both ends
     (slopes (S, 2, Q)): which candidates are hopeful (_hopeful_candidates), each one's
     start (the vertex of the parabola through its three grid points, or its bracket's
-    middle), its refinement (refine_brackets), and settle_candidates with the segments'
+    middle), its refinement (_refine_one), and settle_candidates with the segments'
     starts t0 (S,). Returns the found (instants, columns, values); raises hi / lo."""
     n = c.size
     M = lam.shape[1]
@@ -592,7 +570,10 @@ def refine_candidates(group, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start, at
     hopeful = np.zeros(n, dtype=np.bool_)
     t_ex = np.zeros(n)
     v_ex = np.zeros(n)
-    vals, e, step_e, one = _refine_scratch(points, M)
+    vals = np.empty((points, 3))  # (_refine_one's scratch)
+    e = np.empty(M, dtype=np.complex128)
+    step_e = np.empty(M, dtype=np.complex128)
+    one = np.empty(1)
     for i in range(n):
         ci, g = c[i], group[i]
         best = hi[ci] if sg[i] > 0 else -lo[ci]
@@ -761,7 +742,7 @@ def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, 
                  t_seg, event_step, first_points, growth, max_points, ev_lo, ev_hi, R0, x0,
                  sign, P, xtol, simultaneous, sample_start, dt, next_sample, want_q, n_out, n_q,
                  first_power, s, cap0, slope):
-    """simulator.BrakingSimulator._run_braking's chunk loop in one call: chunks of the
+    """simulator.BrakingSimulator._scan_chunks' loop in one call: chunks of the
     segment's event grid from t0 (first_points grid steps, growing by ``growth`` up to
     ``max_points``) scanned (scan_chunk) until an event function (sign (R0 x) + P[:, 0]
     at t0 from the kept start state x0, non-positive: the mode is consistent there, as
@@ -773,13 +754,15 @@ def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, 
     first n_out) on the grid points before the event (quantities_into).
 
     Returns (status, tau of the event, which event functions it is, the segment's end,
-    the sample instants (n,), the samples of every output row (F, n), the next sample,
-    the grid instants (g,) and their quantities (g, Q)); status 1: an event, 0: none,
+    the samples' clock times (n,) and their tau (n,), the samples of every output row
+    (F, n), the next sample, the grid instants (g,) and their quantities (g, Q)); status 1:
+    an event, 0: none,
     -1: a chunk's samples were not the expected grid points (the caller then runs its
     own loop, which handles that case)."""
     F = S.shape[1]
     n_ev = ev_hi - ev_lo
-    # room for every grid point and sample up to t_seg (grown if round-off adds one)
+    # room for every grid point and sample up to t_seg (grown if round-off adds one; the
+    # heap is kept in the process, crane_brake_sim/heap.py: no mapping per segment)
     room = int((t_seg - t0) / h) + 64
     g_tau = np.empty(room if want_q else 0)
     g_Q = np.empty((room if want_q else 0, n_q))
@@ -852,7 +835,9 @@ def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, 
                 break
             if n_s + n > s_tau.size:
                 s_tau, s_time = _grown(s_tau, n_s + n), _grown(s_time, n_s + n)
-                s_out = _grown(s_out.T.copy(), n_s + n).T.copy()
+                wider = np.empty((F, max(n_s + n, 2 * s_out.shape[1])))
+                wider[:, :n_s] = s_out[:, :n_s]
+                s_out = wider
             for i in range(n):
                 s_tau[n_s + i] = tau[p0 + i * sub]
                 s_time[n_s + i] = sample_start + float(next_sample + i) * dt
@@ -1062,9 +1047,6 @@ def _compile_all() -> None:
     kb, fb_ = np.zeros((3, 2, 2), dtype=np.intp), np.zeros((3, 6, 2, 2))
     segment_extrema(tau, np.ones((4, 2)), np.ones((2, 2)), 1e-3, kb[0], fb_[0])
     grid_extrema(kb, fb_, np.full(3, 4, dtype=np.intp), np.zeros(3), np.zeros(2), np.zeros(2))
-    refine_brackets(np.ones((2, 3), dtype=np.complex128), np.ones((2, 11)),
-                    np.array([True, False]), np.ones(2), np.ones(2), np.ones(2), np.zeros(2),
-                    np.ones(2), np.zeros(2), np.ones(2), 17)
     ones, cols = np.ones(2), np.zeros(2, dtype=np.intp)
     within_limits(np.ones((3, 4)), 1, 1.0, 1.0, 1.0)
     lam_rows, coef_rows = np.zeros((3, 2), dtype=np.complex128), np.zeros((3, 2, 9))

@@ -363,12 +363,6 @@ class SegmentPlan:
             rate[:, col] = s * (slope * value[:, col] + (cap0 + slope * tau) * rate[:, col])
         return rate
 
-    def refine_extrema(self, tau_lo: np.ndarray, tau_hi: np.ndarray, tau_start: np.ndarray,
-                       col: np.ndarray, sign: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The maximum (sign = +1) or minimum (-1) of quantity ``col`` in the brackets
-        [tau_lo, tau_hi]: :func:`refine_extrema` of this segment's candidates alone."""
-        return refine_extrema([(self, tau_lo, tau_hi, tau_start, col, sign)])
-
     def power_columns(self) -> tuple[int, int]:
         """The quantity columns [first, end) that are friction powers p = s cap(t) w(t) of
         the brakes (the quantity rows give their drum speeds w)."""
@@ -773,10 +767,6 @@ def refine_extrema(requests) -> tuple[np.ndarray, np.ndarray]:
     tau_lo, tau_hi, tau_start, col, sign = (np.concatenate([r[i] for r in requests])
                                             for i in range(1, 6))
     brackets = _Brackets([(r[0], r[4]) for r in requests])
-    if kernels.ENABLED:
-        b = brackets
-        return kernels.refine_brackets(b.lam, b.coef, b.is_power, b.s, b.cap0, b.slope, tau_lo,
-                                       tau_hi, tau_start, sign.astype(float), REFINE_POINTS)
     n = col.size
     P = REFINE_POINTS
     spacing = (tau_hi - tau_lo) / (P - 1)

@@ -99,7 +99,8 @@ _MODEL_CACHE_SIZE = 32
 
 def _crane_model(config: Config) -> tuple[CraneModel, dict]:
     """The configuration's CraneModel (a shallow copy of the process's) and what the
-    simulators derive from the crane alone, kept with it (read-only; filled by them)."""
+    simulators derive from the crane alone, kept with it (filled by the first of them;
+    shared: nothing may write it)."""
     key = tuple(sorted(config.values.items()))
     entry = _MODEL_CACHE.get(key)
     if entry is None:
@@ -199,13 +200,13 @@ class BrakingSimulator:
         self.state_log: list | None = None
         self._brake_names = tuple(b.name for b in mdl.brakes)
         if "outputs" not in crane:  # (the same for every simulator of this crane)
-            crane["outputs"] = self._outputs()
-            crane["twist_to_angle"] = self._twists_to_angles()
-            crane["own_shaft"] = np.array([1.0 if name == "J5" else mdl.i_g
-                                           for name in mdl.body_names])
-            crane["drive"] = DriveLoop.from_config(config, mdl)
-            for part in (crane["outputs"][0], crane["own_shaft"]):  # (numpy only)
+            parts = {"outputs": self._outputs(), "twist_to_angle": self._twists_to_angles(),
+                     "own_shaft": np.array([1.0 if name == "J5" else mdl.i_g
+                                            for name in mdl.body_names]),
+                     "drive": DriveLoop.from_config(config, mdl)}
+            for part in (parts["outputs"][0], parts["own_shaft"]):  # (numpy only)
                 part.setflags(write=False)
+            crane.update(parts)  # (all at once: no half-filled entry if one fails)
         self._output_rows, self._output_index = crane["outputs"]
         # (writable copies of the read-only model's rows: the kernels take writable arrays)
         self._shaft_q = np.array(mdl._shaft_rows[:, mdl.iq])
@@ -341,6 +342,7 @@ class BrakingSimulator:
         """
         if self.stop_time_s is not None or self._pending_stop is not None:
             return None
+        t_s = float(t_s)  # (an int would reach the kernels as one: a new compilation)
         late = self.time_s - t_s
         t = max(t_s, self.time_s)
         if self._limit_time is not None and self._limit_time < t:
@@ -353,8 +355,10 @@ class BrakingSimulator:
         """Advance the model to ``t_end_s``; the samples in (previous time, t_end_s]."""
         # the samples to come, in the Telemetry's arrays: each block's go in as it comes
         # (raw blocks, see _raw_block; a compiled block writes its own: no joining)
+        t_end_s = float(t_end_s)  # (an int would reach the kernels as one: a new compilation)
         dt = 1.0 / self.sample_rate_hz
-        rows = int(np.floor((t_end_s - self.start_time_s) / dt + 1e-9)) - self._next_sample + 1
+        rows = (int(np.floor((t_end_s - self.start_time_s) / dt + 1e-9)) - self._next_sample + 1
+                if math.isfinite(t_end_s) and t_end_s > self.time_s else 0)
         self._buffer = buffer = _TelemetryBuffer(self, max(rows, 0))
         try:
             while self.time_s < t_end_s - 1e-15:
@@ -957,7 +961,8 @@ class BrakingSimulator:
         values known before any refinement are refined all at once (segment.refine_extrema:
         each one's result is its own), and then taken segment by segment as refined only
         where they can still beat the values as raised by the segments before: the
-        result of refining one segment after the other, in one evaluation."""
+        result of refining one segment after the other, in one evaluation. With the
+        kernels on, all of it is one compiled call (:meth:`_refine_compiled`)."""
         cand, self._candidates = self._candidates, None
         if kernels.ENABLED and all(seg[3] is not None for seg in cand.segments):
             self._found_extrema.append(self._refine_compiled(cand))
@@ -982,14 +987,9 @@ class BrakingSimulator:
                          sg[a:b]) for a, b in zip(np.r_[0, cuts], np.r_[cuts, group.size])]
             t_ex[hopeful], v_ex[hopeful] = refine_extrema(requests)
         t0 = np.array([seg[1] for seg in cand.segments])[cand.group]
-        hi, lo = self._extreme_hi, self._extreme_lo
-        if kernels.ENABLED:
-            found = kernels.settle_candidates(cand.group, cand.c, cand.sg, cand.tb, cand.fb,
-                                              cand.margin, hopeful, t_ex, v_ex, t0, hi, lo)
-        else:
-            found = _settle_candidates(cand.group, cand.c, cand.sg, cand.tb, cand.fb,
-                                       cand.margin, hopeful, t_ex, v_ex, t0, hi, lo)
-        self._found_extrema.append(found)
+        self._found_extrema.append(_settle_candidates(
+            cand.group, cand.c, cand.sg, cand.tb, cand.fb, cand.margin, hopeful, t_ex, v_ex, t0,
+            self._extreme_hi, self._extreme_lo))
 
     def _refine_compiled(self, cand: "_Candidates") -> tuple:
         """:meth:`_refine_candidates` in one compiled call (kernels.refine_candidates),
