@@ -811,16 +811,11 @@ def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, 
         if want_q and valid:
             g_tau = _grown(g_tau, n_g + valid)
             g_Q = _grown(g_Q, n_g + valid)
-            for k in range(valid):
-                g_tau[n_g + k] = tau[k]
-                for q in range(n_q):
-                    g_Q[n_g + k, q] = out[n_out + q, k]
-                for ib in range(s.size):
-                    c = first_power + ib
-                    g_Q[n_g + k, c] = (abs((cap0[ib] + slope[ib] * tau[k]) * g_Q[n_g + k, c])
-                                       if s[ib] else 0.0)
+            g_tau[n_g:n_g + valid] = tau[:valid]
+            quantities_into(out[:n_out + n_q, :valid].T, n_out, tau[:valid],
+                            g_Q[n_g:n_g + valid], first_power, s, cap0, slope)
             n_g += valid
-        # (simulator._sample_times and the strided slice of _run_braking)
+        # (simulator._sample_times and the strided slice of _scan_chunks)
         k_last = int(np.floor((t_chunk - sample_start) / dt + 1e-9))
         if k_last >= next_sample:
             n = k_last - next_sample + 1

@@ -596,8 +596,6 @@ class SegmentPlan:
         tau = ev["tau"]
         Y = ev["y"]
         o = sim._output_index
-        if kernels.ENABLED and self.taut and sim.state_log is None:
-            return self._compiled_telemetry(times, ev)
         theta5, work = self._angle_and_work(ev)
         q, w = Y[:, o["q"]], Y[:, o["w"]]
         Nd_a, Nd_ad, moment = Y[:, o["Nd_a"]], Y[:, o["Nd_ad"]], Y[:, o["moment"]]
@@ -634,13 +632,11 @@ class SegmentPlan:
                               capacity, states, work, np.full(K, self.phase_code, np.int8))
 
 
-    def _compiled_telemetry(self, times: np.ndarray, ev: dict) -> tuple:
-        """:meth:`telemetry` of a taut rope in one call (kernels.block_telemetry)."""
-        return kernels.block_telemetry(*self._telemetry_arguments(times, ev))
-
+        o = sim._output_index
     def telemetry_into(self, times: np.ndarray, ev: dict, buffer) -> None:
         """:meth:`telemetry` of a taut rope made into the Telemetry's arrays in the next
-        rows of ``buffer`` (simulator._TelemetryBuffer), in one call (kernels.telemetry_into)."""
+        rows of ``buffer`` (simulator._TelemetryBuffer), in one call (kernels.telemetry_into,
+        where the kernels are on; :meth:`telemetry` is the numpy code)."""
         K = times.size
         row = buffer.room(K)
         kernels.telemetry_into(*self._telemetry_arguments(times, ev), row,

@@ -356,8 +356,7 @@ class BrakingSimulator:
         # the samples to come, in the Telemetry's arrays: each block's go in as it comes
         # (raw blocks, see _raw_block; a compiled block writes its own: no joining)
         t_end_s = float(t_end_s)  # (an int would reach the kernels as one: a new compilation)
-        dt = 1.0 / self.sample_rate_hz
-        rows = (int(np.floor((t_end_s - self.start_time_s) / dt + 1e-9)) - self._next_sample + 1
+        rows = (self._last_sample(t_end_s) - self._next_sample + 1
                 if math.isfinite(t_end_s) and t_end_s > self.time_s else 0)
         self._buffer = buffer = _TelemetryBuffer(self, max(rows, 0))
         try:
@@ -383,13 +382,16 @@ class BrakingSimulator:
 
     def _sample_times(self, t_from: float, t_to: float) -> np.ndarray:
         """Sample instants in [next unsampled, t_to]; marks them as taken."""
-        dt = 1.0 / self.sample_rate_hz
-        k_last = int(np.floor((t_to - self.start_time_s) / dt + 1e-9))
+        k_last = self._last_sample(t_to)
         if k_last < self._next_sample:
             return np.empty(0)
         k = np.arange(self._next_sample, k_last + 1)
         self._next_sample = k_last + 1
-        return self.start_time_s + k * dt
+        return self.start_time_s + k * (1.0 / self.sample_rate_hz)
+
+    def _last_sample(self, t: float) -> int:
+        """The number of the last sample at or before t (to 1e-9 of an interval)."""
+        return int(np.floor((t - self.start_time_s) / (1.0 / self.sample_rate_hz) + 1e-9))
 
     def _empty(self) -> Telemetry:
         mdl = self.model
@@ -688,16 +690,15 @@ class BrakingSimulator:
         t_new, found, pieces, grid_q, crossing = self._rope_watch(plan, t0, *scanned)
         self._judge_segment(t0, grid_q)
         block = None  # built before the switch changes the rope band and hook constant
-        if (len(pieces) == 1 and kernels.ENABLED and plan.taut and self.state_log is None
-                and self._buffer is not None):  # (straight into the advance_to's arrays)
-            plan.telemetry_into(*pieces[0], self._buffer)
-        elif len(pieces) == 1:
-            block = plan.telemetry(*pieces[0])
-        elif pieces:
-            times = np.concatenate([p[0] for p in pieces])
-            ev = {k: np.concatenate([p[1][k] for p in pieces]) for k in pieces[0][1]
-                  if k != "events"}  # (the samples need no event functions)
-            block = plan.telemetry(times, ev)
+        if pieces:
+            times, ev = pieces[0] if len(pieces) == 1 else (
+                np.concatenate([p[0] for p in pieces]),
+                {k: np.concatenate([p[1][k] for p in pieces]) for k in pieces[0][1]
+                 if k != "events"})  # (the samples need no event functions)
+            if kernels.ENABLED and plan.taut and self.state_log is None:
+                plan.telemetry_into(times, ev, self._buffer)  # (the advance_to's arrays)
+            else:
+                block = plan.telemetry(times, ev)
         if kernels.ENABLED and plan.taut:  # the end state and the extrema in one call
             self._finish_compiled(plan, t0, t_new, grid_q)
         else:
