@@ -990,6 +990,113 @@ def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slop
             t_speed[i, b] = w[k, b] * own[b]
 
 
+
+@_jit
+def run_segment(mode, crane, seg, tel, k_out, f_out):
+    """A taut-rope segment in one call, where the simulator's kernels are on, no state is
+    logged and no watched rope length lies in the rope's band (simulator.BrakingSimulator.
+    _run_fused): the segment's forcing and start state in modal coordinates
+    (project_segment), its program (bind_stacked, with the brakes' polynomial parts and
+    the event functions' signs and polynomials), its chunk loop (scan_segment), the
+    outcome limits on its grid (within_limits, where ``judge``), its samples into the
+    advance_to's Telemetry arrays ``tel`` from row ``row0`` (telemetry_into, where they
+    fit) and its end (finish_segment, the extrema into k_out, f_out where ``want``).
+
+    ``mode``: segment.ModeData.fused_constants; ``crane``: the simulator's
+    (BrakingSimulator._fused_constants); ``seg``: the segment's (SegmentPlan.
+    fused_arguments). Returns (status as scan_segment's, tau of the event, which event
+    functions, the segment's end, the next sample, whether the samples are written,
+    whether the grid is within the limits, the samples' times, tau and outputs, the grid
+    instants and quantities, the end state, drum angle and friction work, the quantities'
+    slopes at both ends, the number of extremum points, the modal coefficients (6, M):
+    z0, beta0, beta1, p0, p1, c, and the program's stacked coefficients); on status -1
+    only the last two and the samples' arguments mean anything (the caller's loop goes on
+    from there)."""
+    (Vinv, inv, zero, zero_index, lam_sys, A, Tm, order, nr, lam, rates_r, rates_c, ev_lo,
+     ev_hi, R0, n_out, W_state, W_l1, W_l2, keep, U, UA, work_rows, drum_free, o_l2,
+     o_end) = mode
+    (poly5, block, start, h, sub, event_step, first_points, growth, max_points, xtol,
+     simultaneous, sample_start, dt, i_int, first_power, n_shafts, ig, failed, tel_idx, r,
+     eta, shaft_q, shaft_w, twist, codes, kk, consts, brake_bodies, motor, own, shaft_limit,
+     rope_limit, speed_limit) = crane
+    (t0, t_seg, j_seg, next_sample, want, judge, x0, b0, b1, sign, P, theta5_0, work0, state,
+     cap, cap_slope, hook_const, phase_code, drum_state, offsets, row0) = seg
+    (t_time, t_phase, t_shaft, t_brake, t_capacity, t_brake_angle, t_brake_speed, t_state,
+     t_power, t_work, t_rope, t_relative, t_moment, t_motor, t_hook, t_hook_speed, t_length,
+     t_resist, t_angle, t_speed) = tel
+    B = state.size
+    Q = U.shape[0]
+    # the brakes' columns (SegmentPlan.power_brakes, _brake_columns, _quantity_poly)
+    s, c0, c1 = np.zeros(B), np.zeros(B), np.zeros(B)
+    bc0, bc1, stuck = np.zeros(B), np.zeros(B), np.zeros(B, dtype=np.bool_)
+    qpoly = np.zeros((Q, 3))
+    for ib in range(B):
+        if not failed[ib]:
+            bc0[ib], bc1[ib] = cap[ib], cap_slope[ib]
+            stuck[ib] = state[ib] == 0.0
+        if failed[ib] or state[ib] == 0.0:
+            continue
+        s[ib], c0[ib], c1[ib] = state[ib], cap[ib], cap_slope[ib]
+        qpoly[n_shafts + 2 + ib, 0] = -state[ib] * cap[ib] / ig
+        qpoly[n_shafts + 2 + ib, 1] = -state[ib] * cap_slope[ib] / ig
+    terms = np.empty((work_rows.shape[0], 6))  # (SegmentPlan.work_array)
+    for t in range(work_rows.shape[0]):
+        ib = work_rows[t, 0]
+        terms[t, 0], terms[t, 1], terms[t, 2] = float(ib), state[ib], cap[ib]
+        terms[t, 3], terms[t, 4], terms[t, 5] = cap_slope[ib], work_rows[t, 1], work_rows[t, 2]
+    # the program (SegmentPlan._program)
+    F = A.shape[0] // 3
+    scale = np.ones(F)
+    extra = np.zeros((F, 3))
+    for q in range(Q):
+        for j in range(3):
+            extra[n_out + q, j] = qpoly[q, j]
+    for e in range(ev_hi - ev_lo):
+        scale[ev_lo + e] = sign[e]
+        for j in range(3):
+            extra[ev_lo + e, j] = P[e, j]
+    x0k = np.empty(keep.size)
+    for j in range(keep.size):
+        x0k[j] = x0[keep[j]]
+    z0, beta0, beta1, p0, p1, c = project_segment(Vinv, inv, x0k, b0, b1)
+    coef = np.empty((6, z0.size), dtype=np.complex128)
+    coef[0], coef[1], coef[2], coef[3], coef[4], coef[5] = z0, beta0, beta1, p0, p1, c
+    S = bind_stacked(A, poly5, Tm, order, nr, c, p0, p1, inv, zero, z0, beta0, beta1, scale,
+                     extra)
+    (status, tau_e, hit, t_new, times, s_tau, s_out, next_sample, g_tau, g_Q) = scan_segment(
+        S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, sub, t0, t_seg,
+        event_step, first_points, growth, max_points, ev_lo, ev_hi, R0, x0k, sign, P, xtol,
+        simultaneous, sample_start, dt, next_sample, want, n_out, Q, first_power, s, c0, c1)
+    if status < 0:
+        return (status, tau_e, hit, t_new, next_sample, False, True, times, s_tau, s_out, g_tau,
+                g_Q, x0.copy(), theta5_0, work0.copy(), np.zeros((2, Q)), 0, coef, S)
+    within = True
+    if judge and g_tau.size:
+        within = within_limits(g_Q, n_shafts, shaft_limit, rope_limit, speed_limit)
+    K = times.size
+    written = K == 0
+    if K and row0 + K <= t_time.size:
+        idx = np.empty(14, dtype=np.int64)
+        for j in range(8):
+            idx[j] = tel_idx[j]
+        idx[8], idx[9], idx[10] = n_out, n_shafts, B
+        idx[11], idx[12], idx[13] = drum_free, drum_state == 0.0, phase_code
+        fpar = np.array([theta5_0, hook_const, r, ig, t0, eta, drum_state])
+        telemetry_into(times, s_tau, s_out[:ev_lo], s_out[ev_hi:o_l2],
+                       s_out[o_l2:o_end], idx, fpar, work0, terms, bc0, bc1, failed, stuck,
+                       shaft_q, shaft_w, twist, codes, row0, kk, consts, brake_bodies, motor,
+                       own, t_time, t_phase, t_shaft, t_brake, t_capacity, t_brake_angle,
+                       t_brake_speed, t_state, t_power, t_work, t_rope, t_relative, t_moment,
+                       t_motor, t_hook, t_hook_speed, t_length, t_resist, t_angle, t_speed)
+        written = True
+    x, theta5, work, slopes, n = finish_segment(
+        lam_sys, c, p0, p1, inv, zero_index, z0, beta0, beta1, t_new - t0, W_state, W_l1,
+        W_l2, keep, x0, i_int, theta5_0, drum_free, work0, terms, want, U, UA, b0, b1, qpoly,
+        first_power, s, c0, c1, g_tau, g_Q, k_out, f_out)
+    return (status, tau_e, hit, t_new, next_sample, written, within, times, s_tau, s_out,
+            g_tau, g_Q, x, theta5, work, slopes, n, coef, S)
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel now, on small inputs of the types the
     model passes, so that the first braking segment does not wait for it: about 0.3 s from

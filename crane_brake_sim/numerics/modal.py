@@ -247,6 +247,14 @@ class Program:
             S[2] += 2.0 * extra[:, 2]  # basis tau^2 / 2
         self._stacked = S
 
+    @classmethod
+    def from_stacked(cls, template: ProgramTemplate, stacked: np.ndarray) -> "Program":
+        """The Program whose stacked coefficients (as __init__'s) were computed elsewhere
+        (kernels.run_segment)."""
+        program = cls.__new__(cls)
+        program.template, program._stacked = template, stacked
+        return program
+
     def __call__(self, tau: np.ndarray, step: float | None = None) -> list[np.ndarray]:
         """The requested functionals at times ``tau`` (K,): a list of (K, F_i) arrays.
 
@@ -479,6 +487,15 @@ class Segment:
         p0 = (p1 - self.beta0) * inv
         self.p0, self.p1 = p0, p1
         self.c = self.z0 - p0
+
+    @classmethod
+    def from_coefficients(cls, system: ModalSystem, coef: np.ndarray) -> "Segment":
+        """The Segment whose rows z0, beta0, beta1, p0, p1, c (coef, (6, M)) were computed
+        elsewhere (kernels.run_segment)."""
+        seg = cls.__new__(cls)
+        seg.system = system
+        seg.z0, seg.beta0, seg.beta1, seg.p0, seg.p1, seg.c = coef
+        return seg
 
     def evaluate(self, tau: np.ndarray, W: np.ndarray, level: int = 0) -> np.ndarray:
         """Real values of modal functionals W (F, M) at times tau (K,) -> (K, F).

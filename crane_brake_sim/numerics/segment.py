@@ -16,7 +16,7 @@ from ..model.telemetry import BRAKE_FAILED, BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_ST
 from .drive import DRIVE_EVENT_KINDS
 from . import kernels
 from .events import ROOT_XTOL, SLACK_LOOSE, STUCK, EventFunction, locate_root
-from .modal import ProgramTemplate, Segment, _floored_exp
+from .modal import Program, ProgramTemplate, Segment, _floored_exp
 
 if TYPE_CHECKING:
     from .simulator import BrakingSimulator
@@ -93,6 +93,23 @@ class ModeData:
                 requests.append((self.W_state, 0))
             tp = self._templates[with_state] = ProgramTemplate(self.modal, requests)
         return tp
+
+    def fused_constants(self, sim) -> tuple:
+        """kernels.run_segment's constants of this mode (kept: the same for every segment)."""
+        consts = self.__dict__.get("_fused")
+        if consts is None:
+            tp, sys_ = self.template(False), self.modal
+            U, UA = self.quantity_rows(sim)
+            o = tp.offsets
+            c = np.ascontiguousarray
+            work_rows = np.array(self.work_rows, dtype=np.int64).reshape(-1, 3)
+            consts = self._fused = (
+                c(sys_.Vinv), c(sys_.inv), c(sys_.zero), c(sys_.zero_array), c(sys_.lam),
+                c(tp._A), c(tp._T), c(tp.order), int(tp.nr), c(tp.lam), *tp._rate_arrays,
+                int(o[self.EVENTS]), int(o[self.EVENTS + 1]), self.R0, int(self.n_out),
+                self.W_state, self.W_l1_kept, c(self.W_l2), c(self.keep), U, UA, work_rows,
+                bool(self.drum_free), int(o[3]), int(o[4]))
+        return consts
 
     def quantity_rows(self, sim) -> tuple[np.ndarray, np.ndarray]:
         """The reported quantities as functionals of the kept states, U (F, kept), the rows
@@ -224,9 +241,8 @@ class SegmentPlan:
         self.theta5_0 = sim._theta5
         self.work0 = sim._work.copy()
         self.phase_code = sim.phase_code
-        b0, b1 = sim._forcing(t0, data.keep, data.c, caps)
-        self.seg = Segment(data.modal, x0[data.keep], b0, b1)
-        self.seg_forcing = (b0, b1)
+        self.seg_forcing = sim._forcing(t0, data.keep, data.c, caps)
+        self._seg = None  # (the modal start state and forcing: seg, when first needed)
         self.work_terms = [(ib, self.state[mdl.brakes[ib].body], *caps[mdl.brakes[ib].body], r1, r2)
                            for ib, r1, r2 in data.work_rows]
         self.funcs = data.funcs
@@ -237,6 +253,39 @@ class SegmentPlan:
         self.W_l1_kept = data.W_l1_kept
         self.P = self._polynomials(caps)
         self.program = None
+
+    @property
+    def seg(self) -> Segment:
+        """The segment's start state and forcing in modal coordinates."""
+        if self._seg is None:
+            b0, b1 = self.seg_forcing
+            self._seg = Segment(self.data.modal, self.x0[self.keep], b0, b1)
+        return self._seg
+
+    def fused_arguments(self, t_seg: float, j_seg: int, want: bool, judge: bool,
+                        offsets: np.ndarray, row0: int) -> tuple:
+        """kernels.run_segment's arguments of this segment: up to t_seg, its first event
+        grid point j_seg, the extrema wanted, the outcome limits to check, the event grid's
+        block offsets, the first free row of the advance_to's Telemetry arrays."""
+        sim, state, caps = self.sim, self.state, self.caps
+        b0, b1 = self.seg_forcing
+        bodies = sim._brake_bodies
+        cap = np.zeros(len(bodies))
+        slope = np.zeros(len(bodies))
+        for ib, body in enumerate(bodies):
+            if body in caps:
+                cap[ib], slope[ib] = caps[body]
+        return (self.t0, t_seg, j_seg, sim._next_sample, want, judge, self.x0, b0, b1,
+                self.sign, self.P, float(self.theta5_0), self.work0,
+                np.array([state.get(body, 0) for body in bodies], dtype=float), cap, slope,
+                float(sim._hook_const), int(self.phase_code), float(state[self.mdl.drum]),
+                offsets, row0)
+
+    def adopt(self, coef: np.ndarray, stacked: np.ndarray) -> None:
+        """The modal coefficients (z0, beta0, beta1, p0, p1, c) and the program's stacked
+        coefficients as kernels.run_segment computed them."""
+        self._seg = Segment.from_coefficients(self.data.modal, coef)
+        self.program = Program.from_stacked(self.data.template(False), stacked)
 
     def _polynomials(self, caps) -> np.ndarray:
         """Per-segment parts of the event functions: p0 + p1 tau + p2 tau^2, (F, 3); and the
@@ -551,11 +600,15 @@ class SegmentPlan:
             self.x0, mdl.iint, self.theta5_0, self.drum_free, self.work0, self.work_array(),
             extrema is not None, U, UA, b0, b1, self._quantity_poly(), self.power_columns()[0],
             s, cap0, slope, g_tau, g_Q, k_out, f_out)
-        self.x_end, self.tau_end = x.copy(), float(tau)
-        sim._x = x
-        sim._theta5 = float(theta5)
-        sim._work = work
+        self.commit_values(x, float(theta5), work, float(tau))
         return slopes, n
+
+    def commit_values(self, x: np.ndarray, theta5: float, work: np.ndarray, tau: float) -> None:
+        """Make the state x, drum angle and friction work at tau (the segment's end) the
+        simulator's current state."""
+        self.x_end, self.tau_end = x.copy(), tau
+        sim = self.sim
+        sim._x, sim._theta5, sim._work = x, theta5, work
 
     def work_array(self) -> np.ndarray:
         """The friction work terms (brake, s, cap, slope, level-1 row, level-2 row or -1)

@@ -47,10 +47,11 @@ from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, DRIVE_RAMP, EV_BRAKE
                     EV_LIMIT_LOWER, EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveLoop,
                     SpeedReference, saturated_mode, saturation_sign)
 from . import kernels
-from .modal import ModalSystem
+from .modal import _BLOCK, _POLY, ModalSystem
 from .outcomes import OutcomeTracker, SafetyLimits
 from .run_length import MAX_DURATION_S, SETTLE_S
-from .segment import REFINE_POINTS, ModeData, SegmentPlan, refine_extrema
+from .segment import (_BRAKE_CODES, _NO_EXTREMA, REFINE_POINTS, ModeData, SegmentPlan,
+                      refine_extrema)
 
 _SIMULTANEOUS = 1e-10   # s: events closer than this are handled together
 _NO_EVENTS = np.zeros(0)  # (a mode without event functions)
@@ -199,6 +200,7 @@ class BrakingSimulator:
         # for energy checks and debugging, not needed for the outputs
         self.state_log: list | None = None
         self._brake_names = tuple(b.name for b in mdl.brakes)
+        self._brake_bodies = [bk.body for bk in mdl.brakes]
         if "outputs" not in crane:  # (the same for every simulator of this crane)
             parts = {"outputs": self._outputs(), "twist_to_angle": self._twists_to_angles(),
                      "own_shaft": np.array([1.0 if name == "J5" else mdl.i_g
@@ -684,7 +686,14 @@ class BrakingSimulator:
                 t_seg = min(t_seg, tb)
                 break
         origin = self._grid_origin(t0)  # (the event grid of this segment)
-        scanned = self._scan_compiled(plan, t0, t_seg, origin) if kernels.ENABLED else None
+        scanned = None
+        if (kernels.ENABLED and plan.taut and self.state_log is None
+                and not self._watched_in_reach(plan)):
+            if self._run_fused(plan, t0, t_seg, origin):
+                return None  # (the samples are in the advance_to's arrays)
+            # (status -1: a chunk's samples off the grid; the loop below handles that)
+        elif kernels.ENABLED:
+            scanned = self._scan_compiled(plan, t0, t_seg, origin)
         if scanned is None:
             scanned = self._scan_chunks(plan, t0, t_seg, origin)
         t_new, found, pieces, grid_q, crossing = self._rope_watch(plan, t0, *scanned)
@@ -705,6 +714,46 @@ class BrakingSimulator:
             plan.commit_end(t_new - t0)
             if self.stop_time_s is not None:
                 self._segment_extrema(plan, t0, t_new, grid_q)
+        self._end_segment(plan, t_new, found, crossing)
+        return block
+
+    def _run_fused(self, plan: SegmentPlan, t0: float, t_seg: float, origin: tuple) -> bool:
+        """:meth:`_run_braking`'s segment in one compiled call (kernels.run_segment): a taut
+        rope, no state log and no watched rope length in reach, so that _rope_watch has
+        nothing to do. False where a chunk's samples are off the event grid (the caller's
+        loop then scans the segment, with the program computed here)."""
+        want = self.stop_time_s is not None
+        facts = self._outcomes.facts
+        judge = not ("overload" in facts and "runaway" in facts)  # (as _judge_segment)
+        buffer = self._buffer
+        k_out, f_out = self._extrema_rows() if want else _NO_EXTREMA[2:]
+        (status, tau_e, hit, t_new, next_sample, written, within, times, s_tau, s_out, g_tau,
+         g_Q, x, theta5, work, slopes, n, coef, stacked) = kernels.run_segment(
+            plan.data.fused_constants(self), self._fused_constants(),
+            plan.fused_arguments(t_seg, origin[2], want, judge,
+                                 plan.data.template(False).block_offsets(origin[1]), buffer.n),
+            tuple(buffer.arrays), k_out, f_out)
+        plan.adopt(coef, stacked)
+        if status < 0:
+            return False
+        self._next_sample = next_sample
+        found = (tau_e, [plan.funcs[c] for c in np.flatnonzero(hit)]) if status else None
+        if not within:  # (the first instant beyond a limit, noted there)
+            self._judge_segment(t0, [(g_tau, g_Q)])
+        if written:
+            buffer.n += times.size
+        else:  # (more samples than the arrays have room for: grown there)
+            plan.telemetry_into(times, plan.samples(s_tau, s_out), buffer)
+        plan.commit_values(x, float(theta5), work, t_new - t0)  # (as SegmentPlan.finish)
+        if want:
+            self._segment_values.append((plan, t0, t_new - t0, n, slopes))
+        self._end_segment(plan, t_new, found, None)
+        return True
+
+    def _end_segment(self, plan: SegmentPlan, t_new: float, found, crossing) -> None:
+        """The model at the segment's end t_new: the event ``found`` (tau, functions) or a
+        capacity breakpoint switches the mode; then the drive's due times and
+        :meth:`_after_segment`."""
         self.time_s = t_new
         if found is not None:
             self._switch(t_new, found[1])
@@ -715,7 +764,39 @@ class BrakingSimulator:
         if found is None:
             self._handle_due_drive_times(t_new)
         self._after_segment(plan, t_new, crossing)
-        return block
+
+    def _fused_constants(self) -> tuple:
+        """kernels.run_segment's constants of this simulator (kept)."""
+        consts = self.__dict__.get("_fused")
+        if consts is None:
+            mdl, o, lim = self.model, self._output_index, self._limits
+            start, h, _, sub = self._grid_origin(self.start_time_s)
+            S, B = mdl.m - 1, len(mdl.brakes)
+            consts = self._fused = (
+                _POLY, _BLOCK, float(start), float(h), int(sub), float(self._event_step),
+                _FIRST_CHUNK_POINTS, _CHUNK_GROWTH, _CHUNK_POINTS, ROOT_XTOL, _SIMULTANEOUS,
+                self.start_time_s, 1.0 / self.sample_rate_hz, int(mdl.iint), S + 2 + B, S,
+                float(mdl.i_g), np.array([bk.failed for bk in mdl.brakes], dtype=bool),
+                np.array([o["q"].start, o["q"].stop, o["w"].start, o["w"].stop, o["vq"],
+                          o["delta"], o["Nd_a"], o["moment"]], dtype=np.int64),
+                float(mdl.r), float(mdl.eta), self._shaft_q[mdl.drum], self._shaft_w[mdl.drum],
+                self._twist_to_angle, _BRAKE_CODES, *self._telemetry_constants(),
+                float(lim.shaft_torque_Nm), float(lim.rope_force_N), float(lim.overspeed_rad_s))
+        return consts
+
+    def _watched_in_reach(self, plan: SegmentPlan) -> list:
+        """The watched rope lengths (_watched_lengths) the segment can reach: none where
+        the drum is held; on a taut rope, those in its band (the refresh events keep the
+        elastic length inside it)."""
+        if not plan.drum_free:
+            return []
+        watched = self._watched_lengths()
+        if plan.taut:
+            mdl = self.model
+            L_b, band = self._bucket_length(self._bucket), (1.0 + self._tol) ** 0.5 * (1 + 1e-9)
+            lo, hi = L_b / band - 2.0 * mdl.l_d, L_b * band - 2.0 * mdl.l_d
+            watched = [w for w in watched if lo <= w[0] <= hi]
+        return watched
 
     def _scan_chunks(self, plan: SegmentPlan, t0: float, t_seg: float, origin: tuple):
         """The segment's event grid from t0, chunk by chunk, up to the first event or
@@ -883,12 +964,15 @@ class BrakingSimulator:
         else:
             g_tau = np.concatenate([g[0] for g in grid_q]) if grid_q else np.zeros(0)
             g_q = np.concatenate([g[1] for g in grid_q]) if grid_q else np.zeros((0, n_cols))
+        return (np.ascontiguousarray(g_tau), np.ascontiguousarray(g_q), *self._extrema_rows())
+
+    def _extrema_rows(self) -> tuple:
+        """The next segment's rows of _segment_k / _segment_f (the extrema's outputs)."""
         i = len(self._segment_values)
         if i == self._segment_k.shape[0]:  # (room for twice as many segments)
             self._segment_k = np.concatenate([self._segment_k, np.empty_like(self._segment_k)])
             self._segment_f = np.concatenate([self._segment_f, np.empty_like(self._segment_f)])
-        return (np.ascontiguousarray(g_tau), np.ascontiguousarray(g_q), self._segment_k[i],
-                self._segment_f[i])
+        return self._segment_k[i], self._segment_f[i]
 
     def _finish_compiled(self, plan: SegmentPlan, t0: float, t_end: float, grid_q) -> None:
         """plan.commit_end and, in a braking, :meth:`_segment_extrema` of a taut-rope
@@ -1687,17 +1771,11 @@ class BrakingSimulator:
         watched length lies inside that band's turn. The crossing is located by Newton's
         method on the exact drum angle. Returns the (possibly shortened) segment."""
         mdl = self.model
-        if not plan.drum_free or t_new <= t0:
+        if t_new <= t0:
             return t_new, found, pieces, grid_q, None
-        watched = self._watched_lengths()
-        if plan.taut:
-            # the refresh events keep the elastic length inside its band on this segment:
-            # nothing to look at unless a watched length lies in the band (the common case)
-            L_b, band = self._bucket_length(self._bucket), (1.0 + self._tol) ** 0.5 * (1 + 1e-9)
-            lo, hi = L_b / band - 2.0 * mdl.l_d, L_b * band - 2.0 * mdl.l_d
-            watched = [w for w in watched if lo <= w[0] <= hi]
-            if not watched:
-                return t_new, found, pieces, grid_q, None
+        watched = self._watched_in_reach(plan)
+        if not watched:  # (the common case)
+            return t_new, found, pieces, grid_q, None
         l_run = self.config.rope_length_m
 
         def length_at(tau):
