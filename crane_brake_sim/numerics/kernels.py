@@ -1178,3 +1178,17 @@ def _compile_all() -> None:
                np.ones((3, 3)), 1, ones, ones, ones)
     settle_candidates(cols, cols, ones, ones, ones, ones, np.ones(2, dtype=np.bool_), ones,
                       ones, ones, ones.copy(), ones.copy())
+    # run_segment: compiled (or loaded) for the types of its arguments, not run (its
+    # inputs must fit together: a whole mode's)
+    c2, c1, f2 = np.ones((2, 2), np.complex128), np.ones(2, np.complex128), np.ones((2, 2))
+    idx = np.zeros(2, dtype=np.intp)
+    mode = (c2, c1, np.zeros(2, np.bool_), idx, c1, c2, c2, idx, 1, c1, ones, ones, 1, 2, f2, 1,
+            c2, c2, c2, idx, f2, f2, np.zeros((1, 3), np.int64), True, 3, 4)
+    crane = (np.ones((5, 3, 7)), 64, 0.0, 2e-4, 1, 2e-4, 128, 4, 4000, 1e-12, 1e-10, 0.0, 2e-4,
+             1, 1, 1, 1.0, np.zeros(2, np.bool_), np.zeros(8, np.int64), 1.0, 1.0, ones, ones,
+             f2, np.arange(4, dtype=np.int8), ones, np.ones(5), idx, 0, ones, 1.0, 1.0, 1.0)
+    seg = (0.0, 1e-3, 1, 0, True, True, ones, ones, ones, ones, np.zeros((1, 3)), 0.0, ones,
+           ones, ones, ones, 0.0, 1, 1.0, c2, 0)
+    tel = (f1, i1, np.zeros((K, 1)), f2, f2, f2, f2, i2, f2, f2, f1, f1, f1, f1, f1, f1, f1, f1,
+           f2, f2)
+    run_segment.compile(tuple(numba.typeof(a) for a in (mode, crane, seg, tel, kb[0], fb_[0])))
