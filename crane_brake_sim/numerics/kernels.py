@@ -1016,11 +1016,11 @@ def run_segment(mode, crane, seg, tel, k_out, f_out):
      ev_hi, R0, n_out, W_state, W_l1, W_l2, keep, U, UA, work_rows, drum_free, o_l2,
      o_end) = mode
     (poly5, block, start, h, sub, event_step, first_points, growth, max_points, xtol,
-     simultaneous, sample_start, dt, i_int, first_power, n_shafts, ig, failed, tel_idx, r,
+     simultaneous, sample_start, dt, i_int, first_power, n_shafts, ig, tel_idx, r,
      eta, shaft_q, shaft_w, twist, codes, kk, consts, brake_bodies, motor, own, shaft_limit,
      rope_limit, speed_limit) = crane
     (t0, t_seg, j_seg, next_sample, want, judge, x0, b0, b1, sign, P, theta5_0, work0, state,
-     cap, cap_slope, hook_const, phase_code, drum_state, offsets, row0) = seg
+     cap, cap_slope, hook_const, phase_code, drum_state, offsets, row0, failed) = seg
     (t_time, t_phase, t_shaft, t_brake, t_capacity, t_brake_angle, t_brake_speed, t_state,
      t_power, t_work, t_rope, t_relative, t_moment, t_motor, t_hook, t_hook_speed, t_length,
      t_resist, t_angle, t_speed) = tel
@@ -1185,10 +1185,10 @@ def _compile_all() -> None:
     mode = (c2, c1, np.zeros(2, np.bool_), idx, c1, c2, c2, idx, 1, c1, ones, ones, 1, 2, f2, 1,
             c2, c2, c2, idx, f2, f2, np.zeros((1, 3), np.int64), True, 3, 4)
     crane = (np.ones((5, 3, 7)), 64, 0.0, 2e-4, 1, 2e-4, 128, 4, 4000, 1e-12, 1e-10, 0.0, 2e-4,
-             1, 1, 1, 1.0, np.zeros(2, np.bool_), np.zeros(8, np.int64), 1.0, 1.0, ones, ones,
+             1, 1, 1, 1.0, np.zeros(8, np.int64), 1.0, 1.0, ones, ones,
              f2, np.arange(4, dtype=np.int8), ones, np.ones(5), idx, 0, ones, 1.0, 1.0, 1.0)
     seg = (0.0, 1e-3, 1, 0, True, True, ones, ones, ones, ones, np.zeros((1, 3)), 0.0, ones,
-           ones, ones, ones, 0.0, 1, 1.0, c2, 0)
+           ones, ones, ones, 0.0, 1, 1.0, c2, 0, np.zeros(2, np.bool_))
     tel = (f1, i1, np.zeros((K, 1)), f2, f2, f2, f2, i2, f2, f2, f1, f1, f1, f1, f1, f1, f1, f1,
            f2, f2)
     run_segment.compile(tuple(numba.typeof(a) for a in (mode, crane, seg, tel, kb[0], fb_[0])))

@@ -279,7 +279,7 @@ class SegmentPlan:
                 self.sign, self.P, float(self.theta5_0), self.work0,
                 np.array([state.get(body, 0) for body in bodies], dtype=float), cap, slope,
                 float(sim._hook_const), int(self.phase_code), float(state[self.mdl.drum]),
-                offsets, row0)
+                offsets, row0, sim._failed_brakes())
 
     def adopt(self, coef: np.ndarray, stacked: np.ndarray) -> None:
         """The modal coefficients (z0, beta0, beta1, p0, p1, c) and the program's stacked

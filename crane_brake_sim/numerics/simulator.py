@@ -765,8 +765,18 @@ class BrakingSimulator:
             self._handle_due_drive_times(t_new)
         self._after_segment(plan, t_new, crossing)
 
+    def _failed_brakes(self) -> np.ndarray:
+        """Which of the crane model's brakes are failed (B,) (kept while the model's brakes
+        are the same: a brake fault gives the simulator a new model, _sync_brake)."""
+        brakes = self.model.brakes
+        if self.__dict__.get("_failed_of") is not brakes:
+            self._failed_of = brakes
+            self._failed = np.array([bk.failed for bk in brakes], dtype=bool)
+        return self._failed
+
     def _fused_constants(self) -> tuple:
-        """kernels.run_segment's constants of this simulator (kept)."""
+        """kernels.run_segment's constants of this simulator (kept; those of its crane
+        model that a brake fault can change are the segment's, SegmentPlan.fused_arguments)."""
         consts = self.__dict__.get("_fused")
         if consts is None:
             mdl, o, lim = self.model, self._output_index, self._limits
@@ -776,8 +786,7 @@ class BrakingSimulator:
                 _POLY, _BLOCK, float(start), float(h), int(sub), float(self._event_step),
                 _FIRST_CHUNK_POINTS, _CHUNK_GROWTH, _CHUNK_POINTS, ROOT_XTOL, _SIMULTANEOUS,
                 self.start_time_s, 1.0 / self.sample_rate_hz, int(mdl.iint), S + 2 + B, S,
-                float(mdl.i_g), np.array([bk.failed for bk in mdl.brakes], dtype=bool),
-                np.array([o["q"].start, o["q"].stop, o["w"].start, o["w"].stop, o["vq"],
+                float(mdl.i_g), np.array([o["q"].start, o["q"].stop, o["w"].start, o["w"].stop, o["vq"],
                           o["delta"], o["Nd_a"], o["moment"]], dtype=np.int64),
                 float(mdl.r), float(mdl.eta), self._shaft_q[mdl.drum], self._shaft_w[mdl.drum],
                 self._twist_to_angle, _BRAKE_CODES, *self._telemetry_constants(),
