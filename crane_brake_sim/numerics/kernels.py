@@ -991,6 +991,56 @@ def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slop
 
 
 
+# the friction-state changes resolve_friction reports (simulator._resolve_modes records them)
+SLIP, STICK, REVERSE = 1, 2, 3
+
+
+@_jit
+def resolve_friction(state, x, rows, resist_row, caps, is_brake, wi, zero, out):
+    """simulator.BrakingSimulator._resolve_modes' loop over the friction elements j (their
+    states, +1 / -1 slipping or 0 stuck, and the model state x changed in place): each
+    one's holding torque rows[j] x against its capacity, caps[j] for a brake, the
+    resistance's resist_row x for the drum; ``zero``: those whose speed has just reached
+    zero (cleared as they are decided); wi: their speed's index in x. Up to four passes,
+    until nothing changes. The changes to record, in order, into out (rows: SLIP / STICK /
+    REVERSE, element, torque, capacity); returns their number."""
+    n = state.size
+    w = 0
+    for _ in range(4):
+        changed = False
+        for j in range(n):
+            s = state[j]
+            speed = x[wi[j]]
+            tq = np.dot(rows[j], x)
+            cap = caps[j] if is_brake[j] else np.dot(resist_row, x)
+            kind = 0
+            if s == 0:
+                if abs(tq) > cap:
+                    state[j] = 1 if tq > 0 else -1
+                    kind = SLIP
+            elif zero[j]:
+                if abs(tq) <= cap and (cap > 0.0 or tq == 0.0):
+                    state[j] = 0
+                    x[wi[j]] = 0.0
+                    kind = STICK
+                else:
+                    new = 1 if tq > cap else -1
+                    if new != s:
+                        kind = REVERSE
+                    state[j] = new
+                zero[j] = False
+            elif speed != 0.0 and (1 if speed > 0 else -1) != s:
+                state[j] = 1 if speed > 0 else -1  # a direction change not seen as an event
+                changed = True
+            if kind:
+                out[w, 0], out[w, 1], out[w, 2], out[w, 3] = kind, j, tq, cap
+                w += 1
+                changed = True
+        if not changed:
+            break
+    return w
+
+
 @_jit
 def run_segment(mode, crane, seg, tel, k_out, f_out):
     """A taut-rope segment in one call, where the simulator's kernels are on, no state is
@@ -1182,6 +1232,9 @@ def _compile_all() -> None:
     # inputs must fit together: a whole mode's)
     c2, c1, f2 = np.ones((2, 2), np.complex128), np.ones(2, np.complex128), np.ones((2, 2))
     idx = np.zeros(2, dtype=np.intp)
+    flags = np.zeros(2, np.bool_)
+    resolve_friction(np.zeros(2, np.int64), np.zeros(3), np.ones((2, 3)), np.ones(3), ones,
+                     flags, idx, flags.copy(), np.zeros((8, 4)))
     mode = (c2, c1, np.zeros(2, np.bool_), idx, c1, c2, c2, idx, 1, c1, ones, ones, 1, 2, f2, 1,
             c2, c2, c2, idx, f2, f2, np.zeros((1, 3), np.int64), True, 3, 4)
     crane = (np.ones((5, 3, 7)), 64, 0.0, 2e-4, 1, 2e-4, 128, 4, 4000, 1e-12, 1e-10, 0.0, 2e-4,

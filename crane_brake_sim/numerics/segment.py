@@ -243,6 +243,7 @@ class SegmentPlan:
         self.phase_code = sim.phase_code
         self.seg_forcing = sim._forcing(t0, data.keep, data.c, caps)
         self._seg = None  # (the modal start state and forcing: seg, when first needed)
+        self._fused = None  # (or kernels.run_segment's coefficients: adopt)
         self.work_terms = [(ib, self.state[mdl.brakes[ib].body], *caps[mdl.brakes[ib].body], r1, r2)
                            for ib, r1, r2 in data.work_rows]
         self.funcs = data.funcs
@@ -258,8 +259,11 @@ class SegmentPlan:
     def seg(self) -> Segment:
         """The segment's start state and forcing in modal coordinates."""
         if self._seg is None:
-            b0, b1 = self.seg_forcing
-            self._seg = Segment(self.data.modal, self.x0[self.keep], b0, b1)
+            if self._fused is not None:  # (computed by kernels.run_segment)
+                self._seg = Segment.from_coefficients(self.data.modal, self._fused[0])
+            else:
+                b0, b1 = self.seg_forcing
+                self._seg = Segment(self.data.modal, self.x0[self.keep], b0, b1)
         return self._seg
 
     def fused_arguments(self, t_seg: float, j_seg: int, want: bool, judge: bool,
@@ -284,8 +288,7 @@ class SegmentPlan:
     def adopt(self, coef: np.ndarray, stacked: np.ndarray) -> None:
         """The modal coefficients (z0, beta0, beta1, p0, p1, c) and the program's stacked
         coefficients as kernels.run_segment computed them."""
-        self._seg = Segment.from_coefficients(self.data.modal, coef)
-        self.program = Program.from_stacked(self.data.template(False), stacked)
+        self._fused = (coef, stacked)  # (seg and _program() made of them when needed)
 
     def _polynomials(self, caps) -> np.ndarray:
         """Per-segment parts of the event functions: p0 + p1 tau + p2 tau^2, (F, 3); and the
@@ -477,6 +480,8 @@ class SegmentPlan:
         return ev
 
     def _program(self):
+        if self.program is None and self._fused is not None:
+            self.program = Program.from_stacked(self.data.template(False), self._fused[1])
         if self.program is None:
             data = self.data
             tp = data.template(self.sim.state_log is not None)

@@ -184,6 +184,7 @@ class BrakingSimulator:
         self._systems: dict = {}
         self._modes: dict = {}
         self._rope_rows_of: dict = {}  # (taut, rope band) -> _rope_rows()
+        self._friction_rows_of: dict = {}  # (rope rows, friction bodies) -> _resolve_compiled's
         self._recent_switches: deque = deque(maxlen=_CHATTER_EVENTS)
         self._tol = config.simulation.rope_length_tolerance
         self._event_step = config.simulation.event_step_s
@@ -1302,6 +1303,9 @@ class BrakingSimulator:
         # the torque rows for the rope as it is now (taut or slack, its band): the same
         # throughout the loop, which changes only friction states
         T_row, torque_rows, resist_row = self._rope_rows()
+        if kernels.ENABLED:
+            self._resolve_compiled(t, zero_speed, torque_rows, resist_row)
+            return
         brake_caps = {body: self._capacity(body, t)[0] for body in self._brake_of_body}
         for _ in range(4):
             changed = False
@@ -1335,6 +1339,36 @@ class BrakingSimulator:
                     changed = True
             if not changed:
                 break
+
+    def _resolve_compiled(self, t: float, zero_speed: set, torque_rows: np.ndarray,
+                          resist_row: np.ndarray) -> None:
+        """:meth:`_resolve_modes`' loop in one compiled call (kernels.resolve_friction)."""
+        mdl, bodies = self.model, self._friction_bodies
+        key = (id(torque_rows), tuple(bodies))  # (the rope rows are kept: _rope_rows)
+        parts = self._friction_rows_of.get(key)
+        if parts is None:
+            parts = self._friction_rows_of[key] = (
+                np.ascontiguousarray(torque_rows[bodies]), np.array(resist_row),
+                np.array([b in self._brake_of_body for b in bodies], dtype=bool),
+                np.array([mdl.w_index(b) for b in bodies], dtype=np.intp), torque_rows)
+        rows, resist, is_brake, wi, _ = parts
+        state = np.array([self._state[b] for b in bodies], dtype=np.int64)
+        caps = np.array([self._capacity(b, t)[0] if b in self._brake_of_body else 0.0
+                         for b in bodies])
+        zero = np.array([b in zero_speed for b in bodies], dtype=bool)
+        out = np.empty((4 * len(bodies), 4))
+        n = kernels.resolve_friction(state, self._x, rows, resist, caps, is_brake, wi, zero, out)
+        for b, s in zip(bodies, state.tolist()):
+            self._state[b] = s
+        zero_speed.difference_update(bodies)
+        for kind, j, tq, cap in out[:n].tolist():
+            name = mdl.body_names[bodies[int(j)]]
+            if kind == kernels.SLIP:
+                self._record(t, "slip", name, f"holding torque {tq:.1f} > capacity {cap:.1f} N m")
+            elif kind == kernels.STICK:
+                self._record(t, "stick", name, f"holding torque {tq:.1f} <= capacity {cap:.1f} N m")
+            else:
+                self._record(t, "reverse", name, f"torque {tq:.1f} N m beyond capacity {cap:.1f}")
 
     def _update_phase(self, t: float) -> None:
         # the working brakes are those dropped and not failed: after the stop every brake
