@@ -332,7 +332,7 @@ def end_state(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau, W0, W1, W2
     """segment.SegmentPlan.commit(evaluate_point(tau)) of a taut rope: the full state
     (the kept states from point_values, the drive's held integrator from x_start, the
     others 0), the drum angle and each brake's friction work at tau (``terms`` as in
-    block_telemetry)."""
+    telemetry_into)."""
     xk, l1, l2 = point_values(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau, W0, W1,
                               W2)
     x = np.zeros(x_start.size)
@@ -862,133 +862,90 @@ def within_limits(Q, S, shaft_limit, rope_limit, speed_limit):
 
 
 @_jit
-def block_telemetry(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slope, failed,
-                    stuck, shaft_q, shaft_w, twist, codes):
-    """segment.SegmentPlan.telemetry and simulator._raw_block of a taut-rope block: from
-    the evaluated outputs Yt (n_y, K), level-1 and level-2 rows L1t, L2t (each (., K)),
-    the arrays of BrakingSimulator._raw_block. ``idx``: the output rows (q start / end, w
-    start / end, vq, delta, N_d a, moment), the first quantity row, shafts S, brakes B,
-    drum free, drum stuck, phase code; ``fpar``: theta5_0, the hook constant, r, i_g, the
-    segment's t0, eta, the drum's slip direction; ``terms``: the friction work terms
-    (brake, s, cap, slope, level-1 row, level-2 row or -1); ``codes``: the brake state
-    codes open, slipping, stuck, failed."""
-    K = times.size
-    q0, q1, w0, w1, i_vq, i_delta, i_nda, i_moment = idx[0], idx[1], idx[2], idx[3], \
-        idx[4], idx[5], idx[6], idx[7]
-    n_out, S, B, drum_free, drum_stuck, phase_code = idx[8], idx[9], idx[10], idx[11], \
-        idx[12], idx[13]
-    theta5_0, hook_const, r, ig, t0, eta, sd = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], \
-        fpar[5], fpar[6]
-    nq, nw = q1 - q0, w1 - w0
-    # the (K, .) arrays as transposes of (., K) ones, as the numpy code's views of the
-    # evaluation: every loop below runs along a contiguous row
-    qT, wT = np.empty((nq, K)), np.empty((nw, K))
-    for j in range(nq):
-        qT[j] = Yt[q0 + j]
-    for j in range(nw):
-        wT[j] = Yt[w0 + j]
-    vq, moment = Yt[i_vq].copy(), Yt[i_moment].copy()
-    T = Yt[n_out + S].copy()
-    theta5 = np.empty(K)
-    for k in range(K):
-        theta5[k] = theta5_0 + L1t[0, k] if drum_free else theta5_0
-    hook = np.empty(K)
-    for k in range(K):
-        hook[k] = Yt[i_nda, k] + r * theta5[k] - Yt[i_delta, k] + hook_const
-    workT, torqueT, capT = np.empty((B, K)), np.empty((B, K)), np.empty((B, K))
-    statesT = np.empty((B, K), dtype=np.int8)
-    for ib in range(B):
-        workT[ib] = work0[ib]
-        for k in range(K):
-            torqueT[ib, k] = Yt[n_out + S + 2 + ib, k] * ig
-            c = cap0[ib] + slope[ib] * (times[k] - t0)
-            capT[ib, k] = c
-            if failed[ib]:
-                statesT[ib, k] = codes[3]
-            elif stuck[ib]:
-                statesT[ib, k] = codes[2]
-            else:
-                statesT[ib, k] = codes[1] if c > 0.0 else codes[0]
-    for t in range(terms.shape[0]):
-        ib, sgn, cap, sl = int(terms[t, 0]), terms[t, 1], terms[t, 2], terms[t, 3]
-        r1, r2 = int(terms[t, 4]), int(terms[t, 5])
-        for k in range(K):
-            th = L1t[r1, k]
-            wk = cap * th
-            if sl != 0.0:
-                wk = wk + sl * (tau[k] * th - L2t[r2, k])
-            workT[ib, k] += sgn * wk
-    resist = np.empty(K)
-    if drum_stuck:  # held by the resistance: the shafts' torque on J5 less the rope's
-        shaft = np.zeros(K)
-        for j in range(nq):
-            for k in range(K):
-                shaft[k] += qT[j, k] * shaft_q[j]
-        for j in range(nw):
-            for k in range(K):
-                shaft[k] += wT[j, k] * shaft_w[j]
-        for k in range(K):
-            resist[k] = -(shaft[k] - r * T[k])
-    else:
-        for k in range(K):
-            resist[k] = -sd * (1.0 - eta) * r * T[k]
-    thetaT = np.empty((nw, K))
-    for b in range(nw):
-        thetaT[b] = theta5
-        for j in range(nq):
-            tw = twist[j, b]
-            if tw != 0.0:
-                for k in range(K):
-                    thetaT[b, k] += qT[j, k] * tw
-    phase = np.full(K, phase_code, dtype=np.int8)
-    q, w, brake_torque, capacity = qT.T, wT.T, torqueT.T, capT.T
-    states, work, theta = statesT.T, workT.T, thetaT.T
-    return (times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity, states,
-            work, phase, theta)
-
-
-@_jit
 def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slope, failed,
                    stuck, shaft_q, shaft_w, twist, codes, row0, kk, consts, brake_bodies, motor,
                    own, t_time, t_phase, t_shaft, t_brake, t_capacity, t_brake_angle,
                    t_brake_speed, t_state, t_power, t_work, t_rope, t_relative, t_moment,
                    t_motor, t_hook, t_hook_speed, t_length, t_resist, t_angle, t_speed):
-    """block_telemetry, made into the Telemetry's fields (simulator._final_fields) in the
-    rows row0 on of the advance_to's arrays t_* (simulator._TelemetryBuffer): kk (S,) the
+    """segment.SegmentPlan.telemetry, simulator._raw_block and _final_fields of a taut-rope
+    block, sample by sample into the rows row0 on of the advance_to's arrays t_*
+    (simulator._TelemetryBuffer), from the evaluated outputs Yt (n_y, K) and the level-1
+    and level-2 rows L1t, L2t (each (., K)) at times (K,), tau since the segment's start.
+    ``idx``: the output rows (q start / end, w start / end, vq, delta, N_d a, moment), the
+    first quantity row, shafts S, brakes B, drum free, drum stuck, phase code; ``fpar``:
+    theta5_0, the hook constant, r, i_g, the segment's t0, eta, the drum's slip direction;
+    ``terms``: the friction work terms (brake, s, cap, slope, level-1 row, level-2 row or
+    -1); ``codes``: the brake state codes open, slipping, stuck, failed; kk (S,) the
     shafts' k / i_g, consts (i_g, m_Q g, rpm per rad/s on the motor shaft, the run's rope
     length, r), the brakes' bodies, the motor's body, own (R,) each body's own-shaft
     factor."""
-    (_, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity, states, work,
-     phase, theta) = block_telemetry(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0,
-                                     slope, failed, stuck, shaft_q, shaft_w, twist, codes)
-    ig, mqg, rpm, length, r = consts[0], consts[1], consts[2], consts[3], consts[4]
-    for k in range(times.size):
+    K = times.size
+    q0, w0, i_vq, i_delta, i_nda, i_moment = idx[0], idx[2], idx[4], idx[5], idx[6], idx[7]
+    nq, nw = idx[1] - idx[0], idx[3] - idx[2]
+    n_out, S, B, drum_free, drum_stuck, phase_code = idx[8], idx[9], idx[10], idx[11], \
+        idx[12], idx[13]
+    theta5_0, hook_const, r, ig, t0, eta, sd = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], \
+        fpar[5], fpar[6]
+    mqg, rpm, length = consts[1], consts[2], consts[3]
+    theta = np.empty(nw)
+    for k in range(K):
         i = row0 + k
+        theta5 = theta5_0 + L1t[0, k] if drum_free else theta5_0
+        T = Yt[n_out + S, k]
         t_time[i] = times[k]
-        t_phase[i] = phase[k]
+        t_phase[i] = phase_code
         for j in range(kk.size):
-            t_shaft[i, j] = q[k, j] * kk[j]
-        for b in range(brake_bodies.size):
+            t_shaft[i, j] = Yt[q0 + j, k] * kk[j]
+        # body angles: the drum angle and the twists (q_s = theta_s - theta_s+1)
+        for b in range(nw):
+            theta[b] = theta5
+            for j in range(nq):
+                tw = twist[j, b]
+                if tw != 0.0:
+                    theta[b] += Yt[q0 + j, k] * tw
+        for b in range(B):
             body = brake_bodies[b]
-            t_brake[i, b] = brake_torque[k, b] / ig
-            t_capacity[i, b] = capacity[k, b] / ig
-            t_brake_angle[i, b] = theta[k, body] * ig
-            t_brake_speed[i, b] = w[k, body] * ig
-            t_state[i, b] = states[k, b]
-            t_power[i, b] = abs(brake_torque[k, b] * w[k, body])
-            t_work[i, b] = work[k, b]
-        t_rope[i] = T[k]
-        t_relative[i] = T[k] / mqg
-        t_moment[i] = moment[k]
-        t_motor[i] = w[k, motor] * rpm
-        t_hook[i] = hook[k]
-        t_hook_speed[i] = vq[k]
-        t_length[i] = length - r * theta5[k]
-        t_resist[i] = resist[k]
+            torque = Yt[n_out + S + 2 + b, k] * ig  # (drum axis)
+            c = cap0[b] + slope[b] * (times[k] - t0)
+            speed = Yt[w0 + body, k]
+            t_brake[i, b] = torque / ig
+            t_capacity[i, b] = c / ig
+            t_brake_angle[i, b] = theta[body] * ig
+            t_brake_speed[i, b] = speed * ig
+            if failed[b]:
+                t_state[i, b] = codes[3]
+            elif stuck[b]:
+                t_state[i, b] = codes[2]
+            else:
+                t_state[i, b] = codes[1] if c > 0.0 else codes[0]
+            t_power[i, b] = abs(torque * speed)
+            t_work[i, b] = work0[b]
+        for t in range(terms.shape[0]):
+            ib, sgn, cap, sl = int(terms[t, 0]), terms[t, 1], terms[t, 2], terms[t, 3]
+            th = L1t[int(terms[t, 4]), k]
+            wk = cap * th
+            if sl != 0.0:
+                wk = wk + sl * (tau[k] * th - L2t[int(terms[t, 5]), k])
+            t_work[i, ib] += sgn * wk
+        if drum_stuck:  # held by the resistance: the shafts' torque on J5 less the rope's
+            shaft = 0.0
+            for j in range(nq):
+                shaft += Yt[q0 + j, k] * shaft_q[j]
+            for j in range(nw):
+                shaft += Yt[w0 + j, k] * shaft_w[j]
+            t_resist[i] = -(shaft - r * T)
+        else:
+            t_resist[i] = -sd * (1.0 - eta) * r * T
+        t_rope[i] = T
+        t_relative[i] = T / mqg
+        t_moment[i] = Yt[i_moment, k]
+        t_motor[i] = Yt[w0 + motor, k] * rpm
+        t_hook[i] = Yt[i_nda, k] + r * theta5 - Yt[i_delta, k] + hook_const
+        t_hook_speed[i] = Yt[i_vq, k]
+        t_length[i] = length - r * theta5
         for b in range(own.size):
-            t_angle[i, b] = theta[k, b] * own[b]
-            t_speed[i, b] = w[k, b] * own[b]
-
+            t_angle[i, b] = theta[b] * own[b]
+            t_speed[i, b] = Yt[w0 + b, k] * own[b]
 
 
 # the friction-state changes resolve_friction reports (simulator._resolve_modes records them)
@@ -1211,11 +1168,6 @@ def _compile_all() -> None:
     # transpose where K fills whole column blocks; and C-contiguous)
     for Y in (np.ones((6, 16))[:, :3].T, np.ones((6, 3)).T, np.ones((3, 6))):
         quantities_into(Y, 1, tau[:3], np.ones((3, 5)), 1, ones, ones, ones)
-    block_telemetry(tau, tau, np.ones((12, 4)), np.ones((1, 4)), np.ones((1, 4)),
-                    np.array([0, 1, 1, 3, 3, 4, 5, 6, 7, 1, 2, 1, 0, 1]), np.ones(7), ones,
-                    np.array([[0, 1.0, 1.0, 0.0, 0, -1]]), ones, ones,
-                    np.zeros(2, dtype=np.bool_), np.zeros(2, dtype=np.bool_), np.ones(1),
-                    ones, np.ones((1, 2)), np.arange(4, dtype=np.int8))
     K, f1, f2, i1, i2 = 4, np.zeros(4), np.zeros((4, 2)), np.zeros(4, np.int8), np.zeros((4, 2), np.int8)
     telemetry_into(tau, tau, np.ones((12, 4)), np.ones((1, 4)), np.ones((1, 4)),
                    np.array([0, 1, 1, 3, 3, 4, 5, 6, 7, 1, 2, 1, 0, 1]), np.ones(7), ones,

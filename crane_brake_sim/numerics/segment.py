@@ -702,7 +702,8 @@ class SegmentPlan:
         buffer.n += K
 
     def _telemetry_arguments(self, times: np.ndarray, ev: dict) -> tuple:
-        """kernels.block_telemetry's arguments for the samples ``ev`` at ``times``."""
+        """kernels.telemetry_into's arguments before its row, for the samples ``ev`` at
+        ``times``."""
         sim, mdl = self.sim, self.mdl
         o = sim._output_index
         S, B = mdl.m - 1, len(mdl.brakes)
