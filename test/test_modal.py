@@ -80,3 +80,37 @@ def test_growing_mode_on_a_grid_starting_before_zero():
     tau = np.array([-1.0, 0.0, 0.1])
     exact = np.array([expm(A * t) @ x0 for t in tau])
     assert np.allclose(seg.state(tau), exact, rtol=1e-10, atol=1e-12)
+
+
+def test_outputs_that_are_multiples_share_their_exponentials(system):
+    """Outputs that are other outputs times a constant (a shaft torque and its twist) are
+    found in the template and evaluated from one row of the product (kernels.eval_grid),
+    with each output's own polynomial part: the same values as each evaluated alone, and
+    as the independent ODE solution."""
+    from crane_brake_sim.numerics import kernels
+    from crane_brake_sim.numerics.modal import _shared_columns
+    A, x0, b0, b1, sol, u = system
+    sys_ = ModalSystem(A)
+    seg = Segment(sys_, x0, b0, b1)
+    v = np.random.default_rng(5).normal(size=(1, A.shape[0]))
+    rigid = np.zeros((1, A.shape[0]))  # an output without exponentials (a polynomial)
+    U = np.vstack([u, -2.5 * u, v, 1e3 * u, 4.0 * v, rigid])
+    prog = seg.program([(sys_.rows(U), 0)])
+    first, row = prog.template.shared_columns
+    assert first.tolist() == [0, 0, 2, 0, 2, -1] and row.tolist() == [0, 0, 1, 0, 1, -1]
+    tau = np.append(np.linspace(0.0, 1.9, 300), 1.9 + 1e-3 * np.pi)
+    expected = (U @ sol.sol(tau)).T
+    got = prog(tau)[0]
+    assert np.abs(got - expected).max() <= 1e-9 * np.abs(expected).max()
+    if kernels.ENABLED:  # the shared product against the product of every column
+        tp = prog.template
+        S, n = prog._stacked, tau.size
+        lr, lc = tp.nr, tp.nc
+        args = (S, tp.lam, tp.nr, lr, lc, tau, 0, tp._no_offsets, 64)
+        alone = kernels.eval_grid(*args, np.zeros((2, 0), np.int64))
+        shared = kernels.eval_grid(*args, tp.shared_columns)
+        assert np.abs(shared - alone).max() <= 1e-13 * np.abs(alone).max()
+    # a complex ratio is not a multiple; nor are columns proportional only to 1e-9
+    T = np.array([[1.0 + 1j, 2.0 + 2j, 1j - 1.0, 1.0 + 1j], [0.5, 1.0, 0.5j, 0.5 + 1e-9]])
+    assert _shared_columns(T)[0].tolist() == [0, 0, 2, 3]
+    assert _shared_columns(T[:, [0, 2]]).shape == (2, 0)  # nothing shared

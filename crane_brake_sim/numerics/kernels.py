@@ -69,27 +69,9 @@ def _floored(s):
 
 
 @_jit
-def eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block):
-    """modal.Program.__call__'s product: the stacked coefficients S (5 + m + nc, F) of the
-    live modes (the first ``lr`` real and ``lc`` complex ones of lam, stored real first)
-    times the rows [tau^j / j!; Re e^{lam tau}; Im e^{lam tau}] at times tau (K,): (F, K).
-    On the uniform prefix tau[:n] the exponentials are block starts times ``offsets``
-    (e^{lam j h}, (m, block)), as modal._exp_rows."""
-    K = tau.size
-    F = S.shape[1]
-    m_all = lam.size
-    rows = 5 + lr + 2 * lc
-    # the product's columns padded to whole blocks (zeros; modal._PRODUCT_COLUMNS): a
-    # sample's value must not depend on where its chunk ends
-    B = np.zeros((rows, -(-K // 16) * 16))
-    Sub = np.empty((F, rows))
-    for f in range(F):
-        for j in range(5 + lr):
-            Sub[f, j] = S[j, f]
-        for i in range(lc):
-            Sub[f, 5 + lr + i] = S[5 + nr + i, f]
-            Sub[f, 5 + lr + lc + i] = S[5 + m_all + i, f]
-    for k in range(K):
+def _fill_powers(B, tau):
+    """B[0:5, k] = tau_k^j / j! (the product's polynomial basis rows)."""
+    for k in range(tau.size):
         t = tau[k]
         t2 = t * t / 2.0
         t3 = t2 * t / 3.0
@@ -98,6 +80,15 @@ def eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block):
         B[2, k] = t2
         B[3, k] = t3
         B[4, k] = t3 * t / 4.0
+
+
+@_jit
+def _fill_exponentials(B, first, lam, nr, lr, lc, tau, n, offsets, block):
+    """Rows first + i of B: Re e^{lam tau} of the live modes i (the first ``lr`` real and
+    ``lc`` complex ones of lam, stored real first), then Im of the complex ones; on the
+    uniform prefix tau[:n] block starts times ``offsets`` (e^{lam j h}, (m, block)), as
+    modal._exp_rows."""
+    K = tau.size
     n_blocks = (n + block - 1) // block
     for i in range(lr + lc):
         mode = i if i < lr else nr + (i - lr)
@@ -109,26 +100,113 @@ def eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block):
                 if k >= n:
                     break
                 e = start * offsets[mode, j]
-                B[5 + i, k] = e.real
+                B[first + i, k] = e.real
                 if i >= lr:
-                    B[5 + lc + i, k] = e.imag
+                    B[first + lc + i, k] = e.imag
         for k in range(n, K):
             e = cmath.exp(_floored(lm * tau[k]))
-            B[5 + i, k] = e.real
+            B[first + i, k] = e.real
             if i >= lr:
-                B[5 + lc + i, k] = e.imag
-    return (Sub @ B)[:, :K]
+                B[first + lc + i, k] = e.imag
+
+
+@_jit
+def _live_row(S, f, r, lr, lc, nr, m_all):
+    """Row r of the exponential part of column f of S, for the live modes (as eval_grid
+    orders them: Re of the lr real and lc complex ones, then Im of the complex ones)."""
+    if r < lr:
+        return S[5 + r, f]
+    if r < lr + lc:
+        return S[5 + nr + (r - lr), f]
+    return S[5 + m_all + (r - lr - lc), f]
+
+
+@_jit
+def eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block, shared):
+    """modal.Program.__call__'s product: the stacked coefficients S (5 + m + nc, F) of the
+    live modes (the first ``lr`` real and ``lc`` complex ones of lam, stored real first)
+    times the rows [tau^j / j!; Re e^{lam tau}; Im e^{lam tau}] at times tau (K,): (F, K).
+    On the uniform prefix tau[:n] the exponentials are block starts times ``offsets``
+    (e^{lam j h}, (m, block)), as modal._exp_rows.
+
+    ``shared`` (modal.ProgramTemplate.shared_columns, int (2, F); no columns: none): per
+    column the first column whose exponential part is this one's times a real factor
+    (its own index where it is the first; -1 where it has none, a polynomial), and that
+    first column's row in the product of the distinct exponential parts. Many outputs
+    are others times a constant (shaft torques and twists, brake and drum speeds, event
+    functions of speeds): only the distinct exponential parts are multiplied out, and
+    each column's polynomial part is its own. The factor is taken from S, at the first
+    column's largest live coefficient (the segment's scale and signs are in S)."""
+    K = tau.size
+    F = S.shape[1]
+    m_all = lam.size
+    rows = 5 + lr + 2 * lc
+    E = rows - 5
+    # the product's columns padded to whole blocks (zeros; modal._PRODUCT_COLUMNS): a
+    # sample's value must not depend on where its chunk ends
+    width = -(-K // 16) * 16
+    if shared.shape[1] == 0:
+        B = np.zeros((rows, width))
+        _fill_powers(B, tau)
+        _fill_exponentials(B, 5, lam, nr, lr, lc, tau, n, offsets, block)
+        Sub = np.empty((F, rows))
+        for f in range(F):
+            for j in range(5):
+                Sub[f, j] = S[j, f]
+            for r in range(E):
+                Sub[f, 5 + r] = _live_row(S, f, r, lr, lc, nr, m_all)
+        return (Sub @ B)[:, :K]
+    powers = np.zeros((5, width))
+    _fill_powers(powers, tau)
+    expo = np.zeros((E, width))
+    _fill_exponentials(expo, 0, lam, nr, lr, lc, tau, n, offsets, block)
+    U = 0
+    for f in range(F):
+        U = max(U, shared[1, f] + 1)
+    S_pow = np.empty((F, 5))
+    S_exp = np.zeros((U, E))
+    pivot = np.zeros(U, dtype=np.int64)  # each first column's largest live coefficient
+    for f in range(F):
+        for j in range(5):
+            S_pow[f, j] = S[j, f]
+        if shared[0, f] == f:
+            u = shared[1, f]
+            big = -1.0
+            for r in range(E):
+                v = _live_row(S, f, r, lr, lc, nr, m_all)
+                S_exp[u, r] = v
+                if abs(v) > big:
+                    big, pivot[u] = abs(v), r
+    out = S_pow @ powers
+    if U == 0 or E == 0:
+        return out[:, :K]
+    X = S_exp @ expo
+    for f in range(F):
+        g = shared[0, f]
+        if g < 0:
+            continue
+        u = shared[1, f]
+        if g == f:
+            for k in range(K):
+                out[f, k] += X[u, k]
+            continue
+        ref = S_exp[u, pivot[u]]
+        factor = _live_row(S, f, pivot[u], lr, lc, nr, m_all) / ref if ref != 0.0 else 0.0
+        for k in range(K):
+            out[f, k] += factor * X[u, k]
+    return out[:, :K]
 
 
 @_jit
 def scan_chunk(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, t0, t_from,
-               t_to, ev_lo, ev_hi, prev):
+               t_to, ev_lo, ev_hi, prev, shared):
     """One chunk of a segment's event grid, evaluated and scanned, as simulator._grid,
     modal.Program.__call__ (with step h) and first_crossing one after the other: the grid
     points start + h j strictly inside (t_from, t_to) and t_to, as clock times (K,) and as
     tau since the segment start t0; the stacked program S at those times, (F, K); the
     first row i >= 1 of [prev; event rows ev_lo:ev_hi] where an event function crosses
-    zero upwards (-1 if none) and which ones do; and the grid index j of the first point."""
+    zero upwards (-1 if none) and which ones do; and the grid index j of the first point.
+    ``shared``: the template's columns that share their exponential parts (eval_grid)."""
     j0 = int(np.floor((t_from - start) / h + 1e-9)) + 1
     j1 = int(np.floor((t_to - start) / h + 1e-9))
     while j0 <= j1 and start + h * j0 <= t_from:
@@ -165,7 +243,7 @@ def scan_chunk(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, t0
         lc = 0
         while lc < rates_c.size and rates_c[lc] < limit:
             lc += 1
-    out = eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block)
+    out = eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block, shared)
     first, cols = first_crossing(prev, out[ev_lo:ev_hi].T) if ev_hi > ev_lo else (
         -1, np.zeros(0, dtype=np.bool_))
     return grid, tau, out, first, cols, j0
@@ -741,7 +819,7 @@ def _grown(a, need):
 def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, sub, t0,
                  t_seg, event_step, first_points, growth, max_points, ev_lo, ev_hi, R0, x0,
                  sign, P, xtol, simultaneous, sample_start, dt, next_sample, want_q, n_out, n_q,
-                 first_power, s, cap0, slope):
+                 first_power, s, cap0, slope, shared):
     """simulator.BrakingSimulator._scan_chunks' loop in one call: chunks of the
     segment's event grid from t0 (first_points grid steps, growing by ``growth`` up to
     ``max_points``) scanned (scan_chunk) until an event function (sign (R0 x) + P[:, 0]
@@ -784,7 +862,7 @@ def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, 
         n_points = min(growth * n_points, max_points)
         grid, tau, out, first, cols, j0 = scan_chunk(
             S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, t0, t_cur, t_chunk,
-            ev_lo, ev_hi, prev)
+            ev_lo, ev_hi, prev, shared)
         K = tau.size
         if n_ev:
             if first >= 0:
@@ -1021,7 +1099,7 @@ def run_segment(mode, crane, seg, tel, k_out, f_out):
     from there)."""
     (Vinv, inv, zero, zero_index, lam_sys, A, Tm, order, nr, lam, rates_r, rates_c, ev_lo,
      ev_hi, R0, n_out, W_state, W_l1, W_l2, keep, U, UA, work_rows, drum_free, o_l2,
-     o_end) = mode
+     o_end, shared) = mode
     (poly5, block, start, h, sub, event_step, first_points, growth, max_points, xtol,
      simultaneous, sample_start, dt, i_int, first_power, n_shafts, ig, tel_idx, r,
      eta, shaft_q, shaft_w, twist, codes, kk, consts, brake_bodies, motor, own, shaft_limit,
@@ -1073,7 +1151,8 @@ def run_segment(mode, crane, seg, tel, k_out, f_out):
     (status, tau_e, hit, t_new, times, s_tau, s_out, next_sample, g_tau, g_Q) = scan_segment(
         S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, sub, t0, t_seg,
         event_step, first_points, growth, max_points, ev_lo, ev_hi, R0, x0k, sign, P, xtol,
-        simultaneous, sample_start, dt, next_sample, want, n_out, Q, first_power, s, c0, c1)
+        simultaneous, sample_start, dt, next_sample, want, n_out, Q, first_power, s, c0, c1,
+        shared)
     if status < 0:
         return (status, tau_e, hit, t_new, next_sample, False, True, times, s_tau, s_out, g_tau,
                 g_Q, x0.copy(), theta5_0, work0.copy(), np.zeros((2, Q)), 0, coef, S)
@@ -1125,7 +1204,9 @@ def _compile_all() -> None:
     S = np.ones((5 + 2 + 1, 2))
     tau = np.linspace(0.0, 1e-3, 4)
     offsets = np.ones((2, 64), dtype=np.complex128)
-    eval_grid(S, lam, 1, 1, 1, tau, 0, offsets, 64)
+    no_sharing, sharing = np.zeros((2, 0), np.int64), np.array([[0, 0], [0, 0]], np.int64)
+    for shared in (no_sharing, sharing):
+        eval_grid(S, lam, 1, 1, 1, tau, 0, offsets, 64, shared)
     column_root(np.ascontiguousarray(S[:, 0]), lam, 1, 0.0, 1e-3, -1.0, 1.0, 1e-12)
     z = np.zeros(2, dtype=np.complex128)
     modal_point(lam, z, z, z, z, np.zeros(1, dtype=np.intp), z, z, z, 1e-3)
@@ -1139,7 +1220,7 @@ def _compile_all() -> None:
     scan_segment(np.ones((8, 2)), lam, 1, np.ones(1), np.ones(1), offsets, 64, 0.0, 2e-4, 1, 1,
                  0.0, 1e-3, 2e-4, 128, 4, 4000, 1, 2, np.ones((1, 3)), np.ones(3), np.ones(1),
                  np.zeros((1, 3)), 1e-12, 1e-10, 0.0, 2e-4, 0, True, 0, 1, 0, np.ones(1),
-                 np.ones(1), np.ones(1))
+                 np.ones(1), np.ones(1), no_sharing)
     for want in (False, True):
         finish_segment(lam, z, z, z, z, np.zeros(1, dtype=np.intp), z, z, z, 1e-3, W, W, W[:0],
                        np.arange(3), np.ones(4), 3, 0.0, True, np.ones(2),
@@ -1148,7 +1229,7 @@ def _compile_all() -> None:
                        np.ones(1), np.ones(1), tau, np.ones((4, 3)),
                        np.zeros((2, 3), dtype=np.intp), np.zeros((6, 2, 3)))
     scan_chunk(S, lam, 1, np.ones(1), np.ones(1), offsets, 64, 0.0, 2e-4, 1, 0.0, 0.0, 1e-3,
-               0, 1, np.zeros(1))
+               0, 1, np.zeros(1), no_sharing)
     A = np.ones((6, 2), dtype=np.complex128)
     bind_stacked(A, np.ones((5, 3, 7)), np.ones((2, 2), dtype=np.complex128),
                  np.arange(2), 1, z, z, z, z, np.zeros(2, dtype=np.bool_), z, z, z,
@@ -1188,7 +1269,7 @@ def _compile_all() -> None:
     resolve_friction(np.zeros(2, np.int64), np.zeros(3), np.ones((2, 3)), np.ones(3), ones,
                      flags, idx, flags.copy(), np.zeros((8, 4)))
     mode = (c2, c1, np.zeros(2, np.bool_), idx, c1, c2, c2, idx, 1, c1, ones, ones, 1, 2, f2, 1,
-            c2, c2, c2, idx, f2, f2, np.zeros((1, 3), np.int64), True, 3, 4)
+            c2, c2, c2, idx, f2, f2, np.zeros((1, 3), np.int64), True, 3, 4, sharing)
     crane = (np.ones((5, 3, 7)), 64, 0.0, 2e-4, 1, 2e-4, 128, 4, 4000, 1e-12, 1e-10, 0.0, 2e-4,
              1, 1, 1, 1.0, np.zeros(8, np.int64), 1.0, 1.0, ones, ones,
              f2, np.arange(4, dtype=np.int8), ones, np.ones(5), idx, 0, ones, 1.0, 1.0, 1.0)

@@ -160,6 +160,7 @@ class ProgramTemplate:
         self._offsets: dict = {}  # h -> block offsets e^{lam j h} of every mode
         self._no_offsets = np.ones((self.lam.size, _BLOCK), dtype=complex)  # (kernel, n = 0)
         self._subsets: dict = {}  # (live real, live complex) -> rows, eigenvalues
+        self.shared_columns = _shared_columns(self._T)  # (kernels.eval_grid)
 
     def block_offsets(self, h: float) -> np.ndarray:
         """The blocked evaluation's in-block exponentials e^{lam j h} of every mode for
@@ -274,7 +275,8 @@ class Program:
             n = _uniform_prefix(tau) if step is None else _uniform_grid_prefix(tau)
             off = tp._no_offsets if not n else tp.block_offsets(
                 (tau[_BLOCK] - tau[0]) / _BLOCK if step is None else step)
-            out = kernels.eval_grid(S, lam, tp.nr, lr, lc, tau, n, off, _BLOCK)
+            out = kernels.eval_grid(S, lam, tp.nr, lr, lc, tau, n, off, _BLOCK,
+                                    tp.shared_columns)
             o = tp.offsets
             return [out[o[i]:o[i + 1]].T for i in range(len(o) - 1)]
         sub = tp.subset(lr, lc)
@@ -331,7 +333,8 @@ class Program:
         o = tp.offsets
         grid, tau, out, first, cols, j0 = kernels.scan_chunk(
             self._stacked, tp.lam, tp.nr, *tp._rate_arrays, tp.block_offsets(h), _BLOCK,
-            start, h, j_seg, t0, t_from, t_to, o[events], o[events + 1], prev)
+            start, h, j_seg, t0, t_from, t_to, o[events], o[events + 1], prev,
+            tp.shared_columns)
         return grid, tau, [out[o[i]:o[i + 1]].T for i in range(len(o) - 1)], first, cols, j0
 
     def scan_segment(self, start: float, h: float, j_seg: int, sub: int, t0: float,
@@ -350,7 +353,7 @@ class Program:
         return kernels.scan_segment(
             self._stacked, tp.lam, tp.nr, *tp._rate_arrays, tp.block_offsets(h), _BLOCK, start,
             h, j_seg, sub, t0, t_seg, *chunks, o[events], o[events + 1], *at_start, *roots,
-            *samples, *quantities)
+            *samples, *quantities, tp.shared_columns)
 
     def column_root(self, request: int, col: int, a: float, b: float, fa: float,
                     fb: float, xtol: float) -> float:
@@ -444,6 +447,44 @@ def _floored_exp(s: np.ndarray) -> np.ndarray:
 def _block_offsets(lam: np.ndarray, h: float) -> np.ndarray:
     """e^{lam j h}, j = 0 .. _BLOCK - 1 (floored): (M, _BLOCK)."""
     return _floored_exp(lam[:, None] * (h * np.arange(_BLOCK)))
+
+
+# Columns of T whose exponential parts are one another's times a real factor to this
+# (relative to each column's largest entry) share one row of kernels.eval_grid's product.
+_SHARED_TOLERANCE = 1e-12
+
+
+def _shared_columns(T: np.ndarray) -> np.ndarray:
+    """kernels.eval_grid's ``shared`` of a template's modal coefficients T (M, F): int
+    (2, F), per column the first column whose multiple by a real factor it is (its own
+    index where it is the first, -1 where T's column is zero: a polynomial output), and
+    that first column's row among the distinct ones. (2, 0) where nothing is shared."""
+    M, F = T.shape
+    if M == 0 or F < 2:
+        return np.zeros((2, 0), dtype=np.int64)
+    pivot = np.abs(T).argmax(axis=0)
+    lead = T[pivot, np.arange(F)]
+    zero = lead == 0
+    N = T / np.where(zero, 1.0, lead)  # each column over its largest entry
+    # pairs with the same normalized column and a real ratio of their largest entries
+    close = np.abs(N[:, :, None] - N[:, None, :]).max(axis=0) <= _SHARED_TOLERANCE
+    ratio = lead[:, None] / np.where(zero, 1.0, lead)[None, :]
+    close &= np.abs(ratio.imag) <= _SHARED_TOLERANCE * np.abs(ratio)
+    close &= ~zero[:, None] & ~zero[None, :]
+    first = np.where(zero, -1, close.argmax(axis=1))  # (close[f, f] holds where not zero)
+    live = first >= 0
+    while True:  # (a tolerance is not transitive: each column to the first of its chain)
+        chained = np.where(live, first[np.maximum(first, 0)], -1)
+        if np.array_equal(chained, first):
+            break
+        first = chained
+    if np.count_nonzero(first >= 0) == np.unique(first[first >= 0]).size and not zero.any():
+        return np.zeros((2, 0), dtype=np.int64)  # every column distinct
+    distinct = np.flatnonzero(first == np.arange(F))
+    row = np.full(F, -1, dtype=np.int64)
+    row[distinct] = np.arange(distinct.size)
+    return np.array([first, np.where(first >= 0, row[np.maximum(first, 0)], -1)],
+                    dtype=np.int64)
 
 
 def _exp_rows(out: np.ndarray, tau: np.ndarray, n: int, lam: np.ndarray,

@@ -108,7 +108,7 @@ class ModeData:
                 c(tp._A), c(tp._T), c(tp.order), int(tp.nr), c(tp.lam), *tp._rate_arrays,
                 int(o[self.EVENTS]), int(o[self.EVENTS + 1]), self.R0, int(self.n_out),
                 self.W_state, self.W_l1_kept, c(self.W_l2), c(self.keep), U, UA, work_rows,
-                bool(self.drum_free), int(o[3]), int(o[4]))
+                bool(self.drum_free), int(o[3]), int(o[4]), tp.shared_columns)
         return consts
 
     def quantity_rows(self, sim) -> tuple[np.ndarray, np.ndarray]:
