@@ -88,7 +88,6 @@ def test_outputs_that_are_multiples_share_their_exponentials(system):
     with each output's own polynomial part: the same values as each evaluated alone, and
     as the independent ODE solution."""
     from crane_brake_sim.numerics import kernels
-    from crane_brake_sim.numerics.modal import _shared_columns
     A, x0, b0, b1, sol, u = system
     sys_ = ModalSystem(A)
     seg = Segment(sys_, x0, b0, b1)
@@ -96,21 +95,20 @@ def test_outputs_that_are_multiples_share_their_exponentials(system):
     rigid = np.zeros((1, A.shape[0]))  # an output without exponentials (a polynomial)
     U = np.vstack([u, -2.5 * u, v, 1e3 * u, 4.0 * v, rigid])
     prog = seg.program([(sys_.rows(U), 0)])
-    first, row = prog.template.shared_columns
-    assert first.tolist() == [0, 0, 2, 0, 2, -1] and row.tolist() == [0, 0, 1, 0, 1, -1]
+    if kernels.ENABLED:
+        first, row = prog.template.shared_columns
+        assert first.tolist() == [0, 0, 2, 0, 2, -1] and row.tolist() == [0, 0, 1, 0, 1, -1]
     tau = np.append(np.linspace(0.0, 1.9, 300), 1.9 + 1e-3 * np.pi)
     expected = (U @ sol.sol(tau)).T
     got = prog(tau)[0]
     assert np.abs(got - expected).max() <= 1e-9 * np.abs(expected).max()
     if kernels.ENABLED:  # the shared product against the product of every column
         tp = prog.template
-        S, n = prog._stacked, tau.size
-        lr, lc = tp.nr, tp.nc
-        args = (S, tp.lam, tp.nr, lr, lc, tau, 0, tp._no_offsets, 64)
+        args = (prog._stacked, tp.lam, tp.nr, tp.nr, tp.nc, tau, 0, tp._no_offsets, 64)
         alone = kernels.eval_grid(*args, np.zeros((2, 0), np.int64))
         shared = kernels.eval_grid(*args, tp.shared_columns)
         assert np.abs(shared - alone).max() <= 1e-13 * np.abs(alone).max()
-    # a complex ratio is not a multiple; nor are columns proportional only to 1e-9
-    T = np.array([[1.0 + 1j, 2.0 + 2j, 1j - 1.0, 1.0 + 1j], [0.5, 1.0, 0.5j, 0.5 + 1e-9]])
-    assert _shared_columns(T)[0].tolist() == [0, 0, 2, 3]
-    assert _shared_columns(T[:, [0, 2]]).shape == (2, 0)  # nothing shared
+        # a complex ratio is not a multiple; nor are columns proportional only to 1e-9
+        T = np.array([[1.0 + 1j, 2.0 + 2j, 1j - 1.0, 1.0 + 1j], [0.5, 1.0, 0.5j, 0.5 + 1e-9]])
+        assert kernels.shared_columns(T, 1e-12)[0].tolist() == [0, 0, 2, 3]
+        assert kernels.shared_columns(T[:, [0, 2]].copy(), 1e-12).shape == (2, 0)

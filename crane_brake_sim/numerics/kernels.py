@@ -198,6 +198,51 @@ def eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block, shared):
 
 
 @_jit
+def shared_columns(T, tol):
+    """modal.ProgramTemplate.shared_columns of its modal coefficients T (M, F): int (2, F),
+    per column the first column whose multiple by a real factor it is, to ``tol`` of each
+    column's largest entry (its own index where it is the first, -1 where the column is
+    zero: an output without exponentials), and that first column's row among the
+    distinct ones (eval_grid's ``shared``); (2, 0) where every column is distinct."""
+    M, F = T.shape
+    out = np.full((2, F), -1, dtype=np.int64)
+    lead = np.zeros(F, dtype=np.complex128)
+    pivot = np.zeros(F, dtype=np.int64)
+    for f in range(F):
+        for r in range(M):
+            if abs(T[r, f]) > abs(lead[f]):
+                lead[f], pivot[f] = T[r, f], r
+    distinct, shared = 0, False
+    for f in range(F):
+        if lead[f] == 0:
+            shared = True
+            continue
+        for g in range(f):
+            # (only against the first columns: no chains; a multiple has its largest
+            # entry in the same row, but for ties)
+            if out[0, g] != g or pivot[g] != pivot[f]:
+                continue
+            ratio = lead[f] / lead[g]
+            if abs(ratio.imag) > tol * abs(ratio):
+                continue
+            same = True
+            for r in range(M):
+                if abs(T[r, f] / lead[f] - T[r, g] / lead[g]) > tol:
+                    same = False
+                    break
+            if same:
+                out[0, f], out[1, f] = g, out[1, g]
+                shared = True
+                break
+        if out[0, f] < 0:
+            out[0, f], out[1, f] = f, distinct
+            distinct += 1
+    if not shared:
+        return np.zeros((2, 0), dtype=np.int64)
+    return out
+
+
+@_jit
 def scan_chunk(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, t0, t_from,
                t_to, ev_lo, ev_hi, prev, shared):
     """One chunk of a segment's event grid, evaluated and scanned, as simulator._grid,
@@ -1204,7 +1249,8 @@ def _compile_all() -> None:
     S = np.ones((5 + 2 + 1, 2))
     tau = np.linspace(0.0, 1e-3, 4)
     offsets = np.ones((2, 64), dtype=np.complex128)
-    no_sharing, sharing = np.zeros((2, 0), np.int64), np.array([[0, 0], [0, 0]], np.int64)
+    no_sharing = shared_columns(np.ones((2, 2), dtype=np.complex128), 1e-12)[:, :0].copy()
+    sharing = shared_columns(np.ones((2, 2), dtype=np.complex128), 1e-12)
     for shared in (no_sharing, sharing):
         eval_grid(S, lam, 1, 1, 1, tau, 0, offsets, 64, shared)
     column_root(np.ascontiguousarray(S[:, 0]), lam, 1, 0.0, 1e-3, -1.0, 1.0, 1e-12)

@@ -160,7 +160,17 @@ class ProgramTemplate:
         self._offsets: dict = {}  # h -> block offsets e^{lam j h} of every mode
         self._no_offsets = np.ones((self.lam.size, _BLOCK), dtype=complex)  # (kernel, n = 0)
         self._subsets: dict = {}  # (live real, live complex) -> rows, eigenvalues
-        self.shared_columns = _shared_columns(self._T)  # (kernels.eval_grid)
+        self._shared = None  # (shared_columns, when first needed)
+
+    @property
+    def shared_columns(self) -> np.ndarray:
+        """kernels.eval_grid's ``shared``: the requests whose exponential parts are others'
+        times a real factor (kernels.shared_columns; none on the numpy path)."""
+        if self._shared is None:
+            self._shared = (kernels.shared_columns(np.ascontiguousarray(self._T),
+                                                   _SHARED_TOLERANCE)
+                            if kernels.ENABLED else _NO_SHARING)
+        return self._shared
 
     def block_offsets(self, h: float) -> np.ndarray:
         """The blocked evaluation's in-block exponentials e^{lam j h} of every mode for
@@ -452,39 +462,7 @@ def _block_offsets(lam: np.ndarray, h: float) -> np.ndarray:
 # Columns of T whose exponential parts are one another's times a real factor to this
 # (relative to each column's largest entry) share one row of kernels.eval_grid's product.
 _SHARED_TOLERANCE = 1e-12
-
-
-def _shared_columns(T: np.ndarray) -> np.ndarray:
-    """kernels.eval_grid's ``shared`` of a template's modal coefficients T (M, F): int
-    (2, F), per column the first column whose multiple by a real factor it is (its own
-    index where it is the first, -1 where T's column is zero: a polynomial output), and
-    that first column's row among the distinct ones. (2, 0) where nothing is shared."""
-    M, F = T.shape
-    if M == 0 or F < 2:
-        return np.zeros((2, 0), dtype=np.int64)
-    pivot = np.abs(T).argmax(axis=0)
-    lead = T[pivot, np.arange(F)]
-    zero = lead == 0
-    N = T / np.where(zero, 1.0, lead)  # each column over its largest entry
-    # pairs with the same normalized column and a real ratio of their largest entries
-    close = np.abs(N[:, :, None] - N[:, None, :]).max(axis=0) <= _SHARED_TOLERANCE
-    ratio = lead[:, None] / np.where(zero, 1.0, lead)[None, :]
-    close &= np.abs(ratio.imag) <= _SHARED_TOLERANCE * np.abs(ratio)
-    close &= ~zero[:, None] & ~zero[None, :]
-    first = np.where(zero, -1, close.argmax(axis=1))  # (close[f, f] holds where not zero)
-    live = first >= 0
-    while True:  # (a tolerance is not transitive: each column to the first of its chain)
-        chained = np.where(live, first[np.maximum(first, 0)], -1)
-        if np.array_equal(chained, first):
-            break
-        first = chained
-    if np.count_nonzero(first >= 0) == np.unique(first[first >= 0]).size and not zero.any():
-        return np.zeros((2, 0), dtype=np.int64)  # every column distinct
-    distinct = np.flatnonzero(first == np.arange(F))
-    row = np.full(F, -1, dtype=np.int64)
-    row[distinct] = np.arange(distinct.size)
-    return np.array([first, np.where(first >= 0, row[np.maximum(first, 0)], -1)],
-                    dtype=np.int64)
+_NO_SHARING = np.zeros((2, 0), dtype=np.int64)
 
 
 def _exp_rows(out: np.ndarray, tau: np.ndarray, n: int, lam: np.ndarray,
