@@ -273,11 +273,13 @@ def scan_chunk(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, t0
     j_end = np.round(x)
     tau[n_in] = (h * float(int(j_end) - j_seg) + c0) if abs(x - j_end) <= 1e-9 else t_to - t0
     # the evenly spaced prefix (modal._uniform_grid_prefix) and the live modes (Program._live)
+    # (blocked from two points on: also where a chunk is cut short, so that a point's
+    # value does not depend on the chunk's length)
     n = 0
-    if K >= 2 * block:
+    if K >= 2:
         h1 = tau[1] - tau[0]
         n = K if abs((tau[K - 1] - tau[K - 2]) - h1) <= 1e-9 * abs(h1) else K - 1
-        if n < 2 * block:
+        if n < 2:
             n = 0
     lr, lc = rates_r.size, rates_c.size
     if tau[0] > 0.0:

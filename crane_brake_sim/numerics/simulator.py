@@ -56,7 +56,8 @@ from .segment import (_BRAKE_CODES, _NO_EXTREMA, REFINE_POINTS, ModeData, Segmen
 _SIMULTANEOUS = 1e-10   # s: events closer than this are handled together
 _NO_EVENTS = np.zeros(0)  # (a mode without event functions)
 _CHUNK_POINTS = 4000    # grid points evaluated at once, at most
-_FIRST_CHUNK_POINTS = 128  # a segment starts with this many grid points ...
+_FIRST_CHUNK_POINTS = 32  # a segment starts with this many grid points (most are short) ...
+_FIRST_CHUNK_POINTS_NUMPY = 128  # (the numpy code's: its chunk costs numpy calls, not points)
 _CHUNK_GROWTH = 4       # ... and grows by this factor while no event shows up
 _CHATTER_EVENTS = 500   # this many switching events ...
 _CHATTER_WINDOW = 1e-3  # ... within this time (s) is reported as chattering
@@ -812,7 +813,8 @@ class BrakingSimulator:
         """The segment's event grid from t0, chunk by chunk, up to the first event or
         t_seg: (the segment's end, the event (tau, functions) or None, the samples
         [(times, outputs)] on the way, the grid values [(tau, quantities)] of a braking)."""
-        t_cur, found, n_points = t0, None, _FIRST_CHUNK_POINTS
+        t_cur, found = t0, None
+        n_points = _FIRST_CHUNK_POINTS if kernels.ENABLED else _FIRST_CHUNK_POINTS_NUMPY
         prev = None  # event functions at t_cur: the last grid row of the previous chunk
         pieces = []  # (sample times, evaluated outputs) of each chunk
         grid_values = _GridValues()  # (tau, quantities) on the event grid, for the extrema
