@@ -228,3 +228,33 @@ def test_the_model_tests_pass_on_the_numpy_code_too():
                          env=env, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
     assert " passed" in out.stdout and "failed" not in out.stdout.splitlines()[-1]
+
+
+@needs_numba
+def test_a_chunk_of_any_length_gives_the_exponentials_at_its_own_points():
+    """kernels.scan_chunk at every chunk from a few points to two blocks, ending on the
+    grid and off it (a segment's planned end between two grid points, which blocked
+    exponentials must not treat as one more grid step), against e^{lam tau} evaluated
+    directly at each point's tau."""
+    lam = np.array([-1000.0 + 0.0j, -50.0 + 300.0j])  # one real mode, one complex pair
+    coeff = np.array([1.5 + 0.0j, 0.8 - 0.6j])
+    nr, m, block, h = 1, 2, 64, 1e-3
+    S = np.zeros((5 + m + (m - nr), 1))
+    S[5, 0], S[6, 0], S[7, 0] = coeff[0].real, coeff[1].real, -coeff[1].imag
+    offsets = np.exp(lam[:, None] * (h * np.arange(block)))
+    rates_r, rates_c = np.array([1000.0]), np.array([50.0])
+    shared = np.zeros((2, 0), dtype=np.int64)
+    checked = 0
+    for t_from in (0.0, 0.25e-3, 1.05e-3):
+        for points in range(1, 2 * block + 3):
+            for past in (0.0, 0.5e-3, 0.9e-3):  # on the grid, between grid points
+                t_to = h * (np.floor(t_from / h + 1e-9) + points) + past
+                grid, tau, out, first, cols, j0 = kernels.scan_chunk(
+                    S, lam, nr, rates_r, rates_c, offsets, block, 0.0, h, 0, 0.0, t_from,
+                    t_to, 0, 0, np.zeros(0), shared)
+                assert grid[-1] == t_to and np.all(np.diff(grid) > 0)
+                exact = (coeff[None, :] * np.exp(np.outer(grid, lam))).real.sum(axis=1)
+                np.testing.assert_allclose(out[0], exact, rtol=1e-12, atol=1e-14,
+                                           err_msg=f"chunk ({t_from}, {t_to}]")
+                checked += 1
+    assert checked == 3 * (2 * block + 2) * 3

@@ -274,11 +274,11 @@ def scan_chunk(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, t0
     tau[n_in] = (h * float(int(j_end) - j_seg) + c0) if abs(x - j_end) <= 1e-9 else t_to - t0
     # the evenly spaced prefix (modal._uniform_grid_prefix) and the live modes (Program._live)
     # (blocked from two points on: also where a chunk is cut short, so that a point's
-    # value does not depend on the chunk's length)
+    # value does not depend on the chunk's length; the last point is in the prefix only
+    # a grid step h after the one before it: with two points, the only step is that one)
     n = 0
     if K >= 2:
-        h1 = tau[1] - tau[0]
-        n = K if abs((tau[K - 1] - tau[K - 2]) - h1) <= 1e-9 * abs(h1) else K - 1
+        n = K if abs((tau[K - 1] - tau[K - 2]) - h) <= 1e-9 * h else K - 1
         if n < 2:
             n = 0
     lr, lc = rates_r.size, rates_c.size

@@ -166,10 +166,11 @@ class ProgramTemplate:
     def shared_columns(self) -> np.ndarray:
         """kernels.eval_grid's ``shared``: the requests whose exponential parts are others'
         times a real factor (kernels.shared_columns; none on the numpy path)."""
+        if not kernels.ENABLED:
+            return _NO_SHARING  # (not kept: the kernels may be turned on later)
         if self._shared is None:
-            self._shared = (kernels.shared_columns(np.ascontiguousarray(self._T),
-                                                   _SHARED_TOLERANCE)
-                            if kernels.ENABLED else _NO_SHARING)
+            self._shared = kernels.shared_columns(np.ascontiguousarray(self._T),
+                                                  _SHARED_TOLERANCE)
         return self._shared
 
     def block_offsets(self, h: float) -> np.ndarray:
@@ -282,7 +283,7 @@ class Program:
         t_min = (tau[0] if step is not None else tau.min()) if K else 0.0
         lr, lc = self._live(float(t_min)) if K else (tp.nr, tp.nc)
         if kernels.ENABLED:
-            n = _uniform_prefix(tau) if step is None else _uniform_grid_prefix(tau)
+            n = _uniform_prefix(tau) if step is None else _uniform_grid_prefix(tau, step)
             off = tp._no_offsets if not n else tp.block_offsets(
                 (tau[_BLOCK] - tau[0]) / _BLOCK if step is None else step)
             out = kernels.eval_grid(S, lam, tp.nr, lr, lc, tau, n, off, _BLOCK,
@@ -293,7 +294,7 @@ class Program:
         if sub is not None:
             lam, S = lam[sub[0]], S[sub[1]]
         m = lr + lc
-        n = _uniform_prefix(tau) if step is None else _uniform_grid_prefix(tau)
+        n = _uniform_prefix(tau) if step is None else _uniform_grid_prefix(tau, step)
         nb = -(-n // _BLOCK)  # blocks of the uniform prefix
         off = None
         if n:  # the in-block offsets e^{lam j h}: the same for every grid of step h
@@ -433,16 +434,15 @@ def _uniform_prefix(tau: np.ndarray) -> int:
     return n if n >= _BLOCKED_MIN_POINTS else 0
 
 
-def _uniform_grid_prefix(tau: np.ndarray) -> int:
-    """:func:`_uniform_prefix` of an event grid, whose points but the last are evenly
-    spaced (to round-off): only the last step is checked. The last point, where it falls
-    on the grid (a chunk that ends at a sample instant), is in the prefix, so that the
-    values there do not depend on where a chunk ends."""
+def _uniform_grid_prefix(tau: np.ndarray, step: float) -> int:
+    """:func:`_uniform_prefix` of an event grid of step ``step``, whose points but the
+    last are evenly spaced (to round-off): only the last step is checked. The last point,
+    where it falls on the grid (a chunk that ends at a sample instant), is in the prefix,
+    so that the values there do not depend on where a chunk ends (kernels.scan_chunk)."""
     K = tau.size
     if K < _BLOCKED_MIN_POINTS:
         return 0
-    h = tau[1] - tau[0]
-    n = K if abs((tau[-1] - tau[-2]) - h) <= 1e-9 * abs(h) else K - 1
+    n = K if abs((tau[-1] - tau[-2]) - step) <= 1e-9 * step else K - 1
     return n if n >= _BLOCKED_MIN_POINTS else 0
 
 
@@ -461,7 +461,11 @@ def _block_offsets(lam: np.ndarray, h: float) -> np.ndarray:
 
 # Columns of T whose exponential parts are one another's times a real factor to this
 # (relative to each column's largest entry) share one row of kernels.eval_grid's product.
-_SHARED_TOLERANCE = 1e-12
+# A shared row is then off by at most twice this times the column's largest entry times
+# the largest modal amplitude; the multiples of the shipped cranes (a torque and its
+# twist, a drum's speed and the motor's) agree to 4e-15; columns that are not (but for
+# a complex ratio: one mode's quantity and its rate) differ by 6e-3 or more.
+_SHARED_TOLERANCE = 1e-13
 _NO_SHARING = np.zeros((2, 0), dtype=np.int64)
 
 

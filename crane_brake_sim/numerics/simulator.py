@@ -1362,7 +1362,6 @@ class BrakingSimulator:
         n = kernels.resolve_friction(state, self._x, rows, resist, caps, is_brake, wi, zero, out)
         for b, s in zip(bodies, state.tolist()):
             self._state[b] = s
-        zero_speed.difference_update(bodies)
         for kind, j, tq, cap in out[:n].tolist():
             name = mdl.body_names[bodies[int(j)]]
             if kind == kernels.SLIP:
