@@ -1,0 +1,102 @@
+"""Benchmark: the model's warm CPU per run against another version of the code, in pairs.
+
+This VM's speed drifts by up to 1.75x within an hour, so two codes measured minutes apart
+cannot be compared; this runs them alternately in the same minutes: each round starts one
+process per code (the older code first in even rounds, second in odd ones), pinned to one
+core, that runs scenarios A and B for 1 s and 2 s, 2 runs to warm up and ``--runs`` timed
+warm runs each (a fresh simulator per run, the crane's modes kept). Prints the medians over
+all rounds and writes them to bench/results/model_speed_paired.json.
+
+    git worktree add /tmp/old <commit>
+    .venv/bin/python bench/model_speed_paired.py /tmp/old [--rounds 6] [--runs 9]
+
+Each tree is put first on sys.path of its process, so the other tree needs no install
+(this checkout's .venv serves both; its numba compiles the older kernels where it has any).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+
+# the child: warm runs of one tree, CPU seconds per run as JSON
+CHILD = r"""
+import json, os, sys, time
+for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[var] = "1"
+tree, runs = sys.argv[1], int(sys.argv[2])
+sys.path.insert(0, tree)
+import crane_brake_sim
+assert crane_brake_sim.__file__.startswith(tree), crane_brake_sim.__file__
+from crane_brake_sim.model.parameters import config_dir, load_config
+from crane_brake_sim.numerics.simulator import simulate
+out = {}
+for name in ("scenario_a", "scenario_b"):
+    cfg = load_config(config_dir() / "scenarios" / f"{name}.yaml")
+    for duration in (1.0, 2.0):
+        simulate(cfg, duration_s=duration)
+        simulate(cfg, duration_s=duration)
+        cpu = []
+        for _ in range(runs):
+            t0 = time.process_time()
+            simulate(cfg, duration_s=duration)
+            cpu.append(time.process_time() - t0)
+        out[f"{name} {duration:g} s"] = cpu
+print(json.dumps(out))
+"""
+
+
+def _commit(tree: Path) -> str:
+    out = subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
+                         capture_output=True, text=True)
+    return out.stdout.strip() or "unknown"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("other", help="the other code's checkout (e.g. a git worktree)")
+    ap.add_argument("--this", default=str(ROOT), help="this code's checkout (default: here)")
+    ap.add_argument("--rounds", type=int, default=6)
+    ap.add_argument("--runs", type=int, default=9, help="timed warm runs per round")
+    ap.add_argument("--core", type=int, default=0, help="the core both codes run on")
+    ap.add_argument("--out", default=str(HERE / "results" / "model_speed_paired.json"))
+    args = ap.parse_args(argv)
+    trees = [str(Path(args.other).resolve()), str(Path(args.this).resolve())]
+    pin = ["taskset", "-c", str(args.core)] if shutil.which("taskset") else []
+    cpu: dict = {tree: {} for tree in trees}
+    for rnd in range(args.rounds):
+        for tree in (trees if rnd % 2 == 0 else trees[::-1]):
+            done = subprocess.run(pin + [sys.executable, "-c", CHILD, tree, str(args.runs)],
+                                  capture_output=True, text=True, check=True)
+            for key, values in json.loads(done.stdout).items():
+                cpu[tree].setdefault(key, []).extend(values)
+    other, this = trees
+    rows = {}
+    for key in cpu[other]:
+        a, b = statistics.median(cpu[other][key]), statistics.median(cpu[this][key])
+        rows[key] = {"other_ms": a * 1e3, "this_ms": b * 1e3, "speed_up": a / b,
+                     "this_real_time_factor": float(key.split()[1]) / b}
+        print(f"{key}: {_commit(Path(other))} {a * 1e3:.2f} ms -> {_commit(Path(this))} "
+              f"{b * 1e3:.2f} ms ({(b / a - 1) * 100:+.1f} %, {a / b:.2f}x faster)")
+    result = {"other": {"tree": other, "commit": _commit(Path(other))},
+              "this": {"tree": this, "commit": _commit(Path(this))},
+              "rounds": args.rounds, "runs_per_round": args.runs, "medians": rows,
+              "context": {"python": platform.python_version(), "platform": platform.platform(),
+                          "cpu_count": os.cpu_count()}}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    print(f"written {out}")
+
+
+if __name__ == "__main__":
+    main()
