@@ -295,7 +295,8 @@ class SegmentPlan:
         sign of the zero-speed functions (which depends on the slip direction)."""
         sim, mdl, x0, data = self.sim, self.mdl, self.x0, self.data
         P = np.zeros((self.n_events, 3))
-        self.sign = np.ones(self.n_events)
+        self.sign = np.empty(self.n_events)
+        self.sign.fill(1.0)  # (np.ones is Python code: 1.5 us, one per segment)
         for row, body in data.capacity_rows:
             cap, slope = caps[body]
             P[row, 0], P[row, 1] = -cap, -slope

@@ -739,7 +739,7 @@ class BrakingSimulator:
         if status < 0:
             return False
         self._next_sample = next_sample
-        found = (tau_e, [plan.funcs[c] for c in np.flatnonzero(hit)]) if status else None
+        found = (tau_e, [f for f, on in zip(plan.funcs, hit.tolist()) if on]) if status else None
         if not within:  # (the first instant beyond a limit, noted there)
             self._judge_segment(t0, [(g_tau, g_Q)])
         if written:
@@ -905,7 +905,7 @@ class BrakingSimulator:
         if status < 0:
             return None
         self._next_sample = next_sample
-        found = (tau_e, [plan.funcs[c] for c in np.flatnonzero(hit)]) if status else None
+        found = (tau_e, [f for f, on in zip(plan.funcs, hit.tolist()) if on]) if status else None
         pieces = [(times, plan.samples(s_tau, s_out))] if times.size else []
         return t_new, found, pieces, [(g_tau, g_Q)] if g_tau.size else []
 
