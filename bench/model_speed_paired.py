@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import shutil
 import statistics
 import subprocess
 import sys
 from pathlib import Path
+
+import _results
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -68,7 +68,7 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=6)
     ap.add_argument("--runs", type=int, default=9, help="timed warm runs per round")
     ap.add_argument("--core", type=int, default=0, help="the core both codes run on")
-    ap.add_argument("--out", default=str(HERE / "results" / "model_speed_paired.json"))
+    ap.add_argument("--out", default=None, help="default bench/results/model_speed_paired.json")
     args = ap.parse_args(argv)
     trees = [str(Path(args.other).resolve()), str(Path(args.this).resolve())]
     pin = ["taskset", "-c", str(args.core)] if shutil.which("taskset") else []
@@ -89,13 +89,8 @@ def main(argv=None):
               f"{b * 1e3:.2f} ms ({(b / a - 1) * 100:+.1f} %, {a / b:.2f}x faster)")
     result = {"other": {"tree": other, "commit": _commit(Path(other))},
               "this": {"tree": this, "commit": _commit(Path(this))},
-              "rounds": args.rounds, "runs_per_round": args.runs, "medians": rows,
-              "context": {"python": platform.python_version(), "platform": platform.platform(),
-                          "cpu_count": os.cpu_count()}}
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2))
-    print(f"written {out}")
+              "rounds": args.rounds, "runs_per_round": args.runs, "medians": rows}
+    _results.write("model_speed_paired", result, args.out)
 
 
 if __name__ == "__main__":
