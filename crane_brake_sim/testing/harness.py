@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import shutil
 import signal
 import struct
 import tempfile
@@ -127,10 +128,26 @@ class NodeProcess:
             try:
                 self.proc.wait(timeout)
             except subprocess.TimeoutExpired:
+                self._dump_stacks()
                 self.proc.kill()
                 self.proc.wait()
         self._log.close()
         return self.proc.returncode
+
+    def _dump_stacks(self) -> None:
+        """A node that does not end: its threads' stacks into its log (py-spy, where
+        installed), so that the failure says where it hangs."""
+        beside = Path(sys.executable).with_name("py-spy")  # (the venv's, not on PATH)
+        spy = str(beside) if beside.exists() else shutil.which("py-spy")
+        if spy is None:
+            return
+        try:
+            out = subprocess.run([spy, "dump", "--native", "--pid", str(self.proc.pid)],
+                                 capture_output=True, text=True, timeout=60)
+            self._log.write("\n--- the node did not end: py-spy dump ---\n" + out.stdout + out.stderr)
+            self._log.flush()
+        except (OSError, subprocess.SubprocessError):
+            pass
 
     def mcap_files(self) -> list[Path]:
         return sorted(self.record_dir.glob("*.mcap"))
