@@ -61,6 +61,7 @@ SWITCH_INTERVAL_S = 0.0005
 STOP_REPLY_TIMEOUT_S = 5.0
 RESET_REPLY_TIMEOUT_S = 30.0
 STEP_REPLY_TIMEOUT_S = 120.0
+SPIN_WAKE_S = 0.25  # the executor looks at the context at least this often (spin)
 
 #: the node's own parameters (not configuration keys): name -> (default, descriptor, live)
 NODE_PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
@@ -459,6 +460,20 @@ def install_signal_handlers() -> None:
     signal.signal(signal.SIGTERM, signal.default_int_handler)
 
 
+def spin(executor) -> None:
+    """``executor.spin()``, but waking at least every SPIN_WAKE_S to look at the context.
+
+    The node has no timers, so its executor waits for a service call, a message or a guard
+    condition. A signal reaches it by rclpy's signal guard condition, and the contexts are
+    shut down after that, from rclpy's handler thread; where the KeyboardInterrupt or
+    the shutdown was not seen when the executor woke, it waited again with nothing left to
+    wake it (seen on a loaded machine: SIGINT-ed nodes, their context shut down, that did
+    not end within 30-60 s). Waking now and then, it raises the pending KeyboardInterrupt or
+    sees the context gone (ExternalShutdownException) within SPIN_WAKE_S whatever the order."""
+    while executor.context.ok():
+        executor.spin_once(timeout_sec=SPIN_WAKE_S)
+
+
 def main(args=None) -> int:
     """Console-script entry point ``brake_sim_node``."""
     argv = sys.argv[1:] if args is None else list(args)[1:]
@@ -477,7 +492,7 @@ def main(args=None) -> int:
     try:
         node = BrakeSimNode()
         executor.add_node(node)
-        executor.spin()
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigError, rclpy.exceptions.InvalidParameterValueException,

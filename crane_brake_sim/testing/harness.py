@@ -96,6 +96,23 @@ def wait_for(pred: Callable[[], Any], timeout: float, what: str = "condition",
         time.sleep(interval)
 
 
+def dump_stacks(proc: subprocess.Popen, log) -> None:
+    """A node that does not end when signalled: its threads' Python and native stacks
+    into its open log file (py-spy, where installed), so that the failure says where it
+    hangs. Call before killing it."""
+    beside = Path(sys.executable).with_name("py-spy")  # (the venv's, not on PATH)
+    spy = str(beside) if beside.exists() else shutil.which("py-spy")
+    if spy is None:
+        return
+    try:
+        out = subprocess.run([spy, "dump", "--native", "--pid", str(proc.pid)],
+                             capture_output=True, text=True, timeout=60)
+        log.write("\n--- the node did not end: py-spy dump ---\n" + out.stdout + out.stderr)
+        log.flush()
+    except (OSError, subprocess.SubprocessError):
+        pass
+
+
 class NodeProcess:
     def __init__(self, workdir: Path, domain_id: int, params: dict[str, Any] | None = None):
         self.workdir = Path(workdir)
@@ -128,26 +145,11 @@ class NodeProcess:
             try:
                 self.proc.wait(timeout)
             except subprocess.TimeoutExpired:
-                self._dump_stacks()
+                dump_stacks(self.proc, self._log)
                 self.proc.kill()
                 self.proc.wait()
         self._log.close()
         return self.proc.returncode
-
-    def _dump_stacks(self) -> None:
-        """A node that does not end: its threads' stacks into its log (py-spy, where
-        installed), so that the failure says where it hangs."""
-        beside = Path(sys.executable).with_name("py-spy")  # (the venv's, not on PATH)
-        spy = str(beside) if beside.exists() else shutil.which("py-spy")
-        if spy is None:
-            return
-        try:
-            out = subprocess.run([spy, "dump", "--native", "--pid", str(self.proc.pid)],
-                                 capture_output=True, text=True, timeout=60)
-            self._log.write("\n--- the node did not end: py-spy dump ---\n" + out.stdout + out.stderr)
-            self._log.flush()
-        except (OSError, subprocess.SubprocessError):
-            pass
 
     def mcap_files(self) -> list[Path]:
         return sorted(self.record_dir.glob("*.mcap"))
