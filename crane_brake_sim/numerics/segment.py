@@ -285,6 +285,10 @@ class SegmentPlan:
                 float(sim._hook_const), int(self.phase_code), float(state[self.mdl.drum]),
                 offsets, row0, sim._failed_brakes())
 
+    def functions_hit(self, hit: np.ndarray) -> list:
+        """The event functions a compiled scan found crossing (``hit``: bool per function)."""
+        return [f for f, on in zip(self.funcs, hit.tolist()) if on]
+
     def adopt(self, coef: np.ndarray, stacked: np.ndarray) -> None:
         """The modal coefficients (z0, beta0, beta1, p0, p1, c) and the program's stacked
         coefficients as kernels.run_segment computed them."""

@@ -739,7 +739,7 @@ class BrakingSimulator:
         if status < 0:
             return False
         self._next_sample = next_sample
-        found = (tau_e, [f for f, on in zip(plan.funcs, hit.tolist()) if on]) if status else None
+        found = (tau_e, plan.functions_hit(hit)) if status else None
         if not within:  # (the first instant beyond a limit, noted there)
             self._judge_segment(t0, [(g_tau, g_Q)])
         if written:
@@ -905,7 +905,7 @@ class BrakingSimulator:
         if status < 0:
             return None
         self._next_sample = next_sample
-        found = (tau_e, [f for f, on in zip(plan.funcs, hit.tolist()) if on]) if status else None
+        found = (tau_e, plan.functions_hit(hit)) if status else None
         pieces = [(times, plan.samples(s_tau, s_out))] if times.size else []
         return t_new, found, pieces, [(g_tau, g_Q)] if g_tau.size else []
 
@@ -1352,7 +1352,8 @@ class BrakingSimulator:
             parts = self._friction_rows_of[key] = (
                 np.ascontiguousarray(torque_rows[bodies]), np.array(resist_row),
                 np.array([b in self._brake_of_body for b in bodies], dtype=bool),
-                np.array([mdl.w_index(b) for b in bodies], dtype=np.intp), torque_rows)
+                np.array([mdl.w_index(b) for b in bodies], dtype=np.intp),
+                torque_rows)  # (kept alive with its parts, so that its id stays its own)
         rows, resist, is_brake, wi, _ = parts
         state = np.array([self._state[b] for b in bodies], dtype=np.int64)
         caps = np.array([self._capacity(b, t)[0] if b in self._brake_of_body else 0.0
