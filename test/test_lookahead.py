@@ -76,3 +76,49 @@ def test_child_stays_within_the_lookahead_and_answers_soon(worker):
     # not when the first simulator came: the first block comes in a few ms, not after the
     # ~0.3 s of imports (loose bound: a busy machine can delay it)
     assert first_block_s is not None and first_block_s < 0.25, first_block_s
+
+
+def _pending_bytes(conn) -> int:
+    """Bytes the child has sent that the node has not read yet."""
+    import array
+    import fcntl
+    import termios
+    buf = array.array("i", [0])
+    fcntl.ioctl(conn.fileno(), termios.FIONREAD, buf)
+    return buf[0]
+
+
+def test_a_new_run_reaches_a_child_whose_blocks_are_not_being_read(worker):
+    """A live action re-sends the run while the child may be sending telemetry the node is
+    not reading: neither end may wait for the other (both messages exceed a pipe's buffer)."""
+    import threading
+
+    sim = _stopped_sim()
+    end = time.monotonic() + 120.0
+    while not worker.ready:
+        assert worker.poll() == [] and time.monotonic() < end, "the child did not start"
+        time.sleep(0.01)
+    assert worker.hand_over(1, sim, sim.time_s)
+    worker.clock(1, sim.time_s + 30.0)  # far behind the clock: it computes and sends at once
+    conn = worker._conn
+    last, same = -1, 0
+    while same < 20:   # blocks pile up unread until the pipe is full (or its sender queues them)
+        pending = _pending_bytes(conn)
+        same = same + 1 if pending == last and pending > 0 else 0
+        last = pending
+        assert time.monotonic() < end, "the child sent no blocks"
+        time.sleep(0.05)
+    sim.padding = bytes(8_000_000)      # a run far larger than any pipe buffer
+    sent = []
+    sender = threading.Thread(target=lambda: sent.append(worker.hand_over(2, sim, sim.time_s)),
+                              daemon=True)
+    sender.start()
+    sender.join(120.0)
+    if not sent:
+        worker._proc.kill()             # (or the fixture's close would wait on it too)
+    assert sent == [True], "the hand-over waited for ever on a child that did not read"
+    runs = set()
+    while 2 not in runs:                # the child computes the new run
+        runs.update(msg[1] for msg in worker.poll() if msg[0] == "block")
+        assert time.monotonic() < end + 120.0, "no block of the new run"
+        time.sleep(0.01)

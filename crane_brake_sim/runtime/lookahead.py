@@ -15,12 +15,19 @@ the node.
 The child uses the shared ``CLOCK_MONOTONIC`` to follow the node's model time between the
 node's clock updates. It ends on ``quit``, when the node's end of the pipe closes (the node
 died), and ignores SIGINT (a Ctrl-C in the terminal goes to the node, which then quits it).
+
+Both ends send messages larger than a pipe's buffer (a pickled simulator one way, telemetry
+blocks the other), so the child never writes from its receiving loop: a writer thread sends
+what it computed. Otherwise the node, blocked sending a new run after a live action, and the
+child, blocked sending a block the node is not reading, would wait for each other for ever.
 """
 from __future__ import annotations
 
 import multiprocessing
 import pickle
+import queue
 import signal
+import threading
 import time
 from typing import Any
 
@@ -42,6 +49,29 @@ def _chunk_to_compute(computed: float, now: float) -> float:
     return max(min(max(margin, MIN_CHUNK_S), MAX_CHUNK_S, LOOKAHEAD_S - margin), 0.0)
 
 
+class _Sender:
+    """Sends the child's messages from a thread of their own, so that the receiving loop never
+    blocks on a full pipe (see the module docstring); :attr:`closed` once the node is gone."""
+
+    def __init__(self, conn):
+        self._conn = conn
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self.closed = threading.Event()
+        threading.Thread(target=self._run, name="lookahead-sender", daemon=True).start()
+
+    def send(self, msg) -> None:
+        self._queue.put(msg)
+
+    def _run(self) -> None:
+        while True:
+            msg = self._queue.get()
+            try:
+                self._conn.send(msg)
+            except (EOFError, OSError, ValueError):
+                self.closed.set()
+                return
+
+
 def _worker_main(conn) -> None:  # pragma: no cover - runs in the child process
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # import the model now, while the node is still running steadily: unpickling the first
@@ -53,10 +83,8 @@ def _worker_main(conn) -> None:  # pragma: no cover - runs in the child process
         kernels.warm_up()  # (the compiled kernels too: numerics/kernels.py)
     except Exception:  # noqa: BLE001 - unpickling reports it then
         pass
-    try:
-        conn.send(("ready", None))
-    except (EOFError, OSError):
-        return
+    sender = _Sender(conn)
+    sender.send(("ready", None))
     run_id = None
     sim = None
     now_s = 0.0           # node model time at ...
@@ -66,10 +94,10 @@ def _worker_main(conn) -> None:  # pragma: no cover - runs in the child process
     def model_now() -> float:
         return now_s + (time.monotonic_ns() - now_mono) * 1e-9
 
-    while True:
+    while not sender.closed.is_set():
         chunk = 0.0
         if sim is None:
-            wait = None
+            wait = 0.5   # (to notice a closed sender)
         else:
             chunk = _chunk_to_compute(computed, model_now())
             # nothing to compute: sleep until the margin is down to half the look-ahead
@@ -103,17 +131,11 @@ def _worker_main(conn) -> None:  # pragma: no cover - runs in the child process
             tel = sim.advance_to(computed + chunk)
             events = sim.pop_events()
         except Exception as exc:  # noqa: BLE001 - e.g. chattering: reported by the node
-            try:
-                conn.send(("error", run_id, f"model failed at t = {sim.time_s:.6f} s: {exc}"))
-            except (EOFError, OSError):
-                return
+            sender.send(("error", run_id, f"model failed at t = {sim.time_s:.6f} s: {exc}"))
             run_id, sim = None, None
             continue
         computed = float(sim.time_s)
-        try:
-            conn.send(("block", run_id, tel, events, computed))
-        except (EOFError, OSError):
-            return
+        sender.send(("block", run_id, tel, events, computed))
 
 
 class LookaheadWorker:
