@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>crane_brake_sim</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>Real-time emergency-braking simulation of an overhead crane hoist (Niu and Ouyang 2020): flexible girders, elastic drivetrain and rope, two stick-slip brakes; telemetry topics and MCAP recording.</description>
   <maintainer email="dev@crane-brake-sim.invalid">crane_brake_sim developers</maintainer>
   <license>Apache-2.0</license>
@@ -29,7 +29,7 @@
   <exec_depend>mcap-ros2-support</exec_depend>
   <!-- pyarrow (sweep/montecarlo Parquet tables) and dask[distributed] (cluster runs) have no
        rosdep keys; they are optional: pip install "crane_brake_sim[studies]" or
-       pip install pyarrow "dask[distributed]" (README, "Dependencies and why"). -->
+       pip install pyarrow "dask[distributed]" (docs/installation.md, "Dependencies"). -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -44,7 +44,7 @@ class ColconAwareInstall(install):
 
 setup(
     name=package_name,
-    version="0.1.0",
+    version="0.2.0",
     packages=find_packages(exclude=["test", "test.*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
@@ -60,10 +60,10 @@ setup(
                       "matplotlib"],
     extras_require={
         # Parquet tables and Dask clusters for sweep / montecarlo / worstcase; optional
-        # because rosdep has no keys for them (README, "Dependencies and why")
+        # because rosdep has no keys for them (docs/installation.md, "Dependencies")
         "studies": ["pyarrow", "dask[distributed]"],
         # the compiled kernels of the model (numerics/kernels.py), ~1.7x faster runs;
-        # optional because rosdep has no key for numba on Ubuntu 24.04 (README)
+        # optional because rosdep has no key for numba on Ubuntu 24.04 (docs/installation.md)
         "fast": ["numba"],
         "test": ["pytest"],
     },

@@ -27,4 +27,4 @@ from .heap import keep_freed_memory as _keep_freed_memory  # noqa: E402
 
 HEAP_KEPT = _keep_freed_memory()  # see heap.py: repeated runs do not page-fault
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

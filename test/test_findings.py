@@ -1,4 +1,4 @@
-"""The paper's findings 8 and 9 (model notes, section 9) with the default drum radius
+"""The paper's findings 8 and 9 (docs/model.md, section 9) with the default drum radius
 R_d = 0.411 m, and why the former 0.336 m was replaced (issue 13)."""
 from functools import lru_cache
 

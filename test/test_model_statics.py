@@ -40,7 +40,7 @@ def test_static_girder_deflection_matches_beam_theory():
 
 def test_first_girder_frequency_and_damping():
     mdl = CraneModel(load_config())
-    assert mdl.omega_1 == pytest.approx(16.0, rel=0.05)  # model notes, section 9
+    assert mdl.omega_1 == pytest.approx(16.0, rel=0.05)  # docs/model.md, section 8
     assert mdl.c_g == pytest.approx(2 * 0.04 / mdl.omega_1)
 
 

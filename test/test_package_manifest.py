@@ -1,5 +1,5 @@
-"""package.xml: the dependency keys are the ones the README lists as resolving with rosdep on
-Ubuntu 24.04 / Jazzy, and no invented pip keys creep back in (issue 12: python3-mcap-pip and
+"""package.xml: the dependency keys are the ones docs/installation.md lists as resolving with
+rosdep on Ubuntu 24.04 / Jazzy, and no invented pip keys creep back in (issue 12: python3-mcap-pip and
 python3-mcap-ros2-support-pip do not exist); setup.py installs the example study."""
 from __future__ import annotations
 
@@ -24,8 +24,8 @@ def test_dependency_keys_are_the_documented_resolvable_ones():
     keys = {e.text.strip() for e in root if e.tag.endswith("depend")}
     assert keys == ROS_PACKAGES | SYSTEM_KEYS | PIP_KEYS
     assert not [k for k in keys if k.endswith("-pip")]
-    readme = (REPO / "README.md").read_text()
-    section = readme[readme.index("### Installing into a ROS 2 Jazzy workspace"):]
+    page = (REPO / "docs" / "installation.md").read_text()
+    section = page[page.index("## A ROS 2 Jazzy workspace"):]
     for key in keys:
         assert f"`{key}`" in section, key
     assert root.find("export/build_type").text == "ament_python"

@@ -13,7 +13,7 @@ import threading
 import time
 from typing import Any, Callable
 
-# the node's interface (relative names; see the README's topic table)
+# the node's interface (relative names; see the topic table in docs/node.md)
 TRIGGER_EMERGENCY_STOP_SERVICE = "trigger_emergency_stop"
 RESET_SERVICE = "reset"
 EMERGENCY_STOP_TOPIC = "emergency_stop"

@@ -1,6 +1,6 @@
 """The crane's mechanics as matrices: girders + trolley, drivetrain, rope and payload.
 
-Force form of the equations of motion (model notes, section 4), all rotations referred to
+Force form of the equations of motion (docs/model.md, section 4), all rotations referred to
 the rope-drum axis, positive = hoisting:
 
     M_gt a'' + c_g N_v1 a' + N_v1 a = - m_T g N_T - T N_d                 (girders, trolley)

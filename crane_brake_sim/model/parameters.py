@@ -166,7 +166,7 @@ SCHEMA: dict[str, Field] = {f.key: f for f in [
                    lag_s=0.008),
     *_chain_fields("hook_position", "hook position", "m", 1, resolution=0.001, noise=0.0,
                    lag_s=0.0),
-    # stop category (IEC 60204-1, 9.2.2) and the hoist drive (not in the paper; README)
+    # stop category (IEC 60204-1, 9.2.2) and the hoist drive (not in the paper; docs/model.md, section 7)
     Field("stop_category", int, "stop category of every stop (emergency stop and limit switch): "
           "0 = power removed at once, brakes drop (the paper); 1 = the drive decelerates, the "
           "brakes drop at drive.brake_speed_rpm, then power is removed; 2 = the drive "
@@ -228,8 +228,8 @@ SCHEMA: dict[str, Field] = {f.key: f for f in [
     _f("crane.rope.upper_limit_rope_length_m", "rope length at the upper limit switch, m", 0, 1000),
     _f("crane.rope.lower_limit_rope_length_m", "rope length at the lower limit switch, m", 0, 1000, gt=True),
     _f("gravity_m_s2", "gravitational acceleration, m/s^2", 0, 100, gt=True),
-    # outcomes of a run (crane_brake_sim.numerics.outcomes; README "The model and its
-    # assumptions"): the limits beyond which a run is a runaway, load_dropped or overload
+    # outcomes of a run (crane_brake_sim.numerics.outcomes; docs/model.md, section 11):
+    # the limits beyond which a run is a runaway, load_dropped or overload
     _f("safety.overspeed_factor", "runaway: drum speed beyond this times the rated speed n_e",
        1, 100, gt=True, required=False, default=1.5),
     _f("safety.max_rope_length_m", "load_dropped: rope length at which the rope is fully paid "

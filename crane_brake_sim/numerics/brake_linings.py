@@ -6,7 +6,7 @@ by ``released=True``, and changed by a :class:`~crane_brake_sim.model.actions.Br
 The capacity M_bs(t) stays piecewise linear in time, so the simulator's exact solution between
 events holds; the instants where its slope changes are segment boundaries (breakpoints).
 
-Chosen semantics (README, "The model and its assumptions"):
+Chosen semantics (docs/model.md, section 5):
 
 * **drop** at t_d: capacity 0 until t_d + t_bs, then a linear rise to the full capacity over
   t_ba (the paper's profile, from the brake's own drop instead of the common stop time);

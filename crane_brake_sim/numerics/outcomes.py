@@ -11,7 +11,7 @@ undecided). Precedence, in three classes:
    the way is ``overload``).
 
 A lasting fact (1, 2) keeps its first instant as ``outcome_time_s``. The definitions and the
-limits they use are in the README (the ``safety.*`` keys).
+limits they use are in docs/model.md, section 11 (the ``safety.*`` keys).
 """
 from __future__ import annotations
 

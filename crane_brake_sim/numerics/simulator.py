@@ -564,7 +564,7 @@ class BrakingSimulator:
         free_length = self.config.rope_length_m - mdl.r * theta5
         x, motor, _ = mdl.steady_state(free_length)
         x[mdl.iint] = motor
-        # c_w for the rope length at the stop (the paper's reading; model notes, section 8):
+        # c_w for the rope length at the stop (the paper's reading; docs/model.md, section 8):
         # the same 2 m stop brakes the same whether the hook was hoisted from 2 m or from 10 m.
         # No braking-phase system exists yet (they are built from here on).
         mdl.set_rope_damping_for(free_length)

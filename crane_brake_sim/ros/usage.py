@@ -41,7 +41,7 @@ def usage_text() -> str:
         lines.append(f"  {name} = {default!r}{ro}: {d.description}")
     lines.append("")
     lines.append(f"Configuration parameters (every key of {default_config_file().name}; "
-                 "see the README for all):")
+                 "units and ranges: docs/configuration.md):")
     for key, f in SCHEMA.items():
         lines.append(f"  {key}: {f.description} ({'live' if f.live else 'at next reset'})")
     lines += ["", "Runs are recorded to record_dir (default crane_brake_sim_runs/ in the "
