@@ -329,3 +329,24 @@ def test_the_version_is_the_same_everywhere_and_has_a_changelog_section():
     assert xml == setup == crane_brake_sim.__version__
     assert sections_ and sections_[0][0] == xml, sections_
     assert changelog.startswith("^^^") and "Changelog for package crane_brake_sim" in changelog
+
+
+# --------------------------------------------------------------------------- citations in code
+
+CITATION = re.compile(r"docs/(\w+)\.md(?:, sections? (\d+))?")
+
+
+def test_citations_of_the_manual_in_the_code_point_to_pages_and_sections_that_exist():
+    sources = [p for d in ("crane_brake_sim", "test", "bench", "examples", "tools")
+               for p in (REPO / d).rglob("*.py")]
+    cited, missing = 0, []
+    for path in sources:
+        for page, section in CITATION.findall(path.read_text(encoding="utf-8")):
+            cited += 1
+            target = REPO / "docs" / f"{page}.md"
+            if not target.is_file():
+                missing.append(f"{path.relative_to(REPO)}: docs/{page}.md")
+            elif section and not re.search(rf"^## {section}\. ", target.read_text(), re.M):
+                missing.append(f"{path.relative_to(REPO)}: docs/{page}.md, section {section}")
+    assert cited >= 4, "the code cites the manual nowhere: the pattern no longer matches"
+    assert not missing, missing
