@@ -20,7 +20,7 @@ RATE_WINDOW_S = 1.0
 
 def joint_state_rows(topic: str, names: Sequence[str], position: Sequence[float],
                      velocity: Sequence[float], effort: Sequence[float]) -> list[tuple]:
-    """Rows of a sensor_msgs/JointState of the node (which fields mean what: docs/node.md, Topics)."""
+    """Rows of a sensor_msgs/JointState of the node (which fields mean what: docs/node.md)."""
     rows = []
     for j, name in enumerate(names):
         def at(seq):

@@ -166,7 +166,8 @@ SCHEMA: dict[str, Field] = {f.key: f for f in [
                    lag_s=0.008),
     *_chain_fields("hook_position", "hook position", "m", 1, resolution=0.001, noise=0.0,
                    lag_s=0.0),
-    # stop category (IEC 60204-1, 9.2.2) and the hoist drive (not in the paper; docs/model.md, section 7)
+    # stop category (IEC 60204-1, 9.2.2) and the hoist drive (not in the paper; docs/model.md,
+    # section 7)
     Field("stop_category", int, "stop category of every stop (emergency stop and limit switch): "
           "0 = power removed at once, brakes drop (the paper); 1 = the drive decelerates, the "
           "brakes drop at drive.brake_speed_rpm, then power is removed; 2 = the drive "
