@@ -48,7 +48,7 @@ def timed_study(base, axes, runner, tmp: Path, name: str) -> float:
     keys = [k for a in axes for k in a.keys]
     t0 = time.perf_counter()
     res = run_study(base, points, tmp / f"{name}.csv", bhash=study_hash(base.values, keys),
-                    parameter_columns=keys, runner=runner, fresh=True, quiet=True,
+                    parameter_columns=keys, runner=runner, fresh=True,
                     label=name)
     wall = time.perf_counter() - t0
     assert res.failed == 0 and len(res.rows) == len(points)

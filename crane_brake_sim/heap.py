@@ -6,14 +6,13 @@ again, about 1,200 minor faults and 2-3 ms of system time per 2 s scenario on th
 development VM, and a source of jitter in the node. Real-time Linux practice is the
 same: the heap is never trimmed, and blocks up to 32 MiB (glibc's limit for this
 setting) come from the heap, not from fresh mmap'd pages; larger ones still use mmap.
-The memory kept is at most the run's peak. Applied when the package is imported (like
-the BLAS thread limit, so sweep workers and library users get it too) unless
+The memory kept is at most the run's peak. Applied by the programs that run the model
+(:func:`crane_brake_sim.process.prepare_process`: the CLI, the node, study workers) unless
 ``CRANE_BRAKE_SIM_KEEP_HEAP=0``; a no-op off glibc.
 """
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import os
 
 _M_TRIM_THRESHOLD = -1
@@ -28,10 +27,9 @@ def keep_freed_memory() -> bool:
     """Set glibc's trim and mmap thresholds high; True if both were accepted."""
     if os.environ.get(ENV_VARIABLE, "1") == "0":
         return False
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):
+    try:  # the C library is loaded already: its symbols, without ctypes.util's ldconfig run
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # not glibc (no mallopt)
         return False
     mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
     mallopt.restype = ctypes.c_int

@@ -1,27 +1,30 @@
-"""The heap setting applied at import: freed memory stays in the process."""
+"""The heap setting the programs make: freed memory stays in the process."""
 import resource
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
-import crane_brake_sim
-from crane_brake_sim import heap
+from crane_brake_sim import heap, process
 
-
-opted_out = pytest.mark.skipif(not crane_brake_sim.HEAP_KEPT and
-                               heap.os.environ.get(heap.ENV_VARIABLE) == "0",
+glibc = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+opted_out = pytest.mark.skipif(heap.os.environ.get(heap.ENV_VARIABLE) == "0",
                                reason=f"{heap.ENV_VARIABLE}=0")
 
 
+@glibc
 @opted_out
-def test_applied_at_import_on_glibc():
-    if heap.ctypes.util.find_library("c") is None:
-        pytest.skip("no C library to configure")
-    assert crane_brake_sim.HEAP_KEPT
+def test_applied_by_prepare_process():
+    process.prepare_process()
+    assert process.HEAP_KEPT
 
 
+@glibc
 @opted_out
 def test_repeated_large_allocations_do_not_fault():
+    process.prepare_process()
+
     def churn():  # like a run: many MB-size arrays alive at once, then all freed
         for _ in range(5):
             blocks = [np.ones((4000, 40)) for _ in range(10)]
@@ -36,3 +39,15 @@ def test_repeated_large_allocations_do_not_fault():
 def test_opt_out(monkeypatch):
     monkeypatch.setenv(heap.ENV_VARIABLE, "0")
     assert heap.keep_freed_memory() is False
+
+
+def test_blas_limit_before_numpy_and_user_choice_kept():
+    code = ("import os, sys; from crane_brake_sim import process; process.prepare_process(); "
+            "print(process.BLAS_LIMITED, os.environ['OPENBLAS_NUM_THREADS'], "
+            "os.environ['OMP_NUM_THREADS'])")
+    env = {k: v for k, v in __import__("os").environ.items()
+           if k not in process.BLAS_THREAD_VARIABLES}
+    env["OMP_NUM_THREADS"] = "2"  # the user's choice stays
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["True", "1", "2"]

@@ -24,12 +24,41 @@ stop, reset) or the node refused; 130 interrupted. Errors are one line
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
+from crane_brake_sim.process import prepare_process
 from crane_brake_sim.studies import StudyError
 
 from .common import EXIT_ERROR, EXIT_INTERRUPTED, PROG, CliError, one_line
+
+
+class Command(NamedTuple):
+    """A subcommand: the module that defines it (its ``add_parser(sub)`` registers it, or
+    ``add_parsers(sub)`` registers this and its siblings) and the line ``--help`` lists."""
+
+    module: str
+    help: str
+
+
+# The verbs as data, as ros2cli registers its verbs: ``crane-brake-sim --help`` lists them
+# from here and imports none of them; a command line imports only the module of its verb
+# (test_cli_startup.py checks that these lines are the ones the modules register).
+COMMANDS: dict[str, Command] = {
+    "simulate": Command("simulate", "run one scenario (or re-run a recording with --from)"),
+    "sweep": Command("sweep", "run a parameter grid in parallel (locally or on Dask) into a "
+                              "resumable CSV or Parquet table (+ plots)"),
+    "montecarlo": Command("montecarlo", "Monte Carlo study: uncertain parameters, runs table, "
+                                        "report"),
+    "worstcase": Command("worstcase", "search an operating envelope for the worst case of a "
+                                      "quantity"),
+    "report": Command("report", "summary table and standard plots of a recorded run (MCAP)"),
+    "plot": Command("plot", "plots of an existing sweep table"),
+    "watch": Command("node_tools", "live table of a running node's telemetry and status"),
+    "stop": Command("node_tools", "send the emergency stop to a running node"),
+    "reset": Command("node_tools", "reset a running node (new run from steady motion)"),
+}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -39,21 +68,52 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_ERROR)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from . import montecarlo, node_tools, plot, report, simulate, sweep, worstcase
+class _VersionAction(argparse.Action):
+    """``--version``: the installed version, looked up only when asked for."""
 
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS,
+                 help="show program's version number and exit"):
+        super().__init__(option_strings, dest, nargs=0, default=default, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"{parser.prog} {_version()}")
+        parser.exit()
+
+
+def chosen_command(argv: Sequence[str]) -> str | None:
+    """The verb of a command line: its first word that is not an option (the tool's own
+    options, --help and --version, take no value), if it names a command."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word if word in COMMANDS else None
+    return None
+
+
+def add_command(sub, name: str) -> None:
+    """Import the module of command ``name`` and let it register its parser(s)."""
+    module = importlib.import_module(f"{__package__}.{COMMANDS[name].module}")
+    register = getattr(module, "add_parser", None) or module.add_parsers
+    register(sub)
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser of ``argv``: the chosen command's parser in full (its module imported),
+    every other command as a name and a help line (ros2cli's ``add_subparsers_on_demand``).
+    ``argv=None``: every command in full."""
     parser = _Parser(prog=PROG, description=__doc__.split("\n\n")[0],
                      formatter_class=argparse.RawDescriptionHelpFormatter,
                      epilog="Run 'crane-brake-sim COMMAND --help' for the options of a command.")
-    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    simulate.add_parser(sub)
-    sweep.add_parser(sub)
-    montecarlo.add_parser(sub)
-    worstcase.add_parser(sub)
-    report.add_parser(sub)
-    plot.add_parser(sub)
-    node_tools.add_parsers(sub)
+    chosen = list(COMMANDS) if argv is None else [chosen_command(argv)]
+    modules = {COMMANDS[name].module for name in chosen if name}
+    for name, command in COMMANDS.items():
+        if name in sub.choices:  # registered with a sibling (add_parsers), in table order
+            continue
+        if command.module in modules:
+            add_command(sub, name)
+        else:  # a placeholder: never parsed (chosen_command would have picked it)
+            sub.add_parser(name, help=command.help, add_help=False)
     return parser
 
 
@@ -65,8 +125,10 @@ def _version() -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the exit status."""
-    parser = build_parser()
-    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    prepare_process()  # BLAS threads and heap, before a command imports numpy
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv)
+    args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return EXIT_ERROR

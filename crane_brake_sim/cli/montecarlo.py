@@ -15,14 +15,15 @@ import math
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from crane_brake_sim.studies import sampling, statistics
+from crane_brake_sim.studies import sampling
 from crane_brake_sim.studies.engine import StudyPoint, run_study, study_hash
 from crane_brake_sim.studies.points import base_values_of
 from crane_brake_sim.studies.table import STATUS_COLUMN, typed_rows, unit_of
 
 from .common import (EXIT_MODEL, EXIT_OK, CliError, Outputs, fmt_value, info, json_text,
                      load_run_config, table, warn)
-from .study_args import add_runner_arguments, check_runner_arguments, finished_message
+from .study_args import (add_runner_arguments, check_runner_arguments, finished_message,
+                         study_reporters)
 
 RUN_COLUMN = "run"
 REPORTED = ("braking_time_s", "braking_distance_m", "peak_rope_force_N", "dynamic_factor",
@@ -65,6 +66,8 @@ def reported_columns(header: Sequence[str], limits: Sequence[sampling.Limit]) ->
 
 
 def build_report(study, rows: Sequence[Mapping[str, Any]], header: Sequence[str]) -> dict:
+    from crane_brake_sim.studies import statistics  # scipy.stats: ~1 s to import
+
     ok = [r for r in rows if r.get(STATUS_COLUMN) == "ok"]
     unknown = [lim.column for lim in study.limits if lim.column not in header]
     if unknown and ok:
@@ -114,7 +117,8 @@ def run(args) -> int:
                     description={"kind": "montecarlo", "study": str(study.path),
                                  "seed": study.seed},
                     scheduler=args.scheduler, jobs=args.jobs, fresh=args.fresh,
-                    validate=False, quiet=args.quiet, label="montecarlo",
+                    validate=False, label="montecarlo",
+                    **study_reporters("montecarlo", args.quiet),
                     points_label=f"{len(study.uncertain)} uncertain parameter(s) of "
                                  f"{study.path.name}")
     if res.failed:
@@ -129,8 +133,10 @@ def run(args) -> int:
         with Outputs() as outs:
             d = outs.directory(args.report, "--report")
             (outs.file(d / "report.json")).write_text(json_text(report), encoding="utf-8")
+            from crane_brake_sim.studies.statistics import numeric
+
             ok = [r for r in typed if r.get(STATUS_COLUMN) == "ok"]
-            columns = {c["column"]: statistics.numeric(r.get(c["column"]) for r in ok)
+            columns = {c["column"]: numeric(r.get(c["column"]) for r in ok)
                        for c in report["distributions"]}
             study_plots.distribution_plots(columns, study.limits, d, outs,
                                            title=Path(args.study).stem)

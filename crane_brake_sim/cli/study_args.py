@@ -1,10 +1,12 @@
 """Arguments and messages the study commands share (sweep, montecarlo): where the runs
-execute (``--jobs``, ``--scheduler``) and the line that reports a finished study."""
+execute (``--jobs``, ``--scheduler``), the study's messages and progress bar on stderr (the
+callbacks of :func:`~crane_brake_sim.studies.engine.run_study`) and the line that reports a
+finished study."""
 from __future__ import annotations
 
 import os
 
-from .common import CliError
+from .common import CliError, Progress, info
 
 
 def add_runner_arguments(p) -> None:
@@ -27,3 +29,16 @@ def finished_message(label: str, res) -> str:
     return (f"{label}: {len(res.rows)} rows in {res.out} ({res.ran} run now in "
             f"{res.wall_s:.1f} s on {res.runner}, {res.skipped} from before, "
             f"{res.failed} failed)")
+
+
+def study_reporters(label: str, quiet: bool = False, stream=None) -> dict:
+    """run_study's ``log`` and ``progress`` callbacks (as keyword arguments): messages on
+    stderr, and a progress bar on ``stream`` (default stderr) started when the runs start;
+    nothing with ``quiet``."""
+    def log(message: str) -> None:
+        info(message, quiet)
+
+    def progress(total: int):
+        return Progress(total, label, stream=stream, quiet=quiet).update
+
+    return {"log": log, "progress": progress}

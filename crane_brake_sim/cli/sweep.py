@@ -26,7 +26,8 @@ from crane_brake_sim.studies.grid import (Axis, expand, grid_keys, load_grid_fil
 from crane_brake_sim.studies.table import STATUS_COLUMN, typed_rows
 
 from .common import (EXIT_MODEL, EXIT_OK, CliError, Outputs, fmt_value, info, table, warn)
-from .study_args import add_runner_arguments, check_runner_arguments, finished_message
+from .study_args import (add_runner_arguments, check_runner_arguments, finished_message,
+                         study_reporters)
 
 MAX_HISTORY_RUNS = 8
 
@@ -42,8 +43,8 @@ def run_sweep(base, axes: Sequence[Axis], out, *, jobs: int | None = None,
     keys = grid_keys(axes)
     return run_study(base, sweep_points(axes), out, bhash=study_hash(base_values_of(base), keys),
                      parameter_columns=keys, description={"kind": "sweep"},
-                     scheduler=scheduler, jobs=jobs, fresh=fresh, quiet=quiet,
-                     progress_stream=progress_stream, label="sweep")
+                     scheduler=scheduler, jobs=jobs, fresh=fresh, label="sweep",
+                     **study_reporters("sweep", quiet, progress_stream))
 
 
 # --------------------------------------------------------------------------- command

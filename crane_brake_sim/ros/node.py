@@ -25,6 +25,12 @@ import threading
 from datetime import datetime
 from typing import Any
 
+from crane_brake_sim.process import prepare_process
+
+# this module is the node's program (brake_sim_node, python -m): its process settings are made
+# before the imports below load numpy (crane_brake_sim/process.py)
+prepare_process()
+
 import rclpy
 import rclpy.exceptions
 import rclpy.logging

@@ -44,6 +44,9 @@ def _chunk_to_compute(computed: float, now: float) -> float:
 
 def _worker_main(conn) -> None:  # pragma: no cover - runs in the child process
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from crane_brake_sim.process import prepare_process
+
+    prepare_process()  # the node's settings (a spawned process has its environment only)
     # import the model now, while the node is still running steadily: unpickling the first
     # simulator would otherwise import it (numpy, scipy, the model: ~0.3 s) right after the
     # stop, and the first samples of the braking would be published that much late

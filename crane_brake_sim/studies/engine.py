@@ -118,14 +118,18 @@ def _prepare_table(out: Path, partial: Path, keys: Sequence[str], bhash: str, fr
 def run_study(base, points: Sequence[StudyPoint], out: str | Path, *, bhash: str,
               parameter_columns: Sequence[str], description: Mapping[str, Any] | None = None,
               scheduler: str | None = None, jobs: int | None = None, fresh: bool = False,
-              validate: bool = True, quiet: bool = False, progress_stream=None,
+              validate: bool = True, log: Callable[[str], None] | None = None,
+              progress: Callable[[int], Callable[[int], None]] | None = None,
               label: str = "study", points_label: str | None = None,
               runner=None) -> StudyResult:
-    """Run the points not yet in ``out``; returns the finished table."""
-    from crane_brake_sim.cli.common import Progress, info as _info
+    """Run the points not yet in ``out``; returns the finished table.
 
-    def info(message: str) -> None:
-        _info(message, quiet)
+    ``log(message)`` receives the study's messages (what it keeps, reruns and runs where);
+    ``progress(total)``, called once before the runs, returns the function that is called with
+    the number of finished runs after each. Both default to silence (the CLI passes its
+    stderr messages and progress bar).
+    """
+    info = log or (lambda message: None)
 
     out = Path(out)
     partial = T.partial_path(out)
@@ -189,11 +193,11 @@ def run_study(base, points: Sequence[StudyPoint], out: str | Path, *, bhash: str
         with runner:
             info(f"{label}: {len(points)} runs over {points_label or ', '.join(keys)}; "
                  f"{skipped} already in the table, {len(todo)} to run on {runner.description}")
-            bar = Progress(len(todo), label, stream=progress_stream, quiet=quiet)
+            advanced = progress(len(todo)) if progress else (lambda done: None)
             items = ((i, points[i].overrides) for i in todo)
             for n, (index, result) in enumerate(runner.map(P.base_values_of(base), items), 1):
                 record(index, result)
-                bar.update(n)
+                advanced(n)
         if waiting:  # every run failed: a table of failures
             header = header or [*keys, T.STATUS_COLUMN, *T.TAIL_COLUMNS]
             open_table()

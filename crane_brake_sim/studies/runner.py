@@ -20,6 +20,8 @@ import os
 import sys
 from typing import Any, Iterable, Mapping
 
+from crane_brake_sim.process import prepare_process
+
 from . import StudyError
 from . import points as P
 
@@ -69,6 +71,7 @@ def ignore_sigint() -> None:
 
 def _pool_init(base_values: Mapping[str, Any]) -> None:
     global _POOL_BASE
+    prepare_process()
     _POOL_BASE = P.cached_base(base_values)
     ignore_sigint()
 
@@ -81,10 +84,11 @@ def _pool_task(item: Item):
 def pool_context():
     """fork where numpy runs with one BLAS thread already (the console script), else spawn:
     a spawned worker imports numpy afresh under the one-thread limit in its environment."""
-    import crane_brake_sim
+    from crane_brake_sim import process
 
-    if crane_brake_sim.BLAS_LIMITED and sys.platform.startswith("linux"):
+    if process.BLAS_LIMITED and sys.platform.startswith("linux"):
         return mp.get_context("fork")
+    process.limit_blas_threads()  # for the spawned workers' environment
     return mp.get_context("spawn")
 
 
@@ -118,6 +122,7 @@ class ProcessPoolRunner:
 
 def _dask_task(index: int, overrides: Mapping[str, Any], base_values: Mapping[str, Any],
                base_digest: str):
+    prepare_process()  # (once per worker process; the worker's BLAS is its own affair)
     return index, P.run_point(P.cached_base(base_values, base_digest), overrides)
 
 
@@ -152,6 +157,9 @@ class DaskRunner:
         if self.scheduler == LOCAL_SCHEDULER:
             n = max(1, int(self._jobs or os.cpu_count() or 1))
             # one thread per worker: a run is pure Python/numpy and holds the GIL
+            from crane_brake_sim.process import limit_blas_threads
+
+            limit_blas_threads()  # the workers' environment (one BLAS thread each)
             self._cluster = distributed.LocalCluster(
                 n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
             self._client = distributed.Client(self._cluster)

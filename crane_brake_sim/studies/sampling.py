@@ -34,7 +34,6 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-from scipy import special
 
 from crane_brake_sim.model.parameters import ConfigError, field_for, flatten
 
@@ -96,10 +95,14 @@ class Uncertain:
             mu = p["mu"] if "mu" in p else math.log(p["median"])
             a = (math.log(lo) - mu) / p["sigma"] if lo > 0 else -math.inf
             b = (math.log(hi) - mu) / p["sigma"] if hi > 0 else -math.inf
+        from scipy import special  # ~0.4 s to import: only when a study truncates a law
+
         return float(special.ndtr(b) - special.ndtr(a))
 
 
 def _truncated_standard_normal(u: float, a: float, b: float) -> float:
+    from scipy import special
+
     pa, pb = special.ndtr(a), special.ndtr(b)
     return float(special.ndtri(pa + u * (pb - pa)))
 

@@ -6,5 +6,16 @@
   temporary ``record_dir``) and a client that steps it, reads the telemetry and the status,
   sends the stop, resets, and gives the :class:`Outcome` of the run;
 * :mod:`.harness` -- the lower-level parts (:class:`NodeProcess`, :class:`Peer`, ``wait_for``).
+
+Importing this package (as the pytest plugin does in every pytest run of the environment)
+imports no ROS: :class:`CraneSim` and :class:`Outcome` load :mod:`.sim` when first used.
 """
-from crane_brake_sim.testing.sim import CraneSim, Outcome  # noqa: F401
+__all__ = ["CraneSim", "Outcome"]
+
+
+def __getattr__(name):
+    if name in __all__:
+        from crane_brake_sim.testing import sim
+
+        return getattr(sim, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
