@@ -38,7 +38,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
-import crane_brake_sim  # noqa: E402
+from crane_brake_sim import process  # noqa: E402
 from crane_brake_sim.model.parameters import config_dir, load_config  # noqa: E402
 from crane_brake_sim.numerics import kernels  # noqa: E402
 from crane_brake_sim.numerics.simulator import clear_mode_cache, simulate  # noqa: E402
@@ -52,6 +52,7 @@ def peaks(ts, F):
 
 
 def main(argv=None):
+    process.prepare_process()  # the heap setting the programs make (BLAS threads: above)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=21)
     ap.add_argument("--rtol", type=float, default=1e-9)
@@ -66,7 +67,7 @@ def main(argv=None):
         args.out = str(HERE / "results" / ("model_speed_numpy.json" if args.numpy
                                            else "model_speed.json"))
     results = {"machine": platform.processor() or platform.machine(), "python": platform.python_version(),
-               "numpy": np.__version__, "heap_kept": crane_brake_sim.HEAP_KEPT,
+               "numpy": np.__version__, "heap_kept": process.HEAP_KEPT,
                "kernels": "numba " + kernels.numba.__version__ if kernels.ENABLED else "numpy",
                "scenarios": {}}
     print(f"model code: {results['kernels']}")

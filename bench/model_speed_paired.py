@@ -37,6 +37,11 @@ tree, runs = sys.argv[1], int(sys.argv[2])
 sys.path.insert(0, tree)
 import crane_brake_sim
 assert crane_brake_sim.__file__.startswith(tree), crane_brake_sim.__file__
+try:  # a tree after issue 20: the heap setting is made by the program, not at import
+    from crane_brake_sim.process import prepare_process
+    prepare_process()
+except ImportError:
+    pass
 from crane_brake_sim.model.parameters import config_dir, load_config
 from crane_brake_sim.numerics.simulator import simulate
 out = {}

@@ -21,7 +21,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))
 
-import crane_brake_sim  # noqa: E402,F401  (one BLAS thread before numpy)
+from crane_brake_sim.process import prepare_process  # noqa: E402
+
+prepare_process()  # as the CLI: one BLAS thread before numpy loads, heap kept
 
 import numpy as np  # noqa: E402
 import pyarrow.parquet as pq  # noqa: E402

@@ -29,7 +29,9 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-import crane_brake_sim  # noqa: E402,F401  (limits BLAS threads before numpy is imported)
+from crane_brake_sim.process import prepare_process  # noqa: E402
+
+prepare_process()  # as the CLI: one BLAS thread before numpy loads, heap kept
 
 import numpy as np  # noqa: E402
 

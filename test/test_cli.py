@@ -22,6 +22,7 @@ if str(REPO_ROOT) not in sys.path:  # the package is not installed in the venv
 
 from mcap.reader import make_reader  # noqa: E402
 from mcap_ros2.decoder import DecoderFactory  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
 
 from crane_brake_sim.cli import export  # noqa: E402
 from crane_brake_sim.cli.main import main  # noqa: E402
@@ -314,7 +315,7 @@ def _node_like_recording(path: Path, config, stop_s: float, end_s: float, origin
     tel = Telemetry.concatenate([b for b in blocks if len(b)])
     run = dict(stop_time_s=sim.stop_time_s, stop_source="topic", sample_rate_hz=rate,
                start_time_s=0.0, origin_ns=origin_ns, producer="brake_sim_node")
-    with Ros2McapWriter(path) as w:
+    with Ros2McapWriter(path, serialize=serialize_message) as w:
         for topic in M.SAMPLE_TOPICS:
             w.add_topic(f"/crane/{topic}", M.TOPICS[topic][1])
         RM.write_parameters(w, config.values, producer="brake_sim_node",
@@ -395,7 +396,7 @@ def test_foreign_and_broken_files(tmp_path, capsys):
     empty = tmp_path / "empty.mcap"
     empty.write_bytes(b"")
     foreign = tmp_path / "foreign.mcap"
-    with Ros2McapWriter(foreign) as w:
+    with Ros2McapWriter(foreign, serialize=serialize_message) as w:
         w.add_topic("/chatter", "std_msgs/msg/Bool")
         from std_msgs.msg import Bool
 
@@ -411,7 +412,7 @@ def test_foreign_and_broken_files(tmp_path, capsys):
     bare = tmp_path / "bare.mcap"
     config = load_config(overrides={"simulation.duration_s": 0.3})
     res = simulate(config, sample_rate_hz=500.0)
-    with Ros2McapWriter(bare) as w:
+    with Ros2McapWriter(bare, serialize=serialize_message) as w:
         for topic in M.SAMPLE_TOPICS:
             w.add_topic(f"/crane/{topic}", M.TOPICS[topic][1])
         for k, ns, msgs in M.iter_sample_messages(res.telemetry, 10**18):
@@ -570,7 +571,7 @@ def _steady_recording(path: Path, config, end_s: float, origin_ns: int, run_reco
     rate = config.publish_rate_hz
     sim = BrakingSimulator(config, sample_rate_hz=rate, start_time_s=0.0)
     tel = sim.advance_to(end_s)
-    with Ros2McapWriter(path) as w:
+    with Ros2McapWriter(path, serialize=serialize_message) as w:
         for topic in M.SAMPLE_TOPICS:
             w.add_topic(f"/crane/{topic}", M.TOPICS[topic][1])
         RM.write_parameters(w, config.values, producer="brake_sim_node",

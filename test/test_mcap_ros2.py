@@ -353,7 +353,8 @@ def test_round_trip(tmp_path, compression, chunk_size, no_ament):
     msgs = _make_messages()
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    with Ros2McapWriter(path, chunk_size=chunk_size, compression=compression) as w:
+    with Ros2McapWriter(path, chunk_size=chunk_size, compression=compression,
+                        serialize=serialize_message) as w:
         for topic, msg_type in TOPIC_TYPES.items():
             w.add_topic(topic, msg_type, qos=latched if topic == "/diagnostics" else None)
         # same topic and type again: same channel; a second type on a topic is refused
@@ -474,6 +475,7 @@ CHILD = r"""
 import sys, time
 sys.path.insert(0, sys.argv[1])
 from crane_brake_sim.recording.mcap_ros2 import Ros2McapWriter
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
 path, mode = sys.argv[2], sys.argv[3]
@@ -486,7 +488,8 @@ def js(i):
     m.position = [float(i), -float(i)]
     return m
 
-w = Ros2McapWriter(path, chunk_size=4096 if mode == "auto" else 1 << 20, compression="zstd")
+w = Ros2McapWriter(path, chunk_size=4096 if mode == "auto" else 1 << 20, compression="zstd",
+                   serialize=serialize_message)
 w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
 w.add_metadata("run", {"mode": mode})
 n = 0

@@ -109,11 +109,12 @@ def test_descriptors_follow_the_schema():
 
 def test_fast_cdr_encoder_matches_rclpy(run):
     from crane_brake_sim.recording.cdr import SampleEncoder
+    from crane_brake_sim.ros.encoder_check import encoder_mismatch
 
     cfg, res = run
     tel = res.telemetry  # steady motion, braking with stick-slip, held
     enc = SampleEncoder(tel.shaft_names, tel.brake_names, tel.body_names)
-    assert enc.verify(tel) == ""
+    assert encoder_mismatch(enc, tel) == ""
     origin = 1_797_000_000_000_000_000
     blocks = enc.encode_block(tel, origin, 10, 20)
     assert len(blocks) == 10

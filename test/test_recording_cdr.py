@@ -26,6 +26,7 @@ from crane_brake_sim.recording.cdr import SampleEncoder, encode_bool, encode_sta
 from crane_brake_sim.recording.mcap_ros2 import offered_qos_profiles_yaml
 from crane_brake_sim.ros import messages as M
 from crane_brake_sim.ros import topics as T
+from crane_brake_sim.ros.encoder_check import encoder_mismatch
 
 REPO = Path(__file__).resolve().parents[1]
 ORIGIN_NS = 1_797_000_000_000_000_000
@@ -88,7 +89,8 @@ def test_cli_mcap_messages_are_rclpys_messages_without_slack(tmp_path, result):
         checked[relative] += 1
     assert all(n == len(tel) for n in checked.values()), checked
     # and outside the (zeroed) alignment padding they are rclpy's bytes
-    assert SampleEncoder(tel.shaft_names, tel.brake_names, tel.body_names).verify(tel) == ""
+    encoder = SampleEncoder(tel.shaft_names, tel.brake_names, tel.body_names)
+    assert encoder_mismatch(encoder, tel) == ""
 
 
 def test_two_cli_runs_write_identical_messages(tmp_path, result):

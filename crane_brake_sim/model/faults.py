@@ -30,6 +30,7 @@ from typing import Any, Mapping, Sequence
 
 from .actions import (BRAKE_FAULT_SETTINGS as _BRAKE_FAULT_KEYS, SENSOR_FAULT_MODES, Action,
                       BrakeFault, BrakeRelease, SensorFault)
+from .fields import BRAKE_FIELDS, ConfigError, Field
 
 SENSOR_NAMES = ("motor_encoder", "drum_encoder", "load_cell", "hook_position")
 _ENTRY_KEYS = ("at_s", "brake", "released", *_BRAKE_FAULT_KEYS, "sensor", "mode", "value")
@@ -51,8 +52,6 @@ class ScheduledFault:
 def parse_faults(raw: Any, brake_names: Sequence[str], pre_stop_s: float) -> tuple[ScheduledFault, ...]:
     """Validate the YAML ``faults:`` list; ConfigError naming the entry's key, the value and
     what is allowed."""
-    from .parameters import BRAKE_FIELDS, ConfigError, Field
-
     if raw is None:
         return ()
     if not isinstance(raw, (list, tuple)):

@@ -10,7 +10,6 @@ All values are SI; the unit is part of the key name.
 """
 from __future__ import annotations
 
-import math
 import os
 import re
 import sys
@@ -20,101 +19,10 @@ from typing import Any, Iterable, Mapping
 
 import yaml
 
-
-class ConfigError(ValueError):
-    """A configuration value is missing, unknown, of the wrong type or out of range."""
-
-
-BRAKE_BODIES = ("J1", "J3", "J4", "J6")  # the paper's rule: brakes only on these bodies
-BODY_NAMES = ("J1", "J2", "J3", "J4", "J5", "J6")
-
-
-@dataclass(frozen=True)
-class Field:
-    """Schema of one flat configuration key."""
-
-    key: str
-    kind: type  # float, int, bool or str
-    description: str
-    minimum: float | None = None
-    maximum: float | None = None
-    choices: tuple[str, ...] | None = None
-    required: bool = True
-    default: Any = None
-    live: bool = False  # a running node may apply it immediately (else: at next reset)
-    exclusive_minimum: bool = False
-
-    def allowed(self) -> str:
-        if self.choices is not None:
-            return "one of " + ", ".join(self.choices)
-        if self.kind is bool:
-            return "true or false"
-        parts = []
-        if self.minimum is not None:
-            parts.append(("> " if self.exclusive_minimum else ">= ") + _fmt(self.minimum))
-        if self.maximum is not None:
-            parts.append("<= " + _fmt(self.maximum))
-        kind = {float: "a number", int: "an integer", str: "a string"}[self.kind]
-        return kind + (" " + " and ".join(parts) if parts else "")
-
-    def coerce(self, value: Any) -> Any:
-        """Return ``value`` as this field's type, or raise ConfigError."""
-        if isinstance(value, str) and self.kind is not str:
-            value = _parse_scalar(value)
-        kind = self.kind
-        if kind is bool:
-            if not isinstance(value, bool):
-                raise self.error(value)
-            return value
-        if kind is str:
-            if not isinstance(value, str):
-                raise self.error(value)
-            if self.choices is not None and value not in self.choices:
-                raise self.error(value)
-            return value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.error(value)
-        if kind is int:
-            if isinstance(value, float) and not value.is_integer():
-                raise self.error(value)
-            value = int(value)
-        else:
-            value = float(value)
-            if not math.isfinite(value):
-                raise self.error(value)
-        if self.minimum is not None and (
-            value < self.minimum or (self.exclusive_minimum and value == self.minimum)
-        ):
-            raise self.error(value)
-        if self.maximum is not None and value > self.maximum:
-            raise self.error(value)
-        return value
-
-    def error(self, value: Any) -> ConfigError:
-        return ConfigError(
-            f"{self.key} = {value!r}: must be {self.allowed()} ({self.description})"
-        )
-
-
-def _fmt(x: float) -> str:
-    return f"{x:g}"
-
-
-def _parse_scalar(text: str) -> Any:
-    """Parse a ``--set`` value the way YAML would (numbers, booleans, strings)."""
-    try:
-        return float(text) if "." in text or "e" in text.lower() else int(text)
-    except ValueError:
-        pass
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError:
-        return text
-
-
-def _f(key, description, lo=None, hi=None, *, gt=False, live=False, required=True, default=None):
-    return Field(key, float, description, lo, hi, exclusive_minimum=gt, live=live,
-                 required=required, default=default)
+from .faults import parse_faults
+# the schema's building blocks (model/fields.py) are part of this module's API
+from .fields import (BODY_NAMES, BRAKE_BODIES, BRAKE_FIELDS, ConfigError, Field,  # noqa: F401
+                     float_field as _f)
 
 
 def _encoder_fields(name: str, what: str, *, counts: int, window_s: float) -> list[Field]:
@@ -240,15 +148,6 @@ SCHEMA: dict[str, Field] = {f.key: f for f in [
        "high-speed side, N m", 0, 1e9, gt=True, required=False, default=1500.0),
     _f("safety.design_limits.rope_force_N", "overload: design limit of the rope force, N", 0,
        1e10, gt=True, required=False, default=6.4e5),
-]}
-
-BRAKE_FIELDS: dict[str, Field] = {f.key: f for f in [
-    Field("body", str, "body the brake acts on", choices=BRAKE_BODIES),
-    _f("capacity_Nm", "braking capacity on the high-speed shaft, N m", 0, 1e7),
-    _f("delay_s", "t_bs: delay from the stop to the start of the capacity rise, s", 0, 60),
-    _f("ramp_s", "t_ba: duration of the capacity rise, s", 0, 60),
-    Field("failed", bool, "the brake does not act at all"),
-    _f("capacity_factor", "weakening factor on the capacity (1 = intact)", 0, 1),
 ]}
 
 _BRAKE_KEY = re.compile(r"^brakes\.([A-Za-z][A-Za-z0-9_]*)\.([A-Za-z_]+)$")
@@ -640,8 +539,6 @@ def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
 def build_config(flat: Mapping[str, Any], faults: Any = None) -> Config:
     """Validate a complete flat key map (already type-coerced) into a Config; ``faults``: the
     raw YAML ``faults:`` list (model.faults.parse_faults)."""
-    from .faults import parse_faults
-
     flat = coerce_values(flat)
     missing = [k for k, f in SCHEMA.items() if f.required and k not in flat]
     if missing:

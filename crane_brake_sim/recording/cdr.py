@@ -12,14 +12,13 @@ The result is the CDR that rclpy writes, with two differences that carry no info
 alignment padding is zero (Fast CDR leaves whatever was in its buffer there, so rclpy's bytes
 are not even reproducible), and there is no slack after the last field (rclpy's buffer length
 counts alignment for empty float64 sequences that is never written). Every reader decodes both
-to the same message. :meth:`SampleEncoder.verify` checks that for a telemetry block: each
-encoded message deserializes (with rclpy) to exactly the message
+to the same message. :func:`crane_brake_sim.ros.encoder_check.encoder_mismatch` checks that
+for a telemetry block: each encoded message deserializes (with rclpy) to exactly the message
 :mod:`crane_brake_sim.ros.messages` builds, and agrees byte for byte with rclpy's serialization
 outside the padding. The node uses the encoder only if that holds, else it falls back to rclpy.
 
-The module imports no ROS (``verify`` imports rclpy and :mod:`crane_brake_sim.ros.messages`
-when it is called), so ``crane-brake-sim simulate --out`` encodes through it on a machine
-without ROS: :class:`SampleEncoder` for the sample topics, :func:`encode_status` for
+The module imports no ROS, so ``crane-brake-sim simulate --out`` encodes through it on a
+machine without ROS: :class:`SampleEncoder` for the sample topics, :func:`encode_status` for
 ``status`` and :func:`encode_bool` for the recorded ``emergency_stop``, with the same
 zero-padding rule.
 """
@@ -120,7 +119,8 @@ class SampleEncoder:
                                     R + 1, R + 1, 0)
         self._rope = _wrench(NI.FRAME_HOOK)
         self._girder = _wrench(NI.FRAME_GIRDER)
-        self._pad = dict(zip(NI.SAMPLE_TOPICS, (t.pad for t in (
+        # {topic: byte offsets of alignment padding}: zero here, whatever rclpy leaves there
+        self.pad = dict(zip(NI.SAMPLE_TOPICS, (t.pad for t in (
             self._shaft, self._brake, self._rope, self._joints, self._girder))))
 
     def encode_block(self, tel, origin_ns: int, k0: int = 0, k1: int | None = None):
@@ -153,23 +153,6 @@ class SampleEncoder:
                 enc_g(sec, nsec, (0.0, 0.0, 0.0, girder[i], 0.0, 0.0)),
             ]))
         return out
-
-    def verify(self, tel, origin_ns: int = 1_700_000_000_000_000_000) -> str:
-        """'' if every sample of ``tel`` encodes to the message rclpy would send, else why not."""
-        from rclpy.serialization import deserialize_message, serialize_message
-
-        from crane_brake_sim.ros import messages as M
-
-        for k, (ns, datas) in enumerate(self.encode_block(tel, origin_ns)):
-            msgs = M.sample_messages(tel, k, ns)
-            for topic, data in zip(M.SAMPLE_TOPICS, datas):
-                msg = msgs[topic]
-                if deserialize_message(data, type(msg)) != msg:
-                    return f"{topic}: sample {k} does not decode to the message"
-                ref = serialize_message(msg)
-                if len(ref) < len(data) or not _same_outside_padding(ref, data, self._pad[topic]):
-                    return f"{topic}: sample {k} differs from rclpy's CDR"
-        return ""
 
 
 class SensorEncoder:
@@ -233,7 +216,3 @@ def encode_string(text: str) -> bytes:
 def encode_bool(value: bool) -> bytes:
     """CDR of a ``std_msgs/Bool`` (no slack after the field, as the other encoders)."""
     return _ENCAPSULATION + (b"\x01" if value else b"\x00")
-
-
-def _same_outside_padding(ref: bytes, data: bytes, pad: set) -> bool:
-    return all(ref[i] == b or i in pad for i, b in enumerate(data))

@@ -2,8 +2,8 @@
 
 An independent reader: the file is read with ``mcap``'s stream reader and the messages are
 decoded from the schema text stored in the file by ``mcap_ros2.decoder`` (mcap-ros2-support),
-not by the classes that wrote them (if mcap-ros2-support is not installed, rclpy's
-deserializer is used instead and :attr:`RecordedRun.decoder` says so). A file whose writer was
+not by the classes that wrote them (no rclpy: mcap-ros2-support is a dependency of the
+package). A file whose writer was
 killed (no summary section, last chunk cut) is read up to where it ends.
 
 :class:`RecordedRun` has the array attributes of
@@ -95,25 +95,6 @@ class RecordedRun:
         return {}
 
 
-def _decoder_factory():
-    try:
-        from mcap_ros2.decoder import DecoderFactory
-
-        return DecoderFactory(), "mcap_ros2"
-    except ImportError:  # pragma: no cover - mcap-ros2-support not installed
-        return None, "rclpy"
-
-
-def _rclpy_decoder(schema_name: str):  # pragma: no cover - fallback only
-    import importlib
-
-    from rclpy.serialization import deserialize_message
-
-    pkg, ns, name = schema_name.split("/")
-    cls = getattr(importlib.import_module(f"{pkg}.{ns}"), name)
-    return lambda data: deserialize_message(data, cls)
-
-
 def _stamp_ns(header) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
@@ -127,7 +108,9 @@ def read_run(path: str | os.PathLike, *, with_status: bool = True) -> RecordedRu
     from crane_brake_sim.recording import run_metadata as RM
 
     path = Path(path)
-    factory, decoder_name = _decoder_factory()
+    from mcap_ros2.decoder import DecoderFactory
+
+    factory, decoder_name = DecoderFactory(), "mcap_ros2"
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     raw: dict[int, list[tuple[int, bytes]]] = {}
@@ -185,16 +168,13 @@ def read_run(path: str | os.PathLike, *, with_status: bool = True) -> RecordedRu
         schema = schemas.get(ch.schema_id)
         if schema is None:
             raise RecordingError(f"{path}: channel {ch.topic} has no schema")
-        if factory is not None:
-            try:
-                dec = factory.decoder_for(ch.message_encoding, schema)
-            except Exception as exc:  # noqa: BLE001
-                raise RecordingError(f"{path}: cannot decode {ch.topic} ({exc})") from None
-            if dec is None:
-                raise RecordingError(f"{path}: {ch.topic} is not ROS 2 CDR "
-                                     f"({ch.message_encoding}/{schema.encoding})")
-        else:  # pragma: no cover
-            dec = _rclpy_decoder(schema.name)
+        try:
+            dec = factory.decoder_for(ch.message_encoding, schema)
+        except Exception as exc:  # noqa: BLE001
+            raise RecordingError(f"{path}: cannot decode {ch.topic} ({exc})") from None
+        if dec is None:
+            raise RecordingError(f"{path}: {ch.topic} is not ROS 2 CDR "
+                                 f"({ch.message_encoding}/{schema.encoding})")
         decoders[ch.id] = dec
         return dec
 

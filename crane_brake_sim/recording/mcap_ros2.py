@@ -12,8 +12,9 @@ Two parts:
   the operating system at once, so that a file from a killed process is readable (by a linear
   scan) up to the last completed chunk.
 
-This module does not import rclpy at import time; rclpy is imported lazily, only to serialize
-message objects passed to :meth:`Ros2McapWriter.write`.
+This module does not import rclpy: :meth:`Ros2McapWriter.write` takes CDR bytes, as rosbag2's
+storage does; a writer made with ``serialize=rclpy.serialization.serialize_message`` also
+takes message objects and serializes them with it.
 
 Departures from rosbag2, on purpose:
 
@@ -349,6 +350,10 @@ class Ros2McapWriter:
     when it is full and whenever :meth:`flush` is called. ``fsync=True`` makes :meth:`flush`
     also ``fsync`` the file (survives power loss, costs a disk sync per call).
 
+    ``serialize``: a function from a message object to its CDR bytes (for example
+    ``rclpy.serialization.serialize_message``), for :meth:`write` of message objects; without
+    it :meth:`write` takes bytes only.
+
     The methods take a lock, so messages may be written from one thread while another calls
     :meth:`flush`.
     """
@@ -360,6 +365,7 @@ class Ros2McapWriter:
         compression: Optional[str] = "zstd",
         *,
         fsync: bool = False,
+        serialize: Optional[Any] = None,
     ):
         key = (compression or "none").lower()
         if key not in _COMPRESSION:
@@ -369,6 +375,7 @@ class Ros2McapWriter:
         self.path = Path(path)
         self._lock = threading.RLock()
         self._fsync = fsync
+        self._serialize = serialize
         self._stream = _OsStream(path)
         try:
             self._writer = Writer(
@@ -419,7 +426,8 @@ class Ros2McapWriter:
 
     # ------------------------------------------------------------------ data
     def write(self, topic: str, msg: Any, log_time_ns: int, publish_time_ns: int) -> None:
-        """Add one message: an rclpy message object, or CDR bytes already serialized.
+        """Add one message: CDR bytes already serialized, or (with ``serialize``) a message
+        object.
 
         ``log_time_ns`` is the receive time, ``publish_time_ns`` the send time (nanoseconds).
         """
@@ -428,9 +436,11 @@ class Ros2McapWriter:
             msg_class = None
         else:
             msg_class = type(msg)
-            from rclpy.serialization import serialize_message
-
-            data = serialize_message(msg)
+            if self._serialize is None:
+                raise TypeError(f"topic {topic!r}: {msg_class.__name__} is not CDR bytes; "
+                                "give the writer serialize= (e.g. rclpy.serialization."
+                                "serialize_message) to write message objects")
+            data = self._serialize(msg)
         with self._lock:
             self._check_open()
             try:

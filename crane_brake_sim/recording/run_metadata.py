@@ -171,13 +171,6 @@ def write_run(writer, **kwargs) -> None:
     writer.add_metadata(RUN_RECORD, run_record(**kwargs))
 
 
-def write_run_metadata(writer, values: Mapping[str, Any], *, config_file="", producer: str = "",
-                       **run_kwargs) -> None:
-    """Both records at once (a batch run knows everything up front)."""
-    write_parameters(writer, values, config_file=config_file, producer=producer)
-    write_run(writer, producer=producer, **run_kwargs)
-
-
 def metadata_records(values: Mapping[str, Any], *, config_file="", producer: str = "",
                      **run_kwargs) -> dict[str, dict[str, str]]:
     """{record name: data} of both records (e.g. for ``RunRecorder.close(metadata=...)``)."""

@@ -49,6 +49,7 @@ from crane_brake_sim.model.parameters import (Config, ConfigError, brake_setting
 from crane_brake_sim.recording import run_metadata
 from crane_brake_sim.recording.cdr import SampleEncoder
 from crane_brake_sim.ros import messages as M
+from crane_brake_sim.ros.encoder_check import encoder_mismatch
 from crane_brake_sim.ros.param_bridge import (NEXT_RESET_NOTE, NODE_FLOAT_PARAMETERS,
                                               declare_config_parameters,
                                               integer_overrides_as_floats, integers_as_floats,
@@ -231,7 +232,7 @@ class BrakeSimNode(Node):
         enc = self._encoders.get(key)
         if enc is None:
             enc = SampleEncoder(*key)
-            why = enc.verify(tel)
+            why = encoder_mismatch(enc, tel)
             if why:
                 self._log.warning(f"fast CDR encoder not used ({why}); serializing with rclpy")
                 enc = False
@@ -487,7 +488,7 @@ def main(args=None) -> int:
     if "-h" in user_args or "--help" in user_args:
         from crane_brake_sim.ros.usage import usage_text
 
-        print(usage_text())
+        print(usage_text(NODE_PARAMETERS))
         return 0
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     install_signal_handlers()

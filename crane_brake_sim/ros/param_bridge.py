@@ -150,7 +150,3 @@ def is_live(key: str) -> bool:
         return field_for(key).live
     except Exception:  # noqa: BLE001 - unknown keys are not live
         return False
-
-
-def describe_changes(changes: Mapping[str, Any]) -> str:
-    return ", ".join(f"{k} = {v!r}" for k, v in changes.items())

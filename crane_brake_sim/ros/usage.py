@@ -1,6 +1,8 @@
 """``brake_sim_node --help``: what the node takes and offers, printed without starting it."""
 from __future__ import annotations
 
+from typing import Any, Mapping
+
 from crane_brake_sim.model.parameters import SCHEMA, default_config_file
 
 TOPICS = """\
@@ -25,9 +27,9 @@ Services:
 """
 
 
-def usage_text() -> str:
-    from crane_brake_sim.ros.node import NODE_PARAMETERS
-
+def usage_text(node_parameters: Mapping[str, tuple[Any, Any]]) -> str:
+    """The text of ``brake_sim_node --help``; ``node_parameters``: {name: (default,
+    ParameterDescriptor)} of the node's own parameters (ros/node.py NODE_PARAMETERS)."""
     lines = ["usage: brake_sim_node [--help] [--ros-args -p NAME:=VALUE ... "
              "-r __ns:=/NAMESPACE]",
              "",
@@ -36,7 +38,7 @@ def usage_text() -> str:
              "",
              TOPICS,
              "Node parameters:"]
-    for name, (default, d) in NODE_PARAMETERS.items():
+    for name, (default, d) in node_parameters.items():
         ro = " (read-only)" if d.read_only else ""
         lines.append(f"  {name} = {default!r}{ro}: {d.description}")
     lines.append("")

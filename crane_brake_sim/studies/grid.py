@@ -18,13 +18,11 @@ The points are the Cartesian product of the axes (first axis slowest). A grid fi
 """
 from __future__ import annotations
 
-import hashlib
 import itertools
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -153,14 +151,3 @@ def expand(axes: Sequence[Axis]) -> list[dict[str, Any]]:
 
 def grid_keys(axes: Sequence[Axis]) -> list[str]:
     return [k for a in axes for k in a.keys]
-
-
-def point_id(point: Mapping[str, Any], keys: Sequence[str]) -> tuple:
-    return tuple(repr(point[k]) for k in keys)
-
-
-def base_hash(base_values: Mapping[str, Any], keys: Iterable[str]) -> str:
-    skip = set(keys)
-    text = json.dumps({k: v for k, v in sorted(base_values.items()) if k not in skip},
-                      sort_keys=True, default=repr)
-    return hashlib.sha256(text.encode()).hexdigest()[:12]

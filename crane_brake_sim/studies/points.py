@@ -4,9 +4,9 @@
 returns a :class:`PointResult` (the flat summary, the wall time, the error text). A failed run
 is a result, not an exception, so one bad point does not stop a study.
 
-:class:`PointTask` carries what a worker needs, as plain data (the base parameters as a flat
-dict, the point's overrides): it pickles to a few kB for a process pool or a Dask cluster.
-The base configuration is built once per worker process and base (``_BASE_CACHE``), not once
+A worker gets what it needs as plain data (the base parameters as a flat dict, see
+:func:`base_values_of`, and the point's overrides): a few kB for a process pool or a Dask
+cluster. The base configuration is built once per worker process and base (``_BASE_CACHE``), not once
 per run: building and validating it costs more than a short run's summary.
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ import json
 import time
 from functools import lru_cache
 from pathlib import Path
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 from crane_brake_sim.model.parameters import build_config
@@ -77,22 +77,6 @@ def cached_base(base_values: Mapping[str, Any], key: str | None = None):
         faults = values.pop(FAULTS_KEY, None)
         config = _BASE_CACHE[key] = build_config(values, faults=faults)
     return config
-
-
-@dataclass(frozen=True)
-class PointTask:
-    """One run to do, as plain picklable data."""
-
-    index: int                            # position in the study (row order)
-    overrides: dict[str, Any]
-    base_values: dict[str, Any] = field(repr=False)
-    base_key: str = ""
-
-
-def run_task(task: PointTask) -> tuple[int, PointResult]:
-    """Worker entry point (module level, so every backend can pickle it by reference)."""
-    base = cached_base(task.base_values, task.base_key or None)
-    return task.index, run_point(base, task.overrides)
 
 
 @lru_cache(maxsize=1)

@@ -82,13 +82,14 @@ def _pool_task(item: Item):
 
 
 def pool_context():
-    """fork where numpy runs with one BLAS thread already (the console script), else spawn:
-    a spawned worker imports numpy afresh under the one-thread limit in its environment."""
+    """fork where numpy runs with one BLAS thread already (the console script:
+    process.prepare_process) or is not loaded yet, else spawn: a spawned worker imports numpy
+    afresh under the one-thread limit in its environment."""
     from crane_brake_sim import process
 
-    if process.BLAS_LIMITED and sys.platform.startswith("linux"):
+    numpy_follows_the_limit = process.limit_blas_threads() or process.BLAS_LIMITED
+    if numpy_follows_the_limit and sys.platform.startswith("linux"):
         return mp.get_context("fork")
-    process.limit_blas_threads()  # for the spawned workers' environment
     return mp.get_context("spawn")
 
 

@@ -1,0 +1,125 @@
+"""Benchmark: how long ``crane-brake-sim`` takes as a whole process, the way a user times it.
+
+Python start to exit, median of N, for ``crane-brake-sim --help``, ``COMMAND --help`` of every
+command, and ``simulate config/scenarios/scenario_a.yaml`` (until held, default settle) with
+the compiled kernels and with ``CRANE_BRAKE_SIM_KERNELS=numpy`` (numerics/kernels.py: the
+variable set to ``numpy`` makes the kernels module refuse numba). ``python -c pass`` (the
+interpreter and the environment's site packages) is measured alongside as the floor.
+
+    .venv/bin/python bench/cli_startup.py [--runs 7] [--base DIR] [--out FILE]
+
+``--base DIR``: also run the tool from the source tree DIR (for example ``git archive 72ae0b9
+| tar -x -C DIR``), paired with this tree: each repetition runs both, in alternating order,
+one right after the other, and the ratio of each pair is reported (load on a shared machine
+moves both alike). Both trees run through the same launcher (the console script's two lines,
+with the tree first on sys.path). The first run of every case is a warm-up (byte-code and
+numba caches) and is not counted. Writes bench/results/cli_startup.json.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+sys.path.insert(0, str(HERE))
+
+import _results  # noqa: E402
+
+# what the console script does (setuptools' generated crane-brake-sim), with a tree to load
+LAUNCHER = ("import sys; sys.path.insert(0, sys.argv.pop(1)); "
+            "from crane_brake_sim.cli.main import main; sys.exit(main())")
+COMMANDS = ("simulate", "sweep", "montecarlo", "worstcase", "report", "plot", "watch", "stop",
+            "reset")
+SCENARIO = str(REPO / "config" / "scenarios" / "scenario_a.yaml")
+TARGETS_S = {"--help": 0.25, "simulate scenario_a (compiled kernels)": 0.6,
+             "simulate scenario_a (numpy)": 0.6}
+
+
+def cases() -> list[tuple[str, list[str], dict[str, str]]]:
+    """(name, arguments, environment changes) of every measured command line."""
+    out = [("python -c pass", [], {}), ("--help", ["--help"], {})]
+    out += [(f"{c} --help", [c, "--help"], {}) for c in COMMANDS]
+    out += [("simulate scenario_a (compiled kernels)", ["simulate", SCENARIO], {}),
+            ("simulate scenario_a (numpy)", ["simulate", SCENARIO],
+             {"CRANE_BRAKE_SIM_KERNELS": "numpy"})]
+    return out
+
+
+def run_once(tree: Path, args: list[str], env_changes: dict[str, str]) -> float:
+    env = {k: v for k, v in os.environ.items() if k != "CRANE_BRAKE_SIM_KERNELS"}
+    env.update(env_changes)
+    argv = ([sys.executable, "-c", "pass"] if not args else
+            [sys.executable, "-c", LAUNCHER, str(tree), *args])
+    t0 = time.perf_counter()
+    done = subprocess.run(argv, cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+                          stderr=subprocess.PIPE, text=True)
+    wall = time.perf_counter() - t0
+    if done.returncode != 0:
+        raise SystemExit(f"{tree}: {' '.join(args)} exited {done.returncode}:\n{done.stderr}")
+    return wall
+
+
+def summary(samples: list[float]) -> dict:
+    return {"median_s": round(statistics.median(samples), 4), "min_s": round(min(samples), 4),
+            "max_s": round(max(samples), 4), "samples_s": [round(s, 4) for s in samples]}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=7, help="counted runs per case (default 7)")
+    ap.add_argument("--base", type=Path, help="a second source tree, run paired with this one")
+    ap.add_argument("--out", help="default bench/results/cli_startup.json")
+    args = ap.parse_args(argv)
+    trees = {"this tree": REPO}
+    if args.base:
+        if not (args.base / "crane_brake_sim" / "cli" / "main.py").is_file():
+            ap.error(f"--base {args.base}: not a crane_brake_sim source tree")
+        trees = {"base": args.base.resolve(), "this tree": REPO}
+    load_before = list(os.getloadavg())
+    samples = {(case, tree): [] for case, _, _ in cases() for tree in trees}
+    for rep in range(args.runs + 1):
+        order = list(trees) if rep % 2 == 0 else list(reversed(trees))
+        for case, case_args, env in cases():
+            for tree in order:
+                wall = run_once(trees[tree], case_args, env)
+                if rep:  # the first repetition warms the caches
+                    samples[case, tree].append(wall)
+        print(f"repetition {rep}/{args.runs} done", file=sys.stderr)
+
+    result = {"runs": args.runs, "trees": {k: str(v) for k, v in trees.items()},
+              "load_average_at_start": [round(x, 2) for x in load_before], "cases": {}}
+    print(f"{'case':42s}" + "".join(f"{t:>14s}" for t in trees)
+          + ("      base/this (paired)" if args.base else ""))
+    for case, _, _ in cases():
+        entry = {tree: summary(samples[case, tree]) for tree in trees}
+        line = f"{case:42s}" + "".join(f"{entry[t]['median_s']:13.3f}s" for t in trees)
+        if args.base:
+            ratios = [b / t for b, t in zip(samples[case, "base"], samples[case, "this tree"])]
+            entry["paired_ratio_base_over_this"] = round(statistics.median(ratios), 3)
+            line += f"{entry['paired_ratio_base_over_this']:20.2f}x"
+        if case in TARGETS_S:
+            entry["target_s"] = TARGETS_S[case]
+            entry["target_met"] = entry["this tree"]["median_s"] < TARGETS_S[case]
+            line += f"   (target < {TARGETS_S[case]:g} s: " \
+                    f"{'met' if entry['target_met'] else 'NOT met'})"
+        result["cases"][case] = entry
+        print(line)
+    for tree in trees:  # the compiled kernels against the numpy path, paired within a tree
+        compiled = samples["simulate scenario_a (compiled kernels)", tree]
+        numpy_path = samples["simulate scenario_a (numpy)", tree]
+        ratio = statistics.median(c / n for c, n in zip(compiled, numpy_path))
+        result.setdefault("compiled_over_numpy_paired", {})[tree] = round(ratio, 3)
+        print(f"{tree}: simulate with the compiled kernels / with numpy (paired median) "
+              f"{ratio:.2f}")
+    _results.write("cli_startup", result, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
