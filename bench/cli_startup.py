@@ -65,6 +65,26 @@ def run_once(tree: Path, args: list[str], env_changes: dict[str, str]) -> float:
     return wall
 
 
+def import_profile(tree: Path, args: list[str], env_changes: dict[str, str], top: int = 12):
+    """The slowest imports of one run (``python -X importtime``: cumulative microseconds of
+    every module imported by the tool's modules or at top level), slowest first."""
+    env = {k: v for k, v in os.environ.items() if k != "CRANE_BRAKE_SIM_KERNELS"}
+    env.update(env_changes)
+    done = subprocess.run([sys.executable, "-X", "importtime", "-c", LAUNCHER, str(tree), *args],
+                          cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                          text=True)
+    rows = []
+    for line in done.stderr.splitlines():
+        if not line.startswith("import time:") or "cumulative" in line:
+            continue
+        _, cumulative, name = line[len("import time:"):].split("|")
+        depth = (len(name) - len(name.lstrip())) // 2
+        if depth <= 2:  # the tool's own imports and what they import directly
+            rows.append((int(cumulative), name.strip()))
+    rows.sort(reverse=True)
+    return [{"module": name, "cumulative_ms": round(us / 1000, 1)} for us, name in rows[:top]]
+
+
 def summary(samples: list[float]) -> dict:
     return {"median_s": round(statistics.median(samples), 4), "min_s": round(min(samples), 4),
             "max_s": round(max(samples), 4), "samples_s": [round(s, 4) for s in samples]}
@@ -110,6 +130,9 @@ def main(argv=None) -> int:
                     f"{'met' if entry['target_met'] else 'NOT met'})"
         result["cases"][case] = entry
         print(line)
+    result["slowest_imports_this_tree"] = {
+        case: import_profile(REPO, case_args, env) for case, case_args, env in cases()
+        if case in TARGETS_S}
     for tree in trees:  # the compiled kernels against the numpy path, paired within a tree
         compiled = samples["simulate scenario_a (compiled kernels)", tree]
         numpy_path = samples["simulate scenario_a (numpy)", tree]

@@ -342,8 +342,13 @@ class _DuplicateKey(yaml.YAMLError):
         self.key, self.line, self.first_line = key, line, first_line
 
 
-class _StrictLoader(yaml.SafeLoader):
-    """yaml.SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the last
+# libyaml's parser where PyYAML has it (the wheels do): a scenario and its base load in a few
+# ms instead of ~40 (a part of every command line's start-up); the same safe constructors
+_SafeLoader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class _StrictLoader(_SafeLoader):
+    """A safe loader that refuses a key given twice in one mapping (PyYAML keeps the last
     one without a word, so a typo'd copy of a line would silently win)."""
 
 
@@ -359,7 +364,7 @@ def _construct_unique_mapping(loader: _StrictLoader, node: yaml.MappingNode, dee
         except TypeError:  # unhashable key: SafeLoader reports it below
             continue
         first_line[key] = key_node.start_mark.line + 1
-    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+    return yaml.constructor.SafeConstructor.construct_mapping(loader, node, deep=deep)
 
 
 _StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
@@ -492,14 +497,14 @@ def _chain_end(path: str | os.PathLike) -> Path:
     path, seen = Path(path), set()
     while _has_extends(path) and path.resolve() not in seen:
         seen.add(path.resolve())
-        tree = yaml.safe_load(path.read_text()) or {}
+        tree = yaml.load(path.read_text(), Loader=_SafeLoader) or {}
         path = path.parent / str(tree["extends"])
     return path
 
 
 def _has_extends(path: str | os.PathLike) -> bool:
     try:
-        tree = yaml.safe_load(Path(path).read_text()) or {}
+        tree = yaml.load(Path(path).read_text(), Loader=_SafeLoader) or {}
     except (OSError, ValueError, yaml.YAMLError):  # read_yaml has reported it already
         return False
     return isinstance(tree, Mapping) and "extends" in tree
