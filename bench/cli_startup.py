@@ -41,6 +41,14 @@ TARGETS_S = {"--help": 0.25, "simulate scenario_a (compiled kernels)": 0.6,
              "simulate scenario_a (numpy)": 0.6}
 
 
+NOTES = ("Whole process, python start to exit (stdout to /dev/null), median of the counted "
+         "runs; 'base/this (paired)' is the median over repetitions of base time / this "
+         "tree's time, both run one right after the other. On a shared 2-core VM the absolute "
+         "figures move with the load (context.load_average_at_end, load_average_at_start); "
+         "'python -c pass' is the floor of any command. slowest_imports_this_tree: one "
+         "python -X importtime run of each target command line.")
+
+
 def cases() -> list[tuple[str, list[str], dict[str, str]]]:
     """(name, arguments, environment changes) of every measured command line."""
     out = [("python -c pass", [], {}), ("--help", ["--help"], {})]
@@ -94,6 +102,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=7, help="counted runs per case (default 7)")
     ap.add_argument("--base", type=Path, help="a second source tree, run paired with this one")
+    ap.add_argument("--base-label", default="",
+                    help="what --base is, for the results (e.g. 'commit 72ae0b9')")
     ap.add_argument("--out", help="default bench/results/cli_startup.json")
     args = ap.parse_args(argv)
     trees = {"this tree": REPO}
@@ -113,6 +123,7 @@ def main(argv=None) -> int:
         print(f"repetition {rep}/{args.runs} done", file=sys.stderr)
 
     result = {"runs": args.runs, "trees": {k: str(v) for k, v in trees.items()},
+              "base_label": args.base_label, "notes": NOTES,
               "load_average_at_start": [round(x, 2) for x in load_before], "cases": {}}
     print(f"{'case':42s}" + "".join(f"{t:>14s}" for t in trees)
           + ("      base/this (paired)" if args.base else ""))

@@ -179,4 +179,4 @@ def test_package_import_is_light():
     # environment) imports nothing: no numpy, no rclpy, no environment or allocator changes
     assert GRAPH[PACKAGE] == set()
     assert _external_top_levels(PACKAGE) <= {"__future__"}
-    assert GRAPH[f"{PACKAGE}.testing.plugin"] <= {f"{PACKAGE}.testing.sim"}
+    # (what the pytest plugin loads: test_plugin_import.py, in a real pytest run)

@@ -12,6 +12,8 @@ import textwrap
 
 from crane_brake_sim.process import BLAS_THREAD_VARIABLES
 
+HEAVY_PARTS = ("model", "numerics", "sensors", "recording", "runtime", "studies", "ros", "cli",
+               "process", "heap")
 TRIVIAL_TEST = textwrap.dedent("""
     import json, os, sys
 
@@ -44,5 +46,9 @@ def test_an_unrelated_pytest_run_is_unchanged(tmp_path):
     assert report["environment"] == {k: None for k in BLAS_THREAD_VARIABLES}
     heavy = [m for m in report["modules"] if not m.startswith("crane_brake_sim")]
     assert heavy == [], heavy
-    assert sorted(report["modules"]) == ["crane_brake_sim", "crane_brake_sim.testing",
-                                         "crane_brake_sim.testing.plugin"]
+    # of the package: the plugin's own light modules only, not the node's client, the model,
+    # the ROS bridge or the process settings
+    loaded = [m for m in report["modules"] if m.count(".") and (
+        m.split(".")[1] in HEAVY_PARTS or m.startswith(("crane_brake_sim.testing.sim",
+                                                        "crane_brake_sim.testing.harness")))]
+    assert loaded == [], loaded

@@ -1,4 +1,5 @@
 """The ``crane-brake-sim`` command-line tool (see :mod:`crane_brake_sim.cli.main`).
 
-Importing the package limits BLAS to one thread before numpy loads (crane_brake_sim/__init__).
+``main()`` makes the process settings (one BLAS thread, heap kept: crane_brake_sim/process.py)
+before a command imports numpy, and imports only the chosen command's module.
 """
