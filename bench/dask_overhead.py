@@ -25,7 +25,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))
 
-import crane_brake_sim  # noqa: E402,F401
+from crane_brake_sim.process import prepare_process  # noqa: E402
+
+prepare_process()  # as the CLI: one BLAS thread before numpy loads, heap kept
 
 import numpy as np  # noqa: E402
 
@@ -48,7 +50,7 @@ def timed_study(base, axes, runner, tmp: Path, name: str) -> float:
     keys = [k for a in axes for k in a.keys]
     t0 = time.perf_counter()
     res = run_study(base, points, tmp / f"{name}.csv", bhash=study_hash(base.values, keys),
-                    parameter_columns=keys, runner=runner, fresh=True, quiet=True,
+                    parameter_columns=keys, runner=runner, fresh=True,
                     label=name)
     wall = time.perf_counter() - t0
     assert res.failed == 0 and len(res.rows) == len(points)
