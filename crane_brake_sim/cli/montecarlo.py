@@ -101,12 +101,18 @@ def report_text(report: Mapping[str, Any]) -> str:
 
 
 def run(args) -> int:
+    from crane_brake_sim.studies.table import partial_path
+
     from . import study_plots
+    from .paths import check_distinct, in_directory
 
     study = sampling.load_study(args.study, runs=args.runs)
     check_runner_arguments(args)
     base = load_run_config(study.scenario, (), None, extra=_fixed(study))
     out = Path(args.out) if args.out else Path(Path(args.study).stem + ".parquet")
+    check_distinct([("STUDY", args.study), ("the study's scenario", study.scenario)],
+                   [("--out", out), ("the partial table", partial_path(out)),
+                    *in_directory("--report", args.report, ("report.json",))])
     points = study_points(study)
     _check_bounds(base, study)
     res = run_study(base, points, out, bhash=study_hash(base_values_of(base), study.keys, study.spec()),

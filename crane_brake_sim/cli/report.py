@@ -166,7 +166,10 @@ def _check_rows(s: Mapping[str, Any], stored: Mapping[str, str]) -> list[tuple]:
 def run(args) -> int:
     from crane_brake_sim.recording.mcap_reader import RecordingError, read_run
 
+    from .paths import check_distinct
+
     outs = Outputs()
+    check_distinct([("FILE", args.file)], [("--json", args.json)])
     if args.json:
         outs.check_file(args.json, "--json")
     try:

@@ -81,7 +81,15 @@ def add_parser(sub) -> None:
 
 # --------------------------------------------------------------------------- helpers
 
+CSV_FILES = ("telemetry.csv", "events.csv", "summary.csv")
+
+
 def _check_outputs(args, outs: Outputs) -> None:
+    from .paths import check_distinct, in_directory
+
+    inputs = [("--from", args.from_file)] if args.from_file else [("scenario", args.scenario)]
+    check_distinct(inputs, [("--out", args.out), ("--json", args.json),
+                            *in_directory("--csv", args.csv, CSV_FILES)])
     if args.out:
         outs.check_file(args.out, "--out")
     if args.json:
@@ -154,9 +162,10 @@ def _write_outputs(args, outs: Outputs, result, summary: dict, *, config_file: s
         json_data.setdefault("outputs", {})["mcap"] = {"path": str(args.out), **facts}
     if args.csv:
         d = outs.directory(args.csv, "--csv")
-        export.write_telemetry_csv(outs.file(d / "telemetry.csv"), result.telemetry)
-        export.write_events_csv(outs.file(d / "events.csv"), result.events)
-        export.write_summary_csv(outs.file(d / "summary.csv"), flatten_summary(summary))
+        telemetry_csv, events_csv, summary_csv = (d / name for name in CSV_FILES)
+        export.write_telemetry_csv(outs.file(telemetry_csv), result.telemetry)
+        export.write_events_csv(outs.file(events_csv), result.events)
+        export.write_summary_csv(outs.file(summary_csv), flatten_summary(summary))
         json_data.setdefault("outputs", {})["csv"] = str(d)
     if args.plot:
         from . import plots

@@ -131,7 +131,13 @@ def resolve_axes(args) -> tuple[list[Axis], str | None, dict]:
 def run(args) -> int:
     from .common import load_run_config
 
+    from crane_brake_sim.studies.table import partial_path
+
+    from .paths import check_distinct
+
     axes, scenario, fixed = resolve_axes(args)
+    check_distinct([("scenario", scenario), ("--grid-file", args.grid_file)],
+                   [("--out", args.out), ("the partial table", partial_path(Path(args.out)))])
     base = load_run_config(scenario, args.set, args.duration, extra=_fixed_overrides(fixed))
     check_runner_arguments(args)
     res = run_sweep(base, axes, args.out, jobs=args.jobs, scheduler=args.scheduler,

@@ -104,7 +104,12 @@ def _check_quantity(base, bounds, column: str, option: str) -> None:
 def run(args) -> int:
     from .common import load_run_config
 
+    from .paths import check_distinct
+
     column, maximize = _check(args)
+    check_distinct([("scenario", args.scenario)], [("--json", args.json)])
+    if args.json:
+        Outputs().check_file(args.json, "--json")
     bounds = _bounds(args)
     base = load_run_config(args.scenario, args.set, args.duration)
     _check_quantity(base, bounds, column, "--minimize" if args.minimize else "--maximize")
