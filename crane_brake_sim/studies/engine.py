@@ -73,7 +73,7 @@ def validate_points(base, points: Sequence[StudyPoint]) -> None:
 
 
 def _prepare_table(out: Path, partial: Path, keys: Sequence[str], bhash: str, fresh: bool,
-                   info: Callable[[str], None], label: str
+                   info: Callable[[str], None], label: str, params: Sequence[str] = ()
                    ) -> tuple[list[str], list[dict[str, str]]]:
     """Header and kept rows of an earlier run of this study; the partial file holds them."""
     if not out.parent.is_dir():
@@ -99,17 +99,26 @@ def _prepare_table(out: Path, partial: Path, keys: Sequence[str], bhash: str, fr
     if sorted(file_keys) != sorted(keys):
         raise StudyError(f"{source}: holds a {label} over {', '.join(file_keys)}, not over "
                          f"{', '.join(keys)}; use another --out or --fresh")
+    header, rows, damaged, repeated = T.validate_resumed_rows(header, rows, keys, params)
     hashes = {r.get("base_hash") for r in rows if r.get(T.STATUS_COLUMN) == "ok"}
     if hashes - {bhash}:
         raise StudyError(f"{source}: was computed with other fixed settings (scenario, --set, "
                          "--duration, study file); use another --out or --fresh")
     kept = [r for r in rows if r.get(T.STATUS_COLUMN) == "ok"]
     retried = len(rows) - len(kept)
-    if dropped or retried:
-        info(f"{source}: dropped {dropped} incomplete and {retried} failed row(s); they are "
-             "run again")
+    if dropped or retried or damaged or repeated:
+        # rows lost to damage are said even with --quiet (the progress bar is what it hides)
+        from crane_brake_sim.cli.common import warn
+
+        (warn if damaged or repeated else info)(f"{source}: dropped {dropped} incomplete and {retried} failed row(s)"
+             + (f", {damaged} damaged row(s) (a cell that does not read back as written, or a "
+                "row check that does not match)" if damaged else "")
+             + (f", {repeated} repeated row(s) of a point already in the table (the first "
+                "kept)" if repeated else "")
+             + "; they are run again")
     # the table continues under the partial name until the study is complete
-    T.write_csv_table(partial, header, ([r.get(c, "") for c in header] for r in kept))
+    T.write_csv_table(partial, T.partial_header(header),
+                      (T.partial_cells([r.get(c, "") for c in header]) for r in kept))
     if source == out:
         out.unlink()
     return header, kept
@@ -133,7 +142,7 @@ def run_study(base, points: Sequence[StudyPoint], out: str | Path, *, bhash: str
     params = set(parameter_columns)
     if validate:
         validate_points(base, points)
-    header, kept = _prepare_table(out, partial, keys, bhash, fresh, info, label)
+    header, kept = _prepare_table(out, partial, keys, bhash, fresh, info, label, params)
 
     def row_id(r: Mapping[str, str]) -> tuple:
         try:
@@ -156,13 +165,13 @@ def run_study(base, points: Sequence[StudyPoint], out: str | Path, *, bhash: str
     def open_table() -> None:
         nonlocal fh
         if not partial.exists():
-            T.write_csv_table(partial, header, [])
+            T.write_csv_table(partial, T.partial_header(header), [])
         fh = open(partial, "a", encoding="utf-8", newline="")
 
     def write_row(index: int, result) -> None:
         cells = T.row_cells(header, points[index].columns, result.row, result.wall_time_s,
                             result.error, bhash)
-        fh.write(T.csv_line(cells))
+        fh.write(T.csv_line(T.partial_cells(cells)))
         fh.flush()
         new_rows.append(dict(zip(header, cells)))
 

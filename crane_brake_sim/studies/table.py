@@ -129,9 +129,19 @@ def csv_line(cells: Sequence[str]) -> str:
 def read_csv_table(path: Path) -> tuple[list[str], list[dict[str, str]], int]:
     """(header, complete rows as text dicts, number of incomplete lines dropped)."""
     try:
-        data = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except OSError as exc:
         raise StudyError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    try:
+        data = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise StudyError(f"{path}: not a readable study table (byte 0x{raw[exc.start]:02x} at "
+                         f"offset {exc.start} is not UTF-8: the file is damaged); move it away "
+                         "to keep it, or run again with --fresh to start over") from None
+    if "\0" in data:
+        raise StudyError(f"{path}: not a readable study table (it holds NUL bytes: the file is "
+                         "damaged); move it away to keep it, or run again with --fresh to "
+                         "start over")
     if not data.strip():
         return [], [], 0
     lines = data.splitlines(keepends=True)
@@ -151,6 +161,83 @@ def read_csv_table(path: Path) -> tuple[list[str], list[dict[str, str]], int]:
             continue
         rows.append(dict(zip(header, cells)))
     return header, rows, dropped
+
+
+# --------------------------------------------------------------------------- the partial table
+#
+# A row of the partial table ends with a CRC-32 of its cells: a row damaged after it was written
+# (a cut cell, a byte flipped, a line pasted twice) is found on resuming and run again instead
+# of being copied into the finished table. The finished table has no such column.
+
+CHECK_COLUMN = "row_crc32"
+
+
+def row_check(cells: Sequence[str]) -> str:
+    import zlib
+
+    return f"{zlib.crc32(csv_line(cells).encode('utf-8')):08x}"
+
+
+def partial_header(header: Sequence[str]) -> list[str]:
+    return [*header, CHECK_COLUMN]
+
+
+def partial_cells(cells: Sequence[str]) -> list[str]:
+    return [*cells, row_check(cells)]
+
+
+def _cells_as_written(header: Sequence[str], row: Mapping[str, str],
+                      parameter_columns: Iterable[str]) -> bool:
+    """Each cell re-reads to its type and back to the very text the study writes (``972.``
+    is not how 972.795403181716 or 972.0 are written: a cut cell)."""
+    params = set(parameter_columns)
+    if row.get(STATUS_COLUMN) not in ("ok", "error"):
+        return False
+    bhash = row.get("base_hash", "")
+    if len(bhash) != 12 or any(c not in "0123456789abcdef" for c in bhash):
+        return False
+    for col in header:
+        text = row.get(col, "")
+        if col in TEXT_COLUMNS or text == "":
+            continue
+        value = typed_value(col, text, params)
+        if isinstance(value, str) and col in params:
+            return False                        # a parameter its schema does not take
+        if csv_value(value) != text:
+            return False
+    return True
+
+
+def validate_resumed_rows(header: Sequence[str], rows: Sequence[Mapping[str, str]],
+                          keys: Sequence[str], parameter_columns: Iterable[str]
+                          ) -> tuple[list[str], list[dict[str, str]], int, int]:
+    """Rows of an earlier run of a study that may be kept: (header without the check column,
+    rows, damaged rows dropped, repeated rows dropped). A row is kept if its check matches
+    (partial tables that have one), every cell reads back exactly as written, and no earlier
+    row is for the same point."""
+    params = set(parameter_columns)
+    checked = bool(header) and header[-1] == CHECK_COLUMN
+    header = list(header[:-1]) if checked else list(header)
+    kept: list[dict[str, str]] = []
+    seen: set[tuple] = set()
+    damaged = repeated = 0
+    for r in rows:
+        cells = [r.get(c, "") for c in header]
+        if checked and r.get(CHECK_COLUMN) != row_check(cells):
+            damaged += 1
+            continue
+        row = dict(zip(header, cells))
+        if not _cells_as_written(header, row, params):
+            damaged += 1
+            continue
+        if row[STATUS_COLUMN] == "ok":          # (failed rows are run again anyway)
+            pid = tuple(repr(typed_value(k, row.get(k, ""), params)) for k in keys)
+            if pid in seen:
+                repeated += 1
+                continue
+            seen.add(pid)
+        kept.append(row)
+    return header, kept, damaged, repeated
 
 
 def write_csv_table(path: Path, header: Sequence[str], rows: Iterable[Sequence[str]]) -> None:
