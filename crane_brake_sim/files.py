@@ -36,9 +36,12 @@ def atomic_write(path: str | os.PathLike, *, binary: bool = False, newline: str 
                 f.flush()
                 os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             tmp.unlink()
         except OSError:
             pass
+        if isinstance(exc, OSError) and exc.errno is not None:
+            # name the user's file, not the temporary one (or none: ENOSPC from a write)
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
         raise

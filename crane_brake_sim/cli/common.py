@@ -322,20 +322,31 @@ class Outputs:
             raise CliError(f"{what} {final}: directory {parent} is not writable")
         return final
 
-    def directory(self, path: str | os.PathLike, what: str) -> Path:
+    @staticmethod
+    def check_directory(path: str | os.PathLike, what: str) -> Path:
+        """Fail early if the output directory ``path`` cannot be used: it is created if
+        missing, but its parent must exist, the rule of every file output too (as ``mkdir``
+        without ``-p``: a mistyped parent is an error, not a new tree)."""
         path = Path(path)
-        if path.exists() and not path.is_dir():
-            raise CliError(f"{what} {path}: exists and is not a directory")
-        missing = []
-        p = path
-        while not p.exists():
-            missing.append(p)
-            p = p.parent
+        if path.exists():
+            if not path.is_dir():
+                raise CliError(f"{what} {path}: exists and is not a directory")
+            return path
+        parent = path.parent if str(path.parent) else Path(".")
+        if not parent.is_dir():
+            raise CliError(f"{what} {path}: directory {parent} does not exist (an output "
+                           "directory is created, its parent is not)")
+        return path
+
+    def directory(self, path: str | os.PathLike, what: str) -> Path:
+        path = self.check_directory(path, what)
+        if path.is_dir():
+            return path
         try:
-            path.mkdir(parents=True, exist_ok=True)
+            path.mkdir()
         except OSError as exc:
             raise CliError(f"{what} {path}: cannot create ({exc.strerror or exc})") from None
-        self._created_dirs.extend(reversed(missing))
+        self._created_dirs.append(path)
         return path
 
     def file(self, final: str | os.PathLike) -> Path:

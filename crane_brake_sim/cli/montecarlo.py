@@ -113,6 +113,8 @@ def run(args) -> int:
     check_distinct([("STUDY", args.study), ("the study's scenario", study.scenario)],
                    [("--out", out), ("the partial table", partial_path(out)),
                     *in_directory("--report", args.report, ("report.json",))])
+    if args.report:  # before the runs, not after them
+        Outputs.check_directory(args.report, "--report")
     points = study_points(study)
     _check_bounds(base, study)
     res = run_study(base, points, out, bhash=study_hash(base_values_of(base), study.keys, study.spec()),

@@ -170,6 +170,8 @@ def run(args) -> int:
 
     outs = Outputs()
     check_distinct([("FILE", args.file)], [("--json", args.json)])
+    if args.plot and not args.no_plots:
+        outs.check_directory(args.plot, "--plot")
     if args.json:
         outs.check_file(args.json, "--json")
     try:
@@ -195,7 +197,8 @@ def run(args) -> int:
         print(table(("check", "from the samples", f"stored ({src})"), check))
     data = {"file": str(args.file), "samples": len(rec), "namespace": rec.namespace,
             "producer": producer, "topics": rec.message_counts, "frames": rec.frames,
-            "warnings": rec.warnings, **s, "stored_summary": stored}
+            "warnings": rec.warnings, "damage": rec.damage or None, **s,
+            "stored_summary": stored}
     with outs:
         if not args.no_plots:
             from . import plots
@@ -211,4 +214,7 @@ def run(args) -> int:
             outs.file(args.json).write_text(json_text(data), encoding="utf-8")
     for path in outs.done:
         info(f"wrote {path}", args.quiet)
+    if rec.damage:  # the figures above are from what could be read; the file itself is bad
+        raise CliError(f"{args.file}: {rec.damage}; the summary above is from the samples that "
+                       "could be read")
     return EXIT_OK

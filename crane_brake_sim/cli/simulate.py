@@ -96,8 +96,8 @@ def _check_outputs(args, outs: Outputs) -> None:
         outs.check_file(args.json, "--json")
     for opt in ("csv", "plot"):
         path = getattr(args, opt)
-        if path and Path(path).exists() and not Path(path).is_dir():
-            raise CliError(f"--{opt} {path}: exists and is not a directory")
+        if path:
+            outs.check_directory(path, f"--{opt}")
 
 
 def _fixed_duration(args) -> bool:
@@ -359,6 +359,8 @@ def replay(args) -> int:
         raise CliError(str(exc)) from None
     if rec.metadata is None:
         raise CliError(f"{args.from_file}: cannot re-run: {rec.metadata_error}")
+    if rec.damage:  # the lost chunks may hold actions the re-run would miss
+        raise CliError(f"{args.from_file}: cannot re-run: {rec.damage}")
     for w in rec.warnings:
         warn(w)
     meta = rec.metadata

@@ -138,6 +138,8 @@ def run(args) -> int:
     axes, scenario, fixed = resolve_axes(args)
     check_distinct([("scenario", scenario), ("--grid-file", args.grid_file)],
                    [("--out", args.out), ("the partial table", partial_path(Path(args.out)))])
+    if args.plot:  # before the runs, not after them
+        Outputs.check_directory(args.plot, "--plot")
     base = load_run_config(scenario, args.set, args.duration, extra=_fixed_overrides(fixed))
     check_runner_arguments(args)
     res = run_sweep(base, axes, args.out, jobs=args.jobs, scheduler=args.scheduler,

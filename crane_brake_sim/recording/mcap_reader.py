@@ -82,6 +82,7 @@ class RecordedRun:
     decoder: str = "mcap_ros2"
     warnings: list[str] = field(default_factory=list)
     origin_ns: int = 0                        # clock ns of model time 0 (first stamp if unknown)
+    damage: str = ""                          # a finished file damaged inside: what was lost
 
     def __len__(self) -> int:
         return int(self.time_s.shape[0])
@@ -162,6 +163,15 @@ def read_run(path: str | os.PathLike, *, with_status: bool = True) -> RecordedRu
             if not started:
                 raise RecordingError(f"{path}: not an MCAP file ({exc})") from None
             truncated = True
+        salvaged = None
+        if truncated:  # cut by a kill, or a finished file damaged inside: its index tells
+            from .mcap_salvage import salvage
+
+            salvaged = salvage(f)
+            if salvaged is not None:
+                truncated = False
+                schemas, channels, raw = salvaged.schemas, salvaged.channels, salvaged.raw
+                meta_records = salvaged.metadata
 
     by_topic = {ch.topic: ch for ch in channels.values()}
     # namespace from the shaft_torques channel
@@ -358,6 +368,15 @@ def read_run(path: str | os.PathLike, *, with_status: bool = True) -> RecordedRu
     if truncated:
         warnings.append(f"{path.name} is not finished (writer killed?): read "
                         f"{len(common)} samples up to where it ends")
+    if salvaged is not None:
+        lost = salvaged.lost(by_topic[shaft_topic].id)
+        written = salvaged.expected.get(by_topic[shaft_topic].id, 0)
+        run.damage = (f"damaged: {len(salvaged.bad_chunks)} of "
+                      f"{salvaged.chunks} data chunks cannot be read (first at byte "
+                      f"{salvaged.bad_chunks[0] if salvaged.bad_chunks else '?'}); "
+                      f"{lost} of {written} telemetry samples are lost"
+                      + (f" ({lost / written:.0%})" if written else "")
+                      + f", {sum(salvaged.lost(i) for i in salvaged.expected)} messages in all")
     if dropped:
         warnings.append(f"{dropped} sample(s) not present on every telemetry topic were left out")
     return run

@@ -471,6 +471,15 @@ class Ros2McapWriter:
             if self._fsync:
                 self._stream.fsync()
 
+    def size_estimate(self) -> int:
+        """Bytes in the file so far plus those buffered for it (the chunk in progress,
+        uncompressed: an upper bound of what it adds)."""
+        pending = 0
+        for name in ("_Writer__chunk_builder", "_Writer__record_builder"):
+            builder = getattr(self._writer, name, None)
+            pending += int(getattr(builder, "count", 0) or 0)
+        return self._stream.tell() + pending
+
     # ------------------------------------------------------------------ lifetime
     @property
     def message_count(self) -> int:

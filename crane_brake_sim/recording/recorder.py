@@ -75,6 +75,10 @@ class RunRecorder:
             except Exception as exc:  # noqa: BLE001
                 self.error = exc
 
+    def size_estimate(self) -> int:
+        """Bytes the file holds once the buffered chunk is written (an upper bound)."""
+        return self._writer.size_estimate()
+
     @property
     def messages_written(self) -> int:
         return self._writer.message_count

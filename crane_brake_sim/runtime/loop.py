@@ -156,11 +156,8 @@ class SimulationLoop:
         ahead = int(run.computed_s * 1e9) - (self.clock.now_ns() - run.origin_ns)
         stats.ahead_ns = ahead
         stats.ahead_max_ns = max(stats.ahead_max_ns, ahead)
-        if run.recorder is not None:
+        if run.recorder is not None:   # (files are split before a sample: publishing)
             run.recorder.tick(tick.wake_ns)
-            if run.recording.split_due(run.published_s):
-                run.recording.split(flat_summary(run.acc.as_dict()),
-                                    run.published_s + run.period_ns / 1e9)
         periodic = now_ns >= self._next_status_ns
         if periodic or run.status_due:
             self.publisher.publish_status(run, now_ns)

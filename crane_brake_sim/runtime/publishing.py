@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from crane_brake_sim.model.telemetry import PHASE_NAMES
 from crane_brake_sim.recording.node_interface import sample_stamp_ns
+from crane_brake_sim.runtime.run import flat_summary
 
 EVENT_LOG_KINDS = {"stop", "held", "limit_switch", "chatter", "reverse", "slack", "taut",
                    "outcome"}
@@ -66,14 +67,16 @@ class Publisher:
             encoded = self.sink.serialize_samples(tel, run.origin_ns, k0, k1)
         sensed = run.sensor_encoder.encode_block(run.sensors.measure(tel, k0, k1),
                                                  run.origin_ns)
-        rec = run.recorder
+        recording = run.recording
         names = self.sink.sample_topic_names   # the model's topics, then the sensors'
         publish = self.sink.publish_sample
-        for (ns, datas), (_, sensor_datas) in zip(encoded, sensed):
+        summary = lambda: flat_summary(run.acc.as_dict())  # noqa: E731 - only on a split
+        for k, ((ns, datas), (_, sensor_datas)) in enumerate(zip(encoded, sensed), k0):
             datas = datas + sensor_datas
             publish(datas)
-            if rec is not None:
-                rec.write_sample(names, datas, ns)
+            if recording is not None:
+                recording.write_sample(names, datas, ns, float(tel.time_s[k]), summary)
+                recording = run.recording
         self.tick_samples += k1 - k0
         run.stats.samples += k1 - k0
         return encoded[0][0] if encoded else -1

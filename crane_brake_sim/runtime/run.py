@@ -179,6 +179,9 @@ class RecordingSpec:
     clock: dict[str, Any]                # clock mode and its settings (run metadata)
 
 
+MESSAGE_OVERHEAD_BYTES = 31 + 16  # an MCAP message record's header and its index entry
+
+
 class RunRecording:
     """A run's MCAP file (see the module docstring)."""
 
@@ -191,6 +194,9 @@ class RunRecording:
         self.file_start_s = 0.0          # model time of the file's first sample
         self._max_bytes = float(run.config.values.get("record_max_size_mb") or 0) * 1e6
         self._max_s = float(run.config.values.get("record_max_duration_s") or 0)
+        self.samples_in_file = 0
+        self.last_sample_s = 0.0
+        self._closing_bytes = 0
         self._open_file()
 
     def _file_name(self, part: int) -> str:
@@ -212,16 +218,34 @@ class RunRecording:
         except BaseException:
             self.recorder.discard()   # no half-set-up (header-only) file left behind
             raise
+        self.samples_in_file = 0
+        # the closing section repeats the schemas and channels and adds the indexes and the
+        # run's records: reserve twice what the opening section took
+        self._closing_bytes = 2 * self.recorder.size_estimate()
 
-    def split_due(self, model_time_s: float) -> bool:
-        """The current file has reached ``record_max_size_mb`` or ``record_max_duration_s``."""
-        if self._max_s and model_time_s - self.file_start_s >= self._max_s:
+    def write_sample(self, topics, datas, stamp_ns: int, t_s: float, summary) -> None:
+        """One sample into the current file, or into the next one if this sample would take
+        the current file past ``record_max_duration_s`` or ``record_max_size_mb`` (checked
+        before every sample, so a lockstep step of many samples splits as often as needed, and
+        a new file is only opened for a sample: none ends with a status alone). ``summary``:
+        a callable giving the summary so far (for the finished file)."""
+        if self.samples_in_file and self._split_due(datas, t_s):
+            self.split(summary(), t_s)
+            if self.run.recording is not self:  # the next file could not be opened
+                return
+        self.recorder.write_sample(topics, datas, stamp_ns)
+        self.samples_in_file += 1
+        self.last_sample_s = t_s
+
+    def _split_due(self, datas, t_s: float) -> bool:
+        if self._max_s and t_s - self.file_start_s > self._max_s + 1e-9:
             return True
         if self._max_bytes:
-            try:
-                return self.path.stat().st_size >= self._max_bytes
-            except OSError:
-                return False
+            sample = sum(len(d) + MESSAGE_OVERHEAD_BYTES for d in datas if d is not None)
+            # what the file holds, this sample, and its closing section (summary, indexes,
+            # the run's records: about what its opening section took)
+            need = self.recorder.size_estimate() + sample + self._closing_bytes
+            return need > self._max_bytes
         return False
 
     def split(self, summary: dict[str, str], next_start_s: float) -> None:
@@ -291,7 +315,8 @@ class RunRecording:
         try:
             self.write_run_record({
                 **(extra or {}), "file_index": self.part,
-                "finished_by": reason, "model_time_s": run.published_s,
+                "finished_by": reason,
+                "model_time_s": max(run.published_s, self.last_sample_s),
                 "ticks": stats.ticks, "missed_ticks": stats.missed_ticks,
                 "lag_max_ms": stats.lag_max_ns / 1e6, "tick_max_ms": stats.tick_max_ns / 1e6,
                 "stop_requests": stats.stop_requests, "repeated_stops": stats.repeated_stops})

@@ -166,13 +166,19 @@ def run_study(base, points: Sequence[StudyPoint], out: str | Path, *, bhash: str
         nonlocal fh
         if not partial.exists():
             T.write_csv_table(partial, T.partial_header(header), [])
-        fh = open(partial, "a", encoding="utf-8", newline="")
+        try:
+            fh = open(partial, "a", encoding="utf-8", newline="")
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(partial)) from None
 
     def write_row(index: int, result) -> None:
         cells = T.row_cells(header, points[index].columns, result.row, result.wall_time_s,
                             result.error, bhash)
-        fh.write(T.csv_line(T.partial_cells(cells)))
-        fh.flush()
+        try:
+            fh.write(T.csv_line(T.partial_cells(cells)))
+            fh.flush()
+        except OSError as exc:  # e.g. disk full: name the table, not no file at all
+            raise OSError(exc.errno, exc.strerror, str(partial)) from None
         new_rows.append(dict(zip(header, cells)))
 
     def record(index: int, result) -> None:
