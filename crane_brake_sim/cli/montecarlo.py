@@ -22,7 +22,8 @@ from crane_brake_sim.studies.table import STATUS_COLUMN, typed_rows, unit_of
 
 from .common import (EXIT_MODEL, EXIT_OK, CliError, Outputs, fmt_value, info, json_text,
                      load_run_config, table, warn)
-from .study_args import add_runner_arguments, check_runner_arguments, finished_message
+from .study_args import (add_runner_arguments, check_runner_arguments, check_study_size,
+                         finished_message)
 
 RUN_COLUMN = "run"
 REPORTED = ("braking_time_s", "braking_distance_m", "peak_rope_force_N", "dynamic_factor",
@@ -108,6 +109,8 @@ def run(args) -> int:
 
     study = sampling.load_study(args.study, runs=args.runs)
     check_runner_arguments(args)
+    check_study_size(study.runs, f"{len(study.uncertain)} uncertain parameter(s) of "
+                     f"{Path(args.study).name}", args)
     base = load_run_config(study.scenario, (), None, extra=_fixed(study))
     out = Path(args.out) if args.out else Path(Path(args.study).stem + ".parquet")
     check_distinct([("STUDY", args.study), ("the study's scenario", study.scenario)],

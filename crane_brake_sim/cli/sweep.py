@@ -14,6 +14,7 @@ rows are retried.
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -26,7 +27,8 @@ from crane_brake_sim.studies.grid import (Axis, expand, grid_keys, load_grid_fil
 from crane_brake_sim.studies.table import STATUS_COLUMN, typed_rows
 
 from .common import (EXIT_MODEL, EXIT_OK, CliError, Outputs, fmt_value, info, table, warn)
-from .study_args import add_runner_arguments, check_runner_arguments, finished_message
+from .study_args import (add_runner_arguments, check_runner_arguments, check_study_size,
+                         finished_message)
 
 MAX_HISTORY_RUNS = 8
 
@@ -136,6 +138,9 @@ def run(args) -> int:
     from .paths import check_distinct
 
     axes, scenario, fixed = resolve_axes(args)
+    check_runner_arguments(args)
+    check_study_size(math.prod(len(a.values) for a in axes),
+                     " x ".join(f"{len(a.values):,} {a.name}" for a in axes), args)
     check_distinct([("scenario", scenario), ("--grid-file", args.grid_file)],
                    [("--out", args.out), ("the partial table", partial_path(Path(args.out)))])
     if args.plot:  # before the runs, not after them

@@ -65,6 +65,9 @@ def _check(args) -> tuple[str, bool]:
         v = getattr(args, name)
         if v is not None and v < 1:
             raise CliError(f"--{name} {v}: must be >= 1")
+    if args.scheduler is not None and not args.scheduler.strip():
+        raise CliError("--scheduler '': empty; allowed: tcp://HOST:PORT of a Dask scheduler, "
+                       "or 'local' (leave the option out to run on local processes)")
     if not 0 < args.tol < 1:
         raise CliError(f"--tol {args.tol:g}: must be > 0 and < 1")
     if not 0 < args.confirm_step <= 0.5:

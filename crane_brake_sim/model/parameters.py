@@ -60,6 +60,11 @@ class Field:
     def coerce(self, value: Any) -> Any:
         """Return ``value`` as this field's type, or raise ConfigError."""
         if isinstance(value, str) and self.kind is not str:
+            if self.kind in (int, float) and _BASE_60.match(value.strip()):
+                raise ConfigError(
+                    f"{self.key} = {value!r}: a base-60 number (YAML 1.1 would read it as "
+                    f"{yaml.safe_load(value.strip())!r}); must be {self.allowed()} written as a "
+                    f"plain decimal number ({self.description})")
             value = _parse_scalar(value)
         kind = self.kind
         if kind is bool:
@@ -98,6 +103,11 @@ class Field:
 
 def _fmt(x: float) -> str:
     return f"{x:g}"
+
+
+# YAML 1.1's sexagesimal ints and floats (``5:00`` is 300, ``1:2:3`` is 3723): gone in YAML 1.2,
+# and on a command line a typo, never meant
+_BASE_60 = re.compile(r"^[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+(?:\.[0-9_]*)?$")
 
 
 def _parse_scalar(text: str) -> Any:
@@ -466,12 +476,22 @@ def _construct_unique_mapping(loader: _StrictLoader, node: yaml.MappingNode, dee
 _StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
                               _construct_unique_mapping)
 
+if getattr(yaml, "__with_libyaml__", False):
+    class _StrictCLoader(yaml.CSafeLoader):
+        """The same, on libyaml's parser: some 30 times faster on a long ``faults:`` list."""
+
+    _StrictCLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
+                                   _construct_unique_mapping)
+    _LOADER: type = _StrictCLoader
+else:  # pragma: no cover - PyYAML built without libyaml
+    _LOADER = _StrictLoader
+
 
 def load_yaml_text(text: str, path: str | os.PathLike) -> Any:
     """Parse YAML ``text`` read from ``path``, refusing duplicate keys (ConfigError names the
     key, the file and both lines)."""
     try:
-        return yaml.load(text, Loader=_StrictLoader)
+        return yaml.load(text, Loader=_LOADER)
     except _DuplicateKey as exc:
         raise ConfigError(f"{path}:{exc.line}: key {exc.key!r} given twice (first at line "
                           f"{exc.first_line}); allowed: each key once per mapping") from None
@@ -493,6 +513,29 @@ def read_text_file(path: Path) -> str:
                           f"{exc.start} is not UTF-8); expected a YAML configuration") from None
 
 
+_TREES: dict[tuple, Any] = {}
+
+
+def _file_tree(path: Path) -> Any:
+    """The YAML tree of a configuration file, parsed once per load however many readers
+    want it (the flat keys, the ``faults:`` list, the ``extends:`` chain each used to parse
+    it again: four parses of a long schedule); keyed by path, size and modification time.
+    The trees are shared: callers do not change them."""
+    try:
+        st = path.stat()
+        key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    except OSError:
+        key = None
+    if key is not None and key in _TREES:
+        return _TREES[key]
+    tree = load_yaml_text(read_text_file(path), path)
+    if key is not None:
+        if len(_TREES) >= 32:
+            _TREES.clear()
+        _TREES[key] = tree
+    return tree
+
+
 def read_yaml(path: str | os.PathLike, _chain: tuple[Path, ...] = ()) -> dict[str, Any]:
     """Flat keys of one YAML file; follows ``extends:`` (a base file relative to this one).
 
@@ -503,7 +546,7 @@ def read_yaml(path: str | os.PathLike, _chain: tuple[Path, ...] = ()) -> dict[st
         cycle = " -> ".join(str(p) for p in (*_chain[_chain.index(here):], here))
         raise ConfigError(f"{_chain[-1]}: extends: {path}: cycle of extends ({cycle}); "
                           "allowed: a chain of base files that ends")
-    tree = load_yaml_text(read_text_file(path), path)
+    tree = _file_tree(path)
     if tree is None:
         tree = {}
     if not isinstance(tree, Mapping):
@@ -562,7 +605,7 @@ def read_faults(path: str | os.PathLike, _chain: tuple[Path, ...] = ()) -> list 
     here = path.resolve()
     if here in _chain:
         return None  # read_yaml reports the cycle
-    tree = load_yaml_text(read_text_file(path), path)
+    tree = _file_tree(path)
     if not isinstance(tree, Mapping):
         return None
     if "faults" in tree:
@@ -593,14 +636,14 @@ def _chain_end(path: str | os.PathLike) -> Path:
     path, seen = Path(path), set()
     while _has_extends(path) and path.resolve() not in seen:
         seen.add(path.resolve())
-        tree = yaml.safe_load(path.read_text()) or {}
+        tree = _file_tree(path) or {}
         path = path.parent / str(tree["extends"])
     return path
 
 
 def _has_extends(path: str | os.PathLike) -> bool:
     try:
-        tree = yaml.safe_load(Path(path).read_text()) or {}
+        tree = _file_tree(Path(path)) or {}
     except (OSError, ValueError, yaml.YAMLError):  # read_yaml has reported it already
         return False
     return isinstance(tree, Mapping) and "extends" in tree

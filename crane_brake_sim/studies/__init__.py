@@ -23,6 +23,9 @@ class StudyError(ValueError):
         self.code = code  # exit status the CLI should use (None: bad input)
 
 
+MAX_STUDY_FILE_BYTES = 1_000_000
+
+
 def read_study_yaml(path, label: str = ""):
     """The YAML tree of a study or grid file, read as strictly as a configuration (duplicate
     keys and binary files refused); StudyError naming ``label`` and the file."""
@@ -31,6 +34,14 @@ def read_study_yaml(path, label: str = ""):
     from crane_brake_sim.model.parameters import ConfigError, load_yaml_text, read_text_file
 
     path = Path(path)
+    try:
+        size = path.stat().st_size
+    except OSError:
+        size = 0  # read_text_file names the error
+    if size > MAX_STUDY_FILE_BYTES:  # a 50 MB file of 1.5 M keys ran past 900 s at 2.4 GB
+        raise StudyError(f"{label}{' ' if label else ''}{path}: {size / 1e6:.3g} MB, more than "
+                         f"the {MAX_STUDY_FILE_BYTES / 1e6:g} MB a study or grid file may have "
+                         "(it names parameters and ranges, not runs)")
     try:
         return load_yaml_text(read_text_file(path), path)
     except ConfigError as exc:

@@ -33,6 +33,9 @@ from crane_brake_sim.model.parameters import ConfigError, field_for, flatten
 from . import StudyError, read_study_yaml
 
 
+MAX_AXIS_VALUES = 1_000_000
+
+
 @dataclass(frozen=True)
 class Axis:
     keys: tuple[str, ...]          # linked keys (all get the same value)
@@ -67,6 +70,9 @@ def _range_values(start: Any, stop: Any, count: Any, what: str) -> list[float]:
                        "count") from None
     if n < 1 or (n == 1 and a != b):
         raise StudyError(f"grid {what}: count must be >= 2 (or 1 with start == stop)")
+    if n > MAX_AXIS_VALUES:  # refused before 10 million values are made and checked
+        raise StudyError(f"grid {what}: count {n:,} is more than the {MAX_AXIS_VALUES:,} values "
+                         "an axis may have")
     return [float(f"{v:.12g}") for v in np.linspace(a, b, n)]
 
 
@@ -78,12 +84,18 @@ def _raw_values(spec: Any, what: str) -> list:
     if isinstance(spec, (list, tuple)):
         if not spec:
             raise StudyError(f"grid {what}: no values")
+        if len(spec) > MAX_AXIS_VALUES:
+            raise StudyError(f"grid {what}: {len(spec):,} values, more than the "
+                             f"{MAX_AXIS_VALUES:,} an axis may have")
         return list(spec)
     if isinstance(spec, str):
         text = spec.strip()
         parts = text.split(":")
         if len(parts) == 3 and "," not in text:
             return _range_values(*parts, what)
+        if text.count(",") >= MAX_AXIS_VALUES:
+            raise StudyError(f"grid {what}: {text.count(',') + 1:,} values, more than the "
+                             f"{MAX_AXIS_VALUES:,} an axis may have")
         values = [v.strip() for v in text.split(",")]
         if any(v == "" for v in values):
             raise StudyError(f"grid {what}: empty value in {text!r}")

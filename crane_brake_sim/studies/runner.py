@@ -32,6 +32,66 @@ def local_model_digest() -> str:
     """This process's model digest (what the workers' must equal)."""
     return P.model_digest()
 CONNECT_TIMEOUT_S = 10.0
+#: a Dask handshake is a small msgpack message; its 8-byte length prefix is far below this
+MAX_HANDSHAKE_BYTES = 1 << 24
+
+
+def probe_scheduler(address: str, timeout: float) -> None:
+    """Refuse (StudyError) a TCP service that is not a Dask scheduler, within ``timeout``.
+
+    A Dask scheduler sends its handshake as soon as it accepts a connection (a length prefix,
+    then msgpack). ``distributed.Client`` waits for it without a limit once connected (a
+    silent service hung for ever) and takes any 8 bytes for a length (an HTTP 400 reply
+    became an allocation of 3.07 EiB). So look first: connect, read what arrives within the
+    time left, and say what answered. Nothing listening, or a non-TCP address, is left to the
+    Client (it retries until its own timeout and says so)."""
+    import socket
+    import struct
+    import time
+
+    scheme, sep, rest = address.rpartition("://")
+    if sep and scheme != "tcp":
+        return
+    host, _, port_text = rest.rpartition(":")
+    try:
+        port = int(port_text)
+    except ValueError:
+        return
+    host = host.strip("[]") or "127.0.0.1"
+    deadline = time.monotonic() + timeout
+    try:
+        sock = socket.create_connection((host, port), timeout=timeout)
+    except OSError:
+        return
+    data, closed = b"", False
+    with sock:
+        while len(data) < 8:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            sock.settimeout(left)
+            try:
+                chunk = sock.recv(64)
+            except OSError:  # a timeout, or a reset
+                break
+            if not chunk:
+                closed = True
+                break
+            data += chunk
+    if len(data) >= 8:
+        (length,) = struct.unpack("<Q", data[:8])
+        if 0 < length <= MAX_HANDSHAKE_BYTES:
+            return
+        raise StudyError(f"--scheduler {address}: not a Dask scheduler: the service there "
+                         f"answered {data[:40]!r}, not a Dask handshake")
+    if data or closed:
+        raise StudyError(f"--scheduler {address}: not a Dask scheduler: the service there "
+                         + (f"sent {data!r} and closed the connection" if data else
+                            "closed the connection without a Dask handshake"))
+    raise StudyError(f"--scheduler {address}: not a Dask scheduler: the service there accepted "
+                     f"the connection but sent nothing within {timeout:g} s (a Dask scheduler "
+                     "sends its handshake at once; is this the scheduler's port, 8786 by "
+                     "default, and not e.g. an HTTP server such as its dashboard?)")
 
 
 class SerialRunner:
@@ -157,9 +217,10 @@ class DaskRunner:
             self._client = distributed.Client(self._cluster)
             where = "LocalCluster"
         else:
+            probe_scheduler(self.scheduler, CONNECT_TIMEOUT_S)
             try:
                 self._client = distributed.Client(self.scheduler, timeout=CONNECT_TIMEOUT_S)
-            except (OSError, TimeoutError, ValueError) as exc:
+            except (OSError, TimeoutError, ValueError, MemoryError) as exc:
                 raise StudyError(f"--scheduler {self.scheduler}: no Dask scheduler answered "
                                  f"within {CONNECT_TIMEOUT_S:g} s "
                                  f"({' '.join(str(exc).split())[:200]})") from None
