@@ -14,6 +14,7 @@ The ROS domain is the environment's (``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVER
 """
 from __future__ import annotations
 
+import re
 import sys
 import time
 
@@ -67,6 +68,37 @@ def add_parsers(sub) -> None:
 def _check(args) -> None:
     if args.timeout <= 0:
         raise CliError(f"--timeout {args.timeout:g}: must be > 0 seconds")
+    problem = namespace_problem(args.namespace)
+    if problem:  # (rclpy would end in InvalidTopicNameException, exit 1)
+        raise CliError(f"--namespace {args.namespace!r}: not a valid ROS namespace ({problem}); "
+                       "allowed: '/' or names separated by single '/', each of letters, digits "
+                       "and '_', not starting with a digit, e.g. /crane or /plant/crane_1")
+
+
+_NAMESPACE_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+
+
+def namespace_problem(namespace: str) -> str:
+    """What is wrong with ``namespace`` by the ROS 2 rules (rmw_validate_namespace), "" if
+    nothing; a leading '/' may be left out (the commands make the name absolute)."""
+    if not namespace:
+        return "empty"
+    if namespace == "/":
+        return ""
+    if namespace.startswith("~"):
+        return "'~' (the node's private namespace) is not a namespace"
+    body = namespace[1:] if namespace.startswith("/") else namespace
+    if body.endswith("/"):
+        return "ends with '/'"
+    for token in body.split("/"):
+        if token == "":
+            return "'//' (an empty name)"
+        if not _NAMESPACE_TOKEN.match(token):
+            bad = next((c for c in token if not (c.isascii() and (c.isalnum() or c == "_"))),
+                       None)
+            return (f"{token!r} has the character {bad!r}" if bad is not None
+                    else f"{token!r} starts with a digit")
+    return ""
 
 
 def _no_node(args, what: str) -> CliError:
