@@ -120,6 +120,7 @@ def run(args) -> int:
         Outputs.check_directory(args.report, "--report")
     points = study_points(study)
     _check_bounds(base, study)
+    _check_limit_columns(base, study, points)
     res = run_study(base, points, out, bhash=study_hash(base_values_of(base), study.keys, study.spec()),
                     parameter_columns=study.keys,
                     description={"kind": "montecarlo", "study": str(study.path),
@@ -157,6 +158,27 @@ def _fixed(study) -> dict:
         return coerce_values(study.fixed)
     except ConfigError as exc:
         raise CliError(f"{study.path}: set: {exc}") from None
+
+
+def _check_limit_columns(base, study, points: Sequence[StudyPoint]) -> None:
+    """A limit on a column the runs do not have is refused before the first run, not after
+    all of them: one run of the first point gives the columns (as worstcase checks its
+    quantity). If that run fails, the report's own check after the runs still applies."""
+    if not study.limits or not points:
+        return
+    from crane_brake_sim.studies.points import run_point
+    from crane_brake_sim.studies.table import TAIL_COLUMNS
+
+    probe = run_point(base, points[0].overrides)
+    if probe.error:
+        return
+    known = {*probe.row, *points[0].columns, STATUS_COLUMN, *TAIL_COLUMNS}
+    unknown = [lim.column for lim in study.limits if lim.column not in known]
+    if unknown:
+        numeric = sorted(k for k, v in probe.row.items()
+                         if isinstance(v, (int, float)) and not isinstance(v, bool))
+        raise CliError(f"{study.path}: limits on unknown summary column(s) "
+                       f"{', '.join(unknown)}; allowed: {', '.join(numeric)}")
 
 
 def _check_bounds(base, study) -> None:

@@ -79,3 +79,20 @@ def action_from_dict(record: dict[str, Any]) -> Action:
     if cls is None:
         raise ValueError(f"unknown action type {kind!r}; allowed: {', '.join(ACTION_TYPES)}")
     return cls(**record)
+
+
+def check_action(action: Action) -> None:
+    """ValueError (one line: the value and what is allowed) for an action no crane can take;
+    the node refuses it as it refuses a bad parameter, and keeps running. A speed command is
+    bounded as the ``motor_speed_rpm`` parameter is (a command of 1e9 rpm was applied, "reached
+    at 1404493 s")."""
+    if isinstance(action, SpeedCommand):
+        from .parameters import SCHEMA, ConfigError
+
+        field = SCHEMA["motor_speed_rpm"]
+        try:
+            field.coerce(action.rpm)
+        except ConfigError:
+            raise ValueError(f"speed_command = {action.rpm!r} rpm: must be {field.allowed()} "
+                             "(the drive's speed range, as motor_speed_rpm)") from None
+

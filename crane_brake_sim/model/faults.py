@@ -80,7 +80,34 @@ def parse_faults(raw: Any, brake_names: Sequence[str], pre_stop_s: float) -> tup
         else:
             action = _sensor_action(entry, where, ConfigError, Field)
         out.append(ScheduledFault(at, action, i))
+    _refuse_conflicts(out, ConfigError)
     return tuple(out)
+
+
+def _changes(action: Action) -> tuple[str, tuple[str, ...]]:
+    """(what it acts on, the settings it changes) of a scheduled action."""
+    if isinstance(action, SensorFault):
+        return f"sensor {action.sensor}", ("mode",)
+    if isinstance(action, BrakeRelease):
+        return f"brake {action.brake}", ("released",)
+    return f"brake {action.brake}", tuple(k for k in _BRAKE_FAULT_KEYS
+                                          if getattr(action, k) is not None)
+
+
+def _refuse_conflicts(entries: Sequence[ScheduledFault], ConfigError) -> None:
+    """Two entries that change one setting of one brake or sensor at the same instant: which
+    one wins would be the list's order, silently (both used to be applied without a word)."""
+    seen: dict[tuple, int] = {}
+    for e in entries:
+        subject, settings = _changes(e.action)
+        for setting in settings:
+            key = (e.at_s, subject, setting)
+            if key in seen:
+                raise ConfigError(
+                    f"faults[{e.index}]: {subject} {setting} at at_s = {e.at_s:g} again "
+                    f"(faults[{seen[key]}] changes it at the same instant); allowed: one change "
+                    "of a setting per instant (merge the entries, or give them different at_s)")
+            seen[key] = e.index
 
 
 def _brake_action(entry, where, brake_names, brake_fields, ConfigError, Field) -> Action:
@@ -117,6 +144,12 @@ def _sensor_action(entry, where, ConfigError, Field) -> Action:
     if "mode" not in entry:
         raise ConfigError(f"{where}.mode: missing (must be one of {', '.join(SENSOR_FAULT_MODES)})")
     mode = Field(f"{where}.mode", str, "sensor fault", choices=SENSOR_FAULT_MODES).coerce(entry["mode"])
+    if mode == "bias" and "value" not in entry:
+        raise ConfigError(f"{where}.value: missing (mode bias adds value, a number in the "
+                          f"sensor's unit, to {name})")
+    if mode != "bias" and "value" in entry:
+        raise ConfigError(f"{where}.value = {entry['value']!r}: only with mode bias (mode {mode} "
+                          "takes no value)")
     value = Field(f"{where}.value", float, "bias in the sensor's unit").coerce(entry.get("value", 0.0))
     if not math.isfinite(value):  # (coerce refuses it too)
         raise ConfigError(f"{where}.value = {value!r}: must be a finite number")

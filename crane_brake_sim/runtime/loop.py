@@ -28,7 +28,8 @@ from typing import Any, Callable
 import numpy as np
 
 from crane_brake_sim.runtime.clock import WALL, Tick
-from crane_brake_sim.model.actions import SensorFault, action_record, action_to_dict
+from crane_brake_sim.model.actions import (SensorFault, action_record, action_to_dict,
+                                           check_action)
 from crane_brake_sim.recording.cdr import encode_string
 from crane_brake_sim.runtime.commands import (ApplyAction, Command, CommandQueue, EmergencyStop,
                                               Reset, Step, StopReleased)
@@ -293,6 +294,7 @@ class SimulationLoop:
             cmd.finish(False, f"{type(action).__name__} not applied: {run.error}; call reset")
             return
         try:
+            check_action(action)
             if isinstance(action, SensorFault):
                 run.sensors.apply(action, t_s)   # acts on the samples published from t_s on
                 detail = ""
