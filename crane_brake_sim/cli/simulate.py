@@ -259,6 +259,8 @@ def _recorded_inputs(rec, meta) -> list:
         inputs.append((float(meta.stop_time_s), 0,
                        lambda sim, t: sim.trigger_emergency_stop(t, source=source)))
     for i, record in enumerate(getattr(rec, "actions", []) or []):
+        if record.get("coalesced"):  # superseded within its sample: the node did not apply it
+            continue
         action = action_of_record(record)
         if isinstance(action, SensorFault):
             continue

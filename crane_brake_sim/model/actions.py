@@ -50,7 +50,7 @@ ACTION_TYPES = {cls.__name__: cls for cls in (BrakeRelease, BrakeFault, SpeedCom
 #: the brake settings a BrakeFault changes (also node parameters and faults: keys)
 BRAKE_FAULT_SETTINGS = tuple(f.name for f in fields(BrakeFault) if f.name != "brake")
 #: what an applied-action record holds besides the action (``applied_actions``)
-_RECORD_KEYS = ("t_s", "source")
+_RECORD_KEYS = ("t_s", "source", "coalesced")
 
 
 def action_to_dict(action: Action) -> dict[str, Any]:

@@ -147,7 +147,8 @@ def _sensor_action(entry, where, ConfigError, Field) -> Action:
     if mode == "bias" and "value" not in entry:
         raise ConfigError(f"{where}.value: missing (mode bias adds value, a number in the "
                           f"sensor's unit, to {name})")
-    if mode != "bias" and "value" in entry:
+    if mode != "bias" and "value" in entry and entry["value"] not in (0, 0.0):
+        # (0 is what a recording of an older version wrote for every mode: harmless)
         raise ConfigError(f"{where}.value = {entry['value']!r}: only with mode bias (mode {mode} "
                           "takes no value)")
     value = Field(f"{where}.value", float, "bias in the sensor's unit").coerce(entry.get("value", 0.0))

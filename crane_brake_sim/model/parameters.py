@@ -621,7 +621,9 @@ def fault_entry(fault) -> dict:
     a = fault.action
     entry: dict[str, Any] = {"at_s": fault.at_s}
     if isinstance(a, SensorFault):
-        entry.update(sensor=a.sensor, mode=a.mode, value=a.value)
+        entry.update(sensor=a.sensor, mode=a.mode)
+        if a.mode == "bias":
+            entry["value"] = a.value
     elif isinstance(a, BrakeRelease):
         entry.update(brake=a.brake, released=a.released)
     else:

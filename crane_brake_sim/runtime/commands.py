@@ -111,3 +111,33 @@ class CommandQueue:
     def __len__(self) -> int:
         with self.cond:
             return len(self._items)
+
+
+# --------------------------------------------------------------------------- coalescing
+#
+# A controller (or a fault in one) can send commands far faster than the model samples: brake4's
+# release toggled at 10 kHz ended a run in "chattering ... call reset". What one sample of the
+# output can show of a command is its last value, so of the commands to one output (a brake's
+# release, the speed set-point) that fall within one sample period only the last acts; the
+# others are recorded as coalesced. The model's chattering guard is then left to the physics.
+
+def command_slot(cmd: Command) -> tuple | None:
+    """The output a command sets (None: not coalesced: stops, faults, resets, ...)."""
+    from crane_brake_sim.model.actions import BrakeRelease, SpeedCommand
+
+    if not isinstance(cmd, ApplyAction):
+        return None
+    if isinstance(cmd.action, BrakeRelease):
+        return ("release", cmd.action.brake)
+    if isinstance(cmd.action, SpeedCommand):
+        return ("speed",)
+    return None
+
+
+def sample_of(cmd: Command, origin_ns: int, period_ns: int) -> int:
+    """The run's sample period ((k-1) P, k P] a command's instant falls in: k."""
+    return -((origin_ns - cmd.t_ns) // period_ns)
+
+
+def same_sample(a: Command, b: Command, origin_ns: int, period_ns: int) -> bool:
+    return sample_of(a, origin_ns, period_ns) == sample_of(b, origin_ns, period_ns)

@@ -31,6 +31,7 @@ from crane_brake_sim.runtime.clock import WALL, Tick
 from crane_brake_sim.model.actions import (SensorFault, action_record, action_to_dict,
                                            check_action)
 from crane_brake_sim.recording.cdr import encode_string
+from crane_brake_sim.runtime.commands import command_slot, same_sample
 from crane_brake_sim.runtime.commands import (ApplyAction, Command, CommandQueue, EmergencyStop,
                                               Reset, Step, StopReleased)
 from crane_brake_sim.runtime.lookahead import LookaheadWorker
@@ -54,6 +55,7 @@ class SimulationLoop:
         self.sink = sink
         self.log = log
         self._start_recording = start_recording    # run -> RunRecording | None
+        self._held: dict = {}   # output -> the command to it not yet applied (_hold)
         self._on_fatal = on_fatal
         self.publisher = Publisher(sink, log, runtime_status)
         self.run: Run | None = None
@@ -132,6 +134,10 @@ class SimulationLoop:
         run = self.run
         run.stats.missed_ticks += tick.missed
         for i, cmd in enumerate(tick.commands):
+            if command_slot(cmd) is not None:   # a brake release or the speed set-point
+                self._hold(run, cmd)
+                continue
+            self._apply_held(run)               # (commands act in the order they came)
             if isinstance(cmd, Reset):
                 self._reset(run, cmd)
                 later = tick.commands[i + 1:]
@@ -144,6 +150,7 @@ class SimulationLoop:
             self._handle(run, cmd)
         if not tick.advanced:
             return
+        self._apply_held(run)
         now_ns = tick.now_ns
         now_s = (now_ns - run.origin_ns) / 1e9
         self._run_schedule(run, now_s)
@@ -320,6 +327,42 @@ class SimulationLoop:
                + (f" ({detail})" if detail else ""))
         self.log.info(msg)
         cmd.finish(True, msg)
+
+    def _hold(self, run: Run, cmd: ApplyAction) -> None:
+        """Keep a command to an output until the model advances: a later command to the same
+        output within the same sample period replaces it (the replaced one is recorded as
+        coalesced), so a flood of commands reaches the model as at most one change per output
+        and sample (runtime/commands.py)."""
+        slot = command_slot(cmd)
+        held = self._held.get(slot)
+        if held is not None:
+            if same_sample(held, cmd, run.origin_ns, run.period_ns):
+                self._record_coalesced(run, held)
+            else:
+                self._apply_action(run, held)
+        self._held[slot] = cmd
+
+    def _apply_held(self, run: Run) -> None:
+        if self._held:
+            held = sorted(self._held.values(), key=lambda c: c.t_ns)
+            self._held.clear()
+            for cmd in held:
+                self._apply_action(run, cmd)
+
+    def _record_coalesced(self, run: Run, cmd: ApplyAction) -> None:
+        """A command superseded within its sample by a later one to the same output: on
+        ``applied_actions`` and in the file with ``coalesced: true``, not applied."""
+        t_s = (cmd.t_ns - run.origin_ns) / 1e9
+        record = {**action_record(cmd.action, t_s, cmd.source), "coalesced": True}
+        run.stats.coalesced_commands += 1
+        stamp = sample_stamp_ns(run.origin_ns, max(t_s, 0.0))
+        data = encode_string(json.dumps(record, sort_keys=True))
+        self.sink.publish_action(data)
+        if run.recorder is not None:
+            run.recorder.write(self.sink.actions_topic_name, data, stamp, stamp)
+        cmd.finish(True, f"{type(cmd.action).__name__} ({cmd.source}) at t = {t_s:.6f} s "
+                         "coalesced: a later command to the same output in the same sample "
+                         "period acts instead (recorded, not applied)")
 
     def _apply_model_action(self, run: Run, action, t_s: float):
         """The simulator applies ``action`` at ``t_s``. Before the stop the model is not

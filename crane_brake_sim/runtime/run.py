@@ -56,6 +56,7 @@ class RunStats:
     lags: np.ndarray = field(default_factory=lambda: np.zeros(LAG_WINDOW, dtype=np.int64))
     stop_requests: int = 0
     repeated_stops: int = 0
+    coalesced_commands: int = 0     # superseded within their sample (runtime/commands.py)
     started_monotonic_ns: int = 0
 
     def lag_p99_ms(self) -> float:
@@ -384,6 +385,7 @@ def realtime_status(run: Run, clock_status: dict[str, Any], lookahead: str,
         "repeated_stops": s.repeated_stops,
         "last_stop_report": run.last_stop_report,
         "applied_actions": len(run.actions),
+        "coalesced_commands": s.coalesced_commands,
         "outcome": run.outcome,
     }
     if run.actions:
