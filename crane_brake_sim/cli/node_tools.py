@@ -9,7 +9,8 @@ installs without the ros2 CLI (the PyPI venv of tools/install.sh has rclpy but n
 
 Each takes ``--namespace`` (default /crane) and ``--timeout`` (how long to wait for the node,
 default 10 s: DDS discovery takes one to three). Exit status: 0 done; 4 no node answered in
-the namespace within the timeout; 5 the node answered but refused (its reply says why).
+the namespace within the timeout; 5 the node answered but refused (its reply says why); 6 more
+than one node answers in the namespace (``--all`` acts on all of them).
 The ROS domain is the environment's (``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE``).
 """
 from __future__ import annotations
@@ -22,6 +23,7 @@ from .common import EXIT_OK, CliError, info
 
 EXIT_NO_NODE = 4
 EXIT_REFUSED = 5
+EXIT_SEVERAL = 6        # more than one node answers in the namespace (and no --all)
 DEFAULT_NAMESPACE = "/crane"
 DEFAULT_TIMEOUT_S = 10.0
 TELEMETRY_TOPICS = ("rope_force", "girder_moment", "shaft_torques", "brake_torques",
@@ -34,6 +36,9 @@ def _common_arguments(p) -> None:
                    help=f"the node's namespace (default {DEFAULT_NAMESPACE})")
     p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, metavar="SECONDS",
                    help=f"how long to wait for the node (default {DEFAULT_TIMEOUT_S:g} s)")
+    p.add_argument("--all", action="store_true",
+                   help="act although more than one node answers in the namespace (without "
+                        f"it that is refused, exit status {EXIT_SEVERAL})")
 
 
 def add_parsers(sub) -> None:
@@ -115,6 +120,58 @@ def _session():
         raise CliError(f"this command needs rclpy (ROS 2 Jazzy): {exc}") from None
 
 
+# --------------------------------------------------------------------------- how many nodes
+
+def _nodes_answering(session, args) -> int:
+    """How many nodes serve the namespace: the publishers of its status topic that this
+    participant has discovered, or what a node itself counts (``nodes_in_namespace`` on its
+    status: it has been watching since it started), whichever is more. Waits for the first
+    (0 if none within --timeout), then a short while for the discovery of others."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from .ros_session import STATUS_TOPIC, full_name
+
+    topic = full_name(args.namespace, STATUS_TOPIC)
+    reported: list[int] = []
+
+    def on_status(msg) -> None:
+        for st in msg.status:
+            for kv in st.values:
+                if kv.key == "nodes_in_namespace":
+                    try:
+                        reported.append(int(kv.value))
+                    except ValueError:
+                        pass
+        reported.append(1)
+
+    session.subscribe(DiagnosticArray, topic, on_status)
+    deadline = time.monotonic() + args.timeout
+    graph = session.node.count_publishers(topic)
+    while graph == 0 and not reported:
+        if time.monotonic() > deadline:
+            return 0          # the caller's own wait says that no node answered
+        time.sleep(0.02)
+        graph = session.node.count_publishers(topic)
+    # others may be discovered a moment after the first (a tenth of --timeout, 0.5 to 2 s)
+    settle = time.monotonic() + min(2.0, max(0.5, 0.1 * args.timeout))
+    while time.monotonic() < settle and max(graph, *reported, 0) < 2:
+        time.sleep(0.05)
+        graph = session.node.count_publishers(topic)
+    return max(graph, *reported, 0)
+
+
+def _check_single(session, args, verb: str) -> int:
+    n = _nodes_answering(session, args)
+    if n > 1 and not args.all:
+        raise CliError(f"{n} nodes answer in {args.namespace} (two brake_sim_node in one "
+                       f"namespace on this ROS domain): refusing to {verb} more than one; give "
+                       f"--all to {verb} all {n}, or give each node its own namespace",
+                       EXIT_SEVERAL)
+    if n > 1:
+        info(f"{n} nodes answer in {args.namespace}: --all, so all of them")
+    return n
+
+
 # --------------------------------------------------------------------------- stop / reset
 
 def _call(args, relative: str, done_verb: str) -> int:
@@ -123,6 +180,7 @@ def _call(args, relative: str, done_verb: str) -> int:
     _check(args)
     service = full_name(args.namespace, relative)
     with _session() as session:
+        _check_single(session, args, "stop" if "stop" in relative else "reset")
         try:
             ok, message = session.call_trigger(service, args.timeout)
         except NoNodeError as exc:
@@ -144,6 +202,7 @@ def run_stop(args) -> int:
 
     topic = full_name(args.namespace, EMERGENCY_STOP_TOPIC)
     with _session() as session:
+        _check_single(session, args, "stop")
         pub = session.node.create_publisher(
             Bool, topic, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         deadline = time.monotonic() + args.timeout
@@ -249,6 +308,7 @@ def run_watch(args) -> int:
                 what = ("no status message" if not state.status else "no telemetry")
                 raise _no_node(args, what)
             time.sleep(0.02)
+        _check_single(session, args, "watch")
         shown = 0
         try:
             while True:

@@ -43,6 +43,7 @@ from crane_brake_sim.model.parameters import (Config, ConfigError, brake_setting
 from crane_brake_sim.recording import run_metadata
 from crane_brake_sim.recording.cdr import SampleEncoder
 from crane_brake_sim.ros import messages as M
+from crane_brake_sim.ros.twins import TwinWatch
 from crane_brake_sim.ros.param_bridge import (NEXT_RESET_NOTE, NODE_FLOAT_PARAMETERS,
                                               declare_config_parameters,
                                               integer_overrides_as_floats, integers_as_floats,
@@ -138,6 +139,7 @@ class BrakeSimNode(Node):
         self.queue = CommandQueue(self.clock)
         self.sink = RosSink(self, self.clock_mode,
                             self.get_parameter("telemetry_history_depth").value)
+        self.twins = TwinWatch(self, self.sink.status_topic_name, self._log)
         self._stop_sub = self.create_subscription(Bool, M.EMERGENCY_STOP_TOPIC, self._on_stop_msg,
                                                   STOP_QOS)
         self.sink.stop_topic_name = self._stop_sub.topic_name
@@ -243,7 +245,7 @@ class BrakeSimNode(Node):
             clock["unpublished_messages"] = self.sink.unpublished
         if self.sink.retries:
             clock["publish_retries"] = self.sink.retries
-        return realtime_status(run, clock, lookahead, pending)
+        return self.twins.annotate(realtime_status(run, clock, lookahead, pending))
 
     def _on_fatal(self, message: str) -> None:
         if not self.context.ok():
