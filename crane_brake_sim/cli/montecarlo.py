@@ -22,8 +22,8 @@ from crane_brake_sim.studies.table import STATUS_COLUMN, typed_rows, unit_of
 
 from .common import (EXIT_MODEL, EXIT_OK, CliError, Outputs, fmt_value, info, json_text,
                      load_run_config, table, warn)
-from .study_args import (add_runner_arguments, check_runner_arguments, finished_message,
-                         study_reporters)
+from .study_args import (add_runner_arguments, check_runner_arguments, check_study_size,
+                         finished_message, study_reporters)
 
 RUN_COLUMN = "run"
 REPORTED = ("braking_time_s", "braking_distance_m", "peak_rope_force_N", "dynamic_factor",
@@ -104,14 +104,25 @@ def report_text(report: Mapping[str, Any]) -> str:
 
 
 def run(args) -> int:
+    from crane_brake_sim.studies.table import partial_path
+
     from . import study_plots
+    from .paths import check_distinct, in_directory
 
     study = sampling.load_study(args.study, runs=args.runs)
     check_runner_arguments(args)
+    check_study_size(study.runs, f"{len(study.uncertain)} uncertain parameter(s) of "
+                     f"{Path(args.study).name}", args)
     base = load_run_config(study.scenario, (), None, extra=_fixed(study))
     out = Path(args.out) if args.out else Path(Path(args.study).stem + ".parquet")
+    check_distinct([("STUDY", args.study), ("the study's scenario", study.scenario)],
+                   [("--out", out), ("the partial table", partial_path(out)),
+                    *in_directory("--report", args.report, ("report.json",))])
+    if args.report:  # before the runs, not after them
+        Outputs.check_directory(args.report, "--report")
     points = study_points(study)
     _check_bounds(base, study)
+    _check_limit_columns(base, study, points)
     res = run_study(base, points, out, bhash=study_hash(base_values_of(base), study.keys, study.spec()),
                     parameter_columns=study.keys,
                     description={"kind": "montecarlo", "study": str(study.path),
@@ -152,6 +163,27 @@ def _fixed(study) -> dict:
         return coerce_values(study.fixed)
     except ConfigError as exc:
         raise CliError(f"{study.path}: set: {exc}") from None
+
+
+def _check_limit_columns(base, study, points: Sequence[StudyPoint]) -> None:
+    """A limit on a column the runs do not have is refused before the first run, not after
+    all of them: one run of the first point gives the columns (as worstcase checks its
+    quantity). If that run fails, the report's own check after the runs still applies."""
+    if not study.limits or not points:
+        return
+    from crane_brake_sim.studies.points import run_point
+    from crane_brake_sim.studies.table import TAIL_COLUMNS
+
+    probe = run_point(base, points[0].overrides)
+    if probe.error:
+        return
+    known = {*probe.row, *points[0].columns, STATUS_COLUMN, *TAIL_COLUMNS}
+    unknown = [lim.column for lim in study.limits if lim.column not in known]
+    if unknown:
+        numeric = sorted(k for k, v in probe.row.items()
+                         if isinstance(v, (int, float)) and not isinstance(v, bool))
+        raise CliError(f"{study.path}: limits on unknown summary column(s) "
+                       f"{', '.join(unknown)}; allowed: {', '.join(numeric)}")
 
 
 def _check_bounds(base, study) -> None:

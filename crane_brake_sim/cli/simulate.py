@@ -81,15 +81,23 @@ def add_parser(sub) -> None:
 
 # --------------------------------------------------------------------------- helpers
 
+CSV_FILES = ("telemetry.csv", "events.csv", "summary.csv")
+
+
 def _check_outputs(args, outs: Outputs) -> None:
+    from .paths import check_distinct, in_directory
+
+    inputs = [("--from", args.from_file)] if args.from_file else [("scenario", args.scenario)]
+    check_distinct(inputs, [("--out", args.out), ("--json", args.json),
+                            *in_directory("--csv", args.csv, CSV_FILES)])
     if args.out:
         outs.check_file(args.out, "--out")
     if args.json:
         outs.check_file(args.json, "--json")
     for opt in ("csv", "plot"):
         path = getattr(args, opt)
-        if path and Path(path).exists() and not Path(path).is_dir():
-            raise CliError(f"--{opt} {path}: exists and is not a directory")
+        if path:
+            outs.check_directory(path, f"--{opt}")
 
 
 def _fixed_duration(args) -> bool:
@@ -154,9 +162,10 @@ def _write_outputs(args, outs: Outputs, result, summary: dict, *, config_file: s
         json_data.setdefault("outputs", {})["mcap"] = {"path": str(args.out), **facts}
     if args.csv:
         d = outs.directory(args.csv, "--csv")
-        export.write_telemetry_csv(outs.file(d / "telemetry.csv"), result.telemetry)
-        export.write_events_csv(outs.file(d / "events.csv"), result.events)
-        export.write_summary_csv(outs.file(d / "summary.csv"), flatten_summary(summary))
+        telemetry_csv, events_csv, summary_csv = (d / name for name in CSV_FILES)
+        export.write_telemetry_csv(outs.file(telemetry_csv), result.telemetry)
+        export.write_events_csv(outs.file(events_csv), result.events)
+        export.write_summary_csv(outs.file(summary_csv), flatten_summary(summary))
         json_data.setdefault("outputs", {})["csv"] = str(d)
     if args.plot:
         from . import plots
@@ -250,6 +259,8 @@ def _recorded_inputs(rec, meta) -> list:
         inputs.append((float(meta.stop_time_s), 0,
                        lambda sim, t: sim.trigger_emergency_stop(t, source=source)))
     for i, record in enumerate(getattr(rec, "actions", []) or []):
+        if record.get("coalesced"):  # superseded within its sample: the node did not apply it
+            continue
         action = action_of_record(record)
         if isinstance(action, SensorFault):
             continue
@@ -350,6 +361,8 @@ def replay(args) -> int:
         raise CliError(str(exc)) from None
     if rec.metadata is None:
         raise CliError(f"{args.from_file}: cannot re-run: {rec.metadata_error}")
+    if rec.damage:  # the lost chunks may hold actions the re-run would miss
+        raise CliError(f"{args.from_file}: cannot re-run: {rec.damage}")
     for w in rec.warnings:
         warn(w)
     meta = rec.metadata

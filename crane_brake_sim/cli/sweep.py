@@ -14,6 +14,7 @@ rows are retried.
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -26,8 +27,8 @@ from crane_brake_sim.studies.grid import (Axis, expand, grid_keys, load_grid_fil
 from crane_brake_sim.studies.table import STATUS_COLUMN, typed_rows
 
 from .common import (EXIT_MODEL, EXIT_OK, CliError, Outputs, fmt_value, info, table, warn)
-from .study_args import (add_runner_arguments, check_runner_arguments, finished_message,
-                         study_reporters)
+from .study_args import (add_runner_arguments, check_runner_arguments, check_study_size,
+                         finished_message, study_reporters)
 
 MAX_HISTORY_RUNS = 8
 
@@ -132,7 +133,18 @@ def resolve_axes(args) -> tuple[list[Axis], str | None, dict]:
 def run(args) -> int:
     from .common import load_run_config
 
+    from crane_brake_sim.studies.table import partial_path
+
+    from .paths import check_distinct
+
     axes, scenario, fixed = resolve_axes(args)
+    check_runner_arguments(args)
+    check_study_size(math.prod(len(a.values) for a in axes),
+                     " x ".join(f"{len(a.values):,} {a.name}" for a in axes), args)
+    check_distinct([("scenario", scenario), ("--grid-file", args.grid_file)],
+                   [("--out", args.out), ("the partial table", partial_path(Path(args.out)))])
+    if args.plot:  # before the runs, not after them
+        Outputs.check_directory(args.plot, "--plot")
     base = load_run_config(scenario, args.set, args.duration, extra=_fixed_overrides(fixed))
     check_runner_arguments(args)
     res = run_sweep(base, axes, args.out, jobs=args.jobs, scheduler=args.scheduler,

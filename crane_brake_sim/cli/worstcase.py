@@ -65,6 +65,9 @@ def _check(args) -> tuple[str, bool]:
         v = getattr(args, name)
         if v is not None and v < 1:
             raise CliError(f"--{name} {v}: must be >= 1")
+    if args.scheduler is not None and not args.scheduler.strip():
+        raise CliError("--scheduler '': empty; allowed: tcp://HOST:PORT of a Dask scheduler, "
+                       "or 'local' (leave the option out to run on local processes)")
     if not 0 < args.tol < 1:
         raise CliError(f"--tol {args.tol:g}: must be > 0 and < 1")
     if not 0 < args.confirm_step <= 0.5:
@@ -104,7 +107,12 @@ def _check_quantity(base, bounds, column: str, option: str) -> None:
 def run(args) -> int:
     from .common import load_run_config
 
+    from .paths import check_distinct
+
     column, maximize = _check(args)
+    check_distinct([("scenario", args.scenario)], [("--json", args.json)])
+    if args.json:
+        Outputs().check_file(args.json, "--json")
     bounds = _bounds(args)
     base = load_run_config(args.scenario, args.set, args.duration)
     _check_quantity(base, bounds, column, "--minimize" if args.minimize else "--maximize")

@@ -7,6 +7,7 @@ A module of its own so that the configuration (:mod:`.parameters`) and the ``fau
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from typing import Any
 
@@ -52,6 +53,11 @@ class Field:
     def coerce(self, value: Any) -> Any:
         """Return ``value`` as this field's type, or raise ConfigError."""
         if isinstance(value, str) and self.kind is not str:
+            if self.kind in (int, float) and _BASE_60.match(value.strip()):
+                raise ConfigError(
+                    f"{self.key} = {value!r}: a base-60 number (YAML 1.1 would read it as "
+                    f"{yaml.safe_load(value.strip())!r}); must be {self.allowed()} written as a "
+                    f"plain decimal number ({self.description})")
             value = _parse_scalar(value)
         kind = self.kind
         if kind is bool:
@@ -90,6 +96,11 @@ class Field:
 
 def _fmt(x: float) -> str:
     return f"{x:g}"
+
+
+# YAML 1.1's sexagesimal ints and floats (``5:00`` is 300, ``1:2:3`` is 3723): gone in YAML 1.2,
+# and on a command line a typo, never meant
+_BASE_60 = re.compile(r"^[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+(?:\.[0-9_]*)?$")
 
 
 def _parse_scalar(text: str) -> Any:

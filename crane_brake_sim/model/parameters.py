@@ -19,6 +19,7 @@ from typing import Any, Iterable, Mapping
 
 import yaml
 
+from .actions import SpeedCommand
 from .faults import parse_faults
 # the schema's building blocks (model/fields.py) are part of this module's API
 from .fields import (BODY_NAMES, BRAKE_BODIES, BRAKE_FIELDS, ConfigError, Field,  # noqa: F401
@@ -372,6 +373,7 @@ _StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
                               _construct_unique_mapping)
 
 
+
 def load_yaml_text(text: str, path: str | os.PathLike) -> Any:
     """Parse YAML ``text`` read from ``path``, refusing duplicate keys (ConfigError names the
     key, the file and both lines)."""
@@ -398,6 +400,29 @@ def read_text_file(path: Path) -> str:
                           f"{exc.start} is not UTF-8); expected a YAML configuration") from None
 
 
+_TREES: dict[tuple, Any] = {}
+
+
+def _file_tree(path: Path) -> Any:
+    """The YAML tree of a configuration file, parsed once per load however many readers
+    want it (the flat keys, the ``faults:`` list, the ``extends:`` chain each used to parse
+    it again: four parses of a long schedule); keyed by path, size and modification time.
+    The trees are shared: callers do not change them."""
+    try:
+        st = path.stat()
+        key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    except OSError:
+        key = None
+    if key is not None and key in _TREES:
+        return _TREES[key]
+    tree = load_yaml_text(read_text_file(path), path)
+    if key is not None:
+        if len(_TREES) >= 32:
+            _TREES.clear()
+        _TREES[key] = tree
+    return tree
+
+
 def read_yaml(path: str | os.PathLike, _chain: tuple[Path, ...] = ()) -> dict[str, Any]:
     """Flat keys of one YAML file; follows ``extends:`` (a base file relative to this one).
 
@@ -408,7 +433,7 @@ def read_yaml(path: str | os.PathLike, _chain: tuple[Path, ...] = ()) -> dict[st
         cycle = " -> ".join(str(p) for p in (*_chain[_chain.index(here):], here))
         raise ConfigError(f"{_chain[-1]}: extends: {path}: cycle of extends ({cycle}); "
                           "allowed: a chain of base files that ends")
-    tree = load_yaml_text(read_text_file(path), path)
+    tree = _file_tree(path)
     if tree is None:
         tree = {}
     if not isinstance(tree, Mapping):
@@ -467,7 +492,7 @@ def read_faults(path: str | os.PathLike, _chain: tuple[Path, ...] = ()) -> list 
     here = path.resolve()
     if here in _chain:
         return None  # read_yaml reports the cycle
-    tree = load_yaml_text(read_text_file(path), path)
+    tree = _file_tree(path)
     if not isinstance(tree, Mapping):
         return None
     if "faults" in tree:
@@ -483,7 +508,9 @@ def fault_entry(fault) -> dict:
     a = fault.action
     entry: dict[str, Any] = {"at_s": fault.at_s}
     if isinstance(a, SensorFault):
-        entry.update(sensor=a.sensor, mode=a.mode, value=a.value)
+        entry.update(sensor=a.sensor, mode=a.mode)
+        if a.mode == "bias":
+            entry["value"] = a.value
     elif isinstance(a, BrakeRelease):
         entry.update(brake=a.brake, released=a.released)
     else:
@@ -498,14 +525,14 @@ def _chain_end(path: str | os.PathLike) -> Path:
     path, seen = Path(path), set()
     while _has_extends(path) and path.resolve() not in seen:
         seen.add(path.resolve())
-        tree = yaml.load(path.read_text(), Loader=_SafeLoader) or {}
+        tree = _file_tree(path) or {}
         path = path.parent / str(tree["extends"])
     return path
 
 
 def _has_extends(path: str | os.PathLike) -> bool:
     try:
-        tree = yaml.load(Path(path).read_text(), Loader=_SafeLoader) or {}
+        tree = _file_tree(Path(path)) or {}
     except (OSError, ValueError, yaml.YAMLError):  # read_yaml has reported it already
         return False
     return isinstance(tree, Mapping) and "extends" in tree
@@ -667,3 +694,18 @@ def _cross_check(cfg: Config) -> None:
                 if key not in table:
                     sub = "inertia_kgm2" if key.startswith("J") else "stiffness_Nm_per_rad"
                     raise ConfigError(f"crane.drivetrain.{sub}.{key}: missing (a brake acts on {end})")
+
+
+def check_action(action) -> None:
+    """ValueError (one line: the value and what is allowed) for an action no crane can take;
+    the node refuses it as it refuses a bad parameter, and keeps running. A speed command is
+    bounded as the ``motor_speed_rpm`` parameter is (a command of 1e9 rpm was applied, "reached
+    at 1404493 s")."""
+    if isinstance(action, SpeedCommand):
+        field = SCHEMA["motor_speed_rpm"]
+        try:
+            field.coerce(action.rpm)
+        except ConfigError:
+            raise ValueError(f"speed_command = {action.rpm!r} rpm: must be {field.allowed()} "
+                             "(the drive's speed range, as motor_speed_rpm)") from None
+

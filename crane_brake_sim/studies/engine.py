@@ -73,7 +73,8 @@ def validate_points(base, points: Sequence[StudyPoint]) -> None:
 
 
 def _prepare_table(out: Path, partial: Path, keys: Sequence[str], bhash: str, fresh: bool,
-                   info: Callable[[str], None], label: str
+                   info: Callable[[str], None], label: str, params: Sequence[str] = (),
+                   warn: Callable[[str], None] | None = None
                    ) -> tuple[list[str], list[dict[str, str]]]:
     """Header and kept rows of an earlier run of this study; the partial file holds them."""
     if not out.parent.is_dir():
@@ -99,17 +100,24 @@ def _prepare_table(out: Path, partial: Path, keys: Sequence[str], bhash: str, fr
     if sorted(file_keys) != sorted(keys):
         raise StudyError(f"{source}: holds a {label} over {', '.join(file_keys)}, not over "
                          f"{', '.join(keys)}; use another --out or --fresh")
+    header, rows, damaged, repeated = T.validate_resumed_rows(header, rows, keys, params)
     hashes = {r.get("base_hash") for r in rows if r.get(T.STATUS_COLUMN) == "ok"}
     if hashes - {bhash}:
         raise StudyError(f"{source}: was computed with other fixed settings (scenario, --set, "
                          "--duration, study file); use another --out or --fresh")
     kept = [r for r in rows if r.get(T.STATUS_COLUMN) == "ok"]
     retried = len(rows) - len(kept)
-    if dropped or retried:
-        info(f"{source}: dropped {dropped} incomplete and {retried} failed row(s); they are "
-             "run again")
+    if dropped or retried or damaged or repeated:
+        # rows lost to damage are said even with --quiet (the progress bar is what it hides)
+        ((warn or info) if damaged or repeated else info)(f"{source}: dropped {dropped} incomplete and {retried} failed row(s)"
+             + (f", {damaged} damaged row(s) (a cell that does not read back as written, or a "
+                "row check that does not match)" if damaged else "")
+             + (f", {repeated} repeated row(s) of a point already in the table (the first "
+                "kept)" if repeated else "")
+             + "; they are run again")
     # the table continues under the partial name until the study is complete
-    T.write_csv_table(partial, header, ([r.get(c, "") for c in header] for r in kept))
+    T.write_csv_table(partial, T.partial_header(header),
+                      (T.partial_cells([r.get(c, "") for c in header]) for r in kept))
     if source == out:
         out.unlink()
     return header, kept
@@ -120,14 +128,16 @@ def run_study(base, points: Sequence[StudyPoint], out: str | Path, *, bhash: str
               scheduler: str | None = None, jobs: int | None = None, fresh: bool = False,
               validate: bool = True, log: Callable[[str], None] | None = None,
               progress: Callable[[int], Callable[[int], None]] | None = None,
+              warn: Callable[[str], None] | None = None,
               label: str = "study", points_label: str | None = None,
               runner=None) -> StudyResult:
     """Run the points not yet in ``out``; returns the finished table.
 
     ``log(message)`` receives the study's messages (what it keeps, reruns and runs where);
     ``progress(total)``, called once before the runs, returns the function that is called with
-    the number of finished runs after each. Both default to silence (the CLI passes its
-    stderr messages and progress bar).
+    the number of finished runs after each; ``warn(message)`` receives what must be said even
+    when ``log`` is quiet (resumed rows dropped as damaged; default: ``log``). All default to
+    silence (the CLI passes its stderr messages and progress bar).
     """
     info = log or (lambda message: None)
 
@@ -137,7 +147,8 @@ def run_study(base, points: Sequence[StudyPoint], out: str | Path, *, bhash: str
     params = set(parameter_columns)
     if validate:
         validate_points(base, points)
-    header, kept = _prepare_table(out, partial, keys, bhash, fresh, info, label)
+    header, kept = _prepare_table(out, partial, keys, bhash, fresh, info, label, params,
+                                  warn)
 
     def row_id(r: Mapping[str, str]) -> tuple:
         try:
@@ -160,14 +171,20 @@ def run_study(base, points: Sequence[StudyPoint], out: str | Path, *, bhash: str
     def open_table() -> None:
         nonlocal fh
         if not partial.exists():
-            T.write_csv_table(partial, header, [])
-        fh = open(partial, "a", encoding="utf-8", newline="")
+            T.write_csv_table(partial, T.partial_header(header), [])
+        try:
+            fh = open(partial, "a", encoding="utf-8", newline="")
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(partial)) from None
 
     def write_row(index: int, result) -> None:
         cells = T.row_cells(header, points[index].columns, result.row, result.wall_time_s,
                             result.error, bhash)
-        fh.write(T.csv_line(cells))
-        fh.flush()
+        try:
+            fh.write(T.csv_line(T.partial_cells(cells)))
+            fh.flush()
+        except OSError as exc:  # e.g. disk full: name the table, not no file at all
+            raise OSError(exc.errno, exc.strerror, str(partial)) from None
         new_rows.append(dict(zip(header, cells)))
 
     def record(index: int, result) -> None:
