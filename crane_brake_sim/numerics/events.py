@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ROOT_XTOL = 1e-12  # s
+from .tolerances import ROOT_XTOL  # noqa: F401 - (its users import it from here too)
 
 STUCK = 0  # friction-element state; otherwise the sign of its slip speed (+1 / -1)
 

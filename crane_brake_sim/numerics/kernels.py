@@ -38,9 +38,7 @@ except ImportError:  # pragma: no cover - depends on the installation
 AVAILABLE = numba is not None
 ENABLED = AVAILABLE  # the callers' switch (set_enabled: tests compare both paths)
 
-# as modal._EXPONENT_FLOOR: every exponential stays above 1e-125 (no denormals)
-_EXPONENT_FLOOR = -287.0
-_EIGHT_EPS = 8.0 * float(np.finfo(float).eps)  # (as simulator._time_tolerance)
+from .tolerances import EIGHT_EPS, EXPONENT_FLOOR
 
 
 def set_enabled(on: bool) -> bool:
@@ -63,8 +61,8 @@ def _jit(func):
 
 @_jit
 def _floored(s):
-    if s.real < _EXPONENT_FLOOR:
-        return complex(_EXPONENT_FLOOR, s.imag)
+    if s.real < EXPONENT_FLOOR:
+        return complex(EXPONENT_FLOOR, s.imag)
     return s
 
 
@@ -904,7 +902,7 @@ def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, 
         r0 = np.dot(R0, x0)
         for i in range(n_ev):
             prev[i] = min(sign[i] * r0[i] + P[i, 0], 0.0)
-    while t_cur < t_seg - 1e-15 and status == 0:
+    while t_cur < t_seg - (1e-12 + EIGHT_EPS * abs(t_seg)) and status == 0:
         t_chunk = min(t_seg, t_cur + n_points * event_step)
         n_points = min(growth * n_points, max_points)
         grid, tau, out, first, cols, j0 = scan_chunk(
@@ -946,7 +944,7 @@ def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, 
             n = k_last - next_sample + 1
             p0 = next_sample * sub - j0
             stop = p0 + (n - 1) * sub + 1
-            tol = 1e-12 + _EIGHT_EPS * abs(t_chunk)
+            tol = 1e-12 + EIGHT_EPS * abs(t_chunk)  # (tolerances.time_tolerance)
             t_first = sample_start + float(next_sample) * dt
             t_last = sample_start + float(k_last) * dt
             if not (p0 >= 0 and stop <= K and abs(grid[p0] - t_first) < tol

@@ -29,6 +29,7 @@ import scipy.linalg
 import scipy.linalg.lapack
 
 from . import kernels
+from .tolerances import EXPONENT_FLOOR
 
 _ZERO_EIGENVALUE = 1e-6  # 1/s: modes this slow (the rigid-body mode) use the phi series
 
@@ -401,11 +402,10 @@ class Program:
         return f
 
 
-# Exponents are floored at -287 (e^-287 ~ 1e-125): every exponential, and every product
-# of two in the blocked evaluation, stays above 1e-250, so no denormal (slow on x86) is
-# formed here or in the product with the coefficients. The error is below 1e-125 of a
+# Exponents are floored at EXPONENT_FLOOR (e^-287 ~ 1e-125): every exponential, and every
+# product of two in the blocked evaluation, stays above 1e-250, so no denormal (slow on x86)
+# is formed here or in the product with the coefficients. The error is below 1e-125 of a
 # coefficient: nothing a double carries next to the other terms.
-_EXPONENT_FLOOR = -287.0
 _DECAYED = -80.0  # exponent below which a mode is left out of a whole grid
 # Points per block of the blocked exponentials: fixed (not sqrt(n), which would cost about
 # as much) so that a grid's values do not depend on its length: a chunk cut shorter gives
@@ -448,9 +448,9 @@ def _uniform_grid_prefix(tau: np.ndarray, step: float) -> int:
 
 def _floored_exp(s: np.ndarray) -> np.ndarray:
     if s.dtype.kind == "c":
-        np.maximum(s.real, _EXPONENT_FLOOR, out=s.real)
+        np.maximum(s.real, EXPONENT_FLOOR, out=s.real)
     else:
-        np.maximum(s, _EXPONENT_FLOOR, out=s)
+        np.maximum(s, EXPONENT_FLOOR, out=s)
     return np.exp(s, out=s)
 
 

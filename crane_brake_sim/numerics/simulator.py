@@ -41,7 +41,8 @@ from ..model.parameters import BRAKE_FIELDS, Config, stop_category
 from ..model.telemetry import (BRAKE_FAILED, BRAKE_OPEN, PHASE_BRAKING, PHASE_HELD,
                                PHASE_NAMES, PHASE_RUNNING, Event, ExactExtrema, Telemetry)
 from .brake_linings import BrakeLining
-from .events import (ROOT_XTOL, SLACK_LOOSE, SLACK_STRETCHED, STUCK, first_crossing,
+from .tolerances import ROOT_XTOL, SIMULTANEOUS, time_tolerance
+from .events import (SLACK_LOOSE, SLACK_STRETCHED, STUCK, first_crossing,
                      locate_root)
 from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, DRIVE_RAMP, EV_BRAKE_SPEED,
                     EV_LIMIT_LOWER, EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveLoop,
@@ -53,7 +54,6 @@ from .run_length import MAX_DURATION_S, SETTLE_S
 from .segment import (_BRAKE_CODES, _NO_EXTREMA, REFINE_POINTS, ModeData, SegmentPlan,
                       refine_extrema)
 
-_SIMULTANEOUS = 1e-10   # s: events closer than this are handled together
 _NO_EVENTS = np.zeros(0)  # (a mode without event functions)
 _CHUNK_POINTS = 4000    # grid points evaluated at once, at most
 _FIRST_CHUNK_POINTS = 32  # a segment starts with this many grid points (most are short) ...
@@ -63,13 +63,7 @@ _CHATTER_EVENTS = 500   # this many switching events ...
 _CHATTER_WINDOW = 1e-3  # ... within this time (s) is reported as chattering
 
 
-def _time_tolerance(t: float) -> float:
-    """How far apart two clock times near t may be and still be the same instant: 1e-12 s,
-    or a few roundings of t where the clock reads more than about 500 s (a long node run)."""
-    return 1e-12 + _EIGHT_EPS * abs(t)
-
-
-_EIGHT_EPS = 8.0 * float(np.finfo(float).eps)
+_time_tolerance = time_tolerance  # (the module's name for it)
 
 
 # What one friction/rope mode of a crane needs (segment.ModeData: its eigendecomposition, the
@@ -364,7 +358,7 @@ class BrakingSimulator:
                 if math.isfinite(t_end_s) and t_end_s > self.time_s else 0)
         self._buffer = buffer = _TelemetryBuffer(self, max(rows, 0))
         try:
-            while self.time_s < t_end_s - 1e-15:
+            while self.time_s < t_end_s - _time_tolerance(t_end_s):
                 if self._ended_at is not None:
                     raw = self._run_ended(t_end_s)
                 elif not self._dynamic:
@@ -672,9 +666,6 @@ class BrakingSimulator:
             self._drive.add_forcing(self._drive_mode, w_ref, ref_slope, b0, b1)
         return b0[keep], b1[keep]
 
-    def _torque_row(self, body: int, T_row: np.ndarray) -> np.ndarray:
-        return self.model.body_torque_rows(T_row)[body]
-
     def _run_braking(self, t_end: float) -> tuple | None:
         """One segment of constant mode, from the model time to an event or ``t_end``."""
         self._handle_due_drive_times(self.time_s)  # (a stop or command at the model time)
@@ -684,7 +675,7 @@ class BrakingSimulator:
         plan = SegmentPlan(self, t0)
         t_seg = min(t_end, self._next_drive_time(t0), self._next_boundary(t0))
         for tb in self._breakpoints:
-            if tb > t0 + 1e-15:
+            if tb > t0 + _time_tolerance(t0):
                 t_seg = min(t_seg, tb)
                 break
         origin = self._grid_origin(t0)  # (the event grid of this segment)
@@ -759,7 +750,7 @@ class BrakingSimulator:
         self.time_s = t_new
         if found is not None:
             self._switch(t_new, found[1])
-        elif any(abs(t_new - tb) < 1e-15 for tb in self._breakpoints):
+        elif any(abs(t_new - tb) <= _time_tolerance(t_new) for tb in self._breakpoints):
             self._record(t_new, "capacity", "brakes", "capacity profile breakpoint")
             self._resolve_modes(t_new, set())
             self._update_phase(t_new)
@@ -786,7 +777,7 @@ class BrakingSimulator:
             S, B = mdl.m - 1, len(mdl.brakes)
             consts = self._fused = (
                 _POLY, _BLOCK, float(start), float(h), int(sub), float(self._event_step),
-                _FIRST_CHUNK_POINTS, _CHUNK_GROWTH, _CHUNK_POINTS, ROOT_XTOL, _SIMULTANEOUS,
+                _FIRST_CHUNK_POINTS, _CHUNK_GROWTH, _CHUNK_POINTS, ROOT_XTOL, SIMULTANEOUS,
                 self.start_time_s, 1.0 / self.sample_rate_hz, int(mdl.iint), S + 2 + B, S,
                 float(mdl.i_g), np.array([o["q"].start, o["q"].stop, o["w"].start, o["w"].stop, o["vq"],
                           o["delta"], o["Nd_a"], o["moment"]], dtype=np.int64),
@@ -818,7 +809,7 @@ class BrakingSimulator:
         prev = None  # event functions at t_cur: the last grid row of the previous chunk
         pieces = []  # (sample times, evaluated outputs) of each chunk
         grid_values = _GridValues()  # (tau, quantities) on the event grid, for the extrema
-        while t_cur < t_seg - 1e-15 and found is None:
+        while t_cur < t_seg - _time_tolerance(t_seg) and found is None:
             # grow the chunk while no event shows up, so a short segment costs little
             t_chunk = min(t_seg, t_cur + n_points * self._event_step)
             n_points = min(_CHUNK_GROWTH * n_points, _CHUNK_POINTS)
@@ -846,7 +837,7 @@ class BrakingSimulator:
                              for col in cols]
                     tau_e = min(roots)
                     found = (tau_e, [plan.funcs[c] for c, r in zip(cols, roots)
-                                     if r - tau_e <= _SIMULTANEOUS])
+                                     if r - tau_e <= SIMULTANEOUS])
                     t_chunk = t0 + tau_e
                 prev = G[-1]
             # (the grid points before the event: a prefix)
@@ -898,7 +889,7 @@ class BrakingSimulator:
             start, h, j_seg, sub, t0, t_seg,
             (self._event_step, _FIRST_CHUNK_POINTS, _CHUNK_GROWTH, _CHUNK_POINTS),
             plan.data.EVENTS, (plan.data.R0, plan.x0[plan.keep], plan.sign, plan.P),
-            (ROOT_XTOL, _SIMULTANEOUS),
+            (ROOT_XTOL, SIMULTANEOUS),
             (self.start_time_s, 1.0 / self.sample_rate_hz, self._next_sample),
             (self.stop_time_s is not None, n_out, program.template.offsets[1] - n_out,
              plan.power_columns()[0], s, cap0, slope))
@@ -1292,11 +1283,6 @@ class BrakingSimulator:
         """Sum of all torques on ``body`` except its brake / resistance (drum axis)."""
         return float(self._rope_rows()[1][body] @ self._x)
 
-    def _capacity_now(self, body: int, t: float) -> float:
-        if body in self._brake_of_body:
-            return self._capacity(body, t)[0]
-        return float(self._rope_rows()[2] @ self._x)
-
     def _resolve_modes(self, t: float, zero_speed: set) -> None:
         """Make the friction states consistent with the state at time t."""
         mdl = self.model
@@ -1316,7 +1302,7 @@ class BrakingSimulator:
                 w = self._x[mdl.w_index(body)]
                 tq = float(torque_rows[body] @ self._x)  # as _holding_torque(body)
                 cap = (brake_caps[body] if body in brake_caps
-                       else float(resist_row @ self._x))  # _capacity_now
+                       else float(resist_row @ self._x))  # the resistance's capacity
                 name = mdl.body_names[body]
                 if s == STUCK:
                     if abs(tq) > cap:
@@ -1653,7 +1639,7 @@ class BrakingSimulator:
         return times + self._reference.boundaries_after(self.start_time_s)
 
     def _next_drive_time(self, t0: float) -> float:
-        later = [t for t in self._drive_times() if t > t0 + 1e-15]
+        later = [t for t in self._drive_times() if t > t0 + _time_tolerance(t0)]
         return min(later) if later else np.inf
 
     def _handle_due_drive_times(self, t: float) -> None:
@@ -1963,29 +1949,15 @@ class BrakingSimulator:
 
     # ------------------------------------------------------------------ outputs
 
-    def _telemetry(self, times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity,
-                   states, work, phase) -> Telemetry:
-        """Telemetry from the twists q (K, m-1), speeds w (K, m), hook speed, girder moment,
-        drum angle and the force/torque arrays (all drum-referred)."""
-        return self._build_telemetry([self._raw_block(times, q, w, vq, moment, theta5, hook, T,
-                                                      resist, brake_torque, capacity, states,
-                                                      work, phase)])
-
     def _raw_block(self, times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity,
                    states, work, phase) -> tuple:
-        """What :meth:`_telemetry` needs of one block, with the body angles from the drum
-        angle and the twists (q_s = theta_s - theta_s+1): the blocks of one advance_to are
-        joined in these arrays and made into one Telemetry (_build_telemetry), every field
-        of which is computed sample by sample from them."""
+        """One block of samples as the arrays the Telemetry's fields are computed from, sample
+        by sample (_final_fields), with the body angles from the drum angle and the twists
+        (q_s = theta_s - theta_s+1): the twists q (K, m-1), speeds w (K, m), hook speed,
+        girder moment, drum angle and the force/torque arrays (all drum-referred)."""
         theta = theta5[:, None] + q @ self._twist_to_angle
         return (times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity, states,
                 work, phase, theta)
-
-    def _build_telemetry(self, raws: list) -> Telemetry:
-        buffer = _TelemetryBuffer(self, sum(len(r[0]) for r in raws))
-        for raw in raws:
-            buffer.add_raw(self, raw)
-        return buffer.telemetry(self)
 
     def _final_fields(self, raw: tuple) -> tuple:
         """The Telemetry's arrays (in Telemetry.array_fields' order) of a raw block, each
@@ -2219,11 +2191,11 @@ def simulate(config: Config, duration_s: float | None = None, sample_rate_hz: fl
         if not until_held:
             blocks.append(sim.advance_to(t0 + duration))
         t_end = t0 + max_duration_s
-        while until_held and sim.time_s < t_end - 1e-12:
+        while until_held and sim.time_s < t_end - time_tolerance(t_end):
             if sim.ended_at_s is not None:  # the load dropped: nothing left to compute
                 break
             held_since = sim.held_since_s
-            if held_since is not None and sim.time_s >= held_since + settle_s - 1e-12:
+            if held_since is not None and sim.time_s >= held_since + settle_s - time_tolerance(sim.time_s):
                 break
             step = _UNTIL_HELD_STEP_S if held_since is None else held_since + settle_s - sim.time_s
             blocks.append(sim.advance_to(min(t_end, sim.time_s + max(step, 1e-9))))
