@@ -10,6 +10,7 @@ import pytest
 
 from crane_brake_sim.model.parameters import config_dir, load_config
 from crane_brake_sim.model.summary import summarize
+from crane_brake_sim.model.telemetry import Telemetry
 from crane_brake_sim.numerics import kernels
 from crane_brake_sim.numerics.simulator import simulate
 
@@ -86,39 +87,39 @@ def test_the_kernels_give_the_numpy_run_to_round_off(name, path, overrides):
 @pytest.mark.parametrize("name", ["scenario_a", "one_brake_failed_hoisting", "slow_brake_ramp"])
 def test_the_compiled_refinement_settles_the_candidates_as_the_numpy_code(name, monkeypatch):
     """kernels.refine_candidates (hopeful candidates, their refinement, settling) gives
-    what the numpy code's _refine_candidates gives from the same candidates and values
+    what the numpy code's refine_candidates (extrema.py) gives from the same candidates and values
     known before them, in every advance_to of a run until held."""
-    from crane_brake_sim.numerics.simulator import BrakingSimulator
+    from crane_brake_sim.numerics.extrema import ExtremaTracker
     compared = []
-    original = BrakingSimulator._refine_compiled
+    original = ExtremaTracker.refine_compiled
 
     def both(self, cand):
-        hi, lo = self._extreme_hi.copy(), self._extreme_lo.copy()
+        hi, lo = self.hi.copy(), self.lo.copy()
         fast = original(self, cand)
-        fast_hi, fast_lo = self._extreme_hi.copy(), self._extreme_lo.copy()
-        self._extreme_hi[:], self._extreme_lo[:] = hi, lo
-        kept, self._found_extrema = self._found_extrema, []
+        fast_hi, fast_lo = self.hi.copy(), self.lo.copy()
+        self.hi[:], self.lo[:] = hi, lo
+        kept, self.found = self.found, []
         previous = kernels.set_enabled(False)
         try:
-            self._candidates = cand
-            self._refine_candidates()  # (the numpy code)
+            self.candidates = cand
+            self.refine_candidates()  # (the numpy code)
         finally:
             kernels.set_enabled(previous)
-        slow = self._found_extrema[0]
-        self._found_extrema = kept
+        slow = self.found[0]
+        self.found = kept
         np.testing.assert_array_equal(fast[1], slow[1])  # the same columns, in order
         np.testing.assert_allclose(fast[2], slow[2], rtol=1e-12, atol=1e-9)
         # the same instants, but where a quantity stays at its extremum (a brake's torque
         # at its capacity): round-off may then pick another point of that plateau
         other = np.abs(fast[0] - slow[0]) > 1e-12
         assert other.sum() <= max(1, other.size // 10)
-        np.testing.assert_allclose(fast_hi, self._extreme_hi, rtol=1e-12, atol=1e-9)
-        np.testing.assert_allclose(fast_lo, self._extreme_lo, rtol=1e-12, atol=1e-9)
-        self._extreme_hi[:], self._extreme_lo[:] = fast_hi, fast_lo
+        np.testing.assert_allclose(fast_hi, self.hi, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(fast_lo, self.lo, rtol=1e-12, atol=1e-9)
+        self.hi[:], self.lo[:] = fast_hi, fast_lo
         compared.append(fast[1].size)
         return fast
 
-    monkeypatch.setattr(BrakingSimulator, "_refine_compiled", both)
+    monkeypatch.setattr(ExtremaTracker, "refine_compiled", both)
     simulate(load_config(SCENARIOS / f"{name}.yaml"), until_held=True)
     assert compared and sum(compared) >= 10
 
@@ -212,22 +213,49 @@ def test_kernels_that_do_not_compile_leave_the_numpy_code(monkeypatch):
         kernels.set_enabled(previous)
 
 
-MODEL_TESTS = ["test_braking.py", "test_drive.py", "test_slack_rope.py", "test_brake_actions.py",
-               "test_outcomes.py", "test_summary_exact.py", "test_findings.py", "test_modal.py",
-               "test_model_statics.py", "test_faults_schedule.py"]
+def _stepped(compiled: bool, actions, overrides):
+    """A node-like run (advanced in 50 ms steps) with brake actions and speed commands."""
+    from crane_brake_sim.numerics.simulator import BrakingSimulator
+    previous = kernels.set_enabled(compiled)
+    try:
+        cfg = load_config(SCENARIOS / "scenario_b.yaml", overrides=overrides)
+        sim = BrakingSimulator(cfg, 1000.0)
+        for t, action in actions:
+            sim.apply(action, t)
+        sim.trigger_emergency_stop(1.5, "test")
+        tel = Telemetry.concatenate([sim.advance_to(0.05 * (i + 1)) for i in range(50)])
+        return sim.events, tel
+    finally:
+        kernels.set_enabled(previous)
 
 
 @needs_numba
-def test_the_model_tests_pass_on_the_numpy_code_too():
-    """The suite runs the compiled kernels; the numpy code is what a ROS workspace without
-    numba runs: the model's own tests on it, in a process of its own (~25 s)."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    env = dict(os.environ, CRANE_BRAKE_SIM_KERNELS="numpy")
-    out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-                          *[os.path.join(here, name) for name in MODEL_TESTS]],
-                         env=env, capture_output=True, text=True, timeout=900)
-    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
-    assert " passed" in out.stdout and "failed" not in out.stdout.splitlines()[-1]
+@pytest.mark.parametrize("name", ["brake_actions", "speed_commands"])
+def test_actions_and_commands_give_the_numpy_run_to_round_off(name):
+    """In one process (the numpy code is what a ROS workspace without numba runs; the
+    model's own tests cover it through bench/parity.py with CRANE_BRAKE_SIM_KERNELS=numpy):
+    brake drops, lifts and faults, and speed commands with the torque limit."""
+    from crane_brake_sim.model.actions import BrakeFault, BrakeRelease, SpeedCommand
+    actions, overrides = {
+        "brake_actions": ([(0.5, BrakeRelease("brake4", released=False)),
+                           (1.6, BrakeFault("brake6", capacity_factor=0.6)),
+                           (1.9, BrakeRelease("brake4", released=True)),
+                           (2.1, BrakeRelease("brake4", released=False))],
+                          {"rope_length_m": 20.0}),
+        "speed_commands": ([(0.3, SpeedCommand(-300.0)), (0.9, SpeedCommand(-650.0))],
+                           {"rope_length_m": 20.0, "stop_category": 1,
+                            "drive.torque_limit_Nm": 700.0}),
+    }[name]
+    fast_events, fast = _stepped(True, actions, overrides)
+    slow_events, slow = _stepped(False, actions, overrides)
+    assert [(e.kind, e.subject) for e in fast_events] == [(e.kind, e.subject) for e in slow_events]
+    np.testing.assert_allclose([e.time_s for e in fast_events], [e.time_s for e in slow_events],
+                               rtol=0, atol=1e-10)
+    assert len(fast) == len(slow) == 2501  # (0 to 2.5 s at 1 kHz)
+    for field in Telemetry.array_fields():
+        x, y = getattr(fast, field), getattr(slow, field)
+        scale = np.maximum(np.abs(y).max(axis=0), 1e-6) if y.dtype.kind == "f" else 0
+        assert np.all(np.abs(x - y) <= 1e-9 * scale), field
 
 
 @needs_numba

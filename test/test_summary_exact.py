@@ -144,11 +144,11 @@ def test_candidates_of_all_segments_refined_at_once_as_one_by_one():
     (segment.refine_extrema): each candidate's result is its own, as refining the
     segments one by one, whatever their modes (eigenvalue counts) and columns."""
     from crane_brake_sim.numerics import kernels
-    from crane_brake_sim.numerics import simulator as simulator_module
+    from crane_brake_sim.numerics import extrema as extrema_module
     from crane_brake_sim.numerics.segment import refine_extrema
 
     captured = []
-    original = simulator_module.refine_extrema
+    original = extrema_module.refine_extrema
 
     def capture(requests):
         captured.extend(requests)
@@ -156,12 +156,12 @@ def test_candidates_of_all_segments_refined_at_once_as_one_by_one():
 
     # (the numpy code's refinement; the kernels refine in kernels.refine_candidates, which
     # test_kernels.py compares with it)
-    simulator_module.refine_extrema = capture
+    extrema_module.refine_extrema = capture
     previous = kernels.set_enabled(False)
     try:
         simulate(load_config(SCEN / "one_brake_failed_hoisting.yaml"), duration_s=1.0)
     finally:
-        simulator_module.refine_extrema = original
+        extrema_module.refine_extrema = original
         kernels.set_enabled(previous)
     assert len({id(r[0]) for r in captured}) >= 3  # several segments, different modes
     t_all, v_all = refine_extrema(captured)

@@ -38,6 +38,7 @@ except ImportError:  # pragma: no cover - depends on the installation
 AVAILABLE = numba is not None
 ENABLED = AVAILABLE  # the callers' switch (set_enabled: tests compare both paths)
 
+from . import boundary
 from .tolerances import EIGHT_EPS, EXPONENT_FLOOR
 
 
@@ -987,13 +988,12 @@ def within_limits(Q, S, shaft_limit, rope_limit, speed_limit):
 @_jit
 def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slope, failed,
                    stuck, shaft_q, shaft_w, twist, codes, row0, kk, consts, brake_bodies, motor,
-                   own, t_time, t_phase, t_shaft, t_brake, t_capacity, t_brake_angle,
-                   t_brake_speed, t_state, t_power, t_work, t_rope, t_relative, t_moment,
-                   t_motor, t_hook, t_hook_speed, t_length, t_resist, t_angle, t_speed):
-    """segment.SegmentPlan.telemetry, simulator._raw_block and _final_fields of a taut-rope
-    block, sample by sample into the rows row0 on of the advance_to's arrays t_*
-    (simulator._TelemetryBuffer), from the evaluated outputs Yt (n_y, K) and the level-1
-    and level-2 rows L1t, L2t (each (., K)) at times (K,), tau since the segment's start.
+                   own, tel):
+    """segment.SegmentPlan.telemetry, telemetry.TelemetryAssembly's raw_block and
+    final_fields of a taut-rope block, sample by sample into the rows row0 on of the
+    advance_to's arrays ``tel`` (a boundary.TelemetryArrays of telemetry.TelemetryBuffer's),
+    from the evaluated outputs Yt (n_y, K) and the level-1 and level-2 rows L1t, L2t (each
+    (., K)) at times (K,), tau since the segment's start.
     ``idx``: the output rows (q start / end, w start / end, vq, delta, N_d a, moment), the
     first quantity row, shafts S, brakes B, drum free, drum stuck, phase code; ``fpar``:
     theta5_0, the hook constant, r, i_g, the segment's t0, eta, the drum's slip direction;
@@ -1015,10 +1015,10 @@ def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slop
         i = row0 + k
         theta5 = theta5_0 + L1t[0, k] if drum_free else theta5_0
         T = Yt[n_out + S, k]
-        t_time[i] = times[k]
-        t_phase[i] = phase_code
+        tel.time_s[i] = times[k]
+        tel.phase[i] = phase_code
         for j in range(kk.size):
-            t_shaft[i, j] = Yt[q0 + j, k] * kk[j]
+            tel.shaft_torque_Nm[i, j] = Yt[q0 + j, k] * kk[j]
         # body angles: the drum angle and the twists (q_s = theta_s - theta_s+1)
         for b in range(nw):
             theta[b] = theta5
@@ -1031,44 +1031,44 @@ def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slop
             torque = Yt[n_out + S + 2 + b, k] * ig  # (drum axis)
             c = cap0[b] + slope[b] * (times[k] - t0)
             speed = Yt[w0 + body, k]
-            t_brake[i, b] = torque / ig
-            t_capacity[i, b] = c / ig
-            t_brake_angle[i, b] = theta[body] * ig
-            t_brake_speed[i, b] = speed * ig
+            tel.brake_torque_Nm[i, b] = torque / ig
+            tel.brake_capacity_Nm[i, b] = c / ig
+            tel.brake_angle_rad[i, b] = theta[body] * ig
+            tel.brake_speed_rad_s[i, b] = speed * ig
             if failed[b]:
-                t_state[i, b] = codes[3]
+                tel.brake_state[i, b] = codes[3]
             elif stuck[b]:
-                t_state[i, b] = codes[2]
+                tel.brake_state[i, b] = codes[2]
             else:
-                t_state[i, b] = codes[1] if c > 0.0 else codes[0]
-            t_power[i, b] = abs(torque * speed)
-            t_work[i, b] = work0[b]
+                tel.brake_state[i, b] = codes[1] if c > 0.0 else codes[0]
+            tel.friction_power_W[i, b] = abs(torque * speed)
+            tel.friction_work_J[i, b] = work0[b]
         for t in range(terms.shape[0]):
             ib, sgn, cap, sl = int(terms[t, 0]), terms[t, 1], terms[t, 2], terms[t, 3]
             th = L1t[int(terms[t, 4]), k]
             wk = cap * th
             if sl != 0.0:
                 wk = wk + sl * (tau[k] * th - L2t[int(terms[t, 5]), k])
-            t_work[i, ib] += sgn * wk
+            tel.friction_work_J[i, ib] += sgn * wk
         if drum_stuck:  # held by the resistance: the shafts' torque on J5 less the rope's
             shaft = 0.0
             for j in range(nq):
                 shaft += Yt[q0 + j, k] * shaft_q[j]
             for j in range(nw):
                 shaft += Yt[w0 + j, k] * shaft_w[j]
-            t_resist[i] = -(shaft - r * T)
+            tel.resistance_torque_Nm[i] = -(shaft - r * T)
         else:
-            t_resist[i] = -sd * (1.0 - eta) * r * T
-        t_rope[i] = T
-        t_relative[i] = T / mqg
-        t_moment[i] = Yt[i_moment, k]
-        t_motor[i] = Yt[w0 + motor, k] * rpm
-        t_hook[i] = Yt[i_nda, k] + r * theta5 - Yt[i_delta, k] + hook_const
-        t_hook_speed[i] = Yt[i_vq, k]
-        t_length[i] = length - r * theta5
+            tel.resistance_torque_Nm[i] = -sd * (1.0 - eta) * r * T
+        tel.rope_force_N[i] = T
+        tel.relative_rope_force[i] = T / mqg
+        tel.girder_moment_Nm[i] = Yt[i_moment, k]
+        tel.motor_speed_rpm[i] = Yt[w0 + motor, k] * rpm
+        tel.hook_position_m[i] = Yt[i_nda, k] + r * theta5 - Yt[i_delta, k] + hook_const
+        tel.hook_velocity_m_s[i] = Yt[i_vq, k]
+        tel.rope_length_m[i] = length - r * theta5
         for b in range(own.size):
-            t_angle[i, b] = theta[b] * own[b]
-            t_speed[i, b] = Yt[w0 + b, k] * own[b]
+            tel.body_angle_rad[i, b] = theta[b] * own[b]
+            tel.body_speed_rad_s[i, b] = Yt[w0 + b, k] * own[b]
 
 
 # the friction-state changes resolve_friction reports (simulator._resolve_modes records them)
@@ -1122,7 +1122,7 @@ def resolve_friction(state, x, rows, resist_row, caps, is_brake, wi, zero, out):
 
 
 @_jit
-def run_segment(mode, crane, seg, tel, k_out, f_out):
+def run_segment(mode, crane, seg, tel, k_out, f_out):  # (boundary.py's structures)
     """A taut-rope segment in one call, where the simulator's kernels are on, no state is
     logged and no watched rope length lies in the rope's band (simulator.BrakingSimulator.
     _run_fused): the segment's forcing and start state in modal coordinates
@@ -1132,9 +1132,9 @@ def run_segment(mode, crane, seg, tel, k_out, f_out):
     advance_to's Telemetry arrays ``tel`` from row ``row0`` (telemetry_into, where they
     fit) and its end (finish_segment, the extrema into k_out, f_out where ``want``).
 
-    ``mode``: segment.ModeData.fused_constants; ``crane``: the simulator's
-    (BrakingSimulator._fused_constants); ``seg``: the segment's (SegmentPlan.
-    fused_arguments). Returns (status as scan_segment's, tau of the event, which event
+    ``mode``: the mode's boundary.ModeArrays; ``crane``: the simulator's boundary.
+    RunConstants; ``seg``: the segment's boundary.SegmentInputs; ``tel``: the boundary.
+    TelemetryArrays (all packed in boundary.py). Returns (status as scan_segment's, tau of the event, which event
     functions, the segment's end, the next sample, whether the samples are written,
     whether the grid is within the limits, the samples' times, tau and outputs, the grid
     instants and quantities, the end state, drum angle and friction work, the quantities'
@@ -1142,88 +1142,81 @@ def run_segment(mode, crane, seg, tel, k_out, f_out):
     z0, beta0, beta1, p0, p1, c, and the program's stacked coefficients); on status -1
     only the last two and the samples' arguments mean anything (the caller's loop goes on
     from there)."""
-    (Vinv, inv, zero, zero_index, lam_sys, A, Tm, order, nr, lam, rates_r, rates_c, ev_lo,
-     ev_hi, R0, n_out, W_state, W_l1, W_l2, keep, U, UA, work_rows, drum_free, o_l2,
-     o_end, shared) = mode
-    (poly5, block, start, h, sub, event_step, first_points, growth, max_points, xtol,
-     simultaneous, sample_start, dt, i_int, first_power, n_shafts, ig, tel_idx, r,
-     eta, shaft_q, shaft_w, twist, codes, kk, consts, brake_bodies, motor, own, shaft_limit,
-     rope_limit, speed_limit) = crane
-    (t0, t_seg, j_seg, next_sample, want, judge, x0, b0, b1, sign, P, theta5_0, work0, state,
-     cap, cap_slope, hook_const, phase_code, drum_state, offsets, row0, failed) = seg
-    (t_time, t_phase, t_shaft, t_brake, t_capacity, t_brake_angle, t_brake_speed, t_state,
-     t_power, t_work, t_rope, t_relative, t_moment, t_motor, t_hook, t_hook_speed, t_length,
-     t_resist, t_angle, t_speed) = tel
-    B = state.size
-    Q = U.shape[0]
+    next_sample = seg.next_sample  # (the fields by name: boundary.py's structures)
+    B = seg.state.size
+    Q = mode.U.shape[0]
     # the brakes' columns (SegmentPlan.power_brakes, _brake_columns, _quantity_poly)
     s, c0, c1 = np.zeros(B), np.zeros(B), np.zeros(B)
     bc0, bc1, stuck = np.zeros(B), np.zeros(B), np.zeros(B, dtype=np.bool_)
     qpoly = np.zeros((Q, 3))
     for ib in range(B):
-        if not failed[ib]:
-            bc0[ib], bc1[ib] = cap[ib], cap_slope[ib]
-            stuck[ib] = state[ib] == 0.0
-        if failed[ib] or state[ib] == 0.0:
+        if not seg.failed[ib]:
+            bc0[ib], bc1[ib] = seg.cap[ib], seg.cap_slope[ib]
+            stuck[ib] = seg.state[ib] == 0.0
+        if seg.failed[ib] or seg.state[ib] == 0.0:
             continue
-        s[ib], c0[ib], c1[ib] = state[ib], cap[ib], cap_slope[ib]
-        qpoly[n_shafts + 2 + ib, 0] = -state[ib] * cap[ib] / ig
-        qpoly[n_shafts + 2 + ib, 1] = -state[ib] * cap_slope[ib] / ig
-    terms = np.empty((work_rows.shape[0], 6))  # (SegmentPlan.work_array)
-    for t in range(work_rows.shape[0]):
-        ib = work_rows[t, 0]
-        terms[t, 0], terms[t, 1], terms[t, 2] = float(ib), state[ib], cap[ib]
-        terms[t, 3], terms[t, 4], terms[t, 5] = cap_slope[ib], work_rows[t, 1], work_rows[t, 2]
+        s[ib], c0[ib], c1[ib] = seg.state[ib], seg.cap[ib], seg.cap_slope[ib]
+        qpoly[crane.n_shafts + 2 + ib, 0] = -seg.state[ib] * seg.cap[ib] / crane.ig
+        qpoly[crane.n_shafts + 2 + ib, 1] = -seg.state[ib] * seg.cap_slope[ib] / crane.ig
+    terms = np.empty((mode.work_rows.shape[0], 6))  # (SegmentPlan.work_array)
+    for t in range(mode.work_rows.shape[0]):
+        ib = mode.work_rows[t, 0]
+        terms[t, 0], terms[t, 1], terms[t, 2] = float(ib), seg.state[ib], seg.cap[ib]
+        terms[t, 3], terms[t, 4] = seg.cap_slope[ib], mode.work_rows[t, 1]
+        terms[t, 5] = mode.work_rows[t, 2]
     # the program (SegmentPlan._program)
-    F = A.shape[0] // 3
+    F = mode.A.shape[0] // 3
     scale = np.ones(F)
     extra = np.zeros((F, 3))
     for q in range(Q):
         for j in range(3):
-            extra[n_out + q, j] = qpoly[q, j]
-    for e in range(ev_hi - ev_lo):
-        scale[ev_lo + e] = sign[e]
+            extra[mode.n_out + q, j] = qpoly[q, j]
+    for e in range(mode.ev_hi - mode.ev_lo):
+        scale[mode.ev_lo + e] = seg.sign[e]
         for j in range(3):
-            extra[ev_lo + e, j] = P[e, j]
-    x0k = np.empty(keep.size)
-    for j in range(keep.size):
-        x0k[j] = x0[keep[j]]
-    z0, beta0, beta1, p0, p1, c = project_segment(Vinv, inv, x0k, b0, b1)
+            extra[mode.ev_lo + e, j] = seg.P[e, j]
+    x0k = np.empty(mode.keep.size)
+    for j in range(mode.keep.size):
+        x0k[j] = seg.x0[mode.keep[j]]
+    z0, beta0, beta1, p0, p1, c = project_segment(mode.Vinv, mode.inv, x0k, seg.b0, seg.b1)
     coef = np.empty((6, z0.size), dtype=np.complex128)
     coef[0], coef[1], coef[2], coef[3], coef[4], coef[5] = z0, beta0, beta1, p0, p1, c
-    S = bind_stacked(A, poly5, Tm, order, nr, c, p0, p1, inv, zero, z0, beta0, beta1, scale,
-                     extra)
+    S = bind_stacked(mode.A, crane.poly5, mode.Tm, mode.order, mode.nr, c, p0, p1, mode.inv,
+                     mode.zero, z0, beta0, beta1, scale, extra)
     (status, tau_e, hit, t_new, times, s_tau, s_out, next_sample, g_tau, g_Q) = scan_segment(
-        S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, sub, t0, t_seg,
-        event_step, first_points, growth, max_points, ev_lo, ev_hi, R0, x0k, sign, P, xtol,
-        simultaneous, sample_start, dt, next_sample, want, n_out, Q, first_power, s, c0, c1,
-        shared)
+        S, mode.lam, mode.nr, mode.rates_r, mode.rates_c, seg.offsets, crane.block,
+        crane.start, crane.h, seg.j_seg, crane.sub, seg.t0, seg.t_seg, crane.event_step,
+        crane.first_points, crane.growth, crane.max_points, mode.ev_lo, mode.ev_hi, mode.R0,
+        x0k, seg.sign, seg.P, crane.xtol, crane.simultaneous, crane.sample_start, crane.dt,
+        next_sample, seg.want, mode.n_out, Q, crane.first_power, s, c0, c1, mode.shared)
     if status < 0:
         return (status, tau_e, hit, t_new, next_sample, False, True, times, s_tau, s_out, g_tau,
-                g_Q, x0.copy(), theta5_0, work0.copy(), np.zeros((2, Q)), 0, coef, S)
+                g_Q, seg.x0.copy(), seg.theta5_0, seg.work0.copy(), np.zeros((2, Q)), 0, coef, S)
     within = True
-    if judge and g_tau.size:
-        within = within_limits(g_Q, n_shafts, shaft_limit, rope_limit, speed_limit)
+    if seg.judge and g_tau.size:
+        within = within_limits(g_Q, crane.n_shafts, crane.shaft_limit, crane.rope_limit,
+                               crane.speed_limit)
     K = times.size
     written = K == 0
-    if K and row0 + K <= t_time.size:
+    if K and seg.row0 + K <= tel.time_s.size:
         idx = np.empty(14, dtype=np.int64)
         for j in range(8):
-            idx[j] = tel_idx[j]
-        idx[8], idx[9], idx[10] = n_out, n_shafts, B
-        idx[11], idx[12], idx[13] = drum_free, drum_state == 0.0, phase_code
-        fpar = np.array([theta5_0, hook_const, r, ig, t0, eta, drum_state])
-        telemetry_into(times, s_tau, s_out[:ev_lo], s_out[ev_hi:o_l2],
-                       s_out[o_l2:o_end], idx, fpar, work0, terms, bc0, bc1, failed, stuck,
-                       shaft_q, shaft_w, twist, codes, row0, kk, consts, brake_bodies, motor,
-                       own, t_time, t_phase, t_shaft, t_brake, t_capacity, t_brake_angle,
-                       t_brake_speed, t_state, t_power, t_work, t_rope, t_relative, t_moment,
-                       t_motor, t_hook, t_hook_speed, t_length, t_resist, t_angle, t_speed)
+            idx[j] = crane.tel_idx[j]
+        idx[8], idx[9], idx[10] = mode.n_out, crane.n_shafts, B
+        idx[11], idx[12], idx[13] = mode.drum_free, seg.drum_state == 0.0, seg.phase_code
+        fpar = np.array([seg.theta5_0, seg.hook_const, crane.r, crane.ig, seg.t0, crane.eta,
+                         seg.drum_state])
+        telemetry_into(times, s_tau, s_out[:mode.ev_lo], s_out[mode.ev_hi:mode.o_l2],
+                       s_out[mode.o_l2:mode.o_end], idx, fpar, seg.work0, terms, bc0, bc1,
+                       seg.failed, stuck, crane.shaft_q, crane.shaft_w, crane.twist,
+                       crane.codes, seg.row0, crane.kk, crane.consts, crane.brake_bodies,
+                       crane.motor, crane.own, tel)
         written = True
     x, theta5, work, slopes, n = finish_segment(
-        lam_sys, c, p0, p1, inv, zero_index, z0, beta0, beta1, t_new - t0, W_state, W_l1,
-        W_l2, keep, x0, i_int, theta5_0, drum_free, work0, terms, want, U, UA, b0, b1, qpoly,
-        first_power, s, c0, c1, g_tau, g_Q, k_out, f_out)
+        mode.lam_sys, c, p0, p1, mode.inv, mode.zero_index, z0, beta0, beta1, t_new - seg.t0,
+        mode.W_state, mode.W_l1, mode.W_l2, mode.keep, seg.x0, crane.i_int, seg.theta5_0,
+        mode.drum_free, seg.work0, terms, seg.want, mode.U, mode.UA, seg.b0, seg.b1, qpoly,
+        crane.first_power, s, c0, c1, g_tau, g_Q, k_out, f_out)
     return (status, tau_e, hit, t_new, next_sample, written, within, times, s_tau, s_out,
             g_tau, g_Q, x, theta5, work, slopes, n, coef, S)
 
@@ -1295,14 +1288,20 @@ def _compile_all() -> None:
     # transpose where K fills whole column blocks; and C-contiguous)
     for Y in (np.ones((6, 16))[:, :3].T, np.ones((6, 3)).T, np.ones((3, 6))):
         quantities_into(Y, 1, tau[:3], np.ones((3, 5)), 1, ones, ones, ones)
-    K, f1, f2, i1, i2 = 4, np.zeros(4), np.zeros((4, 2)), np.zeros(4, np.int8), np.zeros((4, 2), np.int8)
+    K, f1, f2, i1, i2 = 4, np.zeros(4), np.zeros((4, 2)), np.zeros(4, np.int8), np.zeros((4, 2),
+                                                                                  np.int8)
+    tel = boundary.TelemetryArrays(
+        time_s=f1, phase=i1, shaft_torque_Nm=np.zeros((K, 1)), brake_torque_Nm=f2,
+        brake_capacity_Nm=f2, brake_angle_rad=f2, brake_speed_rad_s=f2, brake_state=i2,
+        friction_power_W=f2, friction_work_J=f2, rope_force_N=f1, relative_rope_force=f1,
+        girder_moment_Nm=f1, motor_speed_rpm=f1, hook_position_m=f1, hook_velocity_m_s=f1,
+        rope_length_m=f1, resistance_torque_Nm=f1, body_angle_rad=f2, body_speed_rad_s=f2)
     telemetry_into(tau, tau, np.ones((12, 4)), np.ones((1, 4)), np.ones((1, 4)),
                    np.array([0, 1, 1, 3, 3, 4, 5, 6, 7, 1, 2, 1, 0, 1]), np.ones(7), ones,
                    np.array([[0, 1.0, 1.0, 0.0, 0, -1]]), ones, ones,
                    np.zeros(2, dtype=np.bool_), np.zeros(2, dtype=np.bool_), np.ones(1),
                    ones, np.ones((1, 2)), np.arange(4, dtype=np.int8), 0, np.ones(1),
-                   np.ones(5), np.zeros(2, dtype=np.intp), 0, ones, f1, i1, np.zeros((K, 1)),
-                   f2, f2, f2, f2, i2, f2, f2, f1, f1, f1, f1, f1, f1, f1, f1, f2, f2)
+                   np.ones(5), np.zeros(2, dtype=np.intp), 0, ones, tel)
     end_values(np.ones((2, 2)), np.ones((3, 2)), np.ones((3, 2)), ones, ones, 1e-3,
                np.ones((3, 3)), 1, ones, ones, ones)
     settle_candidates(cols, cols, ones, ones, ones, ones, np.ones(2, dtype=np.bool_), ones,
@@ -1314,13 +1313,21 @@ def _compile_all() -> None:
     flags = np.zeros(2, np.bool_)
     resolve_friction(np.zeros(2, np.int64), np.zeros(3), np.ones((2, 3)), np.ones(3), ones,
                      flags, idx, flags.copy(), np.zeros((8, 4)))
-    mode = (c2, c1, np.zeros(2, np.bool_), idx, c1, c2, c2, idx, 1, c1, ones, ones, 1, 2, f2, 1,
-            c2, c2, c2, idx, f2, f2, np.zeros((1, 3), np.int64), True, 3, 4, sharing)
-    crane = (np.ones((5, 3, 7)), 64, 0.0, 2e-4, 1, 2e-4, 128, 4, 4000, 1e-12, 1e-10, 0.0, 2e-4,
-             1, 1, 1, 1.0, np.zeros(8, np.int64), 1.0, 1.0, ones, ones,
-             f2, np.arange(4, dtype=np.int8), ones, np.ones(5), idx, 0, ones, 1.0, 1.0, 1.0)
-    seg = (0.0, 1e-3, 1, 0, True, True, ones, ones, ones, ones, np.zeros((1, 3)), 0.0, ones,
-           ones, ones, ones, 0.0, 1, 1.0, c2, 0, np.zeros(2, np.bool_))
-    tel = (f1, i1, np.zeros((K, 1)), f2, f2, f2, f2, i2, f2, f2, f1, f1, f1, f1, f1, f1, f1, f1,
-           f2, f2)
+    mode = boundary.ModeArrays(
+        Vinv=c2, inv=c1, zero=np.zeros(2, np.bool_), zero_index=idx, lam_sys=c1, A=c2, Tm=c2,
+        order=idx, nr=1, lam=c1, rates_r=ones, rates_c=ones, ev_lo=1, ev_hi=2, R0=f2, n_out=1,
+        W_state=c2, W_l1=c2, W_l2=c2, keep=idx, U=f2, UA=f2,
+        work_rows=np.zeros((1, 3), np.int64), drum_free=True, o_l2=3, o_end=4, shared=sharing)
+    crane = boundary.RunConstants(
+        poly5=np.ones((5, 3, 7)), block=64, start=0.0, h=2e-4, sub=1, event_step=2e-4,
+        first_points=128, growth=4, max_points=4000, xtol=1e-12, simultaneous=1e-10,
+        sample_start=0.0, dt=2e-4, i_int=1, first_power=1, n_shafts=1, ig=1.0,
+        tel_idx=np.zeros(8, np.int64), r=1.0, eta=1.0, shaft_q=ones, shaft_w=ones, twist=f2,
+        codes=np.arange(4, dtype=np.int8), kk=ones, consts=np.ones(5), brake_bodies=idx,
+        motor=0, own=ones, shaft_limit=1.0, rope_limit=1.0, speed_limit=1.0)
+    seg = boundary.SegmentInputs(
+        t0=0.0, t_seg=1e-3, j_seg=1, next_sample=0, want=True, judge=True, x0=ones, b0=ones,
+        b1=ones, sign=ones, P=np.zeros((1, 3)), theta5_0=0.0, work0=ones, state=ones, cap=ones,
+        cap_slope=ones, hook_const=0.0, phase_code=1, drum_state=1.0, offsets=c2, row0=0,
+        failed=np.zeros(2, np.bool_))
     run_segment.compile(tuple(numba.typeof(a) for a in (mode, crane, seg, tel, kb[0], fb_[0])))

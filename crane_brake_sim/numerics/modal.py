@@ -164,6 +164,21 @@ class ProgramTemplate:
         self._shared = None  # (shared_columns, when first needed)
 
     @property
+    def level_rows(self) -> np.ndarray:
+        """The requests' modal rows of every integral level, (3 F, M) (read only)."""
+        return self._A
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        """The exponentials' coefficients T (M, F), in the stored order of the modes."""
+        return self._T
+
+    @property
+    def rate_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The decay rates -Re lam of the real modes and of the complex ones (stored order)."""
+        return self._rate_arrays
+
+    @property
     def shared_columns(self) -> np.ndarray:
         """kernels.eval_grid's ``shared``: the requests whose exponential parts are others'
         times a real factor (kernels.shared_columns; none on the numpy path)."""

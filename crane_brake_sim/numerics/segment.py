@@ -1,8 +1,8 @@
 """One segment of constant mode: what is evaluated between two events.
 
-:class:`ModeData` holds what a friction/rope mode needs whatever the segment (the modal
-system, the output and event-function rows, cached per mode); :class:`SegmentPlan` adds
-the segment's start state and forcing and evaluates everything on a time grid in one pass.
+:class:`SegmentPlan` adds to a mode's :class:`~crane_brake_sim.numerics.modes.ModeData`
+(the modal system, the output and event-function rows, cached per mode) the segment's
+start state and forcing and evaluates everything on a time grid in one pass.
 Both belong to :class:`~crane_brake_sim.numerics.simulator.BrakingSimulator`, whose
 helpers (capacities, rope band, forcing) they use.
 """
@@ -14,9 +14,9 @@ import numpy as np
 
 from ..model.telemetry import BRAKE_FAILED, BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK
 from .drive import DRIVE_EVENT_KINDS
-from . import kernels
-from .events import ROOT_XTOL, SLACK_LOOSE, STUCK, EventFunction, locate_root
-from .modal import Program, ProgramTemplate, Segment, _floored_exp
+from . import boundary, kernels
+from .events import ROOT_XTOL, STUCK, locate_root
+from .modal import Program, Segment, _floored_exp
 
 if TYPE_CHECKING:
     from .simulator import BrakingSimulator
@@ -25,195 +25,6 @@ _BRAKE_CODES = np.array([BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK, BRAKE_FAILED],
 # SegmentPlan.finish without extrema: empty grid values and outputs of the kernel's types
 _NO_EXTREMA = (np.zeros(0), np.zeros((0, 1)), np.zeros((2, 1), dtype=np.intp), np.zeros((6, 2, 1)))
 REFINE_POINTS = 17  # points across a candidate's bracket of two event-grid steps (0.4 ms)
-
-
-class ModeData:
-    """What one mode needs that does not change from segment to segment (cached)."""
-
-    def __init__(self, sim: "BrakingSimulator", key, active: tuple, ramping: tuple):
-        mdl = sim.model
-        taut, stuck, drum_sign, bucket, slack_watch = key[:5]
-        self.modal, A, self.c, self.keep = sim._system(key)
-        keep = self.keep
-        self.taut = taut
-        self.T_row = mdl.tension_row(sim._bucket_length(bucket)) if taut else np.zeros(mdl.size)
-        col = {int(i): n for n, i in enumerate(keep)}
-        self.drum_free = mdl.drum not in stuck
-        eye = np.eye(keep.size)
-        # level-1 rows: drum angle, then the slipping brakes that have a capacity
-        rows1 = [eye[col[mdl.w_index(mdl.drum)]]] if self.drum_free else []
-        rows2 = []
-        self.work_rows = []  # (brake index, level-1 row, level-2 row or -1)
-        for ib, bk in enumerate(mdl.brakes):
-            if bk.body not in active:
-                continue
-            unit = eye[col[mdl.w_index(bk.body)]]
-            rows1.append(unit)
-            r2 = -1
-            if bk.body in ramping:
-                rows2.append(unit)
-                r2 = len(rows2) - 1
-            self.work_rows.append((ib, len(rows1) - 1, r2))
-        self.stuck = stuck
-        self._quantity_rows = None
-        self._build_events(sim, stuck, active, slack_watch, key)
-        modal = self.modal
-        # (the kernels take C-contiguous arrays: one specialisation, compiled at warm-up)
-        self.W_state = np.ascontiguousarray(modal.V)
-        # the outputs y = O x the telemetry needs, then the reported quantities' rows (the
-        # extrema's grid values come out of the same product)
-        self.n_out = sim._output_rows.shape[0]
-        U, _ = self.quantity_rows(sim)
-        self.n_l1 = len(rows1)
-        # all the modal rows in one product: outputs and quantities; event functions;
-        # level-1 rows and the event functions' integral parts; level-2 rows
-        parts = [sim._output_rows[:, keep], U, self.R0,
-                 np.array(rows1).reshape(-1, keep.size), self.R1,
-                 np.array(rows2).reshape(-1, keep.size)]
-        W = modal.rows(np.vstack(parts))
-        ends = np.cumsum([len(p) for p in parts])
-        self.W_out = W[:ends[1]]
-        self.W_ev0 = W[ends[1]:ends[2]]
-        self.W_l1 = W[ends[2]:ends[4]]
-        self.W_ev1 = W[ends[3]:ends[4]]
-        self.W_l2 = W[ends[4]:]
-        self.W_l1_kept = np.ascontiguousarray(self.W_l1[:self.n_l1])  # (the level-1 outputs)
-        self._templates = {}
-
-    # order of the requests: outputs (the quantity rows after them), event functions,
-    # level-1 rows, level-2 rows[, state]
-    EVENTS = 1
-
-    def template(self, with_state: bool) -> ProgramTemplate:
-        tp = self._templates.get(with_state)
-        if tp is None:
-            requests = [(self.W_out, 0), [(self.W_ev0, 0), (self.W_ev1, 1)],
-                        (self.W_l1[:self.n_l1], 1), (self.W_l2, 2)]
-            if with_state:
-                requests.append((self.W_state, 0))
-            tp = self._templates[with_state] = ProgramTemplate(self.modal, requests)
-        return tp
-
-    def fused_constants(self, sim) -> tuple:
-        """kernels.run_segment's constants of this mode (kept: the same for every segment)."""
-        consts = self.__dict__.get("_fused")
-        if consts is None:
-            tp, sys_ = self.template(False), self.modal
-            U, UA = self.quantity_rows(sim)
-            o = tp.offsets
-            c = np.ascontiguousarray
-            work_rows = np.array(self.work_rows, dtype=np.int64).reshape(-1, 3)
-            consts = self._fused = (
-                c(sys_.Vinv), c(sys_.inv), c(sys_.zero), c(sys_.zero_array), c(sys_.lam),
-                c(tp._A), c(tp._T), c(tp.order), int(tp.nr), c(tp.lam), *tp._rate_arrays,
-                int(o[self.EVENTS]), int(o[self.EVENTS + 1]), self.R0, int(self.n_out),
-                self.W_state, self.W_l1_kept, c(self.W_l2), c(self.keep), U, UA, work_rows,
-                bool(self.drum_free), int(o[3]), int(o[4]), tp.shared_columns)
-        return consts
-
-    def quantity_rows(self, sim) -> tuple[np.ndarray, np.ndarray]:
-        """The reported quantities as functionals of the kept states, U (F, kept), the rows
-        of
-
-            shaft torques (S), rope force, girder moment, brake torques (B),
-            brake drum speeds (B, drum axis), drum speed, payload velocity
-
-        (high-speed side where the telemetry is; a slipping brake's torque and the payload
-        in free flight are polynomials, SegmentPlan._quantity_poly), and U A (for the time
-        derivatives at the segment's ends)."""
-        if self._quantity_rows is None:
-            mdl, keep = sim.model, self.keep
-            ig = mdl.i_g
-            N = mdl.size
-            rows = []
-            for j in range(mdl.m - 1):
-                r = np.zeros(N)
-                r[mdl.iq.start + j] = mdl.k[j] / ig
-                rows.append(r)
-            rows.append(self.T_row.copy())
-            r = np.zeros(N)
-            r[mdl.ia] = mdl.moment_row
-            rows.append(r)
-            shaft = mdl._shaft_rows
-            for bk in mdl.brakes:  # stuck: the holding torque; slipping: a polynomial (bind)
-                rows.append(-shaft[bk.body] / ig if bk.body in self.stuck and not bk.failed
-                            else np.zeros(N))
-            for bk in mdl.brakes:
-                r = np.zeros(N)
-                if bk.body not in self.stuck:
-                    r[mdl.w_index(bk.body)] = 1.0
-                rows.append(r)
-            r = np.zeros(N)
-            if self.drum_free:
-                r[mdl.w_index(mdl.drum)] = 1.0
-            rows.append(r)
-            r = np.zeros(N)
-            if self.taut:
-                r[mdl.ivq] = 1.0
-            rows.append(r)
-            U = np.ascontiguousarray(np.array(rows)[:, keep])
-            self._quantity_rows = (U, U @ self.modal.A)
-        return self._quantity_rows
-
-    def _build_events(self, sim, stuck, active, slack_watch, key) -> None:
-        mdl, T_row, keep = sim.model, self.T_row, self.keep
-        rows0, rows1, funcs = [], [], []
-        zero = np.zeros(mdl.size)
-
-        def add(kind, body, r0, r1=None):
-            funcs.append(EventFunction(kind, body, len(funcs)))
-            rows0.append(r0)
-            rows1.append(zero if r1 is None else r1)
-
-        drum_w = np.zeros(mdl.size)
-        if self.drum_free:
-            drum_w[mdl.w_index(mdl.drum)] = 1.0
-        torque_rows = mdl.body_torque_rows(T_row)
-        for body in sim._friction_bodies:
-            if body in stuck:
-                tq = torque_rows[body]
-                if body in sim._brake_of_body:  # capacity enters through the polynomial
-                    add("break_loose", body, tq)
-                    add("break_loose", body, -tq)
-                else:  # J5 held by the resistance: capacity (1 - eta) r T
-                    caprow = mdl.resistance_capacity_row(T_row)
-                    add("break_loose", body, tq - caprow)
-                    add("break_loose", body, -tq - caprow)
-            elif body in active or body not in sim._brake_of_body:
-                w = np.zeros(mdl.size)
-                w[mdl.w_index(body)] = 1.0  # times -sign(slip): crosses up when the speed reaches 0
-                add("zero_speed", body, w)
-        if self.taut:
-            add("slack", -1, -T_row)
-            if self.drum_free:
-                add("refresh_shorter", -1, zero, drum_w)
-                add("refresh_longer", -1, zero, -drum_w)
-        else:
-            # delta(tau) = d0 + N_d (a - a0) + r (theta5 - theta5_0) - (v0 tau - g tau^2 / 2)
-            r0 = zero.copy()
-            r0[mdl.ia] = mdl.N_d
-            if slack_watch == SLACK_LOOSE:  # straightens: delta rises through zero
-                add("taut_elongation", -1, r0, mdl.r * drum_w)
-            else:  # stretched: loose where delta falls to zero, taut where the tension returns
-                add("loose", -1, -r0, -mdl.r * drum_w)
-                # k_w delta + c_w delta': the tension the rope would have
-                r0 = zero.copy()
-                r0[mdl.ia] = mdl.k_w * mdl.N_d
-                r0[mdl.iad] = mdl.c_w * mdl.N_d
-                r0[mdl.w_index(mdl.drum)] = mdl.c_w * mdl.r
-                add("taut_tension", -1, r0, mdl.k_w * mdl.r * drum_w)
-        for kind, body, r0, r1 in sim._drive_event_rows(key):  # the drive's (drive.py)
-            add(kind, body, r0, r1)
-        self.funcs = funcs
-        # the event functions by kind, for SegmentPlan._polynomials (no string tests per
-        # segment): the brakes' break-loose rows (capacity in the polynomial), the zero-speed
-        # rows (sign), and the rest in order
-        self.capacity_rows = [(f.row, f.body) for f in funcs
-                              if f.kind == "break_loose" and f.body in sim._brake_of_body]
-        self.speed_rows = [(f.row, f.body) for f in funcs if f.kind == "zero_speed"]
-        self.other_funcs = [f for f in funcs if f.kind not in ("break_loose", "zero_speed")]
-        self.R0 = np.ascontiguousarray(np.array(rows0).reshape(-1, mdl.size)[:, keep])
-        self.R1 = np.array(rows1).reshape(-1, mdl.size)[:, keep]
 
 
 class SegmentPlan:
@@ -267,23 +78,19 @@ class SegmentPlan:
         return self._seg
 
     def fused_arguments(self, t_seg: float, j_seg: int, want: bool, judge: bool,
-                        offsets: np.ndarray, row0: int) -> tuple:
-        """kernels.run_segment's arguments of this segment: up to t_seg, its first event
-        grid point j_seg, the extrema wanted, the outcome limits to check, the event grid's
-        block offsets, the first free row of the advance_to's Telemetry arrays."""
-        sim, state, caps = self.sim, self.state, self.caps
-        b0, b1 = self.seg_forcing
-        bodies = sim._brake_bodies
-        cap = np.zeros(len(bodies))
-        slope = np.zeros(len(bodies))
-        for ib, body in enumerate(bodies):
-            if body in caps:
-                cap[ib], slope[ib] = caps[body]
-        return (self.t0, t_seg, j_seg, sim._next_sample, want, judge, self.x0, b0, b1,
-                self.sign, self.P, float(self.theta5_0), self.work0,
-                np.array([state.get(body, 0) for body in bodies], dtype=float), cap, slope,
-                float(sim._hook_const), int(self.phase_code), float(state[self.mdl.drum]),
-                offsets, row0, sim._failed_brakes())
+                        offsets: np.ndarray, row0: int, next_sample: int, hook_const: float,
+                        failed: np.ndarray) -> "boundary.SegmentInputs":
+        """kernels.run_segment's inputs of this segment: up to t_seg, its first event grid
+        point j_seg, the extrema wanted, the outcome limits to check, the event grid's
+        block offsets, the first free row of the advance_to's Telemetry arrays, the next
+        sample's number, the hook position's constant, which brakes are failed."""
+        return boundary.pack_segment(
+            t0=self.t0, t_seg=t_seg, j_seg=j_seg, next_sample=next_sample, want=want,
+            judge=judge, x0=self.x0, forcing=self.seg_forcing, sign=self.sign, P=self.P,
+            theta5_0=self.theta5_0, work0=self.work0,
+            brake_bodies=[bk.body for bk in self.mdl.brakes], state=self.state,
+            caps=self.caps, hook_const=hook_const, phase_code=self.phase_code,
+            drum_state=self.state[self.mdl.drum], offsets=offsets, row0=row0, failed=failed)
 
     def functions_hit(self, hit: np.ndarray) -> list:
         """The event functions a compiled scan found crossing (``hit``: bool per function)."""
@@ -350,7 +157,7 @@ class SegmentPlan:
 
     def end_values(self) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`end_quantities` and :meth:`end_slopes` in one compiled call."""
-        U, UA = self.data.quantity_rows(self.sim)
+        U, UA = self.data.quantity_rows()
         X = np.empty((2, self.keep.size))
         X[0], X[1] = self.x0[self.keep], self.x_end[self.keep]
         b0, b1 = self.seg_forcing
@@ -363,7 +170,7 @@ class SegmentPlan:
         end, (2, ...) each: shared by end_quantities and end_slopes."""
         ends = self.__dict__.get("_ends")
         if ends is None:
-            U, _ = self.data.quantity_rows(self.sim)
+            U, _ = self.data.quantity_rows()
             X = np.empty((2, self.keep.size))
             X[0], X[1] = self.x0[self.keep], self.x_end[self.keep]
             ends = self._ends = (X, np.array([0.0, self.tau_end]), X @ U.T)
@@ -376,7 +183,7 @@ class SegmentPlan:
         poly = self.__dict__.get("_qpoly")
         if poly is None:
             mdl = self.mdl
-            poly = np.zeros((len(self.data.quantity_rows(self.sim)[0]), 3))
+            poly = np.zeros((len(self.data.quantity_rows()[0]), 3))
             S, ig = mdl.m - 1, mdl.i_g
             for ib, bk in enumerate(mdl.brakes):
                 if bk.failed or self.state[bk.body] == STUCK:
@@ -405,7 +212,7 @@ class SegmentPlan:
     def end_slopes(self) -> np.ndarray:
         """Time derivatives of the quantity columns at the segment's start and end, (2, Q),
         from the states there (x' = A x + b0 + b1 tau): no evaluation of the solution."""
-        U, UA = self.data.quantity_rows(self.sim)
+        U, UA = self.data.quantity_rows()
         b0, b1 = self.seg_forcing
         X, tau, value = self._end_states()
         rate = X @ UA.T + (b0 + tau[:, None] * b1) @ U.T
@@ -600,7 +407,7 @@ class SegmentPlan:
         the quantities' slopes at both ends and the number of extremum points (0 without
         ``extrema``)."""
         mdl, sim, seg, sys_ = self.mdl, self.sim, self.seg, self.seg.system
-        U, UA = self.data.quantity_rows(sim)
+        U, UA = self.data.quantity_rows()
         b0, b1 = self.seg_forcing
         s, cap0, slope = self.power_brakes()
         g_tau, g_Q, k_out, f_out = extrema if extrema is not None else _NO_EXTREMA
@@ -654,11 +461,11 @@ class SegmentPlan:
         sim._work = work
 
     def telemetry(self, times: np.ndarray, ev: dict) -> tuple:
-        """The block's samples as BrakingSimulator._raw_block arrays."""
+        """The block's samples as a raw block (telemetry.TelemetryAssembly.raw_block)."""
         sim, mdl = self.sim, self.mdl
         tau = ev["tau"]
         Y = ev["y"]
-        o = sim._output_index
+        o = sim.assembly.output_index
         theta5, work = self._angle_and_work(ev)
         q, w = Y[:, o["q"]], Y[:, o["w"]]
         Nd_a, Nd_ad, moment = Y[:, o["Nd_a"]], Y[:, o["Nd_ad"]], Y[:, o["moment"]]
@@ -691,26 +498,28 @@ class SegmentPlan:
             resist = -(shaft - mdl.r * T)
         else:
             resist = -sd * (1.0 - mdl.eta) * mdl.r * T
-        return sim._raw_block(times, q, w, vq, moment, theta5, hook, T, resist, brake_torque,
-                              capacity, states, work, np.full(K, self.phase_code, np.int8))
+        return sim.assembly.raw_block(times, q, w, vq, moment, theta5, hook, T, resist,
+                                      brake_torque, capacity, states, work,
+                                      np.full(K, self.phase_code, np.int8))
 
 
-        o = sim._output_index
+        o = sim.assembly.output_index
     def telemetry_into(self, times: np.ndarray, ev: dict, buffer) -> None:
         """:meth:`telemetry` of a taut rope made into the Telemetry's arrays in the next
-        rows of ``buffer`` (simulator._TelemetryBuffer), in one call (kernels.telemetry_into,
+        rows of ``buffer`` (telemetry.TelemetryBuffer), in one call (kernels.telemetry_into,
         where the kernels are on; :meth:`telemetry` is the numpy code)."""
         K = times.size
         row = buffer.room(K)
         kernels.telemetry_into(*self._telemetry_arguments(times, ev), row,
-                               *self.sim._telemetry_constants(), *buffer.arrays)
+                               *self.sim.assembly.kernel_constants,
+                               boundary.telemetry_arrays(buffer.arrays))
         buffer.n += K
 
     def _telemetry_arguments(self, times: np.ndarray, ev: dict) -> tuple:
         """kernels.telemetry_into's arguments before its row, for the samples ``ev`` at
         ``times``."""
         sim, mdl = self.sim, self.mdl
-        o = sim._output_index
+        o = sim.assembly.output_index
         S, B = mdl.m - 1, len(mdl.brakes)
         cap0, slope, failed, stuck = self._brake_columns()
         idx = np.array([o["q"].start, o["q"].stop, o["w"].start, o["w"].stop, o["vq"],
@@ -722,7 +531,7 @@ class SegmentPlan:
                 np.ascontiguousarray(ev["y"].T), np.ascontiguousarray(ev["l1"].T),
                 np.ascontiguousarray(ev["l2"].T), idx, fpar, self.work0, self.work_array(),
                 cap0, slope, failed, stuck, sim._shaft_q[mdl.drum], sim._shaft_w[mdl.drum],
-                sim._twist_to_angle, _BRAKE_CODES)
+                sim.assembly.twist_to_angle, _BRAKE_CODES)
 
 
 class _Brackets:

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections import OrderedDict, deque
+from collections import deque
 from dataclasses import dataclass, field, replace
 from typing import Iterable
 
@@ -36,7 +36,6 @@ import numpy as np
 
 from ..model.actions import (Action, BrakeFault, BrakeRelease, SensorFault, SpeedCommand,
                              action_of_record, action_record, action_to_dict)
-from ..model.crane import CraneModel
 from ..model.parameters import BRAKE_FIELDS, Config, stop_category
 from ..model.telemetry import (BRAKE_FAILED, BRAKE_OPEN, PHASE_BRAKING, PHASE_HELD,
                                PHASE_NAMES, PHASE_RUNNING, Event, ExactExtrema, Telemetry)
@@ -47,12 +46,16 @@ from .events import (SLACK_LOOSE, SLACK_STRETCHED, STUCK, first_crossing,
 from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, DRIVE_RAMP, EV_BRAKE_SPEED,
                     EV_LIMIT_LOWER, EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveLoop,
                     SpeedReference, saturated_mode, saturation_sign)
-from . import kernels
+from . import boundary, kernels
 from .modal import _BLOCK, _POLY, ModalSystem
 from .outcomes import OutcomeTracker, SafetyLimits
 from .run_length import MAX_DURATION_S, SETTLE_S
-from .segment import (_BRAKE_CODES, _NO_EXTREMA, REFINE_POINTS, ModeData, SegmentPlan,
-                      refine_extrema)
+from .telemetry import (TelemetryAssembly, TelemetryBuffer, output_rows, own_shaft_factors,
+                        twists_to_angles)
+from .modes import (ModeData, ModeInputs, cached_mode, crane_model,
+                    clear_mode_cache)  # noqa: F401 - (clear_mode_cache: the public API here too)
+from .segment import _BRAKE_CODES, _NO_EXTREMA, SegmentPlan
+from .extrema import ExtremaTracker, GridValues
 
 _NO_EVENTS = np.zeros(0)  # (a mode without event functions)
 _CHUNK_POINTS = 4000    # grid points evaluated at once, at most
@@ -64,67 +67,6 @@ _CHATTER_WINDOW = 1e-3  # ... within this time (s) is reported as chattering
 
 
 _time_tolerance = time_tolerance  # (the module's name for it)
-
-
-# What one friction/rope mode of a crane needs (segment.ModeData: its eigendecomposition, the
-# output, event and quantity rows) is the same in every run of that crane that stops at the
-# same rope length: kept across runs in this process (a HIL rig resetting the same crane, a
-# study repeating a scenario), the most recently used first, at most this many modes.
-_MODE_CACHE: "OrderedDict" = OrderedDict()
-_MODE_CACHE_SIZE = 256
-# keys that do not enter the modes' matrices (run length, output rates, recording)
-_NOT_IN_MODES = ("simulation.duration_s", "simulation.pre_stop_s", "simulation.sample_rate_hz",
-                 "simulation.event_step_s", "publish_rate_hz", "status_rate_hz", "record",
-                 "record_dir")
-
-
-def clear_mode_cache() -> None:
-    """Forget the modes (and crane models) kept across runs (benchmarks measure runs from
-    nothing with it)."""
-    _MODE_CACHE.clear()
-    _MODEL_CACHE.clear()
-
-
-# The CraneModel of a configuration (its matrices, girder eigenproblem, mode shapes) is the
-# same in every run of that crane: built once per process, each simulator gets a shallow
-# copy (what a simulator changes on its model, c_w at the stop and a brake after a fault,
-# it rebinds on its copy; the shared arrays are read-only, so that nothing can write them).
-_MODEL_CACHE: "OrderedDict" = OrderedDict()
-_MODEL_CACHE_SIZE = 32
-
-
-def _crane_model(config: Config) -> tuple[CraneModel, dict]:
-    """The configuration's CraneModel (a shallow copy of the process's) and what the
-    simulators derive from the crane alone, kept with it (filled by the first of them;
-    shared: nothing may write it)."""
-    key = tuple(sorted(config.values.items()))
-    entry = _MODEL_CACHE.get(key)
-    if entry is None:
-        mdl = CraneModel(config)
-        for value in vars(mdl).values():
-            if isinstance(value, np.ndarray):
-                value.setflags(write=False)
-        # (the modes depend on the crane, not on how long or how finely a run is sampled)
-        modes_key = tuple((k, v) for k, v in key if k not in _NOT_IN_MODES)
-        entry = _MODEL_CACHE[key] = (mdl, {"modes_key": modes_key})
-        if len(_MODEL_CACHE) > _MODEL_CACHE_SIZE:
-            _MODEL_CACHE.popitem(last=False)
-    else:
-        _MODEL_CACHE.move_to_end(key)
-    return copy.copy(entry[0]), entry[1]
-
-
-def cached_mode(key, build):
-    """The process-wide ModeData of ``key`` (crane, stop length, mode), built if missing."""
-    data = _MODE_CACHE.get(key)
-    if data is None:
-        data = build()
-        _MODE_CACHE[key] = data
-        if len(_MODE_CACHE) > _MODE_CACHE_SIZE:
-            _MODE_CACHE.popitem(last=False)
-    else:
-        _MODE_CACHE.move_to_end(key)
-    return data
 
 
 class SimulationError(RuntimeError):
@@ -167,7 +109,7 @@ class BrakingSimulator:
                  start_time_s: float = 0.0):
         self.config = config
         kernels.warm_up()  # (once per process: the braking must not wait for a compilation)
-        self.model, self._crane_parts = mdl, crane = _crane_model(config)
+        self.model, self._crane_parts = mdl, crane = crane_model(config)
         self.sample_rate_hz = float(sample_rate_hz or config.simulation.sample_rate_hz)
         self.start_time_s = float(start_time_s)
         self.time_s = self.start_time_s
@@ -196,21 +138,20 @@ class BrakingSimulator:
         # for energy checks and debugging, not needed for the outputs
         self.state_log: list | None = None
         self._brake_names = tuple(b.name for b in mdl.brakes)
-        self._brake_bodies = [bk.body for bk in mdl.brakes]
         if "outputs" not in crane:  # (the same for every simulator of this crane)
-            parts = {"outputs": self._outputs(), "twist_to_angle": self._twists_to_angles(),
-                     "own_shaft": np.array([1.0 if name == "J5" else mdl.i_g
-                                            for name in mdl.body_names]),
+            parts = {"outputs": output_rows(mdl), "twist_to_angle": twists_to_angles(mdl),
+                     "own_shaft": own_shaft_factors(mdl),
                      "drive": DriveLoop.from_config(config, mdl)}
             for part in (parts["outputs"][0], parts["own_shaft"]):  # (numpy only)
                 part.setflags(write=False)
             crane.update(parts)  # (all at once: no half-filled entry if one fails)
-        self._output_rows, self._output_index = crane["outputs"]
+        #: how samples become Telemetry (telemetry.py)
+        self.assembly = TelemetryAssembly(mdl, config.rope_length_m, crane["outputs"],
+                                          crane["twist_to_angle"], crane["own_shaft"])
         # (writable copies of the read-only model's rows: the kernels take writable arrays)
-        self._shaft_q = np.array(mdl._shaft_rows[:, mdl.iq])
-        self._twist_to_angle = crane["twist_to_angle"]
-        self._shaft_w = np.array(mdl._shaft_rows[:, mdl.iw])
-        self._own_shaft = crane["own_shaft"]
+        shaft_rows = mdl.body_torque_rows(np.zeros(mdl.size))  # (the shafts' alone: no rope)
+        self._shaft_q = np.array(shaft_rows[:, mdl.iq])
+        self._shaft_w = np.array(shaft_rows[:, mdl.iw])
         self._init_drive()
         # brake commands and faults (apply): each brake's capacity on the clock, the actions
         # waiting for their instant; the exact integration starts at the stop, or earlier
@@ -352,11 +293,11 @@ class BrakingSimulator:
     def advance_to(self, t_end_s: float) -> Telemetry:
         """Advance the model to ``t_end_s``; the samples in (previous time, t_end_s]."""
         # the samples to come, in the Telemetry's arrays: each block's go in as it comes
-        # (raw blocks, see _raw_block; a compiled block writes its own: no joining)
+        # (raw blocks, see TelemetryAssembly.raw_block; a compiled block writes its own)
         t_end_s = float(t_end_s)  # (an int would reach the kernels as one: a new compilation)
         rows = (self._last_sample(t_end_s) - self._next_sample + 1
                 if math.isfinite(t_end_s) and t_end_s > self.time_s else 0)
-        self._buffer = buffer = _TelemetryBuffer(self, max(rows, 0))
+        self._buffer = buffer = TelemetryBuffer(self.assembly, max(rows, 0))
         try:
             while self.time_s < t_end_s - _time_tolerance(t_end_s):
                 if self._ended_at is not None:
@@ -366,14 +307,15 @@ class BrakingSimulator:
                 else:
                     raw = self._run_braking(t_end_s)
                 if raw is not None and len(raw[0]):
-                    buffer.add_raw(self, raw)
+                    buffer.add_raw(raw)
         finally:
             self._buffer = None
-        tel = buffer.telemetry(self) if buffer.n else self._empty()
+        tel = buffer.telemetry(self.stop_time_s) if buffer.n else self.assembly.empty(
+            self.stop_time_s)
         if self.stop_time_s is not None:
             if tel.extrema is None:
                 tel.extrema = ExactExtrema.empty()
-            self._attach_extrema(tel)
+            self._extrema.attach(tel)
         return tel
 
     # ------------------------------------------------------------------ sampling helpers
@@ -391,53 +333,6 @@ class BrakingSimulator:
         """The number of the last sample at or before t (to 1e-9 of an interval)."""
         return int(np.floor((t - self.start_time_s) / (1.0 / self.sample_rate_hz) + 1e-9))
 
-    def _empty(self) -> Telemetry:
-        mdl = self.model
-        B, S, R = len(mdl.brakes), mdl.m - 1, mdl.m
-        z = lambda *shape: np.zeros((0,) + shape)
-        return Telemetry(
-            shaft_names=mdl.shaft_names, brake_names=tuple(b.name for b in mdl.brakes),
-            body_names=mdl.body_names, time_s=z(), phase=np.zeros(0, np.int8),
-            shaft_torque_Nm=z(S), brake_torque_Nm=z(B), brake_capacity_Nm=z(B),
-            brake_angle_rad=z(B), brake_speed_rad_s=z(B), brake_state=np.zeros((0, B), np.int8),
-            friction_power_W=z(B), friction_work_J=z(B), rope_force_N=z(), relative_rope_force=z(),
-            girder_moment_Nm=z(), motor_speed_rpm=z(), hook_position_m=z(), hook_velocity_m_s=z(),
-            rope_length_m=z(), resistance_torque_Nm=z(), body_angle_rad=z(R), body_speed_rad_s=z(R),
-            stop_time_s=self.stop_time_s)
-
-    def _outputs(self):
-        """Rows y = O x of what the telemetry needs, and where each part sits in y."""
-        mdl = self.model
-        N = mdl.size
-        rows, index = [], {}
-
-        def add(name, block):
-            block = np.atleast_2d(block)
-            index[name] = slice(len(rows), len(rows) + block.shape[0]) if block.shape[0] > 1 or \
-                name in ("q", "w") else len(rows)
-            rows.extend(block)
-
-        eye = np.eye(N)
-        add("q", eye[mdl.iq])
-        add("w", eye[mdl.iw])
-        add("vq", eye[mdl.ivq])
-        add("delta", eye[mdl.idelta])
-        for name, vec, part in (("Nd_a", mdl.N_d, mdl.ia), ("Nd_ad", mdl.N_d, mdl.iad),
-                                ("moment", mdl.moment_row, mdl.ia)):
-            r = np.zeros(N)
-            r[part] = vec
-            add(name, r)
-        return np.array(rows), index
-
-    def _twists_to_angles(self) -> np.ndarray:
-        """theta_b - theta_5 as a sum of the twists q_s = theta_s - theta_s+1: (m-1, m)."""
-        mdl = self.model
-        twist_to_angle = np.zeros((mdl.m - 1, mdl.m))
-        for b in range(mdl.m):
-            for s in range(min(b, mdl.drum), max(b, mdl.drum)):
-                twist_to_angle[s, b] = 1.0 if b < mdl.drum else -1.0
-        return twist_to_angle
-
     def _record(self, t: float, kind: str, subject: str, detail: str = "",
                 data: dict | None = None) -> None:
         ev = Event(float(t), kind, subject, detail, data)
@@ -453,7 +348,8 @@ class BrakingSimulator:
     # ------------------------------------------------------------------ steady motion
 
     _pending_stop: tuple | None = None
-    _buffer: "_TelemetryBuffer | None" = None  # (the arrays of the advance_to under way)
+    _extrema: ExtremaTracker | None = None  # (from the stop on)
+    _buffer: "TelemetryBuffer | None" = None  # (the arrays of the advance_to under way)
 
     def _limit_switch_time(self) -> float | None:
         mdl, rope = self.model, self.config.rope
@@ -507,7 +403,7 @@ class BrakingSimulator:
         resist = -np.sign(self._w0) * (1.0 - mdl.eta) * mdl.r * T
         B = len(mdl.brakes)
         states = np.array([BRAKE_FAILED if bk.failed else BRAKE_OPEN for bk in mdl.brakes], np.int8)
-        return self._raw_block(times, x[:, mdl.iq], x[:, mdl.iw], x[:, mdl.ivq],
+        return self.assembly.raw_block(times, x[:, mdl.iq], x[:, mdl.iw], x[:, mdl.ivq],
                                x[:, mdl.ia] @ mdl.moment_row, theta5, hook, T, resist,
                                brake_torque=np.zeros((K, B)), capacity=np.zeros((K, B)),
                                states=np.tile(states, (K, 1)),
@@ -533,17 +429,9 @@ class BrakingSimulator:
         self._record(t_stop, kind, self.stop_source, detail, position)  # subject: its source
         if not self._dynamic:
             self._enter_dynamic(t_stop)
-        n_cols = len(ExactExtrema.column_names(mdl.shaft_names, self._brake_names))
-        self._extreme_hi = np.full(n_cols, -np.inf)  # the run's exact extrema so far
-        self._extreme_lo = np.full(n_cols, np.inf)
-        # extrema found, not yet given to a sample: [(times, columns, values)]; and the
-        # candidates to refine at the end of advance_to
-        self._found_extrema: list = []
-        self._candidates = None  # _Candidates of the segments since the last refinement
-        self._segment_values: list = []  # each segment's grid values until advance_to's end
-        # (the compiled path's: each segment's grid extrema, indices and values, by row)
-        self._segment_k = np.zeros((32, 2, n_cols), dtype=np.intp)
-        self._segment_f = np.zeros((32, 6, 2, n_cols))
+        # the braking's exact extrema (extrema.py)
+        self._extrema = ExtremaTracker(
+            len(ExactExtrema.column_names(mdl.shaft_names, self._brake_names)), len(mdl.brakes))
         self._stop_drive(t_stop)
         self._resolve_modes(t_stop, set())
         self._update_phase(t_stop)
@@ -620,8 +508,17 @@ class BrakingSimulator:
         if data is None:
             data = self._modes[(key, active, ramping)] = cached_mode(
                 (self._crane_key, key, active, ramping),
-                lambda: ModeData(self, key, active, ramping))
+                lambda: ModeData(self._mode_inputs(key), key, active, ramping))
         return data
+
+    def _mode_inputs(self, key) -> ModeInputs:
+        """What the mode ``key`` is built from (modes.ModeData)."""
+        return ModeInputs(model=self.model, system=self._system(key),
+                          elastic_length=self._bucket_length(key[3]),
+                          output_rows=self.assembly.output_rows,
+                          friction_bodies=list(self._friction_bodies),
+                          brake_bodies=frozenset(self._brake_of_body),
+                          drive_event_rows=self._drive_event_rows(key))
 
     def _keep(self, taut: bool, stuck: frozenset, integrator: bool = False) -> np.ndarray:
         mdl = self.model
@@ -706,7 +603,7 @@ class BrakingSimulator:
         else:
             plan.commit_end(t_new - t0)
             if self.stop_time_s is not None:
-                self._segment_extrema(plan, t0, t_new, grid_q)
+                self._extrema.segment_extrema(plan, t0, t_new, grid_q)
         self._end_segment(plan, t_new, found, crossing)
         return block
 
@@ -719,13 +616,14 @@ class BrakingSimulator:
         facts = self._outcomes.facts
         judge = not ("overload" in facts and "runaway" in facts)  # (as _judge_segment)
         buffer = self._buffer
-        k_out, f_out = self._extrema_rows() if want else _NO_EXTREMA[2:]
+        k_out, f_out = self._extrema.rows() if want else _NO_EXTREMA[2:]
         (status, tau_e, hit, t_new, next_sample, written, within, times, s_tau, s_out, g_tau,
          g_Q, x, theta5, work, slopes, n, coef, stacked) = kernels.run_segment(
-            plan.data.fused_constants(self), self._fused_constants(),
+            plan.data.fused_constants(), self._fused_constants(),
             plan.fused_arguments(t_seg, origin[2], want, judge,
-                                 plan.data.template(False).block_offsets(origin[1]), buffer.n),
-            tuple(buffer.arrays), k_out, f_out)
+                                 plan.data.template(False).block_offsets(origin[1]), buffer.n,
+                                 self._next_sample, self._hook_const, self._failed_brakes()),
+            boundary.telemetry_arrays(buffer.arrays), k_out, f_out)
         plan.adopt(coef, stacked)
         if status < 0:
             return False
@@ -739,7 +637,7 @@ class BrakingSimulator:
             plan.telemetry_into(times, plan.samples(s_tau, s_out), buffer)
         plan.commit_values(x, float(theta5), work, t_new - t0)  # (as SegmentPlan.finish)
         if want:
-            self._segment_values.append((plan, t0, t_new - t0, n, slopes))
+            self._extrema.add(plan, t0, t_new - t0, n, slopes)
         self._end_segment(plan, t_new, found, None)
         return True
 
@@ -772,18 +670,16 @@ class BrakingSimulator:
         model that a brake fault can change are the segment's, SegmentPlan.fused_arguments)."""
         consts = self.__dict__.get("_fused")
         if consts is None:
-            mdl, o, lim = self.model, self._output_index, self._limits
-            start, h, _, sub = self._grid_origin(self.start_time_s)
-            S, B = mdl.m - 1, len(mdl.brakes)
-            consts = self._fused = (
-                _POLY, _BLOCK, float(start), float(h), int(sub), float(self._event_step),
-                _FIRST_CHUNK_POINTS, _CHUNK_GROWTH, _CHUNK_POINTS, ROOT_XTOL, SIMULTANEOUS,
-                self.start_time_s, 1.0 / self.sample_rate_hz, int(mdl.iint), S + 2 + B, S,
-                float(mdl.i_g), np.array([o["q"].start, o["q"].stop, o["w"].start, o["w"].stop, o["vq"],
-                          o["delta"], o["Nd_a"], o["moment"]], dtype=np.int64),
-                float(mdl.r), float(mdl.eta), self._shaft_q[mdl.drum], self._shaft_w[mdl.drum],
-                self._twist_to_angle, _BRAKE_CODES, *self._telemetry_constants(),
-                float(lim.shaft_torque_Nm), float(lim.rope_force_N), float(lim.overspeed_rad_s))
+            mdl = self.model
+            consts = self._fused = boundary.pack_run(
+                model=mdl, output_index=self.assembly.output_index, limits=self._limits,
+                grid_origin=self._grid_origin(self.start_time_s), event_step=self._event_step,
+                chunking=(_FIRST_CHUNK_POINTS, _CHUNK_GROWTH, _CHUNK_POINTS),
+                sample_start=self.start_time_s, dt=1.0 / self.sample_rate_hz,
+                shaft_q=self._shaft_q[mdl.drum], shaft_w=self._shaft_w[mdl.drum],
+                twist_to_angle=self.assembly.twist_to_angle, brake_codes=_BRAKE_CODES,
+                telemetry_constants=self.assembly.kernel_constants, poly5=_POLY, block=_BLOCK,
+                xtol=ROOT_XTOL, simultaneous=SIMULTANEOUS)
         return consts
 
     def _watched_in_reach(self, plan: SegmentPlan) -> list:
@@ -808,7 +704,7 @@ class BrakingSimulator:
         n_points = _FIRST_CHUNK_POINTS if kernels.ENABLED else _FIRST_CHUNK_POINTS_NUMPY
         prev = None  # event functions at t_cur: the last grid row of the previous chunk
         pieces = []  # (sample times, evaluated outputs) of each chunk
-        grid_values = _GridValues()  # (tau, quantities) on the event grid, for the extrema
+        grid_values = GridValues()  # (tau, quantities) on the event grid, for the extrema
         while t_cur < t_seg - _time_tolerance(t_seg) and found is None:
             # grow the chunk while no event shows up, so a short segment costs little
             t_chunk = min(t_seg, t_cur + n_points * self._event_step)
@@ -908,250 +804,15 @@ class BrakingSimulator:
         H[1:] = G
         return first_crossing(H)
 
-    # ------------------------------------------------------------------ exact extrema
-
-    def _segment_extrema(self, plan: SegmentPlan, t0: float, t_end: float, grid_q) -> None:
-        """Each quantity's largest and smallest value on the segment [t0, t_end], from its
-        values on the event grid (spacing <= event_step_s) and at the segment's ends (an
-        event, a breakpoint or the stop instant; values of this segment's mode).
-
-        A grid extremum inside the segment, or an end whose grid neighbour is within a grid
-        step's change of it, may hide the true extremum between grid points: it becomes a
-        candidate, refined at the end of :meth:`advance_to` (:meth:`_refine_candidates`)
-        if it can still beat the largest / smallest value found by then. The others are
-        exact values and are recorded as they are. The segments of one advance_to are
-        reduced together (:meth:`_grid_extrema`); here their values are collected."""
-        tau_end = t_end - t0
-        if kernels.ENABLED:
-            q_ends, slopes = plan.end_values()  # (from the states there)
-            g_tau, g_q, k_out, f_out = self._extrema_buffers(grid_q, q_ends.shape[1])
-            n = kernels.segment_extrema(g_tau, g_q, q_ends, tau_end, k_out, f_out)
-            self._segment_values.append((plan, t0, tau_end, n, slopes))
-            return
-        q_ends = plan.end_quantities()  # (from the states there)
-        ends = np.array([0.0, tau_end])
-        # the grid ends at the segment's end too: keep one of the two (distinct instants
-        # around a grid maximum bracket a zero of the derivative); chunk by chunk, so that
-        # only a chunk that has such a point is copied
-        taus, vals = [ends[:1]], [q_ends[:1]]
-        for g_tau, g_q in grid_q:
-            inner = (g_tau > 0.0) & (g_tau < tau_end - 1e-15)
-            if not inner.all():
-                g_tau, g_q = g_tau[inner], g_q[inner]
-            taus.append(g_tau)
-            vals.append(g_q)
-        taus.append(ends[1:])
-        vals.append(q_ends[1:])
-        tau = np.concatenate(taus)
-        Q = np.concatenate(vals)
-        n = len(tau)
-        # each column's first largest and first smallest value (columns reduced as
-        # contiguous rows of the transpose: numpy's reduction over axis 0 of a narrow
-        # (n, Q) array runs an inner loop of length Q, several times slower)
-        QT = np.ascontiguousarray(Q.T)
-        k = np.empty((2, QT.shape[0]), dtype=np.intp)  # (2, Q)
-        QT.argmax(axis=1, out=k[0])
-        QT.argmin(axis=1, out=k[1])
-        # kept until the end of advance_to: those values, their grid neighbours', the
-        # instants (not the whole grid)
-        ka, kb = np.maximum(k - 1, 0), np.minimum(k + 1, n - 1)
-        cols = np.arange(Q.shape[1])
-        self._segment_values.append((plan, t0, tau_end, n, k, Q[ka, cols], Q[k, cols],
-                                     Q[kb, cols], tau[ka], tau[k], tau[kb], None))
-
-    def _extrema_buffers(self, grid_q: list, n_cols: int) -> tuple:
-        """The kernels' inputs and outputs of the next segment's extrema: its grid values
-        as one (instants, quantities) pair and its rows of _segment_k / _segment_f."""
-        if len(grid_q) == 1:
-            g_tau, g_q = grid_q[0]
-        else:
-            g_tau = np.concatenate([g[0] for g in grid_q]) if grid_q else np.zeros(0)
-            g_q = np.concatenate([g[1] for g in grid_q]) if grid_q else np.zeros((0, n_cols))
-        return (np.ascontiguousarray(g_tau), np.ascontiguousarray(g_q), *self._extrema_rows())
-
-    def _extrema_rows(self) -> tuple:
-        """The next segment's rows of _segment_k / _segment_f (the extrema's outputs)."""
-        i = len(self._segment_values)
-        if i == self._segment_k.shape[0]:  # (room for twice as many segments)
-            self._segment_k = np.concatenate([self._segment_k, np.empty_like(self._segment_k)])
-            self._segment_f = np.concatenate([self._segment_f, np.empty_like(self._segment_f)])
-        return self._segment_k[i], self._segment_f[i]
-
     def _finish_compiled(self, plan: SegmentPlan, t0: float, t_end: float, grid_q) -> None:
-        """plan.commit_end and, in a braking, :meth:`_segment_extrema` of a taut-rope
+        """plan.commit_end and, in a braking, ExtremaTracker.segment_extrema of a taut-rope
         segment in one compiled call (SegmentPlan.finish)."""
         if self.stop_time_s is None:
             plan.finish(t_end - t0, None)
             return
-        slopes, n = plan.finish(t_end - t0, self._extrema_buffers(grid_q, self._extreme_hi.size))
-        self._segment_values.append((plan, t0, t_end - t0, n, slopes))
-
-    def _grid_extrema(self) -> None:
-        """The grid extrema of the segments collected by :meth:`_segment_extrema`, all of
-        them at once, in their order: per segment and column the first largest and the
-        first smallest grid value (row 0 / row 1 of the (segments, 2, Q) arrays), compared
-        with the largest / smallest value known before that segment."""
-        segs, self._segment_values = self._segment_values, []
-        if kernels.ENABLED:  # (the grid values are in the buffers of _segment_extrema)
-            S = len(segs)
-            (t_found, c_found, v_found, group, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start,
-             at_end) = kernels.grid_extrema(
-                self._segment_k[:S], self._segment_f[:S],
-                np.array([seg[3] for seg in segs], dtype=np.intp),
-                np.array([seg[1] for seg in segs], dtype=float),
-                self._extreme_hi, self._extreme_lo)
-            self._found_extrema.append((t_found, c_found, v_found))
-            if group.size:
-                self._candidates = _Candidates([(p, t, e, sl) for p, t, e, _, sl in segs],
-                                               group, c, sg, ta, tb, tc, fa, fb, fc, margin,
-                                               at_start, at_end)
-            return
-        # (segments, 2, Q) each: the grid extremum's index in its segment, the values at
-        # the grid point before it, at it and after it, and the three instants
-        k, fa, v, fb, ta, tk, tb = (np.stack([seg[i] for seg in segs]) for i in range(4, 11))
-        n = np.array([seg[3] for seg in segs])[:, None, None]
-        # the true extremum exceeds the grid value by less than a grid step's change
-        margin = np.maximum(np.abs(fb - v), np.abs(fa - v))
-        # the largest / smallest true value found before each segment
-        hi, lo = self._extreme_hi, self._extreme_lo  # (-inf / +inf at first)
-        before = np.empty_like(v)
-        before[0, 0], before[0, 1] = hi, -lo
-        np.maximum(np.maximum.accumulate(v[:-1, 0], axis=0), hi, out=before[1:, 0])
-        np.maximum(np.maximum.accumulate(-v[:-1, 1], axis=0), -lo, out=before[1:, 1])
-        sign = np.array([1.0, -1.0])[None, :, None]
-        worth = (sign * v + margin >= before) & (n >= 2)
-        keep = ~worth
-        t0 = np.array([seg[1] for seg in segs])[:, None, None]
-        cols = np.broadcast_to(np.arange(k.shape[2]), k.shape)
-        self._found_extrema.append(((t0 + tk)[keep], cols[keep], v[keep]))
-        np.maximum(hi, v[:, 0].max(axis=0), out=hi)
-        np.minimum(lo, v[:, 1].min(axis=0), out=lo)
-        # the candidates, in segment order (worth's entries in order are grouped so): one
-        # array per field over all of them, and each one's segment
-        if not worth.any():
-            return
-        group = np.broadcast_to(np.arange(len(segs))[:, None, None], k.shape)[worth]
-        self._candidates = _Candidates(
-            [seg[:3] + seg[11:] for seg in segs], group, cols[worth],
-            np.broadcast_to(sign, k.shape)[worth], ta[worth], tk[worth], tb[worth], fa[worth],
-            v[worth], fb[worth], margin[worth], k[worth] == 0, (k == n - 1)[worth])
-
-    def _refine_candidates(self) -> None:
-        """Locate the candidates' extrema (see :meth:`_segment_extrema`) that can still
-        beat the largest / smallest value found so far: Newton's method on the exact time
-        derivative; an end is the extremum only if the quantity moves away from it into
-        the segment (else the extremum lies between the end and its grid neighbour).
-        Refining only here, not segment by segment, skips the many local extrema a later,
-        larger one makes irrelevant.
-
-        Segment by segment, a refined value raises the largest / smallest value, which
-        can make a later segment's candidate irrelevant. The candidates that can beat the
-        values known before any refinement are refined all at once (segment.refine_extrema:
-        each one's result is its own), and then taken segment by segment as refined only
-        where they can still beat the values as raised by the segments before: the
-        result of refining one segment after the other, in one evaluation. With the
-        kernels on, all of it is one compiled call (:meth:`_refine_compiled`)."""
-        cand, self._candidates = self._candidates, None
-        if kernels.ENABLED and all(seg[3] is not None for seg in cand.segments):
-            self._found_extrema.append(self._refine_compiled(cand))
-            return
-        hopeful = self._hopeful_candidates(cand)
-        t_ex = np.zeros(cand.c.size)
-        v_ex = np.zeros(cand.c.size)
-        if hopeful.any():
-            # start at the vertex of the parabola through the three grid points (inside
-            # the segment), or halfway to the neighbour from an end
-            ta, tb, tc, fa, fb, fc = (x[hopeful] for x in (cand.ta, cand.tb, cand.tc,
-                                                           cand.fa, cand.fb, cand.fc))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                num = (tb - ta) ** 2 * (fb - fc) - (tb - tc) ** 2 * (fb - fa)
-                den = (tb - ta) * (fb - fc) - (tb - tc) * (fb - fa)
-                vertex = tb - 0.5 * num / den
-            start = np.where(np.isfinite(vertex) & (vertex > ta) & (vertex < tc), vertex,
-                             0.5 * (ta + tc))
-            group, c, sg = cand.group[hopeful], cand.c[hopeful], cand.sg[hopeful]
-            cuts = np.flatnonzero(np.diff(group)) + 1  # hopeful ones, segment by segment
-            requests = [(cand.segments[group[a]][0], ta[a:b], tc[a:b], start[a:b], c[a:b],
-                         sg[a:b]) for a, b in zip(np.r_[0, cuts], np.r_[cuts, group.size])]
-            t_ex[hopeful], v_ex[hopeful] = refine_extrema(requests)
-        t0 = np.array([seg[1] for seg in cand.segments])[cand.group]
-        self._found_extrema.append(_settle_candidates(
-            cand.group, cand.c, cand.sg, cand.tb, cand.fb, cand.margin, hopeful, t_ex, v_ex, t0,
-            self._extreme_hi, self._extreme_lo))
-
-    def _refine_compiled(self, cand: "_Candidates") -> tuple:
-        """:meth:`_refine_candidates` in one compiled call (kernels.refine_candidates),
-        from the rows of the candidates' segments (kernels.pack_brackets: each segment's
-        eigenvalues padded to the most modes of any of them, as segment._Brackets) and
-        their end slopes (known: the kernels' segment ends give them)."""
-        segs = cand.segments
-        used = np.unique(cand.group).tolist()
-        programs = {i: segs[i][0]._program() for i in used}
-        M = max(p.template.lam.size for p in programs.values())
-        Q, B = self._extreme_hi.size, len(self.model.brakes)
-        lam = np.zeros((len(segs), M), dtype=complex)
-        coef = np.zeros((len(segs), Q, 5 + 2 * M))
-        power = np.zeros((len(segs), 3, B))
-        slopes = np.zeros((len(segs), 2, Q))
-        for i, program in programs.items():
-            plan, tp = segs[i][0], program.template
-            kernels.pack_brackets(program._stacked, tp.lam, tp.nr, plan.data.n_out, lam[i],
-                                  coef[i])
-            power[i] = plan.power_brakes()
-            slopes[i] = segs[i][3]
-        return kernels.refine_candidates(
-            cand.group, cand.c, cand.sg, cand.ta, cand.tb, cand.tc, cand.fa, cand.fb, cand.fc,
-            cand.margin, cand.at_start, cand.at_end, np.array([seg[1] for seg in segs]),
-            slopes, self._extreme_hi, self._extreme_lo, lam, coef, power,
-            segs[used[0]][0].power_columns()[0], REFINE_POINTS)
-
-    def _hopeful_candidates(self, cand: "_Candidates") -> np.ndarray:
-        """Which candidates can beat the largest / smallest value known now and, at an end
-        of their segment, move into the segment (the quantity's slope there)."""
-        hi, lo = self._extreme_hi, self._extreme_lo
-        c, sg = cand.c, cand.sg
-        live = sg * cand.fb + cand.margin >= np.where(sg > 0, hi[c], -lo[c])
-        ends = live & (cand.at_start | cand.at_end)
-        if ends.any():
-            idx = np.flatnonzero(ends)
-            g, cj, sj = cand.group[idx], c[idx], sg[idx]
-            slopes = np.zeros((len(cand.segments), 2, self._extreme_hi.size))
-            for i in np.unique(g):  # (both directions of a segment share its slopes)
-                plan, _, _, known = cand.segments[i]
-                slopes[i] = plan.end_slopes() if known is None else known
-            live[idx] = np.where(cand.at_start[idx], sj * slopes[g, 0, cj],
-                                 -sj * slopes[g, 1, cj]) > 0
-        return live
-
-    def _attach_extrema(self, tel: Telemetry) -> Telemetry:
-        """Give each extremum found (times, columns, values) to the first sample of ``tel``
-        at or after it; those after its last sample wait for the next samples."""
-        if self._segment_values:
-            self._grid_extrema()
-        if self._candidates is not None:
-            self._refine_candidates()
-        found = self._found_extrema
-        if not found:
-            return tel
-        t, c, v = (np.concatenate([f[i] for f in found]) for i in range(3))
-        braking = tel.phase != PHASE_RUNNING
-        if not braking.any():
-            self._found_extrema = [(t, c, v)]
-            return tel
-        times = tel.time_s
-        k = np.searchsorted(times, t - _time_tolerance(times[-1]), side="left")
-        # the steady sample at the stop instant stays the steady motion's: an extremum at
-        # the stop belongs to the first sample of the braking
-        k = np.maximum(k, int(np.argmax(braking)))
-        here = k < len(times)
-        new = ExactExtrema(k[here].astype(np.int64), c[here].astype(np.int64), v[here], t[here])
-        if tel.extrema is not None and len(tel.extrema):
-            old = tel.extrema
-            new = ExactExtrema(*(np.concatenate([getattr(old, f), getattr(new, f)])
-                                 for f in ("sample", "column", "value", "time_s")))
-        tel.extrema = new
-        self._found_extrema = [(t[~here], c[~here], v[~here])] if (~here).any() else []
-        return tel
+        extrema = self._extrema
+        slopes, n = plan.finish(t_end - t0, extrema.buffers(grid_q, extrema.hi.size))
+        extrema.add(plan, t0, t_end - t0, n, slopes)
 
     def _grid_origin(self, t0: float) -> tuple[float, float, int, int]:
         """The event grid start + h j of a segment from t0: (start, h, the index j of its
@@ -1940,55 +1601,12 @@ class BrakingSimulator:
         B = len(mdl.brakes)
         hook = self._position_data()["hook_position_m"]
         states = np.array([BRAKE_FAILED if bk.failed else BRAKE_OPEN for bk in mdl.brakes], np.int8)
-        return self._raw_block(times, X[:, mdl.iq], X[:, mdl.iw], X[:, mdl.ivq],
+        return self.assembly.raw_block(times, X[:, mdl.iq], X[:, mdl.iw], X[:, mdl.ivq],
                                X[:, mdl.ia] @ mdl.moment_row, np.full(K, self._theta5),
                                np.full(K, hook), np.zeros(K), np.zeros(K),
                                brake_torque=np.zeros((K, B)), capacity=np.zeros((K, B)),
                                states=np.tile(states, (K, 1)), work=np.tile(self._work, (K, 1)),
                                phase=np.full(K, self.phase_code, np.int8))
-
-    # ------------------------------------------------------------------ outputs
-
-    def _raw_block(self, times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity,
-                   states, work, phase) -> tuple:
-        """One block of samples as the arrays the Telemetry's fields are computed from, sample
-        by sample (_final_fields), with the body angles from the drum angle and the twists
-        (q_s = theta_s - theta_s+1): the twists q (K, m-1), speeds w (K, m), hook speed,
-        girder moment, drum angle and the force/torque arrays (all drum-referred)."""
-        theta = theta5[:, None] + q @ self._twist_to_angle
-        return (times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity, states,
-                work, phase, theta)
-
-    def _final_fields(self, raw: tuple) -> tuple:
-        """The Telemetry's arrays (in Telemetry.array_fields' order) of a raw block, each
-        computed sample by sample from it (kernels.telemetry_into is the compiled twin)."""
-        (times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity, states, work,
-         phase, theta) = raw
-        mdl = self.model
-        ig = mdl.i_g
-        bi = [bk.body for bk in mdl.brakes]
-        brake_speed = w[:, bi]
-        return (times, phase, q * (mdl.k / ig), brake_torque / ig, capacity / ig,
-                theta[:, bi] * ig, brake_speed * ig, states, np.abs(brake_torque * brake_speed),
-                work, T, np.asarray(T, float) / (mdl.m_Q * mdl.g), moment,
-                w[:, mdl.motor] * (ig * 60.0 / (2 * np.pi)), hook, vq,
-                self.config.rope_length_m - mdl.r * theta5, resist, theta * self._own_shaft,
-                w * self._own_shaft)
-
-    def _telemetry_constants(self) -> tuple:
-        """kernels.telemetry_into's constants of this simulator's crane (_final_fields')."""
-        consts = self.__dict__.get("_tel_consts")
-        if consts is None:
-            mdl = self.model
-            ig = mdl.i_g
-            consts = self._tel_consts = (
-                np.ascontiguousarray(mdl.k / ig, dtype=float),
-                np.array([ig, mdl.m_Q * mdl.g, ig * 60.0 / (2 * np.pi),
-                          self.config.rope_length_m, mdl.r]),
-                np.array([bk.body for bk in mdl.brakes], dtype=np.intp), int(mdl.motor),
-                np.array(self._own_shaft, dtype=float))
-        return consts
-
 
 def _end_tau(start: float, h: float, j_seg: int, t0: float, t_to: float) -> float:
     """tau of a chunk's end t_to: on the event grid (to 1e-9 of a step) as the grid's
@@ -2000,125 +1618,6 @@ def _end_tau(start: float, h: float, j_seg: int, t0: float, t_to: float) -> floa
     if abs(x - j) <= 1e-9:
         return h * (j - j_seg) + ((start + h * j_seg) - t0)
     return t_to - t0
-
-
-class _TelemetryBuffer:
-    """The Telemetry arrays of one advance_to, filled block after block in time order: rows
-    for the samples still to come (grown should a block bring more)."""
-
-    __slots__ = ("arrays", "n")
-
-    def __init__(self, sim: BrakingSimulator, rows: int):
-        mdl = sim.model
-        S, B, R = mdl.m - 1, len(mdl.brakes), mdl.m
-        shapes = {"shaft_torque_Nm": (S,), "brake_torque_Nm": (B,), "brake_capacity_Nm": (B,),
-                  "brake_angle_rad": (B,), "brake_speed_rad_s": (B,), "brake_state": (B,),
-                  "friction_power_W": (B,), "friction_work_J": (B,), "body_angle_rad": (R,),
-                  "body_speed_rad_s": (R,)}
-        int8 = ("phase", "brake_state")
-        self.arrays = [np.empty((rows,) + shapes.get(name, ()), np.int8 if name in int8 else float)
-                       for name in Telemetry.array_fields()]
-        self.n = 0
-
-    def room(self, K: int) -> int:
-        """Make room for K more rows; the first of them."""
-        if self.n + K > self.arrays[0].shape[0]:
-            size = max(self.n + K, 2 * self.arrays[0].shape[0])
-            grown = [np.empty((size,) + a.shape[1:], a.dtype) for a in self.arrays]
-            for new, old in zip(grown, self.arrays):
-                new[:self.n] = old[:self.n]
-            self.arrays = grown
-        return self.n
-
-    def add_raw(self, sim: BrakingSimulator, raw: tuple) -> None:
-        K = len(raw[0])
-        row = self.room(K)
-        for out, values in zip(self.arrays, sim._final_fields(raw)):
-            out[row:row + K] = values
-        self.n += K
-
-    def telemetry(self, sim: BrakingSimulator) -> Telemetry:
-        mdl = sim.model
-        return Telemetry(shaft_names=mdl.shaft_names, brake_names=sim._brake_names,
-                         body_names=mdl.body_names, stop_time_s=sim.stop_time_s,
-                         **{name: a[:self.n] for name, a in
-                            zip(Telemetry.array_fields(), self.arrays)})
-
-
-class _GridValues:
-    """A segment's instants and quantity columns on its event grid, chunk after chunk, in
-    one array (the extrema and the outcome checks read them as one chunk: no joining)."""
-
-    __slots__ = ("tau", "Q", "n")
-
-    def __init__(self):
-        self.tau, self.Q, self.n = None, None, 0
-
-    def add(self, plan: SegmentPlan, tau: np.ndarray, Y: np.ndarray, room: int) -> None:
-        """Append a chunk (its instants and evaluated outputs); ``room``: about how many
-        grid points the rest of the segment can add (the array grows once, after the
-        first chunk, by that much)."""
-        m, n = tau.size, self.n
-        if self.tau is None or n + m > self.tau.size:
-            size = m if self.tau is None else n + m + room
-            grown_tau = np.empty(size)
-            grown_Q = np.empty((size, Y.shape[1] - plan.data.n_out))
-            if n:
-                grown_tau[:n], grown_Q[:n] = self.tau[:n], self.Q[:n]
-            self.tau, self.Q = grown_tau, grown_Q
-        self.tau[n:n + m] = tau
-        if kernels.ENABLED:
-            s, cap0, slope = plan.power_brakes()
-            kernels.quantities_into(Y, plan.data.n_out, tau, self.Q[n:n + m],
-                                    plan.power_columns()[0], s, cap0, slope)
-        else:
-            plan.grid_quantities(tau, Y, out=self.Q[n:n + m])
-        self.n = n + m
-
-    def chunks(self) -> list:
-        return [(self.tau[:self.n], self.Q[:self.n])] if self.n else []
-
-
-class _Candidates:
-    """The grid extrema that may hide a larger one between grid points (one advance_to's):
-    their segments [(plan, t0, tau_end, the end slopes or None)] and, per candidate, its segment's index, column,
-    direction (+1 largest, -1 smallest), the instants and values before / at / after the
-    grid extremum, the margin a true extremum can exceed it by, and whether the grid point
-    is the segment's start or end."""
-
-    __slots__ = ("segments", "group", "c", "sg", "ta", "tb", "tc", "fa", "fb", "fc",
-                 "margin", "at_start", "at_end")
-
-    def __init__(self, *fields):
-        for name, value in zip(self.__slots__, fields):
-            setattr(self, name, value)
-
-
-def _settle_candidates(group, c, sg, tb, fb, margin, hopeful, t_ex, v_ex, t0, hi, lo):
-    """kernels.settle_candidates in numpy, segment by segment (its docstring)."""
-    out_t, out_c, out_v = [], [], []
-    cuts = np.flatnonzero(np.diff(group)) + 1
-    for a, b in zip(np.r_[0, cuts], np.r_[cuts, group.size]):
-        cc, s, tg, fg = c[a:b], sg[a:b], t0[a:b] + tb[a:b], fb[a:b]
-        best = np.where(s > 0, hi[cc], -lo[cc])
-        live = hopeful[a:b] & (s * fg + margin[a:b] >= best)
-        done = ~live
-        out_t.append(tg[done])
-        out_c.append(cc[done])
-        out_v.append(fg[done])
-        if not live.any():
-            continue
-        cc, s, tg, fg = cc[live], s[live], tg[live], fg[live]
-        te, ve = t0[a:b][live] + t_ex[a:b][live], v_ex[a:b][live]
-        better = s * ve >= s * fg  # (the grid point, should the iteration fail)
-        t_new, v_new = np.where(better, te, tg), np.where(better, ve, fg)
-        out_t.append(t_new)
-        out_c.append(cc)
-        out_v.append(v_new)
-        up = s > 0  # a column at most once per direction in a segment
-        hi[cc[up]] = np.maximum(hi[cc[up]], v_new[up])
-        lo[cc[~up]] = np.minimum(lo[cc[~up]], v_new[~up])
-    return np.concatenate(out_t), np.concatenate(out_c), np.concatenate(out_v)
 
 
 def _action_detail(action: Action, late: str) -> str:
