@@ -1,0 +1,432 @@
+"""Kernels of one segment: its chunk loop (scan_segment), its end (end_state,
+finish_segment), the outcome limits on its grid (within_limits), its samples into the
+Telemetry arrays (telemetry_into), the friction states at an event (resolve_friction), and
+a taut-rope segment in one call (run_segment, with boundary.py's structures)."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..tolerances import EIGHT_EPS
+from .evaluation import bind_stacked, column_root, point_values, project_segment, scan_chunk
+from .extrema import end_values, quantities_into, segment_extrema
+from .jit import compiled
+
+
+@compiled
+def end_state(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau, W0, W1, W2, keep,
+              x_start, i_int, theta5_0, drum_free, work0, terms):
+    """segment.SegmentPlan.commit(evaluate_point(tau)) of a taut rope: the full state
+    (the kept states from point_values, the drive's held integrator from x_start, the
+    others 0), the drum angle and each brake's friction work at tau (``terms`` as in
+    telemetry_into)."""
+    xk, l1, l2 = point_values(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau, W0, W1,
+                              W2)
+    x = np.zeros(x_start.size)
+    x[i_int] = x_start[i_int]
+    for j in range(keep.size):
+        x[keep[j]] = xk[j]
+    theta5 = theta5_0 + l1[0] if drum_free else theta5_0
+    work = work0.copy()
+    for t in range(terms.shape[0]):
+        ib, sgn, cap, sl = int(terms[t, 0]), terms[t, 1], terms[t, 2], terms[t, 3]
+        th = l1[int(terms[t, 4])]
+        wk = cap * th
+        if sl != 0.0:
+            wk = wk + sl * (tau * th - l2[int(terms[t, 5])])
+        work[ib] += sgn * wk
+    return x, theta5, work
+
+
+@compiled
+def finish_segment(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau, W0, W1, W2, keep,
+                   x_start, i_int, theta5_0, drum_free, work0, terms, want_extrema, U, UA,
+                   b0, b1, poly, first_power, s, cap0, slope, g_tau, g_Q, k_out, f_out):
+    """A taut-rope segment's end in one call: end_state at tau (the end), then, where
+    ``want_extrema``, end_values from the start state x_start and that end state, and
+    segment_extrema of the grid values g_tau, g_Q with them into k_out, f_out. Returns
+    the end state, drum angle and friction work, the quantities' slopes at both ends
+    (2, Q) and segment_extrema's n (0 where not wanted)."""
+    x, theta5, work = end_state(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau, W0,
+                                W1, W2, keep, x_start, i_int, theta5_0, drum_free, work0,
+                                terms)
+    if not want_extrema:
+        return x, theta5, work, np.zeros((2, U.shape[0])), 0
+    X = np.empty((2, keep.size))
+    for j in range(keep.size):
+        X[0, j] = x_start[keep[j]]
+        X[1, j] = x[keep[j]]
+    q_ends, slopes = end_values(X, U, UA, b0, b1, tau, poly, first_power, s, cap0, slope)
+    n = segment_extrema(g_tau, g_Q, q_ends, tau, k_out, f_out)
+    return x, theta5, work, slopes, n
+
+
+@compiled
+def _grown(a, need):
+    """``a`` (n, ...) with room for at least ``need`` rows, the first ones kept."""
+    if need <= a.shape[0]:
+        return a
+    shape = (max(need, 2 * a.shape[0]),) + a.shape[1:]
+    b = np.empty(shape, dtype=a.dtype)
+    b[:a.shape[0]] = a
+    return b
+
+
+@compiled
+def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, sub, t0,
+                 t_seg, event_step, first_points, growth, max_points, ev_lo, ev_hi, R0, x0,
+                 sign, P, xtol, simultaneous, sample_start, dt, next_sample, want_q, n_out, n_q,
+                 first_power, s, cap0, slope, shared):
+    """simulator.BrakingSimulator._scan_chunks' loop in one call: chunks of the
+    segment's event grid from t0 (first_points grid steps, growing by ``growth`` up to
+    ``max_points``) scanned (scan_chunk) until an event function (sign (R0 x) + P[:, 0]
+    at t0 from the kept start state x0, non-positive: the mode is consistent there, as
+    SegmentPlan.events_at(0)) crosses zero upwards or
+    t_seg is reached; the crossing's root (column_root) of each function that crosses,
+    the earliest and those within ``simultaneous`` of it; the samples on the way (sample
+    k at sample_start + k dt, from ``next_sample`` on, grid point k sub: a strided slice
+    of each chunk) and, where ``want_q``, the ``n_q`` quantity columns (the rows after the
+    first n_out) on the grid points before the event (quantities_into).
+
+    Returns (status, tau of the event, which event functions it is, the segment's end,
+    the samples' clock times (n,) and their tau (n,), the samples of every output row
+    (F, n), the next sample, the grid instants (g,) and their quantities (g, Q)); status 1:
+    an event, 0: none,
+    -1: a chunk's samples were not the expected grid points (the caller then runs its
+    own loop, which handles that case)."""
+    F = S.shape[1]
+    n_ev = ev_hi - ev_lo
+    # room for every grid point and sample up to t_seg (grown if round-off adds one; the
+    # heap is kept in the process, crane_brake_sim/heap.py: no mapping per segment)
+    room = int((t_seg - t0) / h) + 64
+    g_tau = np.empty(room if want_q else 0)
+    g_Q = np.empty((room if want_q else 0, n_q))
+    n_g = 0
+    room = max(int((t_seg - sample_start) / dt + 1e-9) - next_sample + 2, 1)
+    s_tau = np.empty(room)
+    s_time = np.empty(room)
+    s_out = np.empty((F, room))
+    n_s = 0
+    hit = np.zeros(n_ev, dtype=np.bool_)
+    t_cur, n_points, status, tau_e = t0, first_points, 0, 0.0
+    prev = np.zeros(n_ev)
+    if n_ev:
+        r0 = np.dot(R0, x0)
+        for i in range(n_ev):
+            prev[i] = min(sign[i] * r0[i] + P[i, 0], 0.0)
+    while t_cur < t_seg - (1e-12 + EIGHT_EPS * abs(t_seg)) and status == 0:
+        t_chunk = min(t_seg, t_cur + n_points * event_step)
+        n_points = min(growth * n_points, max_points)
+        grid, tau, out, first, cols, j0 = scan_chunk(
+            S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, t0, t_cur, t_chunk,
+            ev_lo, ev_hi, prev, shared)
+        K = tau.size
+        if n_ev:
+            if first >= 0:
+                ta = t_cur - t0 if first == 1 else tau[first - 2]
+                tb = tau[first - 1]
+                roots = np.full(n_ev, np.inf)
+                for col in range(n_ev):
+                    if cols[col]:
+                        before = prev[col] if first == 1 else out[ev_lo + col, first - 2]
+                        roots[col] = column_root(S[:, ev_lo + col].copy(), lam, nr, ta, tb,
+                                                 before, out[ev_lo + col, first - 1], xtol)
+                tau_e = roots.min()
+                for col in range(n_ev):
+                    hit[col] = cols[col] and roots[col] - tau_e <= simultaneous
+                t_chunk = t0 + tau_e
+                status = 1
+            for col in range(n_ev):
+                prev[col] = out[ev_lo + col, K - 1]
+        valid = K
+        if status == 1:
+            valid = 0
+            while valid < K and tau[valid] < t_chunk - t0:
+                valid += 1
+        if want_q and valid:
+            g_tau = _grown(g_tau, n_g + valid)
+            g_Q = _grown(g_Q, n_g + valid)
+            g_tau[n_g:n_g + valid] = tau[:valid]
+            quantities_into(out[:n_out + n_q, :valid].T, n_out, tau[:valid],
+                            g_Q[n_g:n_g + valid], first_power, s, cap0, slope)
+            n_g += valid
+        # (simulator._sample_times and the strided slice of _scan_chunks)
+        k_last = int(np.floor((t_chunk - sample_start) / dt + 1e-9))
+        if k_last >= next_sample:
+            n = k_last - next_sample + 1
+            p0 = next_sample * sub - j0
+            stop = p0 + (n - 1) * sub + 1
+            tol = 1e-12 + EIGHT_EPS * abs(t_chunk)  # (tolerances.time_tolerance)
+            t_first = sample_start + float(next_sample) * dt
+            t_last = sample_start + float(k_last) * dt
+            if not (p0 >= 0 and stop <= K and abs(grid[p0] - t_first) < tol
+                    and abs(grid[stop - 1] - t_last) < tol):
+                status = -1
+                break
+            if n_s + n > s_tau.size:
+                s_tau, s_time = _grown(s_tau, n_s + n), _grown(s_time, n_s + n)
+                wider = np.empty((F, max(n_s + n, 2 * s_out.shape[1])))
+                wider[:, :n_s] = s_out[:, :n_s]
+                s_out = wider
+            for i in range(n):
+                s_tau[n_s + i] = tau[p0 + i * sub]
+                s_time[n_s + i] = sample_start + float(next_sample + i) * dt
+            for f in range(F):
+                for i in range(n):
+                    s_out[f, n_s + i] = out[f, p0 + i * sub]
+            n_s += n
+            next_sample = k_last + 1
+        t_cur = t_chunk
+    return (status, tau_e, hit, t_cur, s_time[:n_s], s_tau[:n_s], s_out[:, :n_s].copy(),
+            next_sample, g_tau[:n_g], g_Q[:n_g])
+
+
+@compiled
+def within_limits(Q, S, shaft_limit, rope_limit, speed_limit):
+    """simulator._judge_segment's common case: no |shaft torque| (columns :S) above
+    shaft_limit, no rope force (column S) above rope_limit, no |drum speed| (column -2)
+    above speed_limit on the grid values Q."""
+    C = Q.shape[1]
+    for k in range(Q.shape[0]):
+        for j in range(S):
+            if abs(Q[k, j]) > shaft_limit:
+                return False
+        if Q[k, S] > rope_limit or abs(Q[k, C - 2]) > speed_limit:
+            return False
+    return True
+
+
+@compiled
+def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slope, failed,
+                   stuck, shaft_q, shaft_w, twist, codes, row0, kk, consts, brake_bodies, motor,
+                   own, tel):
+    """segment.SegmentPlan.telemetry, telemetry.TelemetryAssembly's raw_block and
+    final_fields of a taut-rope block, sample by sample into the rows row0 on of the
+    advance_to's arrays ``tel`` (a boundary.TelemetryArrays of telemetry.TelemetryBuffer's),
+    from the evaluated outputs Yt (n_y, K) and the level-1 and level-2 rows L1t, L2t (each
+    (., K)) at times (K,), tau since the segment's start.
+    ``idx``: the output rows (q start / end, w start / end, vq, delta, N_d a, moment), the
+    first quantity row, shafts S, brakes B, drum free, drum stuck, phase code; ``fpar``:
+    theta5_0, the hook constant, r, i_g, the segment's t0, eta, the drum's slip direction;
+    ``terms``: the friction work terms (brake, s, cap, slope, level-1 row, level-2 row or
+    -1); ``codes``: the brake state codes open, slipping, stuck, failed; kk (S,) the
+    shafts' k / i_g, consts (i_g, m_Q g, rpm per rad/s on the motor shaft, the run's rope
+    length, r), the brakes' bodies, the motor's body, own (R,) each body's own-shaft
+    factor."""
+    K = times.size
+    q0, w0, i_vq, i_delta, i_nda, i_moment = idx[0], idx[2], idx[4], idx[5], idx[6], idx[7]
+    nq, nw = idx[1] - idx[0], idx[3] - idx[2]
+    n_out, S, B, drum_free, drum_stuck, phase_code = idx[8], idx[9], idx[10], idx[11], \
+        idx[12], idx[13]
+    theta5_0, hook_const, r, ig, t0, eta, sd = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], \
+        fpar[5], fpar[6]
+    mqg, rpm, length = consts[1], consts[2], consts[3]
+    theta = np.empty(nw)
+    for k in range(K):
+        i = row0 + k
+        theta5 = theta5_0 + L1t[0, k] if drum_free else theta5_0
+        T = Yt[n_out + S, k]
+        tel.time_s[i] = times[k]
+        tel.phase[i] = phase_code
+        for j in range(kk.size):
+            tel.shaft_torque_Nm[i, j] = Yt[q0 + j, k] * kk[j]
+        # body angles: the drum angle and the twists (q_s = theta_s - theta_s+1)
+        for b in range(nw):
+            theta[b] = theta5
+            for j in range(nq):
+                tw = twist[j, b]
+                if tw != 0.0:
+                    theta[b] += Yt[q0 + j, k] * tw
+        for b in range(B):
+            body = brake_bodies[b]
+            torque = Yt[n_out + S + 2 + b, k] * ig  # (drum axis)
+            c = cap0[b] + slope[b] * (times[k] - t0)
+            speed = Yt[w0 + body, k]
+            tel.brake_torque_Nm[i, b] = torque / ig
+            tel.brake_capacity_Nm[i, b] = c / ig
+            tel.brake_angle_rad[i, b] = theta[body] * ig
+            tel.brake_speed_rad_s[i, b] = speed * ig
+            if failed[b]:
+                tel.brake_state[i, b] = codes[3]
+            elif stuck[b]:
+                tel.brake_state[i, b] = codes[2]
+            else:
+                tel.brake_state[i, b] = codes[1] if c > 0.0 else codes[0]
+            tel.friction_power_W[i, b] = abs(torque * speed)
+            tel.friction_work_J[i, b] = work0[b]
+        for t in range(terms.shape[0]):
+            ib, sgn, cap, sl = int(terms[t, 0]), terms[t, 1], terms[t, 2], terms[t, 3]
+            th = L1t[int(terms[t, 4]), k]
+            wk = cap * th
+            if sl != 0.0:
+                wk = wk + sl * (tau[k] * th - L2t[int(terms[t, 5]), k])
+            tel.friction_work_J[i, ib] += sgn * wk
+        if drum_stuck:  # held by the resistance: the shafts' torque on J5 less the rope's
+            shaft = 0.0
+            for j in range(nq):
+                shaft += Yt[q0 + j, k] * shaft_q[j]
+            for j in range(nw):
+                shaft += Yt[w0 + j, k] * shaft_w[j]
+            tel.resistance_torque_Nm[i] = -(shaft - r * T)
+        else:
+            tel.resistance_torque_Nm[i] = -sd * (1.0 - eta) * r * T
+        tel.rope_force_N[i] = T
+        tel.relative_rope_force[i] = T / mqg
+        tel.girder_moment_Nm[i] = Yt[i_moment, k]
+        tel.motor_speed_rpm[i] = Yt[w0 + motor, k] * rpm
+        tel.hook_position_m[i] = Yt[i_nda, k] + r * theta5 - Yt[i_delta, k] + hook_const
+        tel.hook_velocity_m_s[i] = Yt[i_vq, k]
+        tel.rope_length_m[i] = length - r * theta5
+        for b in range(own.size):
+            tel.body_angle_rad[i, b] = theta[b] * own[b]
+            tel.body_speed_rad_s[i, b] = Yt[w0 + b, k] * own[b]
+
+
+# the friction-state changes resolve_friction reports (simulator._resolve_modes records them)
+SLIP, STICK, REVERSE = 1, 2, 3
+
+
+@compiled
+def resolve_friction(state, x, rows, resist_row, caps, is_brake, wi, zero, out):
+    """simulator.BrakingSimulator._resolve_modes' loop over the friction elements j (their
+    states, +1 / -1 slipping or 0 stuck, and the model state x changed in place): each
+    one's holding torque rows[j] x against its capacity, caps[j] for a brake, the
+    resistance's resist_row x for the drum; ``zero``: those whose speed has just reached
+    zero (cleared as they are decided); wi: their speed's index in x. Up to four passes,
+    until nothing changes. The changes to record, in order, into out (rows: SLIP / STICK /
+    REVERSE, element, torque, capacity); returns their number."""
+    n = state.size
+    w = 0
+    for _ in range(4):
+        changed = False
+        for j in range(n):
+            s = state[j]
+            speed = x[wi[j]]
+            tq = np.dot(rows[j], x)
+            cap = caps[j] if is_brake[j] else np.dot(resist_row, x)
+            kind = 0
+            if s == 0:
+                if abs(tq) > cap:
+                    state[j] = 1 if tq > 0 else -1
+                    kind = SLIP
+            elif zero[j]:
+                if abs(tq) <= cap and (cap > 0.0 or tq == 0.0):
+                    state[j] = 0
+                    x[wi[j]] = 0.0
+                    kind = STICK
+                else:
+                    new = 1 if tq > cap else -1
+                    if new != s:
+                        kind = REVERSE
+                    state[j] = new
+                zero[j] = False
+            elif speed != 0.0 and (1 if speed > 0 else -1) != s:
+                state[j] = 1 if speed > 0 else -1  # a direction change not seen as an event
+                changed = True
+            if kind:
+                out[w, 0], out[w, 1], out[w, 2], out[w, 3] = kind, j, tq, cap
+                w += 1
+                changed = True
+        if not changed:
+            break
+    return w
+
+
+@compiled
+def run_segment(mode, crane, seg, tel, k_out, f_out):  # (boundary.py's structures)
+    """A taut-rope segment in one call, where the simulator's kernels are on, no state is
+    logged and no watched rope length lies in the rope's band (simulator.BrakingSimulator.
+    _run_fused): the segment's forcing and start state in modal coordinates
+    (project_segment), its program (bind_stacked, with the brakes' polynomial parts and
+    the event functions' signs and polynomials), its chunk loop (scan_segment), the
+    outcome limits on its grid (within_limits, where ``judge``), its samples into the
+    advance_to's Telemetry arrays ``tel`` from row ``row0`` (telemetry_into, where they
+    fit) and its end (finish_segment, the extrema into k_out, f_out where ``want``).
+
+    ``mode``: the mode's boundary.ModeArrays; ``crane``: the simulator's boundary.
+    RunConstants; ``seg``: the segment's boundary.SegmentInputs; ``tel``: the boundary.
+    TelemetryArrays (all packed in boundary.py). Returns (status as scan_segment's, tau of the event, which event
+    functions, the segment's end, the next sample, whether the samples are written,
+    whether the grid is within the limits, the samples' times, tau and outputs, the grid
+    instants and quantities, the end state, drum angle and friction work, the quantities'
+    slopes at both ends, the number of extremum points, the modal coefficients (6, M):
+    z0, beta0, beta1, p0, p1, c, and the program's stacked coefficients); on status -1
+    only the last two and the samples' arguments mean anything (the caller's loop goes on
+    from there)."""
+    next_sample = seg.next_sample  # (the fields by name: boundary.py's structures)
+    B = seg.state.size
+    Q = mode.U.shape[0]
+    # the brakes' columns (SegmentPlan.power_brakes, _brake_columns, _quantity_poly)
+    s, c0, c1 = np.zeros(B), np.zeros(B), np.zeros(B)
+    bc0, bc1, stuck = np.zeros(B), np.zeros(B), np.zeros(B, dtype=np.bool_)
+    qpoly = np.zeros((Q, 3))
+    for ib in range(B):
+        if not seg.failed[ib]:
+            bc0[ib], bc1[ib] = seg.cap[ib], seg.cap_slope[ib]
+            stuck[ib] = seg.state[ib] == 0.0
+        if seg.failed[ib] or seg.state[ib] == 0.0:
+            continue
+        s[ib], c0[ib], c1[ib] = seg.state[ib], seg.cap[ib], seg.cap_slope[ib]
+        qpoly[crane.n_shafts + 2 + ib, 0] = -seg.state[ib] * seg.cap[ib] / crane.ig
+        qpoly[crane.n_shafts + 2 + ib, 1] = -seg.state[ib] * seg.cap_slope[ib] / crane.ig
+    terms = np.empty((mode.work_rows.shape[0], 6))  # (SegmentPlan.work_array)
+    for t in range(mode.work_rows.shape[0]):
+        ib = mode.work_rows[t, 0]
+        terms[t, 0], terms[t, 1], terms[t, 2] = float(ib), seg.state[ib], seg.cap[ib]
+        terms[t, 3], terms[t, 4] = seg.cap_slope[ib], mode.work_rows[t, 1]
+        terms[t, 5] = mode.work_rows[t, 2]
+    # the program (SegmentPlan._program)
+    F = mode.A.shape[0] // 3
+    scale = np.ones(F)
+    extra = np.zeros((F, 3))
+    for q in range(Q):
+        for j in range(3):
+            extra[mode.n_out + q, j] = qpoly[q, j]
+    for e in range(mode.ev_hi - mode.ev_lo):
+        scale[mode.ev_lo + e] = seg.sign[e]
+        for j in range(3):
+            extra[mode.ev_lo + e, j] = seg.P[e, j]
+    x0k = np.empty(mode.keep.size)
+    for j in range(mode.keep.size):
+        x0k[j] = seg.x0[mode.keep[j]]
+    z0, beta0, beta1, p0, p1, c = project_segment(mode.Vinv, mode.inv, x0k, seg.b0, seg.b1)
+    coef = np.empty((6, z0.size), dtype=np.complex128)
+    coef[0], coef[1], coef[2], coef[3], coef[4], coef[5] = z0, beta0, beta1, p0, p1, c
+    S = bind_stacked(mode.A, crane.poly5, mode.Tm, mode.order, mode.nr, c, p0, p1, mode.inv,
+                     mode.zero, z0, beta0, beta1, scale, extra)
+    (status, tau_e, hit, t_new, times, s_tau, s_out, next_sample, g_tau, g_Q) = scan_segment(
+        S, mode.lam, mode.nr, mode.rates_r, mode.rates_c, seg.offsets, crane.block,
+        crane.start, crane.h, seg.j_seg, crane.sub, seg.t0, seg.t_seg, crane.event_step,
+        crane.first_points, crane.growth, crane.max_points, mode.ev_lo, mode.ev_hi, mode.R0,
+        x0k, seg.sign, seg.P, crane.xtol, crane.simultaneous, crane.sample_start, crane.dt,
+        next_sample, seg.want, mode.n_out, Q, crane.first_power, s, c0, c1, mode.shared)
+    if status < 0:
+        return (status, tau_e, hit, t_new, next_sample, False, True, times, s_tau, s_out, g_tau,
+                g_Q, seg.x0.copy(), seg.theta5_0, seg.work0.copy(), np.zeros((2, Q)), 0, coef, S)
+    within = True
+    if seg.judge and g_tau.size:
+        within = within_limits(g_Q, crane.n_shafts, crane.shaft_limit, crane.rope_limit,
+                               crane.speed_limit)
+    K = times.size
+    written = K == 0
+    if K and seg.row0 + K <= tel.time_s.size:
+        idx = np.empty(14, dtype=np.int64)
+        for j in range(8):
+            idx[j] = crane.tel_idx[j]
+        idx[8], idx[9], idx[10] = mode.n_out, crane.n_shafts, B
+        idx[11], idx[12], idx[13] = mode.drum_free, seg.drum_state == 0.0, seg.phase_code
+        fpar = np.array([seg.theta5_0, seg.hook_const, crane.r, crane.ig, seg.t0, crane.eta,
+                         seg.drum_state])
+        telemetry_into(times, s_tau, s_out[:mode.ev_lo], s_out[mode.ev_hi:mode.o_l2],
+                       s_out[mode.o_l2:mode.o_end], idx, fpar, seg.work0, terms, bc0, bc1,
+                       seg.failed, stuck, crane.shaft_q, crane.shaft_w, crane.twist,
+                       crane.codes, seg.row0, crane.kk, crane.consts, crane.brake_bodies,
+                       crane.motor, crane.own, tel)
+        written = True
+    x, theta5, work, slopes, n = finish_segment(
+        mode.lam_sys, c, p0, p1, mode.inv, mode.zero_index, z0, beta0, beta1, t_new - seg.t0,
+        mode.W_state, mode.W_l1, mode.W_l2, mode.keep, seg.x0, crane.i_int, seg.theta5_0,
+        mode.drum_free, seg.work0, terms, seg.want, mode.U, mode.UA, seg.b0, seg.b1, qpoly,
+        crane.first_power, s, c0, c1, g_tau, g_Q, k_out, f_out)
+    return (status, tau_e, hit, t_new, next_sample, written, within, times, s_tau, s_out,
+            g_tau, g_Q, x, theta5, work, slopes, n, coef, S)
+
