@@ -176,8 +176,8 @@ def test_torque_limit_engages_exactly_and_holds_the_torque_at_the_limit():
     for ev, mode_after in ((on, "limit+"), (off, "pi")):
         _, probe = _hard_deceleration_lowering()
         probe.advance_to(ev.time_s)
-        w_ref = probe._reference.at(probe.time_s)[0]
-        u = probe._drive.output(w_ref, probe._x) / probe.model.i_g
+        w_ref = probe.drive.reference.at(probe.time_s)[0]
+        u = probe.drive.loop.output(w_ref, probe._x) / probe.model.i_g
         assert u == pytest.approx(limit, rel=1e-9)
         # at the root itself the event function is zero to round-off, of either sign by
         # the platform's BLAS: the switch is applied there or at the next instant

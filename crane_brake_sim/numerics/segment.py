@@ -131,7 +131,7 @@ class SegmentPlan:
                 P[f.row] = (mdl.k_w * (d0 - mdl.N_d @ a0) - mdl.c_w * v0,
                             -mdl.k_w * v0 + mdl.c_w * mdl.g, mdl.k_w * mdl.g / 2.0)
             elif f.kind in DRIVE_EVENT_KINDS:
-                P[f.row] = sim._drive_event_polynomial(f, self.t0)
+                P[f.row] = sim.drive.event_polynomial(f, self.t0, x0, self.theta5_0)
         return P
 
     # ---------------------------------------------------------------- exact extrema

@@ -43,9 +43,8 @@ from .brake_linings import BrakeLining
 from .tolerances import ROOT_XTOL, SIMULTANEOUS, time_tolerance
 from .events import (SLACK_LOOSE, SLACK_STRETCHED, STUCK, first_crossing,
                      locate_root)
-from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, DRIVE_RAMP, EV_BRAKE_SPEED,
-                    EV_LIMIT_LOWER, EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveLoop,
-                    SpeedReference, saturated_mode, saturation_sign)
+from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, EV_BRAKE_SPEED,
+                    EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveControl, DriveLoop)
 from . import boundary, kernels
 from .modal import _BLOCK, _POLY, ModalSystem
 from .outcomes import OutcomeTracker, SafetyLimits
@@ -334,7 +333,7 @@ class BrakingSimulator:
         return int(np.floor((t - self.start_time_s) / (1.0 / self.sample_rate_hz) + 1e-9))
 
     def _record(self, t: float, kind: str, subject: str, detail: str = "",
-                data: dict | None = None) -> None:
+                data: dict | None = None) -> Event:
         ev = Event(float(t), kind, subject, detail, data)
         self._events.append(ev)
         self._new_events.append(ev)
@@ -344,6 +343,7 @@ class BrakingSimulator:
             self._record(t, "outcome", self.outcome, "no longer held")
         elif kind == "slack":
             self._note_outcome("rope_slack", t, "the rope went slack")
+        return ev
 
     # ------------------------------------------------------------------ steady motion
 
@@ -371,7 +371,8 @@ class BrakingSimulator:
                 which = "upper" if self._w0 > 0 else "lower"
                 stop = (self._limit_time, "limit_switch", f"{which} limit switch")
         t_to = t_end if stop is None or stop[0] > t_end else stop[0]
-        t_leave = self._steady_left_at(t_to, stop)
+        t_leave = self.drive.steady_left_at(t_to, None if stop is None else stop[0],
+                                            self.stop_time_s is not None)
         if t_leave is not None:
             t_to, stop = t_leave, None
         # a brake action before the stop (at the stop's instant the stop goes first) or at
@@ -432,7 +433,8 @@ class BrakingSimulator:
         # the braking's exact extrema (extrema.py)
         self._extrema = ExtremaTracker(
             len(ExactExtrema.column_names(mdl.shaft_names, self._brake_names)), len(mdl.brakes))
-        self._stop_drive(t_stop)
+        if self.drive.stop(t_stop, self._x):
+            self._drop_brakes(t_stop)
         self._resolve_modes(t_stop, set())
         self._update_phase(t_stop)
 
@@ -472,7 +474,7 @@ class BrakingSimulator:
         self._drum_backward = False
         self._limit_time = None  # the limit switches are event functions from here on
         self._dynamic = True
-        self._settle_drive_mode(t)
+        self.drive.settle(t, self._x)
 
     def _bucket_length(self, bucket: int) -> float:
         return self._L_stop * (1.0 + self._tol) ** bucket
@@ -493,7 +495,7 @@ class BrakingSimulator:
             A, c = mdl.system(taut, stuck, drum_sign, self._bucket_length(bucket))
             integrator = key[5][0] == DRIVE_PI  # the PI loop's state and rows (drive.py)
             if integrator:
-                self._drive.add_loop_rows(A)
+                self.drive.loop.add_loop_rows(A)
             keep = self._keep(taut, stuck, integrator)
             sys_ = (ModalSystem(A[np.ix_(keep, keep)]), A, c, keep)
             self._systems[key] = sys_
@@ -518,7 +520,7 @@ class BrakingSimulator:
                           output_rows=self.assembly.output_rows,
                           friction_bodies=list(self._friction_bodies),
                           brake_bodies=frozenset(self._brake_of_body),
-                          drive_event_rows=self._drive_event_rows(key))
+                          drive_event_rows=self.drive.event_rows(key[5]))
 
     def _keep(self, taut: bool, stuck: frozenset, integrator: bool = False) -> np.ndarray:
         mdl = self.model
@@ -534,7 +536,8 @@ class BrakingSimulator:
         drum = self.model.drum
         drum_sign = 0 if (self._state[drum] == STUCK or not self._taut) else self._state[drum]
         return (self._taut, stuck, drum_sign, self._bucket if self._taut else 0,
-                "" if self._taut else self._slack_watch, self._drive_key(stuck))
+                "" if self._taut else self._slack_watch,
+                self.drive.key(self.stop_time_s is not None, drum not in stuck, self._theta5))
 
     def _capacity(self, body: int, t: float) -> tuple[float, float]:
         """(capacity, slope) of the brake on ``body`` at time t (drum axis): its lining's
@@ -556,11 +559,7 @@ class BrakingSimulator:
             wi = mdl.w_index(body)
             b0[wi] -= s * cap / mdl.J[body]
             b1[wi] -= s * slope / mdl.J[body]
-        w_ref, ref_slope = self._reference.at(t0, _time_tolerance(t0))
-        if self._drive_mode == DRIVE_RAMP:
-            self._drive.add_torque(self._ramp_torque(t0), self._ramp[2], b0, b1)
-        else:
-            self._drive.add_forcing(self._drive_mode, w_ref, ref_slope, b0, b1)
+        self.drive.add_forcing(t0, b0, b1)
         return b0[keep], b1[keep]
 
     def _run_braking(self, t_end: float) -> tuple | None:
@@ -1057,35 +1056,32 @@ class BrakingSimulator:
     def drive_mode(self) -> str:
         """The drive now: "pi" (speed loop within its limit), "limit+" / "limit-" (at the
         torque limit) or "off" (power removed). The analytic steady motion counts as "pi"."""
-        return self._drive_mode
+        return self.drive.mode
 
     @property
     def motor_torque_Nm(self) -> float:
         """The drive's motor torque now, on the motor shaft (N m, + hoisting)."""
         if not self._dynamic:
             return self._motor_torque / self.model.i_g
-        if self._drive_mode == DRIVE_RAMP:
-            return self._ramp_torque(self.time_s) / self.model.i_g
-        w_ref, _ = self._reference.at(self.time_s)
-        return self._drive.torque(self._drive_mode, w_ref, self._x) / self.model.i_g
+        return self.drive.motor_torque(self.time_s, self._x) / self.model.i_g
 
     @property
     def speed_reference_rpm(self) -> float:
         """The drive's speed reference now, on the motor shaft (rpm)."""
-        return self._reference.at(self.time_s)[0] * self.model.i_g / RPM
+        return self.drive.reference.at(self.time_s)[0] * self.model.i_g / RPM
+
+    @property
+    def stop_category(self) -> int:
+        return self.drive.stop_category
 
     def _init_drive(self) -> None:
-        self._drive = self._crane_parts["drive"]  # (DriveLoop.from_config of this crane)
-        self.stop_category = stop_category(self.config)
-        self._dynamic = False        # False: the analytic steady motion (_run_steady)
-        self._drive_mode = DRIVE_PI  # the steady motion is the PI loop in equilibrium
-        self._reference = SpeedReference(self.start_time_s, self._w0)
-        self._pending_commands: list = []  # [(t, rpm, how late)], in time order
-        self._brake_drop_s: float | None = None  # the brakes' capacity profile starts here
-        self._power_off_s: float | None = None   # category 1: power removal, scheduled
-        self._brake_speed_sign = 0   # category 1: direction of the motor speed watched (0: none)
-        self._reference_reached_s: float | None = None
-        self._ramp = (0.0, 0.0, 0.0)  # category 1 torque ramp-down: (start, torque, slope)
+        self._dynamic = False  # False: the analytic steady motion (_run_steady)
+        limits = tuple((self.config.rope_length_m - length) / self.model.r for length in
+                       (self.config.rope.upper_limit_rope_length_m,
+                        self.config.rope.lower_limit_rope_length_m))
+        #: the drive's state machine (drive.py)
+        self.drive = DriveControl(self._crane_parts["drive"], stop_category(self.config),
+                                  self.start_time_s, self._w0, self.model, limits, self._record)
 
     def _apply_speed_command(self, command: SpeedCommand, t_s: float) -> Event:
         rpm = float(command.rpm)
@@ -1094,17 +1090,13 @@ class BrakingSimulator:
         t = max(float(t_s), self.time_s)
         late = self.time_s - float(t_s)
         if t <= self.time_s and not self._stop_due_by(t):  # at the model time: act now
-            if not self._dynamic and self.model.drum_speed(rpm) != self._reference.target:
+            if not self._dynamic and self.drive.changes_reference(rpm):
                 self._enter_dynamic(t)
-            event = self._speed_command_now(t, rpm, late)
+            event = self.drive.command_now(t, rpm, late, self.stop_time_s is not None)
             if self._dynamic:
-                self._settle_drive_mode(t)
-                self._resolve_modes(t, set())
-                self._update_phase(t)
+                self._settle_modes(t)
             return event
-        self._pending_commands.append((t, rpm, late))
-        self._pending_commands.sort(key=lambda c: c[0])  # stable: equal times keep their order
-        return Event(t, "speed_command", "drive", f"{rpm:g} rpm: scheduled")
+        return self.drive.schedule(t, rpm, late)
 
     def _stop_due_by(self, t: float) -> bool:
         """A stop (the emergency stop or, on the steady path, the limit switch) is due at or
@@ -1114,193 +1106,36 @@ class BrakingSimulator:
         limit = not self._dynamic and self._limit_time is not None and self._limit_time <= t + tol
         return due or limit
 
-    def _speed_command_now(self, t: float, rpm: float, late: float) -> Event:
-        """A speed command at the model time t: the reference ramps to it (drive.py), or it
-        is ignored after a stop (a stop ends the run's motion until a reset)."""
-        late_text = f", applied {late * 1e3:.3f} ms late" if late > 0 else ""
-        if self.stop_time_s is not None:
-            self._record(t, "speed_command", "drive", f"ignored: {rpm:g} rpm after the "
-                         f"category {self.stop_category} stop{late_text}")
-            return self._events[-1]
-        w = self.model.drum_speed(rpm)
-        if w == self._reference.target:
-            self._record(t, "speed_command", "drive", f"{rpm:g} rpm: unchanged{late_text}")
-            return self._events[-1]
-        d = self._drive
-        self._reference.ramp_to(t, w, d.accel, d.decel)
-        self._record(t, "speed_command", "drive", f"{rpm:g} rpm, reached at "
-                     f"{self._reference.pieces[-1][0]:.6f} s{late_text}")
-        return self._events[-1]
-
-    def _steady_left_at(self, t_to: float, stop) -> float | None:
-        """The first speed command in (model time, t_to] that changes the reference and
-        comes before the stop (the analytic steady path ends there); the commands before
-        it that change nothing are recorded."""
-        while self._pending_commands:
-            t, rpm, late = self._pending_commands[0]
-            if t > t_to or (stop is not None and t >= stop[0]):
-                return None
-            if self.model.drum_speed(rpm) != self._reference.target:
-                return t
-            self._pending_commands.pop(0)
-            self._speed_command_now(t, rpm, late)
-        return None
-
-    def _stop_drive(self, t: float) -> None:
-        """What the drive and the brakes do at the stop (IEC 60204-1 stop categories)."""
-        if self.stop_category == 0:  # the paper: power off, brakes drop at once
-            self._drive_mode = DRIVE_OFF
-            self._drop_brakes(t)
-            return
-        d = self._drive
-        self._pending_commands = [c for c in self._pending_commands if c[0] <= t]
-        self._reference.ramp_to(t, 0.0, d.accel, d.decel)
-        self._record(t, "controlled_stop", "drive", f"category {self.stop_category}: "
-                     f"decelerating to 0 rpm by {self._reference.pieces[-1][0]:.6f} s")
-        if self.stop_category == 1:
-            motor = self._x[self.model.w_index(self.model.motor)]
-            if abs(motor) <= d.brake_speed:
-                self._drop_brakes(t)
-            else:
-                self._brake_speed_sign = 1 if motor > 0 else -1
-
     def _drop_brakes(self, t: float) -> None:
         """The brake actuators are switched off at t: each brake's delay t_bs and ramp t_ba
-        start here. In a category 1 stop the drive keeps its torque until the brakes are
-        set, t_bs + t_ba of the slowest configured brake later (the drive does not know
-        whether a brake works: it removes power after its brake-closing time)."""
-        mdl = self.model
-        self._brake_drop_s = t
+        start here (a brake dropped already keeps its own origin); the drive's part:
+        DriveControl.brakes_dropped."""
         tol = _time_tolerance(t)
-        for lining in self._linings:  # (one dropped already keeps its own origin)
+        for lining in self._linings:
             lining.drop(t, tol)
         self._refresh_breakpoints()
-        self._brake_speed_sign = 0
-        if self.stop_category == 1:
-            speed = self._x[mdl.w_index(mdl.motor)] * mdl.i_g / RPM
-            self._power_off_s = t + max(bk.delay_s + bk.ramp_s for bk in mdl.brakes)
-            self._record(t, "brakes_dropped", "drive", f"motor speed {speed:.3f} rpm; power "
-                         f"removed at {self._power_off_s:.6f} s")
+        self.drive.brakes_dropped(t, self._x, self.model.brakes)
 
-    def _cut_power(self, t: float) -> None:
-        """Category 1, the brakes set: ramp the torque down (drive.torque_ramp_down_s), then
-        remove power."""
-        d = self._drive
-        if self._drive_mode != DRIVE_RAMP and d.ramp_down_s > 0.0:
-            torque = d.torque(self._drive_mode, self._reference.at(t)[0], self._x)
-            self._ramp = (t, torque, -torque / d.ramp_down_s)
-            self._drive_mode = DRIVE_RAMP
-            self._power_off_s = t + d.ramp_down_s
-            self._record(t, "torque_ramp_down", "drive", f"from {torque / self.model.i_g:.1f} "
-                         f"N m to 0 by {self._power_off_s:.6f} s")
-            return
-        self._power_off_s = None
-        self._drive_mode = DRIVE_OFF
-        self._record(t, "power_off", "drive", "brakes set: motor torque removed")
-
-    def _ramp_torque(self, t: float) -> float:
-        t_start, torque, slope = self._ramp
-        return torque + slope * (t - t_start)
-
-    def _settle_drive_mode(self, t: float) -> None:
-        """Make the drive's mode consistent with the state at t: the PI output beyond the
-        limit saturates, a saturated loop whose output is back within it leaves."""
-        d, mode = self._drive, self._drive_mode
-        if mode in (DRIVE_OFF, DRIVE_RAMP):
-            return
-        u = d.output(self._reference.at(t, _time_tolerance(t))[0], self._x)
-        if mode == DRIVE_PI and abs(u) > d.torque_limit:
-            self._set_saturated(t, 1 if u > 0 else -1)
-        elif mode != DRIVE_PI and saturation_sign(mode) * u < d.torque_limit:
-            self._set_unsaturated(t)
-
-    def _set_saturated(self, t: float, sign: int) -> None:
-        self._drive_mode = saturated_mode(sign)
-        limit = sign * self._drive.torque_limit / self.model.i_g
-        self._record(t, "torque_limit", "drive",
-                     f"motor torque at {limit:+.1f} N m; integrator held")
-
-    def _set_unsaturated(self, t: float) -> None:
-        self._drive_mode = DRIVE_PI
-        self._record(t, "torque_limit_end", "drive", "speed loop within its torque limit")
-
-    def _drive_key(self, stuck: frozenset) -> tuple:
-        """The drive's part of a mode key: its mode and the event functions it watches."""
-        watch_upper = watch_lower = False
-        if self.stop_time_s is None and self.model.drum not in stuck:
-            # (at a limit: watched, it fires if the motion goes on beyond it)
-            watch_upper, watch_lower = (self._theta5 <= self._limit_angle("upper"),
-                                        self._theta5 >= self._limit_angle("lower"))
-        return (self._drive_mode, self._brake_speed_sign, watch_upper, watch_lower)
-
-    def _limit_angle(self, which: str) -> float:
-        """Drum angle (from the run's start) at which the rope reaches a limit switch."""
-        rope = self.config.rope
-        length = (rope.upper_limit_rope_length_m if which == "upper"
-                  else rope.lower_limit_rope_length_m)
-        return (self.config.rope_length_m - length) / self.model.r
-
-    def _drive_event_rows(self, key) -> list:
-        """The drive's event functions of mode ``key``: (kind, body, level-0 row, level-1 row),
-        full state; their constant and time parts: _drive_event_polynomial."""
-        mdl, d = self.model, self._drive
-        mode, brake_sign, watch_upper, watch_lower = key[5]
-        rows = []
-        unit = np.eye(mdl.size)
-        motor = unit[d.motor_w]
-        if mode == DRIVE_PI:  # +-(Kp (w_ref - w_m) + I) - T_max
-            for sign in (1, -1):
-                rows.append((EV_SATURATE, sign, sign * (unit[d.integrator] - d.kp * motor), None))
-        elif mode not in (DRIVE_OFF, DRIVE_RAMP):  # T_max - s (Kp (w_ref - w_m) + I_held)
-            sign = saturation_sign(mode)
-            rows.append((EV_UNSATURATE, sign, sign * d.kp * motor, None))
-        if brake_sign:  # w_brake - s w_m: the speed falls to the brake-drop speed
-            rows.append((EV_BRAKE_SPEED, brake_sign, -brake_sign * motor, None))
-        drum = unit[mdl.w_index(mdl.drum)]  # integrated: the drum angle since the segment start
-        zero = np.zeros(mdl.size)
-        if watch_upper:
-            rows.append((EV_LIMIT_UPPER, -1, zero, drum))
-        if watch_lower:
-            rows.append((EV_LIMIT_LOWER, -1, zero, -drum))
-        return rows
-
-    def _drive_event_polynomial(self, f, t0: float) -> tuple:
-        """(p0, p1, p2) of drive event function ``f`` on the segment from t0 (the state now)."""
-        d = self._drive
-        w_ref, slope = self._reference.at(t0, _time_tolerance(t0))
-        if f.kind == EV_SATURATE:
-            return (f.body * d.kp * w_ref - d.torque_limit, f.body * d.kp * slope, 0.0)
-        if f.kind == EV_UNSATURATE:
-            held = self._x[d.integrator]
-            return (d.torque_limit - f.body * (d.kp * w_ref + held), -f.body * d.kp * slope, 0.0)
-        if f.kind == EV_BRAKE_SPEED:
-            return (d.brake_speed, 0.0, 0.0)
-        if f.kind == EV_LIMIT_UPPER:
-            return (-(self._limit_angle("upper") - self._theta5), 0.0, 0.0)
-        return (self._limit_angle("lower") - self._theta5, 0.0, 0.0)
+    def _settle_modes(self, t: float) -> None:
+        """The drive's mode, the friction states and the phase made consistent at t."""
+        self.drive.settle(t, self._x)
+        self._resolve_modes(t, set())
+        self._update_phase(t)
 
     def _drive_event(self, t: float, hit) -> None:
         if hit.kind == EV_SATURATE:
-            self._set_saturated(t, hit.body)
+            self.drive.saturate(t, hit.body)
         elif hit.kind == EV_UNSATURATE:
-            self._set_unsaturated(t)
+            self.drive.unsaturate(t)
         elif hit.kind == EV_BRAKE_SPEED:
             self._drop_brakes(t)
         elif self.stop_time_s is None:  # a limit switch: the stop (its category's)
             which = "upper" if hit.kind == EV_LIMIT_UPPER else "lower"
             self._start_braking(t, "limit_switch", f"{which} limit switch")
 
-    def _drive_times(self) -> list:
-        """The instants the drive acts at (a stop, a command, power removal, a ramp end)."""
-        times = [c[0] for c in self._pending_commands]
-        if self._pending_stop is not None:
-            times.append(self._pending_stop[0])
-        if self._power_off_s is not None:
-            times.append(self._power_off_s)
-        return times + self._reference.boundaries_after(self.start_time_s)
-
     def _next_drive_time(self, t0: float) -> float:
-        later = [t for t in self._drive_times() if t > t0 + _time_tolerance(t0)]
+        pending = self._pending_stop[0] if self._pending_stop is not None else None
+        later = [t for t in self.drive.times(pending) if t > t0 + _time_tolerance(t0)]
         return min(later) if later else np.inf
 
     def _handle_due_drive_times(self, t: float) -> None:
@@ -1312,22 +1147,8 @@ class BrakingSimulator:
             _, source, detail = self._pending_stop
             self._start_braking(t, source, detail)
             acted = True
-        if self._power_off_s is not None and self._power_off_s <= t + tol:
-            self._cut_power(t)
-            acted = True
-        while self._pending_commands and self._pending_commands[0][0] <= t + tol:
-            _, rpm, late = self._pending_commands.pop(0)
-            self._speed_command_now(t, rpm, late)
-            acted = True
-        if self._reference.reaches_target_at(t, tol) and t != self._reference_reached_s:
-            self._reference_reached_s = t  # (recorded once: the next segment starts here too)
-            rpm = self._reference.target * self.model.i_g / RPM
-            self._record(t, "speed_reference", "drive", f"at {rpm:g} rpm")
-            acted = True
-        if acted or any(abs(b - t) <= tol for b in self._reference.boundaries_after(t - 2 * tol)):
-            self._settle_drive_mode(t)
-            self._resolve_modes(t, set())
-            self._update_phase(t)
+        if self.drive.act_due(t, tol, self._x, self.stop_time_s is not None) or acted:
+            self._settle_modes(t)
 
     # ------------------------------------------------------------------ actions (apply)
 
@@ -1398,7 +1219,7 @@ class BrakingSimulator:
             self._enter_dynamic(t)
         if self._dynamic:
             self._refresh_breakpoints()
-            self._settle_drive_mode(t)
+            self.drive.settle(t, self._x)
             self._resolve_modes(t, zero_speed)
             self._update_phase(t)
 
@@ -1561,7 +1382,7 @@ class BrakingSimulator:
             self._ended_at = t_x
             return
         mdl = self.model
-        if self._drive_mode == DRIVE_OFF and "runaway" not in self._outcomes.facts:
+        if self.drive.mode == DRIVE_OFF and "runaway" not in self._outcomes.facts:
             wi = mdl.w_index(mdl.drum)
             w0, w1 = plan.x0[wi], self._x[wi]
             if w1 < 0.0 and w1 < w0 and not any(
