@@ -17,6 +17,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
+from . import kernels
+
 OUTCOMES = ("held", "rope_slack", "overload", "runaway", "load_dropped")
 _CLASS = {"rope_slack": 1, "overload": 1, "runaway": 2, "load_dropped": 2}  # (held: 0)
 
@@ -85,3 +89,67 @@ class OutcomeTracker:
         before = self.outcome
         self.held = None
         return self.outcome != before
+
+
+def watched_lengths(lim: SafetyLimits) -> list:
+    """(rope length, +1 paying out / -1 winding up through it, what, detail) watched on the
+    integrated motion (the limit switches are the drive's event functions, drive.py)."""
+    out = [(lim.max_rope_length_m, 1, "load_dropped",
+            f"the rope is fully paid out (rope length {lim.max_rope_length_m:g} m, "
+            "safety.max_rope_length_m)")]
+    if np.isfinite(lim.ground_rope_length_m):
+        out.append((lim.ground_rope_length_m, 1, "load_dropped",
+                    f"the load reached the ground (rope length {lim.ground_rope_length_m:g} m, "
+                    "safety.ground_rope_length_m)"))
+    return out
+
+
+def steady_overload(x_run: np.ndarray, mdl, lim: SafetyLimits) -> bool:
+    """Whether the steady motion's constant loads are beyond the design limits."""
+    torques = np.abs(x_run[mdl.iq] * mdl.k / mdl.i_g)
+    return bool(torques.max(initial=0.0) > lim.shaft_torque_Nm or mdl.m_Q * mdl.g > lim.rope_force_N)
+
+
+def first_beyond_limits(grid_q, t0: float, facts, shaft_names, lim: SafetyLimits,
+                        compiled: bool) -> list:
+    """Overload and overspeed on a segment's event grid (spacing <= event_step_s): the
+    first grid instant beyond a limit, (outcome, clock time, what) of those not in
+    ``facts`` yet. ``grid_q``: [(tau since t0, quantities)] (ExactExtrema's columns:
+    shaft torques, rope force, ..., drum speed, payload velocity)."""
+    S = len(shaft_names)
+    out, facts = [], set(facts)
+    for tau, Q in grid_q:
+        if not tau.size:
+            continue
+        if compiled:
+            if kernels.within_limits(Q, S, lim.shaft_torque_Nm, lim.rope_force_N,
+                                     lim.overspeed_rad_s):
+                continue  # (the common case, in one pass)
+        elif (np.abs(Q[:, :S]).max(initial=0.0) <= lim.shaft_torque_Nm
+                and Q[:, S].max() <= lim.rope_force_N
+                and np.abs(Q[:, -2]).max() <= lim.overspeed_rad_s):
+            continue  # (the common case, in three reductions)
+        if "overload" not in facts:
+            shaft = np.abs(Q[:, :S]) > lim.shaft_torque_Nm
+            rope = Q[:, S] > lim.rope_force_N
+            over = shaft.any(axis=1) | rope
+            if over.any():
+                k = int(np.argmax(over))
+                if rope[k]:
+                    what = (f"rope force {Q[k, S]:.0f} N beyond "
+                            f"safety.design_limits.rope_force_N = {lim.rope_force_N:g}")
+                else:
+                    j = int(np.argmax(shaft[k]))
+                    what = (f"shaft {shaft_names[j]} torque {Q[k, j]:.1f} N m beyond "
+                            f"safety.design_limits.shaft_torque_Nm = {lim.shaft_torque_Nm:g}")
+                out.append(("overload", t0 + float(tau[k]), what))
+                facts.add("overload")
+        if "runaway" not in facts:
+            fast = np.abs(Q[:, -2]) > lim.overspeed_rad_s
+            if fast.any():
+                k = int(np.argmax(fast))
+                out.append(("runaway", t0 + float(tau[k]),
+                            f"drum speed {Q[k, -2]:.3f} rad/s beyond "
+                            f"safety.overspeed_factor x n_e = {lim.overspeed_rad_s:.3f} rad/s"))
+                facts.add("runaway")
+    return out

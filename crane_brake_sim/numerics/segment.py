@@ -3,28 +3,60 @@
 :class:`SegmentPlan` adds to a mode's :class:`~crane_brake_sim.numerics.modes.ModeData`
 (the modal system, the output and event-function rows, cached per mode) the segment's
 start state and forcing and evaluates everything on a time grid in one pass.
-Both belong to :class:`~crane_brake_sim.numerics.simulator.BrakingSimulator`, whose
-helpers (capacities, rope band, forcing) they use.
+The simulator gives a plan its :class:`SegmentStart` (named values, no simulator); the plan
+leaves the state at the segment's end in ``plan.end`` (a :class:`SegmentEnd`) for the
+simulator to apply.
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import NamedTuple
 
 import numpy as np
 
+from ..model.crane import CraneModel
 from ..model.telemetry import BRAKE_FAILED, BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK
-from .drive import DRIVE_EVENT_KINDS
+from .drive import DRIVE_EVENT_KINDS, DriveControl
 from . import boundary, kernels
 from .events import ROOT_XTOL, STUCK, locate_root
 from .modal import Program, Segment, _floored_exp
+from .modes import ModeData
+from .telemetry import TelemetryAssembly
 
-if TYPE_CHECKING:
-    from .simulator import BrakingSimulator
 
 _BRAKE_CODES = np.array([BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK, BRAKE_FAILED], np.int8)
 # SegmentPlan.finish without extrema: empty grid values and outputs of the kernel's types
 _NO_EXTREMA = (np.zeros(0), np.zeros((0, 1)), np.zeros((2, 1), dtype=np.intp), np.zeros((6, 2, 1)))
 REFINE_POINTS = 17  # points across a candidate's bracket of two event-grid steps (0.4 ms)
+
+
+class SegmentStart(NamedTuple):
+    """What a segment starts from, as the simulator has it at t0 (BrakingSimulator.
+    _segment_start)."""
+    t0: float
+    model: CraneModel
+    state: dict               # friction states by body (a copy): STUCK or the slip sign
+    caps: dict                # (capacity, slope) of each working brake at t0, by body
+    data: ModeData            # the mode's (modes.py)
+    x0: np.ndarray            # the full state (a copy)
+    theta5_0: float           # drum angle
+    work0: np.ndarray         # each brake's friction work so far (a copy)
+    phase_code: int
+    forcing: tuple            # (b0, b1) on the kept states
+    band_angles: tuple        # drum angles where the rope leaves its band (shorter, longer)
+    band_length: float        # the rope's elastic length in its band
+    hook_const: float         # hook height = N_d a + r theta5 - delta + hook_const
+    drive: DriveControl       # (its event polynomials)
+    assembly: TelemetryAssembly
+    drum_shaft_q: np.ndarray  # the shafts' torque on the drum: rows on the twists, speeds
+    drum_shaft_w: np.ndarray
+    state_log: list | None    # (BrakingSimulator.state_log)
+
+
+class SegmentEnd(NamedTuple):
+    """The state at a segment's end, which the simulator makes its own."""
+    x: np.ndarray
+    theta5: float
+    work: np.ndarray
 
 
 class SegmentPlan:
@@ -35,24 +67,22 @@ class SegmentPlan:
     brakes' angle integrals during a capacity ramp (for the exact friction work).
     """
 
-    def __init__(self, sim: "BrakingSimulator", t0: float):
-        self.sim = sim
-        mdl = self.mdl = sim.model
-        self.t0 = t0
-        self.state = dict(sim._state)
+    def __init__(self, start: SegmentStart):
+        self.start = start
+        mdl = self.mdl = start.model
+        self.t0 = start.t0
+        self.state = start.state
         # (capacity, slope) of each working brake at the segment's start: fixed for the
         # segment (the capacity is linear between breakpoints, which end segments)
-        self.caps = caps = {b: sim._capacity(b, t0) for b in sim._brake_of_body}
-        active = tuple(b for b, (cap, slope) in caps.items()
-                       if self.state[b] != STUCK and (cap or slope))
-        ramping = tuple(b for b in active if caps[b][1])
-        self.data = data = sim._mode_data(active, ramping)
+        self.caps = caps = start.caps
+        self.data = data = start.data
         self.keep, self.taut, self.T_row, self.drum_free = data.keep, data.taut, data.T_row, data.drum_free
-        self.x0 = x0 = sim._x.copy()
-        self.theta5_0 = sim._theta5
-        self.work0 = sim._work.copy()
-        self.phase_code = sim.phase_code
-        self.seg_forcing = sim._forcing(t0, data.keep, data.c, caps)
+        self.x0 = start.x0
+        self.theta5_0 = start.theta5_0
+        self.work0 = start.work0
+        self.phase_code = start.phase_code
+        self.seg_forcing = start.forcing
+        self.end: SegmentEnd | None = None  # (the commit: the state at the segment's end)
         self._seg = None  # (the modal start state and forcing: seg, when first needed)
         self._fused = None  # (or kernels.run_segment's coefficients: adopt)
         self.work_terms = [(ib, self.state[mdl.brakes[ib].body], *caps[mdl.brakes[ib].body], r1, r2)
@@ -104,7 +134,7 @@ class SegmentPlan:
     def _polynomials(self, caps) -> np.ndarray:
         """Per-segment parts of the event functions: p0 + p1 tau + p2 tau^2, (F, 3); and the
         sign of the zero-speed functions (which depends on the slip direction)."""
-        sim, mdl, x0, data = self.sim, self.mdl, self.x0, self.data
+        start, mdl, x0, data = self.start, self.mdl, self.x0, self.data
         P = np.zeros((self.n_events, 3))
         self.sign = np.empty(self.n_events)
         self.sign.fill(1.0)  # (np.ones is Python code: 1.5 us, one per segment)
@@ -118,11 +148,11 @@ class SegmentPlan:
         d0, v0, a0 = x0[mdl.idelta], x0[mdl.ivq], x0[mdl.ia]
         for f in data.other_funcs:
             if f.kind in ("refresh_shorter", "refresh_longer"):
-                L_e = sim._bucket_length(sim._bucket)
+                shorter, longer = start.band_angles
                 if f.kind == "refresh_shorter":
-                    P[f.row, 0] = -(sim._theta5_for_length(L_e * (1 + sim._tol) ** -0.5) - self.theta5_0)
+                    P[f.row, 0] = -(shorter - self.theta5_0)
                 else:
-                    P[f.row, 0] = sim._theta5_for_length(L_e * (1 + sim._tol) ** 0.5) - self.theta5_0
+                    P[f.row, 0] = longer - self.theta5_0
             elif f.kind == "taut_elongation":
                 P[f.row] = (d0 - mdl.N_d @ a0, -v0, mdl.g / 2.0)
             elif f.kind == "loose":
@@ -131,7 +161,7 @@ class SegmentPlan:
                 P[f.row] = (mdl.k_w * (d0 - mdl.N_d @ a0) - mdl.c_w * v0,
                             -mdl.k_w * v0 + mdl.c_w * mdl.g, mdl.k_w * mdl.g / 2.0)
             elif f.kind in DRIVE_EVENT_KINDS:
-                P[f.row] = sim.drive.event_polynomial(f, self.t0, x0, self.theta5_0)
+                P[f.row] = start.drive.event_polynomial(f, self.t0, x0, self.theta5_0)
         return P
 
     # ---------------------------------------------------------------- exact extrema
@@ -296,7 +326,7 @@ class SegmentPlan:
             self.program = Program.from_stacked(self.data.template(False), self._fused[1])
         if self.program is None:
             data = self.data
-            tp = data.template(self.sim.state_log is not None)
+            tp = data.template(self.start.state_log is not None)
             # event functions: sign * (W_ev0 z + W_ev1 int z) + P(tau)
             scale = np.ones(tp.F)
             extra = np.zeros((tp.F, 3))
@@ -406,7 +436,7 @@ class SegmentPlan:
         extrema over its grid and ends into the outputs (kernels.finish_segment). Returns
         the quantities' slopes at both ends and the number of extremum points (0 without
         ``extrema``)."""
-        mdl, sim, seg, sys_ = self.mdl, self.sim, self.seg, self.seg.system
+        mdl, seg, sys_ = self.mdl, self.seg, self.seg.system
         U, UA = self.data.quantity_rows()
         b0, b1 = self.seg_forcing
         s, cap0, slope = self.power_brakes()
@@ -421,11 +451,10 @@ class SegmentPlan:
         return slopes, n
 
     def commit_values(self, x: np.ndarray, theta5: float, work: np.ndarray, tau: float) -> None:
-        """Make the state x, drum angle and friction work at tau (the segment's end) the
-        simulator's current state."""
+        """The state x, drum angle and friction work at tau, the segment's end: ``end``
+        (which the simulator makes its current state; x_end keeps a copy of x)."""
         self.x_end, self.tau_end = x.copy(), tau
-        sim = self.sim
-        sim._x, sim._theta5, sim._work = x, theta5, work
+        self.end = SegmentEnd(x, theta5, work)
 
     def work_array(self) -> np.ndarray:
         """The friction work terms (brake, s, cap, slope, level-1 row, level-2 row or -1)
@@ -437,9 +466,9 @@ class SegmentPlan:
         return arr
 
     def commit(self, ev: dict) -> None:
-        """Make the state at the (single) time in ``ev`` the simulator's current state (as
+        """:meth:`commit_values` of the state at the (single) time in ``ev`` (as
         :meth:`full` at that time, on scalars)."""
-        mdl, sim = self.mdl, self.sim
+        mdl = self.mdl
         tau = float(ev["tau"][0])
         l1, l2 = ev["l1"][0], ev["l2"][0]
         x = np.zeros(mdl.size)
@@ -455,17 +484,14 @@ class SegmentPlan:
             work[ib] += s * w
         if not self.taut:
             x[mdl.ivq], x[mdl.idelta] = self._slack_payload(tau, theta5, x[mdl.ia] @ mdl.N_d)
-        self.x_end, self.tau_end = x.copy(), tau
-        sim._x = x
-        sim._theta5 = float(theta5)
-        sim._work = work
+        self.commit_values(x, float(theta5), work, tau)
 
     def telemetry(self, times: np.ndarray, ev: dict) -> tuple:
         """The block's samples as a raw block (telemetry.TelemetryAssembly.raw_block)."""
-        sim, mdl = self.sim, self.mdl
+        start, mdl = self.start, self.mdl
         tau = ev["tau"]
         Y = ev["y"]
-        o = sim.assembly.output_index
+        o = start.assembly.output_index
         theta5, work = self._angle_and_work(ev)
         q, w = Y[:, o["q"]], Y[:, o["w"]]
         Nd_a, Nd_ad, moment = Y[:, o["Nd_a"]], Y[:, o["Nd_ad"]], Y[:, o["moment"]]
@@ -478,11 +504,11 @@ class SegmentPlan:
         else:
             vq, delta = self._slack_payload(tau, theta5, Nd_a)
             T = np.zeros(tau.size)
-        if sim.state_log is not None:
+        if start.state_log is not None:
             X, _, _ = self.full(ev)
-            sim.state_log.append((times.copy(), X, theta5.copy(), self.taut,
-                                  sim._bucket_length(sim._bucket)))
-        hook = Nd_a + mdl.r * theta5 - delta + sim._hook_const
+            start.state_log.append((times.copy(), X, theta5.copy(), self.taut,
+                                    start.band_length))
+        hook = Nd_a + mdl.r * theta5 - delta + start.hook_const
         K = times.size
         # brake torques (drum axis): a stuck brake's holding torque, a slipping one's -s cap,
         # 0 for a failed one (the quantity columns are on the high-speed side)
@@ -494,16 +520,14 @@ class SegmentPlan:
         states[:, failed] = BRAKE_FAILED
         sd = self.state[mdl.drum]
         if sd == STUCK:  # held by the resistance: the shafts' torque on J5 less the rope's
-            shaft = q @ sim._shaft_q[mdl.drum] + w @ sim._shaft_w[mdl.drum]
+            shaft = q @ start.drum_shaft_q + w @ start.drum_shaft_w
             resist = -(shaft - mdl.r * T)
         else:
             resist = -sd * (1.0 - mdl.eta) * mdl.r * T
-        return sim.assembly.raw_block(times, q, w, vq, moment, theta5, hook, T, resist,
-                                      brake_torque, capacity, states, work,
-                                      np.full(K, self.phase_code, np.int8))
+        return start.assembly.raw_block(times, q, w, vq, moment, theta5, hook, T, resist,
+                                        brake_torque, capacity, states, work,
+                                        np.full(K, self.phase_code, np.int8))
 
-
-        o = sim.assembly.output_index
     def telemetry_into(self, times: np.ndarray, ev: dict, buffer) -> None:
         """:meth:`telemetry` of a taut rope made into the Telemetry's arrays in the next
         rows of ``buffer`` (telemetry.TelemetryBuffer), in one call (kernels.telemetry_into,
@@ -511,27 +535,27 @@ class SegmentPlan:
         K = times.size
         row = buffer.room(K)
         kernels.telemetry_into(*self._telemetry_arguments(times, ev), row,
-                               *self.sim.assembly.kernel_constants,
+                               *self.start.assembly.kernel_constants,
                                boundary.telemetry_arrays(buffer.arrays))
         buffer.n += K
 
     def _telemetry_arguments(self, times: np.ndarray, ev: dict) -> tuple:
         """kernels.telemetry_into's arguments before its row, for the samples ``ev`` at
         ``times``."""
-        sim, mdl = self.sim, self.mdl
-        o = sim.assembly.output_index
+        start, mdl = self.start, self.mdl
+        o = start.assembly.output_index
         S, B = mdl.m - 1, len(mdl.brakes)
         cap0, slope, failed, stuck = self._brake_columns()
         idx = np.array([o["q"].start, o["q"].stop, o["w"].start, o["w"].stop, o["vq"],
                         o["delta"], o["Nd_a"], o["moment"], self.data.n_out, S, B,
                         self.drum_free, self.state[mdl.drum] == STUCK, self.phase_code])
-        fpar = np.array([self.theta5_0, sim._hook_const, mdl.r, mdl.i_g, self.t0, mdl.eta,
+        fpar = np.array([self.theta5_0, start.hook_const, mdl.r, mdl.i_g, self.t0, mdl.eta,
                          float(self.state[mdl.drum])])
         return (np.ascontiguousarray(times, dtype=float), np.ascontiguousarray(ev["tau"]),
                 np.ascontiguousarray(ev["y"].T), np.ascontiguousarray(ev["l1"].T),
                 np.ascontiguousarray(ev["l2"].T), idx, fpar, self.work0, self.work_array(),
-                cap0, slope, failed, stuck, sim._shaft_q[mdl.drum], sim._shaft_w[mdl.drum],
-                sim.assembly.twist_to_angle, _BRAKE_CODES)
+                cap0, slope, failed, stuck, start.drum_shaft_q, start.drum_shaft_w,
+                start.assembly.twist_to_angle, _BRAKE_CODES)
 
 
 class _Brackets:

@@ -47,14 +47,16 @@ from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, EV_BRAKE_SPEED,
                     EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveControl, DriveLoop)
 from . import boundary, kernels
 from .modal import _BLOCK, _POLY, ModalSystem
-from .outcomes import OutcomeTracker, SafetyLimits
+from .outcomes import (OutcomeTracker, SafetyLimits, first_beyond_limits, steady_overload,
+                       watched_lengths)
 from .run_length import MAX_DURATION_S, SETTLE_S
 from .telemetry import (TelemetryAssembly, TelemetryBuffer, output_rows, own_shaft_factors,
                         twists_to_angles)
 from .modes import (ModeData, ModeInputs, cached_mode, crane_model,
                     clear_mode_cache)  # noqa: F401 - (clear_mode_cache: the public API here too)
-from .segment import _BRAKE_CODES, _NO_EXTREMA, SegmentPlan
+from .segment import _BRAKE_CODES, _NO_EXTREMA, SegmentPlan, SegmentStart
 from .extrema import ExtremaTracker, GridValues
+from .friction import FrictionElements, describe as describe_friction
 
 _NO_EVENTS = np.zeros(0)  # (a mode without event functions)
 _CHUNK_POINTS = 4000    # grid points evaluated at once, at most
@@ -120,7 +122,7 @@ class BrakingSimulator:
         self._systems: dict = {}
         self._modes: dict = {}
         self._rope_rows_of: dict = {}  # (taut, rope band) -> _rope_rows()
-        self._friction_rows_of: dict = {}  # (rope rows, friction bodies) -> _resolve_compiled's
+        self._friction = FrictionElements()  # (friction.py)
         self._recent_switches: deque = deque(maxlen=_CHATTER_EVENTS)
         self._tol = config.simulation.rope_length_tolerance
         self._event_step = config.simulation.event_step_s
@@ -164,7 +166,10 @@ class BrakingSimulator:
         self._outcomes = OutcomeTracker()
         self._limits = SafetyLimits.of(config, 2 * np.pi / 60.0 / mdl.i_g)
         self._ended_at: float | None = None
-        self._judge_steady()
+        if steady_overload(self._x_run, mdl, self._limits):
+            self._note_outcome("overload", self.start_time_s,
+                               "the steady motion's loads are beyond the design limits "
+                               "(safety.design_limits.*)")
 
     # ------------------------------------------------------------------ public API
 
@@ -562,13 +567,38 @@ class BrakingSimulator:
         self.drive.add_forcing(t0, b0, b1)
         return b0[keep], b1[keep]
 
+    def _segment_start(self, t0: float) -> SegmentStart:
+        """What the segment from t0 starts from (segment.SegmentPlan's inputs)."""
+        mdl = self.model
+        # (capacity, slope) of each working brake at the segment's start: fixed for the
+        # segment (the capacity is linear between breakpoints, which end segments)
+        caps = {b: self._capacity(b, t0) for b in self._brake_of_body}
+        active = tuple(b for b, (cap, slope) in caps.items()
+                       if self._state[b] != STUCK and (cap or slope))
+        ramping = tuple(b for b in active if caps[b][1])
+        data = self._mode_data(active, ramping)
+        L_e = self._bucket_length(self._bucket)
+        return SegmentStart(
+            t0=t0, model=mdl, state=dict(self._state), caps=caps, data=data, x0=self._x.copy(),
+            theta5_0=self._theta5, work0=self._work.copy(), phase_code=self.phase_code,
+            forcing=self._forcing(t0, data.keep, data.c, caps),
+            band_angles=(self._theta5_for_length(L_e * (1 + self._tol) ** -0.5),
+                         self._theta5_for_length(L_e * (1 + self._tol) ** 0.5)),
+            band_length=L_e, hook_const=self._hook_const, drive=self.drive,
+            assembly=self.assembly, drum_shaft_q=self._shaft_q[mdl.drum],
+            drum_shaft_w=self._shaft_w[mdl.drum], state_log=self.state_log)
+
+    def _adopt_end(self, plan: SegmentPlan) -> None:
+        """The state at the segment's end (plan.end) is the model's now."""
+        self._x, self._theta5, self._work = plan.end
+
     def _run_braking(self, t_end: float) -> tuple | None:
         """One segment of constant mode, from the model time to an event or ``t_end``."""
         self._handle_due_drive_times(self.time_s)  # (a stop or command at the model time)
         t0 = self.time_s
         if self._at_boundary(t0):  # brake actions due now: the segment starts after them
             return None
-        plan = SegmentPlan(self, t0)
+        plan = SegmentPlan(self._segment_start(t0))
         t_seg = min(t_end, self._next_drive_time(t0), self._next_boundary(t0))
         for tb in self._breakpoints:
             if tb > t0 + _time_tolerance(t0):
@@ -601,6 +631,7 @@ class BrakingSimulator:
             self._finish_compiled(plan, t0, t_new, grid_q)
         else:
             plan.commit_end(t_new - t0)
+            self._adopt_end(plan)
             if self.stop_time_s is not None:
                 self._extrema.segment_extrema(plan, t0, t_new, grid_q)
         self._end_segment(plan, t_new, found, crossing)
@@ -635,6 +666,7 @@ class BrakingSimulator:
         else:  # (more samples than the arrays have room for: grown there)
             plan.telemetry_into(times, plan.samples(s_tau, s_out), buffer)
         plan.commit_values(x, float(theta5), work, t_new - t0)  # (as SegmentPlan.finish)
+        self._adopt_end(plan)
         if want:
             self._extrema.add(plan, t0, t_new - t0, n, slopes)
         self._end_segment(plan, t_new, found, None)
@@ -808,9 +840,11 @@ class BrakingSimulator:
         segment in one compiled call (SegmentPlan.finish)."""
         if self.stop_time_s is None:
             plan.finish(t_end - t0, None)
+            self._adopt_end(plan)
             return
         extrema = self._extrema
         slopes, n = plan.finish(t_end - t0, extrema.buffers(grid_q, extrema.hi.size))
+        self._adopt_end(plan)
         extrema.add(plan, t0, t_end - t0, n, slopes)
 
     def _grid_origin(self, t0: float) -> tuple[float, float, int, int]:
@@ -944,79 +978,18 @@ class BrakingSimulator:
         return float(self._rope_rows()[1][body] @ self._x)
 
     def _resolve_modes(self, t: float, zero_speed: set) -> None:
-        """Make the friction states consistent with the state at time t."""
+        """Make the friction states consistent with the state at time t (friction.py)."""
         mdl = self.model
         if self._taut and self._T_row() @ self._x < 0.0:
             self._set_slack(t)
         # the torque rows for the rope as it is now (taut or slack, its band): the same
         # throughout the loop, which changes only friction states
         T_row, torque_rows, resist_row = self._rope_rows()
-        if kernels.ENABLED:
-            self._resolve_compiled(t, zero_speed, torque_rows, resist_row)
-            return
         brake_caps = {body: self._capacity(body, t)[0] for body in self._brake_of_body}
-        for _ in range(4):
-            changed = False
-            for body in self._friction_bodies:
-                s = self._state[body]
-                w = self._x[mdl.w_index(body)]
-                tq = float(torque_rows[body] @ self._x)  # as _holding_torque(body)
-                cap = (brake_caps[body] if body in brake_caps
-                       else float(resist_row @ self._x))  # the resistance's capacity
-                name = mdl.body_names[body]
-                if s == STUCK:
-                    if abs(tq) > cap:
-                        self._state[body] = 1 if tq > 0 else -1
-                        self._record(t, "slip", name, f"holding torque {tq:.1f} > capacity {cap:.1f} N m")
-                        changed = True
-                elif body in zero_speed:
-                    if abs(tq) <= cap and (cap > 0.0 or tq == 0.0):
-                        self._state[body] = STUCK
-                        self._x[mdl.w_index(body)] = 0.0
-                        self._record(t, "stick", name, f"holding torque {tq:.1f} <= capacity {cap:.1f} N m")
-                        changed = True
-                    else:
-                        new = 1 if tq > cap else -1
-                        if new != s:
-                            self._record(t, "reverse", name, f"torque {tq:.1f} N m beyond capacity {cap:.1f}")
-                            changed = True
-                        self._state[body] = new
-                    zero_speed.discard(body)
-                elif w != 0.0 and (1 if w > 0 else -1) != s:
-                    self._state[body] = 1 if w > 0 else -1  # a direction change not seen as an event
-                    changed = True
-            if not changed:
-                break
-
-    def _resolve_compiled(self, t: float, zero_speed: set, torque_rows: np.ndarray,
-                          resist_row: np.ndarray) -> None:
-        """:meth:`_resolve_modes`' loop in one compiled call (kernels.resolve_friction)."""
-        mdl, bodies = self.model, self._friction_bodies
-        key = (id(torque_rows), tuple(bodies))  # (the rope rows are kept: _rope_rows)
-        parts = self._friction_rows_of.get(key)
-        if parts is None:
-            parts = self._friction_rows_of[key] = (
-                np.ascontiguousarray(torque_rows[bodies]), np.array(resist_row),
-                np.array([b in self._brake_of_body for b in bodies], dtype=bool),
-                np.array([mdl.w_index(b) for b in bodies], dtype=np.intp),
-                torque_rows)  # (kept alive with its parts, so that its id stays its own)
-        rows, resist, is_brake, wi, _ = parts
-        state = np.array([self._state[b] for b in bodies], dtype=np.int64)
-        caps = np.array([self._capacity(b, t)[0] if b in self._brake_of_body else 0.0
-                         for b in bodies])
-        zero = np.array([b in zero_speed for b in bodies], dtype=bool)
-        out = np.empty((4 * len(bodies), 4))
-        n = kernels.resolve_friction(state, self._x, rows, resist, caps, is_brake, wi, zero, out)
-        for b, s in zip(bodies, state.tolist()):
-            self._state[b] = s
-        for kind, j, tq, cap in out[:n].tolist():
-            name = mdl.body_names[bodies[int(j)]]
-            if kind == kernels.SLIP:
-                self._record(t, "slip", name, f"holding torque {tq:.1f} > capacity {cap:.1f} N m")
-            elif kind == kernels.STICK:
-                self._record(t, "stick", name, f"holding torque {tq:.1f} <= capacity {cap:.1f} N m")
-            else:
-                self._record(t, "reverse", name, f"torque {tq:.1f} N m beyond capacity {cap:.1f}")
+        for kind, body, tq, cap in self._friction.resolve(
+                mdl, self._state, self._x, self._friction_bodies, brake_caps, torque_rows,
+                resist_row, zero_speed):
+            self._record(t, kind, mdl.body_names[body], describe_friction(kind, tq, cap))
 
     def _update_phase(self, t: float) -> None:
         # the working brakes are those dropped and not failed: after the stop every brake
@@ -1255,25 +1228,12 @@ class BrakingSimulator:
     # ------------------------------------------------------------------ watches, outcomes
 
     def _watched_lengths(self) -> list:
-        """(rope length, +1 paying out / -1 winding up through it, what, detail) watched on
-        the integrated motion (built once: it is asked for every segment; the limit switches
-        are the drive's event functions, drive.py)."""
+        """The rope lengths watched on the integrated motion (outcomes.watched_lengths; built
+        once: it is asked for every segment)."""
         cache = self.__dict__.get("_watch_cache")
         if cache is None:
-            cache = self.__dict__["_watch_cache"] = self._build_watched_lengths()
+            cache = self.__dict__["_watch_cache"] = watched_lengths(self._limits)
         return cache
-
-    def _build_watched_lengths(self) -> list:
-        lim = self._limits
-        out = []
-        out.append((lim.max_rope_length_m, 1, "load_dropped",
-                    f"the rope is fully paid out (rope length {lim.max_rope_length_m:g} m, "
-                    "safety.max_rope_length_m)"))
-        if np.isfinite(lim.ground_rope_length_m):
-            out.append((lim.ground_rope_length_m, 1, "load_dropped",
-                        f"the load reached the ground (rope length {lim.ground_rope_length_m:g} m, "
-                        "safety.ground_rope_length_m)"))
-        return out
 
     def _rope_watch(self, plan: SegmentPlan, t0: float, t_new: float, found, pieces, grid_q):
         """Cut the segment where the rope length crosses a watched length (_watched_lengths).
@@ -1322,54 +1282,13 @@ class BrakingSimulator:
         return t_x, None, kept, grid_q, (t_x, hit[1], hit[2])
 
     def _judge_segment(self, t0: float, grid_q) -> None:
-        """Overload and overspeed on the segment's event grid (spacing <= event_step_s):
-        the first grid instant beyond a limit."""
+        """Overload and overspeed on the segment's event grid (outcomes.first_beyond_limits)."""
         facts = self._outcomes.facts
         if "overload" in facts and "runaway" in facts:
             return
-        mdl, lim = self.model, self._limits
-        S = mdl.m - 1
-        for tau, Q in grid_q:
-            if not tau.size:
-                continue
-            if kernels.ENABLED:
-                if kernels.within_limits(Q, S, lim.shaft_torque_Nm, lim.rope_force_N,
-                                         lim.overspeed_rad_s):
-                    continue  # (the common case, in one pass)
-            elif (np.abs(Q[:, :S]).max(initial=0.0) <= lim.shaft_torque_Nm
-                    and Q[:, S].max() <= lim.rope_force_N
-                    and np.abs(Q[:, -2]).max() <= lim.overspeed_rad_s):
-                continue  # (the common case, in three reductions)
-            if "overload" not in facts:
-                shaft = np.abs(Q[:, :S]) > lim.shaft_torque_Nm
-                rope = Q[:, S] > lim.rope_force_N
-                over = shaft.any(axis=1) | rope
-                if over.any():
-                    k = int(np.argmax(over))
-                    if rope[k]:
-                        what = (f"rope force {Q[k, S]:.0f} N beyond "
-                                f"safety.design_limits.rope_force_N = {lim.rope_force_N:g}")
-                    else:
-                        j = int(np.argmax(shaft[k]))
-                        what = (f"shaft {mdl.shaft_names[j]} torque {Q[k, j]:.1f} N m beyond "
-                                f"safety.design_limits.shaft_torque_Nm = {lim.shaft_torque_Nm:g}")
-                    self._note_outcome("overload", t0 + float(tau[k]), what)
-            if "runaway" not in facts:
-                fast = np.abs(Q[:, -2]) > lim.overspeed_rad_s
-                if fast.any():
-                    k = int(np.argmax(fast))
-                    self._note_outcome("runaway", t0 + float(tau[k]),
-                                       f"drum speed {Q[k, -2]:.3f} rad/s beyond "
-                                       f"safety.overspeed_factor x n_e = {lim.overspeed_rad_s:.3f} rad/s")
-
-    def _judge_steady(self) -> None:
-        """The steady motion's constant loads against the design limits (at the run's start)."""
-        mdl, lim = self.model, self._limits
-        torques = np.abs(self._x_run[mdl.iq] * mdl.k / mdl.i_g)
-        if torques.max(initial=0.0) > lim.shaft_torque_Nm or mdl.m_Q * mdl.g > lim.rope_force_N:
-            self._note_outcome("overload", self.start_time_s,
-                               "the steady motion's loads are beyond the design limits "
-                               "(safety.design_limits.*)")
+        for name, t, what in first_beyond_limits(grid_q, t0, facts, self.model.shaft_names,
+                                                 self._limits, kernels.ENABLED):
+            self._note_outcome(name, t, what)
 
     def _after_segment(self, plan: SegmentPlan, t: float, crossing) -> None:
         """What the segment's end brings besides the friction/rope events: a watched rope

@@ -1,0 +1,102 @@
+"""Stick, slip and reversal of the friction elements at an instant.
+
+The friction elements are the working brakes and the drum J5 held by the mechanism's
+resistance (capacity (1 - eta) r T). At an event (a body's speed reaching zero, a stuck
+body's holding torque reaching its capacity) and wherever the modes are made consistent,
+each element's state, STUCK or the sign of its slip speed, is resolved against the torque
+that would hold it: a stuck body whose holding torque exceeds its capacity slips, a body
+at zero speed sticks if the torque is within the capacity and otherwise reverses (or goes
+on), a direction change not seen as an event is taken. The loop repeats (at most four
+times) until nothing changes: one element's change changes the others' torques.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import kernels
+from .events import STUCK
+
+_DETAIL = {"slip": "holding torque {tq:.1f} > capacity {cap:.1f} N m",
+           "stick": "holding torque {tq:.1f} <= capacity {cap:.1f} N m",
+           "reverse": "torque {tq:.1f} N m beyond capacity {cap:.1f}"}
+
+
+def describe(kind: str, tq: float, cap: float) -> str:
+    """The event detail of a friction state change."""
+    return _DETAIL[kind].format(tq=tq, cap=cap)
+
+
+class FrictionElements:
+    """Resolves the friction states of a run (and keeps the compiled loop's rows per rope
+    state: the torque rows it is given are kept by the caller, BrakingSimulator._rope_rows)."""
+
+    def __init__(self):
+        self._parts_of: dict = {}
+
+    def resolve(self, mdl, state: dict, x: np.ndarray, bodies: list, brake_caps: dict,
+                torque_rows: np.ndarray, resist_row: np.ndarray, zero_speed: set) -> list:
+        """Make ``state`` (by body) consistent with the full state ``x`` (a body that sticks
+        gets speed 0 in x): ``bodies`` the friction elements, ``brake_caps`` the brakes'
+        capacities now (by body; the others are held by the resistance, ``resist_row`` x),
+        ``torque_rows`` the bodies' holding-torque rows, ``zero_speed`` the bodies whose
+        speed reached zero (emptied of those resolved). Returns the changes (kind "slip",
+        "stick" or "reverse", body, holding torque, capacity) in order."""
+        if kernels.ENABLED:
+            return self._resolve_compiled(mdl, state, x, bodies, brake_caps, torque_rows,
+                                          resist_row, zero_speed)
+        changes = []
+        for _ in range(4):
+            changed = False
+            for body in bodies:
+                s = state[body]
+                w = x[mdl.w_index(body)]
+                tq = float(torque_rows[body] @ x)  # the holding torque
+                cap = (brake_caps[body] if body in brake_caps
+                       else float(resist_row @ x))  # the resistance's capacity
+                if s == STUCK:
+                    if abs(tq) > cap:
+                        state[body] = 1 if tq > 0 else -1
+                        changes.append(("slip", body, tq, cap))
+                        changed = True
+                elif body in zero_speed:
+                    if abs(tq) <= cap and (cap > 0.0 or tq == 0.0):
+                        state[body] = STUCK
+                        x[mdl.w_index(body)] = 0.0
+                        changes.append(("stick", body, tq, cap))
+                        changed = True
+                    else:
+                        new = 1 if tq > cap else -1
+                        if new != s:
+                            changes.append(("reverse", body, tq, cap))
+                            changed = True
+                        state[body] = new
+                    zero_speed.discard(body)
+                elif w != 0.0 and (1 if w > 0 else -1) != s:
+                    state[body] = 1 if w > 0 else -1  # a direction change not seen as an event
+                    changed = True
+            if not changed:
+                break
+        return changes
+
+    def _resolve_compiled(self, mdl, state, x, bodies, brake_caps, torque_rows, resist_row,
+                          zero_speed) -> list:
+        """:meth:`resolve`'s loop in one compiled call (kernels.resolve_friction)."""
+        key = (id(torque_rows), tuple(bodies))  # (the rope rows are kept by the caller)
+        parts = self._parts_of.get(key)
+        if parts is None:
+            parts = self._parts_of[key] = (
+                np.ascontiguousarray(torque_rows[bodies]), np.array(resist_row),
+                np.array([b in brake_caps for b in bodies], dtype=bool),
+                np.array([mdl.w_index(b) for b in bodies], dtype=np.intp),
+                torque_rows)  # (kept alive with its parts, so that its id stays its own)
+        rows, resist, is_brake, wi, _ = parts
+        states = np.array([state[b] for b in bodies], dtype=np.int64)
+        caps = np.array([brake_caps[b] if b in brake_caps else 0.0 for b in bodies])
+        zero = np.array([b in zero_speed for b in bodies], dtype=bool)
+        out = np.empty((4 * len(bodies), 4))
+        n = kernels.resolve_friction(states, x, rows, resist, caps, is_brake, wi, zero, out)
+        for b, s in zip(bodies, states.tolist()):
+            state[b] = s
+        kinds = {kernels.SLIP: "slip", kernels.STICK: "stick", kernels.REVERSE: "reverse"}
+        return [(kinds.get(kind, "reverse"), bodies[int(j)], tq, cap)
+                for kind, j, tq, cap in out[:n].tolist()]
