@@ -41,8 +41,7 @@ from ..model.telemetry import (BRAKE_FAILED, BRAKE_OPEN, PHASE_BRAKING, PHASE_HE
                                PHASE_NAMES, PHASE_RUNNING, Event, ExactExtrema, Telemetry)
 from .brake_linings import BrakeLining
 from .tolerances import ROOT_XTOL, SIMULTANEOUS, time_tolerance
-from .events import (SLACK_LOOSE, SLACK_STRETCHED, STUCK, first_crossing,
-                     locate_root)
+from .events import STUCK, first_crossing, locate_root
 from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, EV_BRAKE_SPEED,
                     EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveControl, DriveLoop)
 from . import boundary, kernels
@@ -56,6 +55,8 @@ from .modes import (ModeData, ModeInputs, cached_mode, crane_model,
                     clear_mode_cache)  # noqa: F401 - (clear_mode_cache: the public API here too)
 from .segment import _BRAKE_CODES, _NO_EXTREMA, SegmentPlan, SegmentStart
 from .extrema import ExtremaTracker, GridValues
+from .grid import EventGrid
+from .rope import RopeState
 from .friction import FrictionElements, describe as describe_friction
 
 _NO_EVENTS = np.zeros(0)  # (a mode without event functions)
@@ -121,11 +122,11 @@ class BrakingSimulator:
         self._next_sample = 0
         self._systems: dict = {}
         self._modes: dict = {}
-        self._rope_rows_of: dict = {}  # (taut, rope band) -> _rope_rows()
         self._friction = FrictionElements()  # (friction.py)
         self._recent_switches: deque = deque(maxlen=_CHATTER_EVENTS)
         self._tol = config.simulation.rope_length_tolerance
         self._event_step = config.simulation.event_step_s
+        self._grid = EventGrid(self.start_time_s, self.sample_rate_hz, self._event_step)
         self.phase_code = PHASE_RUNNING
         # steady motion before the stop
         self._x_run, self._motor_torque, _ = mdl.steady_state(config.rope_length_m)
@@ -299,7 +300,7 @@ class BrakingSimulator:
         # the samples to come, in the Telemetry's arrays: each block's go in as it comes
         # (raw blocks, see TelemetryAssembly.raw_block; a compiled block writes its own)
         t_end_s = float(t_end_s)  # (an int would reach the kernels as one: a new compilation)
-        rows = (self._last_sample(t_end_s) - self._next_sample + 1
+        rows = (self._grid.last_sample(t_end_s) - self._next_sample + 1
                 if math.isfinite(t_end_s) and t_end_s > self.time_s else 0)
         self._buffer = buffer = TelemetryBuffer(self.assembly, max(rows, 0))
         try:
@@ -326,16 +327,12 @@ class BrakingSimulator:
 
     def _sample_times(self, t_from: float, t_to: float) -> np.ndarray:
         """Sample instants in [next unsampled, t_to]; marks them as taken."""
-        k_last = self._last_sample(t_to)
+        k_last = self._grid.last_sample(t_to)
         if k_last < self._next_sample:
             return np.empty(0)
         k = np.arange(self._next_sample, k_last + 1)
         self._next_sample = k_last + 1
-        return self.start_time_s + k * (1.0 / self.sample_rate_hz)
-
-    def _last_sample(self, t: float) -> int:
-        """The number of the last sample at or before t (to 1e-9 of an interval)."""
-        return int(np.floor((t - self.start_time_s) / (1.0 / self.sample_rate_hz) + 1e-9))
+        return self._grid.sample_time(k)
 
     def _record(self, t: float, kind: str, subject: str, detail: str = "",
                 data: dict | None = None) -> Event:
@@ -459,45 +456,30 @@ class BrakingSimulator:
         mdl.set_rope_damping_for(free_length)
         self._systems.clear()
         self._modes.clear()
-        self._rope_rows_of = {}  # (taut, band) -> _rope_rows(): c_w and the band lengths are new
         # the modes depend on the crane, the rope length at the stop and c_w (from it)
         self._crane_key = (self._crane_parts["modes_key"],
                            float(mdl.elastic_length(free_length)), float(mdl.c_w))
         self._x = x
         self._theta5 = theta5
-        self._theta5_stop = theta5
-        self._free_length_stop = free_length
         # hook height (relative to the run's start) = N_d a + r theta5 - delta + const
         self._hook_const = mdl.r * theta5 - (mdl.N_d @ x[mdl.ia] + mdl.r * theta5 - x[mdl.idelta])
-        self._taut = True
-        self._slack_watch = ""  # while slack: SLACK_STRETCHED or SLACK_LOOSE
+        # the rope, taut, in the band of its length here (rope.py; c_w and the band lengths
+        # are new: its rows too)
+        self._rope = RopeState(mdl.elastic_length(free_length), theta5, self._tol, mdl.r)
         sign = int(np.sign(self._w0))
         self._state = {b: (sign if sign else STUCK) for b in self._friction_bodies}
-        self._L_stop = mdl.elastic_length(free_length)
-        self._bucket = 0
         self._breakpoints = []  # the brakes' capacity profile: from their drop (_drop_brakes)
         self._drum_backward = False
         self._limit_time = None  # the limit switches are event functions from here on
         self._dynamic = True
         self.drive.settle(t, self._x)
 
-    def _bucket_length(self, bucket: int) -> float:
-        return self._L_stop * (1.0 + self._tol) ** bucket
-
-    def _theta5_for_length(self, L_e: float) -> float:
-        mdl = self.model
-        return self._theta5_stop + (self._L_stop - L_e) / mdl.r
-
-    def _current_length(self, theta5: float) -> float:
-        mdl = self.model
-        return self._L_stop - mdl.r * (theta5 - self._theta5_stop)
-
     def _system(self, key):
         sys_ = self._systems.get(key)
         if sys_ is None:
             taut, stuck, drum_sign, bucket, _watch = key[:5]
             mdl = self.model
-            A, c = mdl.system(taut, stuck, drum_sign, self._bucket_length(bucket))
+            A, c = mdl.system(taut, stuck, drum_sign, self._rope.length(bucket))
             integrator = key[5][0] == DRIVE_PI  # the PI loop's state and rows (drive.py)
             if integrator:
                 self.drive.loop.add_loop_rows(A)
@@ -521,7 +503,7 @@ class BrakingSimulator:
     def _mode_inputs(self, key) -> ModeInputs:
         """What the mode ``key`` is built from (modes.ModeData)."""
         return ModeInputs(model=self.model, system=self._system(key),
-                          elastic_length=self._bucket_length(key[3]),
+                          elastic_length=self._rope.length(key[3]),
                           output_rows=self.assembly.output_rows,
                           friction_bodies=list(self._friction_bodies),
                           brake_bodies=frozenset(self._brake_of_body),
@@ -539,9 +521,9 @@ class BrakingSimulator:
     def _mode_key(self):
         stuck = frozenset(b for b, s in self._state.items() if s == STUCK)
         drum = self.model.drum
-        drum_sign = 0 if (self._state[drum] == STUCK or not self._taut) else self._state[drum]
-        return (self._taut, stuck, drum_sign, self._bucket if self._taut else 0,
-                "" if self._taut else self._slack_watch,
+        taut, bucket, slack_watch = self._rope.key()
+        drum_sign = 0 if (self._state[drum] == STUCK or not taut) else self._state[drum]
+        return (taut, stuck, drum_sign, bucket, slack_watch,
                 self.drive.key(self.stop_time_s is not None, drum not in stuck, self._theta5))
 
     def _capacity(self, body: int, t: float) -> tuple[float, float]:
@@ -577,14 +559,12 @@ class BrakingSimulator:
                        if self._state[b] != STUCK and (cap or slope))
         ramping = tuple(b for b in active if caps[b][1])
         data = self._mode_data(active, ramping)
-        L_e = self._bucket_length(self._bucket)
         return SegmentStart(
             t0=t0, model=mdl, state=dict(self._state), caps=caps, data=data, x0=self._x.copy(),
             theta5_0=self._theta5, work0=self._work.copy(), phase_code=self.phase_code,
             forcing=self._forcing(t0, data.keep, data.c, caps),
-            band_angles=(self._theta5_for_length(L_e * (1 + self._tol) ** -0.5),
-                         self._theta5_for_length(L_e * (1 + self._tol) ** 0.5)),
-            band_length=L_e, hook_const=self._hook_const, drive=self.drive,
+            band_angles=self._rope.band_angles(), band_length=self._rope.band_length,
+            hook_const=self._hook_const, drive=self.drive,
             assembly=self.assembly, drum_shaft_q=self._shaft_q[mdl.drum],
             drum_shaft_w=self._shaft_w[mdl.drum], state_log=self.state_log)
 
@@ -604,7 +584,7 @@ class BrakingSimulator:
             if tb > t0 + _time_tolerance(t0):
                 t_seg = min(t_seg, tb)
                 break
-        origin = self._grid_origin(t0)  # (the event grid of this segment)
+        origin = self._grid.origin(t0)  # (the event grid of this segment)
         scanned = None
         if (kernels.ENABLED and plan.taut and self.state_log is None
                 and not self._watched_in_reach(plan)):
@@ -704,7 +684,7 @@ class BrakingSimulator:
             mdl = self.model
             consts = self._fused = boundary.pack_run(
                 model=mdl, output_index=self.assembly.output_index, limits=self._limits,
-                grid_origin=self._grid_origin(self.start_time_s), event_step=self._event_step,
+                grid_origin=self._grid.origin(self.start_time_s), event_step=self._event_step,
                 chunking=(_FIRST_CHUNK_POINTS, _CHUNK_GROWTH, _CHUNK_POINTS),
                 sample_start=self.start_time_s, dt=1.0 / self.sample_rate_hz,
                 shaft_q=self._shaft_q[mdl.drum], shaft_w=self._shaft_w[mdl.drum],
@@ -721,9 +701,7 @@ class BrakingSimulator:
             return []
         watched = self._watched_lengths()
         if plan.taut:
-            mdl = self.model
-            L_b, band = self._bucket_length(self._bucket), (1.0 + self._tol) ** 0.5 * (1 + 1e-9)
-            lo, hi = L_b / band - 2.0 * mdl.l_d, L_b * band - 2.0 * mdl.l_d
+            lo, hi = self._rope.free_lengths_in_band(self.model.l_d)
             watched = [w for w in watched if lo <= w[0] <= hi]
         return watched
 
@@ -749,7 +727,7 @@ class BrakingSimulator:
                     *origin[:3], t_cur, t_chunk,
                     np.ascontiguousarray(prev) if plan.n_events else _NO_EVENTS)
             else:
-                grid, tau, step = self._grid(t0, t_cur, t_chunk)
+                grid, tau, step = self._grid.points(t0, t_cur, t_chunk)
                 ev = plan.evaluate(tau, step)
                 # the rows [prev; G]: row i is the grid point before grid[i]
                 first, cols = (self._first_crossing(prev, ev["events"]) if plan.n_events
@@ -847,42 +825,6 @@ class BrakingSimulator:
         self._adopt_end(plan)
         extrema.add(plan, t0, t_end - t0, n, slopes)
 
-    def _grid_origin(self, t0: float) -> tuple[float, float, int, int]:
-        """The event grid start + h j of a segment from t0: (start, h, the index j of its
-        first point after t0, sub). h = the sample interval / sub, h <= event_step_s."""
-        dt = 1.0 / self.sample_rate_hz
-        sub = max(1, math.ceil(dt / self._event_step - 1e-9))
-        h = dt / sub
-        start = self.start_time_s
-        return start, h, math.floor((t0 - start) / h + 1e-9) + 1, sub
-
-    def _grid(self, t0: float, t_from: float, t_to: float) -> tuple[np.ndarray, np.ndarray, float]:
-        """Event-detection instants in (t_from, t_to]: the sample instants, each sample
-        interval split evenly so that no spacing exceeds ``event_step_s``, and t_to; as
-        clock times and as times tau since the segment start t0; and the grid step (of
-        all but the last point).
-
-        tau is computed from small numbers (not as grid - t0), so that it is evenly spaced
-        to round-off whatever the clock reads: a node that ran for hours keeps the fast
-        evaluation of uniform grids (modal.py). Both depend only on the segment, not on
-        how it is cut into chunks."""
-        start, h, j_seg, _ = self._grid_origin(t0)
-        j0 = math.floor((t_from - start) / h + 1e-9) + 1
-        j1 = math.floor((t_to - start) / h + 1e-9)
-        j = np.arange(j0, j1 + 1)
-        grid = start + h * j  # increasing: the points inside (t_from, t_to) are a range
-        lo = int(grid.searchsorted(t_from, side="right"))
-        hi = int(grid.searchsorted(t_to, side="left"))
-        n = max(hi - lo, 0)
-        g = np.empty(n + 1)
-        g[:n] = grid[lo:lo + n]
-        g[n] = t_to
-        tau = np.empty(n + 1)
-        np.multiply(h, j[lo:lo + n] - j_seg, out=tau[:n])
-        tau[:n] += (start + h * j_seg) - t0
-        tau[n] = _end_tau(start, h, j_seg, t0, t_to)
-        return g, tau, h
-
     # ------------------------------------------------------------------ switching
 
     def _switch(self, t: float, hits: list) -> None:
@@ -919,59 +861,28 @@ class BrakingSimulator:
                 # the stretched slack rope's elongation reaches zero: it is loose from here
                 # on and can only become taut by straightening again
                 self._x[mdl.idelta] = 0.0
-                self._slack_watch = SLACK_LOOSE
+                self._rope.set_loose()
                 self._record(t, "loose", "rope", "slack rope's elongation at zero")
             elif h.kind in ("refresh_shorter", "refresh_longer"):
-                self._refresh_rope(-1 if h.kind == "refresh_shorter" else 1)
+                self._hook_const += self._rope.refresh(
+                    -1 if h.kind == "refresh_shorter" else 1, self._x, mdl.idelta)
             elif h.kind in DRIVE_EVENT_KINDS:
                 self._drive_event(t, h)
         self._resolve_modes(t, zero_speed)
         self._update_phase(t)
 
-    def _refresh_rope(self, step: int) -> None:
-        """Move the rope's elastic length to the next band, keeping the strain (the
-        tension) and the hook position continuous: delta = eps (l + 2 l_d)."""
-        mdl = self.model
-        old = self._bucket_length(self._bucket)
-        self._bucket += step
-        new = self._bucket_length(self._bucket)
-        d_old = self._x[mdl.idelta]
-        self._x[mdl.idelta] = d_old * new / old
-        self._hook_const += self._x[mdl.idelta] - d_old
-
     def _set_slack(self, t: float) -> None:
-        self._taut = False
-        self._slack_watch = SLACK_STRETCHED if self._x[self.model.idelta] > 0.0 else SLACK_LOOSE
+        self._rope.set_slack(self._x[self.model.idelta])
         self._record(t, "slack", "rope")
 
     def _set_taut(self, t: float) -> None:
-        self._taut = True
-        self._slack_watch = ""
-        self._bucket = self._bucket_for(self._theta5)
+        self._rope.set_taut(self._theta5)
         self._record(t, "taut", "rope")
 
-    def _bucket_for(self, theta5: float) -> int:
-        L = self._current_length(theta5)
-        return int(np.round(np.log(L / self._L_stop) / np.log1p(self._tol)))
-
-    def _T_row(self) -> np.ndarray:
-        return self._rope_rows()[0]
-
     def _rope_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The rope tension row as the rope is now (taut or slack, its band), the bodies'
-        torque rows with it (CraneModel.body_torque_rows) and the resistance's capacity
-        row; kept per rope state of the run (read-only: shared by the callers)."""
-        key = (self._taut, self._bucket if self._taut else 0)
-        rows = self._rope_rows_of.get(key)
-        if rows is None:
-            mdl = self.model
-            T_row = (mdl.tension_row(self._bucket_length(self._bucket)) if self._taut
-                     else np.zeros(mdl.size))
-            rows = (T_row, mdl.body_torque_rows(T_row), mdl.resistance_capacity_row(T_row))
-            for r in rows:
-                r.setflags(write=False)
-            self._rope_rows_of[key] = rows
-        return rows
+        """RopeState.rows of the rope now (tension row, bodies' torque rows, resistance's
+        capacity row)."""
+        return self._rope.rows(self.model)
 
     def _holding_torque(self, body: int) -> float:
         """Sum of all torques on ``body`` except its brake / resistance (drum axis)."""
@@ -980,7 +891,7 @@ class BrakingSimulator:
     def _resolve_modes(self, t: float, zero_speed: set) -> None:
         """Make the friction states consistent with the state at time t (friction.py)."""
         mdl = self.model
-        if self._taut and self._T_row() @ self._x < 0.0:
+        if self._rope.taut and self._rope_rows()[0] @ self._x < 0.0:
             self._set_slack(t)
         # the torque rows for the rope as it is now (taut or slack, its band): the same
         # throughout the loop, which changes only friction states
@@ -1347,18 +1258,6 @@ class BrakingSimulator:
                                brake_torque=np.zeros((K, B)), capacity=np.zeros((K, B)),
                                states=np.tile(states, (K, 1)), work=np.tile(self._work, (K, 1)),
                                phase=np.full(K, self.phase_code, np.int8))
-
-def _end_tau(start: float, h: float, j_seg: int, t0: float, t_to: float) -> float:
-    """tau of a chunk's end t_to: on the event grid (to 1e-9 of a step) as the grid's
-    other points, h (j - j_seg) + (start + h j_seg - t0), so that a sample there has the
-    same value whether a chunk ends at it or runs past it (a replay that advances further
-    reproduces the recording exactly); off the grid t_to - t0."""
-    x = (t_to - start) / h
-    j = round(x)
-    if abs(x - j) <= 1e-9:
-        return h * (j - j_seg) + ((start + h * j_seg) - t0)
-    return t_to - t0
-
 
 def _action_detail(action: Action, late: str) -> str:
     """The event detail of an action: what it sets, and how late it was applied."""

@@ -1,0 +1,72 @@
+"""The run's time grids: the output samples start + k dt and the event grid start + h j.
+
+The event grid splits each sample interval evenly so that no spacing exceeds
+``simulation.event_step_s`` (h = dt / sub): every sample is a grid point, the event
+functions are sampled on the grid, and a segment's instants are the grid points inside it
+and its end. Grid times tau since a segment's start are computed from small numbers (not
+as grid - t0), so that they are evenly spaced to round-off whatever the clock reads.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class EventGrid:
+    """The sample and event grids of a run from ``start_time_s``."""
+
+    def __init__(self, start_time_s: float, sample_rate_hz: float, event_step_s: float):
+        self.start = start_time_s
+        self.rate = sample_rate_hz
+        self.event_step = event_step_s
+
+    def last_sample(self, t: float) -> int:
+        """The number of the last sample at or before t (to 1e-9 of an interval)."""
+        return int(np.floor((t - self.start) / (1.0 / self.rate) + 1e-9))
+
+    def sample_time(self, k: np.ndarray) -> np.ndarray:
+        return self.start + k * (1.0 / self.rate)
+
+    def origin(self, t0: float) -> tuple[float, float, int, int]:
+        """The event grid start + h j of a segment from t0: (start, h, the index j of its
+        first point after t0, sub). h = the sample interval / sub, h <= event_step_s."""
+        dt = 1.0 / self.rate
+        sub = max(1, math.ceil(dt / self.event_step - 1e-9))
+        h = dt / sub
+        start = self.start
+        return start, h, math.floor((t0 - start) / h + 1e-9) + 1, sub
+
+    def points(self, t0: float, t_from: float, t_to: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """Event-detection instants in (t_from, t_to] of the segment from t0: the grid
+        points and t_to, as clock times and as times tau since t0; and the grid step (of
+        all but the last point). Both depend only on the segment, not on how it is cut
+        into chunks."""
+        start, h, j_seg, _ = self.origin(t0)
+        j0 = math.floor((t_from - start) / h + 1e-9) + 1
+        j1 = math.floor((t_to - start) / h + 1e-9)
+        j = np.arange(j0, j1 + 1)
+        grid = start + h * j  # increasing: the points inside (t_from, t_to) are a range
+        lo = int(grid.searchsorted(t_from, side="right"))
+        hi = int(grid.searchsorted(t_to, side="left"))
+        n = max(hi - lo, 0)
+        g = np.empty(n + 1)
+        g[:n] = grid[lo:lo + n]
+        g[n] = t_to
+        tau = np.empty(n + 1)
+        np.multiply(h, j[lo:lo + n] - j_seg, out=tau[:n])
+        tau[:n] += (start + h * j_seg) - t0
+        tau[n] = end_tau(start, h, j_seg, t0, t_to)
+        return g, tau, h
+
+
+def end_tau(start: float, h: float, j_seg: int, t0: float, t_to: float) -> float:
+    """tau of a chunk's end t_to: on the event grid (to 1e-9 of a step) as the grid's
+    other points, h (j - j_seg) + (start + h j_seg - t0), so that a sample there has the
+    same value whether a chunk ends at it or runs past it (a replay that advances further
+    reproduces the recording exactly); off the grid t_to - t0."""
+    x = (t_to - start) / h
+    j = round(x)
+    if abs(x - j) <= 1e-9:
+        return h * (j - j_seg) + ((start + h * j_seg) - t0)
+    return t_to - t0
