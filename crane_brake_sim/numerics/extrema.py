@@ -205,7 +205,7 @@ class ExtremaTracker:
         their end slopes (known: the kernels' segment ends give them)."""
         segs = cand.segments
         used = np.unique(cand.group).tolist()
-        programs = {i: segs[i][0]._program() for i in used}
+        programs = {i: segs[i][0].bound_program() for i in used}
         M = max(p.template.lam.size for p in programs.values())
         Q, B = self.hi.size, self.n_brakes
         lam = np.zeros((len(segs), M), dtype=complex)
@@ -214,7 +214,7 @@ class ExtremaTracker:
         slopes = np.zeros((len(segs), 2, Q))
         for i, program in programs.items():
             plan, tp = segs[i][0], program.template
-            kernels.pack_brackets(program._stacked, tp.lam, tp.nr, plan.data.n_out, lam[i],
+            kernels.pack_brackets(program.stacked, tp.lam, tp.nr, plan.data.n_out, lam[i],
                                   coef[i])
             power[i] = plan.power_brakes()
             slopes[i] = segs[i][3]

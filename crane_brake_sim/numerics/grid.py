@@ -70,3 +70,23 @@ def end_tau(start: float, h: float, j_seg: int, t0: float, t_to: float) -> float
     if abs(x - j) <= 1e-9:
         return h * (j - j_seg) + ((start + h * j_seg) - t0)
     return t_to - t0
+
+
+class SampleCounter:
+    """The run's samples taken so far: ``next`` is the number of the first sample not yet
+    given to a block."""
+
+    __slots__ = ("grid", "next")
+
+    def __init__(self, grid: EventGrid):
+        self.grid = grid
+        self.next = 0
+
+    def take(self, t_to: float) -> np.ndarray:
+        """The instants of the samples not yet taken up to t_to; marks them as taken."""
+        k_last = self.grid.last_sample(t_to)
+        if k_last < self.next:
+            return np.empty(0)
+        k = np.arange(self.next, k_last + 1)
+        self.next = k_last + 1
+        return self.grid.sample_time(k)

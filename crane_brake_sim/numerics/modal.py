@@ -275,6 +275,11 @@ class Program:
             S[2] += 2.0 * extra[:, 2]  # basis tau^2 / 2
         self._stacked = S
 
+    @property
+    def stacked(self) -> np.ndarray:
+        """The program's coefficients of every request's rows (basis, Re, Im parts)."""
+        return self._stacked
+
     @classmethod
     def from_stacked(cls, template: ProgramTemplate, stacked: np.ndarray) -> "Program":
         """The Program whose stacked coefficients (as __init__'s) were computed elsewhere

@@ -321,6 +321,10 @@ class SegmentPlan:
             ev["x"] = X[0]
         return ev
 
+    def bound_program(self) -> Program:
+        """The segment's program (modal.Program: its requests bound to this segment)."""
+        return self._program()
+
     def _program(self):
         if self.program is None and self._fused is not None:
             self.program = Program.from_stacked(self.data.template(False), self._fused[1])
@@ -571,7 +575,7 @@ class _Brackets:
     def __init__(self, items):
         """``items``: [(SegmentPlan, quantity columns)], the candidates in that order."""
         sizes = [col.size for _, col in items]
-        programs = [plan._program() for plan, _ in items]
+        programs = [plan.bound_program() for plan, _ in items]
         M = max(p.template.lam.size for p in programs)
         n = sum(sizes)
         self.lam = np.zeros((n, M), dtype=complex)
@@ -582,7 +586,7 @@ class _Brackets:
         self.s, self.cap0, self.slope = (np.zeros(n) for _ in range(3))
         i = 0
         for (plan, col), program, k in zip(items, programs, sizes):
-            tp, S = program.template, program._stacked
+            tp, S = program.template, program.stacked
             m, nr = tp.nr + tp.nc, tp.nr
             # the quantity rows follow the telemetry's outputs in the program's first request
             Sc = S[:, plan.data.n_out + col].T  # (k, rows)

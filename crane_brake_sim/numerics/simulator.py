@@ -40,8 +40,9 @@ from ..model.parameters import BRAKE_FIELDS, Config, stop_category
 from ..model.telemetry import (BRAKE_FAILED, BRAKE_OPEN, PHASE_BRAKING, PHASE_HELD,
                                PHASE_NAMES, PHASE_RUNNING, Event, ExactExtrema, Telemetry)
 from .brake_linings import BrakeLining
-from .tolerances import ROOT_XTOL, SIMULTANEOUS, time_tolerance
-from .events import STUCK, first_crossing, locate_root
+from .tolerances import (CHUNK_GROWTH, CHUNK_POINTS, FIRST_CHUNK_POINTS, ROOT_XTOL, SIMULTANEOUS,
+                         time_tolerance)
+from .events import STUCK, locate_root
 from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, EV_BRAKE_SPEED,
                     EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveControl, DriveLoop)
 from . import boundary, kernels
@@ -54,16 +55,12 @@ from .telemetry import (TelemetryAssembly, TelemetryBuffer, output_rows, own_sha
 from .modes import (ModeData, ModeInputs, cached_mode, crane_model,
                     clear_mode_cache)  # noqa: F401 - (clear_mode_cache: the public API here too)
 from .segment import _BRAKE_CODES, _NO_EXTREMA, SegmentPlan, SegmentStart
-from .extrema import ExtremaTracker, GridValues
-from .grid import EventGrid
+from .extrema import ExtremaTracker
+from .grid import EventGrid, SampleCounter
+from .scan import scan_chunks, scan_compiled
 from .rope import RopeState
 from .friction import FrictionElements, describe as describe_friction
 
-_NO_EVENTS = np.zeros(0)  # (a mode without event functions)
-_CHUNK_POINTS = 4000    # grid points evaluated at once, at most
-_FIRST_CHUNK_POINTS = 32  # a segment starts with this many grid points (most are short) ...
-_FIRST_CHUNK_POINTS_NUMPY = 128  # (the numpy code's: its chunk costs numpy calls, not points)
-_CHUNK_GROWTH = 4       # ... and grows by this factor while no event shows up
 _CHATTER_EVENTS = 500   # this many switching events ...
 _CHATTER_WINDOW = 1e-3  # ... within this time (s) is reported as chattering
 
@@ -119,7 +116,6 @@ class BrakingSimulator:
         self.stop_source = ""
         self._events: list[Event] = []
         self._new_events: list[Event] = []
-        self._next_sample = 0
         self._systems: dict = {}
         self._modes: dict = {}
         self._friction = FrictionElements()  # (friction.py)
@@ -127,6 +123,7 @@ class BrakingSimulator:
         self._tol = config.simulation.rope_length_tolerance
         self._event_step = config.simulation.event_step_s
         self._grid = EventGrid(self.start_time_s, self.sample_rate_hz, self._event_step)
+        self._samples = SampleCounter(self._grid)  # the samples taken so far (grid.py)
         self.phase_code = PHASE_RUNNING
         # steady motion before the stop
         self._x_run, self._motor_torque, _ = mdl.steady_state(config.rope_length_m)
@@ -300,7 +297,7 @@ class BrakingSimulator:
         # the samples to come, in the Telemetry's arrays: each block's go in as it comes
         # (raw blocks, see TelemetryAssembly.raw_block; a compiled block writes its own)
         t_end_s = float(t_end_s)  # (an int would reach the kernels as one: a new compilation)
-        rows = (self._grid.last_sample(t_end_s) - self._next_sample + 1
+        rows = (self._grid.last_sample(t_end_s) - self._samples.next + 1
                 if math.isfinite(t_end_s) and t_end_s > self.time_s else 0)
         self._buffer = buffer = TelemetryBuffer(self.assembly, max(rows, 0))
         try:
@@ -324,15 +321,6 @@ class BrakingSimulator:
         return tel
 
     # ------------------------------------------------------------------ sampling helpers
-
-    def _sample_times(self, t_from: float, t_to: float) -> np.ndarray:
-        """Sample instants in [next unsampled, t_to]; marks them as taken."""
-        k_last = self._grid.last_sample(t_to)
-        if k_last < self._next_sample:
-            return np.empty(0)
-        k = np.arange(self._next_sample, k_last + 1)
-        self._next_sample = k_last + 1
-        return self._grid.sample_time(k)
 
     def _record(self, t: float, kind: str, subject: str, detail: str = "",
                 data: dict | None = None) -> Event:
@@ -384,7 +372,7 @@ class BrakingSimulator:
                                                           or t_act < stop[0])
         if acting:
             t_to, t_leave = t_act, None
-        times = self._sample_times(self.time_s, t_to)
+        times = self._samples.take(t_to)
         block = self._steady_telemetry(times) if times.size else None
         self.time_s = t_to
         if acting:
@@ -592,9 +580,11 @@ class BrakingSimulator:
                 return None  # (the samples are in the advance_to's arrays)
             # (status -1: a chunk's samples off the grid; the loop below handles that)
         elif kernels.ENABLED:
-            scanned = self._scan_compiled(plan, t0, t_seg, origin)
+            scanned = scan_compiled(plan, t0, t_seg, origin, self._grid, self._samples,
+                                    self.stop_time_s is not None)
         if scanned is None:
-            scanned = self._scan_chunks(plan, t0, t_seg, origin)
+            scanned = scan_chunks(plan, t0, t_seg, origin, self._grid, self._samples,
+                                  self.stop_time_s is not None)
         t_new, found, pieces, grid_q, crossing = self._rope_watch(plan, t0, *scanned)
         self._judge_segment(t0, grid_q)
         block = None  # built before the switch changes the rope band and hook constant
@@ -632,12 +622,12 @@ class BrakingSimulator:
             plan.data.fused_constants(), self._fused_constants(),
             plan.fused_arguments(t_seg, origin[2], want, judge,
                                  plan.data.template(False).block_offsets(origin[1]), buffer.n,
-                                 self._next_sample, self._hook_const, self._failed_brakes()),
+                                 self._samples.next, self._hook_const, self._failed_brakes()),
             boundary.telemetry_arrays(buffer.arrays), k_out, f_out)
         plan.adopt(coef, stacked)
         if status < 0:
             return False
-        self._next_sample = next_sample
+        self._samples.next = next_sample
         found = (tau_e, plan.functions_hit(hit)) if status else None
         if not within:  # (the first instant beyond a limit, noted there)
             self._judge_segment(t0, [(g_tau, g_Q)])
@@ -685,7 +675,7 @@ class BrakingSimulator:
             consts = self._fused = boundary.pack_run(
                 model=mdl, output_index=self.assembly.output_index, limits=self._limits,
                 grid_origin=self._grid.origin(self.start_time_s), event_step=self._event_step,
-                chunking=(_FIRST_CHUNK_POINTS, _CHUNK_GROWTH, _CHUNK_POINTS),
+                chunking=(FIRST_CHUNK_POINTS, CHUNK_GROWTH, CHUNK_POINTS),
                 sample_start=self.start_time_s, dt=1.0 / self.sample_rate_hz,
                 shaft_q=self._shaft_q[mdl.drum], shaft_w=self._shaft_w[mdl.drum],
                 twist_to_angle=self.assembly.twist_to_angle, brake_codes=_BRAKE_CODES,
@@ -704,114 +694,6 @@ class BrakingSimulator:
             lo, hi = self._rope.free_lengths_in_band(self.model.l_d)
             watched = [w for w in watched if lo <= w[0] <= hi]
         return watched
-
-    def _scan_chunks(self, plan: SegmentPlan, t0: float, t_seg: float, origin: tuple):
-        """The segment's event grid from t0, chunk by chunk, up to the first event or
-        t_seg: (the segment's end, the event (tau, functions) or None, the samples
-        [(times, outputs)] on the way, the grid values [(tau, quantities)] of a braking)."""
-        t_cur, found = t0, None
-        n_points = _FIRST_CHUNK_POINTS if kernels.ENABLED else _FIRST_CHUNK_POINTS_NUMPY
-        prev = None  # event functions at t_cur: the last grid row of the previous chunk
-        pieces = []  # (sample times, evaluated outputs) of each chunk
-        grid_values = GridValues()  # (tau, quantities) on the event grid, for the extrema
-        while t_cur < t_seg - _time_tolerance(t_seg) and found is None:
-            # grow the chunk while no event shows up, so a short segment costs little
-            t_chunk = min(t_seg, t_cur + n_points * self._event_step)
-            n_points = min(_CHUNK_GROWTH * n_points, _CHUNK_POINTS)
-            if plan.n_events and prev is None:
-                # the mode is consistent at t0: the functions are non-positive there
-                prev = np.minimum(plan.events_at(0.0), 0.0)
-            j0 = None  # (the grid index of grid[0], where known)
-            if kernels.ENABLED:  # the grid, its evaluation and the crossing in one call
-                grid, tau, ev, first, cols, j0 = plan.scan(
-                    *origin[:3], t_cur, t_chunk,
-                    np.ascontiguousarray(prev) if plan.n_events else _NO_EVENTS)
-            else:
-                grid, tau, step = self._grid.points(t0, t_cur, t_chunk)
-                ev = plan.evaluate(tau, step)
-                # the rows [prev; G]: row i is the grid point before grid[i]
-                first, cols = (self._first_crossing(prev, ev["events"]) if plan.n_events
-                               else (None, None))
-            if plan.n_events:
-                G = ev["events"]
-                if first is not None:
-                    ta = t_cur - t0 if first == 1 else tau[first - 2]
-                    tb_ = tau[first - 1]
-                    before = prev if first == 1 else G[first - 2]
-                    roots = [plan.event_root(col, ta, tb_, before[col], G[first - 1, col])
-                             for col in cols]
-                    tau_e = min(roots)
-                    found = (tau_e, [plan.funcs[c] for c, r in zip(cols, roots)
-                                     if r - tau_e <= SIMULTANEOUS])
-                    t_chunk = t0 + tau_e
-                prev = G[-1]
-            # (the grid points before the event: a prefix)
-            valid = (slice(int(np.count_nonzero(tau < t_chunk - t0))) if found is not None
-                     else slice(None))
-            if self.stop_time_s is not None:  # (the extrema are the braking's)
-                grid_values.add(plan, tau[valid], ev["y"][valid],
-                                int((t_seg - t_chunk) / origin[1]) + 16)
-            # samples of this chunk up to the chunk end (or the event)
-            k_first = self._next_sample
-            times = self._sample_times(t_cur, t_chunk)
-            take = None
-            if times.size and j0 is not None:
-                # sample k is grid point k sub: a strided slice of the grid, where its ends
-                # check out (the general search below otherwise)
-                sub = origin[3]
-                p0 = k_first * sub - j0
-                take = slice(p0, p0 + (times.size - 1) * sub + 1, sub)
-                tol = _time_tolerance(t_chunk)
-                if not (p0 >= 0 and take.stop <= grid.size and abs(grid[p0] - times[0]) < tol
-                        and abs(grid[take.stop - 1] - times[-1]) < tol):
-                    take = None
-            if take is not None:  # (the samples need no event functions)
-                pieces.append((times, {k: v[take] for k, v in ev.items() if k != "events"}))
-            elif times.size:
-                idx = grid.searchsorted(times)
-                idx = np.minimum(idx, grid.size - 1)
-                exact = np.abs(grid[idx] - times) < _time_tolerance(t_chunk)
-                if exact.all():
-                    take = (slice(idx[0], idx[-1] + 1) if idx[-1] - idx[0] == idx.size - 1
-                            else idx)  # batch: every grid point is a sample, no copy
-                    sub = {k: v[take] for k, v in ev.items()}
-                else:
-                    sub = plan.evaluate(times - t0)
-                pieces.append((times, sub))
-            t_cur = t_chunk
-        return t_cur, found, pieces, grid_values.chunks()
-
-    def _scan_compiled(self, plan: SegmentPlan, t0: float, t_seg: float, origin: tuple):
-        """:meth:`_scan_chunks` in one compiled call (kernels.scan_segment), the samples
-        one block; None where the kernel finds a chunk's samples off the grid (the loop
-        of _scan_chunks handles that)."""
-        start, h, j_seg, sub = origin
-        n_out = plan.data.n_out
-        program = plan._program()
-        s, cap0, slope = plan.power_brakes()
-        (status, tau_e, hit, t_new, times, s_tau, s_out, next_sample, g_tau,
-         g_Q) = program.scan_segment(
-            start, h, j_seg, sub, t0, t_seg,
-            (self._event_step, _FIRST_CHUNK_POINTS, _CHUNK_GROWTH, _CHUNK_POINTS),
-            plan.data.EVENTS, (plan.data.R0, plan.x0[plan.keep], plan.sign, plan.P),
-            (ROOT_XTOL, SIMULTANEOUS),
-            (self.start_time_s, 1.0 / self.sample_rate_hz, self._next_sample),
-            (self.stop_time_s is not None, n_out, program.template.offsets[1] - n_out,
-             plan.power_columns()[0], s, cap0, slope))
-        if status < 0:
-            return None
-        self._next_sample = next_sample
-        found = (tau_e, plan.functions_hit(hit)) if status else None
-        pieces = [(times, plan.samples(s_tau, s_out))] if times.size else []
-        return t_new, found, pieces, [(g_tau, g_Q)] if g_tau.size else []
-
-    @staticmethod
-    def _first_crossing(prev: np.ndarray, G: np.ndarray):
-        """events.first_crossing of the rows [prev; G]."""
-        H = np.empty((G.shape[0] + 1, G.shape[1]))
-        H[0] = prev
-        H[1:] = G
-        return first_crossing(H)
 
     def _finish_compiled(self, plan: SegmentPlan, t0: float, t_end: float, grid_q) -> None:
         """plan.commit_end and, in a braking, ExtremaTracker.segment_extrema of a taut-rope
@@ -1188,7 +1070,7 @@ class BrakingSimulator:
             dropped += int((~keep).sum())
             if keep.any():
                 kept.append((times[keep], {k: v[keep] for k, v in sub.items()}))
-        self._next_sample -= dropped
+        self._samples.next -= dropped
         grid_q = [(tau[tau < hit[0]], q[tau < hit[0]]) for tau, q in grid_q]
         return t_x, None, kept, grid_q, (t_x, hit[1], hit[2])
 
@@ -1243,7 +1125,7 @@ class BrakingSimulator:
             self._record(t, "brake_release" if isinstance(action, BrakeRelease) else "brake_fault",
                          action.brake, _action_detail(action, late),
                          {"action": action_to_dict(action), "effect": "the model had ended"})
-        times = self._sample_times(self.time_s, t_end)
+        times = self._samples.take(t_end)
         self.time_s = t_end
         if not times.size:
             return None
