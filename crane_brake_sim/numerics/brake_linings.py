@@ -30,6 +30,7 @@ from __future__ import annotations
 import bisect
 from dataclasses import replace
 
+from ..model.actions import BrakeRelease
 from ..model.crane import BrakeModel
 
 
@@ -206,3 +207,45 @@ class BrakeLining:
             self.model = replace(self.model, delay_s=new)
             return "applies when the brake drops"
         return "the brake already engaged: applies from its next drop or lift"
+
+
+def lining_named(linings: list, name: str) -> BrakeLining:
+    """The lining of brake ``name`` (ValueError naming the brakes there are)."""
+    for lining in linings:
+        if lining.name == name:
+            return lining
+    raise ValueError(f"unknown brake {name!r}; allowed: " + ", ".join(ln.name for ln in linings))
+
+
+def act_on_lining(lining: BrakeLining, action, t: float, tol: float, i_g: float) -> tuple:
+    """A BrakeRelease or BrakeFault on its lining at the model time t: (whether it changed
+    anything, the effect as the event reports it)."""
+    if isinstance(action, BrakeRelease):
+        changed = lining.lift(t, tol) if action.released else lining.drop(t, tol)
+        effect = ("" if changed else "no change: already " +
+                  ("released" if action.released else "dropped"))
+        return changed, effect
+    notes = []
+    if action.failed is not None or action.capacity_factor is not None:
+        lining.set_capacity(action.failed, action.capacity_factor)
+        notes.append(f"capacity {lining.capacity_Nm / i_g:.1f} N m from here")
+    if action.delay_s is not None:
+        notes.append("delay_s " + lining.set_delay(t, action.delay_s, tol))
+    return True, "; ".join(notes)
+
+
+def capacity_breakpoints(linings: list, working) -> list:
+    """The capacity profiles' breakpoints of the working brakes' linings (bodies in
+    ``working``), in time order."""
+    return sorted({t for ln in linings if ln.body in working for t in ln.breakpoints()})
+
+
+def action_detail(action, late: str) -> str:
+    """The event detail of an action: what it sets, and how late it was applied."""
+    if isinstance(action, BrakeRelease):
+        text = "released (lifted)" if action.released else "dropped"
+    else:
+        text = ", ".join(f"{k}={getattr(action, k)!r}" for k in ("failed", "capacity_factor",
+                                                                "delay_s")
+                         if getattr(action, k) is not None)
+    return text + (f", {late}" if late else "")

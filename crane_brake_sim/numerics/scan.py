@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import kernels
-from .events import first_crossing
+from .events import first_crossing, locate_root
 from .extrema import GridValues
 from .grid import EventGrid, SampleCounter
 from .segment import SegmentPlan
@@ -131,3 +131,49 @@ def first_crossing_after(prev: np.ndarray, G: np.ndarray):
     H[0] = prev
     H[1:] = G
     return first_crossing(H)
+
+
+def cut_at_watched_length(plan: SegmentPlan, t0: float, t_new: float, found, pieces, grid_q,
+                          watched: list, l_run: float, samples: SampleCounter):
+    """Cut the segment where the rope length crosses a watched length (``watched``: those
+    in reach, outcomes.watched_lengths; ``l_run`` the rope length at the run's start).
+
+    Checked from the segment's end state: within a segment the rope's elastic length
+    moves by less than its band (``rope_length_tolerance``; the refresh events end the
+    segment), so a crossing that turns back within one segment is not missed unless a
+    watched length lies inside that band's turn. The crossing is located by Newton's
+    method on the exact drum angle. Returns the (possibly shortened) segment and the
+    crossing (instant, what, detail) or None; the samples after it are given back."""
+    if t_new <= t0 or not watched:  # (the common case)
+        return t_new, found, pieces, grid_q, None
+    mdl = plan.mdl
+
+    def length_at(tau):
+        ev = plan.evaluate_point(tau)
+        X, th, _ = plan.full(ev)
+        return l_run - mdl.r * th[0], -mdl.r * X[0, mdl.w_index(mdl.drum)]
+
+    l_a = l_run - mdl.r * plan.theta5_0
+    l_b, _ = length_at(t_new - t0)
+    hit = None
+    for length, sign, what, detail in watched:
+        fa, fb = sign * (l_a - length), sign * (l_b - length)
+        if not (fa < 0.0 <= fb):
+            continue
+        tau = locate_root(lambda x: tuple(sign * v for v in
+                                          (length_at(x)[0] - length, length_at(x)[1])),
+                          0.0, t_new - t0, fa, fb)
+        if hit is None or tau < hit[0]:
+            hit = (tau, what, detail)
+    if hit is None:
+        return t_new, found, pieces, grid_q, None
+    t_x = t0 + hit[0]
+    kept, dropped = [], 0
+    for times, sub in pieces:  # the samples after the crossing are not this segment's
+        keep = times <= t_x + time_tolerance(t_x)
+        dropped += int((~keep).sum())
+        if keep.any():
+            kept.append((times[keep], {k: v[keep] for k, v in sub.items()}))
+    samples.next -= dropped
+    grid_q = [(tau[tau < hit[0]], q[tau < hit[0]]) for tau, q in grid_q]
+    return t_x, None, kept, grid_q, (t_x, hit[1], hit[2])

@@ -39,7 +39,8 @@ from ..model.actions import (Action, BrakeFault, BrakeRelease, SensorFault, Spee
 from ..model.parameters import BRAKE_FIELDS, Config, stop_category
 from ..model.telemetry import (BRAKE_FAILED, BRAKE_OPEN, PHASE_BRAKING, PHASE_HELD,
                                PHASE_NAMES, PHASE_RUNNING, Event, ExactExtrema, Telemetry)
-from .brake_linings import BrakeLining
+from .brake_linings import (BrakeLining, act_on_lining, action_detail, capacity_breakpoints,
+                            lining_named)
 from .tolerances import (CHUNK_GROWTH, CHUNK_POINTS, FIRST_CHUNK_POINTS, ROOT_XTOL, SIMULTANEOUS,
                          time_tolerance)
 from .events import STUCK, locate_root
@@ -57,7 +58,7 @@ from .modes import (ModeData, ModeInputs, cached_mode, crane_model,
 from .segment import _BRAKE_CODES, _NO_EXTREMA, SegmentPlan, SegmentStart
 from .extrema import ExtremaTracker
 from .grid import EventGrid, SampleCounter
-from .scan import scan_chunks, scan_compiled
+from .scan import cut_at_watched_length, scan_chunks, scan_compiled
 from .rope import RopeState
 from .friction import FrictionElements, describe as describe_friction
 
@@ -271,7 +272,7 @@ class BrakingSimulator:
         self._action_count += 1
         self._pending_actions.append((t, self._action_count, action, detail))
         self._pending_actions.sort(key=lambda p: (p[0], p[1]))
-        return Event(t, kind, action.brake, _action_detail(action, detail),
+        return Event(t, kind, action.brake, action_detail(action, detail),
                      {"action": action_to_dict(action)})
 
     def trigger_emergency_stop(self, t_s: float, source: str = "") -> Event | None:
@@ -585,7 +586,9 @@ class BrakingSimulator:
         if scanned is None:
             scanned = scan_chunks(plan, t0, t_seg, origin, self._grid, self._samples,
                                   self.stop_time_s is not None)
-        t_new, found, pieces, grid_q, crossing = self._rope_watch(plan, t0, *scanned)
+        t_new, found, pieces, grid_q, crossing = cut_at_watched_length(
+            plan, t0, *scanned, self._watched_in_reach(plan) if scanned[0] > t0 else [],
+            self.config.rope_length_m, self._samples)
         self._judge_segment(t0, grid_q)
         block = None  # built before the switch changes the rope band and hook constant
         if pieces:
@@ -609,7 +612,8 @@ class BrakingSimulator:
 
     def _run_fused(self, plan: SegmentPlan, t0: float, t_seg: float, origin: tuple) -> bool:
         """:meth:`_run_braking`'s segment in one compiled call (kernels.run_segment): a taut
-        rope, no state log and no watched rope length in reach, so that _rope_watch has
+        rope, no state log and no watched rope length in reach, so that
+        scan.cut_at_watched_length has
         nothing to do. False where a chunk's samples are off the event grid (the caller's
         loop then scans the segment, with the program computed here)."""
         want = self.stop_time_s is not None
@@ -919,11 +923,7 @@ class BrakingSimulator:
     # ------------------------------------------------------------------ actions (apply)
 
     def _lining_named(self, name: str) -> BrakeLining:
-        for lining in self._linings:
-            if lining.name == name:
-                return lining
-        raise ValueError(f"unknown brake {name!r}; allowed: "
-                         + ", ".join(ln.name for ln in self._linings))
+        return lining_named(self._linings, name)
 
     def _next_boundary(self, t0: float) -> float:
         """The next instant after t0 where something from outside acts: an action, or a
@@ -958,23 +958,10 @@ class BrakingSimulator:
 
     def _act(self, t: float, action: Action, late: str) -> None:
         """One brake action at the model time t."""
-        mdl = self.model
         lining = self._lining_named(action.brake)
-        tol = _time_tolerance(t)
-        if isinstance(action, BrakeRelease):
-            changed = lining.lift(t, tol) if action.released else lining.drop(t, tol)
-            effect = ("" if changed else "no change: already " +
-                      ("released" if action.released else "dropped"))
-        else:
-            changed, notes = True, []
-            if action.failed is not None or action.capacity_factor is not None:
-                lining.set_capacity(action.failed, action.capacity_factor)
-                notes.append(f"capacity {lining.capacity_Nm / mdl.i_g:.1f} N m from here")
-            if action.delay_s is not None:
-                notes.append("delay_s " + lining.set_delay(t, action.delay_s, tol))
-            effect = "; ".join(notes)
+        changed, effect = act_on_lining(lining, action, t, _time_tolerance(t), self.model.i_g)
         kind = "brake_release" if isinstance(action, BrakeRelease) else "brake_fault"
-        self._record(t, kind, action.brake, _action_detail(action, late),
+        self._record(t, kind, action.brake, action_detail(action, late),
                      {"action": action_to_dict(action), "effect": effect})
         zero_speed = self._sync_brake(lining)
         if (not self._dynamic and isinstance(action, BrakeRelease) and not action.released
@@ -1015,8 +1002,7 @@ class BrakingSimulator:
         return {lining.body} if w == 0.0 else set()
 
     def _refresh_breakpoints(self) -> None:
-        self._breakpoints = sorted({t for ln in self._linings if ln.body in self._brake_of_body
-                                    for t in ln.breakpoints()})
+        self._breakpoints = capacity_breakpoints(self._linings, self._brake_of_body)
 
     # ------------------------------------------------------------------ watches, outcomes
 
@@ -1027,52 +1013,6 @@ class BrakingSimulator:
         if cache is None:
             cache = self.__dict__["_watch_cache"] = watched_lengths(self._limits)
         return cache
-
-    def _rope_watch(self, plan: SegmentPlan, t0: float, t_new: float, found, pieces, grid_q):
-        """Cut the segment where the rope length crosses a watched length (_watched_lengths).
-
-        Checked from the segment's end state: within a segment the rope's elastic length
-        moves by less than its band (``rope_length_tolerance``; the refresh events end the
-        segment), so a crossing that turns back within one segment is not missed unless a
-        watched length lies inside that band's turn. The crossing is located by Newton's
-        method on the exact drum angle. Returns the (possibly shortened) segment."""
-        mdl = self.model
-        if t_new <= t0:
-            return t_new, found, pieces, grid_q, None
-        watched = self._watched_in_reach(plan)
-        if not watched:  # (the common case)
-            return t_new, found, pieces, grid_q, None
-        l_run = self.config.rope_length_m
-
-        def length_at(tau):
-            ev = plan.evaluate_point(tau)
-            X, th, _ = plan.full(ev)
-            return l_run - mdl.r * th[0], -mdl.r * X[0, mdl.w_index(mdl.drum)]
-
-        l_a = l_run - mdl.r * plan.theta5_0
-        l_b, _ = length_at(t_new - t0)
-        hit = None
-        for length, sign, what, detail in watched:
-            fa, fb = sign * (l_a - length), sign * (l_b - length)
-            if not (fa < 0.0 <= fb):
-                continue
-            tau = locate_root(lambda x: tuple(sign * v for v in
-                                              (length_at(x)[0] - length, length_at(x)[1])),
-                              0.0, t_new - t0, fa, fb)
-            if hit is None or tau < hit[0]:
-                hit = (tau, what, detail)
-        if hit is None:
-            return t_new, found, pieces, grid_q, None
-        t_x = t0 + hit[0]
-        kept, dropped = [], 0
-        for times, sub in pieces:  # the samples after the crossing are not this segment's
-            keep = times <= t_x + _time_tolerance(t_x)
-            dropped += int((~keep).sum())
-            if keep.any():
-                kept.append((times[keep], {k: v[keep] for k, v in sub.items()}))
-        self._samples.next -= dropped
-        grid_q = [(tau[tau < hit[0]], q[tau < hit[0]]) for tau, q in grid_q]
-        return t_x, None, kept, grid_q, (t_x, hit[1], hit[2])
 
     def _judge_segment(self, t0: float, grid_q) -> None:
         """Overload and overspeed on the segment's event grid (outcomes.first_beyond_limits)."""
@@ -1123,7 +1063,7 @@ class BrakingSimulator:
         while self._pending_actions and self._pending_actions[0][0] <= t_end:
             t, _, action, late = self._pending_actions.pop(0)  # recorded, nothing to act on
             self._record(t, "brake_release" if isinstance(action, BrakeRelease) else "brake_fault",
-                         action.brake, _action_detail(action, late),
+                         action.brake, action_detail(action, late),
                          {"action": action_to_dict(action), "effect": "the model had ended"})
         times = self._samples.take(t_end)
         self.time_s = t_end
@@ -1140,17 +1080,6 @@ class BrakingSimulator:
                                brake_torque=np.zeros((K, B)), capacity=np.zeros((K, B)),
                                states=np.tile(states, (K, 1)), work=np.tile(self._work, (K, 1)),
                                phase=np.full(K, self.phase_code, np.int8))
-
-def _action_detail(action: Action, late: str) -> str:
-    """The event detail of an action: what it sets, and how late it was applied."""
-    if isinstance(action, BrakeRelease):
-        text = "released (lifted)" if action.released else "dropped"
-    else:
-        text = ", ".join(f"{k}={getattr(action, k)!r}" for k in ("failed", "capacity_factor",
-                                                                "delay_s")
-                         if getattr(action, k) is not None)
-    return text + (f", {late}" if late else "")
-
 
 _UNTIL_HELD_STEP_S = 0.05  # advanced this much at a time while waiting for "held"
 
