@@ -1,4 +1,4 @@
-"""The compiled kernels (numerics/kernels.py) against the numpy code they replace: the same
+"""The compiled kernels (numerics/kernels/) against the numpy code they replace: the same
 runs to round-off, no compilation during a run, and the switch that turns them off."""
 import dataclasses
 import os
@@ -286,3 +286,28 @@ def test_a_chunk_of_any_length_gives_the_exponentials_at_its_own_points():
                                            err_msg=f"chunk ({t_from}, {t_to}]")
                 checked += 1
     assert checked == 3 * (2 * block + 2) * 3
+
+
+def test_the_fused_kernel_reads_the_boundary_structures_in_their_fields_order():
+    """kernels.run_segment takes boundary.py's structures as plain tuples (numba types a
+    NamedTuple's fields slower at every call) and unpacks them by position: the unpacking
+    must name the fields in the NamedTuples' order, and telemetry_into's arrays must be
+    Telemetry's fields in their order (a field out of place would not fail otherwise)."""
+    import ast
+    import inspect
+
+    from crane_brake_sim.numerics import boundary
+    from crane_brake_sim.numerics.kernels import segment as kernel_segment
+    tree = ast.parse(inspect.getsource(kernel_segment))
+    fused = next(n for n in tree.body if isinstance(n, ast.FunctionDef)
+                 and n.name == "run_segment")
+    unpacked = {stmt.value.id: [e.id for e in stmt.targets[0].elts] for stmt in fused.body
+                if isinstance(stmt, ast.Assign) and isinstance(stmt.value, ast.Name)}
+    assert unpacked["mode"] == list(boundary.ModeArrays._fields)
+    assert unpacked["crane"] == list(boundary.RunConstants._fields)
+    assert unpacked["seg"] == list(boundary.SegmentInputs._fields)
+    assert unpacked["tel"] == list(boundary.TelemetryArrays._fields) == Telemetry.array_fields()
+    into = next(n for n in tree.body if isinstance(n, ast.FunctionDef)
+                and n.name == "telemetry_into")
+    names = [a.arg for a in into.args.args]
+    assert names[-len(Telemetry.array_fields()):] == Telemetry.array_fields()

@@ -192,23 +192,31 @@ def pack_run(*, model, output_index: dict, limits, grid_origin: tuple, event_ste
         speed_limit=float(limits.overspeed_rad_s))
 
 
+# pack_segment builds its tuple by position (a keyword NamedTuple costs ~5 us a segment):
+# in this order, checked against SegmentInputs' fields here, at import
+_SEGMENT_ORDER = ("t0", "t_seg", "j_seg", "next_sample", "want", "judge", "x0", "b0", "b1",
+                  "sign", "P", "theta5_0", "work0", "state", "cap", "cap_slope", "hook_const",
+                  "phase_code", "drum_state", "offsets", "row0", "failed")
+if SegmentInputs._fields != _SEGMENT_ORDER:  # pragma: no cover
+    raise ImportError("boundary.pack_segment does not build SegmentInputs' fields in order")
+
+
 def pack_segment(*, t0: float, t_seg: float, j_seg: int, next_sample: int, want: bool,
                  judge: bool, x0: np.ndarray, forcing: tuple, sign: np.ndarray,
                  P: np.ndarray, theta5_0: float, work0: np.ndarray, brake_bodies: list,
                  state: dict, caps: dict, hook_const: float, phase_code: int,
                  drum_state: float, offsets: np.ndarray, row0: int,
-                 failed: np.ndarray) -> SegmentInputs:
-    """A segment's structure: ``state`` and ``caps`` are the friction bodies' slip states
-    and (capacity, slope) by body, given per brake (of ``brake_bodies``) here."""
+                 failed: np.ndarray) -> tuple:
+    """A segment's SegmentInputs, as the plain tuple kernels.run_segment takes: ``state``
+    and ``caps`` are the friction bodies' slip states and (capacity, slope) by body, given
+    per brake (of ``brake_bodies``) here."""
     b0, b1 = forcing
     cap = np.zeros(len(brake_bodies))
     slope = np.zeros(len(brake_bodies))
     for ib, body in enumerate(brake_bodies):
         if body in caps:
             cap[ib], slope[ib] = caps[body]
-    return SegmentInputs(
-        t0=t0, t_seg=t_seg, j_seg=j_seg, next_sample=next_sample, want=want, judge=judge,
-        x0=x0, b0=b0, b1=b1, sign=sign, P=P, theta5_0=float(theta5_0), work0=work0,
-        state=np.array([state.get(body, 0) for body in brake_bodies], dtype=float),
-        cap=cap, cap_slope=slope, hook_const=float(hook_const), phase_code=int(phase_code),
-        drum_state=float(drum_state), offsets=offsets, row0=row0, failed=failed)
+    states = np.array([state.get(body, 0) for body in brake_bodies], dtype=float)
+    return (t0, t_seg, j_seg, next_sample, want, judge, x0, b0, b1, sign, P, float(theta5_0),
+            work0, states, cap, slope, float(hook_const), int(phase_code), float(drum_state),
+            offsets, row0, failed)  # (_SEGMENT_ORDER)

@@ -16,6 +16,7 @@ import numpy as np
 from . import kernels
 from .events import STUCK
 
+_KINDS = {kernels.SLIP: "slip", kernels.STICK: "stick", kernels.REVERSE: "reverse"}
 _DETAIL = {"slip": "holding torque {tq:.1f} > capacity {cap:.1f} N m",
            "stick": "holding torque {tq:.1f} <= capacity {cap:.1f} N m",
            "reverse": "torque {tq:.1f} N m beyond capacity {cap:.1f}"}
@@ -97,6 +98,5 @@ class FrictionElements:
         n = kernels.resolve_friction(states, x, rows, resist, caps, is_brake, wi, zero, out)
         for b, s in zip(bodies, states.tolist()):
             state[b] = s
-        kinds = {kernels.SLIP: "slip", kernels.STICK: "stick", kernels.REVERSE: "reverse"}
-        return [(kinds.get(kind, "reverse"), bodies[int(j)], tq, cap)
+        return [(_KINDS.get(kind, "reverse"), bodies[int(j)], tq, cap)
                 for kind, j, tq, cap in out[:n].tolist()]

@@ -160,11 +160,12 @@ class ModeData:
             tp = self._templates[with_state] = ProgramTemplate(self.modal, requests)
         return tp
 
-    def fused_constants(self) -> boundary.ModeArrays:
-        """kernels.run_segment's structure of this mode (kept: the same for every segment)."""
+    def fused_constants(self) -> tuple:
+        """kernels.run_segment's structure of this mode (boundary.ModeArrays' fields as a
+        plain tuple; kept: the same for every segment)."""
         consts = self.__dict__.get("_fused")
         if consts is None:
-            consts = self._fused = boundary.pack_mode(self, *self._quantity_rows)
+            consts = self._fused = tuple(boundary.pack_mode(self, *self._quantity_rows))
         return consts
 
     def quantity_rows(self) -> tuple[np.ndarray, np.ndarray]:

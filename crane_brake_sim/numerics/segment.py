@@ -109,16 +109,17 @@ class SegmentPlan:
 
     def fused_arguments(self, t_seg: float, j_seg: int, want: bool, judge: bool,
                         offsets: np.ndarray, row0: int, next_sample: int, hook_const: float,
-                        failed: np.ndarray) -> "boundary.SegmentInputs":
-        """kernels.run_segment's inputs of this segment: up to t_seg, its first event grid
+                        failed: np.ndarray) -> tuple:
+        """kernels.run_segment's inputs of this segment (boundary.SegmentInputs' fields, as
+        a plain tuple): up to t_seg, its first event grid
         point j_seg, the extrema wanted, the outcome limits to check, the event grid's
         block offsets, the first free row of the advance_to's Telemetry arrays, the next
         sample's number, the hook position's constant, which brakes are failed."""
-        return boundary.pack_segment(
+        return boundary.pack_segment(  # (a plain tuple: kernels.run_segment)
             t0=self.t0, t_seg=t_seg, j_seg=j_seg, next_sample=next_sample, want=want,
             judge=judge, x0=self.x0, forcing=self.seg_forcing, sign=self.sign, P=self.P,
             theta5_0=self.theta5_0, work0=self.work0,
-            brake_bodies=[bk.body for bk in self.mdl.brakes], state=self.state,
+            brake_bodies=self.start.assembly.brake_bodies, state=self.state,
             caps=self.caps, hook_const=hook_const, phase_code=self.phase_code,
             drum_state=self.state[self.mdl.drum], offsets=offsets, row0=row0, failed=failed)
 
@@ -539,8 +540,7 @@ class SegmentPlan:
         K = times.size
         row = buffer.room(K)
         kernels.telemetry_into(*self._telemetry_arguments(times, ev), row,
-                               *self.start.assembly.kernel_constants,
-                               boundary.telemetry_arrays(buffer.arrays))
+                               *self.start.assembly.kernel_constants, *buffer.arrays)
         buffer.n += K
 
     def _telemetry_arguments(self, times: np.ndarray, ev: dict) -> tuple:

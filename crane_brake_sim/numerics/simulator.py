@@ -627,7 +627,7 @@ class BrakingSimulator:
             plan.fused_arguments(t_seg, origin[2], want, judge,
                                  plan.data.template(False).block_offsets(origin[1]), buffer.n,
                                  self._samples.next, self._hook_const, self._failed_brakes()),
-            boundary.telemetry_arrays(buffer.arrays), k_out, f_out)
+            buffer.arrays_tuple, k_out, f_out)
         plan.adopt(coef, stacked)
         if status < 0:
             return False
@@ -676,7 +676,7 @@ class BrakingSimulator:
         consts = self.__dict__.get("_fused")
         if consts is None:
             mdl = self.model
-            consts = self._fused = boundary.pack_run(
+            consts = self._fused = tuple(boundary.pack_run(  # (a plain tuple: run_segment)
                 model=mdl, output_index=self.assembly.output_index, limits=self._limits,
                 grid_origin=self._grid.origin(self.start_time_s), event_step=self._event_step,
                 chunking=(FIRST_CHUNK_POINTS, CHUNK_GROWTH, CHUNK_POINTS),
@@ -684,7 +684,7 @@ class BrakingSimulator:
                 shaft_q=self._shaft_q[mdl.drum], shaft_w=self._shaft_w[mdl.drum],
                 twist_to_angle=self.assembly.twist_to_angle, brake_codes=_BRAKE_CODES,
                 telemetry_constants=self.assembly.kernel_constants, poly5=_POLY, block=_BLOCK,
-                xtol=ROOT_XTOL, simultaneous=SIMULTANEOUS)
+                xtol=ROOT_XTOL, simultaneous=SIMULTANEOUS))
         return consts
 
     def _watched_in_reach(self, plan: SegmentPlan) -> list:
@@ -905,7 +905,8 @@ class BrakingSimulator:
 
     def _next_drive_time(self, t0: float) -> float:
         pending = self._pending_stop[0] if self._pending_stop is not None else None
-        later = [t for t in self.drive.times(pending) if t > t0 + _time_tolerance(t0)]
+        after = t0 + _time_tolerance(t0)
+        later = [t for t in self.drive.times(pending) if t > after]
         return min(later) if later else np.inf
 
     def _handle_due_drive_times(self, t: float) -> None:

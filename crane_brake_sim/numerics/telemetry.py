@@ -68,6 +68,7 @@ class TelemetryAssembly:
         self.twist_to_angle = twist_to_angle
         self.own_shaft = own_shaft
         self.brake_names = tuple(b.name for b in mdl.brakes)
+        self.brake_bodies = [b.body for b in mdl.brakes]
         ig = mdl.i_g
         # kernels.telemetry_into's constants (final_fields')
         self.kernel_constants = (
@@ -123,7 +124,7 @@ class TelemetryBuffer:
     """The Telemetry arrays of one advance_to, filled block after block in time order: rows
     for the samples still to come (grown should a block bring more)."""
 
-    __slots__ = ("assembly", "arrays", "n")
+    __slots__ = ("assembly", "arrays", "arrays_tuple", "n")
 
     def __init__(self, assembly: TelemetryAssembly, rows: int):
         mdl = assembly.model
@@ -136,6 +137,7 @@ class TelemetryBuffer:
         self.assembly = assembly
         self.arrays = [np.empty((rows,) + shapes.get(name, ()), np.int8 if name in int8 else float)
                        for name in Telemetry.array_fields()]
+        self.arrays_tuple = tuple(self.arrays)  # (kernels.run_segment's TelemetryArrays)
         self.n = 0
 
     def room(self, K: int) -> int:
@@ -146,6 +148,7 @@ class TelemetryBuffer:
             for new, old in zip(grown, self.arrays):
                 new[:self.n] = old[:self.n]
             self.arrays = grown
+            self.arrays_tuple = tuple(grown)
         return self.n
 
     def add_raw(self, raw: tuple) -> None:

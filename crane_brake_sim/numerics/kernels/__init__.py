@@ -32,12 +32,12 @@ from .evaluation import (bind_stacked, column_root, eval_grid, first_crossing,
                          modal_point, point_values, project_segment, scan_chunk, shared_columns)
 from .extrema import (end_values, grid_extrema, pack_brackets, quantities_into,
                       refine_candidates, segment_extrema, settle_candidates)
-from .jit import AVAILABLE
+from .jit import AVAILABLE, numba  # (kernels.numba: the version the benchmarks report)
 from .segment import (REVERSE, SLIP, STICK, end_state, finish_segment,
                       resolve_friction, run_segment, scan_segment, telemetry_into,
                       within_limits)
 
-__all__ = ["AVAILABLE", "ENABLED", "REVERSE", "SLIP", "STICK", "bind_stacked", "column_root",
+__all__ = ["AVAILABLE", "ENABLED", "REVERSE", "numba", "SLIP", "STICK", "bind_stacked", "column_root",
            "end_state", "end_values", "eval_grid", "finish_segment", "first_crossing",
            "grid_extrema", "modal_point", "pack_brackets", "point_values", "project_segment",
            "quantities_into", "refine_candidates", "resolve_friction", "run_segment",

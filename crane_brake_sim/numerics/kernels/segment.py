@@ -198,10 +198,14 @@ def within_limits(Q, S, shaft_limit, rope_limit, speed_limit):
 @compiled
 def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slope, failed,
                    stuck, shaft_q, shaft_w, twist, codes, row0, kk, consts, brake_bodies, motor,
-                   own, tel):
+                   own, time_s, phase, shaft_torque_Nm, brake_torque_Nm, brake_capacity_Nm,
+                   brake_angle_rad, brake_speed_rad_s, brake_state, friction_power_W,
+                   friction_work_J, rope_force_N, relative_rope_force, girder_moment_Nm,
+                   motor_speed_rpm, hook_position_m, hook_velocity_m_s, rope_length_m,
+                   resistance_torque_Nm, body_angle_rad, body_speed_rad_s):
     """segment.SegmentPlan.telemetry, telemetry.TelemetryAssembly's raw_block and
     final_fields of a taut-rope block, sample by sample into the rows row0 on of the
-    advance_to's arrays ``tel`` (a boundary.TelemetryArrays of telemetry.TelemetryBuffer's),
+    advance_to's Telemetry arrays (named as its fields, in Telemetry.array_fields' order),
     from the evaluated outputs Yt (n_y, K) and the level-1 and level-2 rows L1t, L2t (each
     (., K)) at times (K,), tau since the segment's start.
     ``idx``: the output rows (q start / end, w start / end, vq, delta, N_d a, moment), the
@@ -225,10 +229,10 @@ def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slop
         i = row0 + k
         theta5 = theta5_0 + L1t[0, k] if drum_free else theta5_0
         T = Yt[n_out + S, k]
-        tel.time_s[i] = times[k]
-        tel.phase[i] = phase_code
+        time_s[i] = times[k]
+        phase[i] = phase_code
         for j in range(kk.size):
-            tel.shaft_torque_Nm[i, j] = Yt[q0 + j, k] * kk[j]
+            shaft_torque_Nm[i, j] = Yt[q0 + j, k] * kk[j]
         # body angles: the drum angle and the twists (q_s = theta_s - theta_s+1)
         for b in range(nw):
             theta[b] = theta5
@@ -241,44 +245,44 @@ def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slop
             torque = Yt[n_out + S + 2 + b, k] * ig  # (drum axis)
             c = cap0[b] + slope[b] * (times[k] - t0)
             speed = Yt[w0 + body, k]
-            tel.brake_torque_Nm[i, b] = torque / ig
-            tel.brake_capacity_Nm[i, b] = c / ig
-            tel.brake_angle_rad[i, b] = theta[body] * ig
-            tel.brake_speed_rad_s[i, b] = speed * ig
+            brake_torque_Nm[i, b] = torque / ig
+            brake_capacity_Nm[i, b] = c / ig
+            brake_angle_rad[i, b] = theta[body] * ig
+            brake_speed_rad_s[i, b] = speed * ig
             if failed[b]:
-                tel.brake_state[i, b] = codes[3]
+                brake_state[i, b] = codes[3]
             elif stuck[b]:
-                tel.brake_state[i, b] = codes[2]
+                brake_state[i, b] = codes[2]
             else:
-                tel.brake_state[i, b] = codes[1] if c > 0.0 else codes[0]
-            tel.friction_power_W[i, b] = abs(torque * speed)
-            tel.friction_work_J[i, b] = work0[b]
+                brake_state[i, b] = codes[1] if c > 0.0 else codes[0]
+            friction_power_W[i, b] = abs(torque * speed)
+            friction_work_J[i, b] = work0[b]
         for t in range(terms.shape[0]):
             ib, sgn, cap, sl = int(terms[t, 0]), terms[t, 1], terms[t, 2], terms[t, 3]
             th = L1t[int(terms[t, 4]), k]
             wk = cap * th
             if sl != 0.0:
                 wk = wk + sl * (tau[k] * th - L2t[int(terms[t, 5]), k])
-            tel.friction_work_J[i, ib] += sgn * wk
+            friction_work_J[i, ib] += sgn * wk
         if drum_stuck:  # held by the resistance: the shafts' torque on J5 less the rope's
             shaft = 0.0
             for j in range(nq):
                 shaft += Yt[q0 + j, k] * shaft_q[j]
             for j in range(nw):
                 shaft += Yt[w0 + j, k] * shaft_w[j]
-            tel.resistance_torque_Nm[i] = -(shaft - r * T)
+            resistance_torque_Nm[i] = -(shaft - r * T)
         else:
-            tel.resistance_torque_Nm[i] = -sd * (1.0 - eta) * r * T
-        tel.rope_force_N[i] = T
-        tel.relative_rope_force[i] = T / mqg
-        tel.girder_moment_Nm[i] = Yt[i_moment, k]
-        tel.motor_speed_rpm[i] = Yt[w0 + motor, k] * rpm
-        tel.hook_position_m[i] = Yt[i_nda, k] + r * theta5 - Yt[i_delta, k] + hook_const
-        tel.hook_velocity_m_s[i] = Yt[i_vq, k]
-        tel.rope_length_m[i] = length - r * theta5
+            resistance_torque_Nm[i] = -sd * (1.0 - eta) * r * T
+        rope_force_N[i] = T
+        relative_rope_force[i] = T / mqg
+        girder_moment_Nm[i] = Yt[i_moment, k]
+        motor_speed_rpm[i] = Yt[w0 + motor, k] * rpm
+        hook_position_m[i] = Yt[i_nda, k] + r * theta5 - Yt[i_delta, k] + hook_const
+        hook_velocity_m_s[i] = Yt[i_vq, k]
+        rope_length_m[i] = length - r * theta5
         for b in range(own.size):
-            tel.body_angle_rad[i, b] = theta[b] * own[b]
-            tel.body_speed_rad_s[i, b] = Yt[w0 + b, k] * own[b]
+            body_angle_rad[i, b] = theta[b] * own[b]
+            body_speed_rad_s[i, b] = Yt[w0 + b, k] * own[b]
 
 
 # the friction-state changes resolve_friction reports (simulator._resolve_modes records them)
@@ -332,7 +336,7 @@ def resolve_friction(state, x, rows, resist_row, caps, is_brake, wi, zero, out):
 
 
 @compiled
-def run_segment(mode, crane, seg, tel, k_out, f_out):  # (boundary.py's structures)
+def run_segment(mode, crane, seg, tel, k_out, f_out):  # (boundary.py's structures, as tuples)
     """A taut-rope segment in one call, where the simulator's kernels are on, no state is
     logged and no watched rope length lies in the rope's band (simulator.BrakingSimulator.
     _run_fused): the segment's forcing and start state in modal coordinates
@@ -342,91 +346,111 @@ def run_segment(mode, crane, seg, tel, k_out, f_out):  # (boundary.py's structur
     advance_to's Telemetry arrays ``tel`` from row ``row0`` (telemetry_into, where they
     fit) and its end (finish_segment, the extrema into k_out, f_out where ``want``).
 
-    ``mode``: the mode's boundary.ModeArrays; ``crane``: the simulator's boundary.
-    RunConstants; ``seg``: the segment's boundary.SegmentInputs; ``tel``: the boundary.
-    TelemetryArrays (all packed in boundary.py). Returns (status as scan_segment's, tau of the event, which event
-    functions, the segment's end, the next sample, whether the samples are written,
+    ``mode``, ``crane``, ``seg``, ``tel``: boundary.py's ModeArrays, RunConstants,
+    SegmentInputs and TelemetryArrays as plain tuples (numba types a plain tuple's fields
+    faster at each call than a NamedTuple's: 20 us a segment); the kernel unpacks them in
+    their fields' order (test_kernels.py checks that order). Returns (status as
+    scan_segment's, tau of the event, which event functions, the segment's end, the next sample, whether the samples are written,
     whether the grid is within the limits, the samples' times, tau and outputs, the grid
     instants and quantities, the end state, drum angle and friction work, the quantities'
     slopes at both ends, the number of extremum points, the modal coefficients (6, M):
     z0, beta0, beta1, p0, p1, c, and the program's stacked coefficients); on status -1
     only the last two and the samples' arguments mean anything (the caller's loop goes on
     from there)."""
-    next_sample = seg.next_sample  # (the fields by name: boundary.py's structures)
-    B = seg.state.size
-    Q = mode.U.shape[0]
+    # the structures' fields in their order (boundary.py; test_kernels.py checks these
+    # unpackings against the NamedTuples' fields)
+    (Vinv, inv, zero, zero_index, lam_sys, A, Tm, order, nr, lam, rates_r, rates_c, ev_lo,
+     ev_hi, R0, n_out, W_state, W_l1, W_l2, keep, U, UA, work_rows, drum_free, o_l2, o_end,
+     shared) = mode
+    (poly5, block, start, h, sub, event_step, first_points, growth, max_points, xtol,
+     simultaneous, sample_start, dt, i_int, first_power, n_shafts, ig, tel_idx, r, eta,
+     shaft_q, shaft_w, twist, codes, kk, consts, brake_bodies, motor, own, shaft_limit,
+     rope_limit, speed_limit) = crane
+    (t0, t_seg, j_seg, next_sample, want, judge, x0, b0, b1, sign, P, theta5_0, work0, state,
+     cap, cap_slope, hook_const, phase_code, drum_state, offsets, row0, failed) = seg
+    (time_s, phase, shaft_torque_Nm, brake_torque_Nm, brake_capacity_Nm, brake_angle_rad,
+     brake_speed_rad_s, brake_state, friction_power_W, friction_work_J, rope_force_N,
+     relative_rope_force, girder_moment_Nm, motor_speed_rpm, hook_position_m,
+     hook_velocity_m_s, rope_length_m, resistance_torque_Nm, body_angle_rad,
+     body_speed_rad_s) = tel
+    B = state.size
+    Q = U.shape[0]
     # the brakes' columns (SegmentPlan.power_brakes, _brake_columns, _quantity_poly)
     s, c0, c1 = np.zeros(B), np.zeros(B), np.zeros(B)
     bc0, bc1, stuck = np.zeros(B), np.zeros(B), np.zeros(B, dtype=np.bool_)
     qpoly = np.zeros((Q, 3))
     for ib in range(B):
-        if not seg.failed[ib]:
-            bc0[ib], bc1[ib] = seg.cap[ib], seg.cap_slope[ib]
-            stuck[ib] = seg.state[ib] == 0.0
-        if seg.failed[ib] or seg.state[ib] == 0.0:
+        if not failed[ib]:
+            bc0[ib], bc1[ib] = cap[ib], cap_slope[ib]
+            stuck[ib] = state[ib] == 0.0
+        if failed[ib] or state[ib] == 0.0:
             continue
-        s[ib], c0[ib], c1[ib] = seg.state[ib], seg.cap[ib], seg.cap_slope[ib]
-        qpoly[crane.n_shafts + 2 + ib, 0] = -seg.state[ib] * seg.cap[ib] / crane.ig
-        qpoly[crane.n_shafts + 2 + ib, 1] = -seg.state[ib] * seg.cap_slope[ib] / crane.ig
-    terms = np.empty((mode.work_rows.shape[0], 6))  # (SegmentPlan.work_array)
-    for t in range(mode.work_rows.shape[0]):
-        ib = mode.work_rows[t, 0]
-        terms[t, 0], terms[t, 1], terms[t, 2] = float(ib), seg.state[ib], seg.cap[ib]
-        terms[t, 3], terms[t, 4] = seg.cap_slope[ib], mode.work_rows[t, 1]
-        terms[t, 5] = mode.work_rows[t, 2]
+        s[ib], c0[ib], c1[ib] = state[ib], cap[ib], cap_slope[ib]
+        qpoly[n_shafts + 2 + ib, 0] = -state[ib] * cap[ib] / ig
+        qpoly[n_shafts + 2 + ib, 1] = -state[ib] * cap_slope[ib] / ig
+    terms = np.empty((work_rows.shape[0], 6))  # (SegmentPlan.work_array)
+    for t in range(work_rows.shape[0]):
+        ib = work_rows[t, 0]
+        terms[t, 0], terms[t, 1], terms[t, 2] = float(ib), state[ib], cap[ib]
+        terms[t, 3], terms[t, 4] = cap_slope[ib], work_rows[t, 1]
+        terms[t, 5] = work_rows[t, 2]
     # the program (SegmentPlan._program)
-    F = mode.A.shape[0] // 3
+    F = A.shape[0] // 3
     scale = np.ones(F)
     extra = np.zeros((F, 3))
     for q in range(Q):
         for j in range(3):
-            extra[mode.n_out + q, j] = qpoly[q, j]
-    for e in range(mode.ev_hi - mode.ev_lo):
-        scale[mode.ev_lo + e] = seg.sign[e]
+            extra[n_out + q, j] = qpoly[q, j]
+    for e in range(ev_hi - ev_lo):
+        scale[ev_lo + e] = sign[e]
         for j in range(3):
-            extra[mode.ev_lo + e, j] = seg.P[e, j]
-    x0k = np.empty(mode.keep.size)
-    for j in range(mode.keep.size):
-        x0k[j] = seg.x0[mode.keep[j]]
-    z0, beta0, beta1, p0, p1, c = project_segment(mode.Vinv, mode.inv, x0k, seg.b0, seg.b1)
+            extra[ev_lo + e, j] = P[e, j]
+    x0k = np.empty(keep.size)
+    for j in range(keep.size):
+        x0k[j] = x0[keep[j]]
+    z0, beta0, beta1, p0, p1, c = project_segment(Vinv, inv, x0k, b0, b1)
     coef = np.empty((6, z0.size), dtype=np.complex128)
     coef[0], coef[1], coef[2], coef[3], coef[4], coef[5] = z0, beta0, beta1, p0, p1, c
-    S = bind_stacked(mode.A, crane.poly5, mode.Tm, mode.order, mode.nr, c, p0, p1, mode.inv,
-                     mode.zero, z0, beta0, beta1, scale, extra)
+    S = bind_stacked(A, poly5, Tm, order, nr, c, p0, p1, inv,
+                     zero, z0, beta0, beta1, scale, extra)
     (status, tau_e, hit, t_new, times, s_tau, s_out, next_sample, g_tau, g_Q) = scan_segment(
-        S, mode.lam, mode.nr, mode.rates_r, mode.rates_c, seg.offsets, crane.block,
-        crane.start, crane.h, seg.j_seg, crane.sub, seg.t0, seg.t_seg, crane.event_step,
-        crane.first_points, crane.growth, crane.max_points, mode.ev_lo, mode.ev_hi, mode.R0,
-        x0k, seg.sign, seg.P, crane.xtol, crane.simultaneous, crane.sample_start, crane.dt,
-        next_sample, seg.want, mode.n_out, Q, crane.first_power, s, c0, c1, mode.shared)
+        S, lam, nr, rates_r, rates_c, offsets, block,
+        start, h, j_seg, sub, t0, t_seg, event_step,
+        first_points, growth, max_points, ev_lo, ev_hi, R0,
+        x0k, sign, P, xtol, simultaneous, sample_start, dt,
+        next_sample, want, n_out, Q, first_power, s, c0, c1, shared)
     if status < 0:
         return (status, tau_e, hit, t_new, next_sample, False, True, times, s_tau, s_out, g_tau,
-                g_Q, seg.x0.copy(), seg.theta5_0, seg.work0.copy(), np.zeros((2, Q)), 0, coef, S)
+                g_Q, x0.copy(), theta5_0, work0.copy(), np.zeros((2, Q)), 0, coef, S)
     within = True
-    if seg.judge and g_tau.size:
-        within = within_limits(g_Q, crane.n_shafts, crane.shaft_limit, crane.rope_limit,
-                               crane.speed_limit)
+    if judge and g_tau.size:
+        within = within_limits(g_Q, n_shafts, shaft_limit, rope_limit,
+                               speed_limit)
     K = times.size
     written = K == 0
-    if K and seg.row0 + K <= tel.time_s.size:
+    if K and row0 + K <= time_s.size:
         idx = np.empty(14, dtype=np.int64)
         for j in range(8):
-            idx[j] = crane.tel_idx[j]
-        idx[8], idx[9], idx[10] = mode.n_out, crane.n_shafts, B
-        idx[11], idx[12], idx[13] = mode.drum_free, seg.drum_state == 0.0, seg.phase_code
-        fpar = np.array([seg.theta5_0, seg.hook_const, crane.r, crane.ig, seg.t0, crane.eta,
-                         seg.drum_state])
-        telemetry_into(times, s_tau, s_out[:mode.ev_lo], s_out[mode.ev_hi:mode.o_l2],
-                       s_out[mode.o_l2:mode.o_end], idx, fpar, seg.work0, terms, bc0, bc1,
-                       seg.failed, stuck, crane.shaft_q, crane.shaft_w, crane.twist,
-                       crane.codes, seg.row0, crane.kk, crane.consts, crane.brake_bodies,
-                       crane.motor, crane.own, tel)
+            idx[j] = tel_idx[j]
+        idx[8], idx[9], idx[10] = n_out, n_shafts, B
+        idx[11], idx[12], idx[13] = drum_free, drum_state == 0.0, phase_code
+        fpar = np.array([theta5_0, hook_const, r, ig, t0, eta,
+                         drum_state])
+        telemetry_into(times, s_tau, s_out[:ev_lo], s_out[ev_hi:o_l2],
+                       s_out[o_l2:o_end], idx, fpar, work0, terms, bc0, bc1,
+                       failed, stuck, shaft_q, shaft_w, twist,
+                       codes, row0, kk, consts, brake_bodies,
+                       motor, own, time_s, phase, shaft_torque_Nm, brake_torque_Nm,
+                       brake_capacity_Nm, brake_angle_rad, brake_speed_rad_s, brake_state,
+                       friction_power_W, friction_work_J, rope_force_N, relative_rope_force,
+                       girder_moment_Nm, motor_speed_rpm, hook_position_m, hook_velocity_m_s,
+                       rope_length_m, resistance_torque_Nm, body_angle_rad, body_speed_rad_s)
         written = True
     x, theta5, work, slopes, n = finish_segment(
-        mode.lam_sys, c, p0, p1, mode.inv, mode.zero_index, z0, beta0, beta1, t_new - seg.t0,
-        mode.W_state, mode.W_l1, mode.W_l2, mode.keep, seg.x0, crane.i_int, seg.theta5_0,
-        mode.drum_free, seg.work0, terms, seg.want, mode.U, mode.UA, seg.b0, seg.b1, qpoly,
-        crane.first_power, s, c0, c1, g_tau, g_Q, k_out, f_out)
+        lam_sys, c, p0, p1, inv, zero_index, z0, beta0, beta1, t_new - t0,
+        W_state, W_l1, W_l2, keep, x0, i_int, theta5_0,
+        drum_free, work0, terms, want, U, UA, b0, b1, qpoly,
+        first_power, s, c0, c1, g_tau, g_Q, k_out, f_out)
     return (status, tau_e, hit, t_new, next_sample, written, within, times, s_tau, s_out,
             g_tau, g_Q, x, theta5, work, slopes, n, coef, S)
 

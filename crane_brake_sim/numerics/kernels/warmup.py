@@ -80,7 +80,7 @@ def compile_all() -> None:
                    np.array([[0, 1.0, 1.0, 0.0, 0, -1]]), ones, ones,
                    np.zeros(2, dtype=np.bool_), np.zeros(2, dtype=np.bool_), np.ones(1),
                    ones, np.ones((1, 2)), np.arange(4, dtype=np.int8), 0, np.ones(1),
-                   np.ones(5), np.zeros(2, dtype=np.intp), 0, ones, tel)
+                   np.ones(5), np.zeros(2, dtype=np.intp), 0, ones, *tel)
     end_values(np.ones((2, 2)), np.ones((3, 2)), np.ones((3, 2)), ones, ones, 1e-3,
                np.ones((3, 3)), 1, ones, ones, ones)
     settle_candidates(cols, cols, ones, ones, ones, ones, np.ones(2, dtype=np.bool_), ones,
@@ -109,5 +109,7 @@ def compile_all() -> None:
         b1=ones, sign=ones, P=np.zeros((1, 3)), theta5_0=0.0, work0=ones, state=ones, cap=ones,
         cap_slope=ones, hook_const=0.0, phase_code=1, drum_state=1.0, offsets=c2, row0=0,
         failed=np.zeros(2, np.bool_))
-    run_segment.compile(tuple(numba.typeof(a) for a in (mode, crane, seg, tel, kb[0], fb_[0])))
+    # (as the simulator passes them: plain tuples, boundary.py)
+    args = (tuple(mode), tuple(crane), tuple(seg), tuple(tel), kb[0], fb_[0])
+    run_segment.compile(tuple(numba.typeof(a) for a in args))
 
