@@ -20,6 +20,7 @@ from . import boundary, kernels
 from .events import ROOT_XTOL, STUCK, locate_root
 from .modal import Program, Segment, _floored_exp
 from .modes import ModeData
+from .rope import RopeState
 from .telemetry import TelemetryAssembly
 
 
@@ -42,8 +43,7 @@ class SegmentStart(NamedTuple):
     work0: np.ndarray         # each brake's friction work so far (a copy)
     phase_code: int
     forcing: tuple            # (b0, b1) on the kept states
-    band_angles: tuple        # drum angles where the rope leaves its band (shorter, longer)
-    band_length: float        # the rope's elastic length in its band
+    rope: RopeState           # (its band's drum angles and length, for the refresh events)
     hook_const: float         # hook height = N_d a + r theta5 - delta + hook_const
     drive: DriveControl       # (its event polynomials)
     assembly: TelemetryAssembly
@@ -147,9 +147,10 @@ class SegmentPlan:
         if not data.other_funcs:
             return P
         d0, v0, a0 = x0[mdl.idelta], x0[mdl.ivq], x0[mdl.ia]
+        band = None  # (the rope band's drum angles, where a refresh function needs them)
         for f in data.other_funcs:
             if f.kind in ("refresh_shorter", "refresh_longer"):
-                shorter, longer = start.band_angles
+                shorter, longer = band = band or start.rope.band_angles()
                 if f.kind == "refresh_shorter":
                     P[f.row, 0] = -(shorter - self.theta5_0)
                 else:
@@ -512,7 +513,7 @@ class SegmentPlan:
         if start.state_log is not None:
             X, _, _ = self.full(ev)
             start.state_log.append((times.copy(), X, theta5.copy(), self.taut,
-                                    start.band_length))
+                                    start.rope.band_length))
         hook = Nd_a + mdl.r * theta5 - delta + start.hook_const
         K = times.size
         # brake torques (drum axis): a stuck brake's holding torque, a slipping one's -s cap,

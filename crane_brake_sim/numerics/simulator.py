@@ -302,7 +302,8 @@ class BrakingSimulator:
                 if math.isfinite(t_end_s) and t_end_s > self.time_s else 0)
         self._buffer = buffer = TelemetryBuffer(self.assembly, max(rows, 0))
         try:
-            while self.time_s < t_end_s - _time_tolerance(t_end_s):
+            t_last = t_end_s - _time_tolerance(t_end_s)
+            while self.time_s < t_last:
                 if self._ended_at is not None:
                     raw = self._run_ended(t_end_s)
                 elif not self._dynamic:
@@ -552,8 +553,7 @@ class BrakingSimulator:
             t0=t0, model=mdl, state=dict(self._state), caps=caps, data=data, x0=self._x.copy(),
             theta5_0=self._theta5, work0=self._work.copy(), phase_code=self.phase_code,
             forcing=self._forcing(t0, data.keep, data.c, caps),
-            band_angles=self._rope.band_angles(), band_length=self._rope.band_length,
-            hook_const=self._hook_const, drive=self.drive,
+            rope=self._rope, hook_const=self._hook_const, drive=self.drive,
             assembly=self.assembly, drum_shaft_q=self._shaft_q[mdl.drum],
             drum_shaft_w=self._shaft_w[mdl.drum], state_log=self.state_log)
 
@@ -569,8 +569,9 @@ class BrakingSimulator:
             return None
         plan = SegmentPlan(self._segment_start(t0))
         t_seg = min(t_end, self._next_drive_time(t0), self._next_boundary(t0))
+        after = t0 + _time_tolerance(t0)
         for tb in self._breakpoints:
-            if tb > t0 + _time_tolerance(t0):
+            if tb > after:
                 t_seg = min(t_seg, tb)
                 break
         origin = self._grid.origin(t0)  # (the event grid of this segment)
@@ -653,7 +654,7 @@ class BrakingSimulator:
         self.time_s = t_new
         if found is not None:
             self._switch(t_new, found[1])
-        elif any(abs(t_new - tb) <= _time_tolerance(t_new) for tb in self._breakpoints):
+        elif self._breakpoints and _at_any(t_new, self._breakpoints):
             self._record(t_new, "capacity", "brakes", "capacity profile breakpoint")
             self._resolve_modes(t_new, set())
             self._update_phase(t_new)
@@ -1081,6 +1082,12 @@ class BrakingSimulator:
                                brake_torque=np.zeros((K, B)), capacity=np.zeros((K, B)),
                                states=np.tile(states, (K, 1)), work=np.tile(self._work, (K, 1)),
                                phase=np.full(K, self.phase_code, np.int8))
+
+def _at_any(t: float, times: list) -> bool:
+    """Whether t is one of ``times`` (within time_tolerance(t))."""
+    tol = _time_tolerance(t)
+    return any(abs(t - tb) <= tol for tb in times)
+
 
 _UNTIL_HELD_STEP_S = 0.05  # advanced this much at a time while waiting for "held"
 
