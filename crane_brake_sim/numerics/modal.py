@@ -29,6 +29,7 @@ import scipy.linalg
 import scipy.linalg.lapack
 
 from . import kernels
+from .tolerances import EXPONENT_FLOOR
 
 _ZERO_EIGENVALUE = 1e-6  # 1/s: modes this slow (the rigid-body mode) use the phi series
 
@@ -163,6 +164,21 @@ class ProgramTemplate:
         self._shared = None  # (shared_columns, when first needed)
 
     @property
+    def level_rows(self) -> np.ndarray:
+        """The requests' modal rows of every integral level, (3 F, M) (read only)."""
+        return self._A
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        """The exponentials' coefficients T (M, F), in the stored order of the modes."""
+        return self._T
+
+    @property
+    def rate_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The decay rates -Re lam of the real modes and of the complex ones (stored order)."""
+        return self._rate_arrays
+
+    @property
     def shared_columns(self) -> np.ndarray:
         """kernels.eval_grid's ``shared``: the requests whose exponential parts are others'
         times a real factor (kernels.shared_columns; none on the numpy path)."""
@@ -258,6 +274,11 @@ class Program:
             S[1] += extra[:, 1]
             S[2] += 2.0 * extra[:, 2]  # basis tau^2 / 2
         self._stacked = S
+
+    @property
+    def stacked(self) -> np.ndarray:
+        """The program's coefficients of every request's rows (basis, Re, Im parts)."""
+        return self._stacked
 
     @classmethod
     def from_stacked(cls, template: ProgramTemplate, stacked: np.ndarray) -> "Program":
@@ -401,11 +422,10 @@ class Program:
         return f
 
 
-# Exponents are floored at -287 (e^-287 ~ 1e-125): every exponential, and every product
-# of two in the blocked evaluation, stays above 1e-250, so no denormal (slow on x86) is
-# formed here or in the product with the coefficients. The error is below 1e-125 of a
+# Exponents are floored at EXPONENT_FLOOR (e^-287 ~ 1e-125): every exponential, and every
+# product of two in the blocked evaluation, stays above 1e-250, so no denormal (slow on x86)
+# is formed here or in the product with the coefficients. The error is below 1e-125 of a
 # coefficient: nothing a double carries next to the other terms.
-_EXPONENT_FLOOR = -287.0
 _DECAYED = -80.0  # exponent below which a mode is left out of a whole grid
 # Points per block of the blocked exponentials: fixed (not sqrt(n), which would cost about
 # as much) so that a grid's values do not depend on its length: a chunk cut shorter gives
@@ -448,9 +468,9 @@ def _uniform_grid_prefix(tau: np.ndarray, step: float) -> int:
 
 def _floored_exp(s: np.ndarray) -> np.ndarray:
     if s.dtype.kind == "c":
-        np.maximum(s.real, _EXPONENT_FLOOR, out=s.real)
+        np.maximum(s.real, EXPONENT_FLOOR, out=s.real)
     else:
-        np.maximum(s, _EXPONENT_FLOOR, out=s)
+        np.maximum(s, EXPONENT_FLOOR, out=s)
     return np.exp(s, out=s)
 
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections import OrderedDict, deque
+from collections import deque
 from dataclasses import dataclass, field, replace
 from typing import Iterable
 
@@ -36,101 +36,37 @@ import numpy as np
 
 from ..model.actions import (Action, BrakeFault, BrakeRelease, SensorFault, SpeedCommand,
                              action_of_record, action_record, action_to_dict)
-from ..model.crane import CraneModel
 from ..model.parameters import BRAKE_FIELDS, Config, stop_category
 from ..model.telemetry import (BRAKE_FAILED, BRAKE_OPEN, PHASE_BRAKING, PHASE_HELD,
                                PHASE_NAMES, PHASE_RUNNING, Event, ExactExtrema, Telemetry)
-from .brake_linings import BrakeLining
-from .events import (ROOT_XTOL, SLACK_LOOSE, SLACK_STRETCHED, STUCK, first_crossing,
-                     locate_root)
-from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, DRIVE_RAMP, EV_BRAKE_SPEED,
-                    EV_LIMIT_LOWER, EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveLoop,
-                    SpeedReference, saturated_mode, saturation_sign)
-from . import kernels
+from .brake_linings import (BrakeLining, act_on_lining, action_detail, capacity_breakpoints,
+                            lining_named)
+from .tolerances import (CHUNK_GROWTH, CHUNK_POINTS, FIRST_CHUNK_POINTS, ROOT_XTOL, SIMULTANEOUS,
+                         time_tolerance)
+from .events import STUCK, locate_root
+from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, EV_BRAKE_SPEED,
+                    EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveControl, DriveLoop)
+from . import boundary, kernels
 from .modal import _BLOCK, _POLY, ModalSystem
-from .outcomes import OutcomeTracker, SafetyLimits
+from .outcomes import (OutcomeTracker, SafetyLimits, first_beyond_limits, steady_overload,
+                       watched_lengths)
 from .run_length import MAX_DURATION_S, SETTLE_S
-from .segment import (_BRAKE_CODES, _NO_EXTREMA, REFINE_POINTS, ModeData, SegmentPlan,
-                      refine_extrema)
+from .telemetry import (TelemetryAssembly, TelemetryBuffer, output_rows, own_shaft_factors,
+                        twists_to_angles)
+from .modes import (ModeData, ModeInputs, cached_mode, crane_model,
+                    clear_mode_cache)  # noqa: F401 - (clear_mode_cache: the public API here too)
+from .segment import _BRAKE_CODES, _NO_EXTREMA, SegmentPlan, SegmentStart
+from .extrema import ExtremaTracker
+from .grid import EventGrid, SampleCounter
+from .scan import cut_at_watched_length, scan_chunks, scan_compiled
+from .rope import RopeState
+from .friction import FrictionElements, describe as describe_friction
 
-_SIMULTANEOUS = 1e-10   # s: events closer than this are handled together
-_NO_EVENTS = np.zeros(0)  # (a mode without event functions)
-_CHUNK_POINTS = 4000    # grid points evaluated at once, at most
-_FIRST_CHUNK_POINTS = 32  # a segment starts with this many grid points (most are short) ...
-_FIRST_CHUNK_POINTS_NUMPY = 128  # (the numpy code's: its chunk costs numpy calls, not points)
-_CHUNK_GROWTH = 4       # ... and grows by this factor while no event shows up
 _CHATTER_EVENTS = 500   # this many switching events ...
 _CHATTER_WINDOW = 1e-3  # ... within this time (s) is reported as chattering
 
 
-def _time_tolerance(t: float) -> float:
-    """How far apart two clock times near t may be and still be the same instant: 1e-12 s,
-    or a few roundings of t where the clock reads more than about 500 s (a long node run)."""
-    return 1e-12 + _EIGHT_EPS * abs(t)
-
-
-_EIGHT_EPS = 8.0 * float(np.finfo(float).eps)
-
-
-# What one friction/rope mode of a crane needs (segment.ModeData: its eigendecomposition, the
-# output, event and quantity rows) is the same in every run of that crane that stops at the
-# same rope length: kept across runs in this process (a HIL rig resetting the same crane, a
-# study repeating a scenario), the most recently used first, at most this many modes.
-_MODE_CACHE: "OrderedDict" = OrderedDict()
-_MODE_CACHE_SIZE = 256
-# keys that do not enter the modes' matrices (run length, output rates, recording)
-_NOT_IN_MODES = ("simulation.duration_s", "simulation.pre_stop_s", "simulation.sample_rate_hz",
-                 "simulation.event_step_s", "publish_rate_hz", "status_rate_hz", "record",
-                 "record_dir")
-
-
-def clear_mode_cache() -> None:
-    """Forget the modes (and crane models) kept across runs (benchmarks measure runs from
-    nothing with it)."""
-    _MODE_CACHE.clear()
-    _MODEL_CACHE.clear()
-
-
-# The CraneModel of a configuration (its matrices, girder eigenproblem, mode shapes) is the
-# same in every run of that crane: built once per process, each simulator gets a shallow
-# copy (what a simulator changes on its model, c_w at the stop and a brake after a fault,
-# it rebinds on its copy; the shared arrays are read-only, so that nothing can write them).
-_MODEL_CACHE: "OrderedDict" = OrderedDict()
-_MODEL_CACHE_SIZE = 32
-
-
-def _crane_model(config: Config) -> tuple[CraneModel, dict]:
-    """The configuration's CraneModel (a shallow copy of the process's) and what the
-    simulators derive from the crane alone, kept with it (filled by the first of them;
-    shared: nothing may write it)."""
-    key = tuple(sorted(config.values.items()))
-    entry = _MODEL_CACHE.get(key)
-    if entry is None:
-        mdl = CraneModel(config)
-        for value in vars(mdl).values():
-            if isinstance(value, np.ndarray):
-                value.setflags(write=False)
-        # (the modes depend on the crane, not on how long or how finely a run is sampled)
-        modes_key = tuple((k, v) for k, v in key if k not in _NOT_IN_MODES)
-        entry = _MODEL_CACHE[key] = (mdl, {"modes_key": modes_key})
-        if len(_MODEL_CACHE) > _MODEL_CACHE_SIZE:
-            _MODEL_CACHE.popitem(last=False)
-    else:
-        _MODEL_CACHE.move_to_end(key)
-    return copy.copy(entry[0]), entry[1]
-
-
-def cached_mode(key, build):
-    """The process-wide ModeData of ``key`` (crane, stop length, mode), built if missing."""
-    data = _MODE_CACHE.get(key)
-    if data is None:
-        data = build()
-        _MODE_CACHE[key] = data
-        if len(_MODE_CACHE) > _MODE_CACHE_SIZE:
-            _MODE_CACHE.popitem(last=False)
-    else:
-        _MODE_CACHE.move_to_end(key)
-    return data
+_time_tolerance = time_tolerance  # (the module's name for it)
 
 
 class SimulationError(RuntimeError):
@@ -173,7 +109,7 @@ class BrakingSimulator:
                  start_time_s: float = 0.0):
         self.config = config
         kernels.warm_up()  # (once per process: the braking must not wait for a compilation)
-        self.model, self._crane_parts = mdl, crane = _crane_model(config)
+        self.model, self._crane_parts = mdl, crane = crane_model(config)
         self.sample_rate_hz = float(sample_rate_hz or config.simulation.sample_rate_hz)
         self.start_time_s = float(start_time_s)
         self.time_s = self.start_time_s
@@ -181,14 +117,14 @@ class BrakingSimulator:
         self.stop_source = ""
         self._events: list[Event] = []
         self._new_events: list[Event] = []
-        self._next_sample = 0
         self._systems: dict = {}
         self._modes: dict = {}
-        self._rope_rows_of: dict = {}  # (taut, rope band) -> _rope_rows()
-        self._friction_rows_of: dict = {}  # (rope rows, friction bodies) -> _resolve_compiled's
+        self._friction = FrictionElements()  # (friction.py)
         self._recent_switches: deque = deque(maxlen=_CHATTER_EVENTS)
         self._tol = config.simulation.rope_length_tolerance
         self._event_step = config.simulation.event_step_s
+        self._grid = EventGrid(self.start_time_s, self.sample_rate_hz, self._event_step)
+        self._samples = SampleCounter(self._grid)  # the samples taken so far (grid.py)
         self.phase_code = PHASE_RUNNING
         # steady motion before the stop
         self._x_run, self._motor_torque, _ = mdl.steady_state(config.rope_length_m)
@@ -202,21 +138,20 @@ class BrakingSimulator:
         # for energy checks and debugging, not needed for the outputs
         self.state_log: list | None = None
         self._brake_names = tuple(b.name for b in mdl.brakes)
-        self._brake_bodies = [bk.body for bk in mdl.brakes]
         if "outputs" not in crane:  # (the same for every simulator of this crane)
-            parts = {"outputs": self._outputs(), "twist_to_angle": self._twists_to_angles(),
-                     "own_shaft": np.array([1.0 if name == "J5" else mdl.i_g
-                                            for name in mdl.body_names]),
+            parts = {"outputs": output_rows(mdl), "twist_to_angle": twists_to_angles(mdl),
+                     "own_shaft": own_shaft_factors(mdl),
                      "drive": DriveLoop.from_config(config, mdl)}
             for part in (parts["outputs"][0], parts["own_shaft"]):  # (numpy only)
                 part.setflags(write=False)
             crane.update(parts)  # (all at once: no half-filled entry if one fails)
-        self._output_rows, self._output_index = crane["outputs"]
+        #: how samples become Telemetry (telemetry.py)
+        self.assembly = TelemetryAssembly(mdl, config.rope_length_m, crane["outputs"],
+                                          crane["twist_to_angle"], crane["own_shaft"])
         # (writable copies of the read-only model's rows: the kernels take writable arrays)
-        self._shaft_q = np.array(mdl._shaft_rows[:, mdl.iq])
-        self._twist_to_angle = crane["twist_to_angle"]
-        self._shaft_w = np.array(mdl._shaft_rows[:, mdl.iw])
-        self._own_shaft = crane["own_shaft"]
+        shaft_rows = mdl.body_torque_rows(np.zeros(mdl.size))  # (the shafts' alone: no rope)
+        self._shaft_q = np.array(shaft_rows[:, mdl.iq])
+        self._shaft_w = np.array(shaft_rows[:, mdl.iw])
         self._init_drive()
         # brake commands and faults (apply): each brake's capacity on the clock, the actions
         # waiting for their instant; the exact integration starts at the stop, or earlier
@@ -230,7 +165,10 @@ class BrakingSimulator:
         self._outcomes = OutcomeTracker()
         self._limits = SafetyLimits.of(config, 2 * np.pi / 60.0 / mdl.i_g)
         self._ended_at: float | None = None
-        self._judge_steady()
+        if steady_overload(self._x_run, mdl, self._limits):
+            self._note_outcome("overload", self.start_time_s,
+                               "the steady motion's loads are beyond the design limits "
+                               "(safety.design_limits.*)")
 
     # ------------------------------------------------------------------ public API
 
@@ -334,7 +272,7 @@ class BrakingSimulator:
         self._action_count += 1
         self._pending_actions.append((t, self._action_count, action, detail))
         self._pending_actions.sort(key=lambda p: (p[0], p[1]))
-        return Event(t, kind, action.brake, _action_detail(action, detail),
+        return Event(t, kind, action.brake, action_detail(action, detail),
                      {"action": action_to_dict(action)})
 
     def trigger_emergency_stop(self, t_s: float, source: str = "") -> Event | None:
@@ -358,13 +296,14 @@ class BrakingSimulator:
     def advance_to(self, t_end_s: float) -> Telemetry:
         """Advance the model to ``t_end_s``; the samples in (previous time, t_end_s]."""
         # the samples to come, in the Telemetry's arrays: each block's go in as it comes
-        # (raw blocks, see _raw_block; a compiled block writes its own: no joining)
+        # (raw blocks, see TelemetryAssembly.raw_block; a compiled block writes its own)
         t_end_s = float(t_end_s)  # (an int would reach the kernels as one: a new compilation)
-        rows = (self._last_sample(t_end_s) - self._next_sample + 1
+        rows = (self._grid.last_sample(t_end_s) - self._samples.next + 1
                 if math.isfinite(t_end_s) and t_end_s > self.time_s else 0)
-        self._buffer = buffer = _TelemetryBuffer(self, max(rows, 0))
+        self._buffer = buffer = TelemetryBuffer(self.assembly, max(rows, 0))
         try:
-            while self.time_s < t_end_s - 1e-15:
+            t_last = t_end_s - _time_tolerance(t_end_s)
+            while self.time_s < t_last:
                 if self._ended_at is not None:
                     raw = self._run_ended(t_end_s)
                 elif not self._dynamic:
@@ -372,80 +311,21 @@ class BrakingSimulator:
                 else:
                     raw = self._run_braking(t_end_s)
                 if raw is not None and len(raw[0]):
-                    buffer.add_raw(self, raw)
+                    buffer.add_raw(raw)
         finally:
             self._buffer = None
-        tel = buffer.telemetry(self) if buffer.n else self._empty()
+        tel = buffer.telemetry(self.stop_time_s) if buffer.n else self.assembly.empty(
+            self.stop_time_s)
         if self.stop_time_s is not None:
             if tel.extrema is None:
                 tel.extrema = ExactExtrema.empty()
-            self._attach_extrema(tel)
+            self._extrema.attach(tel)
         return tel
 
     # ------------------------------------------------------------------ sampling helpers
 
-    def _sample_times(self, t_from: float, t_to: float) -> np.ndarray:
-        """Sample instants in [next unsampled, t_to]; marks them as taken."""
-        k_last = self._last_sample(t_to)
-        if k_last < self._next_sample:
-            return np.empty(0)
-        k = np.arange(self._next_sample, k_last + 1)
-        self._next_sample = k_last + 1
-        return self.start_time_s + k * (1.0 / self.sample_rate_hz)
-
-    def _last_sample(self, t: float) -> int:
-        """The number of the last sample at or before t (to 1e-9 of an interval)."""
-        return int(np.floor((t - self.start_time_s) / (1.0 / self.sample_rate_hz) + 1e-9))
-
-    def _empty(self) -> Telemetry:
-        mdl = self.model
-        B, S, R = len(mdl.brakes), mdl.m - 1, mdl.m
-        z = lambda *shape: np.zeros((0,) + shape)
-        return Telemetry(
-            shaft_names=mdl.shaft_names, brake_names=tuple(b.name for b in mdl.brakes),
-            body_names=mdl.body_names, time_s=z(), phase=np.zeros(0, np.int8),
-            shaft_torque_Nm=z(S), brake_torque_Nm=z(B), brake_capacity_Nm=z(B),
-            brake_angle_rad=z(B), brake_speed_rad_s=z(B), brake_state=np.zeros((0, B), np.int8),
-            friction_power_W=z(B), friction_work_J=z(B), rope_force_N=z(), relative_rope_force=z(),
-            girder_moment_Nm=z(), motor_speed_rpm=z(), hook_position_m=z(), hook_velocity_m_s=z(),
-            rope_length_m=z(), resistance_torque_Nm=z(), body_angle_rad=z(R), body_speed_rad_s=z(R),
-            stop_time_s=self.stop_time_s)
-
-    def _outputs(self):
-        """Rows y = O x of what the telemetry needs, and where each part sits in y."""
-        mdl = self.model
-        N = mdl.size
-        rows, index = [], {}
-
-        def add(name, block):
-            block = np.atleast_2d(block)
-            index[name] = slice(len(rows), len(rows) + block.shape[0]) if block.shape[0] > 1 or \
-                name in ("q", "w") else len(rows)
-            rows.extend(block)
-
-        eye = np.eye(N)
-        add("q", eye[mdl.iq])
-        add("w", eye[mdl.iw])
-        add("vq", eye[mdl.ivq])
-        add("delta", eye[mdl.idelta])
-        for name, vec, part in (("Nd_a", mdl.N_d, mdl.ia), ("Nd_ad", mdl.N_d, mdl.iad),
-                                ("moment", mdl.moment_row, mdl.ia)):
-            r = np.zeros(N)
-            r[part] = vec
-            add(name, r)
-        return np.array(rows), index
-
-    def _twists_to_angles(self) -> np.ndarray:
-        """theta_b - theta_5 as a sum of the twists q_s = theta_s - theta_s+1: (m-1, m)."""
-        mdl = self.model
-        twist_to_angle = np.zeros((mdl.m - 1, mdl.m))
-        for b in range(mdl.m):
-            for s in range(min(b, mdl.drum), max(b, mdl.drum)):
-                twist_to_angle[s, b] = 1.0 if b < mdl.drum else -1.0
-        return twist_to_angle
-
     def _record(self, t: float, kind: str, subject: str, detail: str = "",
-                data: dict | None = None) -> None:
+                data: dict | None = None) -> Event:
         ev = Event(float(t), kind, subject, detail, data)
         self._events.append(ev)
         self._new_events.append(ev)
@@ -455,11 +335,13 @@ class BrakingSimulator:
             self._record(t, "outcome", self.outcome, "no longer held")
         elif kind == "slack":
             self._note_outcome("rope_slack", t, "the rope went slack")
+        return ev
 
     # ------------------------------------------------------------------ steady motion
 
     _pending_stop: tuple | None = None
-    _buffer: "_TelemetryBuffer | None" = None  # (the arrays of the advance_to under way)
+    _extrema: ExtremaTracker | None = None  # (from the stop on)
+    _buffer: "TelemetryBuffer | None" = None  # (the arrays of the advance_to under way)
 
     def _limit_switch_time(self) -> float | None:
         mdl, rope = self.model, self.config.rope
@@ -481,7 +363,8 @@ class BrakingSimulator:
                 which = "upper" if self._w0 > 0 else "lower"
                 stop = (self._limit_time, "limit_switch", f"{which} limit switch")
         t_to = t_end if stop is None or stop[0] > t_end else stop[0]
-        t_leave = self._steady_left_at(t_to, stop)
+        t_leave = self.drive.steady_left_at(t_to, None if stop is None else stop[0],
+                                            self.stop_time_s is not None)
         if t_leave is not None:
             t_to, stop = t_leave, None
         # a brake action before the stop (at the stop's instant the stop goes first) or at
@@ -491,7 +374,7 @@ class BrakingSimulator:
                                                           or t_act < stop[0])
         if acting:
             t_to, t_leave = t_act, None
-        times = self._sample_times(self.time_s, t_to)
+        times = self._samples.take(t_to)
         block = self._steady_telemetry(times) if times.size else None
         self.time_s = t_to
         if acting:
@@ -513,7 +396,7 @@ class BrakingSimulator:
         resist = -np.sign(self._w0) * (1.0 - mdl.eta) * mdl.r * T
         B = len(mdl.brakes)
         states = np.array([BRAKE_FAILED if bk.failed else BRAKE_OPEN for bk in mdl.brakes], np.int8)
-        return self._raw_block(times, x[:, mdl.iq], x[:, mdl.iw], x[:, mdl.ivq],
+        return self.assembly.raw_block(times, x[:, mdl.iq], x[:, mdl.iw], x[:, mdl.ivq],
                                x[:, mdl.ia] @ mdl.moment_row, theta5, hook, T, resist,
                                brake_torque=np.zeros((K, B)), capacity=np.zeros((K, B)),
                                states=np.tile(states, (K, 1)),
@@ -539,18 +422,11 @@ class BrakingSimulator:
         self._record(t_stop, kind, self.stop_source, detail, position)  # subject: its source
         if not self._dynamic:
             self._enter_dynamic(t_stop)
-        n_cols = len(ExactExtrema.column_names(mdl.shaft_names, self._brake_names))
-        self._extreme_hi = np.full(n_cols, -np.inf)  # the run's exact extrema so far
-        self._extreme_lo = np.full(n_cols, np.inf)
-        # extrema found, not yet given to a sample: [(times, columns, values)]; and the
-        # candidates to refine at the end of advance_to
-        self._found_extrema: list = []
-        self._candidates = None  # _Candidates of the segments since the last refinement
-        self._segment_values: list = []  # each segment's grid values until advance_to's end
-        # (the compiled path's: each segment's grid extrema, indices and values, by row)
-        self._segment_k = np.zeros((32, 2, n_cols), dtype=np.intp)
-        self._segment_f = np.zeros((32, 6, 2, n_cols))
-        self._stop_drive(t_stop)
+        # the braking's exact extrema (extrema.py)
+        self._extrema = ExtremaTracker(
+            len(ExactExtrema.column_names(mdl.shaft_names, self._brake_names)), len(mdl.brakes))
+        if self.drive.stop(t_stop, self._x):
+            self._drop_brakes(t_stop)
         self._resolve_modes(t_stop, set())
         self._update_phase(t_stop)
 
@@ -570,48 +446,33 @@ class BrakingSimulator:
         mdl.set_rope_damping_for(free_length)
         self._systems.clear()
         self._modes.clear()
-        self._rope_rows_of = {}  # (taut, band) -> _rope_rows(): c_w and the band lengths are new
         # the modes depend on the crane, the rope length at the stop and c_w (from it)
         self._crane_key = (self._crane_parts["modes_key"],
                            float(mdl.elastic_length(free_length)), float(mdl.c_w))
         self._x = x
         self._theta5 = theta5
-        self._theta5_stop = theta5
-        self._free_length_stop = free_length
         # hook height (relative to the run's start) = N_d a + r theta5 - delta + const
         self._hook_const = mdl.r * theta5 - (mdl.N_d @ x[mdl.ia] + mdl.r * theta5 - x[mdl.idelta])
-        self._taut = True
-        self._slack_watch = ""  # while slack: SLACK_STRETCHED or SLACK_LOOSE
+        # the rope, taut, in the band of its length here (rope.py; c_w and the band lengths
+        # are new: its rows too)
+        self._rope = RopeState(mdl.elastic_length(free_length), theta5, self._tol, mdl.r)
         sign = int(np.sign(self._w0))
         self._state = {b: (sign if sign else STUCK) for b in self._friction_bodies}
-        self._L_stop = mdl.elastic_length(free_length)
-        self._bucket = 0
         self._breakpoints = []  # the brakes' capacity profile: from their drop (_drop_brakes)
         self._drum_backward = False
         self._limit_time = None  # the limit switches are event functions from here on
         self._dynamic = True
-        self._settle_drive_mode(t)
-
-    def _bucket_length(self, bucket: int) -> float:
-        return self._L_stop * (1.0 + self._tol) ** bucket
-
-    def _theta5_for_length(self, L_e: float) -> float:
-        mdl = self.model
-        return self._theta5_stop + (self._L_stop - L_e) / mdl.r
-
-    def _current_length(self, theta5: float) -> float:
-        mdl = self.model
-        return self._L_stop - mdl.r * (theta5 - self._theta5_stop)
+        self.drive.settle(t, self._x)
 
     def _system(self, key):
         sys_ = self._systems.get(key)
         if sys_ is None:
             taut, stuck, drum_sign, bucket, _watch = key[:5]
             mdl = self.model
-            A, c = mdl.system(taut, stuck, drum_sign, self._bucket_length(bucket))
+            A, c = mdl.system(taut, stuck, drum_sign, self._rope.length(bucket))
             integrator = key[5][0] == DRIVE_PI  # the PI loop's state and rows (drive.py)
             if integrator:
-                self._drive.add_loop_rows(A)
+                self.drive.loop.add_loop_rows(A)
             keep = self._keep(taut, stuck, integrator)
             sys_ = (ModalSystem(A[np.ix_(keep, keep)]), A, c, keep)
             self._systems[key] = sys_
@@ -626,8 +487,17 @@ class BrakingSimulator:
         if data is None:
             data = self._modes[(key, active, ramping)] = cached_mode(
                 (self._crane_key, key, active, ramping),
-                lambda: ModeData(self, key, active, ramping))
+                lambda: ModeData(self._mode_inputs(key), key, active, ramping))
         return data
+
+    def _mode_inputs(self, key) -> ModeInputs:
+        """What the mode ``key`` is built from (modes.ModeData)."""
+        return ModeInputs(model=self.model, system=self._system(key),
+                          elastic_length=self._rope.length(key[3]),
+                          output_rows=self.assembly.output_rows,
+                          friction_bodies=list(self._friction_bodies),
+                          brake_bodies=frozenset(self._brake_of_body),
+                          drive_event_rows=self.drive.event_rows(key[5]))
 
     def _keep(self, taut: bool, stuck: frozenset, integrator: bool = False) -> np.ndarray:
         mdl = self.model
@@ -641,9 +511,10 @@ class BrakingSimulator:
     def _mode_key(self):
         stuck = frozenset(b for b, s in self._state.items() if s == STUCK)
         drum = self.model.drum
-        drum_sign = 0 if (self._state[drum] == STUCK or not self._taut) else self._state[drum]
-        return (self._taut, stuck, drum_sign, self._bucket if self._taut else 0,
-                "" if self._taut else self._slack_watch, self._drive_key(stuck))
+        taut, bucket, slack_watch = self._rope.key()
+        drum_sign = 0 if (self._state[drum] == STUCK or not taut) else self._state[drum]
+        return (taut, stuck, drum_sign, bucket, slack_watch,
+                self.drive.key(self.stop_time_s is not None, drum not in stuck, self._theta5))
 
     def _capacity(self, body: int, t: float) -> tuple[float, float]:
         """(capacity, slope) of the brake on ``body`` at time t (drum axis): its lining's
@@ -665,15 +536,30 @@ class BrakingSimulator:
             wi = mdl.w_index(body)
             b0[wi] -= s * cap / mdl.J[body]
             b1[wi] -= s * slope / mdl.J[body]
-        w_ref, ref_slope = self._reference.at(t0, _time_tolerance(t0))
-        if self._drive_mode == DRIVE_RAMP:
-            self._drive.add_torque(self._ramp_torque(t0), self._ramp[2], b0, b1)
-        else:
-            self._drive.add_forcing(self._drive_mode, w_ref, ref_slope, b0, b1)
+        self.drive.add_forcing(t0, b0, b1)
         return b0[keep], b1[keep]
 
-    def _torque_row(self, body: int, T_row: np.ndarray) -> np.ndarray:
-        return self.model.body_torque_rows(T_row)[body]
+    def _segment_start(self, t0: float) -> SegmentStart:
+        """What the segment from t0 starts from (segment.SegmentPlan's inputs)."""
+        mdl = self.model
+        # (capacity, slope) of each working brake at the segment's start: fixed for the
+        # segment (the capacity is linear between breakpoints, which end segments)
+        caps = {b: self._capacity(b, t0) for b in self._brake_of_body}
+        active = tuple(b for b, (cap, slope) in caps.items()
+                       if self._state[b] != STUCK and (cap or slope))
+        ramping = tuple(b for b in active if caps[b][1])
+        data = self._mode_data(active, ramping)
+        return SegmentStart(
+            t0=t0, model=mdl, state=dict(self._state), caps=caps, data=data, x0=self._x.copy(),
+            theta5_0=self._theta5, work0=self._work.copy(), phase_code=self.phase_code,
+            forcing=self._forcing(t0, data.keep, data.c, caps),
+            rope=self._rope, hook_const=self._hook_const, drive=self.drive,
+            assembly=self.assembly, drum_shaft_q=self._shaft_q[mdl.drum],
+            drum_shaft_w=self._shaft_w[mdl.drum], state_log=self.state_log)
+
+    def _adopt_end(self, plan: SegmentPlan) -> None:
+        """The state at the segment's end (plan.end) is the model's now."""
+        self._x, self._theta5, self._work = plan.end
 
     def _run_braking(self, t_end: float) -> tuple | None:
         """One segment of constant mode, from the model time to an event or ``t_end``."""
@@ -681,13 +567,14 @@ class BrakingSimulator:
         t0 = self.time_s
         if self._at_boundary(t0):  # brake actions due now: the segment starts after them
             return None
-        plan = SegmentPlan(self, t0)
+        plan = SegmentPlan(self._segment_start(t0))
         t_seg = min(t_end, self._next_drive_time(t0), self._next_boundary(t0))
+        after = t0 + _time_tolerance(t0)
         for tb in self._breakpoints:
-            if tb > t0 + 1e-15:
+            if tb > after:
                 t_seg = min(t_seg, tb)
                 break
-        origin = self._grid_origin(t0)  # (the event grid of this segment)
+        origin = self._grid.origin(t0)  # (the event grid of this segment)
         scanned = None
         if (kernels.ENABLED and plan.taut and self.state_log is None
                 and not self._watched_in_reach(plan)):
@@ -695,10 +582,14 @@ class BrakingSimulator:
                 return None  # (the samples are in the advance_to's arrays)
             # (status -1: a chunk's samples off the grid; the loop below handles that)
         elif kernels.ENABLED:
-            scanned = self._scan_compiled(plan, t0, t_seg, origin)
+            scanned = scan_compiled(plan, t0, t_seg, origin, self._grid, self._samples,
+                                    self.stop_time_s is not None)
         if scanned is None:
-            scanned = self._scan_chunks(plan, t0, t_seg, origin)
-        t_new, found, pieces, grid_q, crossing = self._rope_watch(plan, t0, *scanned)
+            scanned = scan_chunks(plan, t0, t_seg, origin, self._grid, self._samples,
+                                  self.stop_time_s is not None)
+        t_new, found, pieces, grid_q, crossing = cut_at_watched_length(
+            plan, t0, *scanned, self._watched_in_reach(plan) if scanned[0] > t0 else [],
+            self.config.rope_length_m, self._samples)
         self._judge_segment(t0, grid_q)
         block = None  # built before the switch changes the rope band and hook constant
         if pieces:
@@ -714,31 +605,34 @@ class BrakingSimulator:
             self._finish_compiled(plan, t0, t_new, grid_q)
         else:
             plan.commit_end(t_new - t0)
+            self._adopt_end(plan)
             if self.stop_time_s is not None:
-                self._segment_extrema(plan, t0, t_new, grid_q)
+                self._extrema.segment_extrema(plan, t0, t_new, grid_q)
         self._end_segment(plan, t_new, found, crossing)
         return block
 
     def _run_fused(self, plan: SegmentPlan, t0: float, t_seg: float, origin: tuple) -> bool:
         """:meth:`_run_braking`'s segment in one compiled call (kernels.run_segment): a taut
-        rope, no state log and no watched rope length in reach, so that _rope_watch has
+        rope, no state log and no watched rope length in reach, so that
+        scan.cut_at_watched_length has
         nothing to do. False where a chunk's samples are off the event grid (the caller's
         loop then scans the segment, with the program computed here)."""
         want = self.stop_time_s is not None
         facts = self._outcomes.facts
         judge = not ("overload" in facts and "runaway" in facts)  # (as _judge_segment)
         buffer = self._buffer
-        k_out, f_out = self._extrema_rows() if want else _NO_EXTREMA[2:]
+        k_out, f_out = self._extrema.rows() if want else _NO_EXTREMA[2:]
         (status, tau_e, hit, t_new, next_sample, written, within, times, s_tau, s_out, g_tau,
          g_Q, x, theta5, work, slopes, n, coef, stacked) = kernels.run_segment(
-            plan.data.fused_constants(self), self._fused_constants(),
+            plan.data.fused_constants(), self._fused_constants(),
             plan.fused_arguments(t_seg, origin[2], want, judge,
-                                 plan.data.template(False).block_offsets(origin[1]), buffer.n),
-            tuple(buffer.arrays), k_out, f_out)
+                                 plan.data.template(False).block_offsets(origin[1]), buffer.n,
+                                 self._samples.next, self._hook_const, self._failed_brakes()),
+            buffer.arrays_tuple, k_out, f_out)
         plan.adopt(coef, stacked)
         if status < 0:
             return False
-        self._next_sample = next_sample
+        self._samples.next = next_sample
         found = (tau_e, plan.functions_hit(hit)) if status else None
         if not within:  # (the first instant beyond a limit, noted there)
             self._judge_segment(t0, [(g_tau, g_Q)])
@@ -747,8 +641,9 @@ class BrakingSimulator:
         else:  # (more samples than the arrays have room for: grown there)
             plan.telemetry_into(times, plan.samples(s_tau, s_out), buffer)
         plan.commit_values(x, float(theta5), work, t_new - t0)  # (as SegmentPlan.finish)
+        self._adopt_end(plan)
         if want:
-            self._segment_values.append((plan, t0, t_new - t0, n, slopes))
+            self._extrema.add(plan, t0, t_new - t0, n, slopes)
         self._end_segment(plan, t_new, found, None)
         return True
 
@@ -759,7 +654,7 @@ class BrakingSimulator:
         self.time_s = t_new
         if found is not None:
             self._switch(t_new, found[1])
-        elif any(abs(t_new - tb) < 1e-15 for tb in self._breakpoints):
+        elif self._breakpoints and _at_any(t_new, self._breakpoints):
             self._record(t_new, "capacity", "brakes", "capacity profile breakpoint")
             self._resolve_modes(t_new, set())
             self._update_phase(t_new)
@@ -781,18 +676,16 @@ class BrakingSimulator:
         model that a brake fault can change are the segment's, SegmentPlan.fused_arguments)."""
         consts = self.__dict__.get("_fused")
         if consts is None:
-            mdl, o, lim = self.model, self._output_index, self._limits
-            start, h, _, sub = self._grid_origin(self.start_time_s)
-            S, B = mdl.m - 1, len(mdl.brakes)
-            consts = self._fused = (
-                _POLY, _BLOCK, float(start), float(h), int(sub), float(self._event_step),
-                _FIRST_CHUNK_POINTS, _CHUNK_GROWTH, _CHUNK_POINTS, ROOT_XTOL, _SIMULTANEOUS,
-                self.start_time_s, 1.0 / self.sample_rate_hz, int(mdl.iint), S + 2 + B, S,
-                float(mdl.i_g), np.array([o["q"].start, o["q"].stop, o["w"].start, o["w"].stop, o["vq"],
-                          o["delta"], o["Nd_a"], o["moment"]], dtype=np.int64),
-                float(mdl.r), float(mdl.eta), self._shaft_q[mdl.drum], self._shaft_w[mdl.drum],
-                self._twist_to_angle, _BRAKE_CODES, *self._telemetry_constants(),
-                float(lim.shaft_torque_Nm), float(lim.rope_force_N), float(lim.overspeed_rad_s))
+            mdl = self.model
+            consts = self._fused = tuple(boundary.pack_run(  # (a plain tuple: run_segment)
+                model=mdl, output_index=self.assembly.output_index, limits=self._limits,
+                grid_origin=self._grid.origin(self.start_time_s), event_step=self._event_step,
+                chunking=(FIRST_CHUNK_POINTS, CHUNK_GROWTH, CHUNK_POINTS),
+                sample_start=self.start_time_s, dt=1.0 / self.sample_rate_hz,
+                shaft_q=self._shaft_q[mdl.drum], shaft_w=self._shaft_w[mdl.drum],
+                twist_to_angle=self.assembly.twist_to_angle, brake_codes=_BRAKE_CODES,
+                telemetry_constants=self.assembly.kernel_constants, poly5=_POLY, block=_BLOCK,
+                xtol=ROOT_XTOL, simultaneous=SIMULTANEOUS))
         return consts
 
     def _watched_in_reach(self, plan: SegmentPlan) -> list:
@@ -803,400 +696,21 @@ class BrakingSimulator:
             return []
         watched = self._watched_lengths()
         if plan.taut:
-            mdl = self.model
-            L_b, band = self._bucket_length(self._bucket), (1.0 + self._tol) ** 0.5 * (1 + 1e-9)
-            lo, hi = L_b / band - 2.0 * mdl.l_d, L_b * band - 2.0 * mdl.l_d
+            lo, hi = self._rope.free_lengths_in_band(self.model.l_d)
             watched = [w for w in watched if lo <= w[0] <= hi]
         return watched
 
-    def _scan_chunks(self, plan: SegmentPlan, t0: float, t_seg: float, origin: tuple):
-        """The segment's event grid from t0, chunk by chunk, up to the first event or
-        t_seg: (the segment's end, the event (tau, functions) or None, the samples
-        [(times, outputs)] on the way, the grid values [(tau, quantities)] of a braking)."""
-        t_cur, found = t0, None
-        n_points = _FIRST_CHUNK_POINTS if kernels.ENABLED else _FIRST_CHUNK_POINTS_NUMPY
-        prev = None  # event functions at t_cur: the last grid row of the previous chunk
-        pieces = []  # (sample times, evaluated outputs) of each chunk
-        grid_values = _GridValues()  # (tau, quantities) on the event grid, for the extrema
-        while t_cur < t_seg - 1e-15 and found is None:
-            # grow the chunk while no event shows up, so a short segment costs little
-            t_chunk = min(t_seg, t_cur + n_points * self._event_step)
-            n_points = min(_CHUNK_GROWTH * n_points, _CHUNK_POINTS)
-            if plan.n_events and prev is None:
-                # the mode is consistent at t0: the functions are non-positive there
-                prev = np.minimum(plan.events_at(0.0), 0.0)
-            j0 = None  # (the grid index of grid[0], where known)
-            if kernels.ENABLED:  # the grid, its evaluation and the crossing in one call
-                grid, tau, ev, first, cols, j0 = plan.scan(
-                    *origin[:3], t_cur, t_chunk,
-                    np.ascontiguousarray(prev) if plan.n_events else _NO_EVENTS)
-            else:
-                grid, tau, step = self._grid(t0, t_cur, t_chunk)
-                ev = plan.evaluate(tau, step)
-                # the rows [prev; G]: row i is the grid point before grid[i]
-                first, cols = (self._first_crossing(prev, ev["events"]) if plan.n_events
-                               else (None, None))
-            if plan.n_events:
-                G = ev["events"]
-                if first is not None:
-                    ta = t_cur - t0 if first == 1 else tau[first - 2]
-                    tb_ = tau[first - 1]
-                    before = prev if first == 1 else G[first - 2]
-                    roots = [plan.event_root(col, ta, tb_, before[col], G[first - 1, col])
-                             for col in cols]
-                    tau_e = min(roots)
-                    found = (tau_e, [plan.funcs[c] for c, r in zip(cols, roots)
-                                     if r - tau_e <= _SIMULTANEOUS])
-                    t_chunk = t0 + tau_e
-                prev = G[-1]
-            # (the grid points before the event: a prefix)
-            valid = (slice(int(np.count_nonzero(tau < t_chunk - t0))) if found is not None
-                     else slice(None))
-            if self.stop_time_s is not None:  # (the extrema are the braking's)
-                grid_values.add(plan, tau[valid], ev["y"][valid],
-                                int((t_seg - t_chunk) / origin[1]) + 16)
-            # samples of this chunk up to the chunk end (or the event)
-            k_first = self._next_sample
-            times = self._sample_times(t_cur, t_chunk)
-            take = None
-            if times.size and j0 is not None:
-                # sample k is grid point k sub: a strided slice of the grid, where its ends
-                # check out (the general search below otherwise)
-                sub = origin[3]
-                p0 = k_first * sub - j0
-                take = slice(p0, p0 + (times.size - 1) * sub + 1, sub)
-                tol = _time_tolerance(t_chunk)
-                if not (p0 >= 0 and take.stop <= grid.size and abs(grid[p0] - times[0]) < tol
-                        and abs(grid[take.stop - 1] - times[-1]) < tol):
-                    take = None
-            if take is not None:  # (the samples need no event functions)
-                pieces.append((times, {k: v[take] for k, v in ev.items() if k != "events"}))
-            elif times.size:
-                idx = grid.searchsorted(times)
-                idx = np.minimum(idx, grid.size - 1)
-                exact = np.abs(grid[idx] - times) < _time_tolerance(t_chunk)
-                if exact.all():
-                    take = (slice(idx[0], idx[-1] + 1) if idx[-1] - idx[0] == idx.size - 1
-                            else idx)  # batch: every grid point is a sample, no copy
-                    sub = {k: v[take] for k, v in ev.items()}
-                else:
-                    sub = plan.evaluate(times - t0)
-                pieces.append((times, sub))
-            t_cur = t_chunk
-        return t_cur, found, pieces, grid_values.chunks()
-
-    def _scan_compiled(self, plan: SegmentPlan, t0: float, t_seg: float, origin: tuple):
-        """:meth:`_scan_chunks` in one compiled call (kernels.scan_segment), the samples
-        one block; None where the kernel finds a chunk's samples off the grid (the loop
-        of _scan_chunks handles that)."""
-        start, h, j_seg, sub = origin
-        n_out = plan.data.n_out
-        program = plan._program()
-        s, cap0, slope = plan.power_brakes()
-        (status, tau_e, hit, t_new, times, s_tau, s_out, next_sample, g_tau,
-         g_Q) = program.scan_segment(
-            start, h, j_seg, sub, t0, t_seg,
-            (self._event_step, _FIRST_CHUNK_POINTS, _CHUNK_GROWTH, _CHUNK_POINTS),
-            plan.data.EVENTS, (plan.data.R0, plan.x0[plan.keep], plan.sign, plan.P),
-            (ROOT_XTOL, _SIMULTANEOUS),
-            (self.start_time_s, 1.0 / self.sample_rate_hz, self._next_sample),
-            (self.stop_time_s is not None, n_out, program.template.offsets[1] - n_out,
-             plan.power_columns()[0], s, cap0, slope))
-        if status < 0:
-            return None
-        self._next_sample = next_sample
-        found = (tau_e, plan.functions_hit(hit)) if status else None
-        pieces = [(times, plan.samples(s_tau, s_out))] if times.size else []
-        return t_new, found, pieces, [(g_tau, g_Q)] if g_tau.size else []
-
-    @staticmethod
-    def _first_crossing(prev: np.ndarray, G: np.ndarray):
-        """events.first_crossing of the rows [prev; G]."""
-        H = np.empty((G.shape[0] + 1, G.shape[1]))
-        H[0] = prev
-        H[1:] = G
-        return first_crossing(H)
-
-    # ------------------------------------------------------------------ exact extrema
-
-    def _segment_extrema(self, plan: SegmentPlan, t0: float, t_end: float, grid_q) -> None:
-        """Each quantity's largest and smallest value on the segment [t0, t_end], from its
-        values on the event grid (spacing <= event_step_s) and at the segment's ends (an
-        event, a breakpoint or the stop instant; values of this segment's mode).
-
-        A grid extremum inside the segment, or an end whose grid neighbour is within a grid
-        step's change of it, may hide the true extremum between grid points: it becomes a
-        candidate, refined at the end of :meth:`advance_to` (:meth:`_refine_candidates`)
-        if it can still beat the largest / smallest value found by then. The others are
-        exact values and are recorded as they are. The segments of one advance_to are
-        reduced together (:meth:`_grid_extrema`); here their values are collected."""
-        tau_end = t_end - t0
-        if kernels.ENABLED:
-            q_ends, slopes = plan.end_values()  # (from the states there)
-            g_tau, g_q, k_out, f_out = self._extrema_buffers(grid_q, q_ends.shape[1])
-            n = kernels.segment_extrema(g_tau, g_q, q_ends, tau_end, k_out, f_out)
-            self._segment_values.append((plan, t0, tau_end, n, slopes))
-            return
-        q_ends = plan.end_quantities()  # (from the states there)
-        ends = np.array([0.0, tau_end])
-        # the grid ends at the segment's end too: keep one of the two (distinct instants
-        # around a grid maximum bracket a zero of the derivative); chunk by chunk, so that
-        # only a chunk that has such a point is copied
-        taus, vals = [ends[:1]], [q_ends[:1]]
-        for g_tau, g_q in grid_q:
-            inner = (g_tau > 0.0) & (g_tau < tau_end - 1e-15)
-            if not inner.all():
-                g_tau, g_q = g_tau[inner], g_q[inner]
-            taus.append(g_tau)
-            vals.append(g_q)
-        taus.append(ends[1:])
-        vals.append(q_ends[1:])
-        tau = np.concatenate(taus)
-        Q = np.concatenate(vals)
-        n = len(tau)
-        # each column's first largest and first smallest value (columns reduced as
-        # contiguous rows of the transpose: numpy's reduction over axis 0 of a narrow
-        # (n, Q) array runs an inner loop of length Q, several times slower)
-        QT = np.ascontiguousarray(Q.T)
-        k = np.empty((2, QT.shape[0]), dtype=np.intp)  # (2, Q)
-        QT.argmax(axis=1, out=k[0])
-        QT.argmin(axis=1, out=k[1])
-        # kept until the end of advance_to: those values, their grid neighbours', the
-        # instants (not the whole grid)
-        ka, kb = np.maximum(k - 1, 0), np.minimum(k + 1, n - 1)
-        cols = np.arange(Q.shape[1])
-        self._segment_values.append((plan, t0, tau_end, n, k, Q[ka, cols], Q[k, cols],
-                                     Q[kb, cols], tau[ka], tau[k], tau[kb], None))
-
-    def _extrema_buffers(self, grid_q: list, n_cols: int) -> tuple:
-        """The kernels' inputs and outputs of the next segment's extrema: its grid values
-        as one (instants, quantities) pair and its rows of _segment_k / _segment_f."""
-        if len(grid_q) == 1:
-            g_tau, g_q = grid_q[0]
-        else:
-            g_tau = np.concatenate([g[0] for g in grid_q]) if grid_q else np.zeros(0)
-            g_q = np.concatenate([g[1] for g in grid_q]) if grid_q else np.zeros((0, n_cols))
-        return (np.ascontiguousarray(g_tau), np.ascontiguousarray(g_q), *self._extrema_rows())
-
-    def _extrema_rows(self) -> tuple:
-        """The next segment's rows of _segment_k / _segment_f (the extrema's outputs)."""
-        i = len(self._segment_values)
-        if i == self._segment_k.shape[0]:  # (room for twice as many segments)
-            self._segment_k = np.concatenate([self._segment_k, np.empty_like(self._segment_k)])
-            self._segment_f = np.concatenate([self._segment_f, np.empty_like(self._segment_f)])
-        return self._segment_k[i], self._segment_f[i]
-
     def _finish_compiled(self, plan: SegmentPlan, t0: float, t_end: float, grid_q) -> None:
-        """plan.commit_end and, in a braking, :meth:`_segment_extrema` of a taut-rope
+        """plan.commit_end and, in a braking, ExtremaTracker.segment_extrema of a taut-rope
         segment in one compiled call (SegmentPlan.finish)."""
         if self.stop_time_s is None:
             plan.finish(t_end - t0, None)
+            self._adopt_end(plan)
             return
-        slopes, n = plan.finish(t_end - t0, self._extrema_buffers(grid_q, self._extreme_hi.size))
-        self._segment_values.append((plan, t0, t_end - t0, n, slopes))
-
-    def _grid_extrema(self) -> None:
-        """The grid extrema of the segments collected by :meth:`_segment_extrema`, all of
-        them at once, in their order: per segment and column the first largest and the
-        first smallest grid value (row 0 / row 1 of the (segments, 2, Q) arrays), compared
-        with the largest / smallest value known before that segment."""
-        segs, self._segment_values = self._segment_values, []
-        if kernels.ENABLED:  # (the grid values are in the buffers of _segment_extrema)
-            S = len(segs)
-            (t_found, c_found, v_found, group, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start,
-             at_end) = kernels.grid_extrema(
-                self._segment_k[:S], self._segment_f[:S],
-                np.array([seg[3] for seg in segs], dtype=np.intp),
-                np.array([seg[1] for seg in segs], dtype=float),
-                self._extreme_hi, self._extreme_lo)
-            self._found_extrema.append((t_found, c_found, v_found))
-            if group.size:
-                self._candidates = _Candidates([(p, t, e, sl) for p, t, e, _, sl in segs],
-                                               group, c, sg, ta, tb, tc, fa, fb, fc, margin,
-                                               at_start, at_end)
-            return
-        # (segments, 2, Q) each: the grid extremum's index in its segment, the values at
-        # the grid point before it, at it and after it, and the three instants
-        k, fa, v, fb, ta, tk, tb = (np.stack([seg[i] for seg in segs]) for i in range(4, 11))
-        n = np.array([seg[3] for seg in segs])[:, None, None]
-        # the true extremum exceeds the grid value by less than a grid step's change
-        margin = np.maximum(np.abs(fb - v), np.abs(fa - v))
-        # the largest / smallest true value found before each segment
-        hi, lo = self._extreme_hi, self._extreme_lo  # (-inf / +inf at first)
-        before = np.empty_like(v)
-        before[0, 0], before[0, 1] = hi, -lo
-        np.maximum(np.maximum.accumulate(v[:-1, 0], axis=0), hi, out=before[1:, 0])
-        np.maximum(np.maximum.accumulate(-v[:-1, 1], axis=0), -lo, out=before[1:, 1])
-        sign = np.array([1.0, -1.0])[None, :, None]
-        worth = (sign * v + margin >= before) & (n >= 2)
-        keep = ~worth
-        t0 = np.array([seg[1] for seg in segs])[:, None, None]
-        cols = np.broadcast_to(np.arange(k.shape[2]), k.shape)
-        self._found_extrema.append(((t0 + tk)[keep], cols[keep], v[keep]))
-        np.maximum(hi, v[:, 0].max(axis=0), out=hi)
-        np.minimum(lo, v[:, 1].min(axis=0), out=lo)
-        # the candidates, in segment order (worth's entries in order are grouped so): one
-        # array per field over all of them, and each one's segment
-        if not worth.any():
-            return
-        group = np.broadcast_to(np.arange(len(segs))[:, None, None], k.shape)[worth]
-        self._candidates = _Candidates(
-            [seg[:3] + seg[11:] for seg in segs], group, cols[worth],
-            np.broadcast_to(sign, k.shape)[worth], ta[worth], tk[worth], tb[worth], fa[worth],
-            v[worth], fb[worth], margin[worth], k[worth] == 0, (k == n - 1)[worth])
-
-    def _refine_candidates(self) -> None:
-        """Locate the candidates' extrema (see :meth:`_segment_extrema`) that can still
-        beat the largest / smallest value found so far: Newton's method on the exact time
-        derivative; an end is the extremum only if the quantity moves away from it into
-        the segment (else the extremum lies between the end and its grid neighbour).
-        Refining only here, not segment by segment, skips the many local extrema a later,
-        larger one makes irrelevant.
-
-        Segment by segment, a refined value raises the largest / smallest value, which
-        can make a later segment's candidate irrelevant. The candidates that can beat the
-        values known before any refinement are refined all at once (segment.refine_extrema:
-        each one's result is its own), and then taken segment by segment as refined only
-        where they can still beat the values as raised by the segments before: the
-        result of refining one segment after the other, in one evaluation. With the
-        kernels on, all of it is one compiled call (:meth:`_refine_compiled`)."""
-        cand, self._candidates = self._candidates, None
-        if kernels.ENABLED and all(seg[3] is not None for seg in cand.segments):
-            self._found_extrema.append(self._refine_compiled(cand))
-            return
-        hopeful = self._hopeful_candidates(cand)
-        t_ex = np.zeros(cand.c.size)
-        v_ex = np.zeros(cand.c.size)
-        if hopeful.any():
-            # start at the vertex of the parabola through the three grid points (inside
-            # the segment), or halfway to the neighbour from an end
-            ta, tb, tc, fa, fb, fc = (x[hopeful] for x in (cand.ta, cand.tb, cand.tc,
-                                                           cand.fa, cand.fb, cand.fc))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                num = (tb - ta) ** 2 * (fb - fc) - (tb - tc) ** 2 * (fb - fa)
-                den = (tb - ta) * (fb - fc) - (tb - tc) * (fb - fa)
-                vertex = tb - 0.5 * num / den
-            start = np.where(np.isfinite(vertex) & (vertex > ta) & (vertex < tc), vertex,
-                             0.5 * (ta + tc))
-            group, c, sg = cand.group[hopeful], cand.c[hopeful], cand.sg[hopeful]
-            cuts = np.flatnonzero(np.diff(group)) + 1  # hopeful ones, segment by segment
-            requests = [(cand.segments[group[a]][0], ta[a:b], tc[a:b], start[a:b], c[a:b],
-                         sg[a:b]) for a, b in zip(np.r_[0, cuts], np.r_[cuts, group.size])]
-            t_ex[hopeful], v_ex[hopeful] = refine_extrema(requests)
-        t0 = np.array([seg[1] for seg in cand.segments])[cand.group]
-        self._found_extrema.append(_settle_candidates(
-            cand.group, cand.c, cand.sg, cand.tb, cand.fb, cand.margin, hopeful, t_ex, v_ex, t0,
-            self._extreme_hi, self._extreme_lo))
-
-    def _refine_compiled(self, cand: "_Candidates") -> tuple:
-        """:meth:`_refine_candidates` in one compiled call (kernels.refine_candidates),
-        from the rows of the candidates' segments (kernels.pack_brackets: each segment's
-        eigenvalues padded to the most modes of any of them, as segment._Brackets) and
-        their end slopes (known: the kernels' segment ends give them)."""
-        segs = cand.segments
-        used = np.unique(cand.group).tolist()
-        programs = {i: segs[i][0]._program() for i in used}
-        M = max(p.template.lam.size for p in programs.values())
-        Q, B = self._extreme_hi.size, len(self.model.brakes)
-        lam = np.zeros((len(segs), M), dtype=complex)
-        coef = np.zeros((len(segs), Q, 5 + 2 * M))
-        power = np.zeros((len(segs), 3, B))
-        slopes = np.zeros((len(segs), 2, Q))
-        for i, program in programs.items():
-            plan, tp = segs[i][0], program.template
-            kernels.pack_brackets(program._stacked, tp.lam, tp.nr, plan.data.n_out, lam[i],
-                                  coef[i])
-            power[i] = plan.power_brakes()
-            slopes[i] = segs[i][3]
-        return kernels.refine_candidates(
-            cand.group, cand.c, cand.sg, cand.ta, cand.tb, cand.tc, cand.fa, cand.fb, cand.fc,
-            cand.margin, cand.at_start, cand.at_end, np.array([seg[1] for seg in segs]),
-            slopes, self._extreme_hi, self._extreme_lo, lam, coef, power,
-            segs[used[0]][0].power_columns()[0], REFINE_POINTS)
-
-    def _hopeful_candidates(self, cand: "_Candidates") -> np.ndarray:
-        """Which candidates can beat the largest / smallest value known now and, at an end
-        of their segment, move into the segment (the quantity's slope there)."""
-        hi, lo = self._extreme_hi, self._extreme_lo
-        c, sg = cand.c, cand.sg
-        live = sg * cand.fb + cand.margin >= np.where(sg > 0, hi[c], -lo[c])
-        ends = live & (cand.at_start | cand.at_end)
-        if ends.any():
-            idx = np.flatnonzero(ends)
-            g, cj, sj = cand.group[idx], c[idx], sg[idx]
-            slopes = np.zeros((len(cand.segments), 2, self._extreme_hi.size))
-            for i in np.unique(g):  # (both directions of a segment share its slopes)
-                plan, _, _, known = cand.segments[i]
-                slopes[i] = plan.end_slopes() if known is None else known
-            live[idx] = np.where(cand.at_start[idx], sj * slopes[g, 0, cj],
-                                 -sj * slopes[g, 1, cj]) > 0
-        return live
-
-    def _attach_extrema(self, tel: Telemetry) -> Telemetry:
-        """Give each extremum found (times, columns, values) to the first sample of ``tel``
-        at or after it; those after its last sample wait for the next samples."""
-        if self._segment_values:
-            self._grid_extrema()
-        if self._candidates is not None:
-            self._refine_candidates()
-        found = self._found_extrema
-        if not found:
-            return tel
-        t, c, v = (np.concatenate([f[i] for f in found]) for i in range(3))
-        braking = tel.phase != PHASE_RUNNING
-        if not braking.any():
-            self._found_extrema = [(t, c, v)]
-            return tel
-        times = tel.time_s
-        k = np.searchsorted(times, t - _time_tolerance(times[-1]), side="left")
-        # the steady sample at the stop instant stays the steady motion's: an extremum at
-        # the stop belongs to the first sample of the braking
-        k = np.maximum(k, int(np.argmax(braking)))
-        here = k < len(times)
-        new = ExactExtrema(k[here].astype(np.int64), c[here].astype(np.int64), v[here], t[here])
-        if tel.extrema is not None and len(tel.extrema):
-            old = tel.extrema
-            new = ExactExtrema(*(np.concatenate([getattr(old, f), getattr(new, f)])
-                                 for f in ("sample", "column", "value", "time_s")))
-        tel.extrema = new
-        self._found_extrema = [(t[~here], c[~here], v[~here])] if (~here).any() else []
-        return tel
-
-    def _grid_origin(self, t0: float) -> tuple[float, float, int, int]:
-        """The event grid start + h j of a segment from t0: (start, h, the index j of its
-        first point after t0, sub). h = the sample interval / sub, h <= event_step_s."""
-        dt = 1.0 / self.sample_rate_hz
-        sub = max(1, math.ceil(dt / self._event_step - 1e-9))
-        h = dt / sub
-        start = self.start_time_s
-        return start, h, math.floor((t0 - start) / h + 1e-9) + 1, sub
-
-    def _grid(self, t0: float, t_from: float, t_to: float) -> tuple[np.ndarray, np.ndarray, float]:
-        """Event-detection instants in (t_from, t_to]: the sample instants, each sample
-        interval split evenly so that no spacing exceeds ``event_step_s``, and t_to; as
-        clock times and as times tau since the segment start t0; and the grid step (of
-        all but the last point).
-
-        tau is computed from small numbers (not as grid - t0), so that it is evenly spaced
-        to round-off whatever the clock reads: a node that ran for hours keeps the fast
-        evaluation of uniform grids (modal.py). Both depend only on the segment, not on
-        how it is cut into chunks."""
-        start, h, j_seg, _ = self._grid_origin(t0)
-        j0 = math.floor((t_from - start) / h + 1e-9) + 1
-        j1 = math.floor((t_to - start) / h + 1e-9)
-        j = np.arange(j0, j1 + 1)
-        grid = start + h * j  # increasing: the points inside (t_from, t_to) are a range
-        lo = int(grid.searchsorted(t_from, side="right"))
-        hi = int(grid.searchsorted(t_to, side="left"))
-        n = max(hi - lo, 0)
-        g = np.empty(n + 1)
-        g[:n] = grid[lo:lo + n]
-        g[n] = t_to
-        tau = np.empty(n + 1)
-        np.multiply(h, j[lo:lo + n] - j_seg, out=tau[:n])
-        tau[:n] += (start + h * j_seg) - t0
-        tau[n] = _end_tau(start, h, j_seg, t0, t_to)
-        return g, tau, h
+        extrema = self._extrema
+        slopes, n = plan.finish(t_end - t0, extrema.buffers(grid_q, extrema.hi.size))
+        self._adopt_end(plan)
+        extrema.add(plan, t0, t_end - t0, n, slopes)
 
     # ------------------------------------------------------------------ switching
 
@@ -1234,143 +748,46 @@ class BrakingSimulator:
                 # the stretched slack rope's elongation reaches zero: it is loose from here
                 # on and can only become taut by straightening again
                 self._x[mdl.idelta] = 0.0
-                self._slack_watch = SLACK_LOOSE
+                self._rope.set_loose()
                 self._record(t, "loose", "rope", "slack rope's elongation at zero")
             elif h.kind in ("refresh_shorter", "refresh_longer"):
-                self._refresh_rope(-1 if h.kind == "refresh_shorter" else 1)
+                self._hook_const += self._rope.refresh(
+                    -1 if h.kind == "refresh_shorter" else 1, self._x, mdl.idelta)
             elif h.kind in DRIVE_EVENT_KINDS:
                 self._drive_event(t, h)
         self._resolve_modes(t, zero_speed)
         self._update_phase(t)
 
-    def _refresh_rope(self, step: int) -> None:
-        """Move the rope's elastic length to the next band, keeping the strain (the
-        tension) and the hook position continuous: delta = eps (l + 2 l_d)."""
-        mdl = self.model
-        old = self._bucket_length(self._bucket)
-        self._bucket += step
-        new = self._bucket_length(self._bucket)
-        d_old = self._x[mdl.idelta]
-        self._x[mdl.idelta] = d_old * new / old
-        self._hook_const += self._x[mdl.idelta] - d_old
-
     def _set_slack(self, t: float) -> None:
-        self._taut = False
-        self._slack_watch = SLACK_STRETCHED if self._x[self.model.idelta] > 0.0 else SLACK_LOOSE
+        self._rope.set_slack(self._x[self.model.idelta])
         self._record(t, "slack", "rope")
 
     def _set_taut(self, t: float) -> None:
-        self._taut = True
-        self._slack_watch = ""
-        self._bucket = self._bucket_for(self._theta5)
+        self._rope.set_taut(self._theta5)
         self._record(t, "taut", "rope")
 
-    def _bucket_for(self, theta5: float) -> int:
-        L = self._current_length(theta5)
-        return int(np.round(np.log(L / self._L_stop) / np.log1p(self._tol)))
-
-    def _T_row(self) -> np.ndarray:
-        return self._rope_rows()[0]
-
     def _rope_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The rope tension row as the rope is now (taut or slack, its band), the bodies'
-        torque rows with it (CraneModel.body_torque_rows) and the resistance's capacity
-        row; kept per rope state of the run (read-only: shared by the callers)."""
-        key = (self._taut, self._bucket if self._taut else 0)
-        rows = self._rope_rows_of.get(key)
-        if rows is None:
-            mdl = self.model
-            T_row = (mdl.tension_row(self._bucket_length(self._bucket)) if self._taut
-                     else np.zeros(mdl.size))
-            rows = (T_row, mdl.body_torque_rows(T_row), mdl.resistance_capacity_row(T_row))
-            for r in rows:
-                r.setflags(write=False)
-            self._rope_rows_of[key] = rows
-        return rows
+        """RopeState.rows of the rope now (tension row, bodies' torque rows, resistance's
+        capacity row)."""
+        return self._rope.rows(self.model)
 
     def _holding_torque(self, body: int) -> float:
         """Sum of all torques on ``body`` except its brake / resistance (drum axis)."""
         return float(self._rope_rows()[1][body] @ self._x)
 
-    def _capacity_now(self, body: int, t: float) -> float:
-        if body in self._brake_of_body:
-            return self._capacity(body, t)[0]
-        return float(self._rope_rows()[2] @ self._x)
-
     def _resolve_modes(self, t: float, zero_speed: set) -> None:
-        """Make the friction states consistent with the state at time t."""
+        """Make the friction states consistent with the state at time t (friction.py)."""
         mdl = self.model
-        if self._taut and self._T_row() @ self._x < 0.0:
+        if self._rope.taut and self._rope_rows()[0] @ self._x < 0.0:
             self._set_slack(t)
         # the torque rows for the rope as it is now (taut or slack, its band): the same
         # throughout the loop, which changes only friction states
         T_row, torque_rows, resist_row = self._rope_rows()
-        if kernels.ENABLED:
-            self._resolve_compiled(t, zero_speed, torque_rows, resist_row)
-            return
         brake_caps = {body: self._capacity(body, t)[0] for body in self._brake_of_body}
-        for _ in range(4):
-            changed = False
-            for body in self._friction_bodies:
-                s = self._state[body]
-                w = self._x[mdl.w_index(body)]
-                tq = float(torque_rows[body] @ self._x)  # as _holding_torque(body)
-                cap = (brake_caps[body] if body in brake_caps
-                       else float(resist_row @ self._x))  # _capacity_now
-                name = mdl.body_names[body]
-                if s == STUCK:
-                    if abs(tq) > cap:
-                        self._state[body] = 1 if tq > 0 else -1
-                        self._record(t, "slip", name, f"holding torque {tq:.1f} > capacity {cap:.1f} N m")
-                        changed = True
-                elif body in zero_speed:
-                    if abs(tq) <= cap and (cap > 0.0 or tq == 0.0):
-                        self._state[body] = STUCK
-                        self._x[mdl.w_index(body)] = 0.0
-                        self._record(t, "stick", name, f"holding torque {tq:.1f} <= capacity {cap:.1f} N m")
-                        changed = True
-                    else:
-                        new = 1 if tq > cap else -1
-                        if new != s:
-                            self._record(t, "reverse", name, f"torque {tq:.1f} N m beyond capacity {cap:.1f}")
-                            changed = True
-                        self._state[body] = new
-                    zero_speed.discard(body)
-                elif w != 0.0 and (1 if w > 0 else -1) != s:
-                    self._state[body] = 1 if w > 0 else -1  # a direction change not seen as an event
-                    changed = True
-            if not changed:
-                break
-
-    def _resolve_compiled(self, t: float, zero_speed: set, torque_rows: np.ndarray,
-                          resist_row: np.ndarray) -> None:
-        """:meth:`_resolve_modes`' loop in one compiled call (kernels.resolve_friction)."""
-        mdl, bodies = self.model, self._friction_bodies
-        key = (id(torque_rows), tuple(bodies))  # (the rope rows are kept: _rope_rows)
-        parts = self._friction_rows_of.get(key)
-        if parts is None:
-            parts = self._friction_rows_of[key] = (
-                np.ascontiguousarray(torque_rows[bodies]), np.array(resist_row),
-                np.array([b in self._brake_of_body for b in bodies], dtype=bool),
-                np.array([mdl.w_index(b) for b in bodies], dtype=np.intp),
-                torque_rows)  # (kept alive with its parts, so that its id stays its own)
-        rows, resist, is_brake, wi, _ = parts
-        state = np.array([self._state[b] for b in bodies], dtype=np.int64)
-        caps = np.array([self._capacity(b, t)[0] if b in self._brake_of_body else 0.0
-                         for b in bodies])
-        zero = np.array([b in zero_speed for b in bodies], dtype=bool)
-        out = np.empty((4 * len(bodies), 4))
-        n = kernels.resolve_friction(state, self._x, rows, resist, caps, is_brake, wi, zero, out)
-        for b, s in zip(bodies, state.tolist()):
-            self._state[b] = s
-        for kind, j, tq, cap in out[:n].tolist():
-            name = mdl.body_names[bodies[int(j)]]
-            if kind == kernels.SLIP:
-                self._record(t, "slip", name, f"holding torque {tq:.1f} > capacity {cap:.1f} N m")
-            elif kind == kernels.STICK:
-                self._record(t, "stick", name, f"holding torque {tq:.1f} <= capacity {cap:.1f} N m")
-            else:
-                self._record(t, "reverse", name, f"torque {tq:.1f} N m beyond capacity {cap:.1f}")
+        for kind, body, tq, cap in self._friction.resolve(
+                mdl, self._state, self._x, self._friction_bodies, brake_caps, torque_rows,
+                resist_row, zero_speed):
+            self._record(t, kind, mdl.body_names[body], describe_friction(kind, tq, cap))
 
     def _update_phase(self, t: float) -> None:
         # the working brakes are those dropped and not failed: after the stop every brake
@@ -1410,35 +827,32 @@ class BrakingSimulator:
     def drive_mode(self) -> str:
         """The drive now: "pi" (speed loop within its limit), "limit+" / "limit-" (at the
         torque limit) or "off" (power removed). The analytic steady motion counts as "pi"."""
-        return self._drive_mode
+        return self.drive.mode
 
     @property
     def motor_torque_Nm(self) -> float:
         """The drive's motor torque now, on the motor shaft (N m, + hoisting)."""
         if not self._dynamic:
             return self._motor_torque / self.model.i_g
-        if self._drive_mode == DRIVE_RAMP:
-            return self._ramp_torque(self.time_s) / self.model.i_g
-        w_ref, _ = self._reference.at(self.time_s)
-        return self._drive.torque(self._drive_mode, w_ref, self._x) / self.model.i_g
+        return self.drive.motor_torque(self.time_s, self._x) / self.model.i_g
 
     @property
     def speed_reference_rpm(self) -> float:
         """The drive's speed reference now, on the motor shaft (rpm)."""
-        return self._reference.at(self.time_s)[0] * self.model.i_g / RPM
+        return self.drive.reference.at(self.time_s)[0] * self.model.i_g / RPM
+
+    @property
+    def stop_category(self) -> int:
+        return self.drive.stop_category
 
     def _init_drive(self) -> None:
-        self._drive = self._crane_parts["drive"]  # (DriveLoop.from_config of this crane)
-        self.stop_category = stop_category(self.config)
-        self._dynamic = False        # False: the analytic steady motion (_run_steady)
-        self._drive_mode = DRIVE_PI  # the steady motion is the PI loop in equilibrium
-        self._reference = SpeedReference(self.start_time_s, self._w0)
-        self._pending_commands: list = []  # [(t, rpm, how late)], in time order
-        self._brake_drop_s: float | None = None  # the brakes' capacity profile starts here
-        self._power_off_s: float | None = None   # category 1: power removal, scheduled
-        self._brake_speed_sign = 0   # category 1: direction of the motor speed watched (0: none)
-        self._reference_reached_s: float | None = None
-        self._ramp = (0.0, 0.0, 0.0)  # category 1 torque ramp-down: (start, torque, slope)
+        self._dynamic = False  # False: the analytic steady motion (_run_steady)
+        limits = tuple((self.config.rope_length_m - length) / self.model.r for length in
+                       (self.config.rope.upper_limit_rope_length_m,
+                        self.config.rope.lower_limit_rope_length_m))
+        #: the drive's state machine (drive.py)
+        self.drive = DriveControl(self._crane_parts["drive"], stop_category(self.config),
+                                  self.start_time_s, self._w0, self.model, limits, self._record)
 
     def _apply_speed_command(self, command: SpeedCommand, t_s: float) -> Event:
         rpm = float(command.rpm)
@@ -1447,17 +861,13 @@ class BrakingSimulator:
         t = max(float(t_s), self.time_s)
         late = self.time_s - float(t_s)
         if t <= self.time_s and not self._stop_due_by(t):  # at the model time: act now
-            if not self._dynamic and self.model.drum_speed(rpm) != self._reference.target:
+            if not self._dynamic and self.drive.changes_reference(rpm):
                 self._enter_dynamic(t)
-            event = self._speed_command_now(t, rpm, late)
+            event = self.drive.command_now(t, rpm, late, self.stop_time_s is not None)
             if self._dynamic:
-                self._settle_drive_mode(t)
-                self._resolve_modes(t, set())
-                self._update_phase(t)
+                self._settle_modes(t)
             return event
-        self._pending_commands.append((t, rpm, late))
-        self._pending_commands.sort(key=lambda c: c[0])  # stable: equal times keep their order
-        return Event(t, "speed_command", "drive", f"{rpm:g} rpm: scheduled")
+        return self.drive.schedule(t, rpm, late)
 
     def _stop_due_by(self, t: float) -> bool:
         """A stop (the emergency stop or, on the steady path, the limit switch) is due at or
@@ -1467,193 +877,37 @@ class BrakingSimulator:
         limit = not self._dynamic and self._limit_time is not None and self._limit_time <= t + tol
         return due or limit
 
-    def _speed_command_now(self, t: float, rpm: float, late: float) -> Event:
-        """A speed command at the model time t: the reference ramps to it (drive.py), or it
-        is ignored after a stop (a stop ends the run's motion until a reset)."""
-        late_text = f", applied {late * 1e3:.3f} ms late" if late > 0 else ""
-        if self.stop_time_s is not None:
-            self._record(t, "speed_command", "drive", f"ignored: {rpm:g} rpm after the "
-                         f"category {self.stop_category} stop{late_text}")
-            return self._events[-1]
-        w = self.model.drum_speed(rpm)
-        if w == self._reference.target:
-            self._record(t, "speed_command", "drive", f"{rpm:g} rpm: unchanged{late_text}")
-            return self._events[-1]
-        d = self._drive
-        self._reference.ramp_to(t, w, d.accel, d.decel)
-        self._record(t, "speed_command", "drive", f"{rpm:g} rpm, reached at "
-                     f"{self._reference.pieces[-1][0]:.6f} s{late_text}")
-        return self._events[-1]
-
-    def _steady_left_at(self, t_to: float, stop) -> float | None:
-        """The first speed command in (model time, t_to] that changes the reference and
-        comes before the stop (the analytic steady path ends there); the commands before
-        it that change nothing are recorded."""
-        while self._pending_commands:
-            t, rpm, late = self._pending_commands[0]
-            if t > t_to or (stop is not None and t >= stop[0]):
-                return None
-            if self.model.drum_speed(rpm) != self._reference.target:
-                return t
-            self._pending_commands.pop(0)
-            self._speed_command_now(t, rpm, late)
-        return None
-
-    def _stop_drive(self, t: float) -> None:
-        """What the drive and the brakes do at the stop (IEC 60204-1 stop categories)."""
-        if self.stop_category == 0:  # the paper: power off, brakes drop at once
-            self._drive_mode = DRIVE_OFF
-            self._drop_brakes(t)
-            return
-        d = self._drive
-        self._pending_commands = [c for c in self._pending_commands if c[0] <= t]
-        self._reference.ramp_to(t, 0.0, d.accel, d.decel)
-        self._record(t, "controlled_stop", "drive", f"category {self.stop_category}: "
-                     f"decelerating to 0 rpm by {self._reference.pieces[-1][0]:.6f} s")
-        if self.stop_category == 1:
-            motor = self._x[self.model.w_index(self.model.motor)]
-            if abs(motor) <= d.brake_speed:
-                self._drop_brakes(t)
-            else:
-                self._brake_speed_sign = 1 if motor > 0 else -1
-
     def _drop_brakes(self, t: float) -> None:
         """The brake actuators are switched off at t: each brake's delay t_bs and ramp t_ba
-        start here. In a category 1 stop the drive keeps its torque until the brakes are
-        set, t_bs + t_ba of the slowest configured brake later (the drive does not know
-        whether a brake works: it removes power after its brake-closing time)."""
-        mdl = self.model
-        self._brake_drop_s = t
+        start here (a brake dropped already keeps its own origin); the drive's part:
+        DriveControl.brakes_dropped."""
         tol = _time_tolerance(t)
-        for lining in self._linings:  # (one dropped already keeps its own origin)
+        for lining in self._linings:
             lining.drop(t, tol)
         self._refresh_breakpoints()
-        self._brake_speed_sign = 0
-        if self.stop_category == 1:
-            speed = self._x[mdl.w_index(mdl.motor)] * mdl.i_g / RPM
-            self._power_off_s = t + max(bk.delay_s + bk.ramp_s for bk in mdl.brakes)
-            self._record(t, "brakes_dropped", "drive", f"motor speed {speed:.3f} rpm; power "
-                         f"removed at {self._power_off_s:.6f} s")
+        self.drive.brakes_dropped(t, self._x, self.model.brakes)
 
-    def _cut_power(self, t: float) -> None:
-        """Category 1, the brakes set: ramp the torque down (drive.torque_ramp_down_s), then
-        remove power."""
-        d = self._drive
-        if self._drive_mode != DRIVE_RAMP and d.ramp_down_s > 0.0:
-            torque = d.torque(self._drive_mode, self._reference.at(t)[0], self._x)
-            self._ramp = (t, torque, -torque / d.ramp_down_s)
-            self._drive_mode = DRIVE_RAMP
-            self._power_off_s = t + d.ramp_down_s
-            self._record(t, "torque_ramp_down", "drive", f"from {torque / self.model.i_g:.1f} "
-                         f"N m to 0 by {self._power_off_s:.6f} s")
-            return
-        self._power_off_s = None
-        self._drive_mode = DRIVE_OFF
-        self._record(t, "power_off", "drive", "brakes set: motor torque removed")
-
-    def _ramp_torque(self, t: float) -> float:
-        t_start, torque, slope = self._ramp
-        return torque + slope * (t - t_start)
-
-    def _settle_drive_mode(self, t: float) -> None:
-        """Make the drive's mode consistent with the state at t: the PI output beyond the
-        limit saturates, a saturated loop whose output is back within it leaves."""
-        d, mode = self._drive, self._drive_mode
-        if mode in (DRIVE_OFF, DRIVE_RAMP):
-            return
-        u = d.output(self._reference.at(t, _time_tolerance(t))[0], self._x)
-        if mode == DRIVE_PI and abs(u) > d.torque_limit:
-            self._set_saturated(t, 1 if u > 0 else -1)
-        elif mode != DRIVE_PI and saturation_sign(mode) * u < d.torque_limit:
-            self._set_unsaturated(t)
-
-    def _set_saturated(self, t: float, sign: int) -> None:
-        self._drive_mode = saturated_mode(sign)
-        limit = sign * self._drive.torque_limit / self.model.i_g
-        self._record(t, "torque_limit", "drive",
-                     f"motor torque at {limit:+.1f} N m; integrator held")
-
-    def _set_unsaturated(self, t: float) -> None:
-        self._drive_mode = DRIVE_PI
-        self._record(t, "torque_limit_end", "drive", "speed loop within its torque limit")
-
-    def _drive_key(self, stuck: frozenset) -> tuple:
-        """The drive's part of a mode key: its mode and the event functions it watches."""
-        watch_upper = watch_lower = False
-        if self.stop_time_s is None and self.model.drum not in stuck:
-            # (at a limit: watched, it fires if the motion goes on beyond it)
-            watch_upper, watch_lower = (self._theta5 <= self._limit_angle("upper"),
-                                        self._theta5 >= self._limit_angle("lower"))
-        return (self._drive_mode, self._brake_speed_sign, watch_upper, watch_lower)
-
-    def _limit_angle(self, which: str) -> float:
-        """Drum angle (from the run's start) at which the rope reaches a limit switch."""
-        rope = self.config.rope
-        length = (rope.upper_limit_rope_length_m if which == "upper"
-                  else rope.lower_limit_rope_length_m)
-        return (self.config.rope_length_m - length) / self.model.r
-
-    def _drive_event_rows(self, key) -> list:
-        """The drive's event functions of mode ``key``: (kind, body, level-0 row, level-1 row),
-        full state; their constant and time parts: _drive_event_polynomial."""
-        mdl, d = self.model, self._drive
-        mode, brake_sign, watch_upper, watch_lower = key[5]
-        rows = []
-        unit = np.eye(mdl.size)
-        motor = unit[d.motor_w]
-        if mode == DRIVE_PI:  # +-(Kp (w_ref - w_m) + I) - T_max
-            for sign in (1, -1):
-                rows.append((EV_SATURATE, sign, sign * (unit[d.integrator] - d.kp * motor), None))
-        elif mode not in (DRIVE_OFF, DRIVE_RAMP):  # T_max - s (Kp (w_ref - w_m) + I_held)
-            sign = saturation_sign(mode)
-            rows.append((EV_UNSATURATE, sign, sign * d.kp * motor, None))
-        if brake_sign:  # w_brake - s w_m: the speed falls to the brake-drop speed
-            rows.append((EV_BRAKE_SPEED, brake_sign, -brake_sign * motor, None))
-        drum = unit[mdl.w_index(mdl.drum)]  # integrated: the drum angle since the segment start
-        zero = np.zeros(mdl.size)
-        if watch_upper:
-            rows.append((EV_LIMIT_UPPER, -1, zero, drum))
-        if watch_lower:
-            rows.append((EV_LIMIT_LOWER, -1, zero, -drum))
-        return rows
-
-    def _drive_event_polynomial(self, f, t0: float) -> tuple:
-        """(p0, p1, p2) of drive event function ``f`` on the segment from t0 (the state now)."""
-        d = self._drive
-        w_ref, slope = self._reference.at(t0, _time_tolerance(t0))
-        if f.kind == EV_SATURATE:
-            return (f.body * d.kp * w_ref - d.torque_limit, f.body * d.kp * slope, 0.0)
-        if f.kind == EV_UNSATURATE:
-            held = self._x[d.integrator]
-            return (d.torque_limit - f.body * (d.kp * w_ref + held), -f.body * d.kp * slope, 0.0)
-        if f.kind == EV_BRAKE_SPEED:
-            return (d.brake_speed, 0.0, 0.0)
-        if f.kind == EV_LIMIT_UPPER:
-            return (-(self._limit_angle("upper") - self._theta5), 0.0, 0.0)
-        return (self._limit_angle("lower") - self._theta5, 0.0, 0.0)
+    def _settle_modes(self, t: float) -> None:
+        """The drive's mode, the friction states and the phase made consistent at t."""
+        self.drive.settle(t, self._x)
+        self._resolve_modes(t, set())
+        self._update_phase(t)
 
     def _drive_event(self, t: float, hit) -> None:
         if hit.kind == EV_SATURATE:
-            self._set_saturated(t, hit.body)
+            self.drive.saturate(t, hit.body)
         elif hit.kind == EV_UNSATURATE:
-            self._set_unsaturated(t)
+            self.drive.unsaturate(t)
         elif hit.kind == EV_BRAKE_SPEED:
             self._drop_brakes(t)
         elif self.stop_time_s is None:  # a limit switch: the stop (its category's)
             which = "upper" if hit.kind == EV_LIMIT_UPPER else "lower"
             self._start_braking(t, "limit_switch", f"{which} limit switch")
 
-    def _drive_times(self) -> list:
-        """The instants the drive acts at (a stop, a command, power removal, a ramp end)."""
-        times = [c[0] for c in self._pending_commands]
-        if self._pending_stop is not None:
-            times.append(self._pending_stop[0])
-        if self._power_off_s is not None:
-            times.append(self._power_off_s)
-        return times + self._reference.boundaries_after(self.start_time_s)
-
     def _next_drive_time(self, t0: float) -> float:
-        later = [t for t in self._drive_times() if t > t0 + 1e-15]
+        pending = self._pending_stop[0] if self._pending_stop is not None else None
+        after = t0 + _time_tolerance(t0)
+        later = [t for t in self.drive.times(pending) if t > after]
         return min(later) if later else np.inf
 
     def _handle_due_drive_times(self, t: float) -> None:
@@ -1665,31 +919,13 @@ class BrakingSimulator:
             _, source, detail = self._pending_stop
             self._start_braking(t, source, detail)
             acted = True
-        if self._power_off_s is not None and self._power_off_s <= t + tol:
-            self._cut_power(t)
-            acted = True
-        while self._pending_commands and self._pending_commands[0][0] <= t + tol:
-            _, rpm, late = self._pending_commands.pop(0)
-            self._speed_command_now(t, rpm, late)
-            acted = True
-        if self._reference.reaches_target_at(t, tol) and t != self._reference_reached_s:
-            self._reference_reached_s = t  # (recorded once: the next segment starts here too)
-            rpm = self._reference.target * self.model.i_g / RPM
-            self._record(t, "speed_reference", "drive", f"at {rpm:g} rpm")
-            acted = True
-        if acted or any(abs(b - t) <= tol for b in self._reference.boundaries_after(t - 2 * tol)):
-            self._settle_drive_mode(t)
-            self._resolve_modes(t, set())
-            self._update_phase(t)
+        if self.drive.act_due(t, tol, self._x, self.stop_time_s is not None) or acted:
+            self._settle_modes(t)
 
     # ------------------------------------------------------------------ actions (apply)
 
     def _lining_named(self, name: str) -> BrakeLining:
-        for lining in self._linings:
-            if lining.name == name:
-                return lining
-        raise ValueError(f"unknown brake {name!r}; allowed: "
-                         + ", ".join(ln.name for ln in self._linings))
+        return lining_named(self._linings, name)
 
     def _next_boundary(self, t0: float) -> float:
         """The next instant after t0 where something from outside acts: an action, or a
@@ -1724,23 +960,10 @@ class BrakingSimulator:
 
     def _act(self, t: float, action: Action, late: str) -> None:
         """One brake action at the model time t."""
-        mdl = self.model
         lining = self._lining_named(action.brake)
-        tol = _time_tolerance(t)
-        if isinstance(action, BrakeRelease):
-            changed = lining.lift(t, tol) if action.released else lining.drop(t, tol)
-            effect = ("" if changed else "no change: already " +
-                      ("released" if action.released else "dropped"))
-        else:
-            changed, notes = True, []
-            if action.failed is not None or action.capacity_factor is not None:
-                lining.set_capacity(action.failed, action.capacity_factor)
-                notes.append(f"capacity {lining.capacity_Nm / mdl.i_g:.1f} N m from here")
-            if action.delay_s is not None:
-                notes.append("delay_s " + lining.set_delay(t, action.delay_s, tol))
-            effect = "; ".join(notes)
+        changed, effect = act_on_lining(lining, action, t, _time_tolerance(t), self.model.i_g)
         kind = "brake_release" if isinstance(action, BrakeRelease) else "brake_fault"
-        self._record(t, kind, action.brake, _action_detail(action, late),
+        self._record(t, kind, action.brake, action_detail(action, late),
                      {"action": action_to_dict(action), "effect": effect})
         zero_speed = self._sync_brake(lining)
         if (not self._dynamic and isinstance(action, BrakeRelease) and not action.released
@@ -1751,7 +974,7 @@ class BrakingSimulator:
             self._enter_dynamic(t)
         if self._dynamic:
             self._refresh_breakpoints()
-            self._settle_drive_mode(t)
+            self.drive.settle(t, self._x)
             self._resolve_modes(t, zero_speed)
             self._update_phase(t)
 
@@ -1781,127 +1004,26 @@ class BrakingSimulator:
         return {lining.body} if w == 0.0 else set()
 
     def _refresh_breakpoints(self) -> None:
-        self._breakpoints = sorted({t for ln in self._linings if ln.body in self._brake_of_body
-                                    for t in ln.breakpoints()})
+        self._breakpoints = capacity_breakpoints(self._linings, self._brake_of_body)
 
     # ------------------------------------------------------------------ watches, outcomes
 
     def _watched_lengths(self) -> list:
-        """(rope length, +1 paying out / -1 winding up through it, what, detail) watched on
-        the integrated motion (built once: it is asked for every segment; the limit switches
-        are the drive's event functions, drive.py)."""
+        """The rope lengths watched on the integrated motion (outcomes.watched_lengths; built
+        once: it is asked for every segment)."""
         cache = self.__dict__.get("_watch_cache")
         if cache is None:
-            cache = self.__dict__["_watch_cache"] = self._build_watched_lengths()
+            cache = self.__dict__["_watch_cache"] = watched_lengths(self._limits)
         return cache
 
-    def _build_watched_lengths(self) -> list:
-        lim = self._limits
-        out = []
-        out.append((lim.max_rope_length_m, 1, "load_dropped",
-                    f"the rope is fully paid out (rope length {lim.max_rope_length_m:g} m, "
-                    "safety.max_rope_length_m)"))
-        if np.isfinite(lim.ground_rope_length_m):
-            out.append((lim.ground_rope_length_m, 1, "load_dropped",
-                        f"the load reached the ground (rope length {lim.ground_rope_length_m:g} m, "
-                        "safety.ground_rope_length_m)"))
-        return out
-
-    def _rope_watch(self, plan: SegmentPlan, t0: float, t_new: float, found, pieces, grid_q):
-        """Cut the segment where the rope length crosses a watched length (_watched_lengths).
-
-        Checked from the segment's end state: within a segment the rope's elastic length
-        moves by less than its band (``rope_length_tolerance``; the refresh events end the
-        segment), so a crossing that turns back within one segment is not missed unless a
-        watched length lies inside that band's turn. The crossing is located by Newton's
-        method on the exact drum angle. Returns the (possibly shortened) segment."""
-        mdl = self.model
-        if t_new <= t0:
-            return t_new, found, pieces, grid_q, None
-        watched = self._watched_in_reach(plan)
-        if not watched:  # (the common case)
-            return t_new, found, pieces, grid_q, None
-        l_run = self.config.rope_length_m
-
-        def length_at(tau):
-            ev = plan.evaluate_point(tau)
-            X, th, _ = plan.full(ev)
-            return l_run - mdl.r * th[0], -mdl.r * X[0, mdl.w_index(mdl.drum)]
-
-        l_a = l_run - mdl.r * plan.theta5_0
-        l_b, _ = length_at(t_new - t0)
-        hit = None
-        for length, sign, what, detail in watched:
-            fa, fb = sign * (l_a - length), sign * (l_b - length)
-            if not (fa < 0.0 <= fb):
-                continue
-            tau = locate_root(lambda x: tuple(sign * v for v in
-                                              (length_at(x)[0] - length, length_at(x)[1])),
-                              0.0, t_new - t0, fa, fb)
-            if hit is None or tau < hit[0]:
-                hit = (tau, what, detail)
-        if hit is None:
-            return t_new, found, pieces, grid_q, None
-        t_x = t0 + hit[0]
-        kept, dropped = [], 0
-        for times, sub in pieces:  # the samples after the crossing are not this segment's
-            keep = times <= t_x + _time_tolerance(t_x)
-            dropped += int((~keep).sum())
-            if keep.any():
-                kept.append((times[keep], {k: v[keep] for k, v in sub.items()}))
-        self._next_sample -= dropped
-        grid_q = [(tau[tau < hit[0]], q[tau < hit[0]]) for tau, q in grid_q]
-        return t_x, None, kept, grid_q, (t_x, hit[1], hit[2])
-
     def _judge_segment(self, t0: float, grid_q) -> None:
-        """Overload and overspeed on the segment's event grid (spacing <= event_step_s):
-        the first grid instant beyond a limit."""
+        """Overload and overspeed on the segment's event grid (outcomes.first_beyond_limits)."""
         facts = self._outcomes.facts
         if "overload" in facts and "runaway" in facts:
             return
-        mdl, lim = self.model, self._limits
-        S = mdl.m - 1
-        for tau, Q in grid_q:
-            if not tau.size:
-                continue
-            if kernels.ENABLED:
-                if kernels.within_limits(Q, S, lim.shaft_torque_Nm, lim.rope_force_N,
-                                         lim.overspeed_rad_s):
-                    continue  # (the common case, in one pass)
-            elif (np.abs(Q[:, :S]).max(initial=0.0) <= lim.shaft_torque_Nm
-                    and Q[:, S].max() <= lim.rope_force_N
-                    and np.abs(Q[:, -2]).max() <= lim.overspeed_rad_s):
-                continue  # (the common case, in three reductions)
-            if "overload" not in facts:
-                shaft = np.abs(Q[:, :S]) > lim.shaft_torque_Nm
-                rope = Q[:, S] > lim.rope_force_N
-                over = shaft.any(axis=1) | rope
-                if over.any():
-                    k = int(np.argmax(over))
-                    if rope[k]:
-                        what = (f"rope force {Q[k, S]:.0f} N beyond "
-                                f"safety.design_limits.rope_force_N = {lim.rope_force_N:g}")
-                    else:
-                        j = int(np.argmax(shaft[k]))
-                        what = (f"shaft {mdl.shaft_names[j]} torque {Q[k, j]:.1f} N m beyond "
-                                f"safety.design_limits.shaft_torque_Nm = {lim.shaft_torque_Nm:g}")
-                    self._note_outcome("overload", t0 + float(tau[k]), what)
-            if "runaway" not in facts:
-                fast = np.abs(Q[:, -2]) > lim.overspeed_rad_s
-                if fast.any():
-                    k = int(np.argmax(fast))
-                    self._note_outcome("runaway", t0 + float(tau[k]),
-                                       f"drum speed {Q[k, -2]:.3f} rad/s beyond "
-                                       f"safety.overspeed_factor x n_e = {lim.overspeed_rad_s:.3f} rad/s")
-
-    def _judge_steady(self) -> None:
-        """The steady motion's constant loads against the design limits (at the run's start)."""
-        mdl, lim = self.model, self._limits
-        torques = np.abs(self._x_run[mdl.iq] * mdl.k / mdl.i_g)
-        if torques.max(initial=0.0) > lim.shaft_torque_Nm or mdl.m_Q * mdl.g > lim.rope_force_N:
-            self._note_outcome("overload", self.start_time_s,
-                               "the steady motion's loads are beyond the design limits "
-                               "(safety.design_limits.*)")
+        for name, t, what in first_beyond_limits(grid_q, t0, facts, self.model.shaft_names,
+                                                 self._limits, kernels.ENABLED):
+            self._note_outcome(name, t, what)
 
     def _after_segment(self, plan: SegmentPlan, t: float, crossing) -> None:
         """What the segment's end brings besides the friction/rope events: a watched rope
@@ -1914,7 +1036,7 @@ class BrakingSimulator:
             self._ended_at = t_x
             return
         mdl = self.model
-        if self._drive_mode == DRIVE_OFF and "runaway" not in self._outcomes.facts:
+        if self.drive.mode == DRIVE_OFF and "runaway" not in self._outcomes.facts:
             wi = mdl.w_index(mdl.drum)
             w0, w1 = plan.x0[wi], self._x[wi]
             if w1 < 0.0 and w1 < w0 and not any(
@@ -1943,9 +1065,9 @@ class BrakingSimulator:
         while self._pending_actions and self._pending_actions[0][0] <= t_end:
             t, _, action, late = self._pending_actions.pop(0)  # recorded, nothing to act on
             self._record(t, "brake_release" if isinstance(action, BrakeRelease) else "brake_fault",
-                         action.brake, _action_detail(action, late),
+                         action.brake, action_detail(action, late),
                          {"action": action_to_dict(action), "effect": "the model had ended"})
-        times = self._sample_times(self.time_s, t_end)
+        times = self._samples.take(t_end)
         self.time_s = t_end
         if not times.size:
             return None
@@ -1954,210 +1076,17 @@ class BrakingSimulator:
         B = len(mdl.brakes)
         hook = self._position_data()["hook_position_m"]
         states = np.array([BRAKE_FAILED if bk.failed else BRAKE_OPEN for bk in mdl.brakes], np.int8)
-        return self._raw_block(times, X[:, mdl.iq], X[:, mdl.iw], X[:, mdl.ivq],
+        return self.assembly.raw_block(times, X[:, mdl.iq], X[:, mdl.iw], X[:, mdl.ivq],
                                X[:, mdl.ia] @ mdl.moment_row, np.full(K, self._theta5),
                                np.full(K, hook), np.zeros(K), np.zeros(K),
                                brake_torque=np.zeros((K, B)), capacity=np.zeros((K, B)),
                                states=np.tile(states, (K, 1)), work=np.tile(self._work, (K, 1)),
                                phase=np.full(K, self.phase_code, np.int8))
 
-    # ------------------------------------------------------------------ outputs
-
-    def _telemetry(self, times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity,
-                   states, work, phase) -> Telemetry:
-        """Telemetry from the twists q (K, m-1), speeds w (K, m), hook speed, girder moment,
-        drum angle and the force/torque arrays (all drum-referred)."""
-        return self._build_telemetry([self._raw_block(times, q, w, vq, moment, theta5, hook, T,
-                                                      resist, brake_torque, capacity, states,
-                                                      work, phase)])
-
-    def _raw_block(self, times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity,
-                   states, work, phase) -> tuple:
-        """What :meth:`_telemetry` needs of one block, with the body angles from the drum
-        angle and the twists (q_s = theta_s - theta_s+1): the blocks of one advance_to are
-        joined in these arrays and made into one Telemetry (_build_telemetry), every field
-        of which is computed sample by sample from them."""
-        theta = theta5[:, None] + q @ self._twist_to_angle
-        return (times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity, states,
-                work, phase, theta)
-
-    def _build_telemetry(self, raws: list) -> Telemetry:
-        buffer = _TelemetryBuffer(self, sum(len(r[0]) for r in raws))
-        for raw in raws:
-            buffer.add_raw(self, raw)
-        return buffer.telemetry(self)
-
-    def _final_fields(self, raw: tuple) -> tuple:
-        """The Telemetry's arrays (in Telemetry.array_fields' order) of a raw block, each
-        computed sample by sample from it (kernels.telemetry_into is the compiled twin)."""
-        (times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity, states, work,
-         phase, theta) = raw
-        mdl = self.model
-        ig = mdl.i_g
-        bi = [bk.body for bk in mdl.brakes]
-        brake_speed = w[:, bi]
-        return (times, phase, q * (mdl.k / ig), brake_torque / ig, capacity / ig,
-                theta[:, bi] * ig, brake_speed * ig, states, np.abs(brake_torque * brake_speed),
-                work, T, np.asarray(T, float) / (mdl.m_Q * mdl.g), moment,
-                w[:, mdl.motor] * (ig * 60.0 / (2 * np.pi)), hook, vq,
-                self.config.rope_length_m - mdl.r * theta5, resist, theta * self._own_shaft,
-                w * self._own_shaft)
-
-    def _telemetry_constants(self) -> tuple:
-        """kernels.telemetry_into's constants of this simulator's crane (_final_fields')."""
-        consts = self.__dict__.get("_tel_consts")
-        if consts is None:
-            mdl = self.model
-            ig = mdl.i_g
-            consts = self._tel_consts = (
-                np.ascontiguousarray(mdl.k / ig, dtype=float),
-                np.array([ig, mdl.m_Q * mdl.g, ig * 60.0 / (2 * np.pi),
-                          self.config.rope_length_m, mdl.r]),
-                np.array([bk.body for bk in mdl.brakes], dtype=np.intp), int(mdl.motor),
-                np.array(self._own_shaft, dtype=float))
-        return consts
-
-
-def _end_tau(start: float, h: float, j_seg: int, t0: float, t_to: float) -> float:
-    """tau of a chunk's end t_to: on the event grid (to 1e-9 of a step) as the grid's
-    other points, h (j - j_seg) + (start + h j_seg - t0), so that a sample there has the
-    same value whether a chunk ends at it or runs past it (a replay that advances further
-    reproduces the recording exactly); off the grid t_to - t0."""
-    x = (t_to - start) / h
-    j = round(x)
-    if abs(x - j) <= 1e-9:
-        return h * (j - j_seg) + ((start + h * j_seg) - t0)
-    return t_to - t0
-
-
-class _TelemetryBuffer:
-    """The Telemetry arrays of one advance_to, filled block after block in time order: rows
-    for the samples still to come (grown should a block bring more)."""
-
-    __slots__ = ("arrays", "n")
-
-    def __init__(self, sim: BrakingSimulator, rows: int):
-        mdl = sim.model
-        S, B, R = mdl.m - 1, len(mdl.brakes), mdl.m
-        shapes = {"shaft_torque_Nm": (S,), "brake_torque_Nm": (B,), "brake_capacity_Nm": (B,),
-                  "brake_angle_rad": (B,), "brake_speed_rad_s": (B,), "brake_state": (B,),
-                  "friction_power_W": (B,), "friction_work_J": (B,), "body_angle_rad": (R,),
-                  "body_speed_rad_s": (R,)}
-        int8 = ("phase", "brake_state")
-        self.arrays = [np.empty((rows,) + shapes.get(name, ()), np.int8 if name in int8 else float)
-                       for name in Telemetry.array_fields()]
-        self.n = 0
-
-    def room(self, K: int) -> int:
-        """Make room for K more rows; the first of them."""
-        if self.n + K > self.arrays[0].shape[0]:
-            size = max(self.n + K, 2 * self.arrays[0].shape[0])
-            grown = [np.empty((size,) + a.shape[1:], a.dtype) for a in self.arrays]
-            for new, old in zip(grown, self.arrays):
-                new[:self.n] = old[:self.n]
-            self.arrays = grown
-        return self.n
-
-    def add_raw(self, sim: BrakingSimulator, raw: tuple) -> None:
-        K = len(raw[0])
-        row = self.room(K)
-        for out, values in zip(self.arrays, sim._final_fields(raw)):
-            out[row:row + K] = values
-        self.n += K
-
-    def telemetry(self, sim: BrakingSimulator) -> Telemetry:
-        mdl = sim.model
-        return Telemetry(shaft_names=mdl.shaft_names, brake_names=sim._brake_names,
-                         body_names=mdl.body_names, stop_time_s=sim.stop_time_s,
-                         **{name: a[:self.n] for name, a in
-                            zip(Telemetry.array_fields(), self.arrays)})
-
-
-class _GridValues:
-    """A segment's instants and quantity columns on its event grid, chunk after chunk, in
-    one array (the extrema and the outcome checks read them as one chunk: no joining)."""
-
-    __slots__ = ("tau", "Q", "n")
-
-    def __init__(self):
-        self.tau, self.Q, self.n = None, None, 0
-
-    def add(self, plan: SegmentPlan, tau: np.ndarray, Y: np.ndarray, room: int) -> None:
-        """Append a chunk (its instants and evaluated outputs); ``room``: about how many
-        grid points the rest of the segment can add (the array grows once, after the
-        first chunk, by that much)."""
-        m, n = tau.size, self.n
-        if self.tau is None or n + m > self.tau.size:
-            size = m if self.tau is None else n + m + room
-            grown_tau = np.empty(size)
-            grown_Q = np.empty((size, Y.shape[1] - plan.data.n_out))
-            if n:
-                grown_tau[:n], grown_Q[:n] = self.tau[:n], self.Q[:n]
-            self.tau, self.Q = grown_tau, grown_Q
-        self.tau[n:n + m] = tau
-        if kernels.ENABLED:
-            s, cap0, slope = plan.power_brakes()
-            kernels.quantities_into(Y, plan.data.n_out, tau, self.Q[n:n + m],
-                                    plan.power_columns()[0], s, cap0, slope)
-        else:
-            plan.grid_quantities(tau, Y, out=self.Q[n:n + m])
-        self.n = n + m
-
-    def chunks(self) -> list:
-        return [(self.tau[:self.n], self.Q[:self.n])] if self.n else []
-
-
-class _Candidates:
-    """The grid extrema that may hide a larger one between grid points (one advance_to's):
-    their segments [(plan, t0, tau_end, the end slopes or None)] and, per candidate, its segment's index, column,
-    direction (+1 largest, -1 smallest), the instants and values before / at / after the
-    grid extremum, the margin a true extremum can exceed it by, and whether the grid point
-    is the segment's start or end."""
-
-    __slots__ = ("segments", "group", "c", "sg", "ta", "tb", "tc", "fa", "fb", "fc",
-                 "margin", "at_start", "at_end")
-
-    def __init__(self, *fields):
-        for name, value in zip(self.__slots__, fields):
-            setattr(self, name, value)
-
-
-def _settle_candidates(group, c, sg, tb, fb, margin, hopeful, t_ex, v_ex, t0, hi, lo):
-    """kernels.settle_candidates in numpy, segment by segment (its docstring)."""
-    out_t, out_c, out_v = [], [], []
-    cuts = np.flatnonzero(np.diff(group)) + 1
-    for a, b in zip(np.r_[0, cuts], np.r_[cuts, group.size]):
-        cc, s, tg, fg = c[a:b], sg[a:b], t0[a:b] + tb[a:b], fb[a:b]
-        best = np.where(s > 0, hi[cc], -lo[cc])
-        live = hopeful[a:b] & (s * fg + margin[a:b] >= best)
-        done = ~live
-        out_t.append(tg[done])
-        out_c.append(cc[done])
-        out_v.append(fg[done])
-        if not live.any():
-            continue
-        cc, s, tg, fg = cc[live], s[live], tg[live], fg[live]
-        te, ve = t0[a:b][live] + t_ex[a:b][live], v_ex[a:b][live]
-        better = s * ve >= s * fg  # (the grid point, should the iteration fail)
-        t_new, v_new = np.where(better, te, tg), np.where(better, ve, fg)
-        out_t.append(t_new)
-        out_c.append(cc)
-        out_v.append(v_new)
-        up = s > 0  # a column at most once per direction in a segment
-        hi[cc[up]] = np.maximum(hi[cc[up]], v_new[up])
-        lo[cc[~up]] = np.minimum(lo[cc[~up]], v_new[~up])
-    return np.concatenate(out_t), np.concatenate(out_c), np.concatenate(out_v)
-
-
-def _action_detail(action: Action, late: str) -> str:
-    """The event detail of an action: what it sets, and how late it was applied."""
-    if isinstance(action, BrakeRelease):
-        text = "released (lifted)" if action.released else "dropped"
-    else:
-        text = ", ".join(f"{k}={getattr(action, k)!r}" for k in ("failed", "capacity_factor",
-                                                                "delay_s")
-                         if getattr(action, k) is not None)
-    return text + (f", {late}" if late else "")
+def _at_any(t: float, times: list) -> bool:
+    """Whether t is one of ``times`` (within time_tolerance(t))."""
+    tol = _time_tolerance(t)
+    return any(abs(t - tb) <= tol for tb in times)
 
 
 _UNTIL_HELD_STEP_S = 0.05  # advanced this much at a time while waiting for "held"
@@ -2219,11 +1148,11 @@ def simulate(config: Config, duration_s: float | None = None, sample_rate_hz: fl
         if not until_held:
             blocks.append(sim.advance_to(t0 + duration))
         t_end = t0 + max_duration_s
-        while until_held and sim.time_s < t_end - 1e-12:
+        while until_held and sim.time_s < t_end - time_tolerance(t_end):
             if sim.ended_at_s is not None:  # the load dropped: nothing left to compute
                 break
             held_since = sim.held_since_s
-            if held_since is not None and sim.time_s >= held_since + settle_s - 1e-12:
+            if held_since is not None and sim.time_s >= held_since + settle_s - time_tolerance(sim.time_s):
                 break
             step = _UNTIL_HELD_STEP_S if held_since is None else held_since + settle_s - sim.time_s
             blocks.append(sim.advance_to(min(t_end, sim.time_s + max(step, 1e-9))))
