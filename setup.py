@@ -65,7 +65,10 @@ setup(
         # the compiled kernels of the model (numerics/kernels.py), ~1.7x faster runs;
         # optional because rosdep has no key for numba on Ubuntu 24.04 (README)
         "fast": ["numba"],
-        "test": ["pytest"],
+        # the node's Foxglove WebSocket server (foxglove.enabled); no rosdep key
+        # (docs/foxglove.md)
+        "foxglove": ["foxglove-sdk"],
+        "test": ["pytest", "websockets"],
     },
     zip_safe=True,
     maintainer="crane_brake_sim developers",

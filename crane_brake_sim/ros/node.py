@@ -38,6 +38,8 @@ from std_srvs.srv import SetBool, Trigger
 
 from crane_brake_sim.model.actions import (BRAKE_FAULT_SETTINGS, BrakeFault, BrakeRelease,
                                            SpeedCommand)
+from crane_brake_sim.foxglove.parameters import ENABLED as FOXGLOVE_ENABLED
+from crane_brake_sim.foxglove.parameters import FOXGLOVE_PARAMETERS
 from crane_brake_sim.model.parameters import (Config, ConfigError, brake_setting,
                                               default_config_file, field_for, load_config)
 from crane_brake_sim.recording import run_metadata
@@ -95,6 +97,7 @@ NODE_PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
                     "at the next step",
         floating_point_range=[FloatingPointRange(from_value=1e-6, to_value=3600.0,
                                                  step=0.0)])),
+    **FOXGLOVE_PARAMETERS,   # the Foxglove WebSocket server (crane_brake_sim.foxglove)
 }
 READ_ONLY = {name for name, (_, d) in NODE_PARAMETERS.items() if d.read_only}
 NODE_FLOAT_PARAMETERS.update(name for name, (_, d) in NODE_PARAMETERS.items()
@@ -172,12 +175,14 @@ class BrakeSimNode(Node):
                               "stamped with the system clock (clock_mode sim or lockstep makes "
                               "this node the /clock source)")
 
+        self.foxglove = self._start_foxglove(config)
         self.loop = SimulationLoop(
             clock=self.clock, queue=self.queue, sink=self.sink, log=self._log,
             start_recording=lambda run: RunRecording.open(run, self._recording_spec, self._log),
             runtime_status=self._realtime_status, on_fatal=self._on_fatal,
             timing_log=self.get_parameter("timing_log").value or "")
         self.loop.status_period_ns = int(1e9 / config.status_rate_hz)
+        self.loop.publisher.mirror = self.foxglove
         # Everything built so far (rclpy, numpy, scipy, the model) lives as long as the
         # process: keep it out of the garbage collector's full passes, which would otherwise
         # stall the simulation thread for tens of milliseconds each.
@@ -193,6 +198,26 @@ class BrakeSimNode(Node):
             f"brake_sim_node up: config {self._config_file}, clock {self.clock_mode}, "
             f"motor_speed_rpm = {config.motor_speed_rpm:g}, publish "
             f"{config.publish_rate_hz:g} Hz, recording {recording}")
+
+    def _start_foxglove(self, config: Config):
+        """The Foxglove server, if ``foxglove.enabled`` (foxglove-sdk imported only then); the
+        loop mirrors everything it publishes onto it."""
+        if not self.get_parameter(FOXGLOVE_ENABLED).value:
+            return None
+        params = {name: self.get_parameter(name).value for name in FOXGLOVE_PARAMETERS}
+        try:
+            from crane_brake_sim.foxglove import server
+        except ImportError as exc:
+            raise ConfigError(f"{FOXGLOVE_ENABLED} = true needs the foxglove-sdk package "
+                              f"(tools/install.sh installs it): {exc}") from None
+        try:
+            live = server.start(self, [b.name for b in config.brakes], params)
+        except Exception as exc:  # noqa: BLE001 - e.g. the port is taken: say which
+            raise ConfigError(f"foxglove.port = {params['foxglove.port']}, foxglove.bind = "
+                              f"{params['foxglove.bind']!r}: the Foxglove server did not "
+                              f"start: {exc}") from None
+        self._log.info(f"Foxglove WebSocket server on {live.url}")
+        return live
 
     def _make_clock(self, config: Config):
         if self.clock_mode == SIM:
@@ -243,6 +268,8 @@ class BrakeSimNode(Node):
             clock["unpublished_messages"] = self.sink.unpublished
         if self.sink.retries:
             clock["publish_retries"] = self.sink.retries
+        if self.foxglove is not None:
+            clock.update(self.foxglove.status())
         return realtime_status(run, clock, lookahead, pending)
 
     def _on_fatal(self, message: str) -> None:
@@ -433,6 +460,10 @@ class BrakeSimNode(Node):
         line = loop.shutdown(reason)
         if line:
             self._log.info(line)
+        if getattr(self, "foxglove", None) is not None:
+            loop.publisher.mirror = None
+            self.foxglove.close()
+            self.foxglove = None
 
     def destroy_node(self):
         self.shutdown_simulation("shutdown")

@@ -150,6 +150,8 @@ class SimulationLoop:
         first_stamp = self.publisher.publish_due(run, now_s)
         if self.clock.mode != WALL:
             self.sink.publish_clock(now_ns)
+            if self.publisher.mirror is not None:
+                self.publisher.mirror.clock(now_ns)
         stats = run.stats
         # against the clock now, not at the tick's start: the look-ahead process may have
         # computed a block after this tick read the clock (its own clock is then later)
@@ -316,6 +318,8 @@ class SimulationLoop:
         self.sink.publish_action(data)
         if run.recorder is not None:
             run.recorder.write(self.sink.actions_topic_name, data, stamp, stamp)
+        if self.publisher.mirror is not None:
+            self.publisher.mirror.write(self.sink.actions_topic_name, data, stamp)
         msg = (f"{type(action).__name__} ({cmd.source}) applied at t = {t_s:.6f} s: "
                f"{json.dumps(action_to_dict(action), sort_keys=True)}"
                + (f" ({detail})" if detail else ""))

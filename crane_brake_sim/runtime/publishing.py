@@ -23,6 +23,9 @@ class Publisher:
         self.log = log
         self.runtime_status = runtime_status   # run -> the real-time dict of status
         self.tick_samples = 0                  # samples published in the current tick
+        # a second consumer of every published message (the Foxglove server), or None:
+        # write_sample(datas, stamp), write(topic, data, stamp), clock(ns); never blocks
+        self.mirror = None
 
     # ------------------------------------------------------------------ samples
     def publish_due(self, run, now_s: float) -> int:
@@ -67,6 +70,7 @@ class Publisher:
         sensed = run.sensor_encoder.encode_block(run.sensors.measure(tel, k0, k1),
                                                  run.origin_ns)
         rec = run.recorder
+        mirror = self.mirror
         names = self.sink.sample_topic_names   # the model's topics, then the sensors'
         publish = self.sink.publish_sample
         for (ns, datas), (_, sensor_datas) in zip(encoded, sensed):
@@ -74,6 +78,8 @@ class Publisher:
             publish(datas)
             if rec is not None:
                 rec.write_sample(names, datas, ns)
+            if mirror is not None:
+                mirror.write_sample(datas, ns)
         self.tick_samples += k1 - k0
         run.stats.samples += k1 - k0
         return encoded[0][0] if encoded else -1
@@ -145,3 +151,5 @@ class Publisher:
         data = self.sink.publish_status(tel, k, ns, run.acc.as_dict(), self.runtime_status(run))
         if run.recorder is not None:
             run.recorder.write(self.sink.status_topic_name, data, ns, ns)
+        if self.mirror is not None:
+            self.mirror.write(self.sink.status_topic_name, data, ns)
