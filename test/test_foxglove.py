@@ -157,3 +157,116 @@ def _first_run(messages):
 
 def _status(sim) -> dict:
     return sim.status().get("real-time", {})
+
+
+def test_garbage_frames_and_refused_channels_leave_the_node_running(sim):
+    c = _client(sim)
+    try:
+        c.ws.send("not json")
+        c.ws.send('{"op": "nope"}')
+        c.ws.send(b"\xff\x00garbage")
+        c.ws.send(b"\x01\x00")                                # message data, too short
+        c.publish(4242, C.bool_cdr(True))                     # never advertised
+        bad = c.advertise("/crane/status", "diagnostic_msgs/msg/DiagnosticArray")
+        c.publish(bad, b"\x00\x01\x00\x00junk")
+        release = c.advertise(RELEASE4, "std_msgs/msg/Bool")
+        c.publish(release, b"\x00\x01\x00\x00\x07")          # not a Bool
+        c.wait(lambda: any("takes no messages" in s.get("message", "") for s in c.statuses),
+               WAIT_S, "the server's word on the refused channel")
+    finally:
+        c.close()
+    with socket.create_connection(("127.0.0.1", int(_url(sim).rsplit(":", 1)[1])), 30) as raw:
+        raw.sendall(b"\x16\x03\x01 not http at all\r\n\r\n" + bytes(range(256)))
+    stop_before = _status(sim).get("stop.source")
+    rt = wait_for(lambda: sim.step() is not None and int(_status(sim).get(
+        "foxglove_refused", 0)) >= 2 and _status(sim), WAIT_S, "the refusals on status")
+    assert rt.get("stop.source") == stop_before               # nothing acted on the run
+    c = _client(sim)                                          # and the server still serves
+    c.close()
+
+
+def test_twenty_clients_at_once_and_one_that_vanishes_mid_run(sim):
+    clients, errors = [], []
+
+    def connect():
+        try:
+            c = _client(sim)
+            c.subscribe(["/crane/shaft_torques", "/crane/status"])
+            clients.append(c)
+        except Exception as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=connect) for _ in range(20)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(WAIT_S)
+    try:
+        assert not errors and len(clients) == 20, errors
+        wait_for(lambda: sim.step() is not None
+                 and _status(sim).get("foxglove_subscribed_clients") == "20", WAIT_S,
+                 "20 subscribed clients")
+        clients[0].abort()                                     # gone, no close handshake
+        start = sim.time_ns
+        sim.step(20)
+        for c in clients[1:]:
+            c.wait(lambda: any(ns >= sim.time_ns for ns, _ in c.received(
+                "/crane/shaft_torques")[-5:]), WAIT_S, "the samples up to now")
+            got = [ns for ns, _ in c.received("/crane/shaft_torques") if ns > start]
+            assert len(got) == 20                              # every sample, in order
+    finally:
+        for c in clients:
+            c.close()
+    wait_for(lambda: sim.step() is not None
+             and _status(sim).get("foxglove_subscribed_clients") == "0", WAIT_S,
+             "the clients gone from status")
+
+
+def test_a_stalled_client_loses_only_its_own_messages(tmp_path):
+    from crane_brake_sim.testing import CraneSim
+
+    params = {**PARAMS, "foxglove.queue_messages": 2000}
+    with CraneSim(tmp_path, params, step_s=0.1) as s:
+        s.step()
+        healthy, stalled = _client(s), _client(s, rcvbuf=4096, max_queue=1)
+        try:
+            topics = sorted(healthy.topics())
+            healthy.subscribe(topics)
+            stalled.subscribe(topics)
+            wait_for(lambda: s.step() is not None
+                     and _status(s).get("foxglove_subscribed_clients") == "2", WAIT_S,
+                     "both subscribed")
+            stalled.pause()
+            start = s.time_ns
+            s.step(60)                        # 6 s: 6000 samples, 66000 messages
+            end = s.time_ns
+            healthy.wait(lambda: any(ns >= end for ns, _ in healthy.received(
+                "/crane/shaft_torques")[-3:]), WAIT_S, "the healthy client's samples")
+            got = [ns for ns, _ in healthy.received("/crane/shaft_torques") if ns > start]
+            assert len(got) == 6000 and got == sorted(got)     # it lost nothing
+            stalled.resume()
+            stalled.wait(lambda: any(ns >= end for ns, _ in stalled.received(
+                "/crane/shaft_torques")[-3:]), WAIT_S, "the stalled client catching up")
+            lost = [ns for ns, _ in stalled.received("/crane/shaft_torques") if ns > start]
+            assert len(lost) < 6000 and lost == sorted(lost)   # its own oldest, dropped
+            assert s.step() > end * 1e-9                        # and the node runs on
+        finally:
+            healthy.close()
+            stalled.close()
+
+
+def test_a_taken_port_fails_at_start_naming_it(tmp_path):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        domain = reserve_domain()
+        try:
+            node = NodeProcess(tmp_path, domain.domain_id,
+                               {"foxglove.enabled": True, "foxglove.port": port})
+            node.proc.wait(WAIT_S)
+            log = node.log()
+            assert node.stop() == 2, log
+            assert f"foxglove.port = {port}" in log, log
+        finally:
+            domain.release()

@@ -9,6 +9,7 @@ Request 0x02). A reader thread keeps every message received, per topic, with its
 from __future__ import annotations
 
 import json
+import socket
 import struct
 import threading
 import time
@@ -24,9 +25,18 @@ SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 
 class FoxgloveClient:
     def __init__(self, url: str, *, open_timeout: float = 60.0, read: bool = True,
-                 max_queue: int | None = 4096):
+                 max_queue: int | None = 4096, rcvbuf: int = 0):
         self.url = url
-        self.ws = connect(url, subprotocols=SUBPROTOCOLS, open_timeout=open_timeout,
+        sock = None
+        if rcvbuf:   # a small receive buffer: a paused client pushes back on the server soon
+            host, port = url.removeprefix("ws://").rsplit(":", 1)
+            sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+            sock.settimeout(open_timeout)
+            sock.connect((host, int(port)))
+        self._running = threading.Event()
+        self._running.set()
+        self.ws = connect(url, sock=sock, subprotocols=SUBPROTOCOLS, open_timeout=open_timeout,
                           max_size=None, max_queue=max_queue, compression=None,
                           proxy=None)   # loopback: never through a proxy from the environment
         self.cond = threading.Condition()
@@ -51,6 +61,7 @@ class FoxgloveClient:
     def _read(self) -> None:
         try:
             for frame in self.ws:
+                self._running.wait()
                 if isinstance(frame, str):
                     self._on_json(json.loads(frame))
                 else:
@@ -156,7 +167,24 @@ class FoxgloveClient:
                      + payload)
         return self.wait(lambda: self._responses.get(call_id), timeout, f"{name} response")
 
+    def pause(self) -> None:
+        """Stop reading (a stalled client: the socket fills, the server's queue for it
+        overflows); :meth:`resume` reads on."""
+        self._running.clear()
+
+    def resume(self) -> None:
+        self._running.set()
+
+    def abort(self) -> None:
+        """Drop the TCP connection without a WebSocket close (a client that vanishes)."""
+        try:
+            self.ws.socket.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+        self.ws.socket.close()
+
     def close(self) -> None:
+        self._running.set()
         try:
             self.ws.close()
         except Exception:  # noqa: BLE001
