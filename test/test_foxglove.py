@@ -270,3 +270,14 @@ def test_a_taken_port_fails_at_start_naming_it(tmp_path):
             assert f"foxglove.port = {port}" in log, log
         finally:
             domain.release()
+
+
+def test_the_layouts_stop_button_publishes_what_the_node_takes():
+    from crane_brake_sim.model.parameters import config_dir
+
+    layout = json.loads((config_dir() / "foxglove_layout.json").read_text())
+    button = layout["configById"]["Publish!estop"]
+    table = C.targets(STOP, {"brake4": RELEASE4}, "/crane/motor/speed_command")
+    target = C.check_advertised(table, button["topicName"], "json", button["datatype"])
+    assert isinstance(target.command("json", button["value"].encode()), C.EmergencyStop)
+    assert "Publish!estop" in json.dumps(layout["layout"])
