@@ -23,7 +23,11 @@ Figures (printed and written to ``bench/results/node_timing.json``):
   executor took the message); plus the time from taking it to the simulation thread applying it;
 * CPU (% of one core, user + system) and memory (RSS) of the node and its look-ahead process.
 
-Usage: ``python bench/node_timing.py [--duration 300] [--rate 1000]``
+With ``--foxglove PORT`` the node also serves Foxglove (``foxglove.enabled``) and one
+WebSocket client in this process subscribes to every channel (``bench/foxglove_cost.py``
+runs this paired with a run without it).
+
+Usage: ``python bench/node_timing.py [--duration 300] [--rate 1000] [--foxglove PORT]``
 """
 from __future__ import annotations
 
@@ -204,6 +208,8 @@ def main(argv=None) -> int:
                     help="seconds of the bare-loop machine baseline (10; 0 = skip)")
     ap.add_argument("--domain-id", type=int, default=91)
     ap.add_argument("--out", default=str(HERE / "results" / "node_timing.json"))
+    ap.add_argument("--foxglove", type=int, default=0, metavar="PORT",
+                    help="serve Foxglove on PORT, one client subscribed to every channel")
     args = ap.parse_args(argv)
 
     period_ns = int(round(1e9 / args.rate))
@@ -225,6 +231,9 @@ def main(argv=None) -> int:
     cmd = [sys.executable, "-m", "crane_brake_sim.ros.node", "--ros-args",
            "-p", f"record_dir:={tmp / 'runs'}", "-p", f"timing_log:={tlog}",
            "-p", f"publish_rate_hz:={args.rate:.1f}", "-p", "rope_length_m:=30.0"]
+    if args.foxglove:
+        cmd += ["-p", "foxglove.enabled:=true", "-p", f"foxglove.port:={args.foxglove}"]
+    fox = None
     log = open(tmp / "node.log", "w")
     node = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=tmp)
     peer = Peer(args.domain_id)
@@ -233,6 +242,12 @@ def main(argv=None) -> int:
     try:
         if not peer.wait_matched(60.0):
             raise SystemExit("the node did not come up (see " + str(tmp / "node.log") + ")")
+        if args.foxglove:
+            from crane_brake_sim.testing.foxglove_client import FoxgloveClient
+
+            fox = FoxgloveClient(f"ws://127.0.0.1:{args.foxglove}")
+            fox.wait(lambda: len(fox.channels) >= 11, 60.0, "the Foxglove channels")
+            fox.subscribe(sorted(fox.topics()))
         kids = children(node.pid)
         pids = [node.pid] + kids
         cpu0 = {p: cpu_ticks(p) for p in pids}
@@ -263,7 +278,14 @@ def main(argv=None) -> int:
         elapsed = time.monotonic() - t_start
         cpu1 = {p: cpu_ticks(p) for p in pids}
         status = {g: dict(v) for g, v in peer.status.items()}
+        if fox is not None:
+            result["foxglove_client"] = {
+                "messages_received": sum(fox.count(t) for t in fox.topics()),
+                "rope_force_received": fox.count("/crane/rope_force"),
+                "closed": fox.closed_reason}
     finally:
+        if fox is not None:
+            fox.close()
         node.send_signal(signal.SIGINT)
         try:
             rc = node.wait(30)
