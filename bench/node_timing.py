@@ -246,7 +246,7 @@ def main(argv=None) -> int:
             from crane_brake_sim.testing.foxglove_client import FoxgloveClient
 
             fox = FoxgloveClient(f"ws://127.0.0.1:{args.foxglove}")
-            fox.wait(lambda: len(fox.channels) >= 11, 60.0, "the Foxglove channels")
+            fox.wait(lambda: len(fox.channels) >= 12, 60.0, "the Foxglove channels")
             fox.subscribe(sorted(fox.topics()))
         kids = children(node.pid)
         pids = [node.pid] + kids

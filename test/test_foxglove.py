@@ -39,7 +39,7 @@ def _url(sim) -> str:
 
 def _client(sim, **kw) -> FoxgloveClient:
     c = FoxgloveClient(_url(sim), **kw)
-    c.wait(lambda: c.server_info and len(c.channels) >= 11, WAIT_S, "the channels")
+    c.wait(lambda: c.server_info and len(c.channels) >= 12, WAIT_S, "the channels")
     return c
 
 
@@ -88,9 +88,9 @@ def test_channels_services_and_the_same_bytes_as_the_mcap_file(sim):
         assert {"clientPublish", "services", "time"} <= set(info["capabilities"])
         assert "cdr" in info["supportedEncodings"]
         topics = c.topics()
-        published = {f"/crane/{t}" for t in [*M.TELEMETRY_TOPICS, M.STATUS_TOPIC,
-                                              M.APPLIED_ACTIONS_TOPIC]}
-        assert set(topics) == published                  # every published topic, no other
+        recorded = {f"/crane/{t}" for t in [*M.TELEMETRY_TOPICS, M.STATUS_TOPIC,
+                                             M.APPLIED_ACTIONS_TOPIC, M.EMERGENCY_STOP_TOPIC]}
+        assert set(topics) == recorded                  # the MCAP file's topics, no other
         for topic, ch in topics.items():
             assert (ch["encoding"], ch["schemaEncoding"]) == ("cdr", "ros2msg"), topic
             assert ch["schema"] == message_definition(ch["schemaName"]), topic
@@ -142,7 +142,7 @@ def test_channels_services_and_the_same_bytes_as_the_mcap_file(sim):
         acts = [json.loads(_decoder(topics["/crane/applied_actions"])(d).data)
                 for _, d in recorded["/crane/applied_actions"]]
         assert [a["source"] for a in acts][-1:] == ["foxglove"], acts
-        assert STOP in recorded                              # the stop message, recorded
+        assert recorded[STOP] == _first_run(c.received(STOP))   # the stop, live and in the file
     finally:
         c.close()
 

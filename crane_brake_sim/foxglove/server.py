@@ -3,7 +3,7 @@
 :class:`FoxgloveServer` opens one channel per topic the node publishes (the MCAP file's
 topics: telemetry, sensors, ``status``, ``applied_actions``), named by the full ROS topic name,
 with the ``ros2msg`` definition and ``cdr`` messages. The simulation thread hands it every
-message it publishes, the same bytes with the same stamp as log time (what the MCAP file
+message it publishes (and every ``emergency_stop`` message it takes, as the file has them), the same bytes with the same stamp as log time (what the MCAP file
 records), through :meth:`write_sample` / :meth:`write` (the loop's ``mirror``). In ``sim`` and
 ``lockstep`` the server advertises the Time capability and broadcasts the simulated time, so
 that Foxglove's playback bar follows it; a new run (simulated time back at 0) starts a new
@@ -82,7 +82,9 @@ class FoxgloveServer:
         self._next_time_wall = 0
         self._context = foxglove.Context()
         self._logs: dict[str, Any] = {}
-        for spec in channel_specs(node.sink.recorded_topics()):
+        # the MCAP file's topics: what the node publishes, and the stop messages it received
+        topics = node.sink.recorded_topics() + [(node.sink.stop_topic_name, C.BOOL)]
+        for spec in channel_specs(topics):
             channel = foxglove.Channel(
                 spec.topic, message_encoding=MESSAGE_ENCODING, context=self._context,
                 schema=foxglove.Schema(name=spec.schema_name, encoding=SCHEMA_ENCODING,

@@ -366,6 +366,8 @@ class SimulationLoop:
         if run.recorder is not None and cmd.data is not None:
             src = (cmd.info or {}).get("source_timestamp") or cmd.t_ns
             run.recorder.write(self.sink.stop_topic_name, cmd.data, cmd.t_ns, int(src))
+        if self.publisher.mirror is not None and cmd.data is not None:
+            self.publisher.mirror.write(self.sink.stop_topic_name, cmd.data, cmd.t_ns)
 
     def _apply_stop(self, run: Run, cmd: EmergencyStop) -> None:
         self._record_stop_msg(run, cmd)
