@@ -11,6 +11,7 @@ import json
 import socket
 import struct
 import threading
+import time
 
 import pytest
 from mcap.reader import make_reader
@@ -281,3 +282,42 @@ def test_the_layouts_stop_button_publishes_what_the_node_takes():
     target = C.check_advertised(table, button["topicName"], "json", button["datatype"])
     assert isinstance(target.command("json", button["value"].encode()), C.EmergencyStop)
     assert "Publish!estop" in json.dumps(layout["layout"])
+
+
+@pytest.mark.parametrize("clock_mode", ["wall", "sim"])
+def test_wall_and_sim_clock_the_same_stamps_live_as_in_the_file(tmp_path, clock_mode):
+    """Every message a client gets is in the MCAP file with the same log time and bytes (in
+    wall mode the node clock, in sim the simulated time, advertised as the server's time)."""
+    from crane_brake_sim.testing.harness import matched_peer, running_node
+
+    domain = reserve_domain()
+    params = {**PARAMS, "clock_mode": clock_mode}
+    try:
+        with running_node(tmp_path, domain.domain_id, params) as node, \
+                matched_peer(node) as peer:
+            url = wait_for(lambda: peer.status_value("real-time", "foxglove_url"), WAIT_S,
+                           "the Foxglove url on status")
+            c = FoxgloveClient(url)
+            try:
+                c.wait(lambda: len(c.channels) >= 12, WAIT_S, "the channels")
+                assert ("time" in c.server_info["capabilities"]) == (clock_mode == "sim")
+                c.subscribe(["/crane/rope_force", "/crane/status"])
+                c.wait(lambda: c.count("/crane/rope_force") >= 300
+                       and c.count("/crane/status") >= 3, WAIT_S, "messages")
+                stamps = [ns for ns, _ in c.received("/crane/rope_force")]
+                if clock_mode == "sim":    # simulated time from 0, and the server's time
+                    c.wait(lambda: c.times and c.times[-1] >= stamps[0], WAIT_S,
+                           "the server time")
+                    assert stamps[-1] < 3600e9 and c.times == sorted(c.times)
+                else:                      # the node clock: the system clock
+                    assert abs(stamps[-1] - time.time_ns()) < 600e9 and not c.times
+            finally:
+                c.close()
+            live = {t: c.received(t) for t in ("/crane/rope_force", "/crane/status")}
+            assert node.stop() == 0
+        recorded, _ = _file_messages(node.mcap_files()[0])
+        for topic, messages in live.items():
+            in_file = set(recorded[topic])
+            assert messages and all(m in in_file for m in messages), topic
+    finally:
+        domain.release()
