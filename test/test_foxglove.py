@@ -125,8 +125,8 @@ def test_channels_services_and_the_same_bytes_as_the_mcap_file(sim):
         for topic, ch in topics.items():
             assert schemas[topic] == (ch["schemaName"], "ros2msg", ch["schema"]), topic
             full = recorded[topic]
-            c.wait(lambda: c.received(topic) and c.received(topic)[-1][0] >= full[-1][0]
-                   or c.count(topic) >= len(full), WAIT_S, f"{topic} up to the file's end")
+            c.wait(lambda: full[-1] in c.received(topic), WAIT_S,
+                   f"{topic} up to the file's end")
             live = _first_run(c.received(topic))
             after = [m[0] for m in full if m[0] >= first_ns]
             assert live and live[0][0] <= max(first_ns + int(0.05e9), after[0]), topic
@@ -226,7 +226,9 @@ def test_twenty_clients_at_once_and_one_that_vanishes_mid_run(sim):
 def test_a_stalled_client_loses_only_its_own_messages(tmp_path):
     from crane_brake_sim.testing import CraneSim
 
-    params = {**PARAMS, "foxglove.queue_messages": 2000}
+    # the healthy client shares this process (and its GIL) with the ROS peer: room for a few
+    # steps of lag (1100 messages a step), far less than what the stalled one is sent
+    params = {**PARAMS, "foxglove.queue_messages": 6000}
     with CraneSim(tmp_path, params, step_s=0.1) as s:
         s.step()
         healthy, stalled = _client(s), _client(s, rcvbuf=4096, max_queue=1)
@@ -239,17 +241,17 @@ def test_a_stalled_client_loses_only_its_own_messages(tmp_path):
                      "both subscribed")
             stalled.pause()
             start = s.time_ns
-            s.step(60)                        # 6 s: 6000 samples, 66000 messages
+            s.step(80)                        # 8 s: 8000 samples, 88000 messages
             end = s.time_ns
             healthy.wait(lambda: any(ns >= end for ns, _ in healthy.received(
                 "/crane/shaft_torques")[-3:]), WAIT_S, "the healthy client's samples")
             got = [ns for ns, _ in healthy.received("/crane/shaft_torques") if ns > start]
-            assert len(got) == 6000 and got == sorted(got)     # it lost nothing
+            assert len(got) == 8000 and got == sorted(got)     # it lost nothing
             stalled.resume()
             stalled.wait(lambda: any(ns >= end for ns, _ in stalled.received(
                 "/crane/shaft_torques")[-3:]), WAIT_S, "the stalled client catching up")
             lost = [ns for ns, _ in stalled.received("/crane/shaft_torques") if ns > start]
-            assert len(lost) < 6000 and lost == sorted(lost)   # its own oldest, dropped
+            assert len(lost) < 8000 and lost == sorted(lost)   # its own oldest, dropped
             assert s.step() > end * 1e-9                        # and the node runs on
         finally:
             healthy.close()

@@ -22,6 +22,8 @@ Services:
   trigger_emergency_stop, reset                          std_srvs/srv/Trigger
   step (lockstep: advance by lockstep_step_s)            std_srvs/srv/Trigger
   pause (sim: true pauses, false resumes)                std_srvs/srv/SetBool
+Foxglove (foxglove.enabled:=true): a Foxglove WebSocket server on ws://127.0.0.1:8765 with
+  every published topic, the stop and the brake releases from Foxglove (docs/foxglove.md)
 """
 
 
