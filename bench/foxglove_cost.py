@@ -58,7 +58,7 @@ def one_run(duration: float, rate: float, foxglove: bool, domain: int) -> dict:
            "tick_lateness_p99_ms": t.get("p99"),
            "node_exit_code": r["node_exit_code"]}
     if foxglove:
-        run["client"] = r.get("foxglove_client", {})
+        run["client"] = r.get("foxglove_client", {})   # bytes, and the client's own CPU
         rt = r.get("node_status_at_end", {})
         run["node_foxglove_messages"] = rt.get("foxglove_messages")
         run["peer_rope_force_received"] = r.get("peer_received")

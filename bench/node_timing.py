@@ -24,7 +24,8 @@ Figures (printed and written to ``bench/results/node_timing.json``):
 * CPU (% of one core, user + system) and memory (RSS) of the node and its look-ahead process.
 
 With ``--foxglove PORT`` the node also serves Foxglove (``foxglove.enabled``) and one
-WebSocket client in this process subscribes to every channel (``bench/foxglove_cost.py``
+WebSocket client (``_foxglove_drain.py``, a process of its own that reads without parsing)
+subscribes to every channel (``bench/foxglove_cost.py``
 runs this paired with a run without it).
 
 Usage: ``python bench/node_timing.py [--duration 300] [--rate 1000] [--foxglove PORT]``
@@ -243,11 +244,13 @@ def main(argv=None) -> int:
         if not peer.wait_matched(60.0):
             raise SystemExit("the node did not come up (see " + str(tmp / "node.log") + ")")
         if args.foxglove:
-            from crane_brake_sim.testing.foxglove_client import FoxgloveClient
-
-            fox = FoxgloveClient(f"ws://127.0.0.1:{args.foxglove}")
-            fox.wait(lambda: len(fox.channels) >= 12, 60.0, "the Foxglove channels")
-            fox.subscribe(sorted(fox.topics()))
+            # a client in a process of its own that reads without parsing: the node's cost
+            fox = subprocess.Popen([sys.executable, str(HERE / "_foxglove_drain.py"),
+                                    f"ws://127.0.0.1:{args.foxglove}", "12"],
+                                   stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+            if fox.stdout.readline().strip() != "subscribed":
+                raise SystemExit("the Foxglove client did not subscribe")
+            fox_cpu0 = cpu_ticks(fox.pid)
         kids = children(node.pid)
         pids = [node.pid] + kids
         cpu0 = {p: cpu_ticks(p) for p in pids}
@@ -279,13 +282,16 @@ def main(argv=None) -> int:
         cpu1 = {p: cpu_ticks(p) for p in pids}
         status = {g: dict(v) for g, v in peer.status.items()}
         if fox is not None:
+            fox_cpu = cpu_ticks(fox.pid) - fox_cpu0
+            fox.stdin.close()
             result["foxglove_client"] = {
-                "messages_received": sum(fox.count(t) for t in fox.topics()),
-                "rope_force_received": fox.count("/crane/rope_force"),
-                "closed": fox.closed_reason}
+                "bytes_received": int(fox.stdout.readline() or 0),
+                "client_process_percent_of_one_core": 100.0 * fox_cpu / CLK_TCK / elapsed}
     finally:
         if fox is not None:
-            fox.close()
+            if not fox.stdin.closed:
+                fox.stdin.close()
+            fox.wait(30)
         node.send_signal(signal.SIGINT)
         try:
             rc = node.wait(30)
