@@ -39,6 +39,8 @@ class FoxgloveClient:
         self.ws = connect(url, sock=sock, subprotocols=SUBPROTOCOLS, open_timeout=open_timeout,
                           max_size=None, max_queue=max_queue, compression=None,
                           proxy=None)   # loopback: never through a proxy from the environment
+        # held open until close(): entering says so (websockets >= 17.1 warns otherwise)
+        self.ws.__enter__()
         self.cond = threading.Condition()
         self.server_info: dict[str, Any] | None = None
         self.channels: dict[int, dict[str, Any]] = {}          # id -> advertised channel
