@@ -37,7 +37,7 @@ from crane_brake_sim.runtime.commands import (ApplyAction, Command, CommandQueue
 from crane_brake_sim.runtime.lookahead import LookaheadWorker
 from crane_brake_sim.recording.node_interface import sample_stamp_ns
 from crane_brake_sim.runtime.publishing import Publisher
-from crane_brake_sim.runtime.run import Run, finish_run, flat_summary
+from crane_brake_sim.runtime.run import Run, finish_run
 
 MAX_CATCHUP_S = 0.5             # wall: at most this much model time per tick after a stall
 INLINE_CHUNK_S = 0.05           # sim/lockstep after the stop: compute this far ahead at a time
@@ -158,6 +158,8 @@ class SimulationLoop:
         first_stamp = self.publisher.publish_due(run, now_s)
         if self.clock.mode != WALL:
             self.sink.publish_clock(now_ns)
+            if self.publisher.mirror is not None:
+                self.publisher.mirror.clock(now_ns)
         stats = run.stats
         # against the clock now, not at the tick's start: the look-ahead process may have
         # computed a block after this tick read the clock (its own clock is then later)
@@ -318,15 +320,21 @@ class SimulationLoop:
         record = action_record(action, t_s, cmd.source)
         run.actions.append(record)
         stamp = sample_stamp_ns(run.origin_ns, t_s)
-        data = encode_string(json.dumps(record, sort_keys=True))
-        self.sink.publish_action(data)
-        if run.recorder is not None:
-            run.recorder.write(self.sink.actions_topic_name, data, stamp, stamp)
+        self._emit_action_record(run, record, stamp)
         msg = (f"{type(action).__name__} ({cmd.source}) applied at t = {t_s:.6f} s: "
                f"{json.dumps(action_to_dict(action), sort_keys=True)}"
                + (f" ({detail})" if detail else ""))
         self.log.info(msg)
         cmd.finish(True, msg)
+
+    def _emit_action_record(self, run: Run, record: dict, stamp: int) -> None:
+        """An ``applied_actions`` record: published, recorded, and mirrored (Foxglove)."""
+        data = encode_string(json.dumps(record, sort_keys=True))
+        self.sink.publish_action(data)
+        if run.recorder is not None:
+            run.recorder.write(self.sink.actions_topic_name, data, stamp, stamp)
+        if self.publisher.mirror is not None:
+            self.publisher.mirror.write(self.sink.actions_topic_name, data, stamp)
 
     def _hold(self, run: Run, cmd: ApplyAction) -> None:
         """Keep a command to an output until the model advances: a later command to the same
@@ -356,10 +364,7 @@ class SimulationLoop:
         record = {**action_record(cmd.action, t_s, cmd.source), "coalesced": True}
         run.stats.coalesced_commands += 1
         stamp = sample_stamp_ns(run.origin_ns, max(t_s, 0.0))
-        data = encode_string(json.dumps(record, sort_keys=True))
-        self.sink.publish_action(data)
-        if run.recorder is not None:
-            run.recorder.write(self.sink.actions_topic_name, data, stamp, stamp)
+        self._emit_action_record(run, record, stamp)
         cmd.finish(True, f"{type(cmd.action).__name__} ({cmd.source}) at t = {t_s:.6f} s "
                          "coalesced: a later command to the same output in the same sample "
                          "period acts instead (recorded, not applied)")
@@ -404,6 +409,8 @@ class SimulationLoop:
         if run.recorder is not None and cmd.data is not None:
             src = (cmd.info or {}).get("source_timestamp") or cmd.t_ns
             run.recorder.write(self.sink.stop_topic_name, cmd.data, cmd.t_ns, int(src))
+        if self.publisher.mirror is not None and cmd.data is not None:
+            self.publisher.mirror.write(self.sink.stop_topic_name, cmd.data, cmd.t_ns)
 
     def _apply_stop(self, run: Run, cmd: EmergencyStop) -> None:
         self._record_stop_msg(run, cmd)
