@@ -31,13 +31,13 @@ from crane_brake_sim.runtime.clock import WALL, Tick
 from crane_brake_sim.model.actions import (SensorFault, action_record, action_to_dict,
                                            check_action)
 from crane_brake_sim.recording.cdr import encode_string
-from crane_brake_sim.runtime.commands import command_slot, same_sample
 from crane_brake_sim.runtime.commands import (ApplyAction, Command, CommandQueue, EmergencyStop,
-                                              Reset, Step, StopReleased)
+                                              Reset, Step, StopReleased, command_slot,
+                                              same_sample)
 from crane_brake_sim.runtime.lookahead import LookaheadWorker
 from crane_brake_sim.recording.node_interface import sample_stamp_ns
 from crane_brake_sim.runtime.publishing import Publisher
-from crane_brake_sim.runtime.run import Run, finish_run, flat_summary
+from crane_brake_sim.runtime.run import Run, finish_run
 
 MAX_CATCHUP_S = 0.5             # wall: at most this much model time per tick after a stall
 INLINE_CHUNK_S = 0.05           # sim/lockstep after the stop: compute this far ahead at a time
