@@ -31,9 +31,9 @@ from crane_brake_sim.runtime.clock import WALL, Tick
 from crane_brake_sim.model.actions import SensorFault, action_record, action_to_dict
 from crane_brake_sim.model.parameters import check_action
 from crane_brake_sim.recording.cdr import encode_string
-from crane_brake_sim.runtime.commands import command_slot, same_sample
 from crane_brake_sim.runtime.commands import (ApplyAction, Command, CommandQueue, EmergencyStop,
-                                              Reset, Step, StopReleased)
+                                              Reset, Step, StopReleased, command_slot,
+                                              same_sample)
 from crane_brake_sim.runtime.lookahead import LookaheadWorker
 from crane_brake_sim.recording.node_interface import sample_stamp_ns
 from crane_brake_sim.runtime.publishing import Publisher
