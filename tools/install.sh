@@ -3,7 +3,9 @@
 # ROS 2 Jazzy (rclpy + common interfaces) from the PyPI wheels, numpy, scipy, mcap,
 # matplotlib, pyarrow (Parquet tables), dask[distributed] (sweeps and Monte Carlo on a
 # cluster), numba (the model's compiled kernels), pytest, py-spy (the tests' stack dump of
-# a node that does not end) and this package (editable).
+# a node that does not end), pymodbus and asyncua (the node's Modbus/TCP and OPC UA
+# gateways, docs/fieldbus.md: no rosdep keys, so not in package.xml) and this package
+# (editable).
 # Safe to run again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,6 +15,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check \
   "ros-jazzy-rclpy[fastrtps]" ros-jazzy-common-interfaces \
-  numpy scipy pyyaml mcap mcap-ros2-support matplotlib pyarrow "dask[distributed]" numba pytest py-spy
+  numpy scipy pyyaml mcap mcap-ros2-support matplotlib pyarrow "dask[distributed]" numba pytest py-spy \
+  "pymodbus==3.16.*" "asyncua>=1.1,<3"
 .venv/bin/python -m pip install --quiet --disable-pip-version-check --no-deps -e .
 echo "crane_brake_sim installed in $(pwd)/.venv"

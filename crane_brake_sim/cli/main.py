@@ -14,6 +14,7 @@ Commands::
     crane-brake-sim report FILE.mcap [--plot DIR] [--json FILE]
     crane-brake-sim plot TABLE.csv --out DIR [--x KEY] [--panels KEY] [--y COLUMN]
     crane-brake-sim watch | stop | reset [--namespace /crane] [--timeout S]   (a running node)
+    crane-brake-sim io-map [--format md|csv|json] [--config SCENARIO.yaml]   (fieldbus map)
 
 Exit status: 0 success; 1 ``simulate --from``: the re-run differs from the recording beyond
 the tolerance; 2 bad input (unknown parameter, value out of range, unreadable or foreign MCAP,
@@ -40,7 +41,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import montecarlo, node_tools, plot, report, simulate, sweep, worstcase
+    from . import io_map, montecarlo, node_tools, plot, report, simulate, sweep, worstcase
 
     parser = _Parser(prog=PROG, description=__doc__.split("\n\n")[0],
                      formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -54,6 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_parser(sub)
     plot.add_parser(sub)
     node_tools.add_parsers(sub)
+    io_map.add_parser(sub)
     return parser
 
 
