@@ -36,6 +36,7 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
+from crane_brake_sim.fieldbus.node_hook import FIELDBUS_PARAMETERS, start_gateways
 from crane_brake_sim.model.actions import (BRAKE_FAULT_SETTINGS, BrakeFault, BrakeRelease,
                                            SpeedCommand)
 from crane_brake_sim.model.parameters import (Config, ConfigError, brake_setting,
@@ -96,6 +97,7 @@ NODE_PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         floating_point_range=[FloatingPointRange(from_value=1e-6, to_value=3600.0,
                                                  step=0.0)])),
 }
+NODE_PARAMETERS.update(FIELDBUS_PARAMETERS)   # modbus.*, opcua.*, fieldbus.* (docs/fieldbus.md)
 READ_ONLY = {name for name, (_, d) in NODE_PARAMETERS.items() if d.read_only}
 NODE_FLOAT_PARAMETERS.update(name for name, (_, d) in NODE_PARAMETERS.items()
                              if d.type == ParameterType.PARAMETER_DOUBLE)
@@ -113,6 +115,7 @@ class BrakeSimNode(Node):
         self._run_counter = 0
         self._encoders: dict = {}
         self._last_set_reason = ""
+        self.fieldbus = None                    # the fieldbus gateways (docs/fieldbus.md)
 
         integer_overrides_as_floats(self, NODE_FLOAT_PARAMETERS)   # -p real_time_factor:=0
         for name, (default, descriptor) in NODE_PARAMETERS.items():
@@ -187,6 +190,11 @@ class BrakeSimNode(Node):
         if run.start_warning:
             self._log.warning(run.start_warning)
         self.loop.start(run)
+        try:
+            self.fieldbus = start_gateways(self, config)   # None: no gateway enabled
+        except (ValueError, OSError) as exc:
+            self.loop.shutdown("fieldbus failed")
+            raise ConfigError(f"fieldbus: {exc}") from None
         recording = ("to " + run.path if run.path else
                      "FAILED (see status)" if run.record_error else "off")
         self._log.info(
@@ -243,7 +251,10 @@ class BrakeSimNode(Node):
             clock["unpublished_messages"] = self.sink.unpublished
         if self.sink.retries:
             clock["publish_retries"] = self.sink.retries
-        return realtime_status(run, clock, lookahead, pending)
+        status = realtime_status(run, clock, lookahead, pending)
+        if self.fieldbus is not None:
+            status.update(self.fieldbus.status())
+        return status
 
     def _on_fatal(self, message: str) -> None:
         if not self.context.ok():
@@ -423,6 +434,8 @@ class BrakeSimNode(Node):
         loop = getattr(self, "loop", None)
         if loop is None:
             return
+        if getattr(self, "fieldbus", None) is not None:
+            self.fieldbus.close()
         if not self.context.ok():
             # after Ctrl-C the context is gone and the node's logger can no longer reach
             # /rosout; log the closing lines to the console only

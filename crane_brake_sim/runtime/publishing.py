@@ -23,6 +23,9 @@ class Publisher:
         self.log = log
         self.runtime_status = runtime_status   # run -> the real-time dict of status
         self.tick_samples = 0                  # samples published in the current tick
+        # called with (run, tel, k0, k1, measurements) for each published block, in this
+        # thread (the fieldbus gateway's input image): keep them cheap
+        self.observers: list = []
 
     # ------------------------------------------------------------------ samples
     def publish_due(self, run, now_s: float) -> int:
@@ -64,8 +67,8 @@ class Publisher:
             encoded = run.encoder.encode_block(tel, run.origin_ns, k0, k1)
         else:
             encoded = self.sink.serialize_samples(tel, run.origin_ns, k0, k1)
-        sensed = run.sensor_encoder.encode_block(run.sensors.measure(tel, k0, k1),
-                                                 run.origin_ns)
+        measured = run.sensors.measure(tel, k0, k1)
+        sensed = run.sensor_encoder.encode_block(measured, run.origin_ns)
         rec = run.recorder
         names = self.sink.sample_topic_names   # the model's topics, then the sensors'
         publish = self.sink.publish_sample
@@ -76,6 +79,8 @@ class Publisher:
                 rec.write_sample(names, datas, ns)
         self.tick_samples += k1 - k0
         run.stats.samples += k1 - k0
+        for observer in self.observers:
+            observer.on_samples(run, tel, k0, k1, measured)
         return encoded[0][0] if encoded else -1
 
     def _release(self, run, tel, k0: int, k1: int, due: float) -> None:

@@ -1,0 +1,344 @@
+"""The gateway core, independent of any server library: the controller's outputs, the
+watchdog, the input image, and the commands it hands to the simulation loop.
+
+Threads: the servers (:mod:`.modbus_server`, :mod:`.opcua_server`) call :meth:`write` and
+:meth:`connection_closed` from their own threads and read :attr:`inputs` (an immutable image,
+replaced whole: a reader never sees half a sample). The simulation thread calls
+:meth:`on_samples` for every published block (:class:`~crane_brake_sim.runtime.publishing.
+Publisher` observers): it builds the new image and runs the watchdog.
+
+Commands go into the node's command queue exactly like the ROS ones (an
+:class:`~crane_brake_sim.runtime.commands.EmergencyStop` with ``source`` ``modbus`` /
+``opcua`` / ``fieldbus_watchdog`` / ``fieldbus_drive_disabled``, or an
+:class:`~crane_brake_sim.runtime.commands.ApplyAction` with ``source`` the interface): the
+queue stamps them with the node clock at receipt, so they apply at the receipt instant (wall,
+sim) or at the start of the next step (lockstep), and they are recorded (run record,
+``applied_actions``, MCAP, status) and replayed by ``simulate --from`` like every other.
+
+Safe state 0. The gateway takes the controller's outputs over at its first heartbeat write
+(``outputs_owned``); from then on each owned output acts when it changes (and once at the
+take-over and at the start of each run, against the crane's state: brakes lifted, drive at
+``motor_speed_rpm``). The watchdog trips when the heartbeat has not changed for
+``watchdog_ms`` of the node clock (wall time in wall mode, simulated time in sim and
+lockstep: deterministic between steps) or when the connection that wrote it closes: a stop
+with ``stop_source`` ``fieldbus_watchdog``; the outputs are released until the next
+heartbeat.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from crane_brake_sim.fieldbus.contacts import BrakeContacts
+from crane_brake_sim.fieldbus.io_map import (OUTCOMES, PHASES, STOP_SOURCES, Signal, by_name,
+                                             owned_parts)
+from crane_brake_sim.model.actions import BrakeRelease, SpeedCommand
+from crane_brake_sim.runtime.commands import ApplyAction, EmergencyStop
+
+WATCHDOG_SOURCE = "fieldbus_watchdog"
+DRIVE_DISABLED_SOURCE = "fieldbus_drive_disabled"
+_TWO_PI = 2.0 * math.pi
+
+
+class GatewayError(ValueError):
+    """A write the gateway refuses; ``code`` is the Modbus exception code (2 or 3)."""
+
+    def __init__(self, message: str, code: int):
+        super().__init__(message)
+        self.code = code
+
+
+@dataclass(frozen=True)
+class InputImage:
+    """What the controller reads, for one published sample: raw bus values by signal name."""
+
+    raw: dict[str, int]
+    run: int = 0
+    sample: int = -1
+    model_time_s: float = 0.0
+    published_mono_ns: int = 0      # steady clock when the sample was published (input age)
+
+
+@dataclass
+class GatewaySettings:
+    owns: str = "stop"
+    #: per interface (modbus.watchdog_ms, opcua.watchdog_ms)
+    watchdog_ms: dict[str, float] = field(default_factory=lambda: {"modbus": 100.0,
+                                                                   "opcua": 100.0})
+    feedback_delay_ms: float = 20.0
+
+    def check(self) -> "GatewaySettings":
+        owned_parts(self.owns)
+        for iface, ms in self.watchdog_ms.items():
+            if not (math.isfinite(ms) and ms > 0):
+                raise ValueError(f"{iface}.watchdog_ms = {ms!r}: must be > 0")
+        if not (math.isfinite(self.feedback_delay_ms) and self.feedback_delay_ms >= 0):
+            raise ValueError(f"fieldbus.feedback_delay_ms = {self.feedback_delay_ms!r}: "
+                             "must be >= 0")
+        return self
+
+
+@dataclass
+class _RunState:
+    index: int = -1
+    stop_sent: bool = False            # the stop channel's stop of this run went out
+    drive_stop_sent: bool = False
+    brakes: dict[str, bool] = field(default_factory=dict)   # release state the model has
+    speed_rpm: float = 0.0             # set-point the model has
+
+
+class FieldbusGateway:
+    """See the module docstring."""
+
+    def __init__(self, signals: list[Signal], brake_names, settings: GatewaySettings, *,
+                 submit: Callable[[Any], Any], now_ns: Callable[[], int],
+                 request_reset: Callable[[str], tuple[bool, str]], log,
+                 motor_speed_rpm: float = 0.0):
+        self.signals = signals
+        self.sig = by_name(signals)
+        self.brake_names = tuple(brake_names)
+        self.settings = settings.check()
+        self.owned = owned_parts(settings.owns)
+        self._submit = submit
+        self._now_ns = now_ns
+        self._request_reset = request_reset
+        self.log = log
+        self._lock = threading.RLock()
+        self.outputs: dict[str, float] = {s.name: 0 for s in signals if s.direction == "out"}
+        self.inputs = InputImage(raw={s.name: 0 for s in signals if s.direction == "in"})
+        self.armed = False
+        self.controller: tuple[str, Any] | None = None   # (interface, connection) of the heartbeat
+        self._heartbeat_ns = 0
+        self._run = _RunState(speed_rpm=float(motor_speed_rpm),
+                              brakes={b: True for b in self.brake_names})
+        self._contacts: BrakeContacts | None = None
+        self._contacts_run = -1
+        self._last_raw = dict(self.inputs.raw)
+        self.trips = 0
+        self.last_trip = ""
+        self.commands_sent = 0
+        self.refused_writes = 0
+        self.connections: dict[str, int] = {}   # interface -> open connections (servers)
+
+    # ------------------------------------------------------------------ writes
+    def check_write(self, name: str, value: float) -> Signal:
+        """The signal, if ``value`` may be written to it; else GatewayError (2 or 3)."""
+        sig = self.sig.get(name)
+        if sig is None or sig.direction != "out":
+            raise GatewayError(f"{name!r} is not an output of the I/O map", 2)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise GatewayError(f"{name} = {value!r}: not a number", 3)
+        if not sig.in_range(value):
+            raise GatewayError(f"{name} = {value!r}: outside {sig.low:g} .. {sig.high:g} "
+                               f"{sig.unit}".rstrip(), 3)
+        return sig
+
+    def write(self, iface: str, conn: Any, values: dict[str, float]) -> None:
+        """Outputs written by a controller (engineering values), all or none: GatewayError
+        if any is refused (nothing changes then)."""
+        try:
+            for name, value in values.items():
+                self.check_write(name, value)
+        except GatewayError:
+            self.refused_writes += 1
+            raise
+        with self._lock:
+            old = dict(self.outputs)
+            self.outputs.update({k: (bool(v) if self.sig[k].type == "bool" else v)
+                                 for k, v in values.items()})
+            if "heartbeat" in values:
+                self._on_heartbeat(iface, conn, old["heartbeat"], values["heartbeat"])
+            if not self.armed:
+                return
+            if "reset_request" in values and values["reset_request"] and not old["reset_request"]:
+                self._reset(iface)
+            self._sync(iface, changed=set(values))
+
+    def _on_heartbeat(self, iface: str, conn: Any, old, new) -> None:
+        if not self.armed:
+            self.armed = True
+            self.controller = (iface, conn)
+            self._heartbeat_ns = self._now_ns()
+            self.log.info(f"fieldbus: {iface} controller took the outputs over (owns "
+                          f"{self.settings.owns}; watchdog {self._watchdog_ms():g} ms)")
+            self._sync(iface, changed=None)
+            return
+        self.controller = (iface, conn)
+        if new != old:
+            self._heartbeat_ns = self._now_ns()
+
+    def _sync(self, iface: str, changed: set[str] | None) -> None:
+        """Owned outputs that differ from what the model has -> commands (``changed`` None:
+        all of them: the take-over, a new run)."""
+        out, run = self.outputs, self._run
+
+        def due(name: str) -> bool:
+            return changed is None or name in changed
+        if "stop" in self.owned and not out["stop_channel"] and not run.stop_sent:
+            run.stop_sent = True
+            self._send(EmergencyStop(source=iface))
+        if "drive" in self.owned:
+            if not out["drive_enable"] and not run.drive_stop_sent:
+                run.drive_stop_sent = True
+                self._send(EmergencyStop(source=DRIVE_DISABLED_SOURCE))
+            rpm = float(out["speed_setpoint"])
+            if out["drive_enable"] and (due("speed_setpoint") or due("drive_enable")) \
+                    and rpm != run.speed_rpm:
+                run.speed_rpm = rpm
+                self._send(ApplyAction(action=SpeedCommand(rpm), source=iface))
+        if "brakes" in self.owned:
+            for i, brake in enumerate(self.brake_names, start=1):
+                name = f"brake_{i}_release"
+                want = bool(out[name])
+                if due(name) and want != run.brakes.get(brake, True):
+                    run.brakes[brake] = want
+                    self._send(ApplyAction(action=BrakeRelease(brake, want), source=iface))
+
+    def _send(self, cmd) -> None:
+        self.commands_sent += 1
+        self._submit(cmd)
+
+    def _reset(self, iface: str) -> None:
+        if "stop" in self.owned and not self.outputs["stop_channel"]:
+            self.log.warning(f"fieldbus: {iface} reset request refused: the stop channel is 0")
+            return
+
+        def work():
+            ok, message = self._request_reset(iface)
+            (self.log.info if ok else self.log.warning)(
+                f"fieldbus: {iface} reset request: {message}")
+        threading.Thread(target=work, name="fieldbus-reset", daemon=True).start()
+
+    def connection_opened(self, iface: str) -> None:
+        with self._lock:
+            self.connections[iface] = self.connections.get(iface, 0) + 1
+
+    def connection_closed(self, iface: str, conn: Any) -> None:
+        """A server's connection closed; the controller's: the watchdog trips."""
+        with self._lock:
+            self.connections[iface] = max(self.connections.get(iface, 0) - 1, 0)
+            if self.armed and self.controller == (iface, conn):
+                self._trip(f"the {iface} controller's connection closed")
+
+    # ------------------------------------------------------------------ watchdog
+    def check_watchdog(self) -> None:
+        with self._lock:
+            if not self.armed:
+                return
+            quiet_ms = (self._now_ns() - self._heartbeat_ns) / 1e6
+            limit = self._watchdog_ms()
+            if quiet_ms > limit:
+                self._trip(f"heartbeat unchanged for {quiet_ms:.1f} ms (watchdog {limit:g} ms)")
+
+    def _watchdog_ms(self) -> float:
+        iface = self.controller[0] if self.controller else ""
+        return float(self.settings.watchdog_ms.get(iface, 100.0))
+
+    def _trip(self, why: str) -> None:
+        self.armed = False
+        self.controller = None
+        self.trips += 1
+        self.last_trip = why
+        self.log.warning(f"fieldbus watchdog: {why}: emergency stop ({WATCHDOG_SOURCE}); the "
+                         "outputs are released until the next heartbeat")
+        self._send(EmergencyStop(source=WATCHDOG_SOURCE))
+
+    # ------------------------------------------------------------------ inputs
+    def on_samples(self, run, tel, k0: int, k1: int, measured) -> None:
+        """Simulation thread: samples k0..k1-1 of ``tel`` were published (``measured``: their
+        sensor readings); the newest becomes the input image; the watchdog looks."""
+        if k1 <= k0:
+            return
+        if run.index != self._contacts_run:
+            self._new_run(run)
+        stop_s = run.stop_time_s()
+        self._contacts.update(tel, k0, k1, stop_s, run.actions)
+        raw = self._image(run, tel, k1 - 1, measured, len(measured) - 1)
+        self.inputs = InputImage(raw=raw, run=run.index, sample=raw["sample_index"],
+                                 model_time_s=float(tel.time_s[k1 - 1]),
+                                 published_mono_ns=time.monotonic_ns())
+        self.check_watchdog()
+
+    def _new_run(self, run) -> None:
+        from crane_brake_sim.sensors.sensor_set import _setting
+
+        cfg = run.config
+        by = {b.name: b for b in cfg.brakes}
+        self._contacts = BrakeContacts(self.brake_names,
+                                       [by[n].delay_s for n in self.brake_names],
+                                       self.settings.feedback_delay_ms / 1e3)
+        self._contacts_run = run.index
+        self._cpr = tuple(int(_setting(cfg.values, f"sensors.{s}.counts_per_rev")) or 4096
+                          for s in ("motor_encoder", "drum_encoder"))
+        with self._lock:
+            if self._run.index < 0:   # the node's first run: what a take-over sent holds
+                self._run.index = run.index
+                return
+            self._run = _RunState(index=run.index, speed_rpm=float(cfg.motor_speed_rpm),
+                                  brakes={b: True for b in self.brake_names})
+            if self.armed:   # the controller's outputs act on the new run from its start
+                self._sync(self.controller[0] if self.controller else "fieldbus", None)
+
+    def _image(self, run, tel, k: int, m, j: int) -> dict[str, int]:
+        sig = self.sig
+        last = self._last_raw
+        raw = dict(last)
+
+        def put(name: str, value: float, ok_name: str | None = None) -> None:
+            ok = value is not None and math.isfinite(value)
+            if ok:
+                raw[name] = sig[name].raw_of(value)
+            if ok_name:
+                raw[ok_name] = int(ok)
+        motor_cpr, drum_cpr = self._cpr
+        put("motor_encoder_counts", _wrapped(m.motor_angle_rad[j] * motor_cpr / _TWO_PI),
+            "motor_encoder_ok")
+        put("motor_speed", m.motor_speed_rad_s[j] * 60.0 / _TWO_PI)
+        put("drum_encoder_counts", _wrapped(m.drum_angle_rad[j] * drum_cpr / _TWO_PI),
+            "drum_encoder_ok")
+        put("drum_speed", m.drum_speed_rad_s[j] * 60.0 / _TWO_PI)
+        put("load_cell", m.load_cell_N[j], "load_cell_ok")
+        put("hook_position", m.hook_position_m[j] * 1e3, "hook_position_ok")
+        from crane_brake_sim.model.telemetry import PHASE_NAMES
+
+        raw["phase"] = PHASES.get(PHASE_NAMES.get(int(tel.phase[k]), ""), 0)
+        raw["outcome"] = OUTCOMES.get(run.outcome or "", 0)
+        stop = run.stop or {}
+        source = stop.get("source") or ""
+        raw["stop_source"] = STOP_SOURCES.get(source, STOP_SOURCES["other"]) if source else 0
+        raw["stop_latched"] = int(bool(source) or raw["phase"] != 0)
+        raw["run_index"] = run.index & 0xFFFF
+        t = float(tel.time_s[k])
+        raw["sim_time"] = int(round(t * 1e3)) & 0xFFFFFFFF
+        raw["sample_index"] = int(round(t * run.config.publish_rate_hz)) & 0xFFFFFFFF
+        raw["heartbeat_echo"] = int(self.outputs["heartbeat"]) & 0xFFFF
+        raw["outputs_owned"] = int(self.armed)
+        for i, lifted in enumerate(self._contacts.lifted, start=1):
+            raw[f"brake_{i}_lifted"] = int(lifted)
+        self._last_raw = raw
+        return raw
+
+    # ------------------------------------------------------------------ status
+    def status(self) -> dict[str, Any]:
+        out = {"fieldbus.owns": self.settings.owns,
+               "fieldbus.outputs_owned": self.armed,
+               "fieldbus.controller": self.controller[0] if self.controller else "",
+               "fieldbus.watchdog_trips": self.trips,
+               "fieldbus.commands": self.commands_sent,
+               "fieldbus.refused_writes": self.refused_writes}
+        if self.last_trip:
+            out["fieldbus.last_trip"] = self.last_trip
+        for iface, n in sorted(self.connections.items()):
+            out[f"fieldbus.{iface}_connections"] = n
+        return out
+
+
+def _wrapped(counts: float) -> float:
+    """Counts as a 32-bit counter shows them (wraps around)."""
+    if not math.isfinite(counts):
+        return counts
+    c = int(round(counts))
+    return float(((c + 2**31) % 2**32) - 2**31)
