@@ -35,7 +35,8 @@ def _frange(lo: float, hi: float) -> dict:
 
 FIELDBUS_PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     "modbus.enabled": (False, _d(_B, "serve the I/O map over Modbus/TCP (docs/fieldbus.md)")),
-    "modbus.port": (DEFAULT_MODBUS_PORT, _d(_I, "Modbus/TCP port", **_irange(1, 65535))),
+    "modbus.port": (DEFAULT_MODBUS_PORT, _d(_I, "Modbus/TCP port (0: any free port, shown on "
+                                                    "status)", **_irange(0, 65535))),
     "modbus.bind": ("127.0.0.1", _d(_S, "address the Modbus/TCP server binds to "
                                         "(0.0.0.0: every interface)")),
     "modbus.unit_id": (1, _d(_I, "the unit (device) id the server answers; others get "
