@@ -1,0 +1,146 @@
+"""brake_sim_node with its OPC UA server, driven by asyncua's client, in lockstep."""
+from __future__ import annotations
+
+import asyncio
+import socket
+
+import pytest
+from asyncua import Client, ua
+
+from crane_brake_sim.fieldbus.io_map import io_map
+from crane_brake_sim.fieldbus.opcua_server import NAMESPACE, engineering, is_double
+from crane_brake_sim.recording.mcap_reader import read_run
+from crane_brake_sim.testing import CraneSim
+from crane_brake_sim.testing.harness import NodeProcess, reserve_domain
+
+STEP_S = 0.005
+SIGNALS = io_map()
+
+
+def _free_port() -> int:
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+class UaClient:
+    """asyncua's client on a loop of its own in this thread (the test is synchronous)."""
+
+    def __init__(self, endpoint: str):
+        self.loop = asyncio.new_event_loop()
+        for _ in range(600):      # the server takes seconds to come up: try until it is
+            self.client = Client(endpoint, timeout=60)
+            try:
+                self.run(self.client.connect())
+                break
+            except (OSError, asyncio.TimeoutError):
+                self.run(asyncio.sleep(0.2))
+        else:
+            raise AssertionError(f"no OPC UA server at {endpoint}")
+        self.idx = self.run(self.client.get_namespace_index(NAMESPACE))
+
+    def run(self, coro):
+        return self.loop.run_until_complete(coro)
+
+    def node(self, sig):
+        return self.client.get_node(ua.NodeId(sig.opcua_path, self.idx))
+
+    def read(self, name: str):
+        return self.run(self.node(_sig(name)).read_value())
+
+    def write(self, name: str, value):
+        sig = _sig(name)
+        vtype = (ua.VariantType.Double if is_double(sig) else
+                 {"bool": ua.VariantType.Boolean, "uint16": ua.VariantType.UInt16}[sig.type])
+        return self.run(self.node(sig).write_value(ua.DataValue(ua.Variant(value, vtype))))
+
+    def close(self):
+        self.run(self.client.disconnect())
+        self.loop.close()
+
+
+def _sig(name):
+    return next(s for s in SIGNALS if s.name == name)
+
+
+def test_address_space_writes_subscriptions_and_a_stop(tmp_path):
+    endpoint = f"opc.tcp://127.0.0.1:{_free_port()}/crane_brake_sim/"
+    params = {"opcua.enabled": True, "opcua.endpoint": endpoint, "opcua.watchdog_ms": 1000.0,
+              "fieldbus.owns": "stop,brakes,drive"}
+    with CraneSim(tmp_path, params, step_s=STEP_S) as sim:
+        sim.step()
+        c = UaClient(endpoint)
+        try:
+            # every signal, with its data type, units and range
+            for sig in SIGNALS:
+                node = c.node(sig)
+                vt = c.run(node.read_data_type_as_variant_type())
+                want = (ua.VariantType.Double if is_double(sig) else
+                        {"bool": ua.VariantType.Boolean, "int16": ua.VariantType.Int16,
+                         "uint16": ua.VariantType.UInt16, "int32": ua.VariantType.Int32,
+                         "uint32": ua.VariantType.UInt32}[sig.type])
+                assert vt == want, sig.name
+                if sig.type != "bool":
+                    rng = c.run(c.run(node.get_child("0:EURange")).read_value())
+                    assert (rng.Low, rng.High) == (sig.low, sig.high)
+                    eu = c.run(c.run(node.get_child("0:EngineeringUnits")).read_value())
+                    assert eu.DisplayName.Text == sig.unit
+                c.run(node.read_value())
+            # a subscription delivers the sample index as the steps go
+            seen = []
+
+            class Handler:
+                def datachange_notification(self, node, val, data):
+                    seen.append(val)
+            sub = c.run(c.client.create_subscription(10, Handler()))
+            c.run(sub.subscribe_data_change(c.node(_sig("sample_index"))))
+            sim.run_for(0.05)
+            for _ in range(6000):
+                c.run(asyncio.sleep(0.01))
+                if seen and seen[-1] == round(sim.time_s * 1000):
+                    break
+            assert seen and seen[-1] == round(sim.time_s * 1000), seen[-5:]
+            assert c.read("motor_speed") == pytest.approx(712.0, abs=1.0)
+            assert c.read("phase") == 0 and c.read("brake_1_lifted") is True
+            # the take-over, a refused write, a set-point and the stop
+            for name, value in (("stop_channel", True), ("drive_enable", True),
+                                ("brake_1_release", True), ("brake_2_release", True),
+                                ("speed_setpoint", 712.0), ("heartbeat", 1)):
+                c.write(name, value)
+            with pytest.raises(ua.UaStatusCodeError, match="BadOutOfRange"):
+                c.write("speed_setpoint", 3500.0)
+            assert c.read("speed_setpoint") == 712.0
+            t_speed = sim.time_s
+            c.write("speed_setpoint", 650.0)
+            hb = 1
+            for _ in range(10):
+                sim.step()
+                hb += 1
+                c.write("heartbeat", hb)
+            t_stop = sim.time_s
+            c.write("stop_channel", False)
+            assert sim.step_until(lambda s: s.phase == "held", max_s=10.0)
+            rt = sim.status()["real-time"]
+            assert rt["stop.source"] == "opcua"
+            path = rt["mcap_file"]
+        finally:
+            c.close()
+    rec = read_run(path)
+    assert rec.stop_time_s == pytest.approx(t_stop, abs=1e-12)
+    assert [(a["type"], a["source"], a["t_s"]) for a in rec.actions] == [
+        ("SpeedCommand", "opcua", pytest.approx(t_speed, abs=1e-12))]
+
+
+def test_a_remote_endpoint_needs_a_certificate_and_a_user(tmp_path):
+    domain = reserve_domain()
+    try:
+        node = NodeProcess(tmp_path, domain.domain_id, {
+            "opcua.enabled": True, "opcua.endpoint": "opc.tcp://0.0.0.0:48400/crane/"})
+        rc = node.proc.wait(120)
+        assert rc == 2, node.log()
+        assert "opcua.certificate" in node.log()
+        node.stop()
+    finally:
+        domain.release()
