@@ -26,6 +26,7 @@ heartbeat.
 """
 from __future__ import annotations
 
+import collections
 import math
 import threading
 import time
@@ -36,11 +37,26 @@ from crane_brake_sim.fieldbus.contacts import BrakeContacts
 from crane_brake_sim.fieldbus.io_map import (OUTCOMES, PHASES, STOP_SOURCES, Signal, by_name,
                                              owned_parts)
 from crane_brake_sim.model.actions import BrakeRelease, SpeedCommand
+from crane_brake_sim.model.telemetry import PHASE_NAMES
 from crane_brake_sim.runtime.commands import ApplyAction, EmergencyStop
 
 WATCHDOG_SOURCE = "fieldbus_watchdog"
 DRIVE_DISABLED_SOURCE = "fieldbus_drive_disabled"
 _TWO_PI = 2.0 * math.pi
+
+
+class _TimedEvent(threading.Event):
+    """A command's ``done`` that notes when the simulation thread set it (the instant the
+    command was applied in the model): the gateway's receipt-to-applied latency."""
+
+    set_ns = 0
+
+    def set(self) -> None:
+        self.set_ns = time.monotonic_ns()
+        super().set()
+
+
+LATENCY_WINDOW = 4096
 
 
 class GatewayError(ValueError):
@@ -122,6 +138,7 @@ class FieldbusGateway:
         self.commands_sent = 0
         self.refused_writes = 0
         self.connections: dict[str, int] = {}   # interface -> open connections (servers)
+        self.sent: collections.deque = collections.deque(maxlen=LATENCY_WINDOW)
 
     # ------------------------------------------------------------------ writes
     def check_write(self, name: str, value: float) -> Signal:
@@ -199,7 +216,15 @@ class FieldbusGateway:
 
     def _send(self, cmd) -> None:
         self.commands_sent += 1
+        cmd.done = _TimedEvent()
+        self.sent.append((time.monotonic_ns(), cmd.done, getattr(cmd, "source", "")))
         self._submit(cmd)
+
+    def apply_latencies_ms(self, source: str | None = None) -> list[float]:
+        """Receipt (the write reached the gateway) to applied in the model, of the recent
+        commands (of ``source``) that have been applied."""
+        return [(ev.set_ns - t0) / 1e6 for t0, ev, src in list(self.sent)
+                if ev.set_ns and (source is None or src == source)]
 
     def _reset(self, iface: str) -> None:
         if "stop" in self.owned and not self.outputs["stop_channel"]:
@@ -302,8 +327,6 @@ class FieldbusGateway:
         put("drum_speed", m.drum_speed_rad_s[j] * 60.0 / _TWO_PI)
         put("load_cell", m.load_cell_N[j], "load_cell_ok")
         put("hook_position", m.hook_position_m[j] * 1e3, "hook_position_ok")
-        from crane_brake_sim.model.telemetry import PHASE_NAMES
-
         raw["phase"] = PHASES.get(PHASE_NAMES.get(int(tel.phase[k]), ""), 0)
         raw["outcome"] = OUTCOMES.get(run.outcome or "", 0)
         stop = run.stop or {}
@@ -331,6 +354,14 @@ class FieldbusGateway:
                "fieldbus.refused_writes": self.refused_writes}
         if self.last_trip:
             out["fieldbus.last_trip"] = self.last_trip
+        for iface in ("modbus", "opcua"):
+            lat = sorted(self.apply_latencies_ms(iface))
+            if lat:
+                p = f"fieldbus.{iface}_apply_latency"
+                out[p + "_p50_ms"] = lat[len(lat) // 2]
+                out[p + "_p99_ms"] = lat[min(len(lat) - 1, int(0.99 * len(lat)))]
+                out[p + "_max_ms"] = lat[-1]
+                out[p + "_n"] = len(lat)
         for iface, n in sorted(self.connections.items()):
             out[f"fieldbus.{iface}_connections"] = n
         return out

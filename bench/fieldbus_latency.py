@@ -1,0 +1,280 @@
+#!/usr/bin/env python3
+"""Fieldbus gateway figures at 1 kHz (wall clock) with a 10 ms client cycle, Modbus and OPC UA.
+
+Each round starts the node twice, gateway off and gateway on (both servers, a Modbus client
+and an OPC UA client each cycling every 10 ms: read the inputs, write the heartbeat), in
+alternating order, and measures over the same window length:
+
+* missed ticks (status ``missed_ticks`` over the window, as a share of the ticks due:
+  ``ticks`` + ``missed_ticks``), off vs on, paired;
+* input age (Modbus): the client's clock when a read's answer is in, minus the instant of the
+  sample it shows (run origin + ``sample_index`` / rate; 1 ms resolution at 1 kHz);
+* command write to applied in the model: after the window, speed set-points written by each
+  client (alternating 712.0 / 712.1 rpm, every 20 ms); the node measures receipt to applied
+  (``fieldbus.<iface>_apply_latency_*`` on status: its command's done event, set by the
+  simulation thread when it has applied it) and the client the write's round trip; write to
+  applied is at most the round trip plus receipt to applied (reported as ``bound``).
+
+    python bench/fieldbus_latency.py [--rounds 2] [--window-s 20]
+
+Targets (issue 23): write to applied p99 < 2 ms (Modbus), < 5 ms (OPC UA); input age p99
+< 2 ms (Modbus); missed ticks up by at most 0.5 points. Figures: bench/results/
+fieldbus_latency.json.
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import socket
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _results  # noqa: E402
+
+from crane_brake_sim.testing.harness import NodeProcess, Peer, reserve_domain  # noqa: E402
+
+RATE_HZ = 1000.0
+WAIT_S = 120.0
+
+
+def pct(values, q) -> float:
+    return float(np.percentile(np.asarray(values, float), q)) if len(values) else float("nan")
+
+
+def summary(values) -> dict:
+    return {"n": len(values), "p50": pct(values, 50), "p99": pct(values, 99),
+            "max": float(np.max(values)) if len(values) else float("nan")}
+
+
+def free_port() -> int:
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def rt(peer) -> dict:
+    return peer.last_status().get("real-time", {})
+
+
+def ticks(peer) -> tuple[int, int]:
+    r = rt(peer)
+    return int(r["ticks"]), int(r["missed_ticks"])
+
+
+class ModbusCycle(threading.Thread):
+    """A 10 ms cycle: read every input, write the heartbeat; notes the input age."""
+
+    def __init__(self, host, port, origin_ns: int):
+        super().__init__(daemon=True)
+        from pymodbus.client import ModbusTcpClient
+
+        self.client = ModbusTcpClient(host, port=port, timeout=10, retries=0)
+        assert self.client.connect()
+        self.origin_ns = origin_ns
+        self.stop = threading.Event()
+        self.ages_ms: list[float] = []
+        self.hb = 0
+        self.client.write_coils(0, [True, True, False, True, True], device_id=1)
+        self.client.write_registers(0, [1, 7120], device_id=1)
+
+    def run(self):
+        nxt = time.monotonic()
+        while not self.stop.is_set():
+            regs = self.client.read_input_registers(0, count=19, device_id=1)
+            now = time.time_ns()
+            if not regs.isError():
+                k = (regs.registers[16] << 16) | regs.registers[17]
+                self.ages_ms.append((now - self.origin_ns - k * 1e9 / RATE_HZ) / 1e6)
+            self.client.read_discrete_inputs(0, count=10, device_id=1)
+            self.hb = (self.hb + 1) & 0xFFFF
+            self.client.write_register(0, self.hb, device_id=1)
+            nxt += 0.01
+            self.stop.wait(max(nxt - time.monotonic(), 0.0))
+
+    def set_points(self, n: int) -> list[float]:
+        rtts = []
+        for i in range(n):
+            t0 = time.perf_counter()
+            self.client.write_register(1, 7120 + (i % 2 == 0), device_id=1)
+            rtts.append((time.perf_counter() - t0) * 1e3)
+            time.sleep(0.02)
+        return rtts
+
+
+class OpcUaCycle(threading.Thread):
+    """The same cycle with asyncua's client (its own loop in this thread)."""
+
+    def __init__(self, endpoint: str):
+        super().__init__(daemon=True)
+        self.endpoint = endpoint
+        self.stop = threading.Event()
+        self.ready = threading.Event()
+        self.requests: list = []
+        self.rtts: list[float] = []
+        self.error = ""
+
+    def run(self):
+        try:
+            asyncio.run(self._main())
+        except Exception as exc:  # noqa: BLE001 - reported
+            self.error = repr(exc)
+            self.ready.set()
+
+    async def _main(self):
+        from asyncua import Client, ua
+
+        from crane_brake_sim.fieldbus.opcua_server import NAMESPACE
+        for _ in range(300):
+            client = Client(self.endpoint, timeout=30)
+            try:
+                await client.connect()
+                break
+            except (OSError, asyncio.TimeoutError):
+                await asyncio.sleep(0.2)
+        idx = await client.get_namespace_index(NAMESPACE)
+        node = lambda p: client.get_node(ua.NodeId(p, idx))  # noqa: E731
+        hb, sim_time = node("Crane/Commands/heartbeat"), node("Crane/Link/sim_time")
+        speed = node("Crane/Commands/speed_setpoint")
+        self.ready.set()
+        beat = 30000   # the Modbus client counts from 0: their heartbeats never coincide
+        nxt = time.monotonic()
+        while not self.stop.is_set():
+            if self.requests:
+                n = self.requests.pop()
+                for i in range(n):
+                    t0 = time.perf_counter()
+                    await speed.write_value(ua.DataValue(ua.Variant(
+                        712.0 + 0.1 * (i % 2 == 0), ua.VariantType.Double)))
+                    self.rtts.append((time.perf_counter() - t0) * 1e3)
+                    await asyncio.sleep(0.02)
+                self.done.set()
+            await sim_time.read_value()
+            beat = (beat + 1) & 0xFFFF
+            await hb.write_value(ua.DataValue(ua.Variant(beat, ua.VariantType.UInt16)))
+            nxt += 0.01
+            await asyncio.sleep(max(nxt - time.monotonic(), 0.0))
+        await client.disconnect()
+
+    def set_points(self, n: int) -> list[float]:
+        self.done = threading.Event()
+        self.requests.append(n)
+        assert self.done.wait(WAIT_S)
+        return self.rtts
+
+
+def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path) -> dict:
+    domain = reserve_domain()
+    endpoint = f"opc.tcp://127.0.0.1:{free_port()}/crane_brake_sim/"
+    params = {"record": False, "publish_rate_hz": RATE_HZ}
+    if on:
+        params.update({"modbus.enabled": True, "modbus.port": 0, "opcua.enabled": True,
+                       "opcua.endpoint": endpoint, "modbus.watchdog_ms": 5000.0,
+                       "opcua.watchdog_ms": 5000.0, "fieldbus.owns": "stop,brakes,drive"})
+    node = NodeProcess(workdir, domain.domain_id, params)
+    peer = Peer(domain.domain_id)
+    out: dict = {"gateway": on}
+    try:
+        # (asyncua builds its address space for seconds: the window starts once it is up)
+        peer.wait_status(lambda s: "ticks" in s.get("real-time", {}) and (
+            not on or s["real-time"].get("fieldbus.opcua_up") == "true"), WAIT_S, "status")
+        if on:
+            # the Modbus client takes the outputs over (coils, then heartbeat) and cycles;
+            # the OPC UA client then joins with its own heartbeat
+            host, port = rt(peer)["fieldbus.modbus_endpoint"].rsplit(":", 1)
+            mb = ModbusCycle(host, int(port), int(rt(peer)["run_origin_ns"]))
+            mb.start()
+            ua_c = OpcUaCycle(endpoint)
+            ua_c.start()
+            assert ua_c.ready.wait(WAIT_S) and not ua_c.error, ua_c.error
+        time.sleep(3.0)                                   # warm-up
+        t0, m0 = ticks(peer)
+        time.sleep(window_s)
+        t1, m1 = ticks(peer)
+        out["ticks"], out["missed_ticks"] = t1 - t0, m1 - m0
+        # of the ticks due in the window, the share skipped (a tick that wakes after the next
+        # was due counts those it skipped as missed; ticks counts the ones that ran)
+        out["missed_pct"] = 100.0 * (m1 - m0) / max((t1 - t0) + (m1 - m0), 1)
+        if on:
+            out["input_age_ms_modbus"] = summary(mb.ages_ms)
+            mb.stop.set()
+            mb.join()
+            # (the OPC UA client's heartbeat keeps the outputs owned meanwhile; the set-points
+            # come before any stop: after one, the wall clock's look-ahead would re-compute
+            # the run for each, which is not what is measured here)
+            out["write_rtt_ms_modbus"] = summary(mb.set_points(n_cmds))
+            out["write_rtt_ms_opcua"] = summary(ua_c.set_points(n_cmds))
+            time.sleep(0.5)
+            try:
+                peer.wait_status(lambda s: int(s["real-time"].get(
+                    "fieldbus.opcua_apply_latency_n", 0)) >= n_cmds, WAIT_S, "latency on status")
+            except AssertionError:
+                print({k: v for k, v in rt(peer).items() if "fieldbus" in k}, ua_c.error,
+                      len(ua_c.rtts), node.log()[-3000:])
+                raise
+            r = rt(peer)
+            for iface in ("modbus", "opcua"):
+                p = f"fieldbus.{iface}_apply_latency"
+                out[f"receipt_to_applied_ms_{iface}"] = {
+                    "n": int(r[p + "_n"]), "p50": float(r[p + "_p50_ms"]),
+                    "p99": float(r[p + "_p99_ms"]), "max": float(r[p + "_max_ms"])}
+                out[f"write_to_applied_bound_p99_ms_{iface}"] = (
+                    out[f"write_rtt_ms_{iface}"]["p99"] + float(r[p + "_p99_ms"]))
+            ua_c.stop.set()
+            ua_c.join(30)
+    finally:
+        peer.close()
+        node.stop()
+        domain.release()
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--window-s", type=float, default=20.0)
+    ap.add_argument("--commands", type=int, default=100)
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(args.rounds):
+            order = (False, True) if r % 2 == 0 else (True, False)
+            for on in order:
+                res = one_run(on, args.window_s, args.commands, Path(tmp) / f"r{r}_{int(on)}")
+                res["round"] = r
+                runs.append(res)
+                print({k: v for k, v in res.items()}, flush=True)
+    off = [x["missed_pct"] for x in runs if not x["gateway"]]
+    on = [x for x in runs if x["gateway"]]
+    result = {
+        "rate_hz": RATE_HZ, "client_cycle_ms": 10.0, "window_s": args.window_s,
+        "runs": runs,
+        "missed_pct_off_mean": float(np.mean(off)),
+        "missed_pct_on_mean": float(np.mean([x["missed_pct"] for x in on])),
+        "missed_points_on_minus_off": float(np.mean([x["missed_pct"] for x in on]) - np.mean(off)),
+        "input_age_p99_ms_modbus_worst": max(x["input_age_ms_modbus"]["p99"] for x in on),
+        "write_to_applied_bound_p99_ms_modbus_worst": max(
+            x["write_to_applied_bound_p99_ms_modbus"] for x in on),
+        "write_to_applied_bound_p99_ms_opcua_worst": max(
+            x["write_to_applied_bound_p99_ms_opcua"] for x in on),
+        "targets": {"write_to_applied_p99_ms_modbus": 2.0, "write_to_applied_p99_ms_opcua": 5.0,
+                    "input_age_p99_ms_modbus": 2.0, "missed_points_on_minus_off": 0.5},
+    }
+    for k in ("missed_points_on_minus_off", "input_age_p99_ms_modbus_worst",
+              "write_to_applied_bound_p99_ms_modbus_worst",
+              "write_to_applied_bound_p99_ms_opcua_worst"):
+        print(f"{k}: {result[k]:.3f}")
+    _results.write("fieldbus_latency", result, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
