@@ -120,6 +120,7 @@ class OpcUaGatewayServer:
         self.nodes: dict[str, Any] = {}          # signal name -> Node
         self._writable: dict[Any, Signal] = {}   # NodeId -> output signal
         self._shown: dict[str, Any] = {}
+        self._image_seen = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._server: Server | None = None
         self._thread: threading.Thread | None = None
@@ -252,8 +253,13 @@ class OpcUaGatewayServer:
         aspace.write_attribute_value = guarded
 
     async def _refresh(self) -> None:
-        """The input image's changed values into the address space."""
-        raw = self.gateway.inputs.raw
+        """The input image's changed values into the address space (nothing to do while no
+        new sample has been published: the image is replaced whole)."""
+        image = self.gateway.inputs
+        if image is self._image_seen:
+            return
+        self._image_seen = image
+        raw = image.raw
         server = self._server
         for sig in self.gateway.signals:
             if sig.direction != "in":
