@@ -14,11 +14,13 @@ Commands::
     crane-brake-sim report FILE.mcap [--plot DIR] [--json FILE]
     crane-brake-sim plot TABLE.csv --out DIR [--x KEY] [--panels KEY] [--y COLUMN]
     crane-brake-sim watch | stop | reset [--namespace /crane] [--timeout S]   (a running node)
+    crane-brake-sim io-map [--format md|csv|json] [--config SCENARIO.yaml]   (fieldbus map)
 
 Exit status: 0 success; 1 ``simulate --from``: the re-run differs from the recording beyond
 the tolerance; 2 bad input (unknown parameter, value out of range, unreadable or foreign MCAP,
 ...); 3 the model failed (or some sweep runs failed); 4 no running node found (watch,
-stop, reset) or the node refused; 130 interrupted. Errors are one line
+stop, reset); 5 the node refused; 6 more than one node answers (without --all);
+130 interrupted. Errors are one line
 ``crane-brake-sim: error: ...`` on stderr.
 """
 from __future__ import annotations
@@ -58,6 +60,7 @@ COMMANDS: dict[str, Command] = {
     "watch": Command("node_tools", "live table of a running node's telemetry and status"),
     "stop": Command("node_tools", "send the emergency stop to a running node"),
     "reset": Command("node_tools", "reset a running node (new run from steady motion)"),
+    "io-map": Command("io_map", "the fieldbus (Modbus/TCP, OPC UA) I/O map"),
 }
 
 

@@ -27,6 +27,9 @@ class Publisher:
         # a second consumer of every published message (the Foxglove server), or None:
         # write_sample(datas, stamp), write(topic, data, stamp), clock(ns); never blocks
         self.mirror = None
+        # called with (run, tel, k0, k1, measurements) for each published block, in this
+        # thread (the fieldbus gateway's input image, from values, not bytes): keep them cheap
+        self.observers: list = []
 
     # ------------------------------------------------------------------ samples
     def publish_due(self, run, now_s: float) -> int:
@@ -68,8 +71,8 @@ class Publisher:
             encoded = run.encoder.encode_block(tel, run.origin_ns, k0, k1)
         else:
             encoded = self.sink.serialize_samples(tel, run.origin_ns, k0, k1)
-        sensed = run.sensor_encoder.encode_block(run.sensors.measure(tel, k0, k1),
-                                                 run.origin_ns)
+        measured = run.sensors.measure(tel, k0, k1)
+        sensed = run.sensor_encoder.encode_block(measured, run.origin_ns)
         recording = run.recording
         mirror = self.mirror
         names = self.sink.sample_topic_names   # the model's topics, then the sensors'
@@ -85,6 +88,8 @@ class Publisher:
                 mirror.write_sample(datas, ns)
         self.tick_samples += k1 - k0
         run.stats.samples += k1 - k0
+        for observer in self.observers:
+            observer.on_samples(run, tel, k0, k1, measured)
         return encoded[0][0] if encoded else -1
 
     def _release(self, run, tel, k0: int, k1: int, due: float) -> None:
