@@ -74,6 +74,6 @@ def test_stop_reset_watch_refuse_two_nodes_without_all(twins):
     r = cbs(domain_id, "stop", "--all", "--namespace", NS, "--timeout", str(WAIT_S / 2))
     assert r.returncode == 0, r.stderr
     assert "2 nodes answer in /crane" in r.stderr
-    for node in nodes:   # the one service call reaches both: both stop
-        wait_for(lambda: "emergency stop (service) applied" in node.log(), WAIT_S,
+    for node in nodes:   # published once all nodes' subscriptions are matched: both stop
+        wait_for(lambda: "emergency stop (topic) applied" in node.log(), WAIT_S,
                  "the stop in each node's log")

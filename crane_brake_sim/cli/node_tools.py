@@ -175,16 +175,13 @@ def _check_single(session, args, verb: str) -> int:
 # --------------------------------------------------------------------------- stop / reset
 
 def _call(args, relative: str, done_verb: str) -> int:
-    from .ros_session import NoNodeError, full_name
+    from .ros_session import full_name
 
     _check(args)
     service = full_name(args.namespace, relative)
     with _session() as session:
         _check_single(session, args, "stop" if "stop" in relative else "reset")
-        try:
-            ok, message = session.call_trigger(service, args.timeout)
-        except NoNodeError as exc:
-            raise _no_node(args, str(exc)) from None
+        ok, message = _call_in(session, args, relative)
     if not ok:
         raise CliError(f"{service}: the node refused: {message}", EXIT_REFUSED)
     print(f"{done_verb}: {message}" if message else done_verb)
@@ -194,7 +191,7 @@ def _call(args, relative: str, done_verb: str) -> int:
 def run_stop(args) -> int:
     from .ros_session import EMERGENCY_STOP_TOPIC, TRIGGER_EMERGENCY_STOP_SERVICE, full_name
 
-    if not args.topic:
+    if not args.topic and not args.all:
         return _call(args, TRIGGER_EMERGENCY_STOP_SERVICE, "emergency stop sent")
     _check(args)
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -202,20 +199,42 @@ def run_stop(args) -> int:
 
     topic = full_name(args.namespace, EMERGENCY_STOP_TOPIC)
     with _session() as session:
-        _check_single(session, args, "stop")
+        n = _check_single(session, args, "stop")
+        if n <= 1 and not args.topic:   # --all, and one node after all: its service
+            ok, message = _call_in(session, args, TRIGGER_EMERGENCY_STOP_SERVICE)
+            if not ok:
+                raise CliError(f"the node refused the stop: {message}", EXIT_REFUSED)
+            print(f"emergency stop sent: {message}" if message else "emergency stop sent")
+            return EXIT_OK
+        # the topic reaches every matched subscriber (a service call reaches the servers its
+        # request writer has matched so far, which need not be all of them): wait until all
+        # n nodes' subscriptions are matched, then publish and wait for every acknowledgement
         pub = session.node.create_publisher(
             Bool, topic, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         deadline = time.monotonic() + args.timeout
-        while pub.get_subscription_count() == 0:
+        while pub.get_subscription_count() < max(n, 1):
             if time.monotonic() > deadline:
-                raise _no_node(args, f"nothing subscribes to {topic}")
+                if pub.get_subscription_count() == 0:
+                    raise _no_node(args, f"nothing subscribes to {topic}")
+                raise CliError(f"{topic}: {pub.get_subscription_count()} of the {n} nodes "
+                               f"subscribe within {args.timeout:g} s; nothing published",
+                               EXIT_NO_NODE)
             time.sleep(0.02)
         pub.publish(Bool(data=True))
         if not pub.wait_for_all_acked(_duration(args.timeout)):
             raise CliError(f"{topic}: the stop was not acknowledged within {args.timeout:g} s",
                            EXIT_NO_NODE)
-    print(f"emergency stop published on {topic}")
+    print(f"emergency stop published on {topic}" + (f" to {n} nodes" if n > 1 else ""))
     return EXIT_OK
+
+
+def _call_in(session, args, relative: str) -> tuple[bool, str]:
+    from .ros_session import NoNodeError, full_name
+
+    try:
+        return session.call_trigger(full_name(args.namespace, relative), args.timeout)
+    except NoNodeError as exc:
+        raise _no_node(args, str(exc)) from None
 
 
 def _duration(seconds: float):
