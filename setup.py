@@ -46,6 +46,8 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test", "test.*"]),
+    # the Fast DDS profile of the test bench (short heartbeats: fast acknowledged commands)
+    package_data={"crane_brake_sim.ros": ["*.xml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),

@@ -33,11 +33,11 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
-from std_msgs.msg import Bool, Float64
+from std_msgs.msg import Bool, Float64, String
 from std_srvs.srv import SetBool, Trigger
 
 from crane_brake_sim.model.actions import (BRAKE_FAULT_SETTINGS, BrakeFault, BrakeRelease,
-                                           SpeedCommand)
+                                           SensorFault, SpeedCommand)
 from crane_brake_sim.model.parameters import (Config, ConfigError, brake_setting,
                                               default_config_file, field_for, load_config)
 from crane_brake_sim.recording import run_metadata
@@ -53,11 +53,14 @@ from crane_brake_sim.runtime.clock import (CLOCK_MODES, LOCKSTEP, SIM, WALL, Loc
                                            SimClock, WallClock)
 from crane_brake_sim.runtime.commands import (ApplyAction, CommandQueue, EmergencyStop, Reset,
                                               Step, StopReleased)
+from crane_brake_sim.runtime.finality import DEFAULT_SETTLE_S
 from crane_brake_sim.runtime.loop import SimulationLoop
 from crane_brake_sim.runtime.run import (RecordingSpec, RunRecording, file_prefix, prepare_run,
                                          realtime_status)
 
 SWITCH_INTERVAL_S = 0.0005
+#: live sensor faults (std_msgs/String, JSON: sensor, mode, value)
+SENSOR_FAULT_TOPIC = "sensor_fault"
 STOP_REPLY_TIMEOUT_S = 5.0
 RESET_REPLY_TIMEOUT_S = 30.0
 STEP_REPLY_TIMEOUT_S = 120.0
@@ -89,6 +92,13 @@ NODE_PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         description="sim mode: simulated seconds per wall second (0: as fast as the machine "
                     "allows); applies at once",
         floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1000.0, step=0.0)])),
+    "outcome_settle_s": (DEFAULT_SETTLE_S, ParameterDescriptor(
+        type=ParameterType.PARAMETER_DOUBLE,
+        description="simulated seconds the mechanism must stay settled (held, every working "
+                    "brake stuck at its full capacity) before a held outcome is final "
+                    "(status outcome_final); applies at once",
+        floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0,
+                                                 step=0.0)])),
     "lockstep_step_s": (0.001, ParameterDescriptor(
         type=ParameterType.PARAMETER_DOUBLE,
         description="lockstep mode: simulated seconds per call of the step service; applies "
@@ -142,15 +152,25 @@ class BrakeSimNode(Node):
                                                   STOP_QOS)
         self.sink.stop_topic_name = self._stop_sub.topic_name
         # a release output per configured brake, and the drive's speed set-point
+        #: commands received per topic (relative name), for the step reply: a lockstep client
+        #: checks that what it sent arrived before the step (else it was lost, not applied)
+        self.received: dict[str, int] = {M.EMERGENCY_STOP_TOPIC: 0}
         self._command_subs = [
             self.create_subscription(
                 Bool, M.brake_release_topic(brake.name),
-                lambda msg, name=brake.name: self._on_action(BrakeRelease(name, bool(msg.data))),
+                lambda msg, name=brake.name: self._on_action(
+                    BrakeRelease(name, bool(msg.data)), topic=M.brake_release_topic(name)),
                 COMMAND_QOS)
             for brake in config.brakes]
         self._command_subs.append(self.create_subscription(
             Float64, M.SPEED_COMMAND_TOPIC,
-            lambda msg: self._on_action(SpeedCommand(float(msg.data))), COMMAND_QOS))
+            lambda msg: self._on_action(SpeedCommand(float(msg.data)),
+                                        topic=M.SPEED_COMMAND_TOPIC), COMMAND_QOS))
+        self._command_subs.append(self.create_subscription(
+            String, SENSOR_FAULT_TOPIC, self._on_sensor_fault_msg, COMMAND_QOS))
+        for topic in [M.brake_release_topic(b.name) for b in config.brakes] + [
+                M.SPEED_COMMAND_TOPIC, SENSOR_FAULT_TOPIC]:
+            self.received[topic] = 0
         self._service_handles = [
             self.create_service(Trigger, "trigger_emergency_stop", self._on_trigger_service,
                                 qos_profile=SERVICE_QOS),
@@ -158,6 +178,8 @@ class BrakeSimNode(Node):
                                 qos_profile=SERVICE_QOS),
             self.create_service(Trigger, "step", self._on_step_service, qos_profile=SERVICE_QOS),
             self.create_service(SetBool, "pause", self._on_pause_service,
+                                qos_profile=SERVICE_QOS),
+            self.create_service(Trigger, "endpoints", self._on_endpoints_service,
                                 qos_profile=SERVICE_QOS),
         ]
         self._recording_spec = RecordingSpec(
@@ -178,6 +200,7 @@ class BrakeSimNode(Node):
             runtime_status=self._realtime_status, on_fatal=self._on_fatal,
             timing_log=self.get_parameter("timing_log").value or "")
         self.loop.status_period_ns = int(1e9 / config.status_rate_hz)
+        self.loop.settle_s = float(self.get_parameter("outcome_settle_s").value)
         # Everything built so far (rclpy, numpy, scipy, the model) lives as long as the
         # process: keep it out of the garbage collector's full passes, which would otherwise
         # stall the simulation thread for tens of milliseconds each.
@@ -300,6 +323,11 @@ class BrakeSimNode(Node):
             self.clock.set_real_time_factor(node_changes["real_time_factor"], self.queue)
         if "lockstep_step_s" in node_changes and isinstance(self.clock, LockstepClock):
             self.clock.set_step_ns(int(round(node_changes["lockstep_step_s"] * 1e9)), self.queue)
+        if "outcome_settle_s" in node_changes:
+            self.loop.settle_s = float(node_changes["outcome_settle_s"])
+            run = self.loop.run
+            if run is not None and run.finality is not None:
+                run.finality.settle_s = self.loop.settle_s
         if node_changes:
             parts.append("applied now: " + ", ".join(node_changes))
         reason = "; ".join(parts)
@@ -340,16 +368,44 @@ class BrakeSimNode(Node):
 
     # ================================================================= executor callbacks
     def _on_stop_msg(self, msg: Bool, info) -> None:
+        self.received[M.EMERGENCY_STOP_TOPIC] += 1
         data = serialize_message(msg)
         if msg.data:
             self.queue.put(EmergencyStop(source="topic", info=dict(info), data=data))
         else:
             self.queue.put(StopReleased(info=dict(info), data=data))
 
-    def _on_action(self, action, source: str = "topic") -> None:
+    def _on_action(self, action, source: str = "topic", topic: str = "") -> None:
         """A brake release, speed command or brake fault: applied at its receipt instant by
         the simulation thread (a refused one is logged there)."""
+        if topic:
+            self.received[topic] = self.received.get(topic, 0) + 1
         self.queue.put(ApplyAction(action=action, source=source))
+
+    def _on_sensor_fault_msg(self, msg: String) -> None:
+        """``sensor_fault``: JSON ``{"sensor": ..., "mode": ..., "value": ...}`` (a live
+        sensor fault, as a ``faults:`` entry of the scenario); bad JSON is logged, refused."""
+        self.received[SENSOR_FAULT_TOPIC] += 1
+        try:
+            action = sensor_fault_of_json(msg.data)
+        except ValueError as exc:
+            self._log.warning(f"sensor_fault refused: {exc}")
+            self.loop.note_refused(f"sensor_fault refused: {exc}")
+            return
+        self.queue.put(ApplyAction(action=action, source="topic"))
+
+    def _on_endpoints_service(self, request, response):
+        """What this node's writers and readers are matched with (JSON): a test bench
+        attaching a controller waits until the node's side is matched too."""
+        import json
+
+        pubs = {name: pub.get_subscription_count() for name, pub in self.sink.publishers()}
+        subs = {sub.topic_name: sub.get_publisher_count()
+                for sub in [self._stop_sub, *self._command_subs]}
+        response.success = True
+        response.message = json.dumps({"publishers": pubs, "subscriptions": subs},
+                                      sort_keys=True)
+        return response
 
     @staticmethod
     def _answer(cmd, response, timeout: float, what: str):
@@ -375,7 +431,11 @@ class BrakeSimNode(Node):
             response.success = False
             response.message = "the simulation thread is not running"
             return response
-        return self._answer(self.queue.put(Step()), response, STEP_REPLY_TIMEOUT_S, "step")
+        # taken now: every command the executor handed to the queue before this step
+        received = ",".join(f"{topic}={n}" for topic, n in self.received.items())
+        self._answer(self.queue.put(Step()), response, STEP_REPLY_TIMEOUT_S, "step")
+        response.message += f"; received {received}"
+        return response
 
     def _on_pause_service(self, request, response):
         if not isinstance(self.clock, SimClock):
@@ -445,6 +505,27 @@ class BrakeSimNode(Node):
     @property
     def current_run(self):
         return self.loop.run
+
+
+def sensor_fault_of_json(text: str) -> SensorFault:
+    """The SensorFault of a ``sensor_fault`` message; ValueError naming what is wrong."""
+    import json
+
+    from crane_brake_sim.sensors.faults import check_sensor_fault
+
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"not JSON ({exc}): {text!r}") from None
+    if not isinstance(data, dict) or set(data) - {"sensor", "mode", "value"} \
+            or not {"sensor", "mode"} <= set(data):
+        raise ValueError(f"{text!r}: must be an object with sensor, mode and optionally value")
+    try:
+        fault = SensorFault(str(data["sensor"]), str(data["mode"]), float(data.get("value", 0.0)))
+    except (TypeError, ValueError):
+        raise ValueError(f"{text!r}: value must be a number") from None
+    check_sensor_fault(fault)
+    return fault
 
 
 def install_signal_handlers() -> None:

@@ -52,6 +52,13 @@ class RosSink:
         out.append((self.actions_topic_name, M.TOPICS[M.APPLIED_ACTIONS_TOPIC][1], ACTIONS_QOS))
         return out
 
+    def publishers(self) -> list[tuple[str, object]]:
+        """(full topic name, publisher) of every writer of the node (``endpoints``)."""
+        pubs = [*self._sample_pubs, self._status_pub, self._actions_pub]
+        if self._clock_pub is not None:
+            pubs.append(self._clock_pub)
+        return [(p.topic_name, p) for p in pubs]
+
     def publish_action(self, data: bytes) -> None:
         """An applied action (CDR of std_msgs/String, JSON)."""
         self._publish(self._actions_pub, data)

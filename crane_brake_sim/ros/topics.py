@@ -9,6 +9,8 @@ This module imports ``rclpy.qos``; the CLI imports it only when it writes MCAP.
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from crane_brake_sim.ros import messages as M
@@ -68,3 +70,27 @@ def qos_profiles() -> dict[str, QoSProfile]:
     out[M.EMERGENCY_STOP_TOPIC] = STOP_QOS
     out[M.APPLIED_ACTIONS_TOPIC] = ACTIONS_QOS
     return out
+
+
+#: Fast DDS profile with short heartbeats (see the file): an acknowledged command costs
+#: milliseconds instead of the default heartbeat period of 3 s.
+FAST_ACK_PROFILE = Path(__file__).with_name("fastdds_fast_ack.xml")
+#: the variables Fast DDS 2.x (Jazzy) and 3.x read the default profiles file from
+PROFILE_ENV_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def use_fast_ack_profile(environ=None) -> str:
+    """Point this process (and the processes it starts with ``environ``) at
+    :data:`FAST_ACK_PROFILE`, unless a profiles file is set already; the file in use.
+
+    Fast DDS reads the file when the process creates its first participant: call this before
+    ``rclpy.init``."""
+    import os
+
+    env = os.environ if environ is None else environ
+    current = next((env[v] for v in PROFILE_ENV_VARS if env.get(v)), "")
+    if current:
+        return current
+    for var in PROFILE_ENV_VARS:
+        env[var] = str(FAST_ACK_PROFILE)
+    return str(FAST_ACK_PROFILE)

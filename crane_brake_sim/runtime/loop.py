@@ -28,11 +28,14 @@ from typing import Any, Callable
 import numpy as np
 
 from crane_brake_sim.runtime.clock import WALL, Tick
-from crane_brake_sim.model.actions import SensorFault, action_record, action_to_dict
+from crane_brake_sim.model.actions import (BrakeFault, SensorFault, action_record,
+                                           action_to_dict)
 from crane_brake_sim.recording.cdr import encode_string
 from crane_brake_sim.runtime.commands import (ApplyAction, Command, CommandQueue, EmergencyStop,
                                               Reset, Step, StopReleased)
+from crane_brake_sim.runtime.finality import DEFAULT_SETTLE_S, FinalityTracker
 from crane_brake_sim.runtime.lookahead import LookaheadWorker
+from crane_brake_sim.runtime.refusals import CommandState
 from crane_brake_sim.recording.node_interface import sample_stamp_ns
 from crane_brake_sim.runtime.publishing import Publisher
 from crane_brake_sim.runtime.run import Run, finish_run, flat_summary
@@ -61,6 +64,8 @@ class SimulationLoop:
         self._next_status_ns = 0
         self._next_lookahead_clock_ns = 0
         self.status_period_ns = 100_000_000
+        self.settle_s = DEFAULT_SETTLE_S        # a held outcome is final after this (s)
+        self._input_refusals: list[str] = []    # refused before they became commands
         self.worker: LookaheadWorker | None = None
         if use_lookahead and clock.mode == WALL:
             self.worker = LookaheadWorker()
@@ -83,6 +88,8 @@ class SimulationLoop:
         run.origin_ns = self.clock.restart(self.queue, run.period_ns,
                                            run.config.publish_rate_hz)
         run.stats.started_monotonic_ns = time.monotonic_ns()
+        run.commands = CommandState(run.config)
+        run.finality = FinalityTracker(self.settle_s)
         self._next_status_ns = run.origin_ns
         self.run = run
         if run.recording is not None:
@@ -130,6 +137,9 @@ class SimulationLoop:
     def _tick(self, tick: Tick) -> None:
         run = self.run
         run.stats.missed_ticks += tick.missed
+        while self._input_refusals:   # (appended by the executor's thread)
+            self._refuse(run, None, self._input_refusals.pop(0), "topic",
+                         (self.clock.now_ns() - run.origin_ns) / 1e9)
         for i, cmd in enumerate(tick.commands):
             if isinstance(cmd, Reset):
                 self._reset(run, cmd)
@@ -184,8 +194,10 @@ class SimulationLoop:
         """The reply names the new time, the last sample and the last status published, so
         that a client can wait until it has received them."""
         last = sample_stamp_ns(run.origin_ns, run.published_s) if run.stats.samples else -1
+        stamps = ",".join(map(str, run.topic_stamps or ()))
         msg = (f"t = {now_s:.9f} s ({now_ns} ns); last sample {last} ns; "
-               f"status {run.status_ns} ns; phase {run.phase}")
+               f"status {run.status_ns} ns; phase {run.phase}; actions {len(run.actions)}; "
+               f"topics {stamps}")
         if run.error:
             msg += f"; model failed: {run.error}"
         step.finish(not run.error, msg)
@@ -295,6 +307,16 @@ class SimulationLoop:
         if run.error:
             cmd.finish(False, f"{type(action).__name__} not applied: {run.error}; call reset")
             return
+        if not isinstance(action, (SensorFault, BrakeFault)):
+            if not run.stopped and t_s > run.sim.time_s:
+                self._compute_inline(run, t_s)   # the samples up to it (a limit switch?)
+            stop_s = run.stop_time_s()
+            if stop_s is not None and t_s >= stop_s - 1e-12:
+                run.commands.on_stop(stop_s, (run.stop or {}).get("source", "limit_switch"))
+            reason = run.commands.refusal(action)
+            if reason:
+                cmd.finish(False, self._refuse(run, action, reason, cmd.source, t_s))
+                return
         try:
             if isinstance(action, SensorFault):
                 run.sensors.apply(action, t_s)   # acts on the samples published from t_s on
@@ -309,6 +331,9 @@ class SimulationLoop:
             self.log.warning(msg)
             cmd.finish(False, msg)
             return
+        run.commands.on_applied(action)
+        if not isinstance(action, SensorFault):
+            run.finality.restart()   # the crane changed: it has to settle again
         record = action_record(action, t_s, cmd.source)
         run.actions.append(record)
         stamp = sample_stamp_ns(run.origin_ns, t_s)
@@ -321,6 +346,23 @@ class SimulationLoop:
                + (f" ({detail})" if detail else ""))
         self.log.info(msg)
         cmd.finish(True, msg)
+
+    def note_refused(self, reason: str) -> None:
+        """A command refused before it became one (e.g. a malformed message), from any
+        thread: counted on the next tick."""
+        self._input_refusals.append(reason)
+
+    def _refuse(self, run: Run, action, reason: str, source: str, t_s: float) -> str:
+        """Count a command that cannot act (status refused_actions, the run record)."""
+        record = {"t_s": float(t_s), "source": source, "reason": reason,
+                  **(action_to_dict(action) if action is not None else {"type": "message"})}
+        run.refused.append(record)
+        msg = (f"{record['type']} ({source}) refused at t = {t_s:.6f} s: {reason}"
+               + (f": {json.dumps(action_to_dict(action), sort_keys=True)}"
+                  if action is not None else ""))
+        self.log.warning(msg)
+        run.status_due = True
+        return msg
 
     def _apply_model_action(self, run: Run, action, t_s: float):
         """The simulator applies ``action`` at ``t_s``. Before the stop the model is not
@@ -401,6 +443,7 @@ class SimulationLoop:
             return   # counted on the periodic status; no status of its own (a flood)
         else:
             run.stop = self._stop_record(run, cmd, ev, t_s, applied_wall)
+            run.commands.on_stop(float(ev.time_s), cmd.source)
             late = float(ev.time_s) - t_s
             msg = (f"emergency stop ({cmd.source}) applied at t = {float(ev.time_s):.6f} s "
                    f"(clock {run.stop['stamp_ns']} ns)")

@@ -69,11 +69,20 @@ class Publisher:
         rec = run.recorder
         names = self.sink.sample_topic_names   # the model's topics, then the sensors'
         publish = self.sink.publish_sample
+        stamps = run.topic_stamps
+        if stamps is None:
+            stamps = run.topic_stamps = [-1] * len(names)
+        n_model = len(names) - len(sensed[0][1]) if sensed else len(names)
         for (ns, datas), (_, sensor_datas) in zip(encoded, sensed):
             datas = datas + sensor_datas
             publish(datas)
             if rec is not None:
                 rec.write_sample(names, datas, ns)
+            for j, data in enumerate(sensor_datas, n_model):  # (a dropout publishes nothing)
+                if data is not None:
+                    stamps[j] = ns
+        if encoded:
+            stamps[:n_model] = [encoded[-1][0]] * n_model
         self.tick_samples += k1 - k0
         run.stats.samples += k1 - k0
         return encoded[0][0] if encoded else -1
@@ -90,6 +99,8 @@ class Publisher:
         if k1 > k0:
             part = tel if (k0 == 0 and k1 == len(tel)) else tel.take(slice(k0, k1))
             run.acc.update(part, now_events)
+            if run.finality is not None and run.finality.update(part):
+                run.status_due = True   # the outcome became final: say so at this instant
         elif now_events:
             run.acc.update(tel.take(slice(0, 0)), now_events)
         for ev in now_events:
@@ -107,11 +118,15 @@ class Publisher:
             subject = ev.subject or "(none)"   # an outcome that no longer holds
             self.log.info(f"run {run.index}: {ev.kind} {subject} at t = {ev.time_s:.6f} s"
                           + (f" ({ev.detail})" if ev.detail else ""))
+        if ev.kind == "brakes_dropped" and run.commands is not None:
+            run.commands.on_brakes_dropped()
         if ev.kind == "outcome":
             run.outcome = ev.subject
             run.status_due = True
             if run.recording is not None:
                 run.recording.record_event("outcome")
+        if ev.kind == "limit_switch" and run.commands is not None:
+            run.commands.on_stop(float(ev.time_s), "limit_switch")
         if ev.kind == "limit_switch" and run.stop is None:
             run.stop = {"source": "limit_switch", "model_time_s": float(ev.time_s),
                         "stamp_ns": sample_stamp_ns(run.origin_ns, ev.time_s),

@@ -119,6 +119,12 @@ class Run:
     actions: list = field(default_factory=list)   # applied actions (dicts, JSON-able)
     schedule: Any = None            # the scenario's faults: schedule (FaultSchedule)
     outcome: str = ""               # held / runaway / load_dropped / rope_slack / overload
+    commands: Any = None            # CommandState: set-point and release outputs (refusals)
+    finality: Any = None            # FinalityTracker: is the outcome final
+    refused: list = field(default_factory=list)   # refused commands (dicts, JSON-able)
+    #: stamp of the last published message of each telemetry topic (the sink's order; -1:
+    #: none yet): a sensor in dropout publishes nothing, and a step reply says so
+    topic_stamps: list | None = None
 
     @property
     def path(self) -> str:
@@ -267,8 +273,12 @@ class RunRecording:
                 data[f"stop.{key}"] = value
         if run.actions:
             data["actions"] = json.dumps(run.actions, sort_keys=True)
+        if run.refused:
+            data["refused"] = json.dumps(run.refused, sort_keys=True)
         if run.outcome:
             data["outcome"] = run.outcome
+            if run.finality is not None:
+                data["outcome_final"] = run.finality.is_final(run.outcome)
         data.update(extra or {})
         run_meta.write_run(self.recorder, stop_time_s=stop.get("model_time_s"),
                            stop_source=stop.get("source", ""),
@@ -323,6 +333,25 @@ def finish_run(run: Run, reason: str) -> str:
     return f"run {run.index} finished ({reason}): {braking}, mcap {run.path or 'off'}"
 
 
+def outcome_geometry(run: Run) -> dict[str, Any]:
+    """The true drum angle and hook position at the stop and at held (exact, from the
+    model's events), and the geometry that relates them: hook travel = r x drum rotation,
+    r = drum radius / reeving."""
+    rope = run.config.rope
+    r = rope.drum_radius_m / rope.reeving
+    out: dict[str, Any] = {"drum_radius_m": rope.drum_radius_m, "reeving": rope.reeving,
+                           "hook_travel_per_drum_rad_m": repr(r)}
+    acc = run.acc
+    for name, pos in (("stop", getattr(acc, "stop_position", None)),
+                      ("held", getattr(acc, "held_position", None))):
+        if pos:
+            # the rope paid out since the start, over r: the drum's rotation (+ hoisting)
+            out[f"{name}_drum_angle_rad"] = repr(
+                (run.config.rope_length_m - float(pos["rope_length_m"])) / r)
+            out[f"{name}_hook_position_m"] = repr(float(pos["hook_position_m"]))
+    return out
+
+
 def file_prefix(node_name: str, started: str) -> str:
     return f"{node_name}_{started}_{os.getpid()}"
 
@@ -359,8 +388,16 @@ def realtime_status(run: Run, clock_status: dict[str, Any], lookahead: str,
         "repeated_stops": s.repeated_stops,
         "last_stop_report": run.last_stop_report,
         "applied_actions": len(run.actions),
+        "last_action": "",
+        "refused_actions": len(run.refused),
+        "last_refused": (f"{run.refused[-1]['type']} ({run.refused[-1]['source']}) at t = "
+                         f"{run.refused[-1]['t_s']:.6f} s: {run.refused[-1]['reason']}"
+                         if run.refused else ""),
         "outcome": run.outcome,
     }
+    if run.finality is not None:
+        rt.update(run.finality.status(run.outcome))
+    rt.update(outcome_geometry(run))
     if run.actions:
         last = run.actions[-1]
         rt["last_action"] = (f"{last['type']} ({last['source']}) at t = {last['t_s']:.6f} s: "

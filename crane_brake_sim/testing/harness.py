@@ -36,6 +36,12 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from crane_brake_sim.ros import messages as M
+from crane_brake_sim.ros.topics import use_fast_ack_profile
+
+# Short heartbeats for this process's participants and the nodes it starts (they inherit the
+# environment): an acknowledged command costs milliseconds, not the default 3 s heartbeat
+# period. Before any participant exists: Fast DDS reads the file once, at the first.
+use_fast_ack_profile()
 
 NS = "/crane"
 #: the package's parent directory: the node subprocess imports this very package
@@ -78,6 +84,7 @@ def ros_env(domain_id: int) -> dict[str, str]:
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    use_fast_ack_profile(env)
     env["PYTHONPATH"] = os.pathsep.join(
         [str(PACKAGE_PARENT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
     env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
@@ -234,6 +241,8 @@ class Peer:
         self.status_stamps: list[int] = []    # header stamp of each status, in receive order
         self.clock_ns = -1                    # the latest /clock
         self._clients: dict[str, Any] = {}
+        #: limit of a service call that names none (CraneSim scales it: timeout_scale)
+        self.call_timeout_s = 15.0
         # lossless: reliable, every sample kept until the callback took it
         qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
         self._subs = []
@@ -364,7 +373,8 @@ class Peer:
             cli = self._clients[name] = self.node.create_client(srv_type, name)
         return cli
 
-    def call(self, srv_type, name: str, request=None, timeout: float = 15.0):
+    def call(self, srv_type, name: str, request=None, timeout: float | None = None):
+        timeout = self.call_timeout_s if timeout is None else timeout
         cli = self.client(srv_type, name)
         if not cli.service_is_ready():
             wait_for(cli.service_is_ready, timeout, f"service {name}")
@@ -376,7 +386,7 @@ class Peer:
                                  f"of {name}")
         return fut.result()
 
-    def trigger(self, name: str, timeout: float = 15.0):
+    def trigger(self, name: str, timeout: float | None = None):
         from std_srvs.srv import Trigger
 
         return self.call(Trigger, f"{self.ns}/{name}", timeout=timeout)

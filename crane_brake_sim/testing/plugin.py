@@ -23,14 +23,16 @@ import pytest
 
 def pytest_configure(config) -> None:
     config.addinivalue_line(
-        "markers", "crane_sim(params=None, scenario=None, step_s=None): settings of the "
-                   "crane_sim fixture's brake_sim_node (lockstep)")
+        "markers", "crane_sim(params=None, scenario=None, step_s=None, timeout_scale=None, "
+                   "namespace='/crane'): settings of the crane_sim fixture's brake_sim_node "
+                   "(lockstep); timeout_scale multiplies every wait of the fixture (default: "
+                   "$CRANE_SIM_TIMEOUT_SCALE, else 1)")
 
 
 @pytest.fixture
 def crane_sim_factory(tmp_path):
-    """``make(params=None, scenario=None, step_s=None) -> CraneSim``: started now, stopped
-    after the test."""
+    """``make(params=None, scenario=None, step_s=None, timeout_scale=None, namespace="/crane")
+    -> CraneSim``: started now, stopped after the test."""
     from crane_brake_sim.testing.sim import CraneSim
 
     sims = []

@@ -5,96 +5,69 @@ a temporary ``record_dir``, the given parameters or scenario file) and is the te
 
     sim.step()                         # advance by lockstep_step_s; returns the new time (s)
     sim.step_until(lambda s: s.phase == "held", max_s=5.0)
-    sim.latest("rope_force")           # the newest message of a telemetry topic
+    sim.wait_final(max_s=5.0)          # step until the outcome is final; the Outcome
+    sim.latest("rope_force")           # the newest message of a topic of the node
     sim.status()                       # {"mechanism": {...}, "real-time": {...}, ...}
     sim.stop()                         # the emergency stop (service; via="topic" publishes)
+    sim.release_brake("4", True); sim.speed_command(0.0); sim.sensor_fault("drum_encoder",
+                                                                           "dropout")
+    sim.attach(my_controller_node)     # matched both ways; each step waits until it has
+                                       # taken the step's samples
     sim.reset()
-    sim.outcome()                      # braking time and distance, peaks, held, MCAP file
+    sim.outcome()                      # braking time and distance, peaks, final or not
 
 Why it is deterministic: the node answers a step only after it has published every sample up to
-the new time; :meth:`step` then waits until those samples (and the status of that instant, if
-one was published) have arrived here, so what a test reads after a step does not depend on how
-busy the machine is. A command sent between two steps (the stop service, or a topic message
-whose delivery the sender has waited for, as :meth:`stop` with ``via="topic"`` does) is applied
-at the start of the next step.
+the new time, and its reply names the last stamp of each topic (a sensor in dropout publishes
+nothing: its topic's stamp stays), the last status and how many actions it applied; :meth:`step`
+waits until exactly those have arrived here and every attached node has taken them. A command
+sent between two steps (by this client or an attached node's publisher) is acknowledged by the
+node's reader before the next step is requested, so it is applied at the start of that step;
+the step reply's receipt counts confirm it. Every wait is on a condition, with a limit scaled by
+``timeout_scale`` (:mod:`.timeouts`).
 """
 from __future__ import annotations
 
+import json
 import re
 import signal
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 from crane_brake_sim.ros import messages as M
+from crane_brake_sim.testing.attach import AttachedNode
 from crane_brake_sim.testing.harness import NS, NodeProcess, Peer, reserve_domain
+from crane_brake_sim.testing.outcome import Outcome, SimState, _number  # noqa: F401
+from crane_brake_sim.testing.timeouts import Timeouts
 
-#: how long a single step may take before the test fails (the node may be very busy)
-STEP_TIMEOUT_S = 120.0
-START_TIMEOUT_S = 120.0
 _STEP_REPLY = re.compile(r"\((\d+) ns\); last sample (-?\d+) ns; status (-?\d+) ns")
+_TOPICS = re.compile(r"; topics ([-\d,]*)")
+_ACTIONS = re.compile(r"; actions (\d+)")
+_RECEIVED = re.compile(r"; received (\S*)$")
+SENSOR_FAULT_TOPIC = "sensor_fault"
 
 
-def _number(text: str | None) -> float | None:
-    try:
-        return float(text) if text not in (None, "") else None
-    except ValueError:
-        return None
+class StepReply:
+    """What the node's step reply says (see :meth:`CraneSim.step`)."""
 
-
-@dataclass
-class Outcome:
-    """What a run came to, from the node's status (summary values to 6 significant digits)."""
-
-    phase: str
-    held: bool
-    stop_time_s: float | None
-    stop_source: str
-    braking_time_s: float | None
-    braking_distance_m: float | None
-    peak_rope_force_N: float | None
-    dynamic_factor: float | None
-    peak_shaft_torque_Nm: dict[str, float] = field(default_factory=dict)
-    final_brake_torque_Nm: dict[str, float] = field(default_factory=dict)
-    mcap_path: str = ""
-    summary: dict[str, str] = field(default_factory=dict)   # every summary value on status
-    outcome: str = ""          # held / runaway / load_dropped / rope_slack / overload ("": none yet)
-
-    @classmethod
-    def from_status(cls, status: dict[str, dict[str, str]]) -> "Outcome":
-        mech = status.get("mechanism", {})
-        rt = status.get("real-time", {})
-
-        def per(prefix: str) -> dict[str, float]:
-            return {k[len(prefix):]: float(v) for k, v in mech.items()
-                    if k.startswith(prefix) and _number(v) is not None}
-
-        phase = mech.get("phase", "")
-        return cls(phase=phase, held=phase == "held",
-                   stop_time_s=_number(mech.get("stop_time_s")),
-                   stop_source=mech.get("stop_source", ""),
-                   braking_time_s=_number(mech.get("braking_time_s")),
-                   braking_distance_m=_number(mech.get("braking_distance_m")),
-                   peak_rope_force_N=_number(mech.get("peak_rope_force_N")),
-                   dynamic_factor=_number(mech.get("dynamic_factor")),
-                   peak_shaft_torque_Nm=per("peak_shaft_torque_Nm."),
-                   final_brake_torque_Nm=per("final_brake_torque_Nm."),
-                   mcap_path=rt.get("mcap_file", ""), summary=dict(mech),
-                   outcome=rt.get("outcome", "") or mech.get("outcome", ""))
-
-
-class SimState:
-    """What a :meth:`CraneSim.step_until` condition sees: the time, phase and latest messages."""
-
-    def __init__(self, sim: "CraneSim"):
-        self._sim = sim
-        self.time_s = sim.time_s
-        self.status = sim.status()
-        self.phase = self.status.get("mechanism", {}).get("phase", "")
-
-    def latest(self, topic: str):
-        return self._sim.latest(topic)
+    def __init__(self, message: str):
+        m = _STEP_REPLY.search(message)
+        if m is None:
+            raise RuntimeError(f"unexpected step reply: {message!r}")
+        self.message = message
+        self.time_ns, self.sample_ns, self.status_ns = (int(g) for g in m.groups())
+        t = _TOPICS.search(message)
+        stamps = [int(x) for x in t.group(1).split(",") if x] if t else []
+        #: relative topic -> stamp of its last published message (-1: none in this run)
+        self.topic_stamps = dict(zip(M.TELEMETRY_TOPICS, stamps)) if stamps else {
+            topic: self.sample_ns for topic in M.TELEMETRY_TOPICS}
+        a = _ACTIONS.search(message)
+        self.actions = int(a.group(1)) if a else 0
+        r = _RECEIVED.search(message)
+        self.received: dict[str, int] = {}
+        for item in (r.group(1).split(",") if r and r.group(1) else []):
+            topic, _, n = item.rpartition("=")
+            self.received[topic] = int(n)
 
 
 class CraneSim:
@@ -102,8 +75,10 @@ class CraneSim:
 
     def __init__(self, workdir: str | Path, params: dict[str, Any] | None = None, *,
                  scenario: str | Path | None = None, step_s: float | None = None,
-                 namespace: str = NS, keep_messages: bool = True):
+                 namespace: str = NS, keep_messages: bool = True,
+                 timeout_scale: float | None = None):
         self.workdir = Path(workdir)
+        self.timeouts = Timeouts.resolve(timeout_scale)
         params = dict(params or {})
         params["clock_mode"] = "lockstep"
         if scenario is not None:
@@ -112,47 +87,76 @@ class CraneSim:
             params["lockstep_step_s"] = float(step_s)
         if namespace.strip("/") != NS.strip("/"):
             params["__ns"] = namespace
+        self.namespace = "/" + namespace.strip("/")
         self._domain = reserve_domain()
         self.domain_id = self._domain.domain_id
         self.node = NodeProcess(self.workdir, self.domain_id, params)
         self.peer: Peer | None = None
+        #: simulated time of the last step, integer nanoseconds (``time_s`` in seconds)
         self.time_ns = 0
+        self.last_reply: StepReply | None = None
         self._stop_pub = None
         self._command_pubs: dict = {}
+        self._sent: dict[str, int] = {}          # full topic -> messages this client sent
+        self._attached: dict[int, AttachedNode] = {}
+        self._actions: list[tuple[int, bytes]] = []   # applied_actions, as received
+        self._actions_base = 0                   # index of this run's first action
         self._closed = False
         try:
             self.peer = Peer(self.domain_id, "crane_sim_client", namespace=namespace,
                              keep=keep_messages)
+            self.peer.call_timeout_s = self.timeouts.service
+            self._subscribe_actions()
             self._wait_ready()
         except BaseException:
             self.close()
             raise
 
     # ------------------------------------------------------------------ start / stop
+    def _subscribe_actions(self) -> None:
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from std_msgs.msg import String
+
+        peer = self.peer
+
+        def on_action(data):
+            with peer.cond:
+                self._actions.append((time.time_ns(), bytes(data)))
+                peer.cond.notify_all()
+
+        self._actions_sub = peer.node.create_subscription(
+            String, f"{peer.ns}/{M.APPLIED_ACTIONS_TOPIC}", on_action,
+            QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE),
+            raw=True)
+
+    def _fail(self, what: str) -> RuntimeError:
+        return RuntimeError(f"{what} {self.timeouts.note()}; the node's log:\n"
+                            + self.node.log())
+
     def _wait_ready(self) -> None:
         from std_srvs.srv import Trigger
 
         peer = self.peer
-        end = time.monotonic() + START_TIMEOUT_S
+        limit = self.timeouts.start
+        end = time.monotonic() + limit
         step = peer.client(Trigger, f"{peer.ns}/step")
         while not step.service_is_ready():
             if not self.node.alive:
                 raise RuntimeError("brake_sim_node exited during start-up; its log:\n"
                                    + self.node.log())
             if time.monotonic() > end:
-                raise RuntimeError(f"brake_sim_node not up within {START_TIMEOUT_S:g} s; its "
-                                   "log:\n" + self.node.log())
+                raise self._fail(f"brake_sim_node not up within {limit:g} s")
             time.sleep(0.05)
         # A sample published before the node's writer matched this client's reader is not
-        # delivered, and the node publishes only when stepped: wait until this side's readers
-        # see the writers, then make a service round trip to the node (its discovery of this
-        # participant's endpoints, announced together, is done by then).
-        end = time.monotonic() + START_TIMEOUT_S
-        while not all(sub.get_publisher_count() >= 1 for sub in peer.status_and_sample_subs()):
+        # delivered, and the node publishes only when stepped: wait until both sides of every
+        # reader of this client are matched (this side, then the node's endpoints service).
+        readers = [*peer.status_and_sample_subs(), self._actions_sub]
+        while not all(sub.get_publisher_count() >= 1 for sub in readers):
             if time.monotonic() > end:
-                raise RuntimeError("the node's telemetry publishers were not discovered")
+                raise self._fail("the node's telemetry publishers were not discovered within "
+                                 f"{limit:g} s")
             time.sleep(0.02)
-        peer.get_parameters(["publish_rate_hz"])
+        self._wait_node_side({sub.topic_name: 1 for sub in readers}, {}, end, "this client")
 
     def close(self) -> int | None:
         """Stop the node (SIGINT: it finishes its MCAP file) and the client; the exit code."""
@@ -161,6 +165,8 @@ class CraneSim:
         self._closed = True
         rc = None
         try:
+            for att in list(self._attached.values()):
+                att.detach()
             if self.peer is not None:
                 self.peer.close()
         finally:
@@ -175,6 +181,120 @@ class CraneSim:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    @property
+    def context(self):
+        """The client's rclpy context: create your node with ``context=sim.context`` and
+        :meth:`attach` it (the client's executor then spins it)."""
+        return self.peer.ctx
+
+    # ------------------------------------------------------------------ the node's side
+    def endpoints(self) -> dict[str, dict[str, int]]:
+        """The node's matched counts: ``{"publishers": {topic: readers}, "subscriptions":
+        {topic: writers}}`` (service ``endpoints``)."""
+        res = self.peer.trigger("endpoints")
+        if not res.success:
+            raise RuntimeError(f"endpoints failed: {res.message}")
+        return json.loads(res.message)
+
+    def _wait_node_side(self, readers: dict[str, int], writers: dict[str, int], end: float,
+                        who: str) -> None:
+        """Until the node's writers have at least ``readers[topic]`` matched readers and its
+        readers ``writers[topic]`` matched writers."""
+        while True:
+            ep = self.endpoints()
+            short = [f"the node's writer of {t} has {ep['publishers'].get(t, 0)} of {n} readers"
+                     for t, n in readers.items() if ep["publishers"].get(t, 0) < n]
+            short += [f"the node's reader of {t} has {ep['subscriptions'].get(t, 0)} of {n} "
+                      "writers" for t, n in writers.items()
+                      if ep["subscriptions"].get(t, 0) < n]
+            if not short:
+                return
+            if time.monotonic() > end:
+                raise self._fail(f"{who} not matched with the node: " + "; ".join(short))
+            time.sleep(0.02)
+
+    # ------------------------------------------------------------------ attached nodes
+    def attach(self, node, *, spin: bool | None = None) -> AttachedNode:
+        """Take ``node`` (your controller, an rclpy Node) into the lockstep: returns once its
+        subscriptions and publishers on the crane's topics are matched with the node's
+        publishers and subscriptions, on both sides. From then on every :meth:`step` waits
+        until ``node`` has taken the step's samples (its callbacks returned) and, before the
+        next step, until the node's reader has acknowledged what ``node`` published.
+
+        ``spin``: add ``node`` to this client's executor (default: if it has no executor yet
+        and shares :attr:`context`). Create the node's endpoints before attaching it."""
+        att = self._attached.get(id(node))
+        if att is None:
+            att = AttachedNode(node, self.peer.ns, self.peer.cond)
+            self._attached[id(node)] = att
+            if spin is None:
+                spin = node.executor is None and node.context is self.peer.ctx
+            if spin:
+                self.peer.executor.add_node(node)
+        end = time.monotonic() + self.timeouts.match
+        while att.unmatched_here():
+            if time.monotonic() > end:
+                raise self._fail(f"{node.get_name()} not matched: "
+                                 + "; ".join(att.unmatched_here()))
+            time.sleep(0.02)
+        self._wait_node_side(*self._expected_counts(), end, node.get_name())
+        return att
+
+    def detach(self, node) -> None:
+        """Undo :meth:`attach` (the node keeps spinning where it is)."""
+        att = self._attached.pop(id(node), None)
+        if att is not None:
+            att.detach()
+
+    def _expected_counts(self) -> tuple[dict[str, int], dict[str, int]]:
+        """Readers and writers this process has on each of the node's topics."""
+        readers: dict[str, int] = {sub.topic_name: 1 for sub in
+                                   [*self.peer.status_and_sample_subs(), self._actions_sub]}
+        writers: dict[str, int] = {pub.topic_name: 1 for pub in self._own_publishers()}
+        for att in self._attached.values():
+            for topic in att.subscriptions:
+                readers[topic] = readers.get(topic, 0) + 1
+            for topic in att.publishers:
+                writers[topic] = writers.get(topic, 0) + 1
+        return readers, writers
+
+    def _own_publishers(self) -> list:
+        return [p for p in [self._stop_pub, *self._command_pubs.values()] if p is not None]
+
+    def wait_seen(self, node, upto_ns: int | None = None) -> None:
+        """Wait until ``node`` (attached) has taken, on each of its subscriptions to the
+        node's telemetry and status, the last message the node published up to ``upto_ns``
+        (default: the last step). :meth:`step` does this for every attached node."""
+        att = self._attached.get(id(node))
+        if att is None:
+            raise ValueError(f"{node.get_name()} is not attached (CraneSim.attach)")
+        self._wait_taken([att], upto_ns)
+
+    def _wait_taken(self, atts: list[AttachedNode], upto_ns: int | None) -> None:
+        reply = self.last_reply
+        if reply is None:
+            return
+        want: list[tuple[AttachedNode, str, int]] = []
+        for att in atts:
+            for topic in att.subscriptions:
+                rel = att.relative(topic)
+                if rel in reply.topic_stamps:
+                    stamp = reply.topic_stamps[rel]
+                elif rel == M.STATUS_TOPIC:
+                    stamp = reply.status_ns
+                else:
+                    continue   # (applied_actions, commands: no stamp to wait for)
+                if upto_ns is not None and stamp > upto_ns:
+                    stamp = upto_ns   # (the last published up to upto_ns is at or before it)
+                if stamp >= 0:
+                    want.append((att, topic, stamp))
+        if want:
+            self.peer.wait_until(
+                lambda: all(att.seen[t] >= s for att, t, s in want), self.timeouts.seen,
+                "the attached nodes to take the step's messages ("
+                + ", ".join(f"{a.node.get_name()}: {t} stamped {s} ns" for a, t, s in want)
+                + f") {self.timeouts.note()}")
+
     # ------------------------------------------------------------------ time
     @property
     def time_s(self) -> float:
@@ -182,27 +302,65 @@ class CraneSim:
 
     def step(self, n: int = 1) -> float:
         """Advance simulated time by ``n`` steps; returns the new time in seconds once every
-        sample up to it (and the status of the last instant with one) has arrived here."""
+        message the node published up to it (each topic's last sample, the status of the last
+        instant with one, the applied actions) has arrived here and every attached node has
+        taken them. Commands sent before are acknowledged first (applied at the step's start)."""
         for _ in range(int(n)):
-            res = self.peer.trigger("step", timeout=STEP_TIMEOUT_S)
+            self._flush_commands()
+            res = self.peer.trigger("step", timeout=self.timeouts.step)
             if not res.success:
                 raise RuntimeError(f"step failed: {res.message}")
-            m = _STEP_REPLY.search(res.message)
-            if m is None:
-                raise RuntimeError(f"unexpected step reply: {res.message!r}")
-            self.time_ns = int(m.group(1))
-            self._wait_delivered(int(m.group(2)), int(m.group(3)))
+            reply = StepReply(res.message)
+            self._check_received(reply)
+            self.time_ns = reply.time_ns
+            self.last_reply = reply
+            self._wait_delivered(reply)
+            if self._attached:
+                self._wait_taken(list(self._attached.values()), None)
         return self.time_s
 
-    def _wait_delivered(self, sample_ns: int, status_ns: int) -> None:
+    def _flush_commands(self) -> None:
+        """Every command published since the last step acknowledged by the node's reader."""
+        pubs = []
+        with self.peer.cond:
+            for att in self._attached.values():
+                pubs.extend(att.unacked)
+                att.unacked.clear()
+        for pub in pubs:
+            wait_acked(pub, self.timeouts.command, self.timeouts.note())
+
+    def _check_received(self, reply: StepReply) -> None:
+        """The node's receipt counts against what was sent from this process: a command that
+        did not arrive before the step fails the test here instead of going missing."""
+        sent = dict(self._sent)
+        for att in self._attached.values():
+            for topic, n in att.sent.items():
+                sent[topic] = sent.get(topic, 0) + n
+        lost = [f"{t}: sent {n}, the node had {reply.received.get(self._rel(t), 0)}"
+                for t, n in sent.items()
+                if self._rel(t) in reply.received and reply.received[self._rel(t)] < n]
+        if lost:
+            raise RuntimeError("commands lost before the step: " + "; ".join(lost))
+
+    def _rel(self, topic: str) -> str:
+        return topic[len(self.peer.ns) + 1:] if topic.startswith(self.peer.ns + "/") else topic
+
+    def _wait_delivered(self, reply: StepReply) -> None:
         peer = self.peer
+        want = [(t, s) for t, s in reply.topic_stamps.items() if s >= 0]
+        status_ns = reply.status_ns
+        actions = self._actions_base + reply.actions
 
         def arrived() -> bool:
-            return (all(peer.last_stamp[t] >= sample_ns for t in M.TELEMETRY_TOPICS)
+            return (all(peer.last_stamp[t] >= s for t, s in want)
                     and (status_ns < 0 or (peer.status_stamps
-                                           and peer.status_stamps[-1] >= status_ns)))
-        peer.wait_until(arrived, STEP_TIMEOUT_S,
-                        f"the sample stamped {sample_ns} ns and the status {status_ns} ns")
+                                           and peer.status_stamps[-1] >= status_ns))
+                    and len(self._actions) >= actions)
+        peer.wait_until(arrived, self.timeouts.step,
+                        "the step's messages ("
+                        + ", ".join(f"{t} stamped {s} ns" for t, s in want)
+                        + f", the status stamped {status_ns} ns, {reply.actions} actions) "
+                        + self.timeouts.note())
 
     def step_until(self, condition: Callable[[SimState], bool], *, max_s: float,
                    steps_per_check: int = 1) -> bool:
@@ -216,6 +374,12 @@ class CraneSim:
                 return False
             self.step(steps_per_check)
 
+    def wait_final(self, max_s: float = 10.0) -> Outcome:
+        """Step until the outcome is final (:attr:`Outcome.final`) or ``max_s`` simulated
+        seconds have passed; the outcome then (check ``.final``: False if it was not)."""
+        self.step_until(lambda s: s.outcome.final, max_s=max_s)
+        return self.outcome()
+
     def run_for(self, seconds: float) -> float:
         """Step for ``seconds`` of simulated time (rounded up to whole steps)."""
         end_ns = self.time_ns + int(round(seconds * 1e9))
@@ -225,15 +389,35 @@ class CraneSim:
 
     # ------------------------------------------------------------------ reading
     def latest(self, topic: str):
-        """The newest received message of a telemetry topic, decoded."""
+        """The newest received message of a topic of the node (telemetry, sensors,
+        ``status``, ``applied_actions``), decoded; None if none has arrived yet."""
         from rclpy.serialization import deserialize_message
 
+        if topic == M.APPLIED_ACTIONS_TOPIC:
+            with self.peer.lock:
+                data = self._actions[-1][1] if len(self._actions) > self._actions_base else None
+            return None if data is None else deserialize_message(data, M.TOPICS[topic][0])
+        if topic == M.STATUS_TOPIC:
+            raise ValueError("status: use status() (decoded) or peer.statuses")
+        if topic not in self.peer.raw:
+            raise KeyError(f"{topic!r} is not a topic of the node; topics: "
+                           + ", ".join((*M.TELEMETRY_TOPICS, M.APPLIED_ACTIONS_TOPIC)))
         with self.peer.lock:
             store = self.peer.raw[topic]
             data = store[-1][1] if store else None
         return None if data is None else deserialize_message(data, M.TOPICS[topic][0])
 
+    def actions(self) -> list[dict[str, Any]]:
+        """The actions applied in this run (``applied_actions``: type, t_s, source, ...)."""
+        from rclpy.serialization import deserialize_message
+        from std_msgs.msg import String
+
+        with self.peer.lock:
+            datas = [d for _, d in self._actions[self._actions_base:]]
+        return [json.loads(deserialize_message(d, String).data) for d in datas]
+
     def status(self) -> dict[str, dict[str, str]]:
+        """The last status: ``{"mechanism": {...}, "real-time": {...}, "brake <name>": ...}``."""
         return self.peer.last_status()
 
     def outcome(self) -> Outcome:
@@ -248,13 +432,13 @@ class CraneSim:
         """The emergency stop, applied at the start of the next step; the node's answer (for
         ``via="topic"``: once the node's reader has the message)."""
         if via == "service":
-            res = self.peer.trigger("trigger_emergency_stop", timeout=STEP_TIMEOUT_S)
+            res = self.peer.trigger("trigger_emergency_stop")
             if not res.success:
                 raise RuntimeError(f"emergency stop refused: {res.message}")
             return res.message
         if via != "topic":
             raise ValueError(f"via = {via!r}: must be 'service' or 'topic'")
-        publish_and_wait_acked(self._stop_publisher(), True)
+        self._publish(self._stop_publisher(), True)
         return "published"
 
     def _stop_publisher(self):
@@ -263,10 +447,7 @@ class CraneSim:
 
             from crane_brake_sim.ros.topics import STOP_QOS
 
-            self._stop_pub = self.peer.node.create_publisher(
-                Bool, f"{self.peer.ns}/{M.EMERGENCY_STOP_TOPIC}", STOP_QOS)
-            self.peer.wait_until(lambda: self._stop_pub.get_subscription_count() >= 1,
-                                 START_TIMEOUT_S, "the node's emergency_stop subscription")
+            self._stop_pub = self._matched_publisher(Bool, M.EMERGENCY_STOP_TOPIC, STOP_QOS)
         return self._stop_pub
 
     def release_brake(self, brake: str, released: bool) -> None:
@@ -274,35 +455,63 @@ class CraneSim:
         start of the next step (published and acknowledged by the node's reader)."""
         from std_msgs.msg import Bool
 
-        publish_and_wait_acked(self._command_publisher(M.brake_release_topic(brake), Bool),
-                               Bool(data=bool(released)))
+        self._publish(self._command_publisher(M.brake_release_topic(brake), Bool),
+                      Bool(data=bool(released)))
 
     def speed_command(self, rpm: float) -> None:
         """``motor/speed_command`` (motor rpm, signed); acts at the start of the next step."""
         from std_msgs.msg import Float64
 
-        publish_and_wait_acked(self._command_publisher(M.SPEED_COMMAND_TOPIC, Float64),
-                               Float64(data=float(rpm)))
+        self._publish(self._command_publisher(M.SPEED_COMMAND_TOPIC, Float64),
+                      Float64(data=float(rpm)))
+
+    def sensor_fault(self, sensor: str, mode: str, value: float = 0.0) -> None:
+        """A live sensor fault (``sensor_fault``): ``mode`` stuck, dropout, bias (``value``
+        in the sensor's unit) or none (recovered), from the next step's first sample on."""
+        from std_msgs.msg import String
+
+        self._publish(self._command_publisher(SENSOR_FAULT_TOPIC, String), String(
+            data=json.dumps({"sensor": sensor, "mode": mode, "value": float(value)})))
 
     def applied_actions(self) -> int:
         """How many actions (commands, faults) the node has applied in this run."""
         return int(self.status().get("real-time", {}).get("applied_actions", "0") or 0)
+
+    def refused_actions(self) -> int:
+        """How many commands the node refused in this run (``last_refused`` on status)."""
+        return int(self.status().get("real-time", {}).get("refused_actions", "0") or 0)
+
+    def _publish(self, pub, msg) -> None:
+        from std_msgs.msg import Bool
+
+        pub.publish(Bool(data=msg) if isinstance(msg, bool) else msg)
+        self._sent[pub.topic_name] = self._sent.get(pub.topic_name, 0) + 1
+        wait_acked(pub, self.timeouts.command, self.timeouts.note())
 
     def _command_publisher(self, topic: str, msg_type):
         pub = self._command_pubs.get(topic)
         if pub is None:
             from crane_brake_sim.ros.topics import COMMAND_QOS
 
-            pub = self.peer.node.create_publisher(msg_type, f"{self.peer.ns}/{topic}",
-                                                  COMMAND_QOS)
-            self.peer.wait_until(lambda: pub.get_subscription_count() >= 1, START_TIMEOUT_S,
-                                 f"the node's {topic} subscription")
+            pub = self._matched_publisher(msg_type, topic, COMMAND_QOS)
             self._command_pubs[topic] = pub
+        return pub
+
+    def _matched_publisher(self, msg_type, topic: str, qos):
+        """A publisher of this client, matched on both sides with the node's reader."""
+        pub = self.peer.node.create_publisher(msg_type, f"{self.peer.ns}/{topic}", qos)
+        end = time.monotonic() + self.timeouts.match
+        self.peer.wait_until(lambda: pub.get_subscription_count() >= 1, self.timeouts.match,
+                             f"the node's {topic} subscription {self.timeouts.note()}")
+        others = sum(topic_ in att.publishers for att in self._attached.values()
+                     for topic_ in [pub.topic_name])
+        self._wait_node_side({}, {pub.topic_name: 1 + others}, end,
+                             f"this client's {topic} publisher")
         return pub
 
     def reset(self) -> str:
         """A new run from steady motion (simulated time 0 again)."""
-        res = self.peer.trigger("reset", timeout=STEP_TIMEOUT_S)
+        res = self.peer.trigger("reset")
         if not res.success:
             raise RuntimeError(f"reset failed: {res.message}")
         self.reset_client_view()
@@ -311,30 +520,40 @@ class CraneSim:
     def reset_client_view(self) -> None:
         """After a reset (by :meth:`reset` or a direct service call): time counts from 0."""
         self.time_ns = 0
+        self.last_reply = None
         # every sample of the old run has arrived (each step waited for its samples), so
         # from here on stamps count from 0 again
         with self.peer.cond:
             for topic in self.peer.last_stamp:
                 self.peer.last_stamp[topic] = -1
             self.peer.status_stamps.append(-1)
+            self._actions_base = len(self._actions)
+            for att in self._attached.values():
+                att.reset_seen()
 
     def set_parameters(self, values: dict[str, Any]):
         return self.peer.set_parameters(values)
 
 
-def publish_and_wait_acked(pub, data, timeout_s: float = 30.0) -> None:
-    """Publish ``data`` (a message, or a bool for ``std_msgs/Bool``) and wait until every
-    matched reader has acknowledged it (then the node takes it before any later request of
-    the sender)."""
+def wait_acked(pub, timeout_s: float, note: str = "") -> None:
+    """Wait until every matched reader of ``pub`` has acknowledged what it published."""
     from rclpy.duration import Duration
-    from std_msgs.msg import Bool
 
-    pub.publish(Bool(data=data) if isinstance(data, bool) else data)
     end = time.monotonic() + timeout_s
     while not pub.wait_for_all_acked(Duration(seconds=1)):
         if time.monotonic() > end:
-            raise RuntimeError(f"{pub.topic_name}: the message was not acknowledged within "
-                               f"{timeout_s:g} s")
+            raise RuntimeError(f"{pub.topic_name}: not acknowledged within {timeout_s:g} s "
+                               + note)
+
+
+def publish_and_wait_acked(pub, data, timeout_s: float = 60.0) -> None:
+    """Publish ``data`` (a message, or a bool for ``std_msgs/Bool``) and wait until every
+    matched reader has acknowledged it (then the node takes it before any later request of
+    the sender). Wait for a matched reader first: with none, there is nothing to wait for."""
+    from std_msgs.msg import Bool
+
+    pub.publish(Bool(data=data) if isinstance(data, bool) else data)
+    wait_acked(pub, timeout_s)
 
 
 def module_fixtures(name: str, params: dict[str, Any] | None = None, *, first_step: bool = False):
