@@ -46,6 +46,17 @@ def status_indices(tel, sample_rate_hz: float, status_rate_hz: float) -> list[in
     return sorted(idx)
 
 
+def fixed_origin_ns(start_time_s: float) -> int:
+    """The clock origin that stamps the run's start (model time ``start_time_s``) at 0:
+    simulated time from 0, as the node's sim and lockstep modes stamp a run."""
+    return -int(round(float(start_time_s) * 1e9))
+
+
+def wall_clock_origin_ns() -> int:
+    """The system clock now, in whole milliseconds (``--wall-clock-stamps``)."""
+    return time.time_ns() // 1_000_000 * 1_000_000
+
+
 def write_mcap(path: str | os.PathLike, result, *, sample_rate_hz: float, start_time_s: float,
                origin_ns: int | None = None, config_file: str = "",
                namespace: str | None = None, extra_run: Mapping[str, Any] | None = None,
@@ -54,8 +65,9 @@ def write_mcap(path: str | os.PathLike, result, *, sample_rate_hz: float, start_
     """Write ``result`` (a SimulationResult) as the node would have recorded it.
 
     Sample stamps: ``origin_ns + round(t * 1e9)`` (t: model time; the node's rule);
-    ``origin_ns`` defaults to the wall clock now; ``namespace`` to the node's. Returns a few
-    facts about the file.
+    ``origin_ns`` defaults to :func:`fixed_origin_ns` (the run's start at stamp 0: identical
+    runs give identical files; :func:`wall_clock_origin_ns` for real times); ``namespace`` to
+    the node's. Returns a few facts about the file.
     """
     from crane_brake_sim.model.summary import SummaryAccumulator
     from crane_brake_sim.recording import node_interface as NI
@@ -67,7 +79,7 @@ def write_mcap(path: str | os.PathLike, result, *, sample_rate_hz: float, start_
 
     tel, events, config = result.telemetry, result.events, result.config
     if origin_ns is None:
-        origin_ns = time.time_ns() // 1_000_000 * 1_000_000  # whole milliseconds
+        origin_ns = fixed_origin_ns(start_time_s)
     qos = NI.qos_values()
     if namespace is None:
         namespace = NI.DEFAULT_NAMESPACE

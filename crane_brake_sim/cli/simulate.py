@@ -60,6 +60,11 @@ def add_parser(sub) -> None:
                    help=f"without --duration: the run ends this long after the stop if the "
                         f"mechanism is not held by then (default {MAX_DURATION_S:g} s)")
     p.add_argument("--out", metavar="RUN.mcap", help="write the run as MCAP (node's topics)")
+    p.add_argument("--wall-clock-stamps", action="store_true",
+                   help="--out: stamp the messages from the wall clock at the run's start (as "
+                        "the node's wall mode does); default: simulated time from 0 at the "
+                        "run's start (as its sim and lockstep modes), so that identical runs "
+                        "write identical files")
     p.add_argument("--csv", metavar="DIR",
                    help="write telemetry.csv, events.csv and summary.csv into DIR")
     p.add_argument("--json", metavar="FILE", help="write the summary as JSON")
@@ -147,8 +152,11 @@ def _write_outputs(args, outs: Outputs, result, summary: dict, *, config_file: s
     if args.out:
         tmp = outs.file(args.out)
         bar = Progress(len(result.telemetry), f"writing {Path(args.out).name}", quiet=args.quiet)
+        origin_ns = (export.wall_clock_origin_ns() if getattr(args, "wall_clock_stamps", False)
+                     else export.fixed_origin_ns(start_time_s))
         facts = export.write_mcap(tmp, result, sample_rate_hz=sample_rate_hz,
                                   start_time_s=start_time_s, config_file=config_file,
+                                  origin_ns=origin_ns,
                                   summary=summary, extra_run=extra_run,
                                   stop_source=stop_source, progress=bar.update)
         json_data.setdefault("outputs", {})["mcap"] = {"path": str(args.out), **facts}

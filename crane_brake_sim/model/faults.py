@@ -123,6 +123,12 @@ def _sensor_action(entry, where, ConfigError, Field) -> Action:
     return SensorFault(name, mode, value)
 
 
+def grid_ns(t_s: float) -> int:
+    """An instant in integer nanoseconds (the node's stamps and sample grid): instants are
+    compared here, so float round-off (0.31 + 0.1) never puts a fault after its sample."""
+    return int(round(float(t_s) * 1e9))
+
+
 class FaultSchedule:
     """Hands out the entries of ``config.faults`` once each, at their instants.
 
@@ -155,11 +161,14 @@ class FaultSchedule:
         else:
             raise TypeError("due(t_to, stop_time_s) or due(t_from, t_to, stop_time_s)")
         out = []
+        to_ns = grid_ns(t_to) if math.isfinite(t_to) else None
         for entry in self.entries:
             if entry.index in self._given:
                 continue
             t = self.time_of(entry, stop_time_s)
-            if t is not None and t <= t_to:
+            # on the sample grid, in integer nanoseconds: 0.31 + 0.1 is the 0.41 s sample's
+            # instant, not 0.41000000000000003 s after it
+            if t is not None and (to_ns is None or grid_ns(t) <= to_ns):
                 out.append((t, entry.index, entry.action))
                 self._given.add(entry.index)
         out.sort(key=lambda x: (x[0], x[1]))

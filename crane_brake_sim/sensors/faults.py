@@ -36,6 +36,10 @@ def check_sensor_fault(fault: SensorFault) -> None:
         raise ValueError(f"sensor fault value {fault.value!r} for {fault.sensor} must be finite")
 
 
+def _ns(t_s: float) -> int:
+    return int(round(float(t_s) * 1e9))
+
+
 class _SensorFaultTrack:
     """The faults of one sensor over time, and the last value it delivered."""
 
@@ -54,15 +58,18 @@ class _SensorFaultTrack:
     def filter(self, times: np.ndarray, outputs: list[np.ndarray]) -> list[np.ndarray]:
         outs = [np.array(o, dtype=float, copy=True) for o in outputs]
         n = len(times)
+        # instants compared on the sample grid in integer nanoseconds (the stamps' rule): a
+        # fault at 0.31 + 0.1 s acts on the sample at 0.41 s, whatever the round-off
+        times_ns = np.rint(np.asarray(times, dtype=float) * 1e9).astype(np.int64)
         k = 0
         while k < n:
             # the fault in force at sample k: take every change at or before its instant
-            while self.changes and self.changes[0][0] <= times[k] + 1e-12:
+            while self.changes and _ns(self.changes[0][0]) <= times_ns[k]:
                 t_change, fault = self.changes.pop(0)
                 before = [o[k - 1] if k else np.nan for o in outs]
                 self._enter(fault, t_change, before, [o[k] for o in outs])
             k_end = n if not self.changes else int(np.searchsorted(
-                times, self.changes[0][0] - 1e-12, side="left"))
+                times_ns, _ns(self.changes[0][0]), side="left"))
             k_end = max(k_end, k + 1)
             self._act(times[k:k_end], [o[k:k_end] for o in outs])
             k = k_end

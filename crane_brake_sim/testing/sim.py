@@ -306,12 +306,12 @@ class CraneSim:
         instant with one, the applied actions) has arrived here and every attached node has
         taken them. Commands sent before are acknowledged first (applied at the step's start)."""
         for _ in range(int(n)):
-            self._flush_commands()
+            sent = self._flush_commands()
             res = self.peer.trigger("step", timeout=self.timeouts.step)
             if not res.success:
                 raise RuntimeError(f"step failed: {res.message}")
             reply = StepReply(res.message)
-            self._check_received(reply)
+            self._check_received(reply, sent)
             self.time_ns = reply.time_ns
             self.last_reply = reply
             self._wait_delivered(reply)
@@ -319,23 +319,25 @@ class CraneSim:
                 self._wait_taken(list(self._attached.values()), None)
         return self.time_s
 
-    def _flush_commands(self) -> None:
-        """Every command published since the last step acknowledged by the node's reader."""
+    def _flush_commands(self) -> dict[str, int]:
+        """Every command published since the last step acknowledged by the node's reader;
+        the messages sent per topic from this process up to now."""
         pubs = []
         with self.peer.cond:
+            sent = dict(self._sent)
             for att in self._attached.values():
                 pubs.extend(att.unacked)
                 att.unacked.clear()
+                for topic, n in att.sent.items():
+                    sent[topic] = sent.get(topic, 0) + n
         for pub in pubs:
             wait_acked(pub, self.timeouts.command, self.timeouts.note())
+        return sent
 
-    def _check_received(self, reply: StepReply) -> None:
-        """The node's receipt counts against what was sent from this process: a command that
-        did not arrive before the step fails the test here instead of going missing."""
-        sent = dict(self._sent)
-        for att in self._attached.values():
-            for topic, n in att.sent.items():
-                sent[topic] = sent.get(topic, 0) + n
+    def _check_received(self, reply: StepReply, sent: dict[str, int]) -> None:
+        """The node's receipt counts against what was sent from this process before the step:
+        a command that did not arrive before it fails the test here instead of going missing
+        (or acting a step late)."""
         lost = [f"{t}: sent {n}, the node had {reply.received.get(self._rel(t), 0)}"
                 for t, n in sent.items()
                 if self._rel(t) in reply.received and reply.received[self._rel(t)] < n]
