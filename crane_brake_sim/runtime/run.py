@@ -278,7 +278,8 @@ class RunRecording:
         if run.outcome:
             data["outcome"] = run.outcome
             if run.finality is not None:
-                data["outcome_final"] = run.finality.is_final(run.outcome)
+                data["outcome_final"] = ("true" if run.finality.is_final(run.outcome)
+                                         else "false")   # (as status says it)
         data.update(extra or {})
         run_meta.write_run(self.recorder, stop_time_s=stop.get("model_time_s"),
                            stop_source=stop.get("source", ""),
