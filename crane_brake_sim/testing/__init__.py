@@ -1,10 +1,17 @@
 """Test bench for crane safety controllers: brake_sim_node in lockstep under pytest.
 
 * :mod:`.plugin` -- the pytest plugin (entry point ``pytest11``): fixtures ``crane_sim`` and
-  ``crane_sim_factory`` and the marker ``crane_sim(params=..., scenario=...)``;
+  ``crane_sim_factory`` and the marker ``crane_sim(params=..., scenario=..., step_s=...,
+  timeout_scale=...)``;
 * :mod:`.sim` -- :class:`CraneSim`: the node in a subprocess (own ROS domain, lockstep, a
   temporary ``record_dir``) and a client that steps it, reads the telemetry and the status,
-  sends the stop, resets, and gives the :class:`Outcome` of the run;
+  sends commands and sensor faults, attaches your own nodes, resets, and gives the
+  :class:`Outcome` of the run (final or provisional);
+* :mod:`.attach` -- what :meth:`CraneSim.attach` keeps of your node;
+* :mod:`.timeouts` -- every wait's limit from one setting (``timeout_scale``);
 * :mod:`.harness` -- the lower-level parts (:class:`NodeProcess`, :class:`Peer`, ``wait_for``).
+
+The API reference is ``docs/testing.md``.
 """
-from crane_brake_sim.testing.sim import CraneSim, Outcome  # noqa: F401
+from crane_brake_sim.testing.outcome import Outcome, SimState  # noqa: F401
+from crane_brake_sim.testing.sim import CraneSim  # noqa: F401

@@ -5,16 +5,18 @@ Installed with the package, so a test in any package only needs::
     def test_stop_holds_the_load(crane_sim):
         crane_sim.run_for(0.5)
         crane_sim.stop()
-        assert crane_sim.step_until(lambda s: s.phase == "held", max_s=5.0)
-        assert crane_sim.outcome().braking_distance_m < 0.05
+        out = crane_sim.wait_final(max_s=5.0)      # not the first "held": it may not last
+        assert out.final and out.braking_distance_m < 0.05
 
-Parameters and a scenario go on the marker::
+Parameters, a scenario, the step and the scale of every wait go on the marker::
 
-    @pytest.mark.crane_sim(params={"motor_speed_rpm": -712.0}, scenario="my_crane.yaml")
+    @pytest.mark.crane_sim(params={"motor_speed_rpm": -712.0}, scenario="my_crane.yaml",
+                           step_s=0.01, timeout_scale=2.0)
 
 or, for several nodes or a node per parameter set, through ``crane_sim_factory(params=...,
 scenario=...)``. Each node runs in its own ROS domain with ``record_dir`` in the test's
 temporary directory; the fixture stops it after the test (its MCAP files stay there).
+The API reference is ``docs/testing.md``.
 """
 from __future__ import annotations
 
