@@ -100,7 +100,12 @@ def test_an_attached_node_is_matched_both_ways_and_sees_the_first_step(tmp_path)
                                            reliability=ReliabilityPolicy.RELIABLE))
         stop = ctl.create_publisher(Bool, "emergency_stop", QoSProfile(
             depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        sim.attach(ctl)
+        # its own topics are not the crane's: attach does not wait for them to match
+        ctl.create_publisher(Bool, "controller/heartbeat", 10)
+        ctl.create_subscription(Bool, "/elsewhere", lambda m: None, 10)
+        att = sim.attach(ctl)
+        assert set(att.publishers) == {"/crane/emergency_stop"}
+        assert set(att.subscriptions) == {"/crane/sensors/motor_encoder"}
         ep = sim.endpoints()
         assert ep["publishers"]["/crane/sensors/motor_encoder"] >= 2   # client + controller
         assert ep["subscriptions"]["/crane/emergency_stop"] >= 1

@@ -39,7 +39,11 @@ def message_stamp_ns(msg: Any) -> int:
 class AttachedNode:
     """One attached node's endpoints on the crane's topics (see the module docstring)."""
 
-    def __init__(self, node, namespace: str, cond):
+    def __init__(self, node, namespace: str, cond, *, node_publishes=None,
+                 node_subscribes=None):
+        """``node_publishes`` / ``node_subscribes``: the crane node's topics (full names; None:
+        every topic under ``namespace``); only endpoints on them are taken (a controller's own
+        topics, /rosout and the parameter events are not the crane's)."""
         self.node = node
         self.ns = namespace.rstrip("/")
         self._cond = cond                     # the client's condition (notified on a take)
@@ -51,14 +55,16 @@ class AttachedNode:
         self.unacked: set = set()             # publishers with a message not yet acked
         self._originals: list[tuple[Any, str, Any]] = []
         for sub in list(node.subscriptions):
-            if self._ours(sub.topic_name):
+            if self._ours(sub.topic_name, node_publishes):
                 self._wrap_subscription(sub)
         for pub in list(node.publishers):
-            if self._ours(pub.topic_name) and not pub.topic_name.endswith("/rosout"):
+            if self._ours(pub.topic_name, node_subscribes):
                 self._wrap_publisher(pub)
 
-    def _ours(self, topic: str) -> bool:
-        return topic.startswith(self.ns + "/")
+    def _ours(self, topic: str, crane_topics) -> bool:
+        if crane_topics is not None:
+            return topic in crane_topics
+        return topic.startswith(self.ns + "/") and not topic.endswith("/rosout")
 
     def relative(self, topic: str) -> str:
         return topic[len(self.ns) + 1:]

@@ -216,8 +216,8 @@ class CraneSim:
     # ------------------------------------------------------------------ attached nodes
     def attach(self, node, *, spin: bool | None = None) -> AttachedNode:
         """Take ``node`` (your controller, an rclpy Node) into the lockstep: returns once its
-        subscriptions and publishers on the crane's topics are matched with the node's
-        publishers and subscriptions, on both sides. From then on every :meth:`step` waits
+        subscriptions to the node's topics and its publishers on the topics the node subscribes
+        to (its other endpoints are left alone) are matched with the node's, on both sides. From then on every :meth:`step` waits
         until ``node`` has taken the step's samples (its callbacks returned) and, before the
         next step, until the node's reader has acknowledged what ``node`` published.
 
@@ -225,7 +225,10 @@ class CraneSim:
         and shares :attr:`context`). Create the node's endpoints before attaching it."""
         att = self._attached.get(id(node))
         if att is None:
-            att = AttachedNode(node, self.peer.ns, self.peer.cond)
+            ep = self.endpoints()   # the crane node's topics: only endpoints on them count
+            att = AttachedNode(node, self.peer.ns, self.peer.cond,
+                               node_publishes=set(ep["publishers"]),
+                               node_subscribes=set(ep["subscriptions"]))
             self._attached[id(node)] = att
             if spin is None:
                 spin = node.executor is None and node.context is self.peer.ctx

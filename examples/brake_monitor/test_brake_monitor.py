@@ -42,10 +42,11 @@ def run_until_verdict(sim, monitor, max_s: float = 3.0) -> None:
 
 def stopped_after_the_trip(sim, monitor) -> float:
     """The stop is applied at the start of the step after the one the monitor tripped in (the
-    instant of the step's last sample: the very instant it tripped on, if that was the last)."""
+    instant of the step's last sample: the very instant it tripped on, if that was the last;
+    one step later, if it was the first step's first sample, at 0)."""
     out = sim.outcome()
     assert out.stop_source == "topic"
-    assert monitor.stop_ns / 1e9 <= out.stop_time_s < monitor.stop_ns / 1e9 + STEP_S
+    assert monitor.stop_ns / 1e9 <= out.stop_time_s <= monitor.stop_ns / 1e9 + STEP_S + 1e-9
     return out.stop_time_s
 
 
