@@ -49,12 +49,17 @@ def test_commands_refusals_dropout_and_final_outcome_on_one_run(tmp_path):
         # item 8: the applied actions are readable through the client
         assert json.loads(sim.latest("applied_actions").data)["type"] == "SensorFault"
         assert [a["type"] for a in sim.actions()] == ["SensorFault"]
+        sim.sensor_fault("no_such_sensor", "stuck")   # refused: the node names what is wrong
+        sim.step()
+        assert sim.refused_actions() == 3
+        assert "sensor 'no_such_sensor' is not a sensor" in sim.status()["real-time"][
+            "last_refused"]
         sim.stop()
         sim.step()
         sim.speed_command(0.0)                     # item 6: the drive is off after the stop
         sim.step()
         rt = sim.status()["real-time"]
-        assert rt["refused_actions"] == "3"
+        assert rt["refused_actions"] == "4"
         assert "no speed command after the category 0 stop" in rt["last_refused"]
         assert [a["type"] for a in sim.actions()] == ["SensorFault"]
         # item 5: the first held is provisional; the final outcome comes after settling
@@ -79,7 +84,8 @@ def test_commands_refusals_dropout_and_final_outcome_on_one_run(tmp_path):
     record = run_record(mcap)           # item 6: refused commands are in the run record
     refused = json.loads(record["refused"])
     assert [(r["type"], r["source"]) for r in refused] == [
-        ("BrakeRelease", "topic"), ("SpeedCommand", "topic"), ("SpeedCommand", "topic")]
+        ("BrakeRelease", "topic"), ("SpeedCommand", "topic"), ("message", "topic"),
+        ("SpeedCommand", "topic")]
     assert refused[0]["reason"] == "unchanged: brake brake4 is lifted (released) already"
     assert all(r["reason"] for r in refused)
     assert record["outcome_final"] == "true"
@@ -128,6 +134,19 @@ def test_the_fast_ack_profile_is_used_here_and_by_the_node(tmp_path):
     with CraneSim(tmp_path) as sim:
         env = (open(f"/proc/{sim.node.proc.pid}/environ", "rb").read().split(b"\0"))
         assert f"{PROFILE_ENV_VARS[0]}={FAST_ACK_PROFILE}".encode() in env
+
+
+def test_a_sensor_fault_message_is_checked():
+    from crane_brake_sim.model.actions import SensorFault
+    from crane_brake_sim.sensors.faults import sensor_fault_of_json
+
+    assert sensor_fault_of_json('{"sensor": "load_cell", "mode": "bias", "value": 5}') == \
+        SensorFault("load_cell", "bias", 5.0)
+    for bad, why in (("{", "not JSON"), ('{"sensor": "load_cell"}', "must be an object"),
+                     ('{"sensor": "load_cell", "mode": "melt"}', "mode 'melt'"),
+                     ('{"sensor": "load_cell", "mode": "bias", "value": "x"}', "a number")):
+        with pytest.raises(ValueError, match=why):
+            sensor_fault_of_json(bad)
 
 
 def test_every_wait_scales_with_one_setting(monkeypatch):

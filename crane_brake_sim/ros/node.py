@@ -37,7 +37,7 @@ from std_msgs.msg import Bool, Float64, String
 from std_srvs.srv import SetBool, Trigger
 
 from crane_brake_sim.model.actions import (BRAKE_FAULT_SETTINGS, BrakeFault, BrakeRelease,
-                                           SensorFault, SpeedCommand)
+                                           SpeedCommand)
 from crane_brake_sim.model.parameters import (Config, ConfigError, brake_setting,
                                               default_config_file, field_for, load_config)
 from crane_brake_sim.recording import run_metadata
@@ -53,6 +53,7 @@ from crane_brake_sim.runtime.clock import (CLOCK_MODES, LOCKSTEP, SIM, WALL, Loc
                                            SimClock, WallClock)
 from crane_brake_sim.runtime.commands import (ApplyAction, CommandQueue, EmergencyStop, Reset,
                                               Step, StopReleased)
+from crane_brake_sim.sensors.faults import sensor_fault_of_json
 from crane_brake_sim.runtime.finality import DEFAULT_SETTLE_S
 from crane_brake_sim.runtime.loop import SimulationLoop
 from crane_brake_sim.runtime.run import (RecordingSpec, RunRecording, file_prefix, prepare_run,
@@ -505,27 +506,6 @@ class BrakeSimNode(Node):
     @property
     def current_run(self):
         return self.loop.run
-
-
-def sensor_fault_of_json(text: str) -> SensorFault:
-    """The SensorFault of a ``sensor_fault`` message; ValueError naming what is wrong."""
-    import json
-
-    from crane_brake_sim.sensors.faults import check_sensor_fault
-
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"not JSON ({exc}): {text!r}") from None
-    if not isinstance(data, dict) or set(data) - {"sensor", "mode", "value"} \
-            or not {"sensor", "mode"} <= set(data):
-        raise ValueError(f"{text!r}: must be an object with sensor, mode and optionally value")
-    try:
-        fault = SensorFault(str(data["sensor"]), str(data["mode"]), float(data.get("value", 0.0)))
-    except (TypeError, ValueError):
-        raise ValueError(f"{text!r}: value must be a number") from None
-    check_sensor_fault(fault)
-    return fault
 
 
 def install_signal_handlers() -> None:

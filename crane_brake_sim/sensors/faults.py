@@ -40,6 +40,25 @@ def _ns(t_s: float) -> int:
     return int(round(float(t_s) * 1e9))
 
 
+def sensor_fault_of_json(text: str) -> SensorFault:
+    """The SensorFault of a ``sensor_fault`` message; ValueError naming what is wrong."""
+    import json
+
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"not JSON ({exc}): {text!r}") from None
+    if not isinstance(data, dict) or set(data) - {"sensor", "mode", "value"} \
+            or not {"sensor", "mode"} <= set(data):
+        raise ValueError(f"{text!r}: must be an object with sensor, mode and optionally value")
+    try:
+        fault = SensorFault(str(data["sensor"]), str(data["mode"]), float(data.get("value", 0.0)))
+    except (TypeError, ValueError):
+        raise ValueError(f"{text!r}: value must be a number") from None
+    check_sensor_fault(fault)
+    return fault
+
+
 class _SensorFaultTrack:
     """The faults of one sensor over time, and the last value it delivered."""
 
