@@ -176,4 +176,7 @@ def test_the_scale_reaches_the_start_up_wait(tmp_path, monkeypatch):
 def test_the_marker_key_sets_the_scale(crane_sim):
     assert crane_sim.timeouts.scale == 7.0
     assert crane_sim.peer.call_timeout_s == 7.0 * BASE_S["service"]
+    # the node waits as long for its simulation thread as the client for a step
+    assert crane_sim.peer.get_parameters(["reply_timeout_s"]) == {
+        "reply_timeout_s": 7.0 * BASE_S["step"]}
     assert crane_sim.step() == pytest.approx(STEP_S)

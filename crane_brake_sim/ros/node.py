@@ -93,6 +93,13 @@ NODE_PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
         description="sim mode: simulated seconds per wall second (0: as fast as the machine "
                     "allows); applies at once",
         floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1000.0, step=0.0)])),
+    "reply_timeout_s": (0.0, ParameterDescriptor(
+        type=ParameterType.PARAMETER_DOUBLE, read_only=True,
+        description="longest wait of a service for the simulation thread's answer (step, "
+                    "reset, stop); 0: the built-in limits (120 s, 30 s, 5 s). A test bench on "
+                    "a loaded machine sets its own (a step after the stop may compute for long)",
+        floating_point_range=[FloatingPointRange(from_value=0.0, to_value=86400.0,
+                                                 step=0.0)])),
     "outcome_settle_s": (DEFAULT_SETTLE_S, ParameterDescriptor(
         type=ParameterType.PARAMETER_DOUBLE,
         description="simulated seconds the mechanism must stay settled (held, every working "
@@ -124,11 +131,13 @@ class BrakeSimNode(Node):
         self._run_counter = 0
         self._encoders: dict = {}
         self._last_set_reason = ""
+        self._reply_timeout_s = 0.0
 
         integer_overrides_as_floats(self, NODE_FLOAT_PARAMETERS)   # -p real_time_factor:=0
         for name, (default, descriptor) in NODE_PARAMETERS.items():
             self.declare_parameter(name, default, descriptor)
         self.clock_mode = self.get_parameter("clock_mode").value
+        self._reply_timeout_s = float(self.get_parameter("reply_timeout_s").value)
         if self.clock_mode not in CLOCK_MODES:
             raise ConfigError(f"clock_mode = {self.clock_mode!r}: must be one of "
                               + ", ".join(CLOCK_MODES))
@@ -408,8 +417,8 @@ class BrakeSimNode(Node):
                                       sort_keys=True)
         return response
 
-    @staticmethod
-    def _answer(cmd, response, timeout: float, what: str):
+    def _answer(self, cmd, response, timeout: float, what: str):
+        timeout = max(timeout, self._reply_timeout_s)
         if not cmd.done.wait(timeout):
             response.success = False
             response.message = f"the simulation thread did not take the {what} within {timeout:g} s"

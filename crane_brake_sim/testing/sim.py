@@ -81,6 +81,8 @@ class CraneSim:
         self.timeouts = Timeouts.resolve(timeout_scale)
         params = dict(params or {})
         params["clock_mode"] = "lockstep"
+        # the node waits as long for its simulation thread as this client for a step
+        params.setdefault("reply_timeout_s", self.timeouts.step)
         if scenario is not None:
             params["config_file"] = str(Path(scenario).resolve())
         if step_s is not None:
@@ -310,7 +312,7 @@ class CraneSim:
         taken them. Commands sent before are acknowledged first (applied at the step's start)."""
         for _ in range(int(n)):
             sent = self._flush_commands()
-            res = self.peer.trigger("step", timeout=self.timeouts.step)
+            res = self.peer.trigger("step", timeout=self.timeouts.step * 1.25)
             if not res.success:
                 raise RuntimeError(f"step failed: {res.message}")
             reply = StepReply(res.message)

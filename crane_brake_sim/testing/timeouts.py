@@ -23,7 +23,9 @@ ENV_VAR = "CRANE_SIM_TIMEOUT_SCALE"
 #: base limits in seconds (scale 1)
 BASE_S = {
     "start": 300.0,      # the node process up, its services and topics discovered
-    "step": 180.0,       # one step: the node's reply and every sample of it delivered here
+    "step": 600.0,       # one step: the node's reply and every sample of it delivered here
+                         # (after the stop a step may compute the model for minutes on a
+                         # loaded machine: a chattering stick-slip)
     "service": 120.0,    # any other service call (stop, reset, parameters, endpoints)
     "command": 60.0,     # a command's delivery acknowledged by the node's reader
     "match": 120.0,      # an attached node's publishers and subscriptions matched both ways
