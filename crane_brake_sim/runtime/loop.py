@@ -197,7 +197,7 @@ class SimulationLoop:
         stamps = ",".join(map(str, run.topic_stamps or ()))
         msg = (f"t = {now_s:.9f} s ({now_ns} ns); last sample {last} ns; "
                f"status {run.status_ns} ns; phase {run.phase}; actions {len(run.actions)}; "
-               f"topics {stamps}")
+               f"refused {len(run.refused)}; topics {stamps}")
         if run.error:
             msg += f"; model failed: {run.error}"
         step.finish(not run.error, msg)

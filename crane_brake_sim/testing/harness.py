@@ -64,11 +64,23 @@ class DomainReservation:
             self._fd = -1
 
 
+_reservations = 0   # reservations made by this process so far
+
+
 def reserve_domain(start: int | None = None) -> DomainReservation:
-    """A ROS domain that no other process on this machine has reserved."""
+    """A ROS domain that no other process on this machine has reserved.
+
+    Each reservation of a process starts the search one domain further on: a domain released
+    by a test is not the next test's, so a participant the earlier test left behind (a node
+    never destroyed keeps its readers, and a reliable KEEP_ALL writer of the next node would
+    wait for them for ever) does not meet the next test's node."""
+    global _reservations
     _LOCK_DIR.mkdir(parents=True, exist_ok=True)
     ids = list(DOMAIN_RANGE)
-    first = (os.getpid() if start is None else start) % len(ids)
+    if start is None:
+        start = os.getpid() + _reservations
+        _reservations += 1
+    first = start % len(ids)
     for domain_id in ids[first:] + ids[:first]:
         fd = os.open(_LOCK_DIR / f"{domain_id}.lock", os.O_CREAT | os.O_RDWR, 0o666)
         try:

@@ -43,6 +43,7 @@ from crane_brake_sim.testing.timeouts import Timeouts
 _STEP_REPLY = re.compile(r"\((\d+) ns\); last sample (-?\d+) ns; status (-?\d+) ns")
 _TOPICS = re.compile(r"; topics ([-\d,]*)")
 _ACTIONS = re.compile(r"; actions (\d+)")
+_REFUSED = re.compile(r"; refused (\d+)")
 _RECEIVED = re.compile(r"; received (\S*)$")
 SENSOR_FAULT_TOPIC = "sensor_fault"
 
@@ -63,6 +64,8 @@ class StepReply:
             topic: self.sample_ns for topic in M.TELEMETRY_TOPICS}
         a = _ACTIONS.search(message)
         self.actions = int(a.group(1)) if a else 0
+        r = _REFUSED.search(message)
+        self.refused = int(r.group(1)) if r else 0
         r = _RECEIVED.search(message)
         self.received: dict[str, int] = {}
         for item in (r.group(1).split(",") if r and r.group(1) else []):
@@ -161,7 +164,9 @@ class CraneSim:
         self._wait_node_side({sub.topic_name: 1 for sub in readers}, {}, end, "this client")
 
     def close(self) -> int | None:
-        """Stop the node (SIGINT: it finishes its MCAP file) and the client; the exit code."""
+        """Stop the node (SIGINT: it finishes its MCAP file) and the client; the exit code.
+        Attached nodes on the client's :attr:`context` are destroyed with it (a node left
+        alive keeps its DDS readers, which a later node on the same domain would match)."""
         if self._closed:
             return None
         self._closed = True
@@ -169,6 +174,13 @@ class CraneSim:
         try:
             for att in list(self._attached.values()):
                 att.detach()
+                if self.peer is not None and att.node.context is self.peer.ctx:
+                    try:
+                        self.peer.executor.remove_node(att.node)
+                    except Exception:  # noqa: BLE001 - not in this executor
+                        pass
+                    att.node.destroy_node()
+            self._attached.clear()
             if self.peer is not None:
                 self.peer.close()
         finally:
@@ -481,11 +493,17 @@ class CraneSim:
             data=json.dumps({"sensor": sensor, "mode": mode, "value": float(value)})))
 
     def applied_actions(self) -> int:
-        """How many actions (commands, faults) the node has applied in this run."""
+        """How many actions (commands, faults) the node has applied in this run, as of the
+        last step (its reply; before the first step: the last status)."""
+        if self.last_reply is not None:
+            return self.last_reply.actions
         return int(self.status().get("real-time", {}).get("applied_actions", "0") or 0)
 
     def refused_actions(self) -> int:
-        """How many commands the node refused in this run (``last_refused`` on status)."""
+        """How many commands the node refused in this run, as of the last step (the reasons:
+        ``last_refused`` on status, ``refused`` in the run record)."""
+        if self.last_reply is not None:
+            return self.last_reply.refused
         return int(self.status().get("real-time", {}).get("refused_actions", "0") or 0)
 
     def _publish(self, pub, msg) -> None:
