@@ -99,8 +99,10 @@ class Publisher:
         if k1 > k0:
             part = tel if (k0 == 0 and k1 == len(tel)) else tel.take(slice(k0, k1))
             run.acc.update(part, now_events)
-            if run.finality is not None and run.finality.update(part):
-                run.status_due = True   # the outcome became final: say so at this instant
+            if run.finality is not None:
+                # (the next periodic status says when it became final: final_at_s; no status
+                # of its own, the status cadence stays as it was)
+                run.finality.update(part)
         elif now_events:
             run.acc.update(tel.take(slice(0, 0)), now_events)
         for ev in now_events:
