@@ -77,6 +77,10 @@ class Publisher:
         mirror = self.mirror
         names = self.sink.sample_topic_names   # the model's topics, then the sensors'
         publish = self.sink.publish_sample
+        stamps = run.topic_stamps
+        if stamps is None:
+            stamps = run.topic_stamps = [-1] * len(names)
+        n_model = len(names) - len(sensed[0][1]) if sensed else len(names)
         summary = lambda: flat_summary(run.acc.as_dict())  # noqa: E731 - only on a split
         for k, ((ns, datas), (_, sensor_datas)) in enumerate(zip(encoded, sensed), k0):
             datas = datas + sensor_datas
@@ -86,6 +90,11 @@ class Publisher:
                 recording = run.recording
             if mirror is not None:
                 mirror.write_sample(datas, ns)
+            for j, data in enumerate(sensor_datas, n_model):  # (a dropout publishes nothing)
+                if data is not None:
+                    stamps[j] = ns
+        if encoded:
+            stamps[:n_model] = [encoded[-1][0]] * n_model
         self.tick_samples += k1 - k0
         run.stats.samples += k1 - k0
         for observer in self.observers:
@@ -104,6 +113,10 @@ class Publisher:
         if k1 > k0:
             part = tel if (k0 == 0 and k1 == len(tel)) else tel.take(slice(k0, k1))
             run.acc.update(part, now_events)
+            if run.finality is not None:
+                # (the next periodic status says when it became final: final_at_s; no status
+                # of its own, the status cadence stays as it was)
+                run.finality.update(part)
         elif now_events:
             run.acc.update(tel.take(slice(0, 0)), now_events)
         for ev in now_events:
@@ -121,11 +134,15 @@ class Publisher:
             subject = ev.subject or "(none)"   # an outcome that no longer holds
             self.log.info(f"run {run.index}: {ev.kind} {subject} at t = {ev.time_s:.6f} s"
                           + (f" ({ev.detail})" if ev.detail else ""))
+        if ev.kind == "brakes_dropped" and run.commands is not None:
+            run.commands.on_brakes_dropped()
         if ev.kind == "outcome":
             run.outcome = ev.subject
             run.status_due = True
             if run.recording is not None:
                 run.recording.record_event("outcome")
+        if ev.kind == "limit_switch" and run.commands is not None:
+            run.commands.on_stop(float(ev.time_s), "limit_switch")
         if ev.kind == "limit_switch" and run.stop is None:
             run.stop = {"source": "limit_switch", "model_time_s": float(ev.time_s),
                         "stamp_ns": sample_stamp_ns(run.origin_ns, ev.time_s),
