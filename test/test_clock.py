@@ -139,6 +139,7 @@ def test_commands_taken_with_a_reset_apply_at_the_new_runs_start():
     q = _queue(clock)
     loop = SimulationLoop.__new__(SimulationLoop)
     loop.queue, loop.clock = q, clock
+    loop._input_refusals, loop._held = [], {}   # (what __init__ would set)
     new_run = SimpleNamespace(origin_ns=0)
 
     def fake_reset(run, cmd):

@@ -110,7 +110,9 @@ def test_channels_services_and_the_same_bytes_as_the_mcap_file(sim):
                               max_s=5.0)
         assert sim.step_until(lambda s: s.phase == "held", max_s=5.0)   # it holds the load
         actions = sim.applied_actions()
-        c.publish(release_ch, json.dumps({"data": False}).encode())
+        # brake 4 lifted again (it dropped with the stop: a drop now would change nothing and be
+        # refused, not applied)
+        c.publish(release_ch, json.dumps({"data": True}).encode())
         assert sim.step_until(lambda s: int(s.status["real-time"]["applied_actions"]) > actions,
                               max_s=1.0)
         sim.run_for(0.05)

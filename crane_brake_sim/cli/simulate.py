@@ -160,8 +160,10 @@ def _write_outputs(args, outs: Outputs, result, summary: dict, *, config_file: s
     if args.out:
         tmp = outs.file(args.out)
         bar = Progress(len(result.telemetry), f"writing {Path(args.out).name}", quiet=args.quiet)
-        origin_ns = (export.wall_clock_origin_ns() if getattr(args, "wall_clock_stamps", False)
-                     else export.fixed_origin_ns(start_time_s))
+        # the run's start stamped at 0, or at the system clock's now (--wall-clock-stamps)
+        origin_ns = export.fixed_origin_ns(start_time_s)
+        if getattr(args, "wall_clock_stamps", False):
+            origin_ns += export.wall_clock_origin_ns()
         facts = export.write_mcap(tmp, result, sample_rate_hz=sample_rate_hz,
                                   start_time_s=start_time_s, config_file=config_file,
                                   origin_ns=origin_ns,
