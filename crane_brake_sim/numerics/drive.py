@@ -203,9 +203,11 @@ class DriveControl:
         t_start, torque, slope = self.ramp
         return torque + slope * (t - t_start)
 
-    def add_forcing(self, t0: float, b0: np.ndarray, b1: np.ndarray) -> None:
-        """The drive's part of the forcing b0 + b1 tau of a segment from t0 (full state)."""
-        w_ref, ref_slope = self.reference.at(t0, time_tolerance(t0))
+    def add_forcing(self, t0: float, b0: np.ndarray, b1: np.ndarray,
+                    tol: float | None = None) -> None:
+        """The drive's part of the forcing b0 + b1 tau of a segment from t0 (full state;
+        ``tol``: time_tolerance(t0), where the caller has it)."""
+        w_ref, ref_slope = self.reference.at(t0, time_tolerance(t0) if tol is None else tol)
         if self.mode == DRIVE_RAMP:
             self.loop.add_torque(self.ramp_torque(t0), self.ramp[2], b0, b1)
         else:

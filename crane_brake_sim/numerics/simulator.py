@@ -523,7 +523,14 @@ class BrakingSimulator:
             return 0.0, 0.0
         return self._lining_of_body[body].capacity(t, _time_tolerance(t))
 
-    def _forcing(self, t0: float, keep: np.ndarray, c: np.ndarray, caps: dict | None = None):
+    def _capacities(self, t: float, tol: float) -> dict:
+        """:meth:`_capacity` of each working brake at t (``tol``: time_tolerance(t)), by
+        body in _brake_of_body's order (once per segment and per event: one tolerance)."""
+        linings = self._lining_of_body
+        return {b: linings[b].capacity(t, tol) for b in self._brake_of_body}
+
+    def _forcing(self, t0: float, keep: np.ndarray, c: np.ndarray, caps: dict | None = None,
+                 tol: float | None = None):
         """b0 + b1 tau on the kept states: gravity and slipping brakes' torques (``caps``:
         the brakes' (capacity, slope) at t0 where already known)."""
         mdl = self.model
@@ -536,23 +543,25 @@ class BrakingSimulator:
             wi = mdl.w_index(body)
             b0[wi] -= s * cap / mdl.J[body]
             b1[wi] -= s * slope / mdl.J[body]
-        self.drive.add_forcing(t0, b0, b1)
+        self.drive.add_forcing(t0, b0, b1, tol)
         return b0[keep], b1[keep]
 
-    def _segment_start(self, t0: float) -> SegmentStart:
-        """What the segment from t0 starts from (segment.SegmentPlan's inputs)."""
+    def _segment_start(self, t0: float, tol: float) -> SegmentStart:
+        """What the segment from t0 starts from (segment.SegmentPlan's inputs; ``tol``:
+        time_tolerance(t0))."""
         mdl = self.model
         # (capacity, slope) of each working brake at the segment's start: fixed for the
         # segment (the capacity is linear between breakpoints, which end segments)
-        caps = {b: self._capacity(b, t0) for b in self._brake_of_body}
+        caps = self._capacities(t0, tol)
+        state = self._state
         active = tuple(b for b, (cap, slope) in caps.items()
-                       if self._state[b] != STUCK and (cap or slope))
+                       if state[b] != STUCK and (cap or slope))
         ramping = tuple(b for b in active if caps[b][1])
         data = self._mode_data(active, ramping)
         return SegmentStart(
-            t0=t0, model=mdl, state=dict(self._state), caps=caps, data=data, x0=self._x.copy(),
+            t0=t0, model=mdl, state=state.copy(), caps=caps, data=data, x0=self._x.copy(),
             theta5_0=self._theta5, work0=self._work.copy(), phase_code=self.phase_code,
-            forcing=self._forcing(t0, data.keep, data.c, caps),
+            forcing=self._forcing(t0, data.keep, data.c, caps, tol),
             rope=self._rope, hook_const=self._hook_const, drive=self.drive,
             assembly=self.assembly, drum_shaft_q=self._shaft_q[mdl.drum],
             drum_shaft_w=self._shaft_w[mdl.drum], state_log=self.state_log)
@@ -567,9 +576,10 @@ class BrakingSimulator:
         t0 = self.time_s
         if self._at_boundary(t0):  # brake actions due now: the segment starts after them
             return None
-        plan = SegmentPlan(self._segment_start(t0))
-        t_seg = min(t_end, self._next_drive_time(t0), self._next_boundary(t0))
-        after = t0 + _time_tolerance(t0)
+        tol = _time_tolerance(t0)
+        plan = SegmentPlan(self._segment_start(t0, tol))
+        after = t0 + tol
+        t_seg = min(t_end, self._next_drive_time(t0, after), self._next_boundary(t0))
         for tb in self._breakpoints:
             if tb > after:
                 t_seg = min(t_seg, tb)
@@ -778,12 +788,15 @@ class BrakingSimulator:
     def _resolve_modes(self, t: float, zero_speed: set) -> None:
         """Make the friction states consistent with the state at time t (friction.py)."""
         mdl = self.model
-        if self._rope.taut and self._rope_rows()[0] @ self._x < 0.0:
+        rows = self._rope_rows()
+        if self._rope.taut and rows[0] @ self._x < 0.0:
             self._set_slack(t)
+            rows = self._rope_rows()  # (the slack rope's)
         # the torque rows for the rope as it is now (taut or slack, its band): the same
         # throughout the loop, which changes only friction states
-        T_row, torque_rows, resist_row = self._rope_rows()
-        brake_caps = {body: self._capacity(body, t)[0] for body in self._brake_of_body}
+        T_row, torque_rows, resist_row = rows
+        brake_caps = {body: cap for body, (cap, _) in
+                      self._capacities(t, _time_tolerance(t)).items()}
         for kind, body, tq, cap in self._friction.resolve(
                 mdl, self._state, self._x, self._friction_bodies, brake_caps, torque_rows,
                 resist_row, zero_speed):
@@ -904,9 +917,11 @@ class BrakingSimulator:
             which = "upper" if hit.kind == EV_LIMIT_UPPER else "lower"
             self._start_braking(t, "limit_switch", f"{which} limit switch")
 
-    def _next_drive_time(self, t0: float) -> float:
+    def _next_drive_time(self, t0: float, after: float | None = None) -> float:
+        """The drive's next instant later than ``after`` (t0 + time_tolerance(t0))."""
         pending = self._pending_stop[0] if self._pending_stop is not None else None
-        after = t0 + _time_tolerance(t0)
+        if after is None:
+            after = t0 + _time_tolerance(t0)
         later = [t for t in self.drive.times(pending) if t > after]
         return min(later) if later else np.inf
 
