@@ -17,14 +17,16 @@ from . import kernels
 from .events import STUCK
 
 _KINDS = {kernels.SLIP: "slip", kernels.STICK: "stick", kernels.REVERSE: "reverse"}
-_DETAIL = {"slip": "holding torque {tq:.1f} > capacity {cap:.1f} N m",
-           "stick": "holding torque {tq:.1f} <= capacity {cap:.1f} N m",
-           "reverse": "torque {tq:.1f} N m beyond capacity {cap:.1f}"}
 
 
 def describe(kind: str, tq: float, cap: float) -> str:
-    """The event detail of a friction state change."""
-    return _DETAIL[kind].format(tq=tq, cap=cap)
+    """The event detail of a friction state change (f-strings: str.format with keywords
+    costs several times as much, at every friction event)."""
+    if kind == "slip":
+        return f"holding torque {tq:.1f} > capacity {cap:.1f} N m"
+    if kind == "stick":
+        return f"holding torque {tq:.1f} <= capacity {cap:.1f} N m"
+    return f"torque {tq:.1f} N m beyond capacity {cap:.1f}"
 
 
 class FrictionElements:

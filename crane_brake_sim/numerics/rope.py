@@ -25,16 +25,22 @@ class RopeState:
         self.r = r
         self.taut = True
         self.slack_watch = ""  # while slack: SLACK_STRETCHED or SLACK_LOOSE
-        self.bucket = 0        # the band: L_stop (1 + tol)^bucket
         self._rows_of: dict = {}  # (taut, band) -> rows()
+        self._set_bucket(0)
+
+    def _set_bucket(self, bucket: int) -> None:
+        """The band L_stop (1 + tol)^bucket, and what is asked of it every segment (its
+        length, the drum angles where the length leaves it, the free lengths it spans),
+        computed here once a band (they were a few property calls per segment)."""
+        self.bucket = bucket
+        L_e = self.band_length = self.length(bucket)
+        self._band_angles = (self.theta5_for_length(L_e * (1 + self.tol) ** -0.5),
+                             self.theta5_for_length(L_e * (1 + self.tol) ** 0.5))
+        self._free_lengths: dict = {}  # l_d -> free_lengths_in_band(l_d)
 
     def length(self, bucket: int) -> float:
         """The elastic length of band ``bucket``."""
         return self.L_stop * (1.0 + self.tol) ** bucket
-
-    @property
-    def band_length(self) -> float:
-        return self.length(self.bucket)
 
     def theta5_for_length(self, L_e: float) -> float:
         return self.theta5_stop + (self.L_stop - L_e) / self.r
@@ -44,14 +50,15 @@ class RopeState:
 
     def band_angles(self) -> tuple[float, float]:
         """The drum angles where the elastic length leaves the band (shorter, longer)."""
-        L_e = self.band_length
-        return (self.theta5_for_length(L_e * (1 + self.tol) ** -0.5),
-                self.theta5_for_length(L_e * (1 + self.tol) ** 0.5))
+        return self._band_angles
 
     def free_lengths_in_band(self, l_d: float) -> tuple[float, float]:
         """The free rope lengths the band spans (a little wider: round-off)."""
-        L_b, band = self.band_length, (1.0 + self.tol) ** 0.5 * (1 + 1e-9)
-        return L_b / band - 2.0 * l_d, L_b * band - 2.0 * l_d
+        lengths = self._free_lengths.get(l_d)
+        if lengths is None:
+            L_b, band = self.band_length, (1.0 + self.tol) ** 0.5 * (1 + 1e-9)
+            lengths = self._free_lengths[l_d] = (L_b / band - 2.0 * l_d, L_b * band - 2.0 * l_d)
+        return lengths
 
     def key(self) -> tuple:
         """The rope's part of a mode key: taut, its band (0 while slack), what a slack
@@ -62,9 +69,9 @@ class RopeState:
         """Move the elastic length to the next band (``step`` +-1), keeping the strain (the
         tension) and the hook position continuous: delta = eps (l + 2 l_d), in x. Returns
         the change of delta (the hook position's constant follows it)."""
-        old = self.length(self.bucket)
-        self.bucket += step
-        new = self.length(self.bucket)
+        old = self.band_length
+        self._set_bucket(self.bucket + step)
+        new = self.band_length
         d_old = x[idelta]
         x[idelta] = d_old * new / old
         return x[idelta] - d_old
@@ -82,7 +89,7 @@ class RopeState:
         self.taut = True
         self.slack_watch = ""
         L = self.current_length(theta5)
-        self.bucket = int(np.round(np.log(L / self.L_stop) / np.log1p(self.tol)))
+        self._set_bucket(int(np.round(np.log(L / self.L_stop) / np.log1p(self.tol))))
 
     def rows(self, mdl) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The rope tension row as the rope is now (taut or slack, its band), the bodies'

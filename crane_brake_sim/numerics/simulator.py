@@ -795,8 +795,8 @@ class BrakingSimulator:
         # the torque rows for the rope as it is now (taut or slack, its band): the same
         # throughout the loop, which changes only friction states
         T_row, torque_rows, resist_row = rows
-        brake_caps = {body: cap for body, (cap, _) in
-                      self._capacities(t, _time_tolerance(t)).items()}
+        tol, linings = _time_tolerance(t), self._lining_of_body
+        brake_caps = {body: linings[body].capacity(t, tol)[0] for body in self._brake_of_body}
         for kind, body, tq, cap in self._friction.resolve(
                 mdl, self._state, self._x, self._friction_bodies, brake_caps, torque_rows,
                 resist_row, zero_speed):
