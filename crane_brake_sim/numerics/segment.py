@@ -30,11 +30,23 @@ _NO_EXTREMA = (np.zeros(0), np.zeros((0, 1)), np.zeros((2, 1), dtype=np.intp), n
 REFINE_POINTS = 17  # points across a candidate's bracket of two event-grid steps (0.4 ms)
 
 
+class SegmentContext(NamedTuple):
+    """What every segment of a run shares, as the simulator has it (kept by it while its
+    crane model, rope, drive and state log are the same: BrakingSimulator._segment_context)."""
+    model: CraneModel
+    rope: RopeState           # (its band's drum angles and length, for the refresh events)
+    drive: DriveControl       # (its event polynomials)
+    assembly: TelemetryAssembly
+    drum_shaft_q: np.ndarray  # the shafts' torque on the drum: rows on the twists, speeds
+    drum_shaft_w: np.ndarray
+    state_log: list | None    # (BrakingSimulator.state_log)
+
+
 class SegmentStart(NamedTuple):
     """What a segment starts from, as the simulator has it at t0 (BrakingSimulator.
     _segment_start)."""
     t0: float
-    model: CraneModel
+    context: SegmentContext
     state: dict               # friction states by body (a copy): STUCK or the slip sign
     caps: dict                # (capacity, slope) of each working brake at t0, by body
     data: ModeData            # the mode's (modes.py)
@@ -43,13 +55,7 @@ class SegmentStart(NamedTuple):
     work0: np.ndarray         # each brake's friction work so far (a copy)
     phase_code: int
     forcing: tuple            # (b0, b1) on the kept states
-    rope: RopeState           # (its band's drum angles and length, for the refresh events)
     hook_const: float         # hook height = N_d a + r theta5 - delta + hook_const
-    drive: DriveControl       # (its event polynomials)
-    assembly: TelemetryAssembly
-    drum_shaft_q: np.ndarray  # the shafts' torque on the drum: rows on the twists, speeds
-    drum_shaft_w: np.ndarray
-    state_log: list | None    # (BrakingSimulator.state_log)
 
 
 class SegmentEnd(NamedTuple):
@@ -69,7 +75,8 @@ class SegmentPlan:
 
     def __init__(self, start: SegmentStart):
         self.start = start
-        mdl = self.mdl = start.model
+        self.context = context = start.context
+        mdl = self.mdl = context.model
         self.t0 = start.t0
         self.state = start.state
         # (capacity, slope) of each working brake at the segment's start: fixed for the
@@ -119,7 +126,7 @@ class SegmentPlan:
             t0=self.t0, t_seg=t_seg, j_seg=j_seg, next_sample=next_sample, want=want,
             judge=judge, x0=self.x0, forcing=self.seg_forcing, sign=self.sign, P=self.P,
             theta5_0=self.theta5_0, work0=self.work0,
-            brake_bodies=self.start.assembly.brake_bodies, state=self.state,
+            brake_bodies=self.context.assembly.brake_bodies, state=self.state,
             caps=self.caps, hook_const=hook_const, phase_code=self.phase_code,
             drum_state=self.state[self.mdl.drum], offsets=offsets, row0=row0, failed=failed)
 
@@ -150,7 +157,7 @@ class SegmentPlan:
         band = None  # (the rope band's drum angles, where a refresh function needs them)
         for f in data.other_funcs:
             if f.kind in ("refresh_shorter", "refresh_longer"):
-                shorter, longer = band = band or start.rope.band_angles()
+                shorter, longer = band = band or start.context.rope.band_angles()
                 if f.kind == "refresh_shorter":
                     P[f.row, 0] = -(shorter - self.theta5_0)
                 else:
@@ -163,7 +170,7 @@ class SegmentPlan:
                 P[f.row] = (mdl.k_w * (d0 - mdl.N_d @ a0) - mdl.c_w * v0,
                             -mdl.k_w * v0 + mdl.c_w * mdl.g, mdl.k_w * mdl.g / 2.0)
             elif f.kind in DRIVE_EVENT_KINDS:
-                P[f.row] = start.drive.event_polynomial(f, self.t0, x0, self.theta5_0)
+                P[f.row] = start.context.drive.event_polynomial(f, self.t0, x0, self.theta5_0)
         return P
 
     # ---------------------------------------------------------------- exact extrema
@@ -332,7 +339,7 @@ class SegmentPlan:
             self.program = Program.from_stacked(self.data.template(False), self._fused[1])
         if self.program is None:
             data = self.data
-            tp = data.template(self.start.state_log is not None)
+            tp = data.template(self.context.state_log is not None)
             # event functions: sign * (W_ev0 z + W_ev1 int z) + P(tau)
             scale = np.ones(tp.F)
             extra = np.zeros((tp.F, 3))
@@ -497,7 +504,7 @@ class SegmentPlan:
         start, mdl = self.start, self.mdl
         tau = ev["tau"]
         Y = ev["y"]
-        o = start.assembly.output_index
+        o = start.context.assembly.output_index
         theta5, work = self._angle_and_work(ev)
         q, w = Y[:, o["q"]], Y[:, o["w"]]
         Nd_a, Nd_ad, moment = Y[:, o["Nd_a"]], Y[:, o["Nd_ad"]], Y[:, o["moment"]]
@@ -510,10 +517,10 @@ class SegmentPlan:
         else:
             vq, delta = self._slack_payload(tau, theta5, Nd_a)
             T = np.zeros(tau.size)
-        if start.state_log is not None:
+        if start.context.state_log is not None:
             X, _, _ = self.full(ev)
-            start.state_log.append((times.copy(), X, theta5.copy(), self.taut,
-                                    start.rope.band_length))
+            start.context.state_log.append((times.copy(), X, theta5.copy(), self.taut,
+                                            start.context.rope.band_length))
         hook = Nd_a + mdl.r * theta5 - delta + start.hook_const
         K = times.size
         # brake torques (drum axis): a stuck brake's holding torque, a slipping one's -s cap,
@@ -526,13 +533,13 @@ class SegmentPlan:
         states[:, failed] = BRAKE_FAILED
         sd = self.state[mdl.drum]
         if sd == STUCK:  # held by the resistance: the shafts' torque on J5 less the rope's
-            shaft = q @ start.drum_shaft_q + w @ start.drum_shaft_w
+            shaft = q @ start.context.drum_shaft_q + w @ start.context.drum_shaft_w
             resist = -(shaft - mdl.r * T)
         else:
             resist = -sd * (1.0 - mdl.eta) * mdl.r * T
-        return start.assembly.raw_block(times, q, w, vq, moment, theta5, hook, T, resist,
-                                        brake_torque, capacity, states, work,
-                                        np.full(K, self.phase_code, np.int8))
+        return self.context.assembly.raw_block(
+            times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity, states,
+            work, np.full(K, self.phase_code, np.int8))
 
     def telemetry_into(self, times: np.ndarray, ev: dict, buffer) -> None:
         """:meth:`telemetry` of a taut rope made into the Telemetry's arrays in the next
@@ -541,14 +548,14 @@ class SegmentPlan:
         K = times.size
         row = buffer.room(K)
         kernels.telemetry_into(*self._telemetry_arguments(times, ev), row,
-                               *self.start.assembly.kernel_constants, *buffer.arrays)
+                               *self.context.assembly.kernel_constants, *buffer.arrays)
         buffer.n += K
 
     def _telemetry_arguments(self, times: np.ndarray, ev: dict) -> tuple:
         """kernels.telemetry_into's arguments before its row, for the samples ``ev`` at
         ``times``."""
         start, mdl = self.start, self.mdl
-        o = start.assembly.output_index
+        o = start.context.assembly.output_index
         S, B = mdl.m - 1, len(mdl.brakes)
         cap0, slope, failed, stuck = self._brake_columns()
         idx = np.array([o["q"].start, o["q"].stop, o["w"].start, o["w"].stop, o["vq"],
@@ -559,8 +566,8 @@ class SegmentPlan:
         return (np.ascontiguousarray(times, dtype=float), np.ascontiguousarray(ev["tau"]),
                 np.ascontiguousarray(ev["y"].T), np.ascontiguousarray(ev["l1"].T),
                 np.ascontiguousarray(ev["l2"].T), idx, fpar, self.work0, self.work_array(),
-                cap0, slope, failed, stuck, start.drum_shaft_q, start.drum_shaft_w,
-                start.assembly.twist_to_angle, _BRAKE_CODES)
+                cap0, slope, failed, stuck, self.context.drum_shaft_q,
+                self.context.drum_shaft_w, self.context.assembly.twist_to_angle, _BRAKE_CODES)
 
 
 class _Brackets:

@@ -55,7 +55,7 @@ from .telemetry import (TelemetryAssembly, TelemetryBuffer, output_rows, own_sha
                         twists_to_angles)
 from .modes import (ModeData, ModeInputs, cached_mode, crane_model,
                     clear_mode_cache)  # noqa: F401 - (clear_mode_cache: the public API here too)
-from .segment import _BRAKE_CODES, _NO_EXTREMA, SegmentPlan, SegmentStart
+from .segment import _BRAKE_CODES, _NO_EXTREMA, SegmentContext, SegmentPlan, SegmentStart
 from .extrema import ExtremaTracker
 from .grid import EventGrid, SampleCounter
 from .scan import cut_at_watched_length, scan_chunks, scan_compiled
@@ -554,17 +554,28 @@ class BrakingSimulator:
         # segment (the capacity is linear between breakpoints, which end segments)
         caps = self._capacities(t0, tol)
         state = self._state
-        active = tuple(b for b, (cap, slope) in caps.items()
-                       if state[b] != STUCK and (cap or slope))
-        ramping = tuple(b for b in active if caps[b][1])
+        active = tuple([b for b, (cap, slope) in caps.items()
+                        if state[b] != STUCK and (cap or slope)])
+        ramping = tuple([b for b in active if caps[b][1]])
         data = self._mode_data(active, ramping)
         return SegmentStart(
-            t0=t0, model=mdl, state=state.copy(), caps=caps, data=data, x0=self._x.copy(),
-            theta5_0=self._theta5, work0=self._work.copy(), phase_code=self.phase_code,
-            forcing=self._forcing(t0, data.keep, data.c, caps, tol),
-            rope=self._rope, hook_const=self._hook_const, drive=self.drive,
-            assembly=self.assembly, drum_shaft_q=self._shaft_q[mdl.drum],
-            drum_shaft_w=self._shaft_w[mdl.drum], state_log=self.state_log)
+            t0=t0, context=self._segment_context(), state=state.copy(), caps=caps, data=data,
+            x0=self._x.copy(), theta5_0=self._theta5, work0=self._work.copy(),
+            phase_code=self.phase_code, forcing=self._forcing(t0, data.keep, data.c, caps, tol),
+            hook_const=self._hook_const)
+
+    def _segment_context(self) -> SegmentContext:
+        """What every segment shares (kept while the crane model, rope, drive and state
+        log are the same objects: a brake fault gives the simulator a new model)."""
+        context = self.__dict__.get("_context")
+        if (context is None or context.model is not self.model or context.rope is not self._rope
+                or context.drive is not self.drive or context.state_log is not self.state_log):
+            mdl = self.model
+            context = self._context = SegmentContext(
+                model=mdl, rope=self._rope, drive=self.drive, assembly=self.assembly,
+                drum_shaft_q=self._shaft_q[mdl.drum], drum_shaft_w=self._shaft_w[mdl.drum],
+                state_log=self.state_log)
+        return context
 
     def _adopt_end(self, plan: SegmentPlan) -> None:
         """The state at the segment's end (plan.end) is the model's now."""
