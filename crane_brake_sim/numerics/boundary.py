@@ -211,11 +211,12 @@ def pack_segment(*, t0: float, t_seg: float, j_seg: int, next_sample: int, want:
     and ``caps`` are the friction bodies' slip states and (capacity, slope) by body, given
     per brake (of ``brake_bodies``) here."""
     b0, b1 = forcing
-    cap = np.zeros(len(brake_bodies))
-    slope = np.zeros(len(brake_bodies))
+    n = len(brake_bodies)
+    cap, slope = np.zeros(n), np.zeros(n)
     for ib, body in enumerate(brake_bodies):
-        if body in caps:
-            cap[ib], slope[ib] = caps[body]
+        cs = caps.get(body)
+        if cs is not None:
+            cap[ib], slope[ib] = cs
     states = np.array([state.get(body, 0) for body in brake_bodies], dtype=float)
     return (t0, t_seg, j_seg, next_sample, want, judge, x0, b0, b1, sign, P, float(theta5_0),
             work0, states, cap, slope, float(hook_const), int(phase_code), float(drum_state),

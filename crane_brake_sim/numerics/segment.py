@@ -92,7 +92,8 @@ class SegmentPlan:
         self.end: SegmentEnd | None = None  # (the commit: the state at the segment's end)
         self._seg = None  # (the modal start state and forcing: seg, when first needed)
         self._fused = None  # (or kernels.run_segment's coefficients: adopt)
-        self.work_terms = [(ib, self.state[mdl.brakes[ib].body], *caps[mdl.brakes[ib].body], r1, r2)
+        brakes, state = mdl.brakes, self.state
+        self.work_terms = [(ib, state[brakes[ib].body], *caps[brakes[ib].body], r1, r2)
                            for ib, r1, r2 in data.work_rows]
         self.funcs = data.funcs
         self.n_events = len(data.funcs)

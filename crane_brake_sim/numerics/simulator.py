@@ -966,10 +966,12 @@ class BrakingSimulator:
     def _at_boundary(self, t: float) -> bool:
         """Apply what is due at t (the integrated motion): a pending stop, then the actions.
         True if anything was applied."""
+        stop_pending = self._pending_stop is not None and self.stop_time_s is None
+        if not (stop_pending or self._pending_actions):
+            return False  # (twice a segment: mostly nothing is pending)
         tol = _time_tolerance(t)
         done = False
-        if (self._pending_stop is not None and self.stop_time_s is None
-                and self._pending_stop[0] <= t + tol):
+        if stop_pending and self._pending_stop[0] <= t + tol:
             t_stop, source, detail = self._pending_stop
             self._start_braking(max(t_stop, self.time_s), source, detail)
             done = True
