@@ -7,7 +7,6 @@ process, the model cache each configuration's CraneModel.
 """
 from __future__ import annotations
 
-import copy
 from collections import OrderedDict
 from typing import NamedTuple
 
@@ -58,11 +57,33 @@ _MODEL_CACHE: "OrderedDict" = OrderedDict()
 _MODEL_CACHE_SIZE = 32
 
 
+# the last configuration's cache key, while it is the same (frozen) Config and values map:
+# sorting and hashing its ~90 values cost ~20 us a run, in a loop of runs of one crane
+_LAST_KEY: list = [None, None, None]  # [config, config.values, key]
+
+
+def _model_key(config: Config) -> tuple:
+    last = _LAST_KEY
+    if last[0] is config and last[1] is config.values:
+        return last[2]
+    key = tuple(sorted(config.values.items()))
+    last[:] = (config, config.values, key)
+    return key
+
+
+def _shallow_copy(mdl: CraneModel) -> CraneModel:
+    """copy.copy of a CraneModel (a plain class: its __dict__), without copy's protocol
+    look-ups (~10 us a run)."""
+    new = object.__new__(type(mdl))
+    new.__dict__.update(mdl.__dict__)
+    return new
+
+
 def crane_model(config: Config) -> tuple[CraneModel, dict]:
     """The configuration's CraneModel (a shallow copy of the process's) and what the
     simulators derive from the crane alone, kept with it (filled by the first of them;
     shared: nothing may write it)."""
-    key = tuple(sorted(config.values.items()))
+    key = _model_key(config)
     entry = _MODEL_CACHE.get(key)
     if entry is None:
         mdl = CraneModel(config)
@@ -76,7 +97,7 @@ def crane_model(config: Config) -> tuple[CraneModel, dict]:
             _MODEL_CACHE.popitem(last=False)
     else:
         _MODEL_CACHE.move_to_end(key)
-    return copy.copy(entry[0]), entry[1]
+    return _shallow_copy(entry[0]), entry[1]
 
 
 def cached_mode(key, build):
