@@ -74,6 +74,10 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=9, help="timed warm runs per round")
     ap.add_argument("--core", type=int, default=0, help="the core both codes run on")
     ap.add_argument("--out", default=None, help="default bench/results/model_speed_paired.json")
+    ap.add_argument("--other-commit", default=None,
+                    help="the other code's commit, where its tree is no git checkout "
+                         "(e.g. a git archive export)")
+    ap.add_argument("--this-commit", default=None, help="likewise for this code's tree")
     args = ap.parse_args(argv)
     trees = [str(Path(args.other).resolve()), str(Path(args.this).resolve())]
     pin = ["taskset", "-c", str(args.core)] if shutil.which("taskset") else []
@@ -85,15 +89,17 @@ def main(argv=None):
             for key, values in json.loads(done.stdout).items():
                 cpu[tree].setdefault(key, []).extend(values)
     other, this = trees
+    label = {other: args.other_commit or _commit(Path(other)),
+             this: args.this_commit or _commit(Path(this))}
     rows = {}
     for key in cpu[other]:
         a, b = statistics.median(cpu[other][key]), statistics.median(cpu[this][key])
         rows[key] = {"other_ms": a * 1e3, "this_ms": b * 1e3, "speed_up": a / b,
                      "this_real_time_factor": float(key.split()[1]) / b}
-        print(f"{key}: {_commit(Path(other))} {a * 1e3:.2f} ms -> {_commit(Path(this))} "
+        print(f"{key}: {label[other]} {a * 1e3:.2f} ms -> {label[this]} "
               f"{b * 1e3:.2f} ms ({(b / a - 1) * 100:+.1f} %, {a / b:.2f}x faster)")
-    result = {"other": {"tree": other, "commit": _commit(Path(other))},
-              "this": {"tree": this, "commit": _commit(Path(this))},
+    result = {"other": {"tree": other, "commit": label[other]},
+              "this": {"tree": this, "commit": label[this]},
               "rounds": args.rounds, "runs_per_round": args.runs, "medians": rows}
     _results.write("model_speed_paired", result, args.out)
 
