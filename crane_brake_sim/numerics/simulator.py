@@ -55,7 +55,7 @@ from .telemetry import (TelemetryAssembly, TelemetryBuffer, output_rows, own_sha
                         twists_to_angles)
 from .modes import (ModeData, ModeInputs, cached_mode, crane_model,
                     clear_mode_cache)  # noqa: F401 - (clear_mode_cache: the public API here too)
-from .segment import _BRAKE_CODES, _NO_EXTREMA, SegmentPlan, SegmentStart
+from .segment import _BRAKE_CODES, _NO_EXTREMA, SegmentContext, SegmentPlan, SegmentStart
 from .extrema import ExtremaTracker
 from .grid import EventGrid, SampleCounter
 from .scan import cut_at_watched_length, scan_chunks, scan_compiled
@@ -523,7 +523,14 @@ class BrakingSimulator:
             return 0.0, 0.0
         return self._lining_of_body[body].capacity(t, _time_tolerance(t))
 
-    def _forcing(self, t0: float, keep: np.ndarray, c: np.ndarray, caps: dict | None = None):
+    def _capacities(self, t: float, tol: float) -> dict:
+        """:meth:`_capacity` of each working brake at t (``tol``: time_tolerance(t)), by
+        body in _brake_of_body's order (once per segment and per event: one tolerance)."""
+        linings = self._lining_of_body
+        return {b: linings[b].capacity(t, tol) for b in self._brake_of_body}
+
+    def _forcing(self, t0: float, keep: np.ndarray, c: np.ndarray, caps: dict | None = None,
+                 tol: float | None = None):
         """b0 + b1 tau on the kept states: gravity and slipping brakes' torques (``caps``:
         the brakes' (capacity, slope) at t0 where already known)."""
         mdl = self.model
@@ -536,26 +543,39 @@ class BrakingSimulator:
             wi = mdl.w_index(body)
             b0[wi] -= s * cap / mdl.J[body]
             b1[wi] -= s * slope / mdl.J[body]
-        self.drive.add_forcing(t0, b0, b1)
+        self.drive.add_forcing(t0, b0, b1, tol)
         return b0[keep], b1[keep]
 
-    def _segment_start(self, t0: float) -> SegmentStart:
-        """What the segment from t0 starts from (segment.SegmentPlan's inputs)."""
+    def _segment_start(self, t0: float, tol: float) -> SegmentStart:
+        """What the segment from t0 starts from (segment.SegmentPlan's inputs; ``tol``:
+        time_tolerance(t0))."""
         mdl = self.model
         # (capacity, slope) of each working brake at the segment's start: fixed for the
         # segment (the capacity is linear between breakpoints, which end segments)
-        caps = {b: self._capacity(b, t0) for b in self._brake_of_body}
-        active = tuple(b for b, (cap, slope) in caps.items()
-                       if self._state[b] != STUCK and (cap or slope))
-        ramping = tuple(b for b in active if caps[b][1])
+        caps = self._capacities(t0, tol)
+        state = self._state
+        active = tuple([b for b, (cap, slope) in caps.items()
+                        if state[b] != STUCK and (cap or slope)])
+        ramping = tuple([b for b in active if caps[b][1]])
         data = self._mode_data(active, ramping)
         return SegmentStart(
-            t0=t0, model=mdl, state=dict(self._state), caps=caps, data=data, x0=self._x.copy(),
-            theta5_0=self._theta5, work0=self._work.copy(), phase_code=self.phase_code,
-            forcing=self._forcing(t0, data.keep, data.c, caps),
-            rope=self._rope, hook_const=self._hook_const, drive=self.drive,
-            assembly=self.assembly, drum_shaft_q=self._shaft_q[mdl.drum],
-            drum_shaft_w=self._shaft_w[mdl.drum], state_log=self.state_log)
+            t0=t0, context=self._segment_context(), state=state.copy(), caps=caps, data=data,
+            x0=self._x.copy(), theta5_0=self._theta5, work0=self._work.copy(),
+            phase_code=self.phase_code, forcing=self._forcing(t0, data.keep, data.c, caps, tol),
+            hook_const=self._hook_const)
+
+    def _segment_context(self) -> SegmentContext:
+        """What every segment shares (kept while the crane model, rope, drive and state
+        log are the same objects: a brake fault gives the simulator a new model)."""
+        context = self.__dict__.get("_context")
+        if (context is None or context.model is not self.model or context.rope is not self._rope
+                or context.drive is not self.drive or context.state_log is not self.state_log):
+            mdl = self.model
+            context = self._context = SegmentContext(
+                model=mdl, rope=self._rope, drive=self.drive, assembly=self.assembly,
+                drum_shaft_q=self._shaft_q[mdl.drum], drum_shaft_w=self._shaft_w[mdl.drum],
+                state_log=self.state_log)
+        return context
 
     def _adopt_end(self, plan: SegmentPlan) -> None:
         """The state at the segment's end (plan.end) is the model's now."""
@@ -567,9 +587,10 @@ class BrakingSimulator:
         t0 = self.time_s
         if self._at_boundary(t0):  # brake actions due now: the segment starts after them
             return None
-        plan = SegmentPlan(self._segment_start(t0))
-        t_seg = min(t_end, self._next_drive_time(t0), self._next_boundary(t0))
-        after = t0 + _time_tolerance(t0)
+        tol = _time_tolerance(t0)
+        plan = SegmentPlan(self._segment_start(t0, tol))
+        after = t0 + tol
+        t_seg = min(t_end, self._next_drive_time(t0, after), self._next_boundary(t0))
         for tb in self._breakpoints:
             if tb > after:
                 t_seg = min(t_seg, tb)
@@ -778,12 +799,15 @@ class BrakingSimulator:
     def _resolve_modes(self, t: float, zero_speed: set) -> None:
         """Make the friction states consistent with the state at time t (friction.py)."""
         mdl = self.model
-        if self._rope.taut and self._rope_rows()[0] @ self._x < 0.0:
+        rows = self._rope_rows()
+        if self._rope.taut and rows[0] @ self._x < 0.0:
             self._set_slack(t)
+            rows = self._rope_rows()  # (the slack rope's)
         # the torque rows for the rope as it is now (taut or slack, its band): the same
         # throughout the loop, which changes only friction states
-        T_row, torque_rows, resist_row = self._rope_rows()
-        brake_caps = {body: self._capacity(body, t)[0] for body in self._brake_of_body}
+        T_row, torque_rows, resist_row = rows
+        tol, linings = _time_tolerance(t), self._lining_of_body
+        brake_caps = {body: linings[body].capacity(t, tol)[0] for body in self._brake_of_body}
         for kind, body, tq, cap in self._friction.resolve(
                 mdl, self._state, self._x, self._friction_bodies, brake_caps, torque_rows,
                 resist_row, zero_speed):
@@ -904,9 +928,11 @@ class BrakingSimulator:
             which = "upper" if hit.kind == EV_LIMIT_UPPER else "lower"
             self._start_braking(t, "limit_switch", f"{which} limit switch")
 
-    def _next_drive_time(self, t0: float) -> float:
+    def _next_drive_time(self, t0: float, after: float | None = None) -> float:
+        """The drive's next instant later than ``after`` (t0 + time_tolerance(t0))."""
         pending = self._pending_stop[0] if self._pending_stop is not None else None
-        after = t0 + _time_tolerance(t0)
+        if after is None:
+            after = t0 + _time_tolerance(t0)
         later = [t for t in self.drive.times(pending) if t > after]
         return min(later) if later else np.inf
 
@@ -940,10 +966,12 @@ class BrakingSimulator:
     def _at_boundary(self, t: float) -> bool:
         """Apply what is due at t (the integrated motion): a pending stop, then the actions.
         True if anything was applied."""
+        stop_pending = self._pending_stop is not None and self.stop_time_s is None
+        if not (stop_pending or self._pending_actions):
+            return False  # (twice a segment: mostly nothing is pending)
         tol = _time_tolerance(t)
         done = False
-        if (self._pending_stop is not None and self.stop_time_s is None
-                and self._pending_stop[0] <= t + tol):
+        if stop_pending and self._pending_stop[0] <= t + tol:
             t_stop, source, detail = self._pending_stop
             self._start_braking(max(t_stop, self.time_s), source, detail)
             done = True
