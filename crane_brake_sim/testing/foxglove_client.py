@@ -12,10 +12,11 @@ import json
 import socket
 import struct
 import threading
-import time
 from typing import Any, Callable
 
 from websockets.sync.client import connect
+
+from crane_brake_sim.testing.timeouts import wait_on_condition
 
 #: the foxglove.websocket.v1 protocol, under the name the SDK's server accepts (its handshake
 #: takes only ``foxglove.sdk.v1``, the same protocol renamed); offered with the old name too,
@@ -111,17 +112,8 @@ class FoxgloveClient:
             self.cond.notify_all()
 
     def wait(self, pred: Callable[[], Any], timeout: float, what: str):
-        end = time.monotonic() + timeout
-        with self.cond:
-            while True:
-                value = pred()
-                if value:
-                    return value
-                left = end - time.monotonic()
-                if left <= 0:
-                    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}"
-                                         f" ({self.closed_reason or 'connected'})")
-                self.cond.wait(min(left, 0.5))
+        return wait_on_condition(self.cond, pred, timeout, what,
+                                 lambda: self.closed_reason or "connected")
 
     # ------------------------------------------------------------------ helpers
     def topics(self) -> dict[str, dict[str, Any]]:

@@ -36,6 +36,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from crane_brake_sim.ros import messages as M
+from crane_brake_sim.testing.timeouts import wait_on_condition
 from crane_brake_sim.ros.topics import use_fast_ack_profile
 
 # Short heartbeats for this process's participants and the nodes it starts (they inherit the
@@ -311,16 +312,7 @@ class Peer:
 
     def wait_until(self, pred: Callable[[], Any], timeout: float, what: str):
         """Wait, woken by every message, until ``pred()`` (called under the lock) is true."""
-        end = time.monotonic() + timeout
-        with self.cond:
-            while True:
-                value = pred()
-                if value:
-                    return value
-                left = end - time.monotonic()
-                if left <= 0:
-                    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
-                self.cond.wait(min(left, 0.5))
+        return wait_on_condition(self.cond, pred, timeout, what)
 
     def _on_status(self, msg):
         entry = {}

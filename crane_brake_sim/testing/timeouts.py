@@ -16,7 +16,10 @@ from __future__ import annotations
 
 import math
 import os
+import threading
+import time
 from dataclasses import dataclass
+from typing import Any, Callable
 
 ENV_VAR = "CRANE_SIM_TIMEOUT_SCALE"
 
@@ -72,3 +75,21 @@ class Timeouts:
         """For failure messages: where the limit came from and how to raise it."""
         return (f"(timeout_scale = {self.scale:g}; raise it with the crane_sim marker's "
                 f"timeout_scale key or {ENV_VAR})")
+
+
+def wait_on_condition(cond: threading.Condition, pred: Callable[[], Any], timeout: float,
+                      what: str, state: Callable[[], str] | None = None) -> Any:
+    """Wait, woken by every ``cond.notify_all()``, until ``pred()`` (called under the lock) is
+    true, and return its value; AssertionError after ``timeout`` s naming ``what`` (and
+    ``state()``, if given)."""
+    end = time.monotonic() + timeout
+    with cond:
+        while True:
+            value = pred()
+            if value:
+                return value
+            left = end - time.monotonic()
+            if left <= 0:
+                detail = f" ({state()})" if state is not None else ""
+                raise AssertionError(f"timed out after {timeout:g} s waiting for {what}{detail}")
+            cond.wait(min(left, 0.5))
