@@ -123,8 +123,13 @@ def test_sim_mode_as_fast_as_possible_pause_and_every_sample(tmp_path):
     assert run_meta.read_run_metadata(path).run_extra["clock_mode"] == "sim"
     for topic in M.TELEMETRY_TOPICS:
         stamps = np.array(received[topic], dtype=np.int64)
-        # every sample from t = 0, once, in order: none skipped, none lost
-        assert np.array_equal(stamps, np.arange(len(stamps)) * PERIOD_NS), topic
+        # every sample from the first this reader got, once, in order: none skipped, none
+        # lost (the node publishes from t = 0 at once; on a loaded machine the peer may match
+        # only seconds of simulated time later, and a volatile writer keeps nothing for it)
+        k0 = int(stamps[0] // PERIOD_NS)
+        assert np.array_equal(stamps, (k0 + np.arange(len(stamps))) * PERIOD_NS), topic
         assert stamps[-1] > 3e9
-        in_file = recorded[f"{NS}/{topic}"]
-        assert [header_stamp_ns(b) for b in in_file[:len(stamps)]] == list(stamps)
+        in_file = [header_stamp_ns(b) for b in recorded[f"{NS}/{topic}"]]
+        # ... and the file has every sample from t = 0
+        assert np.array_equal(in_file, np.arange(len(in_file)) * PERIOD_NS), topic
+        assert in_file[k0:k0 + len(stamps)] == list(stamps)
