@@ -31,6 +31,7 @@ from crane_brake_sim.runtime.clock import WALL, Tick
 from crane_brake_sim.model.actions import (BrakeFault, SensorFault, action_record,
                                            action_to_dict)
 from crane_brake_sim.model.parameters import check_action
+from crane_brake_sim.numerics.tolerances import time_tolerance
 from crane_brake_sim.recording.cdr import encode_string
 from crane_brake_sim.runtime.commands import (ApplyAction, Command, CommandQueue, EmergencyStop,
                                               Reset, Step, StopReleased, command_slot,
@@ -318,7 +319,7 @@ class SimulationLoop:
             if not run.stopped and t_s > run.sim.time_s:
                 self._compute_inline(run, t_s)   # the samples up to it (a limit switch?)
             stop_s = run.stop_time_s()
-            if stop_s is not None and t_s >= stop_s - 1e-12:
+            if stop_s is not None and t_s >= stop_s - time_tolerance(stop_s):
                 run.commands.on_stop(stop_s, (run.stop or {}).get("source", "limit_switch"))
             reason = run.commands.refusal(action)
             if reason:
@@ -437,7 +438,7 @@ class SimulationLoop:
         run.cur = None
         run.pending_events = []
         if tel is not None:
-            new = tel.take(tel.time_s > run.published_s + 1e-12)
+            new = tel.take(tel.time_s > run.published_s + time_tolerance(run.published_s))
             run.blocks.append((new, [e for e in events if e.time_s > run.released_s]))
         run.anchor = _pickled(sim)
         run.computed_s = float(sim.time_s)
