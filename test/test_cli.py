@@ -26,6 +26,7 @@ from rclpy.serialization import serialize_message  # noqa: E402
 
 from crane_brake_sim.cli import export  # noqa: E402
 from crane_brake_sim.cli.main import main  # noqa: E402
+from cli_runner import cli  # noqa: E402
 from crane_brake_sim.model.parameters import load_config  # noqa: E402
 from crane_brake_sim.model.telemetry import Telemetry  # noqa: E402
 from crane_brake_sim.numerics.simulator import (BrakingSimulator, SimulationResult,  # noqa: E402
@@ -40,12 +41,6 @@ ISSUE_KEYS = ("braking_time_s", "braking_distance_m", "peak_rope_force_N", "fric
               "stick_slip_transitions", "reversed_before_stop", "simulated_time_s")
 PER_BRAKE = ("friction_work_J", "final_brake_torque_Nm", "stick_slip_transitions")
 PER_SHAFT = ("peak_shaft_torque_Nm", "min_shaft_torque_Nm")
-
-
-def cli(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def cli_subprocess(*argv, cwd=None):

@@ -1,7 +1,6 @@
 """crane-brake-sim sweep and plot: grid parsing, parallel runs vs the model, resume, plots."""
 from __future__ import annotations
 
-import csv
 import sys
 from pathlib import Path
 
@@ -15,23 +14,12 @@ from crane_brake_sim.cli.common import extend_summary, flatten_summary  # noqa: 
 from crane_brake_sim.studies import StudyError  # noqa: E402
 from crane_brake_sim.studies import grid as S  # noqa: E402
 from crane_brake_sim.studies import points  # noqa: E402
-from crane_brake_sim.cli.main import main  # noqa: E402
+from cli_runner import cli, read_csv  # noqa: E402
 from crane_brake_sim.model.parameters import load_config  # noqa: E402
 from crane_brake_sim.numerics import simulator  # noqa: E402
 
 SCENARIOS = REPO_ROOT / "config" / "scenarios"
 PNG = b"\x89PNG\r\n\x1a\n"
-
-
-def cli(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
-
-
-def read_csv(path: Path) -> list[dict[str, str]]:
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
 
 
 def model_row(config) -> dict[str, str]:

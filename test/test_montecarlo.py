@@ -16,7 +16,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-from crane_brake_sim.cli.main import main  # noqa: E402
+from cli_runner import cli  # noqa: E402
 from crane_brake_sim.model.parameters import load_config  # noqa: E402
 from crane_brake_sim.studies import StudyError  # noqa: E402
 from crane_brake_sim.studies import points as P  # noqa: E402
@@ -42,12 +42,6 @@ limits:
   braking_time_s: {{max: 0.5}}
 confidence: 0.9
 """
-
-
-def cli(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 @pytest.fixture()

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from crane_brake_sim.cli import common
-from crane_brake_sim.cli.main import main
+from cli_runner import cli  # noqa: E402
 from crane_brake_sim.model.parameters import (ConfigError, config_dir, limit_switch_at_start,
                                               load_config)
 from crane_brake_sim.numerics.simulator import BrakingSimulator
@@ -28,15 +28,6 @@ REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = config_dir() / "scenarios"
 SUBPROCESS_TIMEOUT_S = 120   # a probe that hangs fails instead of blocking the suite
 ADDRESS_SPACE_LIMIT = 4 * 2**30
-
-
-def cli(capsys, *argv) -> tuple[int, str, str]:
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:  # argparse's errors (exit status 2) leave through SystemExit
-        rc = exc.code
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def _limit_address_space():

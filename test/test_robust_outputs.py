@@ -17,16 +17,11 @@ if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
 from crane_brake_sim.cli.main import main  # noqa: E402
+from cli_runner import cli  # noqa: E402
 
 SCENARIOS = REPO_ROOT / "config" / "scenarios"
 SHORT = ["--duration", "0.2", "--set", "simulation.sample_rate_hz=500",
          "--set", "simulation.pre_stop_s=0.02"]
-
-
-def cli(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def error_line(err: str) -> str:

@@ -6,7 +6,6 @@ finished table; a partial file with a byte that is not UTF-8 ended in a tracebac
 without the file's name."""
 from __future__ import annotations
 
-import csv
 import sys
 from pathlib import Path
 
@@ -16,23 +15,12 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-from crane_brake_sim.cli.main import main  # noqa: E402
+from cli_runner import cli, read_csv  # noqa: E402
 from crane_brake_sim.studies import points  # noqa: E402
 from crane_brake_sim.studies import table as T  # noqa: E402
 
 GRID = ["--grid", "rope_length_m=3,6,9", "--duration", "0.2", "--set",
         "simulation.sample_rate_hz=500", "--jobs", "1", "-q"]
-
-
-def cli(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
-
-
-def read_csv(path: Path) -> list[dict[str, str]]:
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
 
 
 @pytest.fixture

@@ -18,16 +18,10 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-from crane_brake_sim.cli.main import main  # noqa: E402
+from cli_runner import cli  # noqa: E402
 from crane_brake_sim.studies import runner as R  # noqa: E402
 
 FAST = ["--duration", "0.1", "--jobs", "1", "-q"]
-
-
-def cli(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def error_line(err: str) -> str:

@@ -6,7 +6,6 @@ same deterministic model); only wall_time_s differs.
 """
 from __future__ import annotations
 
-import csv
 import os
 import socket
 import subprocess
@@ -21,23 +20,13 @@ if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
 from crane_brake_sim.cli.main import main  # noqa: E402
+from cli_runner import cli, read_csv  # noqa: E402
 from crane_brake_sim.studies import runner as R  # noqa: E402
 from crane_brake_sim.studies.table import unit_of  # noqa: E402
 
 GRID = ["--grid", "motor_speed_rpm=712,-356", "--grid", "rope_length_m=3:12:3",
         "--duration", "1.0"]
 NOT_COMPARED = {"wall_time_s"}
-
-
-def cli(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
-
-
-def read_csv(path: Path) -> list[dict[str, str]]:
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
 
 
 def model_cells(rows):

@@ -14,7 +14,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-from crane_brake_sim.cli.main import main  # noqa: E402
+from cli_runner import cli  # noqa: E402
 from crane_brake_sim.model.parameters import load_config  # noqa: E402
 from crane_brake_sim.studies import StudyError  # noqa: E402
 from crane_brake_sim.studies import points as P  # noqa: E402
@@ -23,12 +23,6 @@ from crane_brake_sim.studies import worstcase as W  # noqa: E402
 FIXED = ["--duration", "0.8", "--set", "simulation.sample_rate_hz=1000"]
 ENVELOPE = ["--bound", "brakes.brake4.delay_s=0.15:0.3", "--bound",
             "payload_mass_kg=10000:32816"]
-
-
-def cli(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def test_search_is_at_least_as_bad_as_a_grid_and_is_confirmed(tmp_path, capsys):
