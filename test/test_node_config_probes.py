@@ -23,7 +23,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
 from crane_brake_sim.model.parameters import config_dir
-from crane_brake_sim.testing.harness import dump_stacks, reserve_domain
+from crane_brake_sim.testing.harness import reserve_domain, stop_process
 
 REPO = Path(__file__).resolve().parents[1]
 _DOMAIN = reserve_domain()      # held while this test process runs
@@ -72,16 +72,7 @@ class StartedNode:
                              + self.log())
 
     def stop(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(EXIT_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                dump_stacks(self.proc, self._log)
-                self.proc.kill()
-                self.proc.wait()
-        self._log.close()
-        return self.proc.returncode
+        return stop_process(self.proc, self._log, signal.SIGINT, EXIT_TIMEOUT_S)
 
 
 @pytest.fixture

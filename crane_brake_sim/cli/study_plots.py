@@ -22,6 +22,16 @@ def _plt():
     return plt
 
 
+def _finish(ax, lines, title: str) -> None:
+    """The limits as vertical lines (with their legend), the title and the grid."""
+    for v, kind in lines:
+        ax.axvline(v, color="tab:red", lw=1.5, label=f"limit ({kind}) {v:g}")
+    if lines:
+        ax.legend()
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+
+
 def _save(fig, path: Path, outputs) -> Path:
     tmp = outputs.file(path)
     try:
@@ -50,12 +60,7 @@ def distribution_plots(columns: dict[str, np.ndarray], limits: Sequence, outdir:
         ax.hist(x, bins=min(60, max(10, int(np.sqrt(x.size)))), color="tab:blue", alpha=0.8)
         ax.set_xlabel(_label(column))
         ax.set_ylabel("runs")
-        for v, kind in lines:
-            ax.axvline(v, color="tab:red", lw=1.5, label=f"limit ({kind}) {v:g}")
-        if lines:
-            ax.legend()
-        ax.set_title((title + ": " if title else "") + f"{column}, {x.size} runs")
-        ax.grid(alpha=0.3)
+        _finish(ax, lines, (title + ": " if title else "") + f"{column}, {x.size} runs")
         files.append(_save(fig, outdir / f"hist_{column}.png", outputs))
 
         fig, ax = plt.subplots(figsize=(7, 4.2))
@@ -64,11 +69,6 @@ def distribution_plots(columns: dict[str, np.ndarray], limits: Sequence, outdir:
         ax.set_xlabel(_label(column))
         ax.set_ylabel("fraction of runs <= x")
         ax.set_ylim(0, 1.02)
-        for v, kind in lines:
-            ax.axvline(v, color="tab:red", lw=1.5, label=f"limit ({kind}) {v:g}")
-        if lines:
-            ax.legend()
-        ax.set_title((title + ": " if title else "") + f"empirical CDF of {column}")
-        ax.grid(alpha=0.3)
+        _finish(ax, lines, (title + ": " if title else "") + f"empirical CDF of {column}")
         files.append(_save(fig, outdir / f"cdf_{column}.png", outputs))
     return files

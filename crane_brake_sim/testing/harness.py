@@ -116,6 +116,23 @@ def wait_for(pred: Callable[[], Any], timeout: float, what: str = "condition",
         time.sleep(interval)
 
 
+def stop_process(proc: subprocess.Popen, log, sig: int = signal.SIGINT,
+                 timeout: float = 60.0) -> int:
+    """Send ``sig`` to a node process and wait up to ``timeout`` s for it to end; one that does
+    not end has its stacks dumped into ``log`` (dump_stacks) and is killed. Closes ``log``;
+    returns the exit status."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            dump_stacks(proc, log)
+            proc.kill()
+            proc.wait()
+    log.close()
+    return proc.returncode
+
+
 def dump_stacks(proc: subprocess.Popen, log) -> None:
     """A node that does not end when signalled: its threads' Python and native stacks
     into its open log file (py-spy, where installed), so that the failure says where it
@@ -160,16 +177,7 @@ class NodeProcess:
         return self.log_path.read_text(errors="replace")
 
     def stop(self, sig: int = signal.SIGINT, timeout: float = 60.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                dump_stacks(self.proc, self._log)
-                self.proc.kill()
-                self.proc.wait()
-        self._log.close()
-        return self.proc.returncode
+        return stop_process(self.proc, self._log, sig, timeout)
 
     def mcap_files(self) -> list[Path]:
         return sorted(self.record_dir.glob("*.mcap"))
