@@ -8,6 +8,7 @@ sample, so live and file must agree byte for byte, whatever the machine's load.
 from __future__ import annotations
 
 import json
+import logging
 import socket
 import struct
 import threading
@@ -18,6 +19,7 @@ from mcap.reader import make_reader
 from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
 
+from crane_brake_sim.foxglove import clients as K
 from crane_brake_sim.foxglove import commands as C
 from crane_brake_sim.recording import run_metadata as run_meta
 from crane_brake_sim.recording.mcap_ros2 import message_definition
@@ -25,6 +27,7 @@ from crane_brake_sim.ros import messages as M
 from crane_brake_sim.testing.foxglove_client import FoxgloveClient
 from crane_brake_sim.testing.harness import NodeProcess, reserve_domain, wait_for
 from crane_brake_sim.testing.sim import module_fixtures
+from crane_brake_sim.testing.timeouts import Timeouts
 
 WAIT_S = 120.0
 STOP = "/crane/emergency_stop"
@@ -79,6 +82,44 @@ def test_client_messages_decode_and_refuse():
                                ("/crane/status", "cdr", "")):
         with pytest.raises(C.Refused):
             C.check_advertised(table, topic, enc, schema)
+
+
+def _sdk_record(message: str, name=K.SDK_CLIENT_LOGGER, level=logging.DEBUG):
+    return logging.LogRecord(name, level, "connected_client.rs", 1, message, None, None)
+
+
+def test_client_book_counts_offers_and_matches_loss_reports_by_address():
+    counts = [0, 0, 0]
+    warnings = []
+    book = K.ClientBook({7: 0, 8: 1, 9: 2}, counts, warnings.append)
+    # what the SDK does on a subscription: its debug line, then on_subscribe, same thread
+    book.sdk_log(_sdk_record("Client 127.0.0.1:5001 subscribed to channel 7 with "
+                             "subscription id 1"))
+    book.subscribed(1, 7, +1)
+    book.subscribed(2, 8, +1)       # no debug line reached us: address unknown
+    counts[0] += 5
+    counts[1] += 3
+    book.sdk_log(_sdk_record("outbox for client 127.0.0.1:5001 full", level=logging.INFO))
+    book.sdk_log(_sdk_record("outbox for client 127.0.0.1:5999 full", level=logging.INFO))
+    st = book.status()
+    assert st["foxglove_client.1"] == "127.0.0.1:5001"
+    assert (st["foxglove_client.1.channels"], st["foxglove_client.1.offered"],
+            st["foxglove_client.1.loss_reports"]) == (1, 5, 1)
+    assert st["foxglove_client.2"] == "unknown"
+    assert (st["foxglove_client.2.offered"], st["foxglove_client.2.loss_reports"]) \
+        == (3, "unknown")                                     # never a 0 it cannot know
+    assert book.loss_reports == 2 and len(warnings) == 2 and "client 1 " in warnings[0]
+    book.sdk_log(_sdk_record("Invalid message from 127.0.0.1:5001: x", level=logging.ERROR))
+    assert warnings[-1] == "foxglove-sdk: Invalid message from 127.0.0.1:5001: x"
+    book.subscribed(1, 9, +1)       # a second channel, counted from its subscription on
+    counts[2] += 4
+    counts[0] += 1
+    book.subscribed(1, 7, -1)       # left: what it was offered there stays counted
+    counts[0] += 100
+    assert book.status()["foxglove_client.1.offered"] == 10
+    book.subscribed(1, 9, -1)
+    book.subscribed(2, 8, -1)
+    assert book.status() == {} and book.subscribed_clients() == 0
 
 
 # --------------------------------------------------------------------------- the node
@@ -249,6 +290,20 @@ def test_a_stalled_client_loses_only_its_own_messages(tmp_path):
                 "/crane/shaft_torques")[-3:]), WAIT_S, "the healthy client's samples")
             got = [ns for ns, _ in healthy.received("/crane/shaft_torques") if ns > start]
             assert len(got) == 8000 and got == sorted(got)     # it lost nothing
+            # on status, per client: the SDK reported the stalled one's losses, not the other's
+            ids = {_address(c): c for c in (healthy, stalled)}
+            st = wait_for(lambda: s.step() is not None and _per_client(_status(s), ids).get(
+                stalled, {}).get("loss_reports", "0") not in ("0", "unknown")
+                and _per_client(_status(s), ids), Timeouts.resolve().service,
+                "the stalled client's loss report on status")
+            assert st[healthy]["loss_reports"] == "0" and int(st[stalled]["loss_reports"]) >= 1
+            # both subscribed before the 80 steps: offered at least what the healthy one got
+            # of them (it lost nothing)
+            sent = sum(1 for t in topics for ns, _ in healthy.received(t) if ns > start)
+            assert sent >= 8000 * 9
+            for c in (healthy, stalled):
+                assert st[c]["channels"] == str(len(topics))
+                assert int(st[c]["offered"]) >= sent
             stalled.resume()
             stalled.wait(lambda: any(ns >= end for ns, _ in stalled.received(
                 "/crane/shaft_torques")[-3:]), WAIT_S, "the stalled client catching up")
@@ -258,6 +313,22 @@ def test_a_stalled_client_loses_only_its_own_messages(tmp_path):
         finally:
             healthy.close()
             stalled.close()
+
+
+def _address(client) -> str:
+    host, port = client.ws.socket.getsockname()[:2]
+    return f"{host}:{port}"
+
+
+def _per_client(status: dict, clients: dict) -> dict:
+    """{client: {"channels": ..., "offered": ..., "loss_reports": ...}} from status, each
+    client found by its address (``foxglove_client.<id>``)."""
+    out = {}
+    for key, value in status.items():
+        if key.startswith("foxglove_client.") and value in clients:
+            out[clients[value]] = {field: status.get(f"{key}.{field}") for field in
+                                   ("channels", "subscribed_s", "offered", "loss_reports")}
+    return out
 
 
 def test_a_taken_port_fails_at_start_naming_it(tmp_path):

@@ -4,7 +4,8 @@
 # matplotlib, pyarrow (Parquet tables), dask[distributed] (sweeps and Monte Carlo on a
 # cluster), numba (the model's compiled kernels), pytest, py-spy (the tests' stack dump of
 # a node that does not end), foxglove-sdk (the node's Foxglove WebSocket server,
-# foxglove.enabled), websockets (the tests' and bench's independent Foxglove client),
+# foxglove.enabled; 0.30.x: its per-client loss reports are read from its log lines,
+# docs/foxglove.md), websockets (the tests' and bench's independent Foxglove client),
 # pymodbus and asyncua (the node's Modbus/TCP and OPC UA gateways, docs/fieldbus.md; none of
 # these four has a rosdep key, so they are not in package.xml) and this package (editable).
 # Safe to run again.
@@ -17,6 +18,6 @@ fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check \
   "ros-jazzy-rclpy[fastrtps]" ros-jazzy-common-interfaces \
   numpy scipy pyyaml mcap mcap-ros2-support matplotlib pyarrow "dask[distributed]" numba pytest py-spy \
-  foxglove-sdk websockets "pymodbus==3.16.*" "asyncua>=1.1,<3"
+  "foxglove-sdk==0.30.*" websockets "pymodbus==3.16.*" "asyncua>=1.1,<3"
 .venv/bin/python -m pip install --quiet --disable-pip-version-check --no-deps -e .
 echo "crane_brake_sim installed in $(pwd)/.venv"

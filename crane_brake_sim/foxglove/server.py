@@ -11,8 +11,9 @@ session, so Foxglove drops the old run's data.
 
 Never stalling the simulation: ``Channel.log`` only puts the message into each subscribed
 client's queue (``foxglove.queue_messages`` long, in the SDK); a client that falls behind
-loses its own oldest messages, the others and the simulation go on. Those losses happen inside
-the SDK, which does not report them; what the node counts is on status (``foxglove_*``).
+loses its own oldest messages, the others and the simulation go on. The SDK gives no count of
+those losses; what the node knows per client (channels, messages offered, the SDK's loss
+reports) :mod:`.clients` keeps, on status as ``foxglove_client.<id>.*``.
 
 Commands: the client-publish capability takes the stop, the brake releases and the speed
 command (:mod:`.commands`); the services capability offers ``trigger_emergency_stop``,
@@ -30,6 +31,7 @@ from foxglove.websocket import Capability, ServerListener
 from rclpy.serialization import deserialize_message, serialize_message
 from std_srvs.srv import SetBool, Trigger
 
+from crane_brake_sim.foxglove import clients as K
 from crane_brake_sim.foxglove import commands as C
 from crane_brake_sim.foxglove.schemas import (MESSAGE_ENCODING, SCHEMA_ENCODING, channel_specs,
                                               service_definitions)
@@ -48,10 +50,10 @@ class _Listener(ServerListener):
         self.owner = owner
 
     def on_subscribe(self, client, channel) -> None:
-        self.owner._subscribed(client.id, channel.id, +1)
+        self.owner.clients.subscribed(client.id, channel.id, +1)
 
     def on_unsubscribe(self, client, channel) -> None:
-        self.owner._subscribed(client.id, channel.id, -1)
+        self.owner.clients.subscribed(client.id, channel.id, -1)
 
     def on_client_advertise(self, client, channel) -> None:
         self.owner._advertised(client.id, channel)
@@ -72,7 +74,6 @@ class FoxgloveServer:
         self.lossless_time = node.clock_mode != "wall"
         self._lock = threading.Lock()
         self._client_channels: dict[tuple[int, int], Any] = {}   # -> Target
-        self._subscriptions: dict[int, set[int]] = {}            # client -> channels
         self.messages = 0          # handed to the server (every channel, every client)
         self.errors = 0            # log calls that raised (the message is lost for all)
         self.commands = 0          # client messages applied as commands
@@ -82,6 +83,8 @@ class FoxgloveServer:
         self._next_time_wall = 0
         self._context = foxglove.Context()
         self._logs: dict[str, Any] = {}
+        self._index: dict[str, int] = {}     # topic -> its counter in self._counts
+        channel_index: dict[int, int] = {}   # SDK channel id -> the same counter
         # the MCAP file's topics: what the node publishes, and the stop messages it received
         topics = node.sink.recorded_topics() + [(node.sink.stop_topic_name, C.BOOL)]
         for spec in channel_specs(topics):
@@ -90,7 +93,11 @@ class FoxgloveServer:
                 schema=foxglove.Schema(name=spec.schema_name, encoding=SCHEMA_ENCODING,
                                        data=spec.definition.encode("utf-8")))
             self._logs[spec.topic] = channel.base.log
-        self._sample_logs = [self._logs[t] for t in node.sink.sample_topic_names]
+            channel_index[channel.id()] = self._index[spec.topic] = len(self._index)
+        self._counts = [0] * len(self._index)   # messages handed to the SDK, per channel
+        self._sample_logs = [(self._logs[t], self._index[t]) for t in node.sink.sample_topic_names]
+        self.clients = K.ClientBook(channel_index, self._counts, self._warn)
+        self._log_handler = K.attach(self.clients)
         self._targets = C.targets(
             node.sink.stop_topic_name,
             {name: node.resolve_topic_name(brake_release_topic(name)) for name in brakes},
@@ -98,11 +105,15 @@ class FoxgloveServer:
         capabilities = [Capability.ClientPublish, Capability.Services]
         if self.lossless_time:
             capabilities.append(Capability.Time)
-        self.server = foxglove.start_server(
-            name=node.get_fully_qualified_name(), host=host, port=port,
-            capabilities=capabilities, server_listener=_Listener(self),
-            supported_encodings=list(C.ENCODINGS), services=self._services(),
-            context=self._context, message_backlog_size=queue_messages)
+        try:
+            self.server = foxglove.start_server(
+                name=node.get_fully_qualified_name(), host=host, port=port,
+                capabilities=capabilities, server_listener=_Listener(self),
+                supported_encodings=list(C.ENCODINGS), services=self._services(),
+                context=self._context, message_backlog_size=queue_messages)
+        except BaseException:
+            K.detach(self._log_handler)
+            raise
         self.host = host
         self.port = self.server.port
         self.queue_messages = queue_messages
@@ -115,10 +126,12 @@ class FoxgloveServer:
     def write_sample(self, datas, stamp_ns: int) -> None:
         """Every topic of one sample instant (the sink's order; None: a sensor in dropout)."""
         n = 0
+        counts = self._counts
         try:
-            for log, data in zip(self._sample_logs, datas):
+            for (log, i), data in zip(self._sample_logs, datas):
                 if data is not None:
                     log(data, stamp_ns)
+                    counts[i] += 1
                     n += 1
         except Exception:  # noqa: BLE001 - the live view never stops the simulation
             self.errors += 1
@@ -130,6 +143,7 @@ class FoxgloveServer:
             return
         try:
             log(data, stamp_ns)
+            self._counts[self._index[topic]] += 1
             self.messages += 1
         except Exception:  # noqa: BLE001
             self.errors += 1
@@ -156,21 +170,22 @@ class FoxgloveServer:
     # ------------------------------------------------------------------ status and end
     def status(self) -> dict[str, Any]:
         with self._lock:
-            clients = sum(1 for chans in self._subscriptions.values() if chans)
             publishers = len(self._client_channels)
         out: dict[str, Any] = {
             "foxglove_url": self.url,
-            "foxglove_subscribed_clients": clients,
+            "foxglove_subscribed_clients": self.clients.subscribed_clients(),
             "foxglove_client_channels": publishers,
             "foxglove_messages": self.messages,
             "foxglove_queue_per_client": self.queue_messages,
             "foxglove_commands": self.commands,
+            "foxglove_loss_reports": self.clients.loss_reports,
         }
         if self.errors:
             out["foxglove_errors"] = self.errors
         if self.refused:
             out["foxglove_refused"] = self.refused
             out["foxglove_last_refusal"] = self.last_refusal
+        out.update(self.clients.status())
         return out
 
     def close(self) -> None:
@@ -178,14 +193,11 @@ class FoxgloveServer:
             self.server.stop()
         except Exception:  # noqa: BLE001 - shutting down anyway
             pass
+        K.detach(self._log_handler)
 
     # ------------------------------------------------------------------ the SDK's threads
-    def _subscribed(self, client_id: int, channel_id: int, delta: int) -> None:
-        with self._lock:
-            chans = self._subscriptions.setdefault(client_id, set())
-            (chans.add if delta > 0 else chans.discard)(channel_id)
-            if not chans:
-                del self._subscriptions[client_id]
+    def _warn(self, message: str) -> None:
+        self.node.get_logger().warning(message, throttle_duration_sec=1.0)
 
     def _refuse(self, why: str) -> None:
         with self._lock:
