@@ -84,32 +84,34 @@ def test_client_messages_decode_and_refuse():
             C.check_advertised(table, topic, enc, schema)
 
 
-def _sdk_record(message: str, name=K.SDK_CLIENT_LOGGER, level=logging.DEBUG):
-    return logging.LogRecord(name, level, "connected_client.rs", 1, message, None, None)
+def _sdk_record(message: str, level=logging.INFO, name=K.SDK_LOGGER + ".server"):
+    return logging.LogRecord(name, level, "server.rs", 1, message, None, None)
 
 
-def test_client_book_counts_offers_and_matches_loss_reports_by_address():
+def test_client_book_counts_offers_per_client_and_loss_reports_per_connection():
     counts = [0, 0, 0]
     warnings = []
     book = K.ClientBook({7: 0, 8: 1, 9: 2}, counts, warnings.append)
-    # what the SDK does on a subscription: its debug line, then on_subscribe, same thread
-    book.sdk_log(_sdk_record("Client 127.0.0.1:5001 subscribed to channel 7 with "
-                             "subscription id 1"))
+    assert book.status() == {"foxglove_loss_reports": "unknown"}   # no line from the SDK yet
+    book.sdk_log(_sdk_record("Started server on 127.0.0.1:8765"))
+    book.sdk_log(_sdk_record("Registered client 127.0.0.1:5001"))
+    book.sdk_log(_sdk_record("Registered client 127.0.0.1:5002"))
     book.subscribed(1, 7, +1)
-    book.subscribed(2, 8, +1)       # no debug line reached us: address unknown
+    book.subscribed(2, 8, +1)
     counts[0] += 5
     counts[1] += 3
-    book.sdk_log(_sdk_record("outbox for client 127.0.0.1:5001 full", level=logging.INFO))
-    book.sdk_log(_sdk_record("outbox for client 127.0.0.1:5999 full", level=logging.INFO))
+    book.sdk_log(_sdk_record("outbox for client 127.0.0.1:5002 full"))
+    book.sdk_log(_sdk_record("outbox for client 127.0.0.1:5999 full"))   # not registered
     st = book.status()
-    assert st["foxglove_client.1"] == "127.0.0.1:5001"
-    assert (st["foxglove_client.1.channels"], st["foxglove_client.1.offered"],
-            st["foxglove_client.1.loss_reports"]) == (1, 5, 1)
-    assert st["foxglove_client.2"] == "unknown"
-    assert (st["foxglove_client.2.offered"], st["foxglove_client.2.loss_reports"]) \
-        == (3, "unknown")                                     # never a 0 it cannot know
-    assert book.loss_reports == 2 and len(warnings) == 2 and "client 1 " in warnings[0]
-    book.sdk_log(_sdk_record("Invalid message from 127.0.0.1:5001: x", level=logging.ERROR))
+    assert st["foxglove_loss_reports"] == 2
+    assert (st["foxglove_client.1.channels"], st["foxglove_client.1.offered"]) == (1, 5)
+    assert (st["foxglove_client.2.channels"], st["foxglove_client.2.offered"]) == (1, 3)
+    assert (st["foxglove_connection.1"], st["foxglove_connection.1.loss_reports"]) \
+        == ("127.0.0.1:5001", 0)
+    assert (st["foxglove_connection.2"], st["foxglove_connection.2.loss_reports"]) \
+        == ("127.0.0.1:5002", 1)
+    assert len(warnings) == 2 and "connection 2 (127.0.0.1:5002)" in warnings[0]
+    book.sdk_log(_sdk_record("Invalid message from 127.0.0.1:5001: x", logging.ERROR))
     assert warnings[-1] == "foxglove-sdk: Invalid message from 127.0.0.1:5001: x"
     book.subscribed(1, 9, +1)       # a second channel, counted from its subscription on
     counts[2] += 4
@@ -119,7 +121,9 @@ def test_client_book_counts_offers_and_matches_loss_reports_by_address():
     assert book.status()["foxglove_client.1.offered"] == 10
     book.subscribed(1, 9, -1)
     book.subscribed(2, 8, -1)
-    assert book.status() == {} and book.subscribed_clients() == 0
+    book.sdk_log(_sdk_record("Unregistered client 127.0.0.1:5001"))
+    book.sdk_log(_sdk_record("Unregistered client 127.0.0.1:5002"))
+    assert book.status() == {"foxglove_loss_reports": 2} and book.subscribed_clients() == 0
 
 
 # --------------------------------------------------------------------------- the node
@@ -217,6 +221,16 @@ def test_garbage_frames_and_refused_channels_leave_the_node_running(sim):
         c.publish(release, b"\x00\x01\x00\x00\x07")          # not a Bool
         c.wait(lambda: any("takes no messages" in s.get("message", "") for s in c.statuses),
                WAIT_S, "the server's word on the refused channel")
+        # subscriptions to a channel it already has, while the simulation publishes on it (the
+        # SDK answers them holding the client's lock the publishing thread takes)
+        c.subscribe(["/crane/shaft_torques"])
+        dup = threading.Thread(target=lambda: [c.subscribe(["/crane/shaft_torques"])
+                                               for _ in range(50)])
+        dup.start()
+        sim.step(20)
+        dup.join(WAIT_S)
+        c.wait(lambda: any("already subscribed" in s.get("message", "") for s in c.statuses),
+               WAIT_S, "the server's word on the repeated subscription")
     finally:
         c.close()
     with socket.create_connection(("127.0.0.1", int(_url(sim).rsplit(":", 1)[1])), 30) as raw:
@@ -290,20 +304,24 @@ def test_a_stalled_client_loses_only_its_own_messages(tmp_path):
                 "/crane/shaft_torques")[-3:]), WAIT_S, "the healthy client's samples")
             got = [ns for ns, _ in healthy.received("/crane/shaft_torques") if ns > start]
             assert len(got) == 8000 and got == sorted(got)     # it lost nothing
-            # on status, per client: the SDK reported the stalled one's losses, not the other's
-            ids = {_address(c): c for c in (healthy, stalled)}
-            st = wait_for(lambda: s.step() is not None and _per_client(_status(s), ids).get(
-                stalled, {}).get("loss_reports", "0") not in ("0", "unknown")
-                and _per_client(_status(s), ids), Timeouts.resolve().service,
-                "the stalled client's loss report on status")
-            assert st[healthy]["loss_reports"] == "0" and int(st[stalled]["loss_reports"]) >= 1
-            # both subscribed before the 80 steps: offered at least what the healthy one got
-            # of them (it lost nothing)
+            # on status: the SDK reported the stalled connection's losses, not the other's
+            conns = {_address(c): c for c in (healthy, stalled)}
+            st = wait_for(lambda: s.step() is not None and int(_connections(
+                _status(s), conns).get(stalled, {}).get("loss_reports", "0")) >= 1
+                and _status(s), Timeouts.resolve().service,
+                "the stalled connection's loss report on status")
+            by_conn = _connections(st, conns)
+            assert by_conn[healthy]["loss_reports"] == "0"
+            assert int(st["foxglove_loss_reports"]) >= 1
+            # both subscribed before the 80 steps: each offered at least what the healthy one
+            # got of them (it lost nothing)
             sent = sum(1 for t in topics for ns, _ in healthy.received(t) if ns > start)
             assert sent >= 8000 * 9
-            for c in (healthy, stalled):
-                assert st[c]["channels"] == str(len(topics))
-                assert int(st[c]["offered"]) >= sent
+            offered = {k: v for k, v in st.items() if k.startswith("foxglove_client.")
+                       and k.endswith(".offered")}
+            assert len(offered) == 2 and all(int(v) >= sent for v in offered.values())
+            assert [v for k, v in st.items() if k.startswith("foxglove_client.")
+                    and k.endswith(".channels")] == [str(len(topics))] * 2
             stalled.resume()
             stalled.wait(lambda: any(ns >= end for ns, _ in stalled.received(
                 "/crane/shaft_torques")[-3:]), WAIT_S, "the stalled client catching up")
@@ -320,14 +338,14 @@ def _address(client) -> str:
     return f"{host}:{port}"
 
 
-def _per_client(status: dict, clients: dict) -> dict:
-    """{client: {"channels": ..., "offered": ..., "loss_reports": ...}} from status, each
-    client found by its address (``foxglove_client.<id>``)."""
+def _connections(status: dict, clients: dict) -> dict:
+    """{client: {"connected_s": ..., "loss_reports": ...}} from status, each client found by
+    its address (``foxglove_connection.<n>``)."""
     out = {}
     for key, value in status.items():
-        if key.startswith("foxglove_client.") and value in clients:
-            out[clients[value]] = {field: status.get(f"{key}.{field}") for field in
-                                   ("channels", "subscribed_s", "offered", "loss_reports")}
+        if key.startswith("foxglove_connection.") and value in clients:
+            out[clients[value]] = {field: status.get(f"{key}.{field}")
+                                   for field in ("connected_s", "loss_reports")}
     return out
 
 

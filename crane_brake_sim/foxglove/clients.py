@@ -1,22 +1,28 @@
-"""Per-client figures of the Foxglove server: what the node knows of each subscribed client.
+"""Per-client figures of the Foxglove server: what the node can know of each client.
 
 The SDK (foxglove-sdk 0.30) keeps a bounded queue per client and, when it is full, drops the
-client's oldest message; its Python API gives no drop count (``send_lossy`` returns one, which
-the SDK discards). What the node can know, it counts here, per client:
+client's oldest message; it gives no drop count (its ``send_lossy`` returns one, which the
+server discards; no callback or method of the Python API says so). What the node can know it
+keeps here, in two tables, because the SDK names a client by its id in the listener's
+callbacks and by its address in its log lines, and never by both at once:
 
-* **subscribed channels** and **since when** (its first subscription; the SDK does not name the
-  client on connection);
-* **messages offered**: handed to the SDK on the channels it is subscribed to, from each
-  subscription on (per-channel counters the simulation thread bumps; summed here on demand);
-* **loss reports**: the SDK logs ``outbox for client <address> full`` (Rust ``tracing``,
-  bridged into Python's :mod:`logging` by pyo3-log) when it had to drop a message of that
-  client, **at most once every 30 s over all clients** (a process-wide throttle). So a report
-  says "this client lost messages"; it is not how many, and while one client's report holds the
-  throttle, another client's losses go unreported. The address is matched to the client id
-  through the SDK's debug line ``Client <address> subscribed to channel ...``, which it logs on
-  the same OS thread right before calling ``on_subscribe``. A client whose address was not
-  learned (the SDK's logging not reaching Python, e.g. ``FOXGLOVE_LOG_LEVEL`` set below
-  ``debug``) shows its loss reports as ``unknown``, never 0.
+* **per client id** (from ``on_subscribe`` / ``on_unsubscribe``): its subscribed channels,
+  since when (its first subscription), and the **messages offered**: handed to the SDK on
+  its channels, from each subscription on (per-channel counters the simulation thread bumps,
+  summed here on demand);
+* **per connection, by address** (from the SDK's ``info`` log lines, Rust ``tracing`` bridged
+  into Python's :mod:`logging` by pyo3-log): ``Registered client <address>`` (connected
+  since), ``Unregistered client <address>`` (gone), and ``outbox for client <address> full``,
+  which the SDK logs when it had to drop a message of that client, **at most once every 30 s
+  over all clients** (one throttle for the process): a **loss report**. It says "this client
+  lost messages"; it is not how many, and while one client's report holds the throttle,
+  another client's losses go unreported.
+
+Only ``info`` and above is taken from the SDK: its ``debug`` lines (one names both address and
+subscription) are logged from its threads while holding a client's lock that the simulation
+thread takes with the GIL held (``Channel.log``), so turning them on could deadlock the node.
+The SDK's ``Started server`` line proves its log lines reach this handler; without it (e.g.
+``FOXGLOVE_LOG_LEVEL`` set to ``warn``) the loss reports read ``unknown``, never 0.
 """
 from __future__ import annotations
 
@@ -27,24 +33,33 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-#: the SDK's Rust modules, as pyo3-log names their Python loggers
-SDK_CLIENT_LOGGER = "foxglove.websocket.connected_client"
-SUBSCRIBED_LINE = re.compile(r"^Client (\S+) subscribed to channel \d+ with subscription id \d+$")
+#: the SDK's Rust module ``foxglove::websocket`` and its children, as pyo3-log names them
+SDK_LOGGER = "foxglove.websocket"
+STARTED_LINE = re.compile(r"^Started server on ")
+REGISTERED_LINE = re.compile(r"^Registered client (\S+)$")
+UNREGISTERED_LINE = re.compile(r"^Unregistered client (\S+)$")
 OUTBOX_FULL_LINE = re.compile(r"^outbox for client (\S+) full$")
 UNKNOWN = "unknown"
 
 
 @dataclass
 class _Client:
-    since: float                                   # monotonic, first subscription
-    address: str | None = None
-    at_subscribe: dict[int, int] = field(default_factory=dict)   # channel id -> count then
-    offered_before: int = 0                        # from channels it has left
+    since: float                                                # monotonic, first subscription
+    at_subscribe: dict[int, int] = field(default_factory=dict)  # channel id -> its count then
+    offered_before: int = 0                                     # on channels it has left
+
+
+@dataclass
+class _Connection:
+    number: int
+    address: str
+    since: float                                                # monotonic, registered
     loss_reports: int = 0
 
 
 class ClientBook:
-    """Subscriptions, offers and loss reports per client (any thread; see the module doc).
+    """Subscriptions and offers per client id, connections and loss reports per address
+    (any thread; see the module doc).
 
     ``channel_index`` maps the SDK's channel id to the index of its counter in ``counts``,
     the list the simulation thread increments (one ``+= 1`` per message handed to the SDK)."""
@@ -56,22 +71,19 @@ class ClientBook:
         self._warn = warn
         self._lock = threading.Lock()
         self._clients: dict[int, _Client] = {}
-        self._last_address: dict[int, str] = {}      # OS thread -> address it just logged
-        self._reports: dict[str, int] = {}           # address -> reports (clients gone too)
-        self.loss_reports = 0                        # every report, any client
+        self._connections: dict[str, _Connection] = {}
+        self._next_connection = 1
+        self.reporting = False        # the SDK's log lines reach us (its "Started server")
+        self.loss_reports = 0         # every report, any connection, gone ones too
 
     # ------------------------------------------------------------------ the SDK's callbacks
     def subscribed(self, client_id: int, channel_id: int, delta: int) -> None:
-        address = self._last_address.pop(threading.get_ident(), None) if delta > 0 else None
         count = self._count(channel_id)
         with self._lock:
             client = self._clients.get(client_id)
             if delta > 0:
                 if client is None:
                     client = self._clients[client_id] = _Client(since=time.monotonic())
-                if address is not None and client.address is None:
-                    client.address = address
-                    client.loss_reports = self._reports.get(address, 0)
                 client.at_subscribe.setdefault(channel_id, count)
             elif client is not None:
                 start = client.at_subscribe.pop(channel_id, None)
@@ -87,24 +99,28 @@ class ClientBook:
     # ------------------------------------------------------------------ the SDK's log lines
     def sdk_log(self, record: logging.LogRecord) -> None:
         message = record.getMessage()
-        m = SUBSCRIBED_LINE.match(message)
-        if m:   # on_subscribe follows on this thread
-            self._last_address[threading.get_ident()] = m.group(1)
-            return
-        m = OUTBOX_FULL_LINE.match(message)
-        if m:
+        if m := OUTBOX_FULL_LINE.match(message):
             self._loss_reported(m.group(1))
+        elif m := REGISTERED_LINE.match(message):
+            with self._lock:
+                self._connections[m.group(1)] = _Connection(
+                    self._next_connection, m.group(1), time.monotonic())
+                self._next_connection += 1
+        elif m := UNREGISTERED_LINE.match(message):
+            with self._lock:
+                self._connections.pop(m.group(1), None)
+        elif STARTED_LINE.match(message):
+            self.reporting = True
         elif record.levelno >= logging.WARNING:
             self._warn(f"foxglove-sdk: {message}")
 
     def _loss_reported(self, address: str) -> None:
         with self._lock:
             self.loss_reports += 1
-            self._reports[address] = self._reports.get(address, 0) + 1
-            ids = [cid for cid, c in self._clients.items() if c.address == address]
-            for cid in ids:
-                self._clients[cid].loss_reports += 1
-        who = f"client {ids[0]} ({address})" if ids else f"client {address}"
+            conn = self._connections.get(address)
+            if conn is not None:
+                conn.loss_reports += 1
+        who = f"connection {conn.number} ({address})" if conn else f"client {address}"
         self._warn(f"foxglove: {who} falls behind: the SDK drops its oldest queued messages "
                    "(it says so at most every 30 s)")
 
@@ -114,29 +130,32 @@ class ClientBook:
         return 0 if i is None else self._counts[i]
 
     def status(self) -> dict[str, Any]:
-        """``foxglove_client.<id>`` (its address) and ``foxglove_client.<id>.<figure>`` keys
-        for every subscribed client."""
+        """``foxglove_client.<id>.<figure>`` for every subscribed client,
+        ``foxglove_connection.<n>`` (its address) and ``foxglove_connection.<n>.<figure>`` for
+        every connection, ``foxglove_loss_reports``."""
         now = time.monotonic()
-        out: dict[str, Any] = {}
+        out: dict[str, Any] = {"foxglove_loss_reports":
+                               self.loss_reports if self.reporting else UNKNOWN}
         with self._lock:
-            clients = sorted(self._clients.items())
-            for cid, c in clients:
-                offered = c.offered_before + sum(self._count(ch) - start
-                                                 for ch, start in c.at_subscribe.items())
+            for cid, c in sorted(self._clients.items()):
                 key = f"foxglove_client.{cid}"
-                out[key] = c.address or UNKNOWN
                 out[f"{key}.channels"] = len(c.at_subscribe)
                 out[f"{key}.subscribed_s"] = round(now - c.since, 1)
-                out[f"{key}.offered"] = offered
-                out[f"{key}.loss_reports"] = c.loss_reports if c.address else UNKNOWN
+                out[f"{key}.offered"] = c.offered_before + sum(
+                    self._count(ch) - start for ch, start in c.at_subscribe.items())
+            for conn in sorted(self._connections.values(), key=lambda c: c.number):
+                key = f"foxglove_connection.{conn.number}"
+                out[key] = conn.address
+                out[f"{key}.connected_s"] = round(now - conn.since, 1)
+                out[f"{key}.loss_reports"] = conn.loss_reports
         return out
 
 
 class SdkLogHandler(logging.Handler):
-    """Hands the SDK's client log records to a :class:`ClientBook`."""
+    """Hands the SDK's log records to a :class:`ClientBook`."""
 
     def __init__(self, book: ClientBook):
-        super().__init__(logging.DEBUG)
+        super().__init__(logging.INFO)
         self.book = book
 
     def emit(self, record: logging.LogRecord) -> None:
@@ -147,19 +166,19 @@ class SdkLogHandler(logging.Handler):
 
 
 def attach(book: ClientBook) -> SdkLogHandler:
-    """Listen to the SDK's client log lines (before the server starts: pyo3-log caches the
-    loggers' levels at their first record). Their debug lines stop here (not propagated: a
-    root handler would print them); warnings and errors go to the node's log (the book)."""
+    """Listen to the SDK's ``info`` lines and above (before the server starts: pyo3-log caches
+    the loggers' levels at their first record). They stop here (not propagated: a root handler
+    would print every connection); its warnings and errors go to the node's log (the book)."""
     handler = SdkLogHandler(book)
-    logger = logging.getLogger(SDK_CLIENT_LOGGER)
-    logger.setLevel(logging.DEBUG)
+    logger = logging.getLogger(SDK_LOGGER)
+    logger.setLevel(logging.INFO)   # never DEBUG: see the module doc (a deadlock)
     logger.propagate = False
     logger.addHandler(handler)
     return handler
 
 
 def detach(handler: SdkLogHandler) -> None:
-    logger = logging.getLogger(SDK_CLIENT_LOGGER)
+    logger = logging.getLogger(SDK_LOGGER)
     logger.removeHandler(handler)
     if not logger.handlers:
         logger.propagate = True

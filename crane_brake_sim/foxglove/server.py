@@ -12,8 +12,9 @@ session, so Foxglove drops the old run's data.
 Never stalling the simulation: ``Channel.log`` only puts the message into each subscribed
 client's queue (``foxglove.queue_messages`` long, in the SDK); a client that falls behind
 loses its own oldest messages, the others and the simulation go on. The SDK gives no count of
-those losses; what the node knows per client (channels, messages offered, the SDK's loss
-reports) :mod:`.clients` keeps, on status as ``foxglove_client.<id>.*``.
+those losses; what the node knows (per client: channels, messages offered; per connection:
+the SDK's loss reports) :mod:`.clients` keeps, on status as ``foxglove_client.<id>.*`` and
+``foxglove_connection.<n>.*``.
 
 Commands: the client-publish capability takes the stop, the brake releases and the speed
 command (:mod:`.commands`); the services capability offers ``trigger_emergency_stop``,
@@ -178,7 +179,6 @@ class FoxgloveServer:
             "foxglove_messages": self.messages,
             "foxglove_queue_per_client": self.queue_messages,
             "foxglove_commands": self.commands,
-            "foxglove_loss_reports": self.clients.loss_reports,
         }
         if self.errors:
             out["foxglove_errors"] = self.errors
