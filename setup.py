@@ -68,7 +68,7 @@ setup(
         # optional because rosdep has no key for numba on Ubuntu 24.04 (docs/installation.md)
         "fast": ["numba"],
         # the node's Foxglove WebSocket server (foxglove.enabled); no rosdep key
-        # (docs/foxglove.md); 0.30.x: the per-client loss reports read its log lines
+        # (docs/foxglove.md); 0.30.x: the loss reports per connection read its log lines
         "foxglove": ["foxglove-sdk==0.30.*"],
         "test": ["pytest", "websockets"],
     },

@@ -4,7 +4,7 @@
 # matplotlib, pyarrow (Parquet tables), dask[distributed] (sweeps and Monte Carlo on a
 # cluster), numba (the model's compiled kernels), pytest, py-spy (the tests' stack dump of
 # a node that does not end), foxglove-sdk (the node's Foxglove WebSocket server,
-# foxglove.enabled; 0.30.x: its per-client loss reports are read from its log lines,
+# foxglove.enabled; 0.30.x: its loss reports per connection are read from its log lines,
 # docs/foxglove.md), websockets (the tests' and bench's independent Foxglove client),
 # pymodbus and asyncua (the node's Modbus/TCP and OPC UA gateways, docs/fieldbus.md; none of
 # these four has a rosdep key, so they are not in package.xml) and this package (editable).
