@@ -8,6 +8,7 @@ sample, so live and file must agree byte for byte, whatever the machine's load.
 from __future__ import annotations
 
 import json
+import logging
 import socket
 import struct
 import threading
@@ -18,6 +19,7 @@ from mcap.reader import make_reader
 from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
 
+from crane_brake_sim.foxglove import clients as K
 from crane_brake_sim.foxglove import commands as C
 from crane_brake_sim.recording import run_metadata as run_meta
 from crane_brake_sim.recording.mcap_ros2 import message_definition
@@ -25,6 +27,7 @@ from crane_brake_sim.ros import messages as M
 from crane_brake_sim.testing.foxglove_client import FoxgloveClient
 from crane_brake_sim.testing.harness import NodeProcess, reserve_domain, wait_for
 from crane_brake_sim.testing.sim import module_fixtures
+from crane_brake_sim.testing.timeouts import Timeouts
 
 WAIT_S = 120.0
 STOP = "/crane/emergency_stop"
@@ -79,6 +82,48 @@ def test_client_messages_decode_and_refuse():
                                ("/crane/status", "cdr", "")):
         with pytest.raises(C.Refused):
             C.check_advertised(table, topic, enc, schema)
+
+
+def _sdk_record(message: str, level=logging.INFO, name=K.SDK_LOGGER + ".server"):
+    return logging.LogRecord(name, level, "server.rs", 1, message, None, None)
+
+
+def test_client_book_counts_offers_per_client_and_loss_reports_per_connection():
+    counts = [0, 0, 0]
+    warnings = []
+    book = K.ClientBook({7: 0, 8: 1, 9: 2}, counts, warnings.append)
+    assert book.status() == {"foxglove_loss_reports": "unknown"}   # no line from the SDK yet
+    book.sdk_log(_sdk_record("Started server on 127.0.0.1:8765"))
+    book.sdk_log(_sdk_record("Registered client 127.0.0.1:5001"))
+    book.sdk_log(_sdk_record("Registered client 127.0.0.1:5002"))
+    book.subscribed(1, 7, +1)
+    book.subscribed(2, 8, +1)
+    counts[0] += 5
+    counts[1] += 3
+    book.sdk_log(_sdk_record("outbox for client 127.0.0.1:5002 full"))
+    book.sdk_log(_sdk_record("outbox for client 127.0.0.1:5999 full"))   # not registered
+    st = book.status()
+    assert st["foxglove_loss_reports"] == 2
+    assert (st["foxglove_client.1.channels"], st["foxglove_client.1.offered"]) == (1, 5)
+    assert (st["foxglove_client.2.channels"], st["foxglove_client.2.offered"]) == (1, 3)
+    assert (st["foxglove_connection.1"], st["foxglove_connection.1.loss_reports"]) \
+        == ("127.0.0.1:5001", 0)
+    assert (st["foxglove_connection.2"], st["foxglove_connection.2.loss_reports"]) \
+        == ("127.0.0.1:5002", 1)
+    assert len(warnings) == 2 and "connection 2 (127.0.0.1:5002)" in warnings[0]
+    book.sdk_log(_sdk_record("Invalid message from 127.0.0.1:5001: x", logging.ERROR))
+    assert warnings[-1] == "foxglove-sdk: Invalid message from 127.0.0.1:5001: x"
+    book.subscribed(1, 9, +1)       # a second channel, counted from its subscription on
+    counts[2] += 4
+    counts[0] += 1
+    book.subscribed(1, 7, -1)       # left: what it was offered there stays counted
+    counts[0] += 100
+    assert book.status()["foxglove_client.1.offered"] == 10
+    book.subscribed(1, 9, -1)
+    book.subscribed(2, 8, -1)
+    book.sdk_log(_sdk_record("Unregistered client 127.0.0.1:5001"))
+    book.sdk_log(_sdk_record("Unregistered client 127.0.0.1:5002"))
+    assert book.status() == {"foxglove_loss_reports": 2} and book.subscribed_clients() == 0
 
 
 # --------------------------------------------------------------------------- the node
@@ -176,6 +221,16 @@ def test_garbage_frames_and_refused_channels_leave_the_node_running(sim):
         c.publish(release, b"\x00\x01\x00\x00\x07")          # not a Bool
         c.wait(lambda: any("takes no messages" in s.get("message", "") for s in c.statuses),
                WAIT_S, "the server's word on the refused channel")
+        # subscriptions to a channel it already has, while the simulation publishes on it (the
+        # SDK answers them holding the client's lock the publishing thread takes)
+        c.subscribe(["/crane/shaft_torques"])
+        dup = threading.Thread(target=lambda: [c.subscribe(["/crane/shaft_torques"])
+                                               for _ in range(50)])
+        dup.start()
+        sim.step(20)
+        dup.join(WAIT_S)
+        c.wait(lambda: any("already subscribed" in s.get("message", "") for s in c.statuses),
+               WAIT_S, "the server's word on the repeated subscription")
     finally:
         c.close()
     with socket.create_connection(("127.0.0.1", int(_url(sim).rsplit(":", 1)[1])), 30) as raw:
@@ -249,6 +304,24 @@ def test_a_stalled_client_loses_only_its_own_messages(tmp_path):
                 "/crane/shaft_torques")[-3:]), WAIT_S, "the healthy client's samples")
             got = [ns for ns, _ in healthy.received("/crane/shaft_torques") if ns > start]
             assert len(got) == 8000 and got == sorted(got)     # it lost nothing
+            # on status: the SDK reported the stalled connection's losses, not the other's
+            conns = {_address(c): c for c in (healthy, stalled)}
+            st = wait_for(lambda: s.step() is not None and int(_connections(
+                _status(s), conns).get(stalled, {}).get("loss_reports", "0")) >= 1
+                and _status(s), Timeouts.resolve().service,
+                "the stalled connection's loss report on status")
+            by_conn = _connections(st, conns)
+            assert by_conn[healthy]["loss_reports"] == "0"
+            assert int(st["foxglove_loss_reports"]) >= 1
+            # both subscribed before the 80 steps: each offered at least what the healthy one
+            # got of them (it lost nothing)
+            sent = sum(1 for t in topics for ns, _ in healthy.received(t) if ns > start)
+            assert sent >= 8000 * 9
+            offered = {k: v for k, v in st.items() if k.startswith("foxglove_client.")
+                       and k.endswith(".offered")}
+            assert len(offered) == 2 and all(int(v) >= sent for v in offered.values())
+            assert [v for k, v in st.items() if k.startswith("foxglove_client.")
+                    and k.endswith(".channels")] == [str(len(topics))] * 2
             stalled.resume()
             stalled.wait(lambda: any(ns >= end for ns, _ in stalled.received(
                 "/crane/shaft_torques")[-3:]), WAIT_S, "the stalled client catching up")
@@ -258,6 +331,22 @@ def test_a_stalled_client_loses_only_its_own_messages(tmp_path):
         finally:
             healthy.close()
             stalled.close()
+
+
+def _address(client) -> str:
+    host, port = client.ws.socket.getsockname()[:2]
+    return f"{host}:{port}"
+
+
+def _connections(status: dict, clients: dict) -> dict:
+    """{client: {"connected_s": ..., "loss_reports": ...}} from status, each client found by
+    its address (``foxglove_connection.<n>``)."""
+    out = {}
+    for key, value in status.items():
+        if key.startswith("foxglove_connection.") and value in clients:
+            out[clients[value]] = {field: status.get(f"{key}.{field}")
+                                   for field in ("connected_s", "loss_reports")}
+    return out
 
 
 def test_a_taken_port_fails_at_start_naming_it(tmp_path):
