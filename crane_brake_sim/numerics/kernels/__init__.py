@@ -1,51 +1,61 @@
-"""Compiled kernels (numba) of the segment loop's hottest numerics, where numba is installed.
+"""Compiled kernels of the segment loop's hottest numerics, written once, compiled two ways.
 
 A braking run is tens of segments of constant mode, and each segment made a few hundred
 small numpy calls, so the run's time was mostly call overhead, not arithmetic. Each kernel
-here does in one compiled call what was a dozen or more numpy calls: a segment's whole chunk
-loop (scan_segment: each chunk of the event grid evaluated in closed form, its first
-upward zero crossing and the crossing's roots, the grid quantities and the samples), a
-segment's projection onto the modes and its program coefficients, a taut segment's end
-(finish_segment: end state, values and slopes at its ends, its extrema), its telemetry
-written into the run's arrays (telemetry_into), the outcome limits, and the grid extrema
-and the refinement and settling of the extremum candidates of an advance_to
-(refine_candidates). Each computes what the numpy code next to its caller computes, to
-round-off (test/test_kernels.py runs every shipped scenario both ways).
+does in one compiled call what was a dozen or more numpy calls: a segment's whole chunk
+loop (scan_segment), a segment's projection onto the modes and its program coefficients, a
+taut segment's end (finish_segment), its telemetry written into the run's arrays
+(telemetry_into), the outcome limits, and the grid extrema and the refinement and settling
+of the extremum candidates (refine_candidates); run_segment does a whole taut segment.
 
 The kernels are grouped by concern: evaluation.py (the closed form on grids and at
 instants), extrema.py (the exact extrema), segment.py (one segment's loop, end, samples,
-friction states, and a whole taut segment); jit.py compiles them, warmup.py loads them.
+friction states, and a whole taut segment); jit.py's ``compiled`` decorates and records
+them, warmup.py calls each on small inputs of the model's types, constants.py holds the
+constants the callers use.
 
-numba is optional (jit.py): without it, or with CRANE_BRAKE_SIM_KERNELS=numpy in the
-environment, ``ENABLED`` is False and the callers use their numpy code. Compiled code is
-cached on disk (numba's cache=True, next to the modules or in the user's cache directory),
-so only the first process after an install compiles; :func:`warm_up` loads the kernels
-before a time-critical first use (the simulator's constructor and the node's look-ahead
-child call it).
+How they are compiled (CRANE_BRAKE_SIM_KERNELS chooses; docs/numerics.md):
+
+- ``aot`` (the default): one extension module compiled ahead of time by numba.pycc
+  (build.py) from the same source, kept in the user's cache (cache.py) and loaded without
+  importing numba (about 0.05 s, where importing numba and loading its cached JIT kernels
+  takes about 1 s of a single CLI run). Built at first use when missing (a subprocess,
+  under a file lock), or ahead of time by ``python -m crane_brake_sim.numerics.kernels.build``
+  (tools/install.sh runs it). Where the build fails (no C compiler, a numba without pycc)
+  a warning names why, once, and the JIT kernels are used.
+- ``jit``: numba's JIT with its disk cache (cache=True), in each process.
+- ``numpy``: the callers' numpy code (``ENABLED`` is False), until it is removed.
+
+The kernels are this package's attributes (``kernels.eval_grid``), bound at first use to the
+chosen implementation; :func:`use` switches it (the tests compare both).
 """
 from __future__ import annotations
 
+import importlib.util
+import os
+import subprocess
+import sys
 import warnings
+from pathlib import Path
 
-from . import warmup
-from .evaluation import (bind_stacked, column_root, eval_grid, first_crossing,
-                         modal_point, point_values, project_segment, scan_chunk, shared_columns)
-from .extrema import (end_values, grid_extrema, pack_brackets, quantities_into,
-                      refine_candidates, segment_extrema, settle_candidates)
-from .jit import AVAILABLE, numba  # (kernels.numba: the version the benchmarks report)
-from .segment import (REVERSE, SLIP, STICK, end_state, finish_segment,
-                      resolve_friction, run_segment, scan_segment, telemetry_into,
-                      within_limits)
+from . import cache
+from .constants import REVERSE, SLIP, STICK
 
-__all__ = ["AVAILABLE", "ENABLED", "REVERSE", "numba", "SLIP", "STICK", "bind_stacked", "column_root",
-           "end_state", "end_values", "eval_grid", "finish_segment", "first_crossing",
-           "grid_extrema", "modal_point", "pack_brackets", "point_values", "project_segment",
-           "quantities_into", "refine_candidates", "resolve_friction", "run_segment",
-           "scan_chunk", "scan_segment", "segment_extrema", "set_enabled", "settle_candidates",
-           "shared_columns", "telemetry_into", "warm_up", "within_limits"]
+CHOICES = ("aot", "jit", "numpy")
+_choice = os.environ.get("CRANE_BRAKE_SIM_KERNELS", "").strip().lower() or "aot"
+if _choice not in CHOICES:
+    warnings.warn(f"crane_brake_sim: CRANE_BRAKE_SIM_KERNELS={_choice!r} is not one of "
+                  f"{', '.join(CHOICES)}; using aot", RuntimeWarning, stacklevel=2)
+    _choice = "aot"
+if _choice == "aot" and os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
+    _choice = "jit"  # (numba's pure-Python debugging: the kernels run as Python)
+_SUBMODULES = {path.stem for path in Path(__file__).parent.glob("*.py")}
 
+AVAILABLE = _choice != "numpy" and importlib.util.find_spec("numba") is not None
 ENABLED = AVAILABLE  # the callers' switch (set_enabled: tests compare both paths)
-_warm = False
+_implementation = None  # the loaded kernels: the compiled module, or jit.KERNELS's namespace
+_kind = None            # "aot" or "jit": how they were compiled
+_bound: set[str] = set()  # the kernel names bound as this package's attributes
 
 
 def set_enabled(on: bool) -> bool:
@@ -58,21 +68,94 @@ def set_enabled(on: bool) -> bool:
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) every kernel now, on small inputs of the types the
-    model passes, so that the first braking segment does not wait for it: about 0.3 s from
-    the cache, several seconds the first time after an install. Once per process."""
-    global _warm
-    if not ENABLED or _warm:
-        return
-    _warm = True
+    """Load every kernel now (the compiled module, or numba's JIT kernels compiled or loaded
+    from its cache on small inputs), so that the first braking segment does not wait for it.
+    Once per process."""
+    if ENABLED and _implementation is None:
+        _load()
+
+
+def kind() -> str | None:
+    """How the loaded kernels were compiled: "aot", "jit", or None (not loaded yet)."""
+    return _kind
+
+
+def use(how: str) -> str | None:
+    """Load the kernels compiled ``how`` ("aot" or "jit"; "aot" falls back to "jit" with a
+    warning where it cannot be built) and bind them; returns the previous kind."""
+    global _choice
+    if how not in ("aot", "jit"):
+        raise ValueError(f"kernels.use: {how!r} is not 'aot' or 'jit'")
+    previous = _kind
+    _choice = how
+    _load()
+    return previous
+
+
+def _load() -> None:
+    global _implementation, _kind
+    if _choice == "aot":
+        module, why = _load_compiled()
+        if module is not None:
+            _bind(module, "aot")
+            return
+        warnings.warn(f"crane_brake_sim: the ahead-of-time kernels are not available ({why}); "
+                      "using numba's JIT kernels (CRANE_BRAKE_SIM_KERNELS=jit chooses them "
+                      "without trying)", RuntimeWarning, stacklevel=3)
+    from types import SimpleNamespace
+
+    from . import jit, warmup
     try:
-        _compile_all()
+        warmup.compile_all()
     except Exception as exc:  # noqa: BLE001 - a numba that cannot compile them: numpy code
         set_enabled(False)
         warnings.warn(f"crane_brake_sim: the compiled kernels are not available ({exc!r}); "
-                      "the model runs its numpy code", RuntimeWarning, stacklevel=2)
+                      "the model runs its numpy code", RuntimeWarning, stacklevel=3)
+    _bind(SimpleNamespace(**jit.KERNELS), "jit")
 
 
+def _bind(implementation, how: str) -> None:
+    global _implementation, _kind
+    for name in _bound:
+        globals().pop(name, None)
+    _bound.clear()
+    _implementation, _kind = implementation, how
 
-def _compile_all() -> None:
-    warmup.compile_all()
+
+def _load_compiled():
+    """(the compiled module, None), or (None, why not): built first where missing or stale."""
+    root = cache.cache_root()
+    key = cache.cache_key()
+    directory = root / key
+    why = cache.problem(directory, key)
+    if why is not None:
+        build = subprocess.run([sys.executable, "-m", f"{__name__}.build", "--cache", str(root)],
+                               capture_output=True, text=True, check=False)
+        if build.returncode != 0:
+            last = (build.stderr.strip().splitlines() or ["no message"])[-1]
+            return None, f"its build failed: {last}"
+        why = cache.problem(directory, key)
+        if why is not None:
+            return None, f"the built module is not loadable: {why}"
+    try:
+        return cache.load(directory), None
+    except ImportError as exc:
+        return None, f"the built module does not import: {exc}"
+
+
+def __getattr__(name: str):
+    """A kernel, bound at first use from the loaded implementation (PEP 562)."""
+    if name.startswith("__") or name in _SUBMODULES:  # (a submodule not imported yet)
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    if name == "numba":  # (the version the benchmarks report: imports numba)
+        import numba
+        return numba
+    if _implementation is None:
+        _load()
+    try:
+        kernel = getattr(_implementation, name)
+    except AttributeError:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    globals()[name] = kernel
+    _bound.add(name)
+    return kernel

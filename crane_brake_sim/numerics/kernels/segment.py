@@ -9,6 +9,7 @@ import numpy as np
 from ..tolerances import EIGHT_EPS
 from .evaluation import bind_stacked, column_root, point_values, project_segment, scan_chunk
 from .extrema import end_values, quantities_into, segment_extrema
+from .constants import REVERSE, SLIP, STICK
 from .jit import compiled
 
 
@@ -285,8 +286,6 @@ def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slop
             body_speed_rad_s[i, b] = Yt[w0 + b, k] * own[b]
 
 
-# the friction-state changes resolve_friction reports (simulator._resolve_modes records them)
-SLIP, STICK, REVERSE = 1, 2, 3
 
 
 @compiled
