@@ -2,11 +2,16 @@
 
 Python start to exit, median of N, for ``crane-brake-sim --help``, ``COMMAND --help`` of every
 command, and ``simulate config/scenarios/scenario_a.yaml`` (until held, default settle) with
-the compiled kernels and with ``CRANE_BRAKE_SIM_KERNELS=numpy`` (numerics/kernels.py: the
-variable set to ``numpy`` makes the kernels module refuse numba). ``python -c pass`` (the
-interpreter and the environment's site packages) is measured alongside as the floor.
+the kernels compiled ahead of time (``CRANE_BRAKE_SIM_KERNELS=aot``, the default: the module
+in the user's cache, built first by ``python -m crane_brake_sim.numerics.kernels.build``),
+with numba's JIT kernels (``=jit``: numba imported, its cached kernels loaded) and with the
+numpy path (``=numpy``, until it is removed). ``python -c pass`` (the interpreter and the
+environment's site packages) is measured alongside as the floor. Each run's peak resident
+memory (the child's ru_maxrss) and the 1-minute load average are kept with its time.
 
-    .venv/bin/python bench/cli_startup.py [--runs 7] [--base DIR] [--out FILE]
+    .venv/bin/python bench/cli_startup.py [--runs 7] [--only TEXT] [--base DIR] [--out FILE]
+
+``--only TEXT``: only the cases whose name contains TEXT (e.g. ``simulate``) and the floor.
 
 ``--base DIR``: also run the tool from the source tree DIR (for example ``git archive 72ae0b9
 | tar -x -C DIR``), paired with this tree: each repetition runs both, in alternating order,
@@ -37,8 +42,9 @@ LAUNCHER = ("import sys; sys.path.insert(0, sys.argv.pop(1)); "
 COMMANDS = ("simulate", "sweep", "montecarlo", "worstcase", "report", "plot", "watch", "stop",
             "reset")
 SCENARIO = str(REPO / "config" / "scenarios" / "scenario_a.yaml")
-TARGETS_S = {"--help": 0.25, "simulate scenario_a (compiled kernels)": 0.6,
-             "simulate scenario_a (numpy)": 0.6}
+AOT, JIT, NUMPY = ("simulate scenario_a (aot kernels)", "simulate scenario_a (jit kernels)",
+                   "simulate scenario_a (numpy)")
+TARGETS_S = {"--help": 0.25, AOT: 0.6}
 
 
 NOTES = ("Whole process, python start to exit (stdout to /dev/null), median of the counted "
@@ -53,24 +59,27 @@ def cases() -> list[tuple[str, list[str], dict[str, str]]]:
     """(name, arguments, environment changes) of every measured command line."""
     out = [("python -c pass", [], {}), ("--help", ["--help"], {})]
     out += [(f"{c} --help", [c, "--help"], {}) for c in COMMANDS]
-    out += [("simulate scenario_a (compiled kernels)", ["simulate", SCENARIO], {}),
-            ("simulate scenario_a (numpy)", ["simulate", SCENARIO],
-             {"CRANE_BRAKE_SIM_KERNELS": "numpy"})]
+    out += [(name, ["simulate", SCENARIO], {"CRANE_BRAKE_SIM_KERNELS": how})
+            for name, how in ((AOT, "aot"), (JIT, "jit"), (NUMPY, "numpy"))]
     return out
 
 
-def run_once(tree: Path, args: list[str], env_changes: dict[str, str]) -> float:
+def run_once(tree: Path, args: list[str], env_changes: dict[str, str]) -> tuple[float, float]:
+    """(wall time in s, peak resident memory in MB) of one whole process."""
     env = {k: v for k, v in os.environ.items() if k != "CRANE_BRAKE_SIM_KERNELS"}
     env.update(env_changes)
     argv = ([sys.executable, "-c", "pass"] if not args else
             [sys.executable, "-c", LAUNCHER, str(tree), *args])
     t0 = time.perf_counter()
-    done = subprocess.run(argv, cwd=REPO, env=env, stdout=subprocess.DEVNULL,
-                          stderr=subprocess.PIPE, text=True)
+    child = subprocess.Popen(argv, cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.PIPE, text=True)
+    stderr = child.stderr.read()
+    _, status, usage = os.wait4(child.pid, 0)
     wall = time.perf_counter() - t0
-    if done.returncode != 0:
-        raise SystemExit(f"{tree}: {' '.join(args)} exited {done.returncode}:\n{done.stderr}")
-    return wall
+    child.returncode = os.waitstatus_to_exitcode(status)
+    if child.returncode != 0:
+        raise SystemExit(f"{tree}: {' '.join(args)} exited {child.returncode}:\n{stderr}")
+    return wall, usage.ru_maxrss / 1024
 
 
 def import_profile(tree: Path, args: list[str], env_changes: dict[str, str], top: int = 12):
@@ -93,14 +102,17 @@ def import_profile(tree: Path, args: list[str], env_changes: dict[str, str], top
     return [{"module": name, "cumulative_ms": round(us / 1000, 1)} for us, name in rows[:top]]
 
 
-def summary(samples: list[float]) -> dict:
+def summary(samples: list[float], rss: list[float], load: list[float]) -> dict:
     return {"median_s": round(statistics.median(samples), 4), "min_s": round(min(samples), 4),
-            "max_s": round(max(samples), 4), "samples_s": [round(s, 4) for s in samples]}
+            "max_s": round(max(samples), 4), "samples_s": [round(s, 4) for s in samples],
+            "peak_rss_MB_median": round(statistics.median(rss), 1),
+            "load_average_1min": [round(x, 2) for x in load]}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=7, help="counted runs per case (default 7)")
+    ap.add_argument("--only", default="", help="only the cases whose name contains this")
     ap.add_argument("--base", type=Path, help="a second source tree, run paired with this one")
     ap.add_argument("--base-label", default="",
                     help="what --base is, for the results (e.g. 'commit 72ae0b9')")
@@ -112,14 +124,19 @@ def main(argv=None) -> int:
             ap.error(f"--base {args.base}: not a crane_brake_sim source tree")
         trees = {"base": args.base.resolve(), "this tree": REPO}
     load_before = list(os.getloadavg())
-    samples = {(case, tree): [] for case, _, _ in cases() for tree in trees}
+    chosen = [c for c in cases() if args.only in c[0] or not c[1]]
+    samples = {(case, tree): [] for case, _, _ in chosen for tree in trees}
+    rss = {key: [] for key in samples}
+    loads = {key: [] for key in samples}
     for rep in range(args.runs + 1):
         order = list(trees) if rep % 2 == 0 else list(reversed(trees))
-        for case, case_args, env in cases():
+        for case, case_args, env in chosen:
             for tree in order:
-                wall = run_once(trees[tree], case_args, env)
+                wall, peak = run_once(trees[tree], case_args, env)
                 if rep:  # the first repetition warms the caches
                     samples[case, tree].append(wall)
+                    rss[case, tree].append(peak)
+                    loads[case, tree].append(os.getloadavg()[0])
         print(f"repetition {rep}/{args.runs} done", file=sys.stderr)
 
     result = {"runs": args.runs, "trees": {k: str(v) for k, v in trees.items()},
@@ -127,9 +144,11 @@ def main(argv=None) -> int:
               "load_average_at_start": [round(x, 2) for x in load_before], "cases": {}}
     print(f"{'case':42s}" + "".join(f"{t:>14s}" for t in trees)
           + ("      base/this (paired)" if args.base else ""))
-    for case, _, _ in cases():
-        entry = {tree: summary(samples[case, tree]) for tree in trees}
-        line = f"{case:42s}" + "".join(f"{entry[t]['median_s']:13.3f}s" for t in trees)
+    for case, _, _ in chosen:
+        entry = {tree: summary(samples[case, tree], rss[case, tree], loads[case, tree])
+                 for tree in trees}
+        line = f"{case:42s}" + "".join(f"{entry[t]['median_s']:8.3f}s {entry[t]['peak_rss_MB_median']:4.0f}MB"
+                                       for t in trees)
         if args.base:
             ratios = [b / t for b, t in zip(samples[case, "base"], samples[case, "this tree"])]
             entry["paired_ratio_base_over_this"] = round(statistics.median(ratios), 3)
@@ -142,15 +161,18 @@ def main(argv=None) -> int:
         result["cases"][case] = entry
         print(line)
     result["slowest_imports_this_tree"] = {
-        case: import_profile(REPO, case_args, env) for case, case_args, env in cases()
+        case: import_profile(REPO, case_args, env) for case, case_args, env in chosen
         if case in TARGETS_S}
-    for tree in trees:  # the compiled kernels against the numpy path, paired within a tree
-        compiled = samples["simulate scenario_a (compiled kernels)", tree]
-        numpy_path = samples["simulate scenario_a (numpy)", tree]
-        ratio = statistics.median(c / n for c, n in zip(compiled, numpy_path))
-        result.setdefault("compiled_over_numpy_paired", {})[tree] = round(ratio, 3)
-        print(f"{tree}: simulate with the compiled kernels / with numpy (paired median) "
-              f"{ratio:.2f}")
+    for tree in trees:  # the ways of compiling against each other, paired within a tree
+        for name, (one, other) in {"aot_over_numpy_paired": (AOT, NUMPY),
+                                   "aot_over_jit_paired": (AOT, JIT),
+                                   "jit_over_numpy_paired": (JIT, NUMPY)}.items():
+            if (one, tree) not in samples or (other, tree) not in samples:
+                continue
+            ratio = statistics.median(a / b for a, b in zip(samples[one, tree],
+                                                            samples[other, tree]))
+            result.setdefault(name, {})[tree] = round(ratio, 3)
+            print(f"{tree}: {name} (median of the paired ratios) {ratio:.2f}")
     _results.write("cli_startup", result, args.out)
     return 0
 
