@@ -1,9 +1,12 @@
 """Benchmark: what the compiled kernels cost and bring per process (the one-implementation
 question of docs/architecture.md, "The numerics core").
 
-Starts fresh processes alternately on the compiled path (numba) and the numpy path
-(CRANE_BRAKE_SIM_KERNELS=numpy), each pinned to one core, and measures in each: importing
-numpy + scipy, importing numba, loading the cached kernels (kernels.warm_up), the first run
+Starts fresh processes in turn on the kernels compiled ahead of time
+(CRANE_BRAKE_SIM_KERNELS=aot: the module in the user's cache, numba not imported), on
+numba's JIT kernels (=jit) and on the numpy path (=numpy, until it is removed), each pinned
+to one core, and measures in each: importing numpy + scipy, importing the kernels package,
+loading the kernels (kernels.warm_up: the compiled module, or numba and its cached JIT
+kernels), the first run
 of scenario A until held (what a single ``crane-brake-sim simulate`` computes), the warm
 runs after it (the same crane again: a study, a HIL rig's reset) and the process's peak
 resident memory. Prints the medians and writes them to bench/results/kernel_cost.json.
@@ -49,7 +52,8 @@ for _ in range(runs):
     a = time.perf_counter()
     simulate(cfg, until_held=True)
     warm.append(time.perf_counter() - a)
-print(json.dumps({"compiled": bool(kernels.ENABLED), "numpy_scipy_import_s": t1 - t0,
+print(json.dumps({"compiled": bool(kernels.ENABLED), "kind": getattr(kernels, "kind", lambda: None)(),
+                  "numba_imported": "numba" in sys.modules, "numpy_scipy_import_s": t1 - t0,
                   "numba_and_kernels_import_s": t2 - t1, "kernels_load_s": t3 - t2,
                   "first_run_s": t5 - t4, "warm_run_s": statistics.median(warm),
                   "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
@@ -67,7 +71,9 @@ def main(argv=None):
     ap.add_argument("--out", default=None, help="default bench/results/kernel_cost.json")
     args = ap.parse_args(argv)
     pin = ["taskset", "-c", str(args.core)] if shutil.which("taskset") else []
-    paths = {"compiled": (ROOT, {}), "numpy": (ROOT, {"CRANE_BRAKE_SIM_KERNELS": "numpy"})}
+    paths = {"aot": (ROOT, {"CRANE_BRAKE_SIM_KERNELS": "aot"}),
+             "jit": (ROOT, {"CRANE_BRAKE_SIM_KERNELS": "jit"}),
+             "numpy": (ROOT, {"CRANE_BRAKE_SIM_KERNELS": "numpy"})}
     if args.other:
         paths["other compiled"] = (Path(args.other).resolve(), {})
     samples: dict = {name: [] for name in paths}
@@ -80,22 +86,33 @@ def main(argv=None):
             done = subprocess.run(pin + [sys.executable, "-c", CHILD, str(tree),
                                          str(args.warm_runs)],
                                   env=env, capture_output=True, text=True, check=True)
-            samples[name].append(json.loads(done.stdout.strip().splitlines()[-1]))
+            row = json.loads(done.stdout.strip().splitlines()[-1])
+            row["load_average_1min"] = os.getloadavg()[0]
+            samples[name].append(row)
     result = {"this": _results.context()["commit"], "other": args.other, "rounds": args.rounds, "warm_runs": args.warm_runs, "scenario": "scenario_a",
               "until_held": True}
     for name, rows in samples.items():
         assert all(r["compiled"] == (name != "numpy") for r in rows), name
+        if name in ("aot", "jit"):  # (not the fallback: the kind asked for)
+            assert all(r["kind"] == name for r in rows), (name, [r["kind"] for r in rows])
         med = {key: statistics.median(r[key] for r in rows) for key in rows[0]
-               if key != "compiled"}
+               if not isinstance(rows[0][key], (bool, str, type(None)))}
+        med["numba_imported"] = any(r["numba_imported"] for r in rows)
+        med["load_average_1min_each"] = [round(r["load_average_1min"], 2) for r in rows]
         result[name] = med
-        print(f"{name:15s} " + "  ".join(f"{k} {v:.3f}" for k, v in med.items()))
-    c, n = result["compiled"], result["numpy"]
-    result["warm_run_speedup"] = n["warm_run_s"] / c["warm_run_s"]
-    result["process_overhead_s"] = (c["numba_and_kernels_import_s"] + c["kernels_load_s"]
-                                    - n["numba_and_kernels_import_s"])
-    print(f"compiled warm runs {result['warm_run_speedup']:.2f}x faster; the compiled path "
-          f"costs {result['process_overhead_s']:.2f} s and "
-          f"{c['peak_rss_MB'] - n['peak_rss_MB']:.0f} MB more per process")
+        print(f"{name:15s} " + "  ".join(f"{k} {v:.3f}" for k, v in med.items()
+                                        if isinstance(v, float)))
+    n = result["numpy"]
+    for name in ("aot", "jit"):
+        c = result[name]
+        c["warm_run_speedup_over_numpy"] = n["warm_run_s"] / c["warm_run_s"]
+        c["process_overhead_over_numpy_s"] = (c["numba_and_kernels_import_s"]
+                                              + c["kernels_load_s"]
+                                              - n["numba_and_kernels_import_s"])
+        print(f"{name}: warm runs {c['warm_run_speedup_over_numpy']:.2f}x faster than numpy; "
+              f"loading costs {c['process_overhead_over_numpy_s']:.2f} s and "
+              f"{c['peak_rss_MB'] - n['peak_rss_MB']:.0f} MB more per process")
+    result["aot_warm_run_over_jit"] = result["aot"]["warm_run_s"] / result["jit"]["warm_run_s"]
     _results.write("kernel_cost", result, args.out)
 
 

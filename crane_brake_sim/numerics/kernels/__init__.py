@@ -56,6 +56,7 @@ ENABLED = AVAILABLE  # the callers' switch (set_enabled: tests compare both path
 _implementation = None  # the loaded kernels: the compiled module, or jit.KERNELS's namespace
 _kind = None            # "aot" or "jit": how they were compiled
 _bound: set[str] = set()  # the kernel names bound as this package's attributes
+_warm = False
 
 
 def set_enabled(on: bool) -> bool:
@@ -71,7 +72,20 @@ def warm_up() -> None:
     """Load every kernel now (the compiled module, or numba's JIT kernels compiled or loaded
     from its cache on small inputs), so that the first braking segment does not wait for it.
     Once per process."""
-    if ENABLED and _implementation is None:
+    global _warm
+    if not ENABLED or _warm:
+        return
+    _warm = True
+    try:
+        _compile_all()
+    except Exception as exc:  # noqa: BLE001 - a numba that cannot compile them: numpy code
+        set_enabled(False)
+        warnings.warn(f"crane_brake_sim: the compiled kernels are not available ({exc!r}); "
+                      "the model runs its numpy code", RuntimeWarning, stacklevel=2)
+
+
+def _compile_all() -> None:
+    if _implementation is None:
         _load()
 
 
@@ -83,17 +97,17 @@ def kind() -> str | None:
 def use(how: str) -> str | None:
     """Load the kernels compiled ``how`` ("aot" or "jit"; "aot" falls back to "jit" with a
     warning where it cannot be built) and bind them; returns the previous kind."""
-    global _choice
+    global _choice, _warm
     if how not in ("aot", "jit"):
         raise ValueError(f"kernels.use: {how!r} is not 'aot' or 'jit'")
     previous = _kind
     _choice = how
     _load()
+    _warm = True
     return previous
 
 
 def _load() -> None:
-    global _implementation, _kind
     if _choice == "aot":
         module, why = _load_compiled()
         if module is not None:
@@ -105,12 +119,7 @@ def _load() -> None:
     from types import SimpleNamespace
 
     from . import jit, warmup
-    try:
-        warmup.compile_all()
-    except Exception as exc:  # noqa: BLE001 - a numba that cannot compile them: numpy code
-        set_enabled(False)
-        warnings.warn(f"crane_brake_sim: the compiled kernels are not available ({exc!r}); "
-                      "the model runs its numpy code", RuntimeWarning, stacklevel=3)
+    warmup.compile_all()
     _bind(SimpleNamespace(**jit.KERNELS), "jit")
 
 
