@@ -7,11 +7,12 @@ crane run again, its modes and model kept from the run before), then compares th
 T_s4 and the rope force with a tight-tolerance solve_ivp Radau reference computed here
 (bench/reference.py). Prints the figures and writes them to bench/results/model_speed.json.
 
-    .venv/bin/python bench/model_speed.py [--repeat 21] [--rtol 1e-9] [--numpy]
+    .venv/bin/python bench/model_speed.py [--repeat 21] [--rtol 1e-9] [--jit | --numpy]
 
-With numba installed the model runs its compiled kernels (crane_brake_sim/numerics/
-kernels.py); --numpy measures the numpy code instead (CRANE_BRAKE_SIM_KERNELS=numpy), and
-writes bench/results/model_speed_numpy.json unless --out says otherwise.
+The model runs its kernels compiled ahead of time (crane_brake_sim/numerics/kernels/, the
+default); --jit measures numba's JIT kernels of the same source instead
+(CRANE_BRAKE_SIM_KERNELS=jit, writes bench/results/model_speed_jit.json), --numpy the numpy
+code (CRANE_BRAKE_SIM_KERNELS=numpy, model_speed_numpy.json), unless --out says otherwise.
 
 The package keeps freed heap memory in the process (crane_brake_sim/heap.py); run with
 CRANE_BRAKE_SIM_KEEP_HEAP=0 to measure without (each repeated run then page-faults).
@@ -22,8 +23,9 @@ import os
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"  # one core, as the target says (set before numpy loads)
-if "--numpy" in __import__("sys").argv:  # (before the package decides on its kernels)
-    os.environ["CRANE_BRAKE_SIM_KERNELS"] = "numpy"
+for _how in ("numpy", "jit"):  # (before the package decides on its kernels)
+    if f"--{_how}" in __import__("sys").argv:
+        os.environ["CRANE_BRAKE_SIM_KERNELS"] = _how
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -60,15 +62,22 @@ def main(argv=None):
                     help="simulated seconds of the Radau reference (the peaks occur before)")
     ap.add_argument("--numpy", action="store_true",
                     help="the numpy code, not the compiled kernels (numba)")
+    ap.add_argument("--jit", action="store_true",
+                    help="numba's JIT kernels, not those compiled ahead of time")
     ap.add_argument("--out", default=None,
                     help="default bench/results/model_speed.json (model_speed_numpy.json)")
     args = ap.parse_args(argv)
     if args.out is None:
-        args.out = str(HERE / "results" / ("model_speed_numpy.json" if args.numpy
-                                           else "model_speed.json"))
+        args.out = str(HERE / "results" / ("model_speed_numpy.json" if args.numpy else
+                                           "model_speed_jit.json" if args.jit else
+                                           "model_speed.json"))
+    kernels.warm_up()
+    from importlib.metadata import version
     results = {"machine": platform.processor() or platform.machine(), "python": platform.python_version(),
                "numpy": np.__version__, "heap_kept": process.HEAP_KEPT,
-               "kernels": "numba " + kernels.numba.__version__ if kernels.ENABLED else "numpy",
+               "kernels": (f"numba {version('numba')} {kernels.kind()}" if kernels.ENABLED
+                           else "numpy"),
+               "load_average_at_start": list(os.getloadavg()),
                "scenarios": {}}
     print(f"model code: {results['kernels']}")
     names = ("scenario_a", "scenario_b")
@@ -147,6 +156,7 @@ def main(argv=None):
         print(f"  max |difference| of the sampled histories: shaft torque "
               f"{row['max_abs_trace_error']['shaft_torque_Nm']:.3f} N m, rope force "
               f"{row['max_abs_trace_error']['rope_force_N']:.1f} N")
+    results["load_average_at_end"] = list(os.getloadavg())
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2))

@@ -12,11 +12,19 @@ all rounds and writes them to bench/results/model_speed_paired.json.
 
 Each tree is put first on sys.path of its process, so the other tree needs no install
 (this checkout's .venv serves both; its numba compiles the older kernels where it has any).
+
+``--this-kernels`` / ``--other-kernels`` set CRANE_BRAKE_SIM_KERNELS for one side (aot,
+jit or numpy): the kernels compiled ahead of time against numba's JIT kernels of the same
+tree, for example, in the same minutes:
+
+    .venv/bin/python bench/model_speed_paired.py . --other-kernels jit --this-kernels aot \
+        --out bench/results/model_speed_aot_vs_jit.json
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import statistics
 import subprocess
@@ -56,6 +64,9 @@ for name in ("scenario_a", "scenario_b"):
             simulate(cfg, duration_s=duration)
             cpu.append(time.process_time() - t0)
         out[f"{name} {duration:g} s"] = cpu
+from crane_brake_sim.numerics import kernels
+out["kernels"] = getattr(kernels, "kind", lambda: None)() or ("numba" if kernels.ENABLED else "numpy")
+out["load_average_1min"] = os.getloadavg()[0]
 print(json.dumps(out))
 """
 
@@ -78,19 +89,35 @@ def main(argv=None):
                     help="the other code's commit, where its tree is no git checkout "
                          "(e.g. a git archive export)")
     ap.add_argument("--this-commit", default=None, help="likewise for this code's tree")
+    ap.add_argument("--other-kernels", default=None, choices=("aot", "jit", "numpy"),
+                    help="CRANE_BRAKE_SIM_KERNELS of the other code's processes")
+    ap.add_argument("--this-kernels", default=None, choices=("aot", "jit", "numpy"),
+                    help="CRANE_BRAKE_SIM_KERNELS of this code's processes")
     args = ap.parse_args(argv)
-    trees = [str(Path(args.other).resolve()), str(Path(args.this).resolve())]
+    other, this = "other", "this"
+    trees = {other: str(Path(args.other).resolve()), this: str(Path(args.this).resolve())}
+    chosen = {other: args.other_kernels, this: args.this_kernels}
     pin = ["taskset", "-c", str(args.core)] if shutil.which("taskset") else []
-    cpu: dict = {tree: {} for tree in trees}
+    cpu: dict = {side: {} for side in trees}
+    facts: dict = {side: {"kernels": set(), "load_average_1min": []} for side in trees}
     for rnd in range(args.rounds):
-        for tree in (trees if rnd % 2 == 0 else trees[::-1]):
-            done = subprocess.run(pin + [sys.executable, "-c", CHILD, tree, str(args.runs)],
-                                  capture_output=True, text=True, check=True)
-            for key, values in json.loads(done.stdout).items():
-                cpu[tree].setdefault(key, []).extend(values)
-    other, this = trees
-    label = {other: args.other_commit or _commit(Path(other)),
-             this: args.this_commit or _commit(Path(this))}
+        for side in ([other, this] if rnd % 2 == 0 else [this, other]):
+            env = {k: v for k, v in os.environ.items() if k != "CRANE_BRAKE_SIM_KERNELS"}
+            if chosen[side]:
+                env["CRANE_BRAKE_SIM_KERNELS"] = chosen[side]
+            done = subprocess.run(pin + [sys.executable, "-c", CHILD, trees[side],
+                                         str(args.runs)],
+                                  capture_output=True, text=True, check=True, env=env)
+            row = json.loads(done.stdout)
+            facts[side]["kernels"].add(row.pop("kernels"))
+            facts[side]["load_average_1min"].append(round(row.pop("load_average_1min"), 2))
+            for key, values in row.items():
+                cpu[side].setdefault(key, []).extend(values)
+    label = {other: args.other_commit or _commit(Path(trees[other])),
+             this: args.this_commit or _commit(Path(trees[this]))}
+    for side in trees:
+        if chosen[side]:
+            label[side] += f" ({chosen[side]})"
     rows = {}
     for key in cpu[other]:
         a, b = statistics.median(cpu[other][key]), statistics.median(cpu[this][key])
@@ -98,9 +125,10 @@ def main(argv=None):
                      "this_real_time_factor": float(key.split()[1]) / b}
         print(f"{key}: {label[other]} {a * 1e3:.2f} ms -> {label[this]} "
               f"{b * 1e3:.2f} ms ({(b / a - 1) * 100:+.1f} %, {a / b:.2f}x faster)")
-    result = {"other": {"tree": other, "commit": label[other]},
-              "this": {"tree": this, "commit": label[this]},
-              "rounds": args.rounds, "runs_per_round": args.runs, "medians": rows}
+    result = {side: {"tree": trees[side], "commit": label[side],
+                     "kernels": sorted(facts[side]["kernels"]),
+                     "load_average_1min": facts[side]["load_average_1min"]} for side in trees}
+    result.update({"rounds": args.rounds, "runs_per_round": args.runs, "medians": rows})
     _results.write("model_speed_paired", result, args.out)
 
 
