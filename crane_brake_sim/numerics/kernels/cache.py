@@ -30,7 +30,8 @@ import numpy as np
 MODULE_NAME = "_crane_brake_sim_kernels"  # (the extension's PyInit_ name: fixed)
 MANIFEST = "manifest.json"
 _PACKAGE_ROOT = Path(__file__).resolve().parents[2]  # .../crane_brake_sim
-_RELATIVE_IMPORT = re.compile(r"^\s*from\s+(\.+)([\w.]*)\s+import", re.MULTILINE)
+_RELATIVE_IMPORT = re.compile(r"^\s*from\s+(\.+)([\w.]*)\s+import\s+(\([^)]*\)|[^\n]*)",
+                              re.MULTILINE)
 
 
 def cache_root() -> Path:
@@ -53,13 +54,15 @@ def kernel_sources() -> list[Path]:
         if path in seen or not path.is_file():
             continue
         seen.add(path)
-        for dots, name in _RELATIVE_IMPORT.findall(path.read_text(encoding="utf-8")):
+        for dots, name, names in _RELATIVE_IMPORT.findall(path.read_text(encoding="utf-8")):
             base = path.parent
             for _ in range(len(dots) - 1):
                 base = base.parent
             target = base.joinpath(*name.split(".")) if name else base
-            todo.extend(p for p in (target.with_suffix(".py"), target / "__init__.py")
-                        if p.is_file())
+            candidates = [target.with_suffix(".py"), target / "__init__.py"]
+            for imported in re.findall(r"\w+", names.split("#")[0]):  # (submodules too)
+                candidates.append(target / f"{imported}.py")
+            todo.extend(p for p in candidates if p.is_file())
     return sorted(seen)
 
 
