@@ -153,3 +153,33 @@ def test_where_the_build_fails_a_warning_names_why_and_the_jit_kernels_run(tmp_p
                       CC=str(tmp_path / "no-such-compiler")).communicate()
     assert out.split()[:2] == ["jit", "True"], err
     assert err.count("the ahead-of-time kernels are not available (its build failed") == 1, err
+
+
+def test_the_exports_keep_the_kernels_error_model_and_release_the_gil(tmp_path):
+    """pycc compiles an export with numba's default flags (error_model="python": 1/0 raises;
+    the GIL held): build.py's wrappers call the kernel, whose body keeps its own flags, and
+    are compiled with release_gil. A module of one such export, built here, divides by zero
+    as numpy does and calls PyEval_SaveThread (the GIL released), as the kernels' module does."""
+    import importlib.util
+
+    import numba
+    from numba.pycc import CC
+
+    from crane_brake_sim.numerics.kernels import build, jit
+
+    @numba.njit(**jit.FLAGS)
+    def divide(a, b):
+        return a / b
+
+    cc = CC("_flags_probe")
+    cc.output_dir = str(tmp_path)
+    cc.export("divide", "f8(f8, f8)")(build._wrapper("divide", divide))
+    with build._export_flags():
+        cc.compile()
+    path = next(tmp_path.glob("_flags_probe*"))
+    spec = importlib.util.spec_from_file_location("_flags_probe", path)
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    assert probe.divide(1.0, 0.0) == np.inf
+    assert b"PyEval_SaveThread" in path.read_bytes()
+    assert b"PyEval_SaveThread" in cache.module_file(_built_directory()).read_bytes()
