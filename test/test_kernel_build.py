@@ -2,7 +2,6 @@
 kernels compiled by numba's JIT: the same runs to round-off, every signature the model
 passes exported, the compiled module loaded without numba, a stale or truncated module
 rebuilt rather than loaded, processes building at once, and the JIT fallback."""
-import dataclasses
 import json
 import os
 import shutil
@@ -13,23 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from crane_brake_sim.model.parameters import config_dir, load_config
+from crane_brake_sim.model.parameters import config_dir
 from crane_brake_sim.numerics import kernels
 from crane_brake_sim.numerics.kernels import cache
-from crane_brake_sim.numerics.simulator import simulate
 
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="the kernels are turned off")
 
 SCENARIOS = config_dir() / "scenarios"
-SLACK = {"rope_length_m": 2, "motor_speed_rpm": 712, "payload_mass_kg": 500,
-         "brakes.brake4.capacity_Nm": 7000, "brakes.brake6.capacity_Nm": 7000,
-         "brakes.brake4.ramp_s": 0.01, "brakes.brake6.ramp_s": 0.01}
-CASES = [(p, {}) for p in sorted(SCENARIOS.glob("*.yaml"))] + [
-    (SCENARIOS / "scenario_a.yaml", {"stop_category": 1}),
-    (SCENARIOS / "scenario_b.yaml", {"stop_category": 2}),
-    (SCENARIOS / "scenario_a.yaml", SLACK),
-    (SCENARIOS / "scenario_b.yaml", {"brakes.brake4.failed": True}),
-]
 RUN_SCENARIO_A = f"""
 import sys
 from crane_brake_sim.model.parameters import load_config
@@ -40,47 +29,42 @@ print(kernels.kind(), "numba" in sys.modules, len(result.telemetry))
 """
 
 
-def _runs(how):
-    previous = kernels.use(how)
+def _parity():
+    """bench/parity.py: every shipped scenario, stop categories 1 and 2, the slack rope,
+    faults, brake actions, node-sized steps, speed commands, the far clock, the sensors."""
+    bench = str(Path(__file__).resolve().parents[1] / "bench")
+    if bench not in sys.path:
+        sys.path.insert(0, bench)
+    import parity
+    return parity
+
+
+def test_the_compiled_module_gives_the_jit_kernels_results(tmp_path, capsys):
+    """Both ways of compiling the one source, in this process, on bench/parity.py's cases:
+    summaries within 1e-12 relative, telemetry within 1e-12 of each field's range."""
+    parity = _parity()
+    previous = kernels.use("jit")
     try:
-        assert kernels.kind() == how
-        out = []
-        for path, overrides in CASES:
-            cfg = load_config(path, overrides=overrides)
-            if cfg.values.get("stop_category") == 2:
-                out.append(simulate(cfg, until_held=True, sample_rate_hz=200.0))
-            else:
-                out.append(simulate(cfg, until_held=True))
-        return out
+        assert kernels.kind() == "jit"
+        parity.save(tmp_path / "jit.npz")
+        kernels.use("aot")
+        assert kernels.kind() == "aot"
+        assert parity.compare(tmp_path / "jit.npz", 1e-12) == 0, capsys.readouterr().out
     finally:
         kernels.use(previous or "aot")
 
 
-def test_the_compiled_module_gives_the_jit_kernels_results():
-    """Both ways of compiling the one source, in this process: each telemetry field within
-    1e-12 of its range, the summaries' numbers within 1e-12 relative, the same events."""
-    for aot, jit in zip(_runs("aot"), _runs("jit")):
-        assert [(e.kind, e.subject) for e in aot.events] == [(e.kind, e.subject)
-                                                              for e in jit.events]
-        for field in dataclasses.fields(aot.telemetry):
-            a, j = getattr(aot.telemetry, field.name), getattr(jit.telemetry, field.name)
-            if not isinstance(a, np.ndarray):
-                continue
-            assert a.shape == j.shape, field.name
-            span = float(np.ptp(j)) if j.size else 0.0
-            assert np.allclose(a, j, rtol=0.0, atol=1e-12 * max(span, 1e-300)), field.name
-        for key, value in aot.summary.items():
-            if isinstance(value, float):
-                assert value == pytest.approx(jit.summary[key], rel=1e-12, abs=1e-300), key
-
-
 def test_every_signature_the_model_passes_is_exported():
     """The exported wrapper checks an array's item size only: a layout, dtype or dimension
-    the warm-up does not give would be read wrong. After the cases above (JIT), no kernel
-    has a signature its export does not take."""
+    the warm-up does not give would be read wrong. After bench/parity.py's cases on the JIT
+    kernels, no kernel has a signature its export does not take."""
     from crane_brake_sim.numerics.kernels import build, jit
     exports = build.exported_signatures()
-    _runs("jit")
+    previous = kernels.use("jit")
+    try:
+        _parity().collect()
+    finally:
+        kernels.use(previous or "aot")
     for name, (kernel, exported) in exports.items():
         for sig in kernel.nopython_signatures:
             args = tuple(build._unliteral(t) for t in sig.args)
