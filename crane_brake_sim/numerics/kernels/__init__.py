@@ -164,7 +164,9 @@ def __getattr__(name: str):
     try:
         kernel = getattr(_implementation, name)
     except AttributeError:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+        hint = (" (not in the module compiled ahead of time: a kernel must be called by "
+                "warmup.compile_all to be exported)" if _kind == "aot" else "")
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}{hint}") from None
     globals()[name] = kernel
     _bound.add(name)
     return kernel

@@ -111,5 +111,6 @@ def compile_all() -> None:
         failed=np.zeros(2, np.bool_))
     # (as the simulator passes them: plain tuples, boundary.py)
     args = (tuple(mode), tuple(crane), tuple(seg), tuple(tel), kb[0], fb_[0])
-    run_segment.compile(tuple(numba.typeof(a) for a in args))
+    if hasattr(run_segment, "compile"):  # (not with NUMBA_DISABLE_JIT=1: plain Python)
+        run_segment.compile(tuple(numba.typeof(a) for a in args))
 
