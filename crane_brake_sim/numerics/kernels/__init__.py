@@ -138,8 +138,12 @@ def _load_compiled():
     directory = root / key
     why = cache.problem(directory, key)
     if why is not None:
+        # (this very package first on the child's path: the one whose key is wanted)
+        here = str(Path(__file__).resolve().parents[3])
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+            [here] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
         build = subprocess.run([sys.executable, "-m", f"{__name__}.build", "--cache", str(root)],
-                               capture_output=True, text=True, check=False)
+                               capture_output=True, text=True, check=False, env=env)
         if build.returncode != 0:
             last = (build.stderr.strip().splitlines() or ["no message"])[-1]
             return None, f"its build failed: {last}"
