@@ -132,11 +132,23 @@ def test_processes_starting_at_once_on_a_truncated_module_both_run_on_the_rebuil
 
 
 def test_where_the_build_fails_a_warning_names_why_and_the_jit_kernels_run(tmp_path):
-    """No C compiler (CC names none): one warning, then numba's JIT kernels."""
-    out, err = _fresh(RUN_SCENARIO_A, tmp_path / "cache",
-                      CC=str(tmp_path / "no-such-compiler")).communicate()
+    """No C compiler (CC names none): one warning, then numba's JIT kernels; later processes
+    do not retry the build, the build command does."""
+    no_compiler = {"CC": str(tmp_path / "no-such-compiler")}
+    out, err = _fresh(RUN_SCENARIO_A, tmp_path / "cache", **no_compiler).communicate()
     assert out.split()[:2] == ["jit", "True"], err
     assert err.count("the ahead-of-time kernels are not available (its build failed") == 1, err
+    # the next process does not try again (a Monte Carlo's workers would each pay for it)
+    out, err = _fresh(RUN_SCENARIO_A, tmp_path / "cache", **no_compiler).communicate()
+    assert out.split()[:2] == ["jit", "True"], err
+    assert err.count("not available (its build failed before") == 1, err
+    # the build command does, and clears the mark where it succeeds
+    done = subprocess.run([sys.executable, "-m", "crane_brake_sim.numerics.kernels.build",
+                           "--cache", str(tmp_path / "cache")], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert not list((tmp_path / "cache").glob("*.failed"))
+    out, err = _fresh(RUN_SCENARIO_A, tmp_path / "cache").communicate()
+    assert out.split()[:2] == ["aot", "False"], err
 
 
 def test_the_exports_keep_the_kernels_error_model_and_release_the_gil(tmp_path):

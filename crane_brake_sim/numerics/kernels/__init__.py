@@ -137,6 +137,10 @@ def _load_compiled():
     key = cache.cache_key()
     directory = root / key
     why = cache.problem(directory, key)
+    failed = root / f"{key}.failed"  # (a build that failed is not retried by every process)
+    if why is not None and failed.is_file():
+        return None, (f"its build failed before: {failed.read_text(errors='replace').strip()}; "
+                      f"`python -m {__name__}.build` tries again")
     if why is not None:
         # (this very package first on the child's path: the one whose key is wanted)
         here = str(Path(__file__).resolve().parents[3])
@@ -146,6 +150,10 @@ def _load_compiled():
                                capture_output=True, text=True, check=False, env=env)
         if build.returncode != 0:
             last = (build.stderr.strip().splitlines() or ["no message"])[-1]
+            try:
+                failed.write_text(last + "\n", encoding="utf-8")
+            except OSError:
+                pass
             return None, f"its build failed: {last}"
         why = cache.problem(directory, key)
         if why is not None:

@@ -146,6 +146,7 @@ def ensure_built(root: Path | None = None, force: bool = False) -> Path:
                 os.replace(target, stale / "old")
                 shutil.rmtree(stale, ignore_errors=True)
             os.replace(scratch, target)
+            (root / f"{key}.failed").unlink(missing_ok=True)  # (kernels/__init__.py's mark)
         finally:
             shutil.rmtree(scratch, ignore_errors=True)
     return target
