@@ -57,16 +57,16 @@ setup(
         ("share/" + package_name + "/config/studies", glob("config/studies/*.yaml")),
     ],
     cmdclass={"develop": ColconAwareDevelop, "install": ColconAwareInstall},
-    # rclpy and the message packages come from ROS 2 (a workspace or the PyPI wheels)
+    # rclpy and the message packages come from ROS 2 (a workspace or the PyPI wheels);
+    # numba: the model's compiled kernels (numerics/kernels/), required; rosdep has no key
+    # for it on Ubuntu 24.04, so in a colcon workspace it is installed with pip
+    # (docs/installation.md)
     install_requires=["setuptools", "numpy", "scipy", "pyyaml", "mcap", "mcap-ros2-support",
-                      "matplotlib"],
+                      "matplotlib", "numba"],
     extras_require={
         # Parquet tables and Dask clusters for sweep / montecarlo / worstcase; optional
         # because rosdep has no keys for them (docs/installation.md, "Dependencies")
         "studies": ["pyarrow", "dask[distributed]"],
-        # the compiled kernels of the model (numerics/kernels.py), ~1.7x faster runs;
-        # optional because rosdep has no key for numba on Ubuntu 24.04 (docs/installation.md)
-        "fast": ["numba"],
         # the node's Foxglove WebSocket server (foxglove.enabled); no rosdep key
         # (docs/foxglove.md)
         "foxglove": ["foxglove-sdk"],

@@ -27,18 +27,36 @@ class EventFunction:
     row: int    # row in the event-function matrices
 
 
-def first_crossing(H: np.ndarray):
-    """Index i >= 1 of the first grid row where some column goes from <= 0 to > 0, and
-    the columns that do there; (None, None) if none does. H: (K, F)."""
-    cross = (H[:-1] <= 0.0) & (H[1:] > 0.0)
-    # the first crossing in row-major order is in the first row that has one (one pass
-    # over the flat array, not a reduction along each short row)
-    flat = cross.reshape(-1)
-    j = int(np.argmax(flat)) if flat.size else 0
-    if not flat.size or not flat[j]:
-        return None, None
-    i = j // cross.shape[1]
-    return i + 1, np.nonzero(cross[i])[0]
+def secant_start(a: float, b: float, fa: float, fb: float) -> float:
+    """locate_root's first guess in [a, b]: the secant's root where fb > fa, else the
+    midpoint (plain Python: kernels.column_root compiles the same function)."""
+    x = 0.5 * (a + b)
+    if fb > fa:
+        x = a + (b - a) * (-fa / (fb - fa))
+        if not (a < x < b):
+            x = 0.5 * (a + b)
+    return x
+
+
+def newton_bisect_step(a: float, b: float, x: float, fx: float, dfx: float, xtol: float):
+    """One step of locate_root's iteration from x (f(x) = fx, f'(x) = dfx): the bracket
+    [a, b] narrowed, the next x and whether it is the root (1: a Newton step below xtol
+    inside the bracket; 2: the bracket below xtol, x its midpoint; 0: go on). Plain
+    Python: kernels.column_root compiles the same function, so that the iteration is
+    written once."""
+    if fx > 0:
+        b = x
+    else:
+        a = x
+    step = fx / dfx if dfx != 0.0 else np.inf
+    if abs(step) <= xtol and a <= x - step <= b:
+        return a, b, x - step, 1
+    x = x - step
+    if not (a < x < b):
+        x = 0.5 * (a + b)
+    if b - a <= xtol:
+        return a, b, 0.5 * (a + b), 2
+    return a, b, x, 0
 
 
 def locate_root(f, a: float, b: float, fa: float | None = None, fb: float | None = None) -> float:
@@ -47,28 +65,16 @@ def locate_root(f, a: float, b: float, fa: float | None = None, fb: float | None
     Newton steps kept inside the bracket, bisection when a step would leave it (as
     Numerical Recipes' rtsafe): a few evaluations to 1e-12 s. ``fa``, ``fb``: the values
     at a and b where known (from the event grid); the first guess is then the secant's root.
+    kernels.column_root is the same iteration on an event function, compiled.
     """
     if fa is None:
         fa = f(a)[0]
     if fa > 0:
         return a
-    x = 0.5 * (a + b)
-    if fb is not None and fb > fa:
-        x = a + (b - a) * (-fa / (fb - fa))
-        if not (a < x < b):
-            x = 0.5 * (a + b)
+    x = secant_start(a, b, fa, -np.inf if fb is None else fb)
     for _ in range(200):
         fx, dfx = f(x)
-        if fx > 0:
-            b = x
-        else:
-            a = x
-        step = fx / dfx if dfx else np.inf
-        if abs(step) <= ROOT_XTOL and a <= x - step <= b:
-            return x - step
-        x = x - step
-        if not (a < x < b):
-            x = 0.5 * (a + b)
-        if b - a <= ROOT_XTOL:
-            break
+        a, b, x, done = newton_bisect_step(a, b, x, fx, dfx, ROOT_XTOL)
+        if done:
+            return x
     return 0.5 * (a + b)

@@ -9,52 +9,39 @@ segment's projection onto the modes and its program coefficients, a taut segment
 (finish_segment: end state, values and slopes at its ends, its extrema), its telemetry
 written into the run's arrays (telemetry_into), the outcome limits, and the grid extrema
 and the refinement and settling of the extremum candidates of an advance_to
-(refine_candidates). Each computes what the numpy code next to its caller computes, to
-round-off (test/test_kernels.py runs every shipped scenario both ways).
+(refine_candidates). They are the model's one implementation of these numerics (numba
+is required); the Python modules of numerics/ around them orchestrate.
 
 The kernels are grouped by concern: evaluation.py (the closed form on grids and at
 instants), extrema.py (the exact extrema), segment.py (one segment's loop, end, samples,
 friction states, and a whole taut segment); jit.py compiles them, warmup.py loads them.
 
-numba is optional (jit.py): without it, or with CRANE_BRAKE_SIM_KERNELS=numpy in the
-environment, ``ENABLED`` is False and the callers use their numpy code. Compiled code is
-cached on disk (numba's cache=True, next to the modules or in the user's cache directory),
+numba is required (jit.py: without it the import fails with what to install). Compiled
+code is cached on disk (numba's cache=True, next to the modules or in the user's cache directory),
 so only the first process after an install compiles; :func:`warm_up` loads the kernels
 before a time-critical first use (the simulator's constructor and the node's look-ahead
 child call it).
 """
 from __future__ import annotations
 
-import warnings
-
 from . import warmup
 from .evaluation import (bind_stacked, column_root, eval_grid, first_crossing,
                          modal_point, point_values, project_segment, scan_chunk, shared_columns)
 from .extrema import (end_values, grid_extrema, pack_brackets, quantities_into,
                       refine_candidates, segment_extrema, settle_candidates)
-from .jit import AVAILABLE, numba  # (kernels.numba: the version the benchmarks report)
+from .jit import numba  # (kernels.numba: the version the benchmarks report)
 from .segment import (REVERSE, SLIP, STICK, end_state, finish_segment,
                       resolve_friction, run_segment, scan_segment, telemetry_into,
                       within_limits)
 
-__all__ = ["AVAILABLE", "ENABLED", "REVERSE", "numba", "SLIP", "STICK", "bind_stacked", "column_root",
+__all__ = ["REVERSE", "numba", "SLIP", "STICK", "bind_stacked", "column_root",
            "end_state", "end_values", "eval_grid", "finish_segment", "first_crossing",
            "grid_extrema", "modal_point", "pack_brackets", "point_values", "project_segment",
            "quantities_into", "refine_candidates", "resolve_friction", "run_segment",
-           "scan_chunk", "scan_segment", "segment_extrema", "set_enabled", "settle_candidates",
+           "scan_chunk", "scan_segment", "segment_extrema", "settle_candidates",
            "shared_columns", "telemetry_into", "warm_up", "within_limits"]
 
-ENABLED = AVAILABLE  # the callers' switch (set_enabled: tests compare both paths)
 _warm = False
-
-
-def set_enabled(on: bool) -> bool:
-    """Use the kernels (True, where numba is installed) or the numpy code; returns the
-    previous setting."""
-    global ENABLED
-    previous = ENABLED
-    ENABLED = bool(on) and AVAILABLE
-    return previous
 
 
 def warm_up() -> None:
@@ -62,16 +49,10 @@ def warm_up() -> None:
     model passes, so that the first braking segment does not wait for it: about 0.3 s from
     the cache, several seconds the first time after an install. Once per process."""
     global _warm
-    if not ENABLED or _warm:
+    if _warm:
         return
+    _compile_all()
     _warm = True
-    try:
-        _compile_all()
-    except Exception as exc:  # noqa: BLE001 - a numba that cannot compile them: numpy code
-        set_enabled(False)
-        warnings.warn(f"crane_brake_sim: the compiled kernels are not available ({exc!r}); "
-                      "the model runs its numpy code", RuntimeWarning, stacklevel=2)
-
 
 
 def _compile_all() -> None:

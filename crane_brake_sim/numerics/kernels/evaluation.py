@@ -9,6 +9,7 @@ import cmath
 
 import numpy as np
 
+from ..events import newton_bisect_step, secant_start
 from ..tolerances import EXPONENT_FLOOR
 from .jit import compiled
 
@@ -349,32 +350,24 @@ def _column_at(S, lam, nr, tau):
     return value, slope
 
 
+_secant_start = compiled(secant_start)  # (events.py's, compiled: written once)
+_newton_bisect_step = compiled(newton_bisect_step)
+
+
 @compiled
 def column_root(S, lam, nr, a, b, fa, fb, xtol):
     """events.locate_root of one stacked column S (the event function): Newton steps kept
     inside [a, b] with f(a) <= 0 < f(b), bisection where a step would leave it, the first
-    guess the secant's root from the grid values fa, fb."""
+    guess the secant's root from the grid values fa, fb (events.secant_start and
+    events.newton_bisect_step, compiled)."""
     if fa > 0:
         return a
-    x = 0.5 * (a + b)
-    if fb > fa:
-        x = a + (b - a) * (-fa / (fb - fa))
-        if not (a < x < b):
-            x = 0.5 * (a + b)
+    x = _secant_start(a, b, fa, fb)
     for _ in range(200):
         fx, dfx = _column_at(S, lam, nr, x)
-        if fx > 0:
-            b = x
-        else:
-            a = x
-        step = fx / dfx if dfx != 0.0 else np.inf
-        if abs(step) <= xtol and a <= x - step <= b:
-            return x - step
-        x = x - step
-        if not (a < x < b):
-            x = 0.5 * (a + b)
-        if b - a <= xtol:
-            break
+        a, b, x, done = _newton_bisect_step(a, b, x, fx, dfx, xtol)
+        if done:
+            return x
     return 0.5 * (a + b)
 
 
