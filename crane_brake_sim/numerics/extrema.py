@@ -5,8 +5,8 @@ reduced to grid extrema (segment_extrema); the segments of one advance_to are co
 the values known before them all at once (grid_extrema); those that may hide a larger value
 between grid points are candidates, refined at the end of the advance_to where they can
 still beat the values found by then (refine_candidates); each extremum found is given to
-the first sample at or after it (attach). With the kernels on, each step is one compiled
-call (kernels.segment_extrema / finish_segment, grid_extrema, refine_candidates).
+the first sample at or after it (attach). Each step is one compiled call
+(kernels.segment_extrema / finish_segment, grid_extrema, refine_candidates).
 """
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import numpy as np
 
 from ..model.telemetry import PHASE_RUNNING, ExactExtrema, Telemetry
 from . import kernels
-from .segment import REFINE_POINTS, SegmentPlan, refine_extrema
+from .segment import REFINE_POINTS, SegmentPlan
 from .tolerances import time_tolerance
 
 
@@ -50,42 +50,10 @@ class ExtremaTracker:
         exact values and are recorded as they are. The segments of one advance_to are
         reduced together (:meth:`grid_extrema`); here their values are collected."""
         tau_end = t_end - t0
-        if kernels.ENABLED:
-            q_ends, slopes = plan.end_values()  # (from the states there)
-            g_tau, g_q, k_out, f_out = self.buffers(grid_q, q_ends.shape[1])
-            n = kernels.segment_extrema(g_tau, g_q, q_ends, tau_end, k_out, f_out)
-            self.segment_values.append((plan, t0, tau_end, n, slopes))
-            return
-        q_ends = plan.end_quantities()  # (from the states there)
-        ends = np.array([0.0, tau_end])
-        # the grid ends at the segment's end too: keep one of the two (distinct instants
-        # around a grid maximum bracket a zero of the derivative); chunk by chunk, so that
-        # only a chunk that has such a point is copied
-        taus, vals = [ends[:1]], [q_ends[:1]]
-        for g_tau, g_q in grid_q:
-            inner = (g_tau > 0.0) & (g_tau < tau_end - 1e-15)
-            if not inner.all():
-                g_tau, g_q = g_tau[inner], g_q[inner]
-            taus.append(g_tau)
-            vals.append(g_q)
-        taus.append(ends[1:])
-        vals.append(q_ends[1:])
-        tau = np.concatenate(taus)
-        Q = np.concatenate(vals)
-        n = len(tau)
-        # each column's first largest and first smallest value (columns reduced as
-        # contiguous rows of the transpose: numpy's reduction over axis 0 of a narrow
-        # (n, Q) array runs an inner loop of length Q, several times slower)
-        QT = np.ascontiguousarray(Q.T)
-        k = np.empty((2, QT.shape[0]), dtype=np.intp)  # (2, Q)
-        QT.argmax(axis=1, out=k[0])
-        QT.argmin(axis=1, out=k[1])
-        # kept until the end of advance_to: those values, their grid neighbours', the
-        # instants (not the whole grid)
-        ka, kb = np.maximum(k - 1, 0), np.minimum(k + 1, n - 1)
-        cols = np.arange(Q.shape[1])
-        self.segment_values.append((plan, t0, tau_end, n, k, Q[ka, cols], Q[k, cols],
-                                     Q[kb, cols], tau[ka], tau[k], tau[kb], None))
+        q_ends, slopes = plan.end_values()  # (from the states there)
+        g_tau, g_q, k_out, f_out = self.buffers(grid_q, q_ends.shape[1])
+        n = kernels.segment_extrema(g_tau, g_q, q_ends, tau_end, k_out, f_out)
+        self.segment_values.append((plan, t0, tau_end, n, slopes))
 
     def buffers(self, grid_q: list, n_cols: int) -> tuple:
         """The kernels' inputs and outputs of the next segment's extrema: its grid values
@@ -111,49 +79,19 @@ class ExtremaTracker:
         first smallest grid value (row 0 / row 1 of the (segments, 2, Q) arrays), compared
         with the largest / smallest value known before that segment."""
         segs, self.segment_values = self.segment_values, []
-        if kernels.ENABLED:  # (the grid values are in the buffers of _segment_extrema)
-            S = len(segs)
-            (t_found, c_found, v_found, group, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start,
-             at_end) = kernels.grid_extrema(
-                self.segment_k[:S], self.segment_f[:S],
-                np.array([seg[3] for seg in segs], dtype=np.intp),
-                np.array([seg[1] for seg in segs], dtype=float),
-                self.hi, self.lo)
-            self.found.append((t_found, c_found, v_found))
-            if group.size:
-                self.candidates = Candidates([(p, t, e, sl) for p, t, e, _, sl in segs],
-                                               group, c, sg, ta, tb, tc, fa, fb, fc, margin,
-                                               at_start, at_end)
-            return
-        # (segments, 2, Q) each: the grid extremum's index in its segment, the values at
-        # the grid point before it, at it and after it, and the three instants
-        k, fa, v, fb, ta, tk, tb = (np.stack([seg[i] for seg in segs]) for i in range(4, 11))
-        n = np.array([seg[3] for seg in segs])[:, None, None]
-        # the true extremum exceeds the grid value by less than a grid step's change
-        margin = np.maximum(np.abs(fb - v), np.abs(fa - v))
-        # the largest / smallest true value found before each segment
-        hi, lo = self.hi, self.lo  # (-inf / +inf at first)
-        before = np.empty_like(v)
-        before[0, 0], before[0, 1] = hi, -lo
-        np.maximum(np.maximum.accumulate(v[:-1, 0], axis=0), hi, out=before[1:, 0])
-        np.maximum(np.maximum.accumulate(-v[:-1, 1], axis=0), -lo, out=before[1:, 1])
-        sign = np.array([1.0, -1.0])[None, :, None]
-        worth = (sign * v + margin >= before) & (n >= 2)
-        keep = ~worth
-        t0 = np.array([seg[1] for seg in segs])[:, None, None]
-        cols = np.broadcast_to(np.arange(k.shape[2]), k.shape)
-        self.found.append(((t0 + tk)[keep], cols[keep], v[keep]))
-        np.maximum(hi, v[:, 0].max(axis=0), out=hi)
-        np.minimum(lo, v[:, 1].min(axis=0), out=lo)
-        # the candidates, in segment order (worth's entries in order are grouped so): one
-        # array per field over all of them, and each one's segment
-        if not worth.any():
-            return
-        group = np.broadcast_to(np.arange(len(segs))[:, None, None], k.shape)[worth]
-        self.candidates = Candidates(
-            [seg[:3] + seg[11:] for seg in segs], group, cols[worth],
-            np.broadcast_to(sign, k.shape)[worth], ta[worth], tk[worth], tb[worth], fa[worth],
-            v[worth], fb[worth], margin[worth], k[worth] == 0, (k == n - 1)[worth])
+        # (the grid values are in the buffers of segment_extrema)
+        S = len(segs)
+        (t_found, c_found, v_found, group, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start,
+         at_end) = kernels.grid_extrema(
+            self.segment_k[:S], self.segment_f[:S],
+            np.array([seg[3] for seg in segs], dtype=np.intp),
+            np.array([seg[1] for seg in segs], dtype=float),
+            self.hi, self.lo)
+        self.found.append((t_found, c_found, v_found))
+        if group.size:
+            self.candidates = Candidates([(p, t, e, sl) for p, t, e, _, sl in segs],
+                                         group, c, sg, ta, tb, tc, fa, fb, fc, margin,
+                                         at_start, at_end)
 
     def refine_candidates(self) -> None:
         """Locate the candidates' extrema (see :meth:`segment_extrema`) that can still
@@ -165,43 +103,18 @@ class ExtremaTracker:
 
         Segment by segment, a refined value raises the largest / smallest value, which
         can make a later segment's candidate irrelevant. The candidates that can beat the
-        values known before any refinement are refined all at once (segment.refine_extrema:
-        each one's result is its own), and then taken segment by segment as refined only
-        where they can still beat the values as raised by the segments before: the
-        result of refining one segment after the other, in one evaluation. With the
-        kernels on, all of it is one compiled call (:meth:`refine_compiled`)."""
+        values known before any refinement are refined all at once (each one's result is
+        its own), and then taken segment by segment as refined only where they can still
+        beat the values as raised by the segments before: the result of refining one
+        segment after the other, in one evaluation, one compiled call
+        (:meth:`refine_compiled`)."""
         cand, self.candidates = self.candidates, None
-        if kernels.ENABLED and all(seg[3] is not None for seg in cand.segments):
-            self.found.append(self.refine_compiled(cand))
-            return
-        hopeful = self.hopeful_candidates(cand)
-        t_ex = np.zeros(cand.c.size)
-        v_ex = np.zeros(cand.c.size)
-        if hopeful.any():
-            # start at the vertex of the parabola through the three grid points (inside
-            # the segment), or halfway to the neighbour from an end
-            ta, tb, tc, fa, fb, fc = (x[hopeful] for x in (cand.ta, cand.tb, cand.tc,
-                                                           cand.fa, cand.fb, cand.fc))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                num = (tb - ta) ** 2 * (fb - fc) - (tb - tc) ** 2 * (fb - fa)
-                den = (tb - ta) * (fb - fc) - (tb - tc) * (fb - fa)
-                vertex = tb - 0.5 * num / den
-            start = np.where(np.isfinite(vertex) & (vertex > ta) & (vertex < tc), vertex,
-                             0.5 * (ta + tc))
-            group, c, sg = cand.group[hopeful], cand.c[hopeful], cand.sg[hopeful]
-            cuts = np.flatnonzero(np.diff(group)) + 1  # hopeful ones, segment by segment
-            requests = [(cand.segments[group[a]][0], ta[a:b], tc[a:b], start[a:b], c[a:b],
-                         sg[a:b]) for a, b in zip(np.r_[0, cuts], np.r_[cuts, group.size])]
-            t_ex[hopeful], v_ex[hopeful] = refine_extrema(requests)
-        t0 = np.array([seg[1] for seg in cand.segments])[cand.group]
-        self.found.append(settle_candidates(
-            cand.group, cand.c, cand.sg, cand.tb, cand.fb, cand.margin, hopeful, t_ex, v_ex, t0,
-            self.hi, self.lo))
+        self.found.append(self.refine_compiled(cand))
 
     def refine_compiled(self, cand: "Candidates") -> tuple:
         """:meth:`refine_candidates` in one compiled call (kernels.refine_candidates),
         from the rows of the candidates' segments (kernels.pack_brackets: each segment's
-        eigenvalues padded to the most modes of any of them, as segment._Brackets) and
+        eigenvalues padded to the most modes of any of them) and
         their end slopes (known: the kernels' segment ends give them)."""
         segs = cand.segments
         used = np.unique(cand.group).tolist()
@@ -223,24 +136,6 @@ class ExtremaTracker:
             cand.margin, cand.at_start, cand.at_end, np.array([seg[1] for seg in segs]),
             slopes, self.hi, self.lo, lam, coef, power,
             segs[used[0]][0].power_columns()[0], REFINE_POINTS)
-
-    def hopeful_candidates(self, cand: "Candidates") -> np.ndarray:
-        """Which candidates can beat the largest / smallest value known now and, at an end
-        of their segment, move into the segment (the quantity's slope there)."""
-        hi, lo = self.hi, self.lo
-        c, sg = cand.c, cand.sg
-        live = sg * cand.fb + cand.margin >= np.where(sg > 0, hi[c], -lo[c])
-        ends = live & (cand.at_start | cand.at_end)
-        if ends.any():
-            idx = np.flatnonzero(ends)
-            g, cj, sj = cand.group[idx], c[idx], sg[idx]
-            slopes = np.zeros((len(cand.segments), 2, self.hi.size))
-            for i in np.unique(g):  # (both directions of a segment share its slopes)
-                plan, _, _, known = cand.segments[i]
-                slopes[i] = plan.end_slopes() if known is None else known
-            live[idx] = np.where(cand.at_start[idx], sj * slopes[g, 0, cj],
-                                 -sj * slopes[g, 1, cj]) > 0
-        return live
 
     def attach(self, tel: Telemetry) -> Telemetry:
         """Give each extremum found (times, columns, values) to the first sample of ``tel``
@@ -295,12 +190,9 @@ class GridValues:
                 grown_tau[:n], grown_Q[:n] = self.tau[:n], self.Q[:n]
             self.tau, self.Q = grown_tau, grown_Q
         self.tau[n:n + m] = tau
-        if kernels.ENABLED:
-            s, cap0, slope = plan.power_brakes()
-            kernels.quantities_into(Y, plan.data.n_out, tau, self.Q[n:n + m],
-                                    plan.power_columns()[0], s, cap0, slope)
-        else:
-            plan.grid_quantities(tau, Y, out=self.Q[n:n + m])
+        s, cap0, slope = plan.power_brakes()
+        kernels.quantities_into(Y, plan.data.n_out, tau, self.Q[n:n + m],
+                                plan.power_columns()[0], s, cap0, slope)
         self.n = n + m
 
     def chunks(self) -> list:
@@ -320,30 +212,3 @@ class Candidates:
     def __init__(self, *fields):
         for name, value in zip(self.__slots__, fields):
             setattr(self, name, value)
-
-
-def settle_candidates(group, c, sg, tb, fb, margin, hopeful, t_ex, v_ex, t0, hi, lo):
-    """kernels.settle_candidates in numpy, segment by segment (its docstring)."""
-    out_t, out_c, out_v = [], [], []
-    cuts = np.flatnonzero(np.diff(group)) + 1
-    for a, b in zip(np.r_[0, cuts], np.r_[cuts, group.size]):
-        cc, s, tg, fg = c[a:b], sg[a:b], t0[a:b] + tb[a:b], fb[a:b]
-        best = np.where(s > 0, hi[cc], -lo[cc])
-        live = hopeful[a:b] & (s * fg + margin[a:b] >= best)
-        done = ~live
-        out_t.append(tg[done])
-        out_c.append(cc[done])
-        out_v.append(fg[done])
-        if not live.any():
-            continue
-        cc, s, tg, fg = cc[live], s[live], tg[live], fg[live]
-        te, ve = t0[a:b][live] + t_ex[a:b][live], v_ex[a:b][live]
-        better = s * ve >= s * fg  # (the grid point, should the iteration fail)
-        t_new, v_new = np.where(better, te, tg), np.where(better, ve, fg)
-        out_t.append(t_new)
-        out_c.append(cc)
-        out_v.append(v_new)
-        up = s > 0  # a column at most once per direction in a segment
-        hi[cc[up]] = np.maximum(hi[cc[up]], v_new[up])
-        lo[cc[~up]] = np.minimum(lo[cc[~up]], v_new[~up])
-    return np.concatenate(out_t), np.concatenate(out_c), np.concatenate(out_v)

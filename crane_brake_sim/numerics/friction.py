@@ -14,7 +14,6 @@ from __future__ import annotations
 import numpy as np
 
 from . import kernels
-from .events import STUCK
 
 _KINDS = {kernels.SLIP: "slip", kernels.STICK: "stick", kernels.REVERSE: "reverse"}
 
@@ -42,48 +41,9 @@ class FrictionElements:
         gets speed 0 in x): ``bodies`` the friction elements, ``brake_caps`` the brakes'
         capacities now (by body; the others are held by the resistance, ``resist_row`` x),
         ``torque_rows`` the bodies' holding-torque rows, ``zero_speed`` the bodies whose
-        speed reached zero (emptied of those resolved). Returns the changes (kind "slip",
-        "stick" or "reverse", body, holding torque, capacity) in order."""
-        if kernels.ENABLED:
-            return self._resolve_compiled(mdl, state, x, bodies, brake_caps, torque_rows,
-                                          resist_row, zero_speed)
-        changes = []
-        for _ in range(4):
-            changed = False
-            for body in bodies:
-                s = state[body]
-                w = x[mdl.w_index(body)]
-                tq = float(torque_rows[body] @ x)  # the holding torque
-                cap = (brake_caps[body] if body in brake_caps
-                       else float(resist_row @ x))  # the resistance's capacity
-                if s == STUCK:
-                    if abs(tq) > cap:
-                        state[body] = 1 if tq > 0 else -1
-                        changes.append(("slip", body, tq, cap))
-                        changed = True
-                elif body in zero_speed:
-                    if abs(tq) <= cap and (cap > 0.0 or tq == 0.0):
-                        state[body] = STUCK
-                        x[mdl.w_index(body)] = 0.0
-                        changes.append(("stick", body, tq, cap))
-                        changed = True
-                    else:
-                        new = 1 if tq > cap else -1
-                        if new != s:
-                            changes.append(("reverse", body, tq, cap))
-                            changed = True
-                        state[body] = new
-                    zero_speed.discard(body)
-                elif w != 0.0 and (1 if w > 0 else -1) != s:
-                    state[body] = 1 if w > 0 else -1  # a direction change not seen as an event
-                    changed = True
-            if not changed:
-                break
-        return changes
-
-    def _resolve_compiled(self, mdl, state, x, bodies, brake_caps, torque_rows, resist_row,
-                          zero_speed) -> list:
-        """:meth:`resolve`'s loop in one compiled call (kernels.resolve_friction)."""
+        speed reached zero. Returns the changes (kind "slip",
+        "stick" or "reverse", body, holding torque, capacity) in order. The loop is one
+        compiled call (kernels.resolve_friction)."""
         key = (id(torque_rows), tuple(bodies))  # (the rope rows are kept by the caller)
         parts = self._parts_of.get(key)
         if parts is None:

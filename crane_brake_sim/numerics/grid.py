@@ -37,28 +37,6 @@ class EventGrid:
         start = self.start
         return start, h, math.floor((t0 - start) / h + 1e-9) + 1, sub
 
-    def points(self, t0: float, t_from: float, t_to: float) -> tuple[np.ndarray, np.ndarray, float]:
-        """Event-detection instants in (t_from, t_to] of the segment from t0: the grid
-        points and t_to, as clock times and as times tau since t0; and the grid step (of
-        all but the last point). Both depend only on the segment, not on how it is cut
-        into chunks."""
-        start, h, j_seg, _ = self.origin(t0)
-        j0 = math.floor((t_from - start) / h + 1e-9) + 1
-        j1 = math.floor((t_to - start) / h + 1e-9)
-        j = np.arange(j0, j1 + 1)
-        grid = start + h * j  # increasing: the points inside (t_from, t_to) are a range
-        lo = int(grid.searchsorted(t_from, side="right"))
-        hi = int(grid.searchsorted(t_to, side="left"))
-        n = max(hi - lo, 0)
-        g = np.empty(n + 1)
-        g[:n] = grid[lo:lo + n]
-        g[n] = t_to
-        tau = np.empty(n + 1)
-        np.multiply(h, j[lo:lo + n] - j_seg, out=tau[:n])
-        tau[:n] += (start + h * j_seg) - t0
-        tau[n] = end_tau(start, h, j_seg, t0, t_to)
-        return g, tau, h
-
 
 def end_tau(start: float, h: float, j_seg: int, t0: float, t_to: float) -> float:
     """tau of a chunk's end t_to: on the event grid (to 1e-9 of a step) as the grid's

@@ -160,7 +160,6 @@ class ProgramTemplate:
             self.offsets.append(self.offsets[-1] + n)
         self._offsets: dict = {}  # h -> block offsets e^{lam j h} of every mode
         self._no_offsets = np.ones((self.lam.size, _BLOCK), dtype=complex)  # (kernel, n = 0)
-        self._subsets: dict = {}  # (live real, live complex) -> rows, eigenvalues
         self._shared = None  # (shared_columns, when first needed)
 
     @property
@@ -181,9 +180,7 @@ class ProgramTemplate:
     @property
     def shared_columns(self) -> np.ndarray:
         """kernels.eval_grid's ``shared``: the requests whose exponential parts are others'
-        times a real factor (kernels.shared_columns; none on the numpy path)."""
-        if not kernels.ENABLED:
-            return _NO_SHARING  # (not kept: the kernels may be turned on later)
+        times a real factor (kernels.shared_columns)."""
         if self._shared is None:
             self._shared = kernels.shared_columns(np.ascontiguousarray(self._T),
                                                   _SHARED_TOLERANCE)
@@ -199,19 +196,6 @@ class ProgramTemplate:
                 self._offsets.clear()
             off = self._offsets[h] = _block_offsets(self.lam, h)
         return off
-
-    def subset(self, lr: int, lc: int):
-        """(modes, rows of the coefficient matrix) of the first ``lr`` real and ``lc``
-        complex modes (the live ones), None for all."""
-        if lr == self.nr and lc == self.nc:
-            return None
-        sub = self._subsets.get((lr, lc))
-        if sub is None:
-            nr, m = self.nr, self.nr + self.nc
-            modes = np.concatenate([np.arange(lr), np.arange(nr, nr + lc)])
-            rows = np.concatenate([np.arange(5), 5 + modes, np.arange(5 + m, 5 + m + lc)])
-            sub = self._subsets[(lr, lc)] = (modes, rows)
-        return sub
 
     def bind(self, seg: "Segment", scale: np.ndarray | None = None,
              poly: np.ndarray | None = None) -> "Program":
@@ -233,7 +217,6 @@ _POLY[3, 2, 1] = 1.0
 for _level in range(3):
     for _k in range(3):
         _POLY[_level + _k, _level, 4 + _k] += 1.0
-_POLY_T = np.ascontiguousarray(_POLY.transpose(1, 2, 0).reshape(21, 5))  # (level, column) x j
 
 
 class Program:
@@ -243,37 +226,10 @@ class Program:
         tp, sys_ = template, seg.system
         self.template = tp
         F = tp.F
-        c = seg.c
-        if kernels.ENABLED:
-            self._stacked = kernels.bind_stacked(
-                tp._A, _POLY, tp._T, tp.order, tp.nr, c, seg.p0, seg.p1, sys_.inv, sys_.zero,
-                seg.z0, seg.beta0, seg.beta1, np.ones(F) if scale is None else scale,
-                np.zeros((F, 3)) if extra is None else extra)
-            return
-        vec = seg.__dict__.get("_program_vec")
-        if vec is None:  # the same for every program bound to this segment
-            zm, inv = sys_.zero, sys_.inv
-            ci = c * inv
-            vec = np.zeros((c.size, 7), dtype=complex)
-            vec[:, 0], vec[:, 1], vec[:, 2], vec[:, 3] = seg.p0, seg.p1, ci, ci * inv
-            if zm.any():
-                vec[zm, 4], vec[zm, 5], vec[zm, 6] = seg.z0[zm], seg.beta0[zm], seg.beta1[zm]
-            seg._program_vec = vec
-        m = tp.nr + tp.nc
-        S = np.empty((5 + m + tp.nc, F))
-        # (3 F, 7) per level and column -> (F, 21) @ (21, 5): the polynomial rows
-        U = (tp._A @ vec).real.reshape(3, F, 7).transpose(1, 0, 2).reshape(F, 21)
-        np.matmul(U, _POLY_T, out=S[:5].T)
-        cc = c[tp.order][:, None] * tp._T
-        S[5:5 + m] = cc.real
-        S[5 + m:] = -cc.imag[tp.nr:]
-        if scale is not None:
-            S *= scale
-        if extra is not None:
-            S[0] += extra[:, 0]
-            S[1] += extra[:, 1]
-            S[2] += 2.0 * extra[:, 2]  # basis tau^2 / 2
-        self._stacked = S
+        self._stacked = kernels.bind_stacked(
+            tp._A, _POLY, tp._T, tp.order, tp.nr, seg.c, seg.p0, seg.p1, sys_.inv, sys_.zero,
+            seg.z0, seg.beta0, seg.beta1, np.ones(F) if scale is None else scale,
+            np.zeros((F, 3)) if extra is None else extra)
 
     @property
     def stacked(self) -> np.ndarray:
@@ -303,46 +259,12 @@ class Program:
         # (an event grid, step given, is increasing: its first time is the earliest)
         t_min = (tau[0] if step is not None else tau.min()) if K else 0.0
         lr, lc = self._live(float(t_min)) if K else (tp.nr, tp.nc)
-        if kernels.ENABLED:
-            n = _uniform_prefix(tau) if step is None else _uniform_grid_prefix(tau, step)
-            off = tp._no_offsets if not n else tp.block_offsets(
-                (tau[_BLOCK] - tau[0]) / _BLOCK if step is None else step)
-            out = kernels.eval_grid(S, lam, tp.nr, lr, lc, tau, n, off, _BLOCK,
-                                    tp.shared_columns)
-            o = tp.offsets
-            return [out[o[i]:o[i + 1]].T for i in range(len(o) - 1)]
-        sub = tp.subset(lr, lc)
-        if sub is not None:
-            lam, S = lam[sub[0]], S[sub[1]]
-        m = lr + lc
         n = _uniform_prefix(tau) if step is None else _uniform_grid_prefix(tau, step)
-        nb = -(-n // _BLOCK)  # blocks of the uniform prefix
-        off = None
-        if n:  # the in-block offsets e^{lam j h}: the same for every grid of step h
-            off = tp.block_offsets((tau[_BLOCK] - tau[0]) / _BLOCK if step is None else step)
-            if sub is not None:
-                off = off[sub[0]]
-        # one matrix [basis; Re of the exponentials; Im of the complex ones], a row per
-        # basis function, and one product with the stacked coefficients, (F, K): the time
-        # axis is the long inner axis of every array here
-        # (columns padded to whole blocks of _PRODUCT_COLUMNS: see there)
-        Bp = np.empty((5 + m + lc, -(-K // _PRODUCT_COLUMNS) * _PRODUCT_COLUMNS))
-        Bp[:, K:] = 0.0
-        B = Bp[:, :K]
-        B[0] = 1.0
-        B[1] = tau
-        np.multiply(tau, tau / 2.0, out=B[2])
-        np.multiply(B[2], tau / 3.0, out=B[3])
-        np.multiply(B[3], tau / 4.0, out=B[4])
-        if m:
-            E = np.empty((m, max(K, nb * _BLOCK)), dtype=complex)  # (columns beyond K: scratch)
-            _exp_rows(E, tau, n, lam, off)
-            B[5:5 + m] = E.real[:, :K]
-            B[5 + m:] = E.imag[lr:, :K]
-        out = (S.T @ Bp)[:, :K]
+        off = tp._no_offsets if not n else tp.block_offsets(
+            (tau[_BLOCK] - tau[0]) / _BLOCK if step is None else step)
+        out = kernels.eval_grid(S, lam, tp.nr, lr, lc, tau, n, off, _BLOCK, tp.shared_columns)
         o = tp.offsets
         return [out[o[i]:o[i + 1]].T for i in range(len(o) - 1)]
-
     def _live(self, t0: float) -> tuple[int, int]:
         """How many real and complex modes (the first of each group) are above e^-80
         (1.8e-35 of their value at tau = 0) somewhere on a grid whose earliest time is t0:
@@ -432,13 +354,6 @@ _DECAYED = -80.0  # exponent below which a mode is left out of a whole grid
 # the same numbers where it overlaps.
 _BLOCK = 64
 _BLOCKED_MIN_POINTS = 2 * _BLOCK
-# The evaluation's product has its time columns padded to a multiple of this (zeros): BLAS
-# computes a column at the edge of a product with other instructions than one inside it
-# (a round-off apart), so without it a sample's value would depend on where its chunk
-# ends, and a replay that advances further would not reproduce a recording exactly.
-_PRODUCT_COLUMNS = 16
-
-
 def _uniform_prefix(tau: np.ndarray) -> int:
     """Length of the evenly spaced prefix of tau (the event grids end with one odd point),
     0 if too short to gain from the blocked evaluation."""
@@ -486,31 +401,6 @@ def _block_offsets(lam: np.ndarray, h: float) -> np.ndarray:
 # twist, a drum's speed and the motor's) agree to 4e-15; columns that are not (but for
 # a complex ratio: one mode's quantity and its rate) differ by 6e-3 or more.
 _SHARED_TOLERANCE = 1e-13
-_NO_SHARING = np.zeros((2, 0), dtype=np.int64)
-
-
-def _exp_rows(out: np.ndarray, tau: np.ndarray, n: int, lam: np.ndarray,
-              offsets: np.ndarray | None = None) -> None:
-    """out[:, :K] = exp(outer(lam, tau)) (floored); out: (M, >= K, n rounded up to blocks).
-
-    On the uniform prefix tau[:n] the exponentials are products of the exponential at a
-    block start tau[bP] and an offset in the block, e^{lam tau[bP]} e^{lam j h}: P + n / P
-    exponentials per mode instead of n, each entry within a few roundings of exp at the
-    grid's own times.
-    """
-    K, M, P = tau.size, lam.size, _BLOCK
-    if n:
-        nb = -(-n // P)
-        if offsets is None:
-            h = (tau[P] - tau[0]) / P  # a step independent of n, good to a rounding of tau / P
-            offsets = _block_offsets(lam, h)
-        starts = _floored_exp(lam[:, None] * tau[0:n:P])  # nb block starts
-        blocks = out[:, :nb * P].reshape(M, nb, P)  # a view: the last axis is contiguous
-        if not np.may_share_memory(blocks, out):  # (bounds only: a copy would not overlap)
-            raise AssertionError("exponential rows must be a view")
-        np.multiply(starts[:, :, None], offsets[:, None, :], out=blocks)
-    if n < K:
-        out[:, n:K] = _floored_exp(lam[:, None] * tau[n:])
 
 
 class Segment:
@@ -518,18 +408,10 @@ class Segment:
 
     def __init__(self, system: ModalSystem, x0: np.ndarray, b0: np.ndarray, b1: np.ndarray):
         self.system = system
-        if kernels.ENABLED:
-            (self.z0, self.beta0, self.beta1, self.p0, self.p1,
-             self.c) = kernels.project_segment(system.Vinv, system.inv, x0, b0, b1)
-            return
-        self.z0 = system.project(x0)
-        self.beta0 = system.project(b0)
-        self.beta1 = system.project(b1)
-        inv = system.inv  # 0 at the zero modes, so p0, p1 vanish there
-        p1 = -self.beta1 * inv
-        p0 = (p1 - self.beta0) * inv
-        self.p0, self.p1 = p0, p1
-        self.c = self.z0 - p0
+        # z0, beta0, beta1: x0, b0, b1 projected; p0 + p1 tau the particular solution (0 at
+        # the zero modes), c = z0 - p0 (kernels.project_segment)
+        (self.z0, self.beta0, self.beta1, self.p0, self.p1,
+         self.c) = kernels.project_segment(system.Vinv, system.inv, x0, b0, b1)
 
     @classmethod
     def from_coefficients(cls, system: ModalSystem, coef: np.ndarray) -> "Segment":
@@ -553,29 +435,6 @@ class Segment:
 
     def program(self, requests) -> "Program":
         return ProgramTemplate(self.system, requests).bind(self)
-
-    def modal_point(self, tau: float, levels: int = 2) -> list[np.ndarray]:
-        """z(tau) and its first ``levels`` time integrals at one time (complex (M,) each).
-
-        The fast path for segment ends: no (K, M) arrays.
-        """
-        sys_ = self.system
-        s = sys_.lam * tau
-        em1 = np.expm1(s)
-        c, p0, p1, inv = self.c, self.p0, self.p1, sys_.inv
-        t2 = tau * tau / 2.0
-        out = [(em1 + 1.0) * c + p0 + p1 * tau]
-        if levels >= 1:
-            out.append(c * em1 * inv + p0 * tau + p1 * t2)
-        if levels >= 2:
-            out.append(c * (em1 - s) * (inv * inv) + p0 * t2 + p1 * (t2 * tau / 3.0))
-        if sys_.zero_index:  # as in Program: lam = 0 exactly, a polynomial
-            powers = (1.0, tau, t2, t2 * tau / 3.0, t2 * t2 / 6.0)  # tau^k / k!
-            for i in sys_.zero_index:
-                z0, b0, b1 = self.z0[i], self.beta0[i], self.beta1[i]
-                for k in range(levels + 1):
-                    out[k][i] = z0 * powers[k] + b0 * powers[k + 1] + b1 * powers[k + 2]
-        return out
 
     def state(self, tau: np.ndarray) -> np.ndarray:
         """x(tau), (K, N)."""

@@ -110,8 +110,7 @@ def steady_overload(x_run: np.ndarray, mdl, lim: SafetyLimits) -> bool:
     return bool(torques.max(initial=0.0) > lim.shaft_torque_Nm or mdl.m_Q * mdl.g > lim.rope_force_N)
 
 
-def first_beyond_limits(grid_q, t0: float, facts, shaft_names, lim: SafetyLimits,
-                        compiled: bool) -> list:
+def first_beyond_limits(grid_q, t0: float, facts, shaft_names, lim: SafetyLimits) -> list:
     """Overload and overspeed on a segment's event grid (spacing <= event_step_s): the
     first grid instant beyond a limit, (outcome, clock time, what) of those not in
     ``facts`` yet. ``grid_q``: [(tau since t0, quantities)] (ExactExtrema's columns:
@@ -121,14 +120,9 @@ def first_beyond_limits(grid_q, t0: float, facts, shaft_names, lim: SafetyLimits
     for tau, Q in grid_q:
         if not tau.size:
             continue
-        if compiled:
-            if kernels.within_limits(Q, S, lim.shaft_torque_Nm, lim.rope_force_N,
-                                     lim.overspeed_rad_s):
-                continue  # (the common case, in one pass)
-        elif (np.abs(Q[:, :S]).max(initial=0.0) <= lim.shaft_torque_Nm
-                and Q[:, S].max() <= lim.rope_force_N
-                and np.abs(Q[:, -2]).max() <= lim.overspeed_rad_s):
-            continue  # (the common case, in three reductions)
+        if kernels.within_limits(Q, S, lim.shaft_torque_Nm, lim.rope_force_N,
+                                 lim.overspeed_rad_s):
+            continue  # (the common case, in one pass)
         if "overload" not in facts:
             shaft = np.abs(Q[:, :S]) > lim.shaft_torque_Nm
             rope = Q[:, S] > lim.rope_force_N

@@ -5,19 +5,19 @@ A chunk grows while no event shows up, so a short segment costs little; an upwar
 crossing of an event function on the grid is refined to its root (events.py, or compiled:
 kernels.column_root), and the functions within SIMULTANEOUS of the first root are handled
 together. The samples of a chunk are its grid points where they are (a strided slice), or
-evaluated at their own instants. With the kernels on, the whole loop is one compiled call
-(scan_compiled: kernels.scan_segment)."""
+evaluated at their own instants. The whole loop is one compiled call (scan_compiled:
+kernels.scan_segment); scan_chunks runs it chunk by chunk (each chunk one compiled call,
+kernels.scan_chunk) where the kernel finds a chunk's samples off the event grid."""
 from __future__ import annotations
 
 import numpy as np
 
-from . import kernels
-from .events import first_crossing, locate_root
+from .events import locate_root
 from .extrema import GridValues
 from .grid import EventGrid, SampleCounter
 from .segment import SegmentPlan
-from .tolerances import (CHUNK_GROWTH, CHUNK_POINTS, FIRST_CHUNK_POINTS,
-                         FIRST_CHUNK_POINTS_NUMPY, ROOT_XTOL, SIMULTANEOUS, time_tolerance)
+from .tolerances import (CHUNK_GROWTH, CHUNK_POINTS, FIRST_CHUNK_POINTS, ROOT_XTOL,
+                         SIMULTANEOUS, time_tolerance)
 
 NO_EVENTS = np.zeros(0)  # (a mode without event functions)
 
@@ -29,7 +29,7 @@ def scan_chunks(plan: SegmentPlan, t0: float, t_seg: float, origin: tuple, grid_
     [(times, outputs)] on the way, the grid values [(tau, quantities)] of a braking).
     ``origin``: grid_of.origin(t0); the samples are taken from ``samples``."""
     t_cur, found = t0, None
-    n_points = FIRST_CHUNK_POINTS if kernels.ENABLED else FIRST_CHUNK_POINTS_NUMPY
+    n_points = FIRST_CHUNK_POINTS
     prev = None  # event functions at t_cur: the last grid row of the previous chunk
     pieces = []  # (sample times, evaluated outputs) of each chunk
     grid_values = GridValues()  # (tau, quantities) on the event grid, for the extrema
@@ -40,17 +40,10 @@ def scan_chunks(plan: SegmentPlan, t0: float, t_seg: float, origin: tuple, grid_
         if plan.n_events and prev is None:
             # the mode is consistent at t0: the functions are non-positive there
             prev = np.minimum(plan.events_at(0.0), 0.0)
-        j0 = None  # (the grid index of grid[0], where known)
-        if kernels.ENABLED:  # the grid, its evaluation and the crossing in one call
-            grid, tau, ev, first, cols, j0 = plan.scan(
-                *origin[:3], t_cur, t_chunk,
-                np.ascontiguousarray(prev) if plan.n_events else NO_EVENTS)
-        else:
-            grid, tau, step = grid_of.points(t0, t_cur, t_chunk)
-            ev = plan.evaluate(tau, step)
-            # the rows [prev; G]: row i is the grid point before grid[i]
-            first, cols = (first_crossing_after(prev, ev["events"]) if plan.n_events
-                           else (None, None))
+        # the grid, its evaluation and the crossing in one call; j0: the grid index of grid[0]
+        grid, tau, ev, first, cols, j0 = plan.scan(
+            *origin[:3], t_cur, t_chunk,
+            np.ascontiguousarray(prev) if plan.n_events else NO_EVENTS)
         if plan.n_events:
             G = ev["events"]
             if first is not None:
@@ -74,7 +67,7 @@ def scan_chunks(plan: SegmentPlan, t0: float, t_seg: float, origin: tuple, grid_
         k_first = samples.next
         times = samples.take(t_chunk)
         take = None
-        if times.size and j0 is not None:
+        if times.size:
             # sample k is grid point k sub: a strided slice of the grid, where its ends
             # check out (the general search below otherwise)
             sub = origin[3]
@@ -124,14 +117,6 @@ def scan_compiled(plan: SegmentPlan, t0: float, t_seg: float, origin: tuple,
     found = (tau_e, plan.functions_hit(hit)) if status else None
     pieces = [(times, plan.samples(s_tau, s_out))] if times.size else []
     return t_new, found, pieces, [(g_tau, g_Q)] if g_tau.size else []
-
-def first_crossing_after(prev: np.ndarray, G: np.ndarray):
-    """events.first_crossing of the rows [prev; G]."""
-    H = np.empty((G.shape[0] + 1, G.shape[1]))
-    H[0] = prev
-    H[1:] = G
-    return first_crossing(H)
-
 
 def cut_at_watched_length(plan: SegmentPlan, t0: float, t_new: float, found, pieces, grid_q,
                           watched: list, l_run: float, samples: SampleCounter):

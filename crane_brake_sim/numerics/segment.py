@@ -17,8 +17,8 @@ from ..model.crane import CraneModel
 from ..model.telemetry import BRAKE_FAILED, BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK
 from .drive import DRIVE_EVENT_KINDS, DriveControl
 from . import boundary, kernels
-from .events import ROOT_XTOL, STUCK, locate_root
-from .modal import Program, Segment, _floored_exp
+from .events import ROOT_XTOL, STUCK
+from .modal import Program, Segment
 from .modes import ModeData
 from .rope import RopeState
 from .telemetry import TelemetryAssembly
@@ -176,27 +176,10 @@ class SegmentPlan:
 
     # ---------------------------------------------------------------- exact extrema
 
-    def grid_quantities(self, tau: np.ndarray, Y: np.ndarray, out=None) -> np.ndarray:
-        """The quantity columns of :class:`~crane_brake_sim.model.telemetry.ExactExtrema`
-        at times ``tau`` from the evaluated outputs Y (whose columns after the telemetry's
-        outputs are the quantity rows, ModeData.quantity_rows), (K, Q); into ``out``
-        where given."""
-        if out is None:
-            return self._with_powers(tau, np.array(Y[:, self.data.n_out:]))
-        out[...] = Y[:, self.data.n_out:]
-        return self._with_powers(tau, out)
-
-    def end_quantities(self) -> np.ndarray:
-        """The quantity columns at the segment's start and end, (2, Q), from the states
-        there (the start state and the state committed at the end): no evaluation of the
-        solution."""
-        X, tau, U_x = self._end_states()
-        poly = self._quantity_poly()
-        Q = U_x + poly[:, 0] + tau[:, None] * poly[:, 1]
-        return self._with_powers(tau, Q)
-
     def end_values(self) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`end_quantities` and :meth:`end_slopes` in one compiled call."""
+        """The quantity columns (ExactExtrema's) at the segment's start and end and their
+        time derivatives there, (2, Q) each, from the states there (the start state and the
+        state committed at the end): no evaluation of the solution; one compiled call."""
         U, UA = self.data.quantity_rows()
         X = np.empty((2, self.keep.size))
         X[0], X[1] = self.x0[self.keep], self.x_end[self.keep]
@@ -204,17 +187,6 @@ class SegmentPlan:
         s, cap0, slope = self.power_brakes()
         return kernels.end_values(X, U, UA, b0, b1, self.tau_end, self._quantity_poly(),
                                   self.power_columns()[0], s, cap0, slope)
-
-    def _end_states(self):
-        """(kept states, tau, quantity rows times the states) at the segment's start and
-        end, (2, ...) each: shared by end_quantities and end_slopes."""
-        ends = self.__dict__.get("_ends")
-        if ends is None:
-            U, _ = self.data.quantity_rows()
-            X = np.empty((2, self.keep.size))
-            X[0], X[1] = self.x0[self.keep], self.x_end[self.keep]
-            ends = self._ends = (X, np.array([0.0, self.tau_end]), X @ U.T)
-        return ends
 
     def _quantity_poly(self) -> np.ndarray:
         """The parts of the quantity columns that are polynomials in tau, not functionals
@@ -235,37 +207,6 @@ class SegmentPlan:
                 poly[-1, :2] = (self.x0[mdl.ivq], -mdl.g)
             self._qpoly = poly
         return poly
-
-    def _with_powers(self, tau: np.ndarray, Q: np.ndarray) -> np.ndarray:
-        """Q with the brake drum speed columns made friction powers |cap(tau) w| of the
-        slipping brakes (0 for the others), in place."""
-        first, _ = self.power_columns()
-        for ib, (s, cap0, slope) in enumerate(zip(*self.power_brakes())):
-            col = first + ib
-            if not s:
-                Q[:, col] = 0.0
-                continue
-            cap = cap0 + slope * tau if slope else cap0
-            np.abs(cap * Q[:, col], out=Q[:, col])
-        return Q
-
-    def end_slopes(self) -> np.ndarray:
-        """Time derivatives of the quantity columns at the segment's start and end, (2, Q),
-        from the states there (x' = A x + b0 + b1 tau): no evaluation of the solution."""
-        U, UA = self.data.quantity_rows()
-        b0, b1 = self.seg_forcing
-        X, tau, value = self._end_states()
-        rate = X @ UA.T + (b0 + tau[:, None] * b1) @ U.T
-        rate += self._quantity_poly()[:, 1]  # slipping brakes' capacity ramps, free fall
-        # friction power of a slipping brake: p' = s (slope w + cap w'), 0 otherwise
-        first, _ = self.power_columns()
-        for ib, (s, cap0, slope) in enumerate(zip(*self.power_brakes())):
-            col = first + ib
-            if not s:
-                rate[:, col] = 0.0
-                continue
-            rate[:, col] = s * (slope * value[:, col] + (cap0 + slope * tau) * rate[:, col])
-        return rate
 
     def power_columns(self) -> tuple[int, int]:
         """The quantity columns [first, end) that are friction powers p = s cap(t) w(t) of
@@ -288,16 +229,6 @@ class SegmentPlan:
                 cap0[ib], slope[ib] = self.caps[bk.body]
             per_brake = self._power_brakes = (s, cap0, slope)
         return per_brake
-
-    def power_factors(self, col: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """s, cap0 and the capacity's slope of the brake of each friction power column in
-        ``col`` (0 for a failed or stuck brake, whose power is 0, and for other columns)."""
-        first, end = self.power_columns()
-        s, cap0, slope = (np.zeros(col.size) for _ in range(3))
-        m = (col >= first) & (col < end)
-        per_brake = self.power_brakes()
-        s[m], cap0[m], slope[m] = (a[col[m] - first] for a in per_brake)
-        return s, cap0, slope
 
     def evaluate(self, tau: np.ndarray, step: float | None = None) -> dict:
         """Outputs (not the full state, unless the state is logged), events, integrals;
@@ -353,18 +284,10 @@ class SegmentPlan:
 
     def evaluate_point(self, tau: float) -> dict:
         """Same as evaluate() at a single time, without the (K, M) machinery."""
-        if kernels.ENABLED:
-            seg, sys_ = self.seg, self.seg.system
-            x, l1, l2 = kernels.point_values(sys_.lam, seg.c, seg.p0, seg.p1, sys_.inv,
-                                             sys_.zero_array, seg.z0, seg.beta0, seg.beta1,
-                                             float(tau), self.W_state, self.W_l1_kept,
-                                             self.W_l2)
-            return {"tau": np.array([tau]), "x": x[None, :], "l1": l1[None, :],
-                    "l2": l2[None, :]}
-        z, z1, z2 = self.seg.modal_point(tau, 2)
-        l1 = (self.W_l1[:self.n_l1] @ z1).real
-        l2 = (self.W_l2 @ z2).real
-        x = (self.W_state @ z).real
+        seg, sys_ = self.seg, self.seg.system
+        x, l1, l2 = kernels.point_values(sys_.lam, seg.c, seg.p0, seg.p1, sys_.inv,
+                                         sys_.zero_array, seg.z0, seg.beta0, seg.beta1,
+                                         float(tau), self.W_state, self.W_l1_kept, self.W_l2)
         return {"tau": np.array([tau]), "x": x[None, :], "l1": l1[None, :], "l2": l2[None, :]}
 
     def events_at(self, tau: float) -> np.ndarray:
@@ -376,15 +299,8 @@ class SegmentPlan:
 
     def event_root(self, col: int, a: float, b: float, fa: float, fb: float) -> float:
         """Root of event function ``col`` in [a, b] from the grid values fa <= 0 < fb
-        (events.locate_root; compiled where the kernels are on)."""
-        if kernels.ENABLED:
-            return self._program().column_root(self.data.EVENTS, col, a, b, fa, fb, ROOT_XTOL)
-        return locate_root(self.event_function(col), a, b, fa, fb)
-
-    def event_function(self, col: int):
-        """tau -> (value, slope) of event function ``col``: for root finding."""
-        f = self._program().point_function(self.data.EVENTS, [col])
-        return lambda tau: tuple(v[0] for v in f(tau))
+        (kernels.column_root: events.locate_root's iteration, compiled)."""
+        return self._program().column_root(self.data.EVENTS, col, a, b, fa, fb, ROOT_XTOL)
 
     def _brake_columns(self):
         """Per brake (B,): capacity and slope at the segment's start (0 for a failed one),
@@ -440,12 +356,12 @@ class SegmentPlan:
         return X, theta5, work
 
     def commit_end(self, tau: float) -> None:
-        """:meth:`commit` of :meth:`evaluate_point` (tau) (with the kernels on, a taut
-        rope's segment ends in :meth:`finish` instead)."""
+        """:meth:`commit` of :meth:`evaluate_point` (tau): a slack rope's segment end (a
+        taut rope's segment ends in :meth:`finish`, one compiled call)."""
         self.commit(self.evaluate_point(tau))
 
     def finish(self, tau: float, extrema: tuple | None):
-        """:meth:`commit_end` of a taut rope with the kernels on, and where ``extrema`` =
+        """:meth:`commit_end` of a taut rope, and where ``extrema`` =
         (grid instants, grid quantities, index and value outputs) is given, the segment's
         extrema over its grid and ends into the outputs (kernels.finish_segment). Returns
         the quantities' slopes at both ends and the number of extremum points (0 without
@@ -544,8 +460,8 @@ class SegmentPlan:
 
     def telemetry_into(self, times: np.ndarray, ev: dict, buffer) -> None:
         """:meth:`telemetry` of a taut rope made into the Telemetry's arrays in the next
-        rows of ``buffer`` (telemetry.TelemetryBuffer), in one call (kernels.telemetry_into,
-        where the kernels are on; :meth:`telemetry` is the numpy code)."""
+        rows of ``buffer`` (telemetry.TelemetryBuffer), in one call (kernels.telemetry_into;
+        :meth:`telemetry` makes a slack rope's samples and a logged state's)."""
         K = times.size
         row = buffer.room(K)
         kernels.telemetry_into(*self._telemetry_arguments(times, ev), row,
@@ -569,129 +485,3 @@ class SegmentPlan:
                 np.ascontiguousarray(ev["l2"].T), idx, fpar, self.work0, self.work_array(),
                 cap0, slope, failed, stuck, self.context.drum_shaft_q,
                 self.context.drum_shaft_w, self.context.assembly.twist_to_angle, _BRAKE_CODES)
-
-
-class _Brackets:
-    """One quantity column each of candidates from any number of segments, and its time
-    derivatives, from the closed-form solution at the candidates' own times, all at once.
-
-    Candidate i has its segment's eigenvalues (padded with zeros to the most modes of
-    any segment, their coefficients 0) and its column's coefficients on the rows
-    [tau^j / j! (j = 0..4); Re e^{lam tau}; Im e^{lam tau}] of the segment's Program; the
-    derivatives are those of the closed form (the basis tau^j / j! shifts down, e^{lam tau}
-    gains a lam). The friction powers come from the brake speeds: p = s cap(t) w(t)."""
-
-    def __init__(self, items):
-        """``items``: [(SegmentPlan, quantity columns)], the candidates in that order."""
-        sizes = [col.size for _, col in items]
-        programs = [plan.bound_program() for plan, _ in items]
-        M = max(p.template.lam.size for p in programs)
-        n = sum(sizes)
-        self.lam = np.zeros((n, M), dtype=complex)
-        self.coef = np.zeros((n, 5 + 2 * M))  # basis, Re parts, Im parts
-        first, end = items[0][0].power_columns()  # (the same in every segment of a run)
-        cols = np.concatenate([col for _, col in items])
-        self.is_power = (cols >= first) & (cols < end)
-        self.s, self.cap0, self.slope = (np.zeros(n) for _ in range(3))
-        i = 0
-        for (plan, col), program, k in zip(items, programs, sizes):
-            tp, S = program.template, program.stacked
-            m, nr = tp.nr + tp.nc, tp.nr
-            # the quantity rows follow the telemetry's outputs in the program's first request
-            Sc = S[:, plan.data.n_out + col].T  # (k, rows)
-            rows = slice(i, i + k)
-            self.lam[rows, :m] = tp.lam
-            self.coef[rows, :5 + m] = Sc[:, :5 + m]
-            self.coef[rows, 5 + M + nr:5 + M + m] = Sc[:, 5 + m:]
-            if self.is_power[rows].any():
-                self.s[rows], self.cap0[rows], self.slope[rows] = plan.power_factors(col)
-            i += k
-        self.M = M
-
-    def evaluate(self, lo: np.ndarray, step: np.ndarray, points: int, derivatives: int,
-                 copies: int = 1) -> np.ndarray:
-        """At lo[i] + j step[i], j = 0 .. points - 1: (n, points, 1 + derivatives); ``copies``
-        of the candidates in a row (lo, step then have copies * n entries)."""
-        lam, coef = self.lam, self.coef
-        is_power, s, cap0, slope = self.is_power, self.s, self.cap0, self.slope
-        if copies > 1:
-            lam, coef, is_power, s, cap0, slope = (np.concatenate([a] * copies) for a in
-                                                   (lam, coef, is_power, s, cap0, slope))
-        n, P, D, M = lo.size, points, 1 + derivatives, self.M
-        tau = lo[:, None] + step[:, None] * np.arange(P)  # (n, P)
-        B = np.empty((n, P, D, 5 + 2 * M))
-        basis = B[:, :, 0, :5]  # tau^j / j!
-        basis[..., 0] = 1.0
-        basis[..., 1] = tau
-        np.multiply(tau, tau / 2.0, out=basis[..., 2])
-        np.multiply(basis[..., 2], tau / 3.0, out=basis[..., 3])
-        np.multiply(basis[..., 3], tau / 4.0, out=basis[..., 4])
-        for d in range(1, D):  # d-th derivative: the basis shifted by d
-            B[:, :, d, :d] = 0.0
-            B[:, :, d, d:5] = basis[..., :5 - d]
-        if M:
-            # per candidate two exponentials per mode (at lo and of the step), the others
-            # their products (within ~points roundings of exp at each time)
-            E = np.empty((n, P, M), dtype=complex)
-            E[:, 0] = _floored_exp(lo[:, None] * lam)
-            if P > 1:
-                E[:, 1:] = _floored_exp(step[:, None] * lam)[:, None, :]
-                np.multiply.accumulate(E, axis=1, out=E)
-            for d in range(D):
-                if d:
-                    E *= lam[:, None, :]
-                B[:, :, d, 5:5 + M] = E.real
-                B[:, :, d, 5 + M:] = E.imag
-        # (n, P D, rows) @ (n, rows, 1): each candidate with its own coefficients
-        out = np.matmul(B.reshape(n, P * D, -1), coef[:, :, None]).reshape(n, P, D)
-        if is_power.any():
-            cap = cap0[:, None] + slope[:, None] * tau
-            w = out[is_power]
-            c, sl, sg = cap[is_power], slope[is_power, None], s[is_power, None]
-            p = np.empty_like(w)
-            p[..., 0] = sg * c * w[..., 0]
-            if derivatives >= 1:
-                p[..., 1] = sg * (sl * w[..., 0] + c * w[..., 1])
-            if derivatives >= 2:
-                p[..., 2] = sg * (2.0 * sl * w[..., 1] + c * w[..., 2])
-            out[is_power] = p
-        return out
-
-
-def refine_extrema(requests) -> tuple[np.ndarray, np.ndarray]:
-    """The maximum (sign = +1) or minimum (-1) of quantity ``col`` in the brackets
-    [tau_lo, tau_hi] (two event-grid steps around a grid extremum) of the candidates of
-    any number of segments, ``requests``: [(SegmentPlan, tau_lo, tau_hi, tau_start, col,
-    sign)], all at once (each candidate's result is its own), in two closed-form
-    evaluations: the quantities and their first two time derivatives on REFINE_POINTS
-    points across each bracket; from the best of them one Newton step on the
-    derivative, t* = t - f'/f'' (the extremum is within half a sub-step, about 12 us, of
-    that point, where f is a parabola up to its third derivative times the sub-step
-    cubed, so t* is good to ~1e-12 s); the value there is the second evaluation, exact
-    to round-off. ``tau_start`` is the fallback where neither improves on it. Returns
-    the instants and values, the requests' candidates in order."""
-    tau_lo, tau_hi, tau_start, col, sign = (np.concatenate([r[i] for r in requests])
-                                            for i in range(1, 6))
-    brackets = _Brackets([(r[0], r[4]) for r in requests])
-    n = col.size
-    P = REFINE_POINTS
-    spacing = (tau_hi - tau_lo) / (P - 1)
-    # only each candidate's own column, at its own points
-    out = brackets.evaluate(tau_lo, spacing, P, 2)
-    v, d1, d2 = out[:, :, 0], out[:, :, 1], out[:, :, 2]
-    j = np.argmax(v * sign[:, None], axis=1)
-    r = np.arange(n)
-    t_best, v_best = tau_lo + spacing * j, v[r, j]
-    g = sign * d1[r, j]
-    h = sign * d2[r, j]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        step = np.where(h < 0, -g / h, 0.0)
-    step = np.where(np.abs(step) <= spacing, step, 0.0)
-    t_new = np.clip(t_best + step, tau_lo, tau_hi)
-    v_new = brackets.evaluate(np.concatenate([t_new, tau_start]), np.zeros(2 * n), 1, 0,
-                              copies=2)[:, 0, 0]
-    v_at, v_start = v_new[:n], v_new[n:]
-    improved = sign * v_at >= sign * v_best
-    t_out, v_out = np.where(improved, t_new, t_best), np.where(improved, v_at, v_best)
-    keep = sign * v_out >= sign * v_start
-    return np.where(keep, t_out, tau_start), np.where(keep, v_out, v_start)

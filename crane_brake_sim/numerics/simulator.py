@@ -597,12 +597,11 @@ class BrakingSimulator:
                 break
         origin = self._grid.origin(t0)  # (the event grid of this segment)
         scanned = None
-        if (kernels.ENABLED and plan.taut and self.state_log is None
-                and not self._watched_in_reach(plan)):
+        if plan.taut and self.state_log is None and not self._watched_in_reach(plan):
             if self._run_fused(plan, t0, t_seg, origin):
                 return None  # (the samples are in the advance_to's arrays)
             # (status -1: a chunk's samples off the grid; the loop below handles that)
-        elif kernels.ENABLED:
+        else:
             scanned = scan_compiled(plan, t0, t_seg, origin, self._grid, self._samples,
                                     self.stop_time_s is not None)
         if scanned is None:
@@ -618,11 +617,11 @@ class BrakingSimulator:
                 np.concatenate([p[0] for p in pieces]),
                 {k: np.concatenate([p[1][k] for p in pieces]) for k in pieces[0][1]
                  if k != "events"})  # (the samples need no event functions)
-            if kernels.ENABLED and plan.taut and self.state_log is None:
+            if plan.taut and self.state_log is None:
                 plan.telemetry_into(times, ev, self._buffer)  # (the advance_to's arrays)
-            else:
+            else:  # (a slack rope's or a logged state's samples: telemetry.py)
                 block = plan.telemetry(times, ev)
-        if kernels.ENABLED and plan.taut:  # the end state and the extrema in one call
+        if plan.taut:  # the end state and the extrema in one call
             self._finish_compiled(plan, t0, t_new, grid_q)
         else:
             plan.commit_end(t_new - t0)
@@ -1050,7 +1049,7 @@ class BrakingSimulator:
         if "overload" in facts and "runaway" in facts:
             return
         for name, t, what in first_beyond_limits(grid_q, t0, facts, self.model.shaft_names,
-                                                 self._limits, kernels.ENABLED):
+                                                 self._limits):
             self._note_outcome(name, t, what)
 
     def _after_segment(self, plan: SegmentPlan, t: float, crossing) -> None:

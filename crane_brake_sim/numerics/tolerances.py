@@ -21,7 +21,6 @@ SIMULTANEOUS = 1e-10  # s: events closer than this are handled together
 # the scan of a segment's event grid (scan.py, kernels.scan_segment)
 CHUNK_POINTS = 4000       # grid points evaluated at once, at most
 FIRST_CHUNK_POINTS = 32   # a segment starts with this many grid points (most are short) ...
-FIRST_CHUNK_POINTS_NUMPY = 128  # (the numpy code's: its chunk costs numpy calls, not points)
 CHUNK_GROWTH = 4          # ... and grows by this factor while no event shows up
 
 
