@@ -1,6 +1,6 @@
-"""The compiled kernels (numerics/kernels/) against the numpy code they replace: the same
-runs to round-off, no compilation during a run, and the switch that turns them off."""
-import dataclasses
+"""The compiled kernels (numerics/kernels/), the model's one implementation of its
+numerics: no compilation during a run, the same results however a run is cut or repeated,
+a missing numba said at import, a kernel's arguments in their structures' order."""
 import os
 import subprocess
 import sys
@@ -14,8 +14,6 @@ from crane_brake_sim.model.telemetry import Telemetry
 from crane_brake_sim.numerics import kernels
 from crane_brake_sim.numerics.simulator import simulate
 
-needs_numba = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
-
 SCENARIOS = config_dir() / "scenarios"
 SLACK = {"rope_length_m": 2, "motor_speed_rpm": 712, "payload_mass_kg": 500,
          "brakes.brake4.capacity_Nm": 7000, "brakes.brake6.capacity_Nm": 7000,
@@ -28,14 +26,10 @@ CASES = [(p.stem, p, {}) for p in sorted(SCENARIOS.glob("*.yaml"))] + [
 ]
 
 
-def _run(path, overrides, compiled: bool):
-    previous = kernels.set_enabled(compiled)
-    try:
-        cfg = load_config(path, overrides=overrides)
-        result = simulate(cfg, until_held=True)
-        return result, summarize(result.telemetry, result.events, cfg)
-    finally:
-        kernels.set_enabled(previous)
+def _run(path, overrides):
+    cfg = load_config(path, overrides=overrides)
+    result = simulate(cfg, until_held=True)
+    return result, summarize(result.telemetry, result.events, cfg)
 
 
 def _numbers(summary, prefix=""):
@@ -52,79 +46,25 @@ def _numbers(summary, prefix=""):
     return out
 
 
-@needs_numba
-@pytest.mark.parametrize("name,path,overrides", CASES, ids=[c[0] for c in CASES])
-def test_the_kernels_give_the_numpy_run_to_round_off(name, path, overrides):
-    fast, fast_summary = _run(path, overrides, True)
-    slow, slow_summary = _run(path, overrides, False)
-    assert [(e.kind, e.subject) for e in fast.events] == [(e.kind, e.subject) for e in slow.events]
-    np.testing.assert_allclose([e.time_s for e in fast.events], [e.time_s for e in slow.events],
-                               rtol=0, atol=1e-10)
-    a, b = fast.telemetry, slow.telemetry
+@pytest.mark.parametrize("name,path,overrides", [CASES[0]] + CASES[-4:],
+                         ids=[c[0] for c in [CASES[0]] + CASES[-4:]])
+def test_a_repeated_run_gives_the_same_numbers_to_the_last_bit(name, path, overrides):
+    """The second run of a configuration takes its modes from the process's cache
+    (modes.cached_mode) and its kernels warm: the same events, telemetry, summary and
+    exact extrema, bit for bit (nothing a run leaves behind changes the next one)."""
+    first, first_summary = _run(path, overrides)
+    again, again_summary = _run(path, overrides)
+    assert [(e.kind, e.subject, e.time_s) for e in first.events] == \
+        [(e.kind, e.subject, e.time_s) for e in again.events]
+    a, b = first.telemetry, again.telemetry
     assert len(a) == len(b) and len(a) > 1000
-    for field in dataclasses.fields(a):
-        x, y = getattr(a, field.name), getattr(b, field.name)
-        if not isinstance(x, np.ndarray):
-            continue
-        if x.dtype.kind != "f":
-            np.testing.assert_array_equal(x, y, err_msg=field.name)
-            continue
-        # within 1e-9 of each column's largest value (round-off, and event instants that
-        # differ by ~1e-13 s)
-        scale = np.maximum(np.abs(y).max(axis=0), 1e-6)
-        assert np.all(np.abs(x - y) <= 1e-9 * scale), field.name
-    for key, value in _numbers(slow_summary).items():
-        assert _numbers(fast_summary)[key] == pytest.approx(value, rel=1e-9, abs=1e-6), key
-    # each quantity's exact largest and smallest value
-    for col in np.unique(b.extrema.column):
-        for pick in (np.max, np.min):
-            ref = pick(b.extrema.value[b.extrema.column == col])
-            got = pick(a.extrema.value[a.extrema.column == col])
-            assert got == pytest.approx(ref, rel=1e-9, abs=1e-6), (col, pick.__name__)
+    for field in Telemetry.array_fields():
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
+    for field in ("sample", "column", "value", "time_s"):
+        np.testing.assert_array_equal(getattr(a.extrema, field), getattr(b.extrema, field))
+    assert _numbers(first_summary) == _numbers(again_summary)
 
 
-@needs_numba
-@pytest.mark.parametrize("name", ["scenario_a", "one_brake_failed_hoisting", "slow_brake_ramp"])
-def test_the_compiled_refinement_settles_the_candidates_as_the_numpy_code(name, monkeypatch):
-    """kernels.refine_candidates (hopeful candidates, their refinement, settling) gives
-    what the numpy code's refine_candidates (extrema.py) gives from the same candidates and values
-    known before them, in every advance_to of a run until held."""
-    from crane_brake_sim.numerics.extrema import ExtremaTracker
-    compared = []
-    original = ExtremaTracker.refine_compiled
-
-    def both(self, cand):
-        hi, lo = self.hi.copy(), self.lo.copy()
-        fast = original(self, cand)
-        fast_hi, fast_lo = self.hi.copy(), self.lo.copy()
-        self.hi[:], self.lo[:] = hi, lo
-        kept, self.found = self.found, []
-        previous = kernels.set_enabled(False)
-        try:
-            self.candidates = cand
-            self.refine_candidates()  # (the numpy code)
-        finally:
-            kernels.set_enabled(previous)
-        slow = self.found[0]
-        self.found = kept
-        np.testing.assert_array_equal(fast[1], slow[1])  # the same columns, in order
-        np.testing.assert_allclose(fast[2], slow[2], rtol=1e-12, atol=1e-9)
-        # the same instants, but where a quantity stays at its extremum (a brake's torque
-        # at its capacity): round-off may then pick another point of that plateau
-        other = np.abs(fast[0] - slow[0]) > 1e-12
-        assert other.sum() <= max(1, other.size // 10)
-        np.testing.assert_allclose(fast_hi, self.hi, rtol=1e-12, atol=1e-9)
-        np.testing.assert_allclose(fast_lo, self.lo, rtol=1e-12, atol=1e-9)
-        self.hi[:], self.lo[:] = fast_hi, fast_lo
-        compared.append(fast[1].size)
-        return fast
-
-    monkeypatch.setattr(ExtremaTracker, "refine_compiled", both)
-    simulate(load_config(SCENARIOS / f"{name}.yaml"), until_held=True)
-    assert compared and sum(compared) >= 10
-
-
-@needs_numba
 def test_a_run_compiles_nothing_after_the_warm_up():
     """The warm-up compiles every kernel for the types the model passes (layouts, read-only
     flags): a run after it compiles no new specialisation (which would stall the node's
@@ -141,7 +81,7 @@ dispatchers = {name: getattr(kernels, name) for name in dir(kernels)
 before = {name: list(d.signatures) for name, d in dispatchers.items()}
 assert all(before.values()), before
 for _, path, overrides in CASES:
-    _run(path, overrides, True)
+    _run(path, overrides)
 # times given as ints (a stop at 0, advancing to whole seconds) are the model's floats too
 from crane_brake_sim.model.parameters import load_config
 from crane_brake_sim.numerics.simulator import BrakingSimulator
@@ -157,84 +97,75 @@ print(json.dumps({name: [str(sig) for sig in d.signatures if sig not in before[n
     assert out.stdout.strip().splitlines()[-1] == "{}"
 
 
-def test_the_environment_selects_the_numpy_code():
-    env = dict(os.environ, CRANE_BRAKE_SIM_KERNELS="numpy")
-    out = subprocess.run([sys.executable, "-c", "from crane_brake_sim.numerics import kernels; "
-                          "print(kernels.AVAILABLE, kernels.ENABLED)"],
-                         env=env, capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["False", "False"]
+def test_without_numba_the_import_says_what_to_install():
+    """numba is required: without it importing the model fails at once, with one message
+    naming numba and how to install it (not a NameError in the middle of a run)."""
+    script = ("import sys; sys.modules['numba'] = None\n"
+              "try:\n"
+              "    import crane_brake_sim.numerics.simulator\n"
+              "except ImportError as exc:\n"
+              "    print(exc)\n"
+              "else:\n"
+              "    print('imported')\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         check=True)
+    message = out.stdout.strip()
+    assert "needs numba" in message and "pip install numba" in message, message
 
 
-@pytest.mark.parametrize("compiled", [True, False], ids=["kernels", "numpy"])
-def test_a_sample_does_not_depend_on_where_the_run_is_cut(compiled):
+def test_a_sample_does_not_depend_on_where_the_run_is_cut():
     """The sample at t has the same value, to the last bit, whether the model was advanced
     to t or past it (a chunk that ends at a sample or runs on; BLAS must not treat the
     product's last column differently): what lets `simulate --from` reproduce a recording
     exactly."""
-    if compiled and not kernels.AVAILABLE:
-        pytest.skip("numba is not installed")
     from crane_brake_sim.numerics.simulator import BrakingSimulator
-    previous = kernels.set_enabled(compiled)
-    try:
-        cfg = load_config(SCENARIOS / "scenario_b.yaml",
-                          overrides={"simulation.sample_rate_hz": 1000.0, "rope_length_m": 20.0})
-        for t_cut in (0.4, 0.7, 1.1, 1.2, 1.3):
-            values = []
-            for beyond in (0.0, 0.25e-3, 0.6e-3):
-                sim = BrakingSimulator(cfg, sample_rate_hz=1000.0, start_time_s=-0.05)
-                sim.trigger_emergency_stop(0.0, "test")
-                tel = sim.advance_to(t_cut + beyond)
-                k = int(np.argmin(np.abs(tel.time_s - t_cut)))
-                values.append((tel.shaft_torque_Nm[k].copy(), tel.rope_force_N[k]))
-            for shaft, rope in values[1:]:
-                np.testing.assert_array_equal(shaft, values[0][0])
-                assert rope == values[0][1]
-    finally:
-        kernels.set_enabled(previous)
+    cfg = load_config(SCENARIOS / "scenario_b.yaml",
+                      overrides={"simulation.sample_rate_hz": 1000.0, "rope_length_m": 20.0})
+    for t_cut in (0.4, 0.7, 1.1, 1.2, 1.3):
+        values = []
+        for beyond in (0.0, 0.25e-3, 0.6e-3):
+            sim = BrakingSimulator(cfg, sample_rate_hz=1000.0, start_time_s=-0.05)
+            sim.trigger_emergency_stop(0.0, "test")
+            tel = sim.advance_to(t_cut + beyond)
+            k = int(np.argmin(np.abs(tel.time_s - t_cut)))
+            values.append((tel.shaft_torque_Nm[k].copy(), tel.rope_force_N[k]))
+        for shaft, rope in values[1:]:
+            np.testing.assert_array_equal(shaft, values[0][0])
+            assert rope == values[0][1]
 
 
-@needs_numba
-def test_kernels_that_do_not_compile_leave_the_numpy_code(monkeypatch):
-    """A numba that cannot compile the kernels (another version, a broken cache) must not
-    stop the model: the warm-up warns and the numpy code runs."""
+def test_kernels_that_do_not_compile_fail_the_warm_up(monkeypatch):
+    """A numba that cannot compile the kernels (another version, a broken cache) fails the
+    warm-up with its error (there is no other implementation to fall back on), and a
+    later warm-up tries again."""
     def broken():
         raise TypeError("no such signature")
 
     monkeypatch.setattr(kernels, "_compile_all", broken)
     monkeypatch.setattr(kernels, "_warm", False)
-    previous = kernels.ENABLED
-    try:
-        with pytest.warns(RuntimeWarning, match="numpy code"):
-            kernels.warm_up()
-        assert not kernels.ENABLED
-        result = simulate(load_config(SCENARIOS / "scenario_b.yaml"), duration_s=0.5)
-        assert len(result.telemetry) > 1000
-    finally:
-        kernels.set_enabled(previous)
+    with pytest.raises(TypeError, match="no such signature"):
+        kernels.warm_up()
+    assert kernels._warm is False
 
 
-def _stepped(compiled: bool, actions, overrides):
-    """A node-like run (advanced in 50 ms steps) with brake actions and speed commands."""
+def _stepped(steps: int, actions, overrides):
+    """A run to 2.5 s in ``steps`` advance_to calls (50: as the node advances) with brake
+    actions and speed commands."""
     from crane_brake_sim.numerics.simulator import BrakingSimulator
-    previous = kernels.set_enabled(compiled)
-    try:
-        cfg = load_config(SCENARIOS / "scenario_b.yaml", overrides=overrides)
-        sim = BrakingSimulator(cfg, 1000.0)
-        for t, action in actions:
-            sim.apply(action, t)
-        sim.trigger_emergency_stop(1.5, "test")
-        tel = Telemetry.concatenate([sim.advance_to(0.05 * (i + 1)) for i in range(50)])
-        return sim.events, tel
-    finally:
-        kernels.set_enabled(previous)
+    cfg = load_config(SCENARIOS / "scenario_b.yaml", overrides=overrides)
+    sim = BrakingSimulator(cfg, 1000.0)
+    for t, action in actions:
+        sim.apply(action, t)
+    sim.trigger_emergency_stop(1.5, "test")
+    tel = Telemetry.concatenate([sim.advance_to(2.5 * (i + 1) / steps) for i in range(steps)])
+    return sim.events, tel
 
 
-@needs_numba
 @pytest.mark.parametrize("name", ["brake_actions", "speed_commands"])
-def test_actions_and_commands_give_the_numpy_run_to_round_off(name):
-    """In one process (the numpy code is what a ROS workspace without numba runs; the
-    model's own tests cover it through bench/parity.py with CRANE_BRAKE_SIM_KERNELS=numpy):
-    brake drops, lifts and faults, and speed commands with the torque limit."""
+def test_actions_and_commands_stepped_as_the_node_gives_the_run_in_one_advance(name):
+    """Brake drops, lifts and faults, and speed commands with the torque limit: advanced
+    in 50 ms steps (the node's look-ahead) the run has the events and samples of one
+    advance_to to the end, to round-off (each step's end starts a new segment)."""
     from crane_brake_sim.model.actions import BrakeFault, BrakeRelease, SpeedCommand
     actions, overrides = {
         "brake_actions": ([(0.5, BrakeRelease("brake4", released=False)),
@@ -246,8 +177,8 @@ def test_actions_and_commands_give_the_numpy_run_to_round_off(name):
                            {"rope_length_m": 20.0, "stop_category": 1,
                             "drive.torque_limit_Nm": 700.0}),
     }[name]
-    fast_events, fast = _stepped(True, actions, overrides)
-    slow_events, slow = _stepped(False, actions, overrides)
+    fast_events, fast = _stepped(50, actions, overrides)
+    slow_events, slow = _stepped(1, actions, overrides)
     assert [(e.kind, e.subject) for e in fast_events] == [(e.kind, e.subject) for e in slow_events]
     np.testing.assert_allclose([e.time_s for e in fast_events], [e.time_s for e in slow_events],
                                rtol=0, atol=1e-10)
@@ -258,7 +189,6 @@ def test_actions_and_commands_give_the_numpy_run_to_round_off(name):
         assert np.all(np.abs(x - y) <= 1e-9 * scale), field
 
 
-@needs_numba
 def test_a_chunk_of_any_length_gives_the_exponentials_at_its_own_points():
     """kernels.scan_chunk at every chunk from a few points to two blocks, ending on the
     grid and off it (a segment's planned end between two grid points, which blocked

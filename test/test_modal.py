@@ -95,37 +95,36 @@ def test_outputs_that_are_multiples_share_their_exponentials(system):
     rigid = np.zeros((1, A.shape[0]))  # an output without exponentials (here zero)
     U = np.vstack([u, -2.5 * u, v, 1e3 * u, 4.0 * v, rigid])
     prog = seg.program([(sys_.rows(U), 0)])
-    if kernels.ENABLED:
-        first, row = prog.template.shared_columns
-        assert first.tolist() == [0, 0, 2, 0, 2, -1] and row.tolist() == [0, 0, 1, 0, 1, -1]
+    first, row = prog.template.shared_columns
+    assert first.tolist() == [0, 0, 2, 0, 2, -1] and row.tolist() == [0, 0, 1, 0, 1, -1]
     tau = np.append(np.linspace(0.0, 1.9, 300), 1.9 + 1e-3 * np.pi)
     expected = (U @ sol.sol(tau)).T
     got = prog(tau)[0]
     assert np.abs(got - expected).max() <= 1e-9 * np.abs(expected).max()
-    if kernels.ENABLED:  # the shared product against the product of every column
-        tp = prog.template
-        args = (prog._stacked, tp.lam, tp.nr, tp.nr, tp.nc, tau, 0, tp._no_offsets, 64)
-        alone = kernels.eval_grid(*args, np.zeros((2, 0), np.int64))
-        shared = kernels.eval_grid(*args, tp.shared_columns)
-        assert np.abs(shared - alone).max() <= 1e-13 * np.abs(alone).max()
-        # and with the blocked exponentials of an evenly spaced grid (its end on the grid)
-        grid = 0.0123 + 1e-3 * np.arange(1, 301)
-        blocked = kernels.eval_grid(prog._stacked, tp.lam, tp.nr, tp.nr, tp.nc, grid,
-                                    grid.size, tp.block_offsets(1e-3), 64, tp.shared_columns)
-        direct = kernels.eval_grid(*args[:5], grid, 0, tp._no_offsets, 64,
-                                   np.zeros((2, 0), np.int64))
-        assert np.abs(blocked - direct).max() <= 1e-12 * np.abs(direct).max()
-        # a multiple to round-off (1e-15 of it another output) shares, and stays within
-        # round-off of its own product
-        noisy = -3.0 * u + 1e-15 * np.abs(u).max() / np.abs(v).max() * v
-        prog2 = seg.program([(sys_.rows(np.vstack([u, noisy, v])), 0)])
-        tp2 = prog2.template
-        assert tp2.shared_columns[0].tolist() == [0, 0, 2]
-        args2 = (prog2._stacked, tp2.lam, tp2.nr, tp2.nr, tp2.nc, tau, 0, tp2._no_offsets, 64)
-        alone = kernels.eval_grid(*args2, np.zeros((2, 0), np.int64))
-        shared = kernels.eval_grid(*args2, tp2.shared_columns)
-        assert np.abs(shared - alone).max() <= 1e-13 * np.abs(alone).max()
-        # a complex ratio is not a multiple; nor are columns proportional only to 1e-9
-        T = np.array([[1.0 + 1j, 2.0 + 2j, 1j - 1.0, 1.0 + 1j], [0.5, 1.0, 0.5j, 0.5 + 1e-9]])
-        assert kernels.shared_columns(T, 1e-12)[0].tolist() == [0, 0, 2, 3]
-        assert kernels.shared_columns(T[:, [0, 2]].copy(), 1e-12).shape == (2, 0)
+    # the shared product against the product of every column
+    tp = prog.template
+    args = (prog._stacked, tp.lam, tp.nr, tp.nr, tp.nc, tau, 0, tp._no_offsets, 64)
+    alone = kernels.eval_grid(*args, np.zeros((2, 0), np.int64))
+    shared = kernels.eval_grid(*args, tp.shared_columns)
+    assert np.abs(shared - alone).max() <= 1e-13 * np.abs(alone).max()
+    # and with the blocked exponentials of an evenly spaced grid (its end on the grid)
+    grid = 0.0123 + 1e-3 * np.arange(1, 301)
+    blocked = kernels.eval_grid(prog._stacked, tp.lam, tp.nr, tp.nr, tp.nc, grid,
+                                grid.size, tp.block_offsets(1e-3), 64, tp.shared_columns)
+    direct = kernels.eval_grid(*args[:5], grid, 0, tp._no_offsets, 64,
+                               np.zeros((2, 0), np.int64))
+    assert np.abs(blocked - direct).max() <= 1e-12 * np.abs(direct).max()
+    # a multiple to round-off (1e-15 of it another output) shares, and stays within
+    # round-off of its own product
+    noisy = -3.0 * u + 1e-15 * np.abs(u).max() / np.abs(v).max() * v
+    prog2 = seg.program([(sys_.rows(np.vstack([u, noisy, v])), 0)])
+    tp2 = prog2.template
+    assert tp2.shared_columns[0].tolist() == [0, 0, 2]
+    args2 = (prog2._stacked, tp2.lam, tp2.nr, tp2.nr, tp2.nc, tau, 0, tp2._no_offsets, 64)
+    alone = kernels.eval_grid(*args2, np.zeros((2, 0), np.int64))
+    shared = kernels.eval_grid(*args2, tp2.shared_columns)
+    assert np.abs(shared - alone).max() <= 1e-13 * np.abs(alone).max()
+    # a complex ratio is not a multiple; nor are columns proportional only to 1e-9
+    T = np.array([[1.0 + 1j, 2.0 + 2j, 1j - 1.0, 1.0 + 1j], [0.5, 1.0, 0.5j, 0.5 + 1e-9]])
+    assert kernels.shared_columns(T, 1e-12)[0].tolist() == [0, 0, 2, 3]
+    assert kernels.shared_columns(T[:, [0, 2]].copy(), 1e-12).shape == (2, 0)

@@ -140,35 +140,45 @@ def test_braking_distance_on_the_drum_and_of_the_payload(name):
 
 
 def test_candidates_of_all_segments_refined_at_once_as_one_by_one():
-    """The extrema's candidates of all segments are refined in one evaluation
-    (segment.refine_extrema): each candidate's result is its own, as refining the
-    segments one by one, whatever their modes (eigenvalue counts) and columns."""
-    from crane_brake_sim.numerics import kernels
-    from crane_brake_sim.numerics import extrema as extrema_module
-    from crane_brake_sim.numerics.segment import refine_extrema
+    """The extrema's candidates of all segments of an advance_to are refined in one
+    compiled call (ExtremaTracker.refine_compiled, kernels.refine_candidates): the same
+    instants and values as refining the segments one by one, each against the largest /
+    smallest values as the segments before it raised them, whatever their modes
+    (eigenvalue counts) and columns."""
+    from crane_brake_sim.numerics.extrema import Candidates, ExtremaTracker
 
     captured = []
-    original = extrema_module.refine_extrema
+    original = ExtremaTracker.refine_compiled
 
-    def capture(requests):
-        captured.extend(requests)
-        return original(requests)
+    def capture(self, cand):
+        captured.append((cand, self.hi.copy(), self.lo.copy(), self.n_brakes))
+        return original(self, cand)
 
-    # (the numpy code's refinement; the kernels refine in kernels.refine_candidates, which
-    # test_kernels.py compares with it)
-    extrema_module.refine_extrema = capture
-    previous = kernels.set_enabled(False)
+    ExtremaTracker.refine_compiled = capture
     try:
         simulate(load_config(SCEN / "one_brake_failed_hoisting.yaml"), duration_s=1.0)
     finally:
-        extrema_module.refine_extrema = original
-        kernels.set_enabled(previous)
-    assert len({id(r[0]) for r in captured}) >= 3  # several segments, different modes
-    t_all, v_all = refine_extrema(captured)
-    i = 0
-    for request in captured:
-        t, v = refine_extrema([request])
-        n = t.size
-        np.testing.assert_allclose(t_all[i:i + n], t, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(v_all[i:i + n], v, rtol=1e-12, atol=1e-9)
-        i += n
+        ExtremaTracker.refine_compiled = original
+    assert captured
+    several = 0
+    for cand, hi, lo, n_brakes in captured:
+        groups = np.unique(cand.group).tolist()
+        several = max(several, len(groups))
+        whole = ExtremaTracker(hi.size, n_brakes)
+        whole.hi[:], whole.lo[:] = hi, lo
+        t_all, c_all, v_all = whole.refine_compiled(cand)
+        one = ExtremaTracker(hi.size, n_brakes)
+        one.hi[:], one.lo[:] = hi, lo
+        pieces = []
+        for g in groups:
+            m = cand.group == g
+            sub = Candidates(cand.segments, *(getattr(cand, f)[m] for f in Candidates.__slots__[1:]))
+            pieces.append(one.refine_compiled(sub))
+        t_one, c_one, v_one = (np.concatenate([p[i] for p in pieces]) for i in range(3))
+        order_all, order_one = np.lexsort((c_all, t_all)), np.lexsort((c_one, t_one))
+        np.testing.assert_array_equal(c_all[order_all], c_one[order_one])
+        np.testing.assert_allclose(t_all[order_all], t_one[order_one], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(v_all[order_all], v_one[order_one], rtol=1e-12, atol=1e-9)
+        np.testing.assert_array_equal(whole.hi, one.hi)
+        np.testing.assert_array_equal(whole.lo, one.lo)
+    assert several >= 3  # several segments, different modes
