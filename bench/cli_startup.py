@@ -1,9 +1,8 @@
 """Benchmark: how long ``crane-brake-sim`` takes as a whole process, the way a user times it.
 
 Python start to exit, median of N, for ``crane-brake-sim --help``, ``COMMAND --help`` of every
-command, and ``simulate config/scenarios/scenario_a.yaml`` (until held, default settle) with
-the compiled kernels and with ``CRANE_BRAKE_SIM_KERNELS=numpy`` (numerics/kernels.py: the
-variable set to ``numpy`` makes the kernels module refuse numba). ``python -c pass`` (the
+command, and ``simulate config/scenarios/scenario_a.yaml`` (until held, default settle; the
+compiled kernels, numerics/kernels/, are the model's one implementation). ``python -c pass`` (the
 interpreter and the environment's site packages) is measured alongside as the floor.
 
     .venv/bin/python bench/cli_startup.py [--runs 7] [--base DIR] [--out FILE]
@@ -37,8 +36,7 @@ LAUNCHER = ("import sys; sys.path.insert(0, sys.argv.pop(1)); "
 COMMANDS = ("simulate", "sweep", "montecarlo", "worstcase", "report", "plot", "watch", "stop",
             "reset")
 SCENARIO = str(REPO / "config" / "scenarios" / "scenario_a.yaml")
-TARGETS_S = {"--help": 0.25, "simulate scenario_a (compiled kernels)": 0.6,
-             "simulate scenario_a (numpy)": 0.6}
+TARGETS_S = {"--help": 0.25, "simulate scenario_a (compiled kernels)": 0.6}
 
 
 NOTES = ("Whole process, python start to exit (stdout to /dev/null), median of the counted "
@@ -53,15 +51,12 @@ def cases() -> list[tuple[str, list[str], dict[str, str]]]:
     """(name, arguments, environment changes) of every measured command line."""
     out = [("python -c pass", [], {}), ("--help", ["--help"], {})]
     out += [(f"{c} --help", [c, "--help"], {}) for c in COMMANDS]
-    out += [("simulate scenario_a (compiled kernels)", ["simulate", SCENARIO], {}),
-            ("simulate scenario_a (numpy)", ["simulate", SCENARIO],
-             {"CRANE_BRAKE_SIM_KERNELS": "numpy"})]
+    out += [("simulate scenario_a (compiled kernels)", ["simulate", SCENARIO], {})]
     return out
 
 
 def run_once(tree: Path, args: list[str], env_changes: dict[str, str]) -> float:
-    env = {k: v for k, v in os.environ.items() if k != "CRANE_BRAKE_SIM_KERNELS"}
-    env.update(env_changes)
+    env = dict(os.environ, **env_changes)
     argv = ([sys.executable, "-c", "pass"] if not args else
             [sys.executable, "-c", LAUNCHER, str(tree), *args])
     t0 = time.perf_counter()
@@ -76,8 +71,7 @@ def run_once(tree: Path, args: list[str], env_changes: dict[str, str]) -> float:
 def import_profile(tree: Path, args: list[str], env_changes: dict[str, str], top: int = 12):
     """The slowest imports of one run (``python -X importtime``: cumulative microseconds of
     every module imported by the tool's modules or at top level), slowest first."""
-    env = {k: v for k, v in os.environ.items() if k != "CRANE_BRAKE_SIM_KERNELS"}
-    env.update(env_changes)
+    env = dict(os.environ, **env_changes)
     done = subprocess.run([sys.executable, "-X", "importtime", "-c", LAUNCHER, str(tree), *args],
                           cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                           text=True)
@@ -144,13 +138,6 @@ def main(argv=None) -> int:
     result["slowest_imports_this_tree"] = {
         case: import_profile(REPO, case_args, env) for case, case_args, env in cases()
         if case in TARGETS_S}
-    for tree in trees:  # the compiled kernels against the numpy path, paired within a tree
-        compiled = samples["simulate scenario_a (compiled kernels)", tree]
-        numpy_path = samples["simulate scenario_a (numpy)", tree]
-        ratio = statistics.median(c / n for c, n in zip(compiled, numpy_path))
-        result.setdefault("compiled_over_numpy_paired", {})[tree] = round(ratio, 3)
-        print(f"{tree}: simulate with the compiled kernels / with numpy (paired median) "
-              f"{ratio:.2f}")
     _results.write("cli_startup", result, args.out)
     return 0
 

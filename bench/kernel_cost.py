@@ -1,12 +1,14 @@
 """Benchmark: what the compiled kernels cost and bring per process (the one-implementation
 question of docs/architecture.md, "The numerics core").
 
-Starts fresh processes alternately on the compiled path (numba) and the numpy path
-(CRANE_BRAKE_SIM_KERNELS=numpy), each pinned to one core, and measures in each: importing
+Starts fresh processes (alternately with another checkout, --other), each pinned to one
+core, and measures in each: importing
 numpy + scipy, importing numba, loading the cached kernels (kernels.warm_up), the first run
 of scenario A until held (what a single ``crane-brake-sim simulate`` computes), the warm
 runs after it (the same crane again: a study, a HIL rig's reset) and the process's peak
 resident memory. Prints the medians and writes them to bench/results/kernel_cost.json.
+(Until 0.2 the model also had a numpy path, CRANE_BRAKE_SIM_KERNELS=numpy; the figures
+of that comparison are in the results file of that time's commit.)
 
     .venv/bin/python bench/kernel_cost.py [--rounds 5] [--warm-runs 9]
 """
@@ -49,7 +51,7 @@ for _ in range(runs):
     a = time.perf_counter()
     simulate(cfg, until_held=True)
     warm.append(time.perf_counter() - a)
-print(json.dumps({"compiled": bool(kernels.ENABLED), "numpy_scipy_import_s": t1 - t0,
+print(json.dumps({"numpy_scipy_import_s": t1 - t0,
                   "numba_and_kernels_import_s": t2 - t1, "kernels_load_s": t3 - t2,
                   "first_run_s": t5 - t4, "warm_run_s": statistics.median(warm),
                   "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
@@ -62,40 +64,37 @@ def main(argv=None):
     ap.add_argument("--warm-runs", type=int, default=9)
     ap.add_argument("--core", type=int, default=0)
     ap.add_argument("--other", default=None,
-                    help="another checkout measured alternately with this one (its compiled "
-                         "path: 'other compiled'), e.g. a git worktree of the code before")
+                    help="another checkout measured alternately with this one ('other'), "
+                         "e.g. a git worktree of the code before")
     ap.add_argument("--out", default=None, help="default bench/results/kernel_cost.json")
     args = ap.parse_args(argv)
     pin = ["taskset", "-c", str(args.core)] if shutil.which("taskset") else []
-    paths = {"compiled": (ROOT, {}), "numpy": (ROOT, {"CRANE_BRAKE_SIM_KERNELS": "numpy"})}
+    paths = {"this": (ROOT, {})}
     if args.other:
-        paths["other compiled"] = (Path(args.other).resolve(), {})
+        paths["other"] = (Path(args.other).resolve(), {})
     samples: dict = {name: [] for name in paths}
     for rnd in range(args.rounds):
         order = list(paths) if rnd % 2 == 0 else list(paths)[::-1]
         for name in order:
             tree, extra = paths[name]
-            env = {k: v for k, v in os.environ.items() if k != "CRANE_BRAKE_SIM_KERNELS"}
-            env.update(extra)
+            env = dict(os.environ, **extra)
             done = subprocess.run(pin + [sys.executable, "-c", CHILD, str(tree),
                                          str(args.warm_runs)],
                                   env=env, capture_output=True, text=True, check=True)
             samples[name].append(json.loads(done.stdout.strip().splitlines()[-1]))
-    result = {"this": _results.context()["commit"], "other": args.other, "rounds": args.rounds, "warm_runs": args.warm_runs, "scenario": "scenario_a",
+    result = {"this_commit": _results.context()["commit"], "other": args.other, "rounds": args.rounds, "warm_runs": args.warm_runs, "scenario": "scenario_a",
               "until_held": True}
     for name, rows in samples.items():
-        assert all(r["compiled"] == (name != "numpy") for r in rows), name
-        med = {key: statistics.median(r[key] for r in rows) for key in rows[0]
-               if key != "compiled"}
+        med = {key: statistics.median(r[key] for r in rows) for key in rows[0]}
         result[name] = med
         print(f"{name:15s} " + "  ".join(f"{k} {v:.3f}" for k, v in med.items()))
-    c, n = result["compiled"], result["numpy"]
-    result["warm_run_speedup"] = n["warm_run_s"] / c["warm_run_s"]
-    result["process_overhead_s"] = (c["numba_and_kernels_import_s"] + c["kernels_load_s"]
-                                    - n["numba_and_kernels_import_s"])
-    print(f"compiled warm runs {result['warm_run_speedup']:.2f}x faster; the compiled path "
-          f"costs {result['process_overhead_s']:.2f} s and "
-          f"{c['peak_rss_MB'] - n['peak_rss_MB']:.0f} MB more per process")
+    c = result["this"]
+    result["kernels_cost_s"] = c["numba_and_kernels_import_s"] + c["kernels_load_s"]
+    print(f"numba and the kernels cost {result['kernels_cost_s']:.2f} s per process")
+    if args.other:
+        o = result["other"]
+        result["warm_run_ratio_other_to_this"] = o["warm_run_s"] / c["warm_run_s"]
+        print(f"warm runs: other / this = {result['warm_run_ratio_other_to_this']:.3f}")
     _results.write("kernel_cost", result, args.out)
 
 

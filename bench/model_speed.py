@@ -7,11 +7,9 @@ crane run again, its modes and model kept from the run before), then compares th
 T_s4 and the rope force with a tight-tolerance solve_ivp Radau reference computed here
 (bench/reference.py). Prints the figures and writes them to bench/results/model_speed.json.
 
-    .venv/bin/python bench/model_speed.py [--repeat 21] [--rtol 1e-9] [--numpy]
+    .venv/bin/python bench/model_speed.py [--repeat 21] [--rtol 1e-9]
 
-With numba installed the model runs its compiled kernels (crane_brake_sim/numerics/
-kernels.py); --numpy measures the numpy code instead (CRANE_BRAKE_SIM_KERNELS=numpy), and
-writes bench/results/model_speed_numpy.json unless --out says otherwise.
+The model runs its compiled kernels (crane_brake_sim/numerics/kernels/, numba).
 
 The package keeps freed heap memory in the process (crane_brake_sim/heap.py); run with
 CRANE_BRAKE_SIM_KEEP_HEAP=0 to measure without (each repeated run then page-faults).
@@ -22,8 +20,6 @@ import os
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"  # one core, as the target says (set before numpy loads)
-if "--numpy" in __import__("sys").argv:  # (before the package decides on its kernels)
-    os.environ["CRANE_BRAKE_SIM_KERNELS"] = "numpy"
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -58,17 +54,13 @@ def main(argv=None):
     ap.add_argument("--rtol", type=float, default=1e-9)
     ap.add_argument("--reference-duration", type=float, default=1.0,
                     help="simulated seconds of the Radau reference (the peaks occur before)")
-    ap.add_argument("--numpy", action="store_true",
-                    help="the numpy code, not the compiled kernels (numba)")
-    ap.add_argument("--out", default=None,
-                    help="default bench/results/model_speed.json (model_speed_numpy.json)")
+    ap.add_argument("--out", default=None, help="default bench/results/model_speed.json")
     args = ap.parse_args(argv)
     if args.out is None:
-        args.out = str(HERE / "results" / ("model_speed_numpy.json" if args.numpy
-                                           else "model_speed.json"))
+        args.out = str(HERE / "results" / "model_speed.json")
     results = {"machine": platform.processor() or platform.machine(), "python": platform.python_version(),
                "numpy": np.__version__, "heap_kept": process.HEAP_KEPT,
-               "kernels": "numba " + kernels.numba.__version__ if kernels.ENABLED else "numpy",
+               "kernels": "numba " + kernels.numba.__version__,
                "scenarios": {}}
     print(f"model code: {results['kernels']}")
     names = ("scenario_a", "scenario_b")

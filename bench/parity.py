@@ -12,7 +12,6 @@ arrays, event kinds and subjects exactly, event times within rtol of the clock v
 
     .venv/bin/python bench/parity.py --save /work/parity_base.npz
     .venv/bin/python bench/parity.py --compare /work/parity_base.npz
-    CRANE_BRAKE_SIM_KERNELS=numpy .venv/bin/python bench/parity.py --compare ...
 
 Exit status 0 where every case agrees, 1 otherwise (each difference printed). Keep the
 snapshot outside the repository: it is a few tens of MB, and it belongs to a commit.
