@@ -15,8 +15,9 @@ import numpy as np
 from ..model.crane import CraneModel
 from ..model.parameters import Config
 from . import boundary
-from .events import SLACK_LOOSE, EventFunction
-from .modal import ProgramTemplate
+from .drive import DRIVE_PI
+from .events import SLACK_LOOSE, STUCK, EventFunction
+from .modal import ModalSystem, ProgramTemplate
 
 
 class ModeInputs(NamedTuple):
@@ -293,3 +294,71 @@ class ModeData:
         self.other_funcs = [f for f in funcs if f.kind not in ("break_loose", "zero_speed")]
         self.R0 = np.ascontiguousarray(np.array(rows0).reshape(-1, mdl.size)[:, keep])
         self.R1 = np.array(rows1).reshape(-1, mdl.size)[:, keep]
+
+
+def kept_states(mdl: CraneModel, taut: bool, stuck: frozenset, integrator: bool) -> np.ndarray:
+    """The states a mode integrates: not a stuck body's speed, not the drive's integrator
+    where it is constant (held, unused), not the rope's elongation and the hook's speed
+    while the rope is slack (free flight, in closed form)."""
+    drop = {mdl.w_index(j) for j in stuck}
+    if not integrator:
+        drop.add(mdl.iint)
+    if not taut:
+        drop |= {mdl.idelta, mdl.ivq}
+    return np.array([i for i in range(mdl.size) if i not in drop])
+
+
+class RunModes:
+    """The modes of one braking (from where the motion leaves the analytic steady motion):
+    the modal systems and ModeData by mode key, this run's, with the process's cache
+    (cached_mode) behind them. ``crane_key``: what the modes depend on besides the key
+    (the crane, the rope length at the stop and c_w from it)."""
+
+    def __init__(self, crane_key: tuple):
+        self.crane_key = crane_key
+        self.systems: dict = {}
+        self.modes: dict = {}
+
+    @staticmethod
+    def key(mdl: CraneModel, state: dict, rope, drive, stopped: bool, theta5: float) -> tuple:
+        """The mode key now: rope (taut, band, slack watch), the stuck bodies, the drum's
+        direction, the drive's mode (``state``: the friction states by body)."""
+        stuck = frozenset(b for b, s in state.items() if s == STUCK)
+        drum = mdl.drum
+        taut, bucket, slack_watch = rope.key()
+        drum_sign = 0 if (state[drum] == STUCK or not taut) else state[drum]
+        return (taut, stuck, drum_sign, bucket, slack_watch,
+                drive.key(stopped, drum not in stuck, theta5))
+
+    def system(self, key, mdl: CraneModel, rope, drive) -> tuple:
+        """(ModalSystem of the kept states, A, c, kept states) of mode ``key``."""
+        sys_ = self.systems.get(key)
+        if sys_ is None:
+            taut, stuck, drum_sign, bucket, _watch = key[:5]
+            A, c = mdl.system(taut, stuck, drum_sign, rope.length(bucket))
+            integrator = key[5][0] == DRIVE_PI  # the PI loop's state and rows (drive.py)
+            if integrator:
+                drive.loop.add_loop_rows(A)
+            keep = kept_states(mdl, taut, stuck, integrator)
+            sys_ = (ModalSystem(A[np.ix_(keep, keep)]), A, c, keep)
+            self.systems[key] = sys_
+        return sys_
+
+    def data(self, key, active: tuple, ramping: tuple, mdl: CraneModel, rope, drive,
+             output_rows: np.ndarray, brakes) -> ModeData:
+        """The ModeData of mode ``key`` with the slipping brakes ``active`` that have a
+        capacity (``ramping``: those whose capacity ramps): this run's, or the process's
+        (cached_mode), or built (``brakes``: the run's brakes.Brakes)."""
+        data = self.modes.get((key, active, ramping))
+        if data is None:
+            def build():
+                inputs = ModeInputs(model=mdl, system=self.system(key, mdl, rope, drive),
+                                    elastic_length=rope.length(key[3]),
+                                    output_rows=output_rows,
+                                    friction_bodies=list(brakes.friction_bodies),
+                                    brake_bodies=frozenset(brakes.brake_of_body),
+                                    drive_event_rows=drive.event_rows(key[5]))
+                return ModeData(inputs, key, active, ramping)
+            data = self.modes[(key, active, ramping)] = cached_mode(
+                (self.crane_key, key, active, ramping), build)
+        return data

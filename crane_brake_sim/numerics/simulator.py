@@ -26,34 +26,30 @@ The simulation clock is absolute (the node's clock); the paper's t = 0 is the st
 """
 from __future__ import annotations
 
-import copy
 import math
 from collections import deque
-from dataclasses import dataclass, field, replace
-from typing import Iterable
 
 import numpy as np
 
 from ..model.actions import (Action, BrakeFault, BrakeRelease, SensorFault, SpeedCommand,
-                             action_of_record, action_record, action_to_dict)
-from ..model.parameters import BRAKE_FIELDS, Config, stop_category
-from ..model.telemetry import (BRAKE_FAILED, BRAKE_OPEN, PHASE_BRAKING, PHASE_HELD,
+                             action_to_dict)
+from ..model.parameters import Config, stop_category
+from ..model.telemetry import (PHASE_BRAKING, PHASE_HELD,
                                PHASE_NAMES, PHASE_RUNNING, Event, ExactExtrema, Telemetry)
-from .brake_linings import (BrakeLining, act_on_lining, action_detail, capacity_breakpoints,
-                            lining_named)
+from .brake_linings import action_detail
+from .brakes import Brakes, action_kind
 from .tolerances import (CHUNK_GROWTH, CHUNK_POINTS, FIRST_CHUNK_POINTS, ROOT_XTOL, SIMULTANEOUS,
                          time_tolerance)
 from .events import STUCK, locate_root
-from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, EV_BRAKE_SPEED,
+from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, EV_BRAKE_SPEED,
                     EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveControl, DriveLoop)
 from . import boundary, kernels
-from .modal import _BLOCK, _POLY, ModalSystem
+from .modal import _BLOCK, _POLY
 from .outcomes import (OutcomeTracker, SafetyLimits, first_beyond_limits, steady_overload,
                        watched_lengths)
-from .run_length import MAX_DURATION_S, SETTLE_S
 from .telemetry import (TelemetryAssembly, TelemetryBuffer, output_rows, own_shaft_factors,
                         twists_to_angles)
-from .modes import (ModeData, ModeInputs, cached_mode, crane_model,
+from .modes import (ModeData, RunModes, crane_model,
                     clear_mode_cache)  # noqa: F401 - (clear_mode_cache: the public API here too)
 from .segment import _BRAKE_CODES, _NO_EXTREMA, SegmentContext, SegmentPlan, SegmentStart
 from .extrema import ExtremaTracker
@@ -71,28 +67,6 @@ _time_tolerance = time_tolerance  # (the module's name for it)
 
 class SimulationError(RuntimeError):
     """The simulation cannot continue (e.g. chattering between friction states)."""
-
-
-@dataclass
-class SimulationResult:
-    telemetry: Telemetry
-    events: list
-    summary: dict
-    config: Config
-    #: every action the run applied, as the node records them (``applied_actions``):
-    #: {"t_s": clock time, "source": "schedule" / "caller", **action_to_dict(action)}, in time
-    #: order; the brake actions acted on the model, the sensor faults are for the sensors
-    actions: list = field(default_factory=list)
-
-    @property
-    def sensor_faults(self) -> list:
-        """The (clock time, SensorFault) of the run, for the sensors (SensorSet.apply)."""
-        out = []
-        for record in self.actions:
-            action = action_of_record(record)
-            if isinstance(action, SensorFault):
-                out.append((record["t_s"], action))
-        return out
 
 
 class BrakingSimulator:
@@ -117,8 +91,6 @@ class BrakingSimulator:
         self.stop_source = ""
         self._events: list[Event] = []
         self._new_events: list[Event] = []
-        self._systems: dict = {}
-        self._modes: dict = {}
         self._friction = FrictionElements()  # (friction.py)
         self._recent_switches: deque = deque(maxlen=_CHATTER_EVENTS)
         self._tol = config.simulation.rope_length_tolerance
@@ -131,8 +103,6 @@ class BrakingSimulator:
         self._w0 = mdl.omega_0
         self._limit_time = self._limit_switch_time()
         # friction elements: working brakes and the resistance on J5
-        self._brake_of_body = {bk.body: bk for bk in mdl.brakes if not bk.failed}
-        self._friction_bodies = sorted(set(self._brake_of_body) | {mdl.drum})
         self._work = np.zeros(len(mdl.brakes))
         # set to a list to keep (times, full states, drum angle) of every braking sample:
         # for energy checks and debugging, not needed for the outputs
@@ -154,13 +124,9 @@ class BrakingSimulator:
         self._shaft_w = np.array(shaft_rows[:, mdl.iw])
         self._init_drive()
         # brake commands and faults (apply): each brake's capacity on the clock, the actions
-        # waiting for their instant; the exact integration starts at the stop, or earlier
-        # where a brake drops while the motor runs (_dynamic)
-        self._linings = [BrakeLining(bk, cb.capacity_Nm, mdl.i_g, cb.capacity_factor, cb.failed)
-                         for bk, cb in zip(mdl.brakes, config.brakes)]
-        self._lining_of_body = {ln.body: ln for ln in self._linings}
-        self._pending_actions: list = []  # (time, sequence, action, detail), in time order
-        self._action_count = 0
+        # waiting for their instant (brakes.py); the exact integration starts at the stop,
+        # or earlier where a brake drops while the motor runs (_dynamic)
+        self.brakes = Brakes(mdl, config)
         # the outcome of the run (outcomes.py) and where the model ended (load dropped)
         self._outcomes = OutcomeTracker()
         self._limits = SafetyLimits.of(config, 2 * np.pi / 60.0 / mdl.i_g)
@@ -259,20 +225,12 @@ class BrakingSimulator:
         if not isinstance(action, (BrakeRelease, BrakeFault)):
             raise TypeError(f"{action!r}: not an action of the crane model (BrakeRelease, "
                             "BrakeFault, SpeedCommand)")
-        self._lining_named(action.brake)
-        if isinstance(action, BrakeFault):
-            for key in ("capacity_factor", "delay_s"):
-                value = getattr(action, key)
-                if value is not None:
-                    BRAKE_FIELDS[key].coerce(value)  # ConfigError (a ValueError) if out of range
+        self.brakes.check(action)
         late = self.time_s - t_s
         t = max(float(t_s), self.time_s)
         detail = f"applied {late * 1e3:.3f} ms late" if late > 0 else ""
-        kind = "brake_release" if isinstance(action, BrakeRelease) else "brake_fault"
-        self._action_count += 1
-        self._pending_actions.append((t, self._action_count, action, detail))
-        self._pending_actions.sort(key=lambda p: (p[0], p[1]))
-        return Event(t, kind, action.brake, action_detail(action, detail),
+        self.brakes.schedule(t, action, detail)
+        return Event(t, action_kind(action), action.brake, action_detail(action, detail),
                      {"action": action_to_dict(action)})
 
     def trigger_emergency_stop(self, t_s: float, source: str = "") -> Event | None:
@@ -369,7 +327,7 @@ class BrakingSimulator:
             t_to, stop = t_leave, None
         # a brake action before the stop (at the stop's instant the stop goes first) or at
         # a speed command's instant (the action first)
-        t_act = self._pending_actions[0][0] if self._pending_actions else None
+        t_act = self.brakes.next_action_time()
         acting = t_act is not None and t_act <= t_to and (stop is None or stop[0] > t_end
                                                           or t_act < stop[0])
         if acting:
@@ -388,20 +346,12 @@ class BrakingSimulator:
 
     def _steady_telemetry(self, times: np.ndarray) -> tuple:
         mdl = self.model
-        K = times.size
-        x = np.broadcast_to(self._x_run, (K, mdl.size))  # read-only view; the fields are copies
         theta5 = self._w0 * (times - self.start_time_s)
-        hook = mdl.r * theta5
-        T = np.full(K, mdl.m_Q * mdl.g)
+        T = np.full(times.size, mdl.m_Q * mdl.g)
         resist = -np.sign(self._w0) * (1.0 - mdl.eta) * mdl.r * T
-        B = len(mdl.brakes)
-        states = np.array([BRAKE_FAILED if bk.failed else BRAKE_OPEN for bk in mdl.brakes], np.int8)
-        return self.assembly.raw_block(times, x[:, mdl.iq], x[:, mdl.iw], x[:, mdl.ivq],
-                               x[:, mdl.ia] @ mdl.moment_row, theta5, hook, T, resist,
-                               brake_torque=np.zeros((K, B)), capacity=np.zeros((K, B)),
-                               states=np.tile(states, (K, 1)),
-                               work=np.tile(self._work, (K, 1)),
-                               phase=np.full(K, PHASE_RUNNING, np.int8))
+        return self.assembly.constant_state_block(mdl, times, self._x_run, theta5,
+                                                  mdl.r * theta5, T, resist, self._work,
+                                                  PHASE_RUNNING)
 
     # ------------------------------------------------------------------ braking
 
@@ -444,11 +394,9 @@ class BrakingSimulator:
         # the same 2 m stop brakes the same whether the hook was hoisted from 2 m or from 10 m.
         # No braking-phase system exists yet (they are built from here on).
         mdl.set_rope_damping_for(free_length)
-        self._systems.clear()
-        self._modes.clear()
         # the modes depend on the crane, the rope length at the stop and c_w (from it)
-        self._crane_key = (self._crane_parts["modes_key"],
-                           float(mdl.elastic_length(free_length)), float(mdl.c_w))
+        self._run_modes = RunModes((self._crane_parts["modes_key"],
+                                    float(mdl.elastic_length(free_length)), float(mdl.c_w)))
         self._x = x
         self._theta5 = theta5
         # hook height (relative to the run's start) = N_d a + r theta5 - delta + const
@@ -457,77 +405,21 @@ class BrakingSimulator:
         # are new: its rows too)
         self._rope = RopeState(mdl.elastic_length(free_length), theta5, self._tol, mdl.r)
         sign = int(np.sign(self._w0))
-        self._state = {b: (sign if sign else STUCK) for b in self._friction_bodies}
-        self._breakpoints = []  # the brakes' capacity profile: from their drop (_drop_brakes)
+        self._state = {b: (sign if sign else STUCK) for b in self.brakes.friction_bodies}
+        self.brakes.breakpoints = []  # the capacity profile: from the brakes' drop
         self._drum_backward = False
         self._limit_time = None  # the limit switches are event functions from here on
         self._dynamic = True
         self.drive.settle(t, self._x)
 
-    def _system(self, key):
-        sys_ = self._systems.get(key)
-        if sys_ is None:
-            taut, stuck, drum_sign, bucket, _watch = key[:5]
-            mdl = self.model
-            A, c = mdl.system(taut, stuck, drum_sign, self._rope.length(bucket))
-            integrator = key[5][0] == DRIVE_PI  # the PI loop's state and rows (drive.py)
-            if integrator:
-                self.drive.loop.add_loop_rows(A)
-            keep = self._keep(taut, stuck, integrator)
-            sys_ = (ModalSystem(A[np.ix_(keep, keep)]), A, c, keep)
-            self._systems[key] = sys_
-        return sys_
-
     def _mode_data(self, active: tuple, ramping: tuple) -> ModeData:
         """The ModeData of the mode now, with the slipping brakes ``active`` that have a
-        capacity (``ramping``: those whose capacity ramps): this run's, or the process's
-        (cached_mode), or built."""
-        key = self._mode_key()
-        data = self._modes.get((key, active, ramping))
-        if data is None:
-            data = self._modes[(key, active, ramping)] = cached_mode(
-                (self._crane_key, key, active, ramping),
-                lambda: ModeData(self._mode_inputs(key), key, active, ramping))
-        return data
-
-    def _mode_inputs(self, key) -> ModeInputs:
-        """What the mode ``key`` is built from (modes.ModeData)."""
-        return ModeInputs(model=self.model, system=self._system(key),
-                          elastic_length=self._rope.length(key[3]),
-                          output_rows=self.assembly.output_rows,
-                          friction_bodies=list(self._friction_bodies),
-                          brake_bodies=frozenset(self._brake_of_body),
-                          drive_event_rows=self.drive.event_rows(key[5]))
-
-    def _keep(self, taut: bool, stuck: frozenset, integrator: bool = False) -> np.ndarray:
+        capacity (``ramping``: those whose capacity ramps): modes.RunModes."""
         mdl = self.model
-        drop = {mdl.w_index(j) for j in stuck}
-        if not integrator:  # the drive's integrator is constant (held, unused)
-            drop.add(mdl.iint)
-        if not taut:
-            drop |= {mdl.idelta, mdl.ivq}
-        return np.array([i for i in range(mdl.size) if i not in drop])
-
-    def _mode_key(self):
-        stuck = frozenset(b for b, s in self._state.items() if s == STUCK)
-        drum = self.model.drum
-        taut, bucket, slack_watch = self._rope.key()
-        drum_sign = 0 if (self._state[drum] == STUCK or not taut) else self._state[drum]
-        return (taut, stuck, drum_sign, bucket, slack_watch,
-                self.drive.key(self.stop_time_s is not None, drum not in stuck, self._theta5))
-
-    def _capacity(self, body: int, t: float) -> tuple[float, float]:
-        """(capacity, slope) of the brake on ``body`` at time t (drum axis): its lining's
-        profile (brake_linings.py: from its drop, the stop's or its own release output's)."""
-        if body not in self._brake_of_body:
-            return 0.0, 0.0
-        return self._lining_of_body[body].capacity(t, _time_tolerance(t))
-
-    def _capacities(self, t: float, tol: float) -> dict:
-        """:meth:`_capacity` of each working brake at t (``tol``: time_tolerance(t)), by
-        body in _brake_of_body's order (once per segment and per event: one tolerance)."""
-        linings = self._lining_of_body
-        return {b: linings[b].capacity(t, tol) for b in self._brake_of_body}
+        key = RunModes.key(mdl, self._state, self._rope, self.drive,
+                           self.stop_time_s is not None, self._theta5)
+        return self._run_modes.data(key, active, ramping, mdl, self._rope, self.drive,
+                                    self.assembly.output_rows, self.brakes)
 
     def _forcing(self, t0: float, keep: np.ndarray, c: np.ndarray, caps: dict | None = None,
                  tol: float | None = None):
@@ -537,9 +429,10 @@ class BrakingSimulator:
         b0 = c.copy()
         b1 = np.zeros(c.shape)
         for body, s in self._state.items():
-            if s == STUCK or body not in self._brake_of_body:
+            if s == STUCK or body not in self.brakes.brake_of_body:
                 continue
-            cap, slope = caps[body] if caps is not None else self._capacity(body, t0)
+            cap, slope = (caps[body] if caps is not None
+                          else self.brakes.capacity(body, t0, _time_tolerance(t0)))
             wi = mdl.w_index(body)
             b0[wi] -= s * cap / mdl.J[body]
             b1[wi] -= s * slope / mdl.J[body]
@@ -549,10 +442,9 @@ class BrakingSimulator:
     def _segment_start(self, t0: float, tol: float) -> SegmentStart:
         """What the segment from t0 starts from (segment.SegmentPlan's inputs; ``tol``:
         time_tolerance(t0))."""
-        mdl = self.model
         # (capacity, slope) of each working brake at the segment's start: fixed for the
         # segment (the capacity is linear between breakpoints, which end segments)
-        caps = self._capacities(t0, tol)
+        caps = self.brakes.capacities(t0, tol)
         state = self._state
         active = tuple([b for b, (cap, slope) in caps.items()
                         if state[b] != STUCK and (cap or slope)])
@@ -591,7 +483,7 @@ class BrakingSimulator:
         plan = SegmentPlan(self._segment_start(t0, tol))
         after = t0 + tol
         t_seg = min(t_end, self._next_drive_time(t0, after), self._next_boundary(t0))
-        for tb in self._breakpoints:
+        for tb in self.brakes.breakpoints:
             if tb > after:
                 t_seg = min(t_seg, tb)
                 break
@@ -674,7 +566,7 @@ class BrakingSimulator:
         self.time_s = t_new
         if found is not None:
             self._switch(t_new, found[1])
-        elif self._breakpoints and _at_any(t_new, self._breakpoints):
+        elif self.brakes.breakpoints and _at_any(t_new, self.brakes.breakpoints):
             self._record(t_new, "capacity", "brakes", "capacity profile breakpoint")
             self._resolve_modes(t_new, set())
             self._update_phase(t_new)
@@ -805,10 +697,11 @@ class BrakingSimulator:
         # the torque rows for the rope as it is now (taut or slack, its band): the same
         # throughout the loop, which changes only friction states
         T_row, torque_rows, resist_row = rows
-        tol, linings = _time_tolerance(t), self._lining_of_body
-        brake_caps = {body: linings[body].capacity(t, tol)[0] for body in self._brake_of_body}
+        tol, linings = _time_tolerance(t), self.brakes.lining_of_body
+        brake_caps = {body: linings[body].capacity(t, tol)[0]
+                      for body in self.brakes.brake_of_body}
         for kind, body, tq, cap in self._friction.resolve(
-                mdl, self._state, self._x, self._friction_bodies, brake_caps, torque_rows,
+                mdl, self._state, self._x, self.brakes.friction_bodies, brake_caps, torque_rows,
                 resist_row, zero_speed):
             self._record(t, kind, mdl.body_names[body], describe_friction(kind, tq, cap))
 
@@ -816,7 +709,7 @@ class BrakingSimulator:
         # the working brakes are those dropped and not failed: after the stop every brake
         # (unless lifted again or not yet dropped by a controlled stop); before it, the ones
         # a controller dropped while the drive runs
-        dropped = [not ln.released for ln in self._linings]
+        dropped = self.brakes.dropped()
         if self.stop_time_s is None and not any(dropped):
             return  # running (on the dynamic path: a speed command)
         mdl = self.model
@@ -904,10 +797,7 @@ class BrakingSimulator:
         """The brake actuators are switched off at t: each brake's delay t_bs and ramp t_ba
         start here (a brake dropped already keeps its own origin); the drive's part:
         DriveControl.brakes_dropped."""
-        tol = _time_tolerance(t)
-        for lining in self._linings:
-            lining.drop(t, tol)
-        self._refresh_breakpoints()
+        self.brakes.drop(t, _time_tolerance(t))
         self.drive.brakes_dropped(t, self._x, self.model.brakes)
 
     def _settle_modes(self, t: float) -> None:
@@ -949,15 +839,12 @@ class BrakingSimulator:
 
     # ------------------------------------------------------------------ actions (apply)
 
-    def _lining_named(self, name: str) -> BrakeLining:
-        return lining_named(self._linings, name)
-
     def _next_boundary(self, t0: float) -> float:
         """The next instant after t0 where something from outside acts: an action, or a
         stop pending while the motion is already integrated (a segment ends there)."""
         t = np.inf
-        if self._pending_actions:
-            t = self._pending_actions[0][0]
+        if self.brakes.pending:
+            t = self.brakes.next_action_time()
         if self._pending_stop is not None and self.stop_time_s is None:
             t = min(t, self._pending_stop[0])
         return t if t > t0 else np.inf
@@ -966,7 +853,7 @@ class BrakingSimulator:
         """Apply what is due at t (the integrated motion): a pending stop, then the actions.
         True if anything was applied."""
         stop_pending = self._pending_stop is not None and self.stop_time_s is None
-        if not (stop_pending or self._pending_actions):
+        if not (stop_pending or self.brakes.pending):
             return False  # (twice a segment: mostly nothing is pending)
         tol = _time_tolerance(t)
         done = False
@@ -974,23 +861,19 @@ class BrakingSimulator:
             t_stop, source, detail = self._pending_stop
             self._start_braking(max(t_stop, self.time_s), source, detail)
             done = True
-        if self._pending_actions and self._pending_actions[0][0] <= t + tol:
+        if self.brakes.pending and self.brakes.pending[0][0] <= t + tol:
             self._apply_due(t)
             done = True
         return done
 
     def _apply_due(self, t: float) -> None:
-        tol = _time_tolerance(t)
-        while self._pending_actions and self._pending_actions[0][0] <= t + tol:
-            _, _, action, late = self._pending_actions.pop(0)
+        for _, action, late in self.brakes.due(t, _time_tolerance(t)):
             self._act(t, action, late)
 
     def _act(self, t: float, action: Action, late: str) -> None:
         """One brake action at the model time t."""
-        lining = self._lining_named(action.brake)
-        changed, effect = act_on_lining(lining, action, t, _time_tolerance(t), self.model.i_g)
-        kind = "brake_release" if isinstance(action, BrakeRelease) else "brake_fault"
-        self._record(t, kind, action.brake, action_detail(action, late),
+        lining, changed, effect = self.brakes.act(action, t, _time_tolerance(t), self.model.i_g)
+        self._record(t, action_kind(action), action.brake, action_detail(action, late),
                      {"action": action_to_dict(action), "effect": effect})
         zero_speed = self._sync_brake(lining)
         if (not self._dynamic and isinstance(action, BrakeRelease) and not action.released
@@ -1000,38 +883,21 @@ class BrakingSimulator:
             # event functions)
             self._enter_dynamic(t)
         if self._dynamic:
-            self._refresh_breakpoints()
+            self.brakes.refresh_breakpoints()
             self.drive.settle(t, self._x)
             self._resolve_modes(t, zero_speed)
             self._update_phase(t)
 
-    def _sync_brake(self, lining: BrakeLining) -> set:
-        """Keep the crane model's brake (failed or not: telemetry, held) and the friction
-        elements in step with a lining that changed; the bodies that join the friction
-        elements at rest (for _resolve_modes)."""
-        mdl = self.model
-        i = self._linings.index(lining)
-        bk = mdl.brakes[i]
-        if bk.failed != lining.model.failed or bk.capacity_Nm != lining.capacity_Nm:
-            new = replace(bk, failed=lining.model.failed, capacity_Nm=lining.capacity_Nm)
-            # a new model object (sharing the matrices): the segments already computed keep
-            # the brakes they were computed with (their extrema are refined later)
-            self.model = mdl = copy.copy(mdl)
-            mdl.brakes = mdl.brakes[:i] + (new,) + mdl.brakes[i + 1:]
-        # a failed brake stays a friction element with capacity 0 (no torque, no event); one
-        # that could not act from the start becomes one when it can
-        if lining.model.failed or lining.body in self._brake_of_body:
+    def _sync_brake(self, lining) -> set:
+        """The crane model and the friction elements in step with a lining that changed
+        (Brakes.sync); the bodies that join the friction elements at rest (for
+        _resolve_modes)."""
+        self.model, joined = self.brakes.sync(self.model, lining)
+        if not joined or not self._dynamic:
             return set()
-        self._brake_of_body[lining.body] = mdl.brakes[i]
-        self._friction_bodies = sorted(set(self._brake_of_body) | {mdl.drum})
-        if not self._dynamic:
-            return set()
-        w = self._x[mdl.w_index(lining.body)]
+        w = self._x[self.model.w_index(lining.body)]
         self._state[lining.body] = 1 if w >= 0 else -1
         return {lining.body} if w == 0.0 else set()
-
-    def _refresh_breakpoints(self) -> None:
-        self._breakpoints = capacity_breakpoints(self._linings, self._brake_of_body)
 
     # ------------------------------------------------------------------ watches, outcomes
 
@@ -1066,9 +932,7 @@ class BrakingSimulator:
         if self.drive.mode == DRIVE_OFF and "runaway" not in self._outcomes.facts:
             wi = mdl.w_index(mdl.drum)
             w0, w1 = plan.x0[wi], self._x[wi]
-            if w1 < 0.0 and w1 < w0 and not any(
-                    ln.can_act_after(t, _time_tolerance(t)) for ln in self._linings
-                    if ln.body in self._brake_of_body):
+            if w1 < 0.0 and w1 < w0 and not self.brakes.any_can_act_after(t, _time_tolerance(t)):
                 # since the segment's start, or since the drum turned downwards in it
                 t_run = plan.t0
                 if w0 >= 0.0:
@@ -1089,26 +953,19 @@ class BrakingSimulator:
 
     def _run_ended(self, t_end: float) -> tuple | None:
         """After the model ended (load dropped): samples that repeat the state there."""
-        while self._pending_actions and self._pending_actions[0][0] <= t_end:
-            t, _, action, late = self._pending_actions.pop(0)  # recorded, nothing to act on
-            self._record(t, "brake_release" if isinstance(action, BrakeRelease) else "brake_fault",
-                         action.brake, action_detail(action, late),
+        for t, action, late in self.brakes.due(t_end, 0.0):  # recorded, nothing to act on
+            self._record(t, action_kind(action), action.brake, action_detail(action, late),
                          {"action": action_to_dict(action), "effect": "the model had ended"})
         times = self._samples.take(t_end)
         self.time_s = t_end
         if not times.size:
             return None
-        mdl, x, K = self.model, self._x, times.size
-        X = np.broadcast_to(x, (K, mdl.size))
-        B = len(mdl.brakes)
+        K = times.size
         hook = self._position_data()["hook_position_m"]
-        states = np.array([BRAKE_FAILED if bk.failed else BRAKE_OPEN for bk in mdl.brakes], np.int8)
-        return self.assembly.raw_block(times, X[:, mdl.iq], X[:, mdl.iw], X[:, mdl.ivq],
-                               X[:, mdl.ia] @ mdl.moment_row, np.full(K, self._theta5),
-                               np.full(K, hook), np.zeros(K), np.zeros(K),
-                               brake_torque=np.zeros((K, B)), capacity=np.zeros((K, B)),
-                               states=np.tile(states, (K, 1)), work=np.tile(self._work, (K, 1)),
-                               phase=np.full(K, self.phase_code, np.int8))
+        return self.assembly.constant_state_block(
+            self.model, times, self._x, np.full(K, self._theta5), np.full(K, hook),
+            np.zeros(K), np.zeros(K), self._work, self.phase_code)
+
 
 def _at_any(t: float, times: list) -> bool:
     """Whether t is one of ``times`` (within time_tolerance(t))."""
@@ -1116,74 +973,10 @@ def _at_any(t: float, times: list) -> bool:
     return any(abs(t - tb) <= tol for tb in times)
 
 
-_UNTIL_HELD_STEP_S = 0.05  # advanced this much at a time while waiting for "held"
-
-
-def simulate(config: Config, duration_s: float | None = None, sample_rate_hz: float | None = None,
-             stop_time_s: float | None = None, *, until_held: bool = False,
-             settle_s: float = SETTLE_S, max_duration_s: float = MAX_DURATION_S,
-             actions: Iterable[tuple[float, Action]] = ()) -> SimulationResult:
-    """Batch run: steady motion for ``simulation.pre_stop_s``, the stop, then ``duration_s``
-    (default ``simulation.duration_s``) counted from the stop, however it came (the
-    ``stop_time_s`` given, or the limit switch during the steady motion before it).
-
-    The simulation clock starts at -pre_stop_s so that the stop is at t = 0 (unless
-    ``stop_time_s`` is given, or the limit switch fires earlier).
-
-    ``until_held``: instead of a fixed duration, run until the mechanism has been held for
-    ``settle_s`` without breaking loose again, or until ``max_duration_s`` after the stop
-    (the other outcomes: no working brake, a brake too weak to hold the load), or until the
-    load dropped (the model ends there, ``sim.ended_at_s``).
-
-    The scenario's ``faults:`` schedule (``config.faults``, model/faults.py) is executed, and
-    ``actions`` ((clock time, Action), e.g. a recorded run's) are applied at their instants:
-    the brake actions by the simulator, the sensor faults returned in
-    ``SimulationResult.actions`` for the sensors.
-    """
-    from ..model.faults import FaultSchedule
-    from ..model.summary import summarize
-
-    pre = config.simulation.pre_stop_s
-    duration = config.simulation.duration_s if duration_s is None else duration_s
-    sim = BrakingSimulator(config, sample_rate_hz, start_time_s=-pre)
-    schedule = FaultSchedule(config, start_time_s=-pre)
-    applied: list = []
-
-    def feed(items, source: str) -> None:
-        for t, action in items:
-            if not isinstance(action, SensorFault):
-                t = sim.apply(action, t).time_s  # (late: at the model time)
-            applied.append(action_record(action, max(t, sim.time_s), source))
-
-    actions = sorted(actions, key=lambda ta: ta[0])
-    feed(actions, "caller")
-    feed(schedule.due(np.inf, None), "schedule")  # the entries before the stop
-    t_stop = 0.0 if stop_time_s is None else stop_time_s
-    sim.trigger_emergency_stop(t_stop, source="batch")
-    limit = sim.limit_switch_time_s
-    t_first = t_stop if limit is None else min(t_stop, limit)  # the stop, however it comes
-    if not until_held and not schedule.pending and not actions:
-        # one advance_to through the stop to the end: the samples are joined once (the
-        # same samples, extrema and events as stopping there first)
-        blocks = [sim.advance_to(t_first + duration)]
-    else:
-        blocks = [sim.advance_to(t_first)]
-        if sim.stop_time_s is None:  # a brake dropped before it moved the limit switch
-            blocks.append(sim.advance_to(t_stop))
-        t0 = sim.stop_time_s if sim.stop_time_s is not None else t_stop
-        feed(schedule.due(np.inf, t0), "schedule")  # the entries after the stop
-        if not until_held:
-            blocks.append(sim.advance_to(t0 + duration))
-        t_end = t0 + max_duration_s
-        while until_held and sim.time_s < t_end - time_tolerance(t_end):
-            if sim.ended_at_s is not None:  # the load dropped: nothing left to compute
-                break
-            held_since = sim.held_since_s
-            if held_since is not None and sim.time_s >= held_since + settle_s - time_tolerance(sim.time_s):
-                break
-            step = _UNTIL_HELD_STEP_S if held_since is None else held_since + settle_s - sim.time_s
-            blocks.append(sim.advance_to(min(t_end, sim.time_s + max(step, 1e-9))))
-    tel = Telemetry.concatenate([b for b in blocks if len(b)] or [blocks[0]])
-    events = sim.events
-    applied.sort(key=lambda record: record["t_s"])  # (stable: ties in the order applied)
-    return SimulationResult(tel, events, summarize(tel, events, config), config, applied)
+def __getattr__(name: str):
+    """``simulate`` and ``SimulationResult`` (batch.py), here too (the public API's old
+    home), imported when first asked for: batch.py imports this module."""
+    if name in ("simulate", "SimulationResult"):
+        from . import batch
+        return getattr(batch, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -5,7 +5,7 @@ A block (steady motion, a segment's samples, the repeated state after the model 
 first a *raw block* (:meth:`TelemetryAssembly.raw_block`: the twists, speeds, drum angle
 and the drum-referred forces), then the Telemetry's fields, each computed sample by sample
 from it (:meth:`TelemetryAssembly.final_fields`; kernels.telemetry_into writes a taut-rope
-segment's samples straight into the arrays, its compiled twin), into a
+segment's samples straight into the arrays instead), into a
 :class:`TelemetryBuffer`.
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.crane import CraneModel
-from ..model.telemetry import Telemetry
+from ..model.telemetry import BRAKE_FAILED, BRAKE_OPEN, Telemetry
 
 
 def output_rows(mdl: CraneModel) -> tuple[np.ndarray, dict]:
@@ -87,9 +87,26 @@ class TelemetryAssembly:
         return (times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity,
                 states, work, phase, theta)
 
+    def constant_state_block(self, mdl: CraneModel, times, x, theta5, hook, T, resist, work,
+                             phase: int) -> tuple:
+        """:meth:`raw_block` of samples at ``times`` of one full state ``x`` (the steady
+        motion's, or the state where the model ended), the brakes open (or failed) with no
+        torque, their friction work ``work``: ``mdl`` the crane model now (its brakes)."""
+        K = times.size
+        X = np.broadcast_to(x, (K, mdl.size))  # read-only view; the fields are copies
+        B = len(mdl.brakes)
+        states = np.array([BRAKE_FAILED if bk.failed else BRAKE_OPEN for bk in mdl.brakes],
+                          np.int8)
+        return self.raw_block(times, X[:, mdl.iq], X[:, mdl.iw], X[:, mdl.ivq],
+                              X[:, mdl.ia] @ mdl.moment_row, theta5, hook, T, resist,
+                              brake_torque=np.zeros((K, B)), capacity=np.zeros((K, B)),
+                              states=np.tile(states, (K, 1)), work=np.tile(work, (K, 1)),
+                              phase=np.full(K, phase, np.int8))
+
     def final_fields(self, raw: tuple) -> tuple:
         """The Telemetry's arrays (in Telemetry.array_fields' order) of a raw block, each
-        computed sample by sample from it (kernels.telemetry_into is the compiled twin)."""
+        computed sample by sample from it (the blocks that are not a taut rope's segment:
+        kernels.telemetry_into writes those)."""
         (times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity, states, work,
          phase, theta) = raw
         mdl = self.model
