@@ -52,8 +52,8 @@ class ModeArrays(NamedTuple):
 class RunConstants(NamedTuple):
     """One simulator's: the event grid and chunking, the clock, the crane's rows and
     indices the telemetry needs, the outcome limits."""
-    poly5: np.ndarray      # modal._POLY
-    block: int             # modal._BLOCK
+    poly5: np.ndarray      # modal.POLY
+    block: int             # modal.BLOCK
     start: float           # the event grid: start + h j
     h: float
     sub: int               # grid points per sample interval
@@ -75,7 +75,7 @@ class RunConstants(NamedTuple):
     shaft_q: np.ndarray    # the drum's shaft torque rows on the twists and speeds
     shaft_w: np.ndarray
     twist: np.ndarray      # twists -> body angles relative to the drum
-    codes: np.ndarray      # segment._BRAKE_CODES
+    codes: np.ndarray      # segment.BRAKE_CODES
     kk: np.ndarray         # shaft stiffness / i_g (the telemetry's constants ...)
     consts: np.ndarray     # i_g, m_Q g, rpm factor, rope length, r
     brake_bodies: np.ndarray

@@ -159,7 +159,7 @@ class ProgramTemplate:
         for n in self.sizes:
             self.offsets.append(self.offsets[-1] + n)
         self._offsets: dict = {}  # h -> block offsets e^{lam j h} of every mode
-        self._no_offsets = np.ones((self.lam.size, _BLOCK), dtype=complex)  # (kernel, n = 0)
+        self._no_offsets = np.ones((self.lam.size, BLOCK), dtype=complex)  # (kernel, n = 0)
         self._shared = None  # (shared_columns, when first needed)
 
     @property
@@ -189,7 +189,7 @@ class ProgramTemplate:
     def block_offsets(self, h: float) -> np.ndarray:
         """The blocked evaluation's in-block exponentials e^{lam j h} of every mode for
         grid step h (the value of h as computed from a grid; kept, as every segment of
-        this mode on the event grid has the same few values), (M, _BLOCK) complex."""
+        this mode on the event grid has the same few values), (M, BLOCK) complex."""
         off = self._offsets.get(h)
         if off is None:
             if len(self._offsets) >= 16:
@@ -206,17 +206,17 @@ class ProgramTemplate:
 
 # The polynomial part of the solution on the basis tau^j / j! (j = 0..4) from the seven
 # per-mode coefficient columns of Program (p0, p1, c / lam, c / lam^2, and z0, beta0, beta1
-# of the modes at zero) at each integral level: _POLY[j, level, column]. p is the
+# of the modes at zero) at each integral level: POLY[j, level, column]. p is the
 # particular solution, -c / lam^k the exponential's constant of integration; a mode at
 # zero (to round-off) is z0 + beta0 tau + beta1 tau^2 / 2, integrated.
-_POLY = np.zeros((5, 3, 7))
-_POLY[0, 0, 0], _POLY[0, 1, 2], _POLY[0, 2, 3] = 1.0, -1.0, -1.0
-_POLY[1, 0, 1], _POLY[1, 1, 0], _POLY[1, 2, 2] = 1.0, 1.0, -1.0
-_POLY[2, 1, 1], _POLY[2, 2, 0] = 1.0, 1.0
-_POLY[3, 2, 1] = 1.0
+POLY = np.zeros((5, 3, 7))
+POLY[0, 0, 0], POLY[0, 1, 2], POLY[0, 2, 3] = 1.0, -1.0, -1.0
+POLY[1, 0, 1], POLY[1, 1, 0], POLY[1, 2, 2] = 1.0, 1.0, -1.0
+POLY[2, 1, 1], POLY[2, 2, 0] = 1.0, 1.0
+POLY[3, 2, 1] = 1.0
 for _level in range(3):
     for _k in range(3):
-        _POLY[_level + _k, _level, 4 + _k] += 1.0
+        POLY[_level + _k, _level, 4 + _k] += 1.0
 
 
 class Program:
@@ -227,7 +227,7 @@ class Program:
         self.template = tp
         F = tp.F
         self._stacked = kernels.bind_stacked(
-            tp._A, _POLY, tp._T, tp.order, tp.nr, seg.c, seg.p0, seg.p1, sys_.inv, sys_.zero,
+            tp._A, POLY, tp._T, tp.order, tp.nr, seg.c, seg.p0, seg.p1, sys_.inv, sys_.zero,
             seg.z0, seg.beta0, seg.beta1, np.ones(F) if scale is None else scale,
             np.zeros((F, 3)) if extra is None else extra)
 
@@ -261,8 +261,8 @@ class Program:
         lr, lc = self._live(float(t_min)) if K else (tp.nr, tp.nc)
         n = _uniform_prefix(tau) if step is None else _uniform_grid_prefix(tau, step)
         off = tp._no_offsets if not n else tp.block_offsets(
-            (tau[_BLOCK] - tau[0]) / _BLOCK if step is None else step)
-        out = kernels.eval_grid(S, lam, tp.nr, lr, lc, tau, n, off, _BLOCK, tp.shared_columns)
+            (tau[BLOCK] - tau[0]) / BLOCK if step is None else step)
+        out = kernels.eval_grid(S, lam, tp.nr, lr, lc, tau, n, off, BLOCK, tp.shared_columns)
         o = tp.offsets
         return [out[o[i]:o[i + 1]].T for i in range(len(o) - 1)]
     def _live(self, t0: float) -> tuple[int, int]:
@@ -286,7 +286,7 @@ class Program:
         tp = self.template
         o = tp.offsets
         grid, tau, out, first, cols, j0 = kernels.scan_chunk(
-            self._stacked, tp.lam, tp.nr, *tp._rate_arrays, tp.block_offsets(h), _BLOCK,
+            self._stacked, tp.lam, tp.nr, *tp._rate_arrays, tp.block_offsets(h), BLOCK,
             start, h, j_seg, t0, t_from, t_to, o[events], o[events + 1], prev,
             tp.shared_columns)
         return grid, tau, [out[o[i]:o[i + 1]].T for i in range(len(o) - 1)], first, cols, j0
@@ -305,7 +305,7 @@ class Program:
         tp = self.template
         o = tp.offsets
         return kernels.scan_segment(
-            self._stacked, tp.lam, tp.nr, *tp._rate_arrays, tp.block_offsets(h), _BLOCK, start,
+            self._stacked, tp.lam, tp.nr, *tp._rate_arrays, tp.block_offsets(h), BLOCK, start,
             h, j_seg, sub, t0, t_seg, *chunks, o[events], o[events + 1], *at_start, *roots,
             *samples, *quantities, tp.shared_columns)
 
@@ -352,8 +352,8 @@ _DECAYED = -80.0  # exponent below which a mode is left out of a whole grid
 # Points per block of the blocked exponentials: fixed (not sqrt(n), which would cost about
 # as much) so that a grid's values do not depend on its length: a chunk cut shorter gives
 # the same numbers where it overlaps.
-_BLOCK = 64
-_BLOCKED_MIN_POINTS = 2 * _BLOCK
+BLOCK = 64
+_BLOCKED_MIN_POINTS = 2 * BLOCK
 def _uniform_prefix(tau: np.ndarray) -> int:
     """Length of the evenly spaced prefix of tau (the event grids end with one odd point),
     0 if too short to gain from the blocked evaluation."""
@@ -390,8 +390,8 @@ def _floored_exp(s: np.ndarray) -> np.ndarray:
 
 
 def _block_offsets(lam: np.ndarray, h: float) -> np.ndarray:
-    """e^{lam j h}, j = 0 .. _BLOCK - 1 (floored): (M, _BLOCK)."""
-    return _floored_exp(lam[:, None] * (h * np.arange(_BLOCK)))
+    """e^{lam j h}, j = 0 .. BLOCK - 1 (floored): (M, BLOCK)."""
+    return _floored_exp(lam[:, None] * (h * np.arange(BLOCK)))
 
 
 # Columns of T whose exponential parts are one another's times a real factor to this

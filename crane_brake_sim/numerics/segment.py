@@ -24,9 +24,9 @@ from .rope import RopeState
 from .telemetry import TelemetryAssembly
 
 
-_BRAKE_CODES = np.array([BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK, BRAKE_FAILED], np.int8)
+BRAKE_CODES = np.array([BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK, BRAKE_FAILED], np.int8)
 # SegmentPlan.finish without extrema: empty grid values and outputs of the kernel's types
-_NO_EXTREMA = (np.zeros(0), np.zeros((0, 1)), np.zeros((2, 1), dtype=np.intp), np.zeros((6, 2, 1)))
+NO_EXTREMA = (np.zeros(0), np.zeros((0, 1)), np.zeros((2, 1), dtype=np.intp), np.zeros((6, 2, 1)))
 REFINE_POINTS = 17  # points across a candidate's bracket of two event-grid steps (0.4 ms)
 
 
@@ -370,7 +370,7 @@ class SegmentPlan:
         U, UA = self.data.quantity_rows()
         b0, b1 = self.seg_forcing
         s, cap0, slope = self.power_brakes()
-        g_tau, g_Q, k_out, f_out = extrema if extrema is not None else _NO_EXTREMA
+        g_tau, g_Q, k_out, f_out = extrema if extrema is not None else NO_EXTREMA
         x, theta5, work, slopes, n = kernels.finish_segment(
             sys_.lam, seg.c, seg.p0, seg.p1, sys_.inv, sys_.zero_array, seg.z0, seg.beta0,
             seg.beta1, float(tau), self.W_state, self.W_l1_kept, self.W_l2, self.keep,
@@ -484,4 +484,4 @@ class SegmentPlan:
                 np.ascontiguousarray(ev["y"].T), np.ascontiguousarray(ev["l1"].T),
                 np.ascontiguousarray(ev["l2"].T), idx, fpar, self.work0, self.work_array(),
                 cap0, slope, failed, stuck, self.context.drum_shaft_q,
-                self.context.drum_shaft_w, self.context.assembly.twist_to_angle, _BRAKE_CODES)
+                self.context.drum_shaft_w, self.context.assembly.twist_to_angle, BRAKE_CODES)

@@ -38,25 +38,22 @@ from ..model.telemetry import (PHASE_BRAKING, PHASE_HELD,
                                PHASE_NAMES, PHASE_RUNNING, Event, ExactExtrema, Telemetry)
 from .brake_linings import action_detail
 from .brakes import Brakes, action_kind
-from .tolerances import (CHUNK_GROWTH, CHUNK_POINTS, FIRST_CHUNK_POINTS, ROOT_XTOL, SIMULTANEOUS,
-                         time_tolerance)
-from .events import STUCK, locate_root
 from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, EV_BRAKE_SPEED,
                     EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveControl, DriveLoop)
-from . import boundary, kernels
-from .modal import _BLOCK, _POLY
-from .outcomes import (OutcomeTracker, SafetyLimits, first_beyond_limits, steady_overload,
-                       watched_lengths)
-from .telemetry import (TelemetryAssembly, TelemetryBuffer, output_rows, own_shaft_factors,
-                        twists_to_angles)
+from .events import STUCK, locate_root
+from .extrema import ExtremaTracker
+from .friction import FrictionElements, describe as describe_friction
+from .grid import EventGrid, SampleCounter
 from .modes import (ModeData, RunModes, crane_model,
                     clear_mode_cache)  # noqa: F401 - (clear_mode_cache: the public API here too)
-from .segment import _BRAKE_CODES, _NO_EXTREMA, SegmentContext, SegmentPlan, SegmentStart
-from .extrema import ExtremaTracker
-from .grid import EventGrid, SampleCounter
-from .scan import cut_at_watched_length, scan_chunks, scan_compiled
-from .rope import RopeState
-from .friction import FrictionElements, describe as describe_friction
+from .outcomes import OutcomeTracker, SafetyLimits, steady_overload
+from .segment import SegmentPlan, SegmentStart
+from .segment_loop import SegmentLoop, at_any
+from .steady import SteadyMotion
+from .telemetry import (TelemetryAssembly, TelemetryBuffer, output_rows, own_shaft_factors,
+                        twists_to_angles)
+from .tolerances import time_tolerance
+from . import kernels
 
 _CHATTER_EVENTS = 500   # this many switching events ...
 _CHATTER_WINDOW = 1e-3  # ... within this time (s) is reported as chattering
@@ -94,14 +91,14 @@ class BrakingSimulator:
         self._friction = FrictionElements()  # (friction.py)
         self._recent_switches: deque = deque(maxlen=_CHATTER_EVENTS)
         self._tol = config.simulation.rope_length_tolerance
-        self._event_step = config.simulation.event_step_s
-        self._grid = EventGrid(self.start_time_s, self.sample_rate_hz, self._event_step)
+        self._grid = EventGrid(self.start_time_s, self.sample_rate_hz,
+                               config.simulation.event_step_s)
         self._samples = SampleCounter(self._grid)  # the samples taken so far (grid.py)
         self.phase_code = PHASE_RUNNING
         # steady motion before the stop
-        self._x_run, self._motor_torque, _ = mdl.steady_state(config.rope_length_m)
-        self._w0 = mdl.omega_0
-        self._limit_time = self._limit_switch_time()
+        self._steady = SteadyMotion(mdl, config, self.start_time_s)  # (steady.py)
+        self._w0 = self._steady.w0
+        self._limit_time = self._steady.limit_time
         # friction elements: working brakes and the resistance on J5
         self._work = np.zeros(len(mdl.brakes))
         # set to a list to keep (times, full states, drum angle) of every braking sample:
@@ -120,8 +117,6 @@ class BrakingSimulator:
                                           crane["twist_to_angle"], crane["own_shaft"])
         # (writable copies of the read-only model's rows: the kernels take writable arrays)
         shaft_rows = mdl.body_torque_rows(np.zeros(mdl.size))  # (the shafts' alone: no rope)
-        self._shaft_q = np.array(shaft_rows[:, mdl.iq])
-        self._shaft_w = np.array(shaft_rows[:, mdl.iw])
         self._init_drive()
         # brake commands and faults (apply): each brake's capacity on the clock, the actions
         # waiting for their instant (brakes.py); the exact integration starts at the stop,
@@ -130,8 +125,12 @@ class BrakingSimulator:
         # the outcome of the run (outcomes.py) and where the model ended (load dropped)
         self._outcomes = OutcomeTracker()
         self._limits = SafetyLimits.of(config, 2 * np.pi / 60.0 / mdl.i_g)
+        #: the braking's segments (segment_loop.py)
+        self._loop = SegmentLoop(self._grid, self._samples, self.assembly, self._limits,
+                                 config.rope_length_m, np.array(shaft_rows[:, mdl.iq]),
+                                 np.array(shaft_rows[:, mdl.iw]))
         self._ended_at: float | None = None
-        if steady_overload(self._x_run, mdl, self._limits):
+        if steady_overload(self._steady.x, mdl, self._limits):
             self._note_outcome("overload", self.start_time_s,
                                "the steady motion's loads are beyond the design limits "
                                "(safety.design_limits.*)")
@@ -301,17 +300,6 @@ class BrakingSimulator:
     _extrema: ExtremaTracker | None = None  # (from the stop on)
     _buffer: "TelemetryBuffer | None" = None  # (the arrays of the advance_to under way)
 
-    def _limit_switch_time(self) -> float | None:
-        mdl, rope = self.model, self.config.rope
-        v = mdl.r * self._w0  # hook speed, + up; the free length shrinks at that rate
-        if v > 0:
-            return self.start_time_s + max(0.0, (self.config.rope_length_m
-                                                 - rope.upper_limit_rope_length_m) / v)
-        if v < 0:
-            return self.start_time_s + max(0.0, (rope.lower_limit_rope_length_m
-                                                 - self.config.rope_length_m) / -v)
-        return None
-
     def _run_steady(self, t_end: float) -> tuple | None:
         stop = None
         if self._pending_stop is not None:
@@ -333,7 +321,8 @@ class BrakingSimulator:
         if acting:
             t_to, t_leave = t_act, None
         times = self._samples.take(t_to)
-        block = self._steady_telemetry(times) if times.size else None
+        block = (self._steady.telemetry(self.model, self.assembly, times, self._work)
+                 if times.size else None)
         self.time_s = t_to
         if acting:
             self._apply_due(t_to)
@@ -343,15 +332,6 @@ class BrakingSimulator:
         elif stop is not None and stop[0] <= t_end:
             self._start_braking(*stop)
         return block
-
-    def _steady_telemetry(self, times: np.ndarray) -> tuple:
-        mdl = self.model
-        theta5 = self._w0 * (times - self.start_time_s)
-        T = np.full(times.size, mdl.m_Q * mdl.g)
-        resist = -np.sign(self._w0) * (1.0 - mdl.eta) * mdl.r * T
-        return self.assembly.constant_state_block(mdl, times, self._x_run, theta5,
-                                                  mdl.r * theta5, T, resist, self._work,
-                                                  PHASE_RUNNING)
 
     # ------------------------------------------------------------------ braking
 
@@ -363,12 +343,8 @@ class BrakingSimulator:
         self.stop_time_s = t_stop
         self.stop_source = source or "unknown"
         kind = "limit_switch" if source == "limit_switch" else "stop"
-        if self._dynamic:
-            position = self._position_data()
-        else:
-            theta5 = self._w0 * (t_stop - self.start_time_s)
-            position = {"rope_length_m": self.config.rope_length_m - mdl.r * theta5,
-                        "hook_position_m": mdl.r * theta5}
+        position = (self._position_data() if self._dynamic
+                    else self._steady.position(mdl, t_stop))
         self._record(t_stop, kind, self.stop_source, detail, position)  # subject: its source
         if not self._dynamic:
             self._enter_dynamic(t_stop)
@@ -384,26 +360,11 @@ class BrakingSimulator:
         """Leave the analytic steady motion at t (a stop, a speed command): the modal
         solution from the steady state there on, the drive's PI loop in equilibrium (its
         integrator at the steady motor torque) until the stop says otherwise."""
-        mdl = self.model
         self.time_s = t
-        theta5 = self._w0 * (t - self.start_time_s)
-        free_length = self.config.rope_length_m - mdl.r * theta5
-        x, motor, _ = mdl.steady_state(free_length)
-        x[mdl.iint] = motor
-        # c_w for the rope length at the stop (the paper's reading; docs/model.md, section 8):
-        # the same 2 m stop brakes the same whether the hook was hoisted from 2 m or from 10 m.
-        # No braking-phase system exists yet (they are built from here on).
-        mdl.set_rope_damping_for(free_length)
+        self._x, self._theta5, self._hook_const, self._rope, modes_key = self._steady.leave(
+            self.model, t, self._tol)
         # the modes depend on the crane, the rope length at the stop and c_w (from it)
-        self._run_modes = RunModes((self._crane_parts["modes_key"],
-                                    float(mdl.elastic_length(free_length)), float(mdl.c_w)))
-        self._x = x
-        self._theta5 = theta5
-        # hook height (relative to the run's start) = N_d a + r theta5 - delta + const
-        self._hook_const = mdl.r * theta5 - (mdl.N_d @ x[mdl.ia] + mdl.r * theta5 - x[mdl.idelta])
-        # the rope, taut, in the band of its length here (rope.py; c_w and the band lengths
-        # are new: its rows too)
-        self._rope = RopeState(mdl.elastic_length(free_length), theta5, self._tol, mdl.r)
+        self._run_modes = RunModes((self._crane_parts["modes_key"], *modes_key))
         sign = int(np.sign(self._w0))
         self._state = {b: (sign if sign else STUCK) for b in self.brakes.friction_bodies}
         self.brakes.breakpoints = []  # the capacity profile: from the brakes' drop
@@ -421,53 +382,14 @@ class BrakingSimulator:
         return self._run_modes.data(key, active, ramping, mdl, self._rope, self.drive,
                                     self.assembly.output_rows, self.brakes)
 
-    def _forcing(self, t0: float, keep: np.ndarray, c: np.ndarray, caps: dict | None = None,
-                 tol: float | None = None):
-        """b0 + b1 tau on the kept states: gravity and slipping brakes' torques (``caps``:
-        the brakes' (capacity, slope) at t0 where already known)."""
-        mdl = self.model
-        b0 = c.copy()
-        b1 = np.zeros(c.shape)
-        for body, s in self._state.items():
-            if s == STUCK or body not in self.brakes.brake_of_body:
-                continue
-            cap, slope = (caps[body] if caps is not None
-                          else self.brakes.capacity(body, t0, _time_tolerance(t0)))
-            wi = mdl.w_index(body)
-            b0[wi] -= s * cap / mdl.J[body]
-            b1[wi] -= s * slope / mdl.J[body]
-        self.drive.add_forcing(t0, b0, b1, tol)
-        return b0[keep], b1[keep]
-
     def _segment_start(self, t0: float, tol: float) -> SegmentStart:
-        """What the segment from t0 starts from (segment.SegmentPlan's inputs; ``tol``:
+        """What the segment from t0 starts from (segment_loop.SegmentLoop.start; ``tol``:
         time_tolerance(t0))."""
-        # (capacity, slope) of each working brake at the segment's start: fixed for the
-        # segment (the capacity is linear between breakpoints, which end segments)
-        caps = self.brakes.capacities(t0, tol)
-        state = self._state
-        active = tuple([b for b, (cap, slope) in caps.items()
-                        if state[b] != STUCK and (cap or slope)])
-        ramping = tuple([b for b in active if caps[b][1]])
-        data = self._mode_data(active, ramping)
-        return SegmentStart(
-            t0=t0, context=self._segment_context(), state=state.copy(), caps=caps, data=data,
-            x0=self._x.copy(), theta5_0=self._theta5, work0=self._work.copy(),
-            phase_code=self.phase_code, forcing=self._forcing(t0, data.keep, data.c, caps, tol),
-            hook_const=self._hook_const)
-
-    def _segment_context(self) -> SegmentContext:
-        """What every segment shares (kept while the crane model, rope, drive and state
-        log are the same objects: a brake fault gives the simulator a new model)."""
-        context = self.__dict__.get("_context")
-        if (context is None or context.model is not self.model or context.rope is not self._rope
-                or context.drive is not self.drive or context.state_log is not self.state_log):
-            mdl = self.model
-            context = self._context = SegmentContext(
-                model=mdl, rope=self._rope, drive=self.drive, assembly=self.assembly,
-                drum_shaft_q=self._shaft_q[mdl.drum], drum_shaft_w=self._shaft_w[mdl.drum],
-                state_log=self.state_log)
-        return context
+        return self._loop.start(
+            t0, tol, mdl=self.model, brakes=self.brakes, state=self._state,
+            mode_data=self._mode_data, x=self._x, theta5=self._theta5, work=self._work,
+            phase_code=self.phase_code, hook_const=self._hook_const, rope=self._rope,
+            drive=self.drive, state_log=self.state_log)
 
     def _adopt_end(self, plan: SegmentPlan) -> None:
         """The state at the segment's end (plan.end) is the model's now."""
@@ -487,77 +409,13 @@ class BrakingSimulator:
             if tb > after:
                 t_seg = min(t_seg, tb)
                 break
-        origin = self._grid.origin(t0)  # (the event grid of this segment)
-        scanned = None
-        if plan.taut and self.state_log is None and not self._watched_in_reach(plan):
-            if self._run_fused(plan, t0, t_seg, origin):
-                return None  # (the samples are in the advance_to's arrays)
-            # (status -1: a chunk's samples off the grid; the loop below handles that)
-        else:
-            scanned = scan_compiled(plan, t0, t_seg, origin, self._grid, self._samples,
-                                    self.stop_time_s is not None)
-        if scanned is None:
-            scanned = scan_chunks(plan, t0, t_seg, origin, self._grid, self._samples,
-                                  self.stop_time_s is not None)
-        t_new, found, pieces, grid_q, crossing = cut_at_watched_length(
-            plan, t0, *scanned, self._watched_in_reach(plan) if scanned[0] > t0 else [],
-            self.config.rope_length_m, self._samples)
-        self._judge_segment(t0, grid_q)
-        block = None  # built before the switch changes the rope band and hook constant
-        if pieces:
-            times, ev = pieces[0] if len(pieces) == 1 else (
-                np.concatenate([p[0] for p in pieces]),
-                {k: np.concatenate([p[1][k] for p in pieces]) for k in pieces[0][1]
-                 if k != "events"})  # (the samples need no event functions)
-            if plan.taut and self.state_log is None:
-                plan.telemetry_into(times, ev, self._buffer)  # (the advance_to's arrays)
-            else:  # (a slack rope's or a logged state's samples: telemetry.py)
-                block = plan.telemetry(times, ev)
-        if plan.taut:  # the end state and the extrema in one call
-            self._finish_compiled(plan, t0, t_new, grid_q)
-        else:
-            plan.commit_end(t_new - t0)
-            self._adopt_end(plan)
-            if self.stop_time_s is not None:
-                self._extrema.segment_extrema(plan, t0, t_new, grid_q)
-        self._end_segment(plan, t_new, found, crossing)
-        return block
-
-    def _run_fused(self, plan: SegmentPlan, t0: float, t_seg: float, origin: tuple) -> bool:
-        """:meth:`_run_braking`'s segment in one compiled call (kernels.run_segment): a taut
-        rope, no state log and no watched rope length in reach, so that
-        scan.cut_at_watched_length has
-        nothing to do. False where a chunk's samples are off the event grid (the caller's
-        loop then scans the segment, with the program computed here)."""
-        want = self.stop_time_s is not None
-        facts = self._outcomes.facts
-        judge = not ("overload" in facts and "runaway" in facts)  # (as _judge_segment)
-        buffer = self._buffer
-        k_out, f_out = self._extrema.rows() if want else _NO_EXTREMA[2:]
-        (status, tau_e, hit, t_new, next_sample, written, within, times, s_tau, s_out, g_tau,
-         g_Q, x, theta5, work, slopes, n, coef, stacked) = kernels.run_segment(
-            plan.data.fused_constants(), self._fused_constants(),
-            plan.fused_arguments(t_seg, origin[2], want, judge,
-                                 plan.data.template(False).block_offsets(origin[1]), buffer.n,
-                                 self._samples.next, self._hook_const, self._failed_brakes()),
-            buffer.arrays_tuple, k_out, f_out)
-        plan.adopt(coef, stacked)
-        if status < 0:
-            return False
-        self._samples.next = next_sample
-        found = (tau_e, plan.functions_hit(hit)) if status else None
-        if not within:  # (the first instant beyond a limit, noted there)
-            self._judge_segment(t0, [(g_tau, g_Q)])
-        if written:
-            buffer.n += times.size
-        else:  # (more samples than the arrays have room for: grown there)
-            plan.telemetry_into(times, plan.samples(s_tau, s_out), buffer)
-        plan.commit_values(x, float(theta5), work, t_new - t0)  # (as SegmentPlan.finish)
+        done = self._loop.run(plan, t0, t_seg, self._extrema, self._outcomes.facts,
+                              self._buffer)
         self._adopt_end(plan)
-        if want:
-            self._extrema.add(plan, t0, t_new - t0, n, slopes)
-        self._end_segment(plan, t_new, found, None)
-        return True
+        for name, t, what in done.beyond:
+            self._note_outcome(name, t, what)
+        self._end_segment(plan, done.t_new, done.found, done.crossing)
+        return done.block
 
     def _end_segment(self, plan: SegmentPlan, t_new: float, found, crossing) -> None:
         """The model at the segment's end t_new: the event ``found`` (tau, functions) or a
@@ -566,63 +424,13 @@ class BrakingSimulator:
         self.time_s = t_new
         if found is not None:
             self._switch(t_new, found[1])
-        elif self.brakes.breakpoints and _at_any(t_new, self.brakes.breakpoints):
+        elif self.brakes.breakpoints and at_any(t_new, self.brakes.breakpoints):
             self._record(t_new, "capacity", "brakes", "capacity profile breakpoint")
             self._resolve_modes(t_new, set())
             self._update_phase(t_new)
         if found is None:
             self._handle_due_drive_times(t_new)
         self._after_segment(plan, t_new, crossing)
-
-    def _failed_brakes(self) -> np.ndarray:
-        """Which of the crane model's brakes are failed (B,) (kept while the model's brakes
-        are the same: a brake fault gives the simulator a new model, _sync_brake)."""
-        brakes = self.model.brakes
-        if self.__dict__.get("_failed_of") is not brakes:
-            self._failed_of = brakes
-            self._failed = np.array([bk.failed for bk in brakes], dtype=bool)
-        return self._failed
-
-    def _fused_constants(self) -> tuple:
-        """kernels.run_segment's constants of this simulator (kept; those of its crane
-        model that a brake fault can change are the segment's, SegmentPlan.fused_arguments)."""
-        consts = self.__dict__.get("_fused")
-        if consts is None:
-            mdl = self.model
-            consts = self._fused = tuple(boundary.pack_run(  # (a plain tuple: run_segment)
-                model=mdl, output_index=self.assembly.output_index, limits=self._limits,
-                grid_origin=self._grid.origin(self.start_time_s), event_step=self._event_step,
-                chunking=(FIRST_CHUNK_POINTS, CHUNK_GROWTH, CHUNK_POINTS),
-                sample_start=self.start_time_s, dt=1.0 / self.sample_rate_hz,
-                shaft_q=self._shaft_q[mdl.drum], shaft_w=self._shaft_w[mdl.drum],
-                twist_to_angle=self.assembly.twist_to_angle, brake_codes=_BRAKE_CODES,
-                telemetry_constants=self.assembly.kernel_constants, poly5=_POLY, block=_BLOCK,
-                xtol=ROOT_XTOL, simultaneous=SIMULTANEOUS))
-        return consts
-
-    def _watched_in_reach(self, plan: SegmentPlan) -> list:
-        """The watched rope lengths (_watched_lengths) the segment can reach: none where
-        the drum is held; on a taut rope, those in its band (the refresh events keep the
-        elastic length inside it)."""
-        if not plan.drum_free:
-            return []
-        watched = self._watched_lengths()
-        if plan.taut:
-            lo, hi = self._rope.free_lengths_in_band(self.model.l_d)
-            watched = [w for w in watched if lo <= w[0] <= hi]
-        return watched
-
-    def _finish_compiled(self, plan: SegmentPlan, t0: float, t_end: float, grid_q) -> None:
-        """plan.commit_end and, in a braking, ExtremaTracker.segment_extrema of a taut-rope
-        segment in one compiled call (SegmentPlan.finish)."""
-        if self.stop_time_s is None:
-            plan.finish(t_end - t0, None)
-            self._adopt_end(plan)
-            return
-        extrema = self._extrema
-        slopes, n = plan.finish(t_end - t0, extrema.buffers(grid_q, extrema.hi.size))
-        self._adopt_end(plan)
-        extrema.add(plan, t0, t_end - t0, n, slopes)
 
     # ------------------------------------------------------------------ switching
 
@@ -749,7 +557,7 @@ class BrakingSimulator:
     def motor_torque_Nm(self) -> float:
         """The drive's motor torque now, on the motor shaft (N m, + hoisting)."""
         if not self._dynamic:
-            return self._motor_torque / self.model.i_g
+            return self._steady.motor_torque / self.model.i_g
         return self.drive.motor_torque(self.time_s, self._x) / self.model.i_g
 
     @property
@@ -901,23 +709,6 @@ class BrakingSimulator:
 
     # ------------------------------------------------------------------ watches, outcomes
 
-    def _watched_lengths(self) -> list:
-        """The rope lengths watched on the integrated motion (outcomes.watched_lengths; built
-        once: it is asked for every segment)."""
-        cache = self.__dict__.get("_watch_cache")
-        if cache is None:
-            cache = self.__dict__["_watch_cache"] = watched_lengths(self._limits)
-        return cache
-
-    def _judge_segment(self, t0: float, grid_q) -> None:
-        """Overload and overspeed on the segment's event grid (outcomes.first_beyond_limits)."""
-        facts = self._outcomes.facts
-        if "overload" in facts and "runaway" in facts:
-            return
-        for name, t, what in first_beyond_limits(grid_q, t0, facts, self.model.shaft_names,
-                                                 self._limits):
-            self._note_outcome(name, t, what)
-
     def _after_segment(self, plan: SegmentPlan, t: float, crossing) -> None:
         """What the segment's end brings besides the friction/rope events: a watched rope
         length crossed, a runaway, actions or a stop due at t."""
@@ -965,12 +756,6 @@ class BrakingSimulator:
         return self.assembly.constant_state_block(
             self.model, times, self._x, np.full(K, self._theta5), np.full(K, hook),
             np.zeros(K), np.zeros(K), self._work, self.phase_code)
-
-
-def _at_any(t: float, times: list) -> bool:
-    """Whether t is one of ``times`` (within time_tolerance(t))."""
-    tol = _time_tolerance(t)
-    return any(abs(t - tb) <= tol for tb in times)
 
 
 def __getattr__(name: str):

@@ -1,0 +1,81 @@
+"""The analytic steady motion before the stop: the hoist at its set speed with the brakes
+open, the rope taut at the payload's weight, the drum angle linear in time; where the limit
+switch is reached, and the state the exact integration starts from where the motion leaves
+it (the stop, a speed command, a brake dropped while the drive runs)."""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..model.crane import CraneModel
+from ..model.parameters import Config
+from ..model.telemetry import PHASE_RUNNING
+from .rope import RopeState
+
+
+class LeftSteady(NamedTuple):
+    """The state where the motion leaves the steady motion."""
+    x: np.ndarray       # the full state, the drive's integrator at the steady motor torque
+    theta5: float       # drum angle
+    hook_const: float   # hook height = N_d a + r theta5 - delta + hook_const
+    rope: RopeState     # the rope, taut, in the band of its length there
+    modes_key: tuple    # (elastic length, c_w): what the braking's modes depend on
+
+
+class SteadyMotion:
+    """The steady motion of a run from ``start_time_s`` (``mdl``: the crane model)."""
+
+    def __init__(self, mdl: CraneModel, config: Config, start_time_s: float):
+        self.x, self.motor_torque, _ = mdl.steady_state(config.rope_length_m)
+        self.w0 = mdl.omega_0
+        self.start_time_s = start_time_s
+        self.rope_length_m = config.rope_length_m
+        self.limit_time = self._limit_switch_time(mdl, config)
+
+    def _limit_switch_time(self, mdl: CraneModel, config: Config) -> float | None:
+        """When the limit switch stops the steady motion (None: never, no motion)."""
+        rope = config.rope
+        v = mdl.r * self.w0  # hook speed, + up; the free length shrinks at that rate
+        if v > 0:
+            return self.start_time_s + max(0.0, (self.rope_length_m
+                                                 - rope.upper_limit_rope_length_m) / v)
+        if v < 0:
+            return self.start_time_s + max(0.0, (rope.lower_limit_rope_length_m
+                                                 - self.rope_length_m) / -v)
+        return None
+
+    def theta5(self, t):
+        """The drum angle at t (a float or an array of times)."""
+        return self.w0 * (t - self.start_time_s)
+
+    def position(self, mdl: CraneModel, t: float) -> dict:
+        """Rope length and payload height at t (the stop event's data)."""
+        theta5 = self.theta5(t)
+        return {"rope_length_m": self.rope_length_m - mdl.r * theta5,
+                "hook_position_m": mdl.r * theta5}
+
+    def telemetry(self, mdl: CraneModel, assembly, times: np.ndarray, work: np.ndarray) -> tuple:
+        """The raw block of the samples at ``times`` (telemetry.TelemetryAssembly)."""
+        theta5 = self.theta5(times)
+        T = np.full(times.size, mdl.m_Q * mdl.g)
+        resist = -np.sign(self.w0) * (1.0 - mdl.eta) * mdl.r * T
+        return assembly.constant_state_block(mdl, times, self.x, theta5, mdl.r * theta5, T,
+                                             resist, work, PHASE_RUNNING)
+
+    def leave(self, mdl: CraneModel, t: float, rope_length_tolerance: float) -> LeftSteady:
+        """The state at t from which the modal solution goes on, the drive's PI loop in
+        equilibrium (its integrator at the steady motor torque). Sets the crane model's
+        rope damping c_w for the rope length there (the paper's reading; docs/model.md,
+        section 8: the same 2 m stop brakes the same whether the hook was hoisted from
+        2 m or from 10 m)."""
+        theta5 = self.theta5(t)
+        free_length = self.rope_length_m - mdl.r * theta5
+        x, motor, _ = mdl.steady_state(free_length)
+        x[mdl.iint] = motor
+        mdl.set_rope_damping_for(free_length)  # (no braking-phase system exists yet)
+        hook_const = mdl.r * theta5 - (mdl.N_d @ x[mdl.ia] + mdl.r * theta5 - x[mdl.idelta])
+        # (c_w and the band lengths are new: the rope's rows too)
+        rope = RopeState(mdl.elastic_length(free_length), theta5, rope_length_tolerance, mdl.r)
+        return LeftSteady(x, theta5, hook_const, rope,
+                          (float(mdl.elastic_length(free_length)), float(mdl.c_w)))
