@@ -11,6 +11,8 @@ times) until nothing changes: one element's change changes the others' torques.
 """
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 
 from . import kernels
@@ -26,6 +28,21 @@ def describe(kind: str, tq: float, cap: float) -> str:
     if kind == "stick":
         return f"holding torque {tq:.1f} <= capacity {cap:.1f} N m"
     return f"torque {tq:.1f} N m beyond capacity {cap:.1f}"
+
+
+class ChatterWatch:
+    """Too many switching events too close together: ``events`` within ``window_s``."""
+
+    def __init__(self, events: int = 500, window_s: float = 1e-3):
+        self.events, self.window_s = events, window_s
+        self.recent: deque = deque(maxlen=events)
+
+    def switch(self, t: float) -> str:
+        """A switching event at t: a description where it makes the run chatter, else ""."""
+        self.recent.append(t)
+        if len(self.recent) == self.events and t - self.recent[0] < self.window_s:
+            return f"{self.events} switching events within {self.window_s * 1e3:g} ms"
+        return ""
 
 
 class FrictionElements:

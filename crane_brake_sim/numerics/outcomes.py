@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels
+from .events import locate_root
 
 OUTCOMES = ("held", "rope_slack", "overload", "runaway", "load_dropped")
 _CLASS = {"rope_slack": 1, "overload": 1, "runaway": 2, "load_dropped": 2}  # (held: 0)
@@ -147,3 +148,38 @@ def first_beyond_limits(grid_q, t0: float, facts, shaft_names, lim: SafetyLimits
                             f"safety.overspeed_factor x n_e = {lim.overspeed_rad_s:.3f} rad/s"))
                 facts.add("runaway")
     return out
+
+
+def runaway_start(plan, t: float, x_end: np.ndarray) -> float | None:
+    """Where a segment [plan.t0, t] shows the load running away (the drive off, no working
+    brake able to act, checked by the caller): the drum turning downwards faster at the
+    end (``x_end``) than at the start, since the start or since the drum turned downwards
+    in it (located on the exact solution); None if it does not."""
+    mdl = plan.mdl
+    wi = mdl.w_index(mdl.drum)
+    w0, w1 = plan.x0[wi], x_end[wi]
+    if not (w1 < 0.0 and w1 < w0):
+        return None
+    if w0 < 0.0:
+        return plan.t0
+
+    def w_at(tau):
+        X, _, _ = plan.full(plan.evaluate_point(tau))
+        x_dot = plan.data.modal.A @ X[0, plan.keep] + plan.seg_forcing[0] \
+            + tau * plan.seg_forcing[1]
+        k = int(np.flatnonzero(plan.keep == wi)[0])
+        return -X[0, wi], -x_dot[k]
+    return plan.t0 + locate_root(w_at, 0.0, t - plan.t0, -w0, -w1)
+
+
+def held_now(stopped: bool, dropped: list, brakes, state: dict, stuck) -> bool | None:
+    """Whether every working brake holds its drum (a phase: held, else braking); None while
+    the motion runs (no stop, no brake dropped: on the dynamic path, a speed command).
+    The working brakes are those dropped and not failed: after the stop every brake
+    (unless lifted again or not yet dropped by a controlled stop); before it, the ones a
+    controller dropped while the drive runs (``brakes``: the crane model's, ``state``:
+    the friction states by body, ``stuck``: their STUCK)."""
+    if not stopped and not any(dropped):
+        return None
+    working = [b.body for b, d in zip(brakes, dropped) if d and not b.failed]
+    return bool(working) and all(state[b] == stuck for b in working)

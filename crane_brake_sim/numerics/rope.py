@@ -14,6 +14,10 @@ import numpy as np
 
 from .events import SLACK_LOOSE, SLACK_STRETCHED
 
+#: the event kinds that are the rope's (RopeState.at_event)
+ROPE_EVENT_KINDS = frozenset(("slack", "taut_elongation", "taut_tension", "loose",
+                              "refresh_shorter", "refresh_longer"))
+
 
 class RopeState:
     """The rope of one braking (from the model leaving the analytic steady motion on)."""
@@ -90,6 +94,34 @@ class RopeState:
         self.slack_watch = ""
         L = self.current_length(theta5)
         self._set_bucket(int(np.round(np.log(L / self.L_stop) / np.log1p(self.tol))))
+
+    def at_event(self, kind: str, x: np.ndarray, idelta: int, theta5: float):
+        """The rope's part of an event of kind ``kind`` at the segment's end (x, theta5
+        there; x changed in place where the elongation is reset): (the change of the hook
+        position's constant, the event to record as (kind, subject, detail) or None)."""
+        if kind == "slack":
+            self.set_slack(x[idelta])
+            return 0.0, ("slack", "rope", "")
+        if kind == "taut_elongation":
+            # a loose rope straightens: the elongation is back at zero from below, the
+            # elastic tension starts at zero, the viscous part c_w eps' > 0 (the landing)
+            x[idelta] = 0.0
+            self.set_taut(theta5)
+            return 0.0, ("taut", "rope", "")
+        if kind == "taut_tension":
+            # a slack but still stretched rope (it went slack by its damping pulling below
+            # zero): taut again where k_w eps + c_w eps' comes back to zero, the tension
+            # continuous
+            self.set_taut(theta5)
+            return 0.0, ("taut", "rope", "")
+        if kind == "loose":
+            # the stretched slack rope's elongation reaches zero: it is loose from here on
+            # and can only become taut by straightening again
+            x[idelta] = 0.0
+            self.set_loose()
+            return 0.0, ("loose", "rope", "slack rope's elongation at zero")
+        # refresh_shorter / refresh_longer: the next band
+        return self.refresh(-1 if kind == "refresh_shorter" else 1, x, idelta), None
 
     def rows(self, mdl) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The rope tension row as the rope is now (taut or slack, its band), the bodies'

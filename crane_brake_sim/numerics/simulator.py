@@ -27,7 +27,6 @@ The simulation clock is absolute (the node's clock); the paper's t = 0 is the st
 from __future__ import annotations
 
 import math
-from collections import deque
 
 import numpy as np
 
@@ -40,14 +39,15 @@ from .brake_linings import action_detail
 from .brakes import Brakes, action_kind
 from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, EV_BRAKE_SPEED,
                     EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveControl, DriveLoop)
-from .events import STUCK, locate_root
+from .events import STUCK
 from .extrema import ExtremaTracker
-from .friction import FrictionElements, describe as describe_friction
+from .friction import ChatterWatch, FrictionElements, describe as describe_friction
 from .grid import EventGrid, SampleCounter
 from .modes import (ModeData, RunModes, crane_model,
                     clear_mode_cache)  # noqa: F401 - (clear_mode_cache: the public API here too)
-from .outcomes import OutcomeTracker, SafetyLimits, steady_overload
+from .outcomes import OutcomeTracker, SafetyLimits, held_now, runaway_start, steady_overload
 from .segment import SegmentPlan, SegmentStart
+from .rope import ROPE_EVENT_KINDS
 from .segment_loop import SegmentLoop, at_any
 from .steady import SteadyMotion
 from .telemetry import (TelemetryAssembly, TelemetryBuffer, output_rows, own_shaft_factors,
@@ -89,7 +89,7 @@ class BrakingSimulator:
         self._events: list[Event] = []
         self._new_events: list[Event] = []
         self._friction = FrictionElements()  # (friction.py)
-        self._recent_switches: deque = deque(maxlen=_CHATTER_EVENTS)
+        self._chatter = ChatterWatch(_CHATTER_EVENTS, _CHATTER_WINDOW)  # (friction.py)
         self._tol = config.simulation.rope_length_tolerance
         self._grid = EventGrid(self.start_time_s, self.sample_rate_hz,
                                config.simulation.event_step_s)
@@ -435,12 +435,11 @@ class BrakingSimulator:
     # ------------------------------------------------------------------ switching
 
     def _switch(self, t: float, hits: list) -> None:
+        """The mode switched at the event functions ``hits`` at t (the segment's end)."""
         mdl = self.model
-        self._recent_switches.append(t)
-        if (len(self._recent_switches) == _CHATTER_EVENTS
-                and t - self._recent_switches[0] < _CHATTER_WINDOW):
-            self._record(t, "chatter", "mechanism",
-                         f"{_CHATTER_EVENTS} switching events within {_CHATTER_WINDOW * 1e3:g} ms")
+        chatter = self._chatter.switch(t)
+        if chatter:
+            self._record(t, "chatter", "mechanism", chatter)
             raise SimulationError(f"chattering at t = {t:.6f} s: {_CHATTER_EVENTS} friction/rope "
                                   f"switches within {_CHATTER_WINDOW * 1e3:g} ms")
         zero_speed = set()
@@ -452,39 +451,16 @@ class BrakingSimulator:
                 tq = self._holding_torque(h.body)
                 self._state[h.body] = 1 if tq > 0 else -1
                 self._record(t, "slip", mdl.body_names[h.body], f"holding torque {tq:.1f} N m (drum)")
-            elif h.kind == "slack":
-                self._set_slack(t)
-            elif h.kind == "taut_elongation":
-                # a loose rope straightens: the elongation is back at zero from below, the
-                # elastic tension starts at zero, the viscous part c_w eps' > 0 (the landing)
-                self._x[mdl.idelta] = 0.0
-                self._set_taut(t)
-            elif h.kind == "taut_tension":
-                # a slack but still stretched rope (it went slack by its damping pulling
-                # below zero): taut again where k_w eps + c_w eps' comes back to zero, the
-                # tension continuous
-                self._set_taut(t)
-            elif h.kind == "loose":
-                # the stretched slack rope's elongation reaches zero: it is loose from here
-                # on and can only become taut by straightening again
-                self._x[mdl.idelta] = 0.0
-                self._rope.set_loose()
-                self._record(t, "loose", "rope", "slack rope's elongation at zero")
-            elif h.kind in ("refresh_shorter", "refresh_longer"):
-                self._hook_const += self._rope.refresh(
-                    -1 if h.kind == "refresh_shorter" else 1, self._x, mdl.idelta)
+            elif h.kind in ROPE_EVENT_KINDS:  # (rope.py)
+                hook_change, event = self._rope.at_event(h.kind, self._x, mdl.idelta,
+                                                         self._theta5)
+                self._hook_const += hook_change
+                if event is not None:
+                    self._record(t, *event)
             elif h.kind in DRIVE_EVENT_KINDS:
                 self._drive_event(t, h)
         self._resolve_modes(t, zero_speed)
         self._update_phase(t)
-
-    def _set_slack(self, t: float) -> None:
-        self._rope.set_slack(self._x[self.model.idelta])
-        self._record(t, "slack", "rope")
-
-    def _set_taut(self, t: float) -> None:
-        self._rope.set_taut(self._theta5)
-        self._record(t, "taut", "rope")
 
     def _rope_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """RopeState.rows of the rope now (tension row, bodies' torque rows, resistance's
@@ -500,29 +476,25 @@ class BrakingSimulator:
         mdl = self.model
         rows = self._rope_rows()
         if self._rope.taut and rows[0] @ self._x < 0.0:
-            self._set_slack(t)
+            self._record(t, *self._rope.at_event("slack", self._x, mdl.idelta, self._theta5)[1])
             rows = self._rope_rows()  # (the slack rope's)
         # the torque rows for the rope as it is now (taut or slack, its band): the same
         # throughout the loop, which changes only friction states
         T_row, torque_rows, resist_row = rows
-        tol, linings = _time_tolerance(t), self.brakes.lining_of_body
-        brake_caps = {body: linings[body].capacity(t, tol)[0]
-                      for body in self.brakes.brake_of_body}
+        brake_caps = {body: cap for body, (cap, _) in
+                      self.brakes.capacities(t, _time_tolerance(t)).items()}
         for kind, body, tq, cap in self._friction.resolve(
                 mdl, self._state, self._x, self.brakes.friction_bodies, brake_caps, torque_rows,
                 resist_row, zero_speed):
             self._record(t, kind, mdl.body_names[body], describe_friction(kind, tq, cap))
 
     def _update_phase(self, t: float) -> None:
-        # the working brakes are those dropped and not failed: after the stop every brake
-        # (unless lifted again or not yet dropped by a controlled stop); before it, the ones
-        # a controller dropped while the drive runs
-        dropped = self.brakes.dropped()
-        if self.stop_time_s is None and not any(dropped):
-            return  # running (on the dynamic path: a speed command)
+        """The phase (braking, held; outcomes.held_now) and the drum's direction at t."""
         mdl = self.model
-        working = [b.body for b, d in zip(mdl.brakes, dropped) if d and not b.failed]
-        held = bool(working) and all(self._state[b] == STUCK for b in working)
+        held = held_now(self.stop_time_s is not None, self.brakes.dropped(), mdl.brakes,
+                        self._state, STUCK)
+        if held is None:
+            return  # running (on the dynamic path: a speed command)
         new = PHASE_HELD if held else PHASE_BRAKING
         if new != self.phase_code:
             self.phase_code = new
@@ -719,23 +691,12 @@ class BrakingSimulator:
             self._note_outcome("load_dropped", t_x, detail)
             self._ended_at = t_x
             return
-        mdl = self.model
         if self.drive.mode == DRIVE_OFF and "runaway" not in self._outcomes.facts:
-            wi = mdl.w_index(mdl.drum)
-            w0, w1 = plan.x0[wi], self._x[wi]
-            if w1 < 0.0 and w1 < w0 and not self.brakes.any_can_act_after(t, _time_tolerance(t)):
-                # since the segment's start, or since the drum turned downwards in it
-                t_run = plan.t0
-                if w0 >= 0.0:
-                    def w_at(tau):
-                        X, _, _ = plan.full(plan.evaluate_point(tau))
-                        x_dot = plan.data.modal.A @ X[0, plan.keep] + plan.seg_forcing[0] \
-                            + tau * plan.seg_forcing[1]
-                        k = int(np.flatnonzero(plan.keep == wi)[0])
-                        return -X[0, wi], -x_dot[k]
-                    t_run = plan.t0 + locate_root(w_at, 0.0, t - plan.t0, -w0, -w1)
-                self._note_outcome("runaway", t_run, "no working brake and the drum "
-                                   "accelerating downwards")
+            wi = self.model.w_index(self.model.drum)
+            if (self._x[wi] < 0.0 and self._x[wi] < plan.x0[wi]
+                    and not self.brakes.any_can_act_after(t, _time_tolerance(t))):
+                self._note_outcome("runaway", runaway_start(plan, t, self._x),
+                                   "no working brake and the drum accelerating downwards")
         self._at_boundary(t)
 
     def _note_outcome(self, name: str, t: float, detail: str) -> None:
