@@ -105,13 +105,16 @@ class Brakes:
         return any(ln.can_act_after(t, tol) for ln in self.linings
                    if ln.body in self.brake_of_body)
 
-    def sync(self, mdl: CraneModel, lining: BrakeLining) -> tuple[CraneModel, bool]:
+    def sync(self, mdl: CraneModel, lining: BrakeLining, state: dict | None,
+             x) -> tuple[CraneModel, set]:
         """Keep the crane model's brake (failed or not: telemetry, held) and the friction
         elements in step with a lining that changed: (the crane model, a new object where
         its brake changed, sharing the matrices: the segments already computed keep the
-        brakes they were computed with; whether the brake became a friction element now).
+        brakes they were computed with; the bodies that join the friction elements at rest).
         A failed brake stays a friction element with capacity 0 (no torque, no event); one
-        that could not act from the start becomes one when it can."""
+        that could not act from the start becomes one when it can, its friction state in
+        ``state`` (by body; None on the analytic steady motion: none yet) from its speed
+        in the full state ``x``."""
         i = self.linings.index(lining)
         bk = mdl.brakes[i]
         if bk.failed != lining.model.failed or bk.capacity_Nm != lining.capacity_Nm:
@@ -119,10 +122,14 @@ class Brakes:
             mdl = copy.copy(mdl)
             mdl.brakes = mdl.brakes[:i] + (new,) + mdl.brakes[i + 1:]
         if lining.model.failed or lining.body in self.brake_of_body:
-            return mdl, False
+            return mdl, set()
         self.brake_of_body[lining.body] = mdl.brakes[i]
         self.friction_bodies = sorted(set(self.brake_of_body) | {mdl.drum})
-        return mdl, True
+        if state is None:
+            return mdl, set()
+        w = x[mdl.w_index(lining.body)]
+        state[lining.body] = 1 if w >= 0 else -1
+        return mdl, ({lining.body} if w == 0.0 else set())
 
 
 def action_kind(action) -> str:

@@ -34,6 +34,12 @@ class ExtremaTracker:
         self.segment_k = np.zeros((32, 2, n_cols), dtype=np.intp)
         self.segment_f = np.zeros((32, 6, 2, n_cols))
 
+    @classmethod
+    def of_model(cls, mdl) -> "ExtremaTracker":
+        """The tracker of a braking of the crane model ``mdl`` (ExactExtrema's columns)."""
+        names = tuple(b.name for b in mdl.brakes)
+        return cls(len(ExactExtrema.column_names(mdl.shaft_names, names)), len(mdl.brakes))
+
     def add(self, plan: SegmentPlan, t0: float, tau_end: float, n: int, slopes) -> None:
         """A segment whose grid extrema a kernel wrote into its rows (:meth:`rows`)."""
         self.segment_values.append((plan, t0, tau_end, n, slopes))

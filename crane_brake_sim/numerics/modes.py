@@ -15,9 +15,10 @@ import numpy as np
 from ..model.crane import CraneModel
 from ..model.parameters import Config
 from . import boundary
-from .drive import DRIVE_PI
+from .drive import DRIVE_PI, DriveLoop
 from .events import SLACK_LOOSE, STUCK, EventFunction
 from .modal import ModalSystem, ProgramTemplate
+from .telemetry import output_rows, own_shaft_factors, twists_to_angles
 
 
 class ModeInputs(NamedTuple):
@@ -99,6 +100,17 @@ def crane_model(config: Config) -> tuple[CraneModel, dict]:
     else:
         _MODEL_CACHE.move_to_end(key)
     return _shallow_copy(entry[0]), entry[1]
+
+
+def crane_parts(config: Config, mdl: CraneModel) -> dict:
+    """What the simulators of a crane derive from it alone, kept with the crane model
+    (crane_model's dict, filled once, all at once: no half-filled entry if one fails):
+    the telemetry's output rows, angle and shaft factors (read-only), the drive loop."""
+    parts = {"outputs": output_rows(mdl), "twist_to_angle": twists_to_angles(mdl),
+             "own_shaft": own_shaft_factors(mdl), "drive": DriveLoop.from_config(config, mdl)}
+    for part in (parts["outputs"][0], parts["own_shaft"]):  # (numpy only)
+        part.setflags(write=False)
+    return parts
 
 
 def cached_mode(key, build):

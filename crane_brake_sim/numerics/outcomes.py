@@ -183,3 +183,11 @@ def held_now(stopped: bool, dropped: list, brakes, state: dict, stuck) -> bool |
         return None
     working = [b.body for b, d in zip(brakes, dropped) if d and not b.failed]
     return bool(working) and all(state[b] == stuck for b in working)
+
+
+def turning_against(drum_state: int, w0: float) -> bool:
+    """Whether the drum turns against the direction of the motion before the stop (the
+    summary's backward motion; a held or resting drum does not): ``drum_state`` its
+    friction state (STUCK = 0 or the slip sign), ``w0`` the steady drum speed."""
+    w0_sign = int(w0 > 0) - int(w0 < 0)
+    return bool(drum_state) and w0_sign != 0 and drum_state == -w0_sign

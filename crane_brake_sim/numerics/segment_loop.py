@@ -20,6 +20,7 @@ from . import boundary, kernels
 from .events import STUCK
 from .grid import EventGrid, SampleCounter
 from .modal import BLOCK, POLY
+from .modes import RunModes
 from .outcomes import SafetyLimits, first_beyond_limits, watched_lengths
 from .scan import cut_at_watched_length, scan_chunks, scan_compiled
 from .segment import BRAKE_CODES, NO_EXTREMA, SegmentContext, SegmentPlan, SegmentStart
@@ -70,19 +71,21 @@ class SegmentLoop:
         self.context = None
         self.failed_of, self.failed = None, None
 
-    def start(self, t0: float, tol: float, *, mdl, brakes, state: dict, mode_data,
-              x: np.ndarray, theta5: float, work: np.ndarray, phase_code: int,
+    def start(self, t0: float, tol: float, *, mdl, brakes, state: dict, run_modes,
+              stopped: bool, x: np.ndarray, theta5: float, work: np.ndarray, phase_code: int,
               hook_const: float, rope, drive, state_log) -> SegmentStart:
-        """What the segment from t0 starts from (``tol``: time_tolerance(t0); ``mode_data``:
-        (active, ramping) -> the mode's ModeData, ``brakes``: the run's brakes.Brakes;
-        copies are taken of what the simulator changes later)."""
+        """What the segment from t0 starts from (``tol``: time_tolerance(t0); ``brakes``:
+        the run's brakes.Brakes, ``run_modes``: its modes.RunModes, ``stopped``: whether the
+        stop has been applied; copies are taken of what the simulator changes later)."""
         # (capacity, slope) of each working brake at the segment's start: fixed for the
         # segment (the capacity is linear between breakpoints, which end segments)
         caps = brakes.capacities(t0, tol)
         active = tuple([b for b, (cap, slope) in caps.items()
                         if state[b] != STUCK and (cap or slope)])
         ramping = tuple([b for b in active if caps[b][1]])
-        data = mode_data(active, ramping)
+        key = RunModes.key(mdl, state, rope, drive, stopped, theta5)
+        data = run_modes.data(key, active, ramping, mdl, rope, drive,
+                              self.assembly.output_rows, brakes)
         return SegmentStart(
             t0=t0, context=self.context_of(mdl, rope, drive, state_log), state=state.copy(),
             caps=caps, data=data, x0=x.copy(), theta5_0=theta5, work0=work.copy(),

@@ -38,20 +38,20 @@ from ..model.telemetry import (PHASE_BRAKING, PHASE_HELD,
 from .brake_linings import action_detail
 from .brakes import Brakes, action_kind
 from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, EV_BRAKE_SPEED,
-                    EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveControl, DriveLoop)
+                    EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveControl)
 from .events import STUCK
 from .extrema import ExtremaTracker
 from .friction import ChatterWatch, FrictionElements, describe as describe_friction
 from .grid import EventGrid, SampleCounter
-from .modes import (ModeData, RunModes, crane_model,
+from .modes import (RunModes, crane_model, crane_parts,
                     clear_mode_cache)  # noqa: F401 - (clear_mode_cache: the public API here too)
-from .outcomes import OutcomeTracker, SafetyLimits, held_now, runaway_start, steady_overload
+from .outcomes import (OutcomeTracker, SafetyLimits, held_now, runaway_start, steady_overload,
+                       turning_against)
 from .segment import SegmentPlan, SegmentStart
 from .rope import ROPE_EVENT_KINDS
 from .segment_loop import SegmentLoop, at_any
-from .steady import SteadyMotion
-from .telemetry import (TelemetryAssembly, TelemetryBuffer, output_rows, own_shaft_factors,
-                        twists_to_angles)
+from .steady import SteadyMotion, position_data
+from .telemetry import TelemetryAssembly, TelemetryBuffer
 from .tolerances import time_tolerance
 from . import kernels
 
@@ -104,14 +104,8 @@ class BrakingSimulator:
         # set to a list to keep (times, full states, drum angle) of every braking sample:
         # for energy checks and debugging, not needed for the outputs
         self.state_log: list | None = None
-        self._brake_names = tuple(b.name for b in mdl.brakes)
         if "outputs" not in crane:  # (the same for every simulator of this crane)
-            parts = {"outputs": output_rows(mdl), "twist_to_angle": twists_to_angles(mdl),
-                     "own_shaft": own_shaft_factors(mdl),
-                     "drive": DriveLoop.from_config(config, mdl)}
-            for part in (parts["outputs"][0], parts["own_shaft"]):  # (numpy only)
-                part.setflags(write=False)
-            crane.update(parts)  # (all at once: no half-filled entry if one fails)
+            crane.update(crane_parts(config, mdl))
         #: how samples become Telemetry (telemetry.py)
         self.assembly = TelemetryAssembly(mdl, config.rope_length_m, crane["outputs"],
                                           crane["twist_to_angle"], crane["own_shaft"])
@@ -198,18 +192,11 @@ class BrakingSimulator:
         action as :func:`action_to_dict`). The same actions at the same instants give the
         same run (no randomness, time-ordered, ties in the order applied).
 
-        * ``BrakeRelease(brake, released=False)`` drops that brake at t: its t_bs and t_ba
-          start at t. Before the stop the motor keeps its torque (the steady value; the
-          model leaves the analytic steady motion and integrates from t on; the phase is
-          braking, then held when the dropped brakes hold). The stop drops the others (a
-          brake dropped already keeps its origin).
-        * ``BrakeRelease(brake, released=True)`` lifts it: the capacity stays for t_bs
-          (the armature is pulled in), then falls at the rate it rises (full to 0 in t_ba).
-          Allowed at any time; with the motor off and every brake lifted the load runs away.
-        * ``BrakeFault``: from t, ``failed`` (no torque; a stuck drum breaks loose),
-          ``capacity_factor`` (times the intact capacity, a jump if it acts) and
-          ``delay_s`` (t_bs: for this engagement while its rise has not begun, else for
-          the next drop / lift). brake_linings.py has the details.
+        * ``BrakeRelease(brake, released=False / True)`` drops / lifts that brake at t, and
+          ``BrakeFault`` (failed, capacity_factor, delay_s) changes it from t: the capacity
+          profiles of brake_linings.py. A drop before the stop leaves the analytic steady
+          motion (the motor keeps its torque; the phase is braking, then held); the stop
+          drops the others (a brake dropped already keeps its origin).
         * ``SpeedCommand``: the drive's speed set-point (drive.py): at the model time it
           acts at once and returns its event.
         * ``SensorFault``: not the crane's (TypeError: SensorSet.apply takes it).
@@ -301,13 +288,7 @@ class BrakingSimulator:
     _buffer: "TelemetryBuffer | None" = None  # (the arrays of the advance_to under way)
 
     def _run_steady(self, t_end: float) -> tuple | None:
-        stop = None
-        if self._pending_stop is not None:
-            stop = self._pending_stop
-        if self._limit_time is not None and (stop is None or self._limit_time <= stop[0]):
-            if self._limit_time <= t_end:
-                which = "upper" if self._w0 > 0 else "lower"
-                stop = (self._limit_time, "limit_switch", f"{which} limit switch")
+        stop = self._steady.first_stop(self._pending_stop, self._limit_time, t_end)
         t_to = t_end if stop is None or stop[0] > t_end else stop[0]
         t_leave = self.drive.steady_left_at(t_to, None if stop is None else stop[0],
                                             self.stop_time_s is not None)
@@ -349,8 +330,7 @@ class BrakingSimulator:
         if not self._dynamic:
             self._enter_dynamic(t_stop)
         # the braking's exact extrema (extrema.py)
-        self._extrema = ExtremaTracker(
-            len(ExactExtrema.column_names(mdl.shaft_names, self._brake_names)), len(mdl.brakes))
+        self._extrema = ExtremaTracker.of_model(mdl)
         if self.drive.stop(t_stop, self._x):
             self._drop_brakes(t_stop)
         self._resolve_modes(t_stop, set())
@@ -373,21 +353,12 @@ class BrakingSimulator:
         self._dynamic = True
         self.drive.settle(t, self._x)
 
-    def _mode_data(self, active: tuple, ramping: tuple) -> ModeData:
-        """The ModeData of the mode now, with the slipping brakes ``active`` that have a
-        capacity (``ramping``: those whose capacity ramps): modes.RunModes."""
-        mdl = self.model
-        key = RunModes.key(mdl, self._state, self._rope, self.drive,
-                           self.stop_time_s is not None, self._theta5)
-        return self._run_modes.data(key, active, ramping, mdl, self._rope, self.drive,
-                                    self.assembly.output_rows, self.brakes)
-
     def _segment_start(self, t0: float, tol: float) -> SegmentStart:
         """What the segment from t0 starts from (segment_loop.SegmentLoop.start; ``tol``:
         time_tolerance(t0))."""
         return self._loop.start(
             t0, tol, mdl=self.model, brakes=self.brakes, state=self._state,
-            mode_data=self._mode_data, x=self._x, theta5=self._theta5, work=self._work,
+            run_modes=self._run_modes, stopped=self.stop_time_s is not None, x=self._x, theta5=self._theta5, work=self._work,
             phase_code=self.phase_code, hook_const=self._hook_const, rope=self._rope,
             drive=self.drive, state_log=self.state_log)
 
@@ -448,7 +419,7 @@ class BrakingSimulator:
                 self._x[mdl.w_index(h.body)] = 0.0
                 zero_speed.add(h.body)
             elif h.kind == "break_loose":
-                tq = self._holding_torque(h.body)
+                tq = float(self._rope.rows(mdl)[1][h.body] @ self._x)  # (but brake's)
                 self._state[h.body] = 1 if tq > 0 else -1
                 self._record(t, "slip", mdl.body_names[h.body], f"holding torque {tq:.1f} N m (drum)")
             elif h.kind in ROPE_EVENT_KINDS:  # (rope.py)
@@ -462,30 +433,19 @@ class BrakingSimulator:
         self._resolve_modes(t, zero_speed)
         self._update_phase(t)
 
-    def _rope_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """RopeState.rows of the rope now (tension row, bodies' torque rows, resistance's
-        capacity row)."""
-        return self._rope.rows(self.model)
-
-    def _holding_torque(self, body: int) -> float:
-        """Sum of all torques on ``body`` except its brake / resistance (drum axis)."""
-        return float(self._rope_rows()[1][body] @ self._x)
-
     def _resolve_modes(self, t: float, zero_speed: set) -> None:
         """Make the friction states consistent with the state at time t (friction.py)."""
         mdl = self.model
-        rows = self._rope_rows()
+        rows = self._rope.rows(mdl)  # (tension row, bodies' torque rows, resistance's)
         if self._rope.taut and rows[0] @ self._x < 0.0:
             self._record(t, *self._rope.at_event("slack", self._x, mdl.idelta, self._theta5)[1])
-            rows = self._rope_rows()  # (the slack rope's)
-        # the torque rows for the rope as it is now (taut or slack, its band): the same
-        # throughout the loop, which changes only friction states
-        T_row, torque_rows, resist_row = rows
+            rows = self._rope.rows(mdl)  # (the slack rope's)
+        # (the rope's rows as it is now: the same throughout, only friction states change)
         brake_caps = {body: cap for body, (cap, _) in
                       self.brakes.capacities(t, _time_tolerance(t)).items()}
         for kind, body, tq, cap in self._friction.resolve(
-                mdl, self._state, self._x, self.brakes.friction_bodies, brake_caps, torque_rows,
-                resist_row, zero_speed):
+                mdl, self._state, self._x, self.brakes.friction_bodies, brake_caps, rows[1],
+                rows[2], zero_speed):
             self._record(t, kind, mdl.body_names[body], describe_friction(kind, tq, cap))
 
     def _update_phase(self, t: float) -> None:
@@ -500,11 +460,7 @@ class BrakingSimulator:
             self.phase_code = new
             self._record(t, "held" if held else "braking", "mechanism", "",
                          self._position_data() if held else None)
-        # the drum turning against the direction of the motion before the stop, or with it
-        # again (the summary's backward motion; a held or resting drum is neither)
-        s = self._state[mdl.drum]
-        w0_sign = int(self._w0 > 0) - int(self._w0 < 0)
-        against = bool(s) and w0_sign != 0 and s == -w0_sign
+        against = turning_against(self._state[mdl.drum], self._w0)
         if against != self._drum_backward:
             self._drum_backward = against
             self._record(t, "backward" if against else "forward", "J5",
@@ -512,10 +468,8 @@ class BrakingSimulator:
 
     def _position_data(self) -> dict:
         """Rope length and payload height now (exact; for the braking distances)."""
-        mdl, x = self.model, self._x
-        hook = mdl.N_d @ x[mdl.ia] + mdl.r * self._theta5 - x[mdl.idelta] + self._hook_const
-        return {"rope_length_m": self.config.rope_length_m - mdl.r * self._theta5,
-                "hook_position_m": float(hook)}
+        return position_data(self.model, self._x, self._theta5, self._hook_const,
+                             self.config.rope_length_m)
 
     # ------------------------------------------------------------------ drive, stop categories
 
@@ -655,7 +609,9 @@ class BrakingSimulator:
         lining, changed, effect = self.brakes.act(action, t, _time_tolerance(t), self.model.i_g)
         self._record(t, action_kind(action), action.brake, action_detail(action, late),
                      {"action": action_to_dict(action), "effect": effect})
-        zero_speed = self._sync_brake(lining)
+        self.model, zero_speed = self.brakes.sync(
+            self.model, lining, self._state if self._dynamic else None,
+            self._x if self._dynamic else None)
         if (not self._dynamic and isinstance(action, BrakeRelease) and not action.released
                 and changed):
             # a brake drops while the drive runs: the motion leaves the analytic steady
@@ -667,17 +623,6 @@ class BrakingSimulator:
             self.drive.settle(t, self._x)
             self._resolve_modes(t, zero_speed)
             self._update_phase(t)
-
-    def _sync_brake(self, lining) -> set:
-        """The crane model and the friction elements in step with a lining that changed
-        (Brakes.sync); the bodies that join the friction elements at rest (for
-        _resolve_modes)."""
-        self.model, joined = self.brakes.sync(self.model, lining)
-        if not joined or not self._dynamic:
-            return set()
-        w = self._x[self.model.w_index(lining.body)]
-        self._state[lining.body] = 1 if w >= 0 else -1
-        return {lining.body} if w == 0.0 else set()
 
     # ------------------------------------------------------------------ watches, outcomes
 

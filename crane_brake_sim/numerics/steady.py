@@ -45,6 +45,18 @@ class SteadyMotion:
                                                  - self.rope_length_m) / -v)
         return None
 
+    def first_stop(self, pending_stop: tuple | None, limit_time: float | None,
+                   t_end: float) -> tuple | None:
+        """The stop that ends the steady motion first: the pending emergency stop (time,
+        source, detail) or the limit switch (where reached by t_end, and not later than
+        the stop); None for neither."""
+        stop = pending_stop
+        if limit_time is not None and (stop is None or limit_time <= stop[0]):
+            if limit_time <= t_end:
+                which = "upper" if self.w0 > 0 else "lower"
+                stop = (limit_time, "limit_switch", f"{which} limit switch")
+        return stop
+
     def theta5(self, t):
         """The drum angle at t (a float or an array of times)."""
         return self.w0 * (t - self.start_time_s)
@@ -79,3 +91,11 @@ class SteadyMotion:
         rope = RopeState(mdl.elastic_length(free_length), theta5, rope_length_tolerance, mdl.r)
         return LeftSteady(x, theta5, hook_const, rope,
                           (float(mdl.elastic_length(free_length)), float(mdl.c_w)))
+
+
+def position_data(mdl: CraneModel, x: np.ndarray, theta5: float, hook_const: float,
+                  rope_length_m: float) -> dict:
+    """Rope length and payload height of the integrated motion's state x, drum angle theta5
+    (exact; the braking distances): hook height = N_d a + r theta5 - delta + hook_const."""
+    hook = mdl.N_d @ x[mdl.ia] + mdl.r * theta5 - x[mdl.idelta] + hook_const
+    return {"rope_length_m": rope_length_m - mdl.r * theta5, "hook_position_m": float(hook)}

@@ -72,6 +72,28 @@ def _grown(a, need):
 
 
 @compiled
+def _chunk_event(S, lam, nr, tau, out, first, cols, prev, tau_cur, ev_lo, xtol, simultaneous,
+                 hit):
+    """The event in a chunk whose grid row ``first`` has the first upward zero crossing of
+    the event functions ``cols`` (rows ev_lo + col of ``out``; ``prev``: their values at
+    the chunk's start tau_cur): each crossing's root (column_root), the earliest returned,
+    ``hit`` set for those within ``simultaneous`` of it."""
+    n_ev = hit.size
+    ta = tau_cur if first == 1 else tau[first - 2]
+    tb = tau[first - 1]
+    roots = np.full(n_ev, np.inf)
+    for col in range(n_ev):
+        if cols[col]:
+            before = prev[col] if first == 1 else out[ev_lo + col, first - 2]
+            roots[col] = column_root(S[:, ev_lo + col].copy(), lam, nr, ta, tb,
+                                     before, out[ev_lo + col, first - 1], xtol)
+    tau_e = roots.min()
+    for col in range(n_ev):
+        hit[col] = cols[col] and roots[col] - tau_e <= simultaneous
+    return tau_e
+
+
+@compiled
 def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, sub, t0,
                  t_seg, event_step, first_points, growth, max_points, ev_lo, ev_hi, R0, x0,
                  sign, P, xtol, simultaneous, sample_start, dt, next_sample, want_q, n_out, n_q,
@@ -122,17 +144,8 @@ def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, 
         K = tau.size
         if n_ev:
             if first >= 0:
-                ta = t_cur - t0 if first == 1 else tau[first - 2]
-                tb = tau[first - 1]
-                roots = np.full(n_ev, np.inf)
-                for col in range(n_ev):
-                    if cols[col]:
-                        before = prev[col] if first == 1 else out[ev_lo + col, first - 2]
-                        roots[col] = column_root(S[:, ev_lo + col].copy(), lam, nr, ta, tb,
-                                                 before, out[ev_lo + col, first - 1], xtol)
-                tau_e = roots.min()
-                for col in range(n_ev):
-                    hit[col] = cols[col] and roots[col] - tau_e <= simultaneous
+                tau_e = _chunk_event(S, lam, nr, tau, out, first, cols, prev, t_cur - t0,
+                                     ev_lo, xtol, simultaneous, hit)
                 t_chunk = t0 + tau_e
                 status = 1
             for col in range(n_ev):
@@ -336,6 +349,58 @@ def resolve_friction(state, x, rows, resist_row, caps, is_brake, wi, zero, out):
 
 
 @compiled
+def _brake_columns(state, cap, cap_slope, failed, n_shafts, ig, Q):
+    """Per brake: the slip direction, capacity and slope of the slipping ones (0 for a
+    failed or stuck brake: SegmentPlan.power_brakes), the telemetry's capacity, slope and
+    stuck columns (SegmentPlan._brake_columns), and the quantity columns' polynomial parts
+    (Q, 3) (SegmentPlan._quantity_poly: a slipping brake's torque -s cap(tau) / i_g)."""
+    B = state.size
+    s, c0, c1 = np.zeros(B), np.zeros(B), np.zeros(B)
+    bc0, bc1, stuck = np.zeros(B), np.zeros(B), np.zeros(B, dtype=np.bool_)
+    qpoly = np.zeros((Q, 3))
+    for ib in range(B):
+        if not failed[ib]:
+            bc0[ib], bc1[ib] = cap[ib], cap_slope[ib]
+            stuck[ib] = state[ib] == 0.0
+        if failed[ib] or state[ib] == 0.0:
+            continue
+        s[ib], c0[ib], c1[ib] = state[ib], cap[ib], cap_slope[ib]
+        qpoly[n_shafts + 2 + ib, 0] = -state[ib] * cap[ib] / ig
+        qpoly[n_shafts + 2 + ib, 1] = -state[ib] * cap_slope[ib] / ig
+    return s, c0, c1, bc0, bc1, stuck, qpoly
+
+
+@compiled
+def _work_terms(work_rows, state, cap, cap_slope):
+    """The friction work terms (brake, s, cap, slope, level-1 row, level-2 row or -1), a
+    row each (SegmentPlan.work_array)."""
+    terms = np.empty((work_rows.shape[0], 6))
+    for t in range(work_rows.shape[0]):
+        ib = work_rows[t, 0]
+        terms[t, 0], terms[t, 1], terms[t, 2] = float(ib), state[ib], cap[ib]
+        terms[t, 3], terms[t, 4] = cap_slope[ib], work_rows[t, 1]
+        terms[t, 5] = work_rows[t, 2]
+    return terms
+
+
+@compiled
+def _program_parts(F, n_out, qpoly, ev_lo, ev_hi, sign, P):
+    """The program's output scale and polynomial parts (F,) and (F, 3) (SegmentPlan.
+    _program): the quantity rows' polynomials, the event functions' signs and
+    polynomials."""
+    scale = np.ones(F)
+    extra = np.zeros((F, 3))
+    for q in range(qpoly.shape[0]):
+        for j in range(3):
+            extra[n_out + q, j] = qpoly[q, j]
+    for e in range(ev_hi - ev_lo):
+        scale[ev_lo + e] = sign[e]
+        for j in range(3):
+            extra[ev_lo + e, j] = P[e, j]
+    return scale, extra
+
+
+@compiled
 def run_segment(mode, crane, seg, tel, k_out, f_out):  # (boundary.py's structures, as tuples)
     """A taut-rope segment in one call, where the simulator's kernels are on, no state is
     logged and no watched rope length lies in the rope's band (simulator.BrakingSimulator.
@@ -373,38 +438,11 @@ def run_segment(mode, crane, seg, tel, k_out, f_out):  # (boundary.py's structur
      relative_rope_force, girder_moment_Nm, motor_speed_rpm, hook_position_m,
      hook_velocity_m_s, rope_length_m, resistance_torque_Nm, body_angle_rad,
      body_speed_rad_s) = tel
-    B = state.size
     Q = U.shape[0]
-    # the brakes' columns (SegmentPlan.power_brakes, _brake_columns, _quantity_poly)
-    s, c0, c1 = np.zeros(B), np.zeros(B), np.zeros(B)
-    bc0, bc1, stuck = np.zeros(B), np.zeros(B), np.zeros(B, dtype=np.bool_)
-    qpoly = np.zeros((Q, 3))
-    for ib in range(B):
-        if not failed[ib]:
-            bc0[ib], bc1[ib] = cap[ib], cap_slope[ib]
-            stuck[ib] = state[ib] == 0.0
-        if failed[ib] or state[ib] == 0.0:
-            continue
-        s[ib], c0[ib], c1[ib] = state[ib], cap[ib], cap_slope[ib]
-        qpoly[n_shafts + 2 + ib, 0] = -state[ib] * cap[ib] / ig
-        qpoly[n_shafts + 2 + ib, 1] = -state[ib] * cap_slope[ib] / ig
-    terms = np.empty((work_rows.shape[0], 6))  # (SegmentPlan.work_array)
-    for t in range(work_rows.shape[0]):
-        ib = work_rows[t, 0]
-        terms[t, 0], terms[t, 1], terms[t, 2] = float(ib), state[ib], cap[ib]
-        terms[t, 3], terms[t, 4] = cap_slope[ib], work_rows[t, 1]
-        terms[t, 5] = work_rows[t, 2]
-    # the program (SegmentPlan._program)
-    F = A.shape[0] // 3
-    scale = np.ones(F)
-    extra = np.zeros((F, 3))
-    for q in range(Q):
-        for j in range(3):
-            extra[n_out + q, j] = qpoly[q, j]
-    for e in range(ev_hi - ev_lo):
-        scale[ev_lo + e] = sign[e]
-        for j in range(3):
-            extra[ev_lo + e, j] = P[e, j]
+    s, c0, c1, bc0, bc1, stuck, qpoly = _brake_columns(state, cap, cap_slope, failed,
+                                                       n_shafts, ig, Q)
+    terms = _work_terms(work_rows, state, cap, cap_slope)
+    scale, extra = _program_parts(A.shape[0] // 3, n_out, qpoly, ev_lo, ev_hi, sign, P)
     x0k = np.empty(keep.size)
     for j in range(keep.size):
         x0k[j] = x0[keep[j]]
@@ -432,7 +470,7 @@ def run_segment(mode, crane, seg, tel, k_out, f_out):  # (boundary.py's structur
         idx = np.empty(14, dtype=np.int64)
         for j in range(8):
             idx[j] = tel_idx[j]
-        idx[8], idx[9], idx[10] = n_out, n_shafts, B
+        idx[8], idx[9], idx[10] = n_out, n_shafts, state.size
         idx[11], idx[12], idx[13] = drum_free, drum_state == 0.0, phase_code
         fpar = np.array([theta5_0, hook_const, r, ig, t0, eta,
                          drum_state])
