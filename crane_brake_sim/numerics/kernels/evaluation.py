@@ -216,7 +216,7 @@ def first_crossing(prev, G):
 @compiled
 def scan_chunk(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, t0, t_from,
                t_to, ev_lo, ev_hi, prev, shared):
-    """One chunk of a segment's event grid, evaluated and scanned, as simulator._grid,
+    """One chunk of a segment's event grid, evaluated and scanned, as grid.EventGrid,
     modal.Program.__call__ (with step h) and first_crossing one after the other: the grid
     points start + h j strictly inside (t_from, t_to) and t_to, as clock times (K,) and as
     tau since the segment start t0; the stacked program S at those times, (F, K); the
@@ -239,7 +239,7 @@ def scan_chunk(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, t0
         grid[i] = start + h * j
         tau[i] = h * float(j - j_seg) + c0
     grid[n_in] = t_to
-    # (simulator._end_tau: on the grid as the grid's other points)
+    # (grid.end_tau: on the grid as the grid's other points)
     x = (t_to - start) / h
     j_end = np.round(x)
     tau[n_in] = (h * float(int(j_end) - j_seg) + c0) if abs(x - j_end) <= 1e-9 else t_to - t0

@@ -44,7 +44,7 @@ def end_values(X, U, UA, b0, b1, tau_end, poly, first_power, s, cap0, slope):
 
 @compiled
 def settle_candidates(group, c, sg, tb, fb, margin, hopeful, t_ex, v_ex, t0, hi, lo):
-    """simulator._refine_candidates' last step, segment by segment (``group``: each
+    """ExtremaTracker.refine_candidates' last step, segment by segment (``group``: each
     candidate's segment, in order): a hopeful candidate whose refined value (t_ex, v_ex)
     can still beat the largest (sg > 0) / smallest value known before its segment counts
     with the refined value, where that is not worse than the grid value; every other one
@@ -86,8 +86,10 @@ def settle_candidates(group, c, sg, tb, fb, margin, hopeful, t_ex, v_ex, t0, hi,
 
 @compiled
 def _bracket_point(lam, coef, M, t, e, is_power, s, cap0, slope, D, out):
-    """segment._Brackets.evaluate at one point t of one candidate, with e = e^{lam t}
-    (M,): the value and its first D - 1 time derivatives into out (D,)."""
+    """One candidate's quantity (its rows ``coef`` on [tau^j / j!; Re e^{lam tau}; Im
+    e^{lam tau}], pack_brackets) at one point t, with e = e^{lam t} (M,): the value and its
+    first D - 1 time derivatives (the basis shifts down, e^{lam tau} gains a lam) into
+    out (D,); a friction power p = s cap(t) w(t) from the brake's speed w."""
     t2 = t * (t / 2.0)
     t3 = t2 * (t / 3.0)
     basis = (1.0, t, t2, t3, t3 * (t / 4.0))
@@ -115,8 +117,8 @@ def _bracket_point(lam, coef, M, t, e, is_power, s, cap0, slope, D, out):
 @compiled
 def _refine_one(lam, coef, M, is_power, s, cap0, slope, lo, hi, ts, sg, points, vals, e, step_e,
                 one):
-    """segment.refine_extrema of one candidate (lam (M,), coef (5 + 2 M,): its rows, as
-    segment._Brackets; vals, e, step_e, one: scratch): the value and two derivatives at
+    """The extremum of one candidate in its bracket (lam (M,), coef (5 + 2 M,): its rows,
+    pack_brackets; vals, e, step_e, one: scratch): the value and two derivatives at
     ``points`` points across its bracket [lo, hi] (exponentials as e^{lam lo} times powers
     of e^{lam step}), one Newton step from the best point, the value there and at ``ts``;
     the best of the three (instant, value)."""
@@ -156,7 +158,7 @@ def _refine_one(lam, coef, M, is_power, s, cap0, slope, lo, hi, ts, sg, points, 
 
 @compiled
 def pack_brackets(S, lam, nr, n_out, lam_out, coef_out):
-    """segment._Brackets' rows of one segment, for every quantity column: its eigenvalues
+    """The candidates' rows of one segment, for every quantity column: its eigenvalues
     into lam_out (M,) (zeros beyond its m modes) and into coef_out (Q, 5 + 2 M) each
     quantity column's coefficients of the program S (5 + m + nc, F; the quantity rows
     from n_out on) on [tau^j / j!; Re e^{lam tau} (M); Im e^{lam tau} (M)]."""
@@ -175,7 +177,7 @@ def pack_brackets(S, lam, nr, n_out, lam_out, coef_out):
 @compiled
 def refine_candidates(group, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start, at_end, t0,
                       slopes, hi, lo, lam, coef, power, first_power, points):
-    """simulator._refine_candidates in one call, from the candidates' segments' rows
+    """ExtremaTracker.refine_candidates in one call, from the candidates' segments' rows
     (pack_brackets: lam (S, M), coef (S, Q, 5 + 2 M)), their brakes' slip directions,
     capacities and slopes (power (S, 3, B)) and their quantities' slopes at both ends
     (slopes (S, 2, Q)): which candidates are hopeful (_hopeful_candidates), each one's
@@ -221,7 +223,7 @@ def refine_candidates(group, c, sg, ta, tb, tc, fa, fb, fc, margin, at_start, at
 
 @compiled
 def segment_extrema(g_tau, g_Q, q_ends, tau_end, k_out, f_out):
-    """simulator._segment_extrema: each quantity column's first largest and first smallest
+    """ExtremaTracker.segment_extrema: each quantity column's first largest and first smallest
     value over a segment's start (q_ends[0] at tau 0), its event grid's points strictly
     inside (0, tau_end - 1e-15) (g_tau, g_Q, in order) and its end (q_ends[1] at tau_end),
     without joining them: the number n of those points; into k_out (2, C) the indices into
@@ -281,7 +283,7 @@ def segment_extrema(g_tau, g_Q, q_ends, tau_end, k_out, f_out):
 
 @compiled
 def grid_extrema(k, f, n, t0, hi, lo):
-    """simulator._grid_extrema over the segments' buffers (k (S, 2, C); f (S, 6, 2, C): the
+    """ExtremaTracker.grid_extrema over the segments' buffers (k (S, 2, C); f (S, 6, 2, C): the
     values before / at / after the grid extremum and the three instants; n (S,) their
     points; t0 (S,) their starts): a grid extremum that cannot hide a larger one between
     grid points (its margin, a grid step's change, does not reach the value known before

@@ -98,7 +98,7 @@ def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, 
                  t_seg, event_step, first_points, growth, max_points, ev_lo, ev_hi, R0, x0,
                  sign, P, xtol, simultaneous, sample_start, dt, next_sample, want_q, n_out, n_q,
                  first_power, s, cap0, slope, shared):
-    """simulator.BrakingSimulator._scan_chunks' loop in one call: chunks of the
+    """scan.scan_chunks' loop in one call: chunks of the
     segment's event grid from t0 (first_points grid steps, growing by ``growth`` up to
     ``max_points``) scanned (scan_chunk) until an event function (sign (R0 x) + P[:, 0]
     at t0 from the kept start state x0, non-positive: the mode is consistent there, as
@@ -162,7 +162,7 @@ def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, 
             quantities_into(out[:n_out + n_q, :valid].T, n_out, tau[:valid],
                             g_Q[n_g:n_g + valid], first_power, s, cap0, slope)
             n_g += valid
-        # (simulator._sample_times and the strided slice of _scan_chunks)
+        # (grid.SampleCounter and the strided slice of scan.scan_chunks)
         k_last = int(np.floor((t_chunk - sample_start) / dt + 1e-9))
         if k_last >= next_sample:
             n = k_last - next_sample + 1
@@ -195,7 +195,7 @@ def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, 
 
 @compiled
 def within_limits(Q, S, shaft_limit, rope_limit, speed_limit):
-    """simulator._judge_segment's common case: no |shaft torque| (columns :S) above
+    """SegmentLoop.judge's common case: no |shaft torque| (columns :S) above
     shaft_limit, no rope force (column S) above rope_limit, no |drum speed| (column -2)
     above speed_limit on the grid values Q."""
     C = Q.shape[1]
@@ -298,13 +298,13 @@ def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slop
             body_speed_rad_s[i, b] = Yt[w0 + b, k] * own[b]
 
 
-# the friction-state changes resolve_friction reports (simulator._resolve_modes records them)
+# the friction-state changes resolve_friction reports (BrakingSimulator._resolve_modes records them)
 SLIP, STICK, REVERSE = 1, 2, 3
 
 
 @compiled
 def resolve_friction(state, x, rows, resist_row, caps, is_brake, wi, zero, out):
-    """simulator.BrakingSimulator._resolve_modes' loop over the friction elements j (their
+    """friction.FrictionElements.resolve's loop over the friction elements j (their
     states, +1 / -1 slipping or 0 stuck, and the model state x changed in place): each
     one's holding torque rows[j] x against its capacity, caps[j] for a brake, the
     resistance's resist_row x for the drum; ``zero``: those whose speed has just reached
@@ -402,9 +402,8 @@ def _program_parts(F, n_out, qpoly, ev_lo, ev_hi, sign, P):
 
 @compiled
 def run_segment(mode, crane, seg, tel, k_out, f_out):  # (boundary.py's structures, as tuples)
-    """A taut-rope segment in one call, where the simulator's kernels are on, no state is
-    logged and no watched rope length lies in the rope's band (simulator.BrakingSimulator.
-    _run_fused): the segment's forcing and start state in modal coordinates
+    """A taut-rope segment in one call, where no state is logged and no watched rope
+    length lies in the rope's band (segment_loop.SegmentLoop.run_fused): the segment's forcing and start state in modal coordinates
     (project_segment), its program (bind_stacked, with the brakes' polynomial parts and
     the event functions' signs and polynomials), its chunk loop (scan_segment), the
     outcome limits on its grid (within_limits, where ``judge``), its samples into the
