@@ -86,6 +86,11 @@ class Brakes:
         linings = self.lining_of_body
         return {b: linings[b].capacity(t, tol) for b in self.brake_of_body}
 
+    def holding_capacities(self, t: float, tol: float) -> dict:
+        """Each working brake's capacity at t, by body (the friction states' resolution)."""
+        linings = self.lining_of_body
+        return {b: linings[b].capacity(t, tol)[0] for b in self.brake_of_body}
+
     def drop(self, t: float, tol: float) -> None:
         """Every brake actuator switched off at t (a brake dropped already keeps its
         origin); the breakpoints from there."""

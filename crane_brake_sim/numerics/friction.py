@@ -47,7 +47,7 @@ class ChatterWatch:
 
 class FrictionElements:
     """Resolves the friction states of a run (and keeps the compiled loop's rows per rope
-    state: the torque rows it is given are kept by the caller, BrakingSimulator._rope_rows)."""
+    state: the torque rows it is given are kept by the caller, RopeState.rows)."""
 
     def __init__(self):
         self._parts_of: dict = {}
@@ -64,16 +64,21 @@ class FrictionElements:
         key = (id(torque_rows), tuple(bodies))  # (the rope rows are kept by the caller)
         parts = self._parts_of.get(key)
         if parts is None:
+            n = len(bodies)
             parts = self._parts_of[key] = (
                 np.ascontiguousarray(torque_rows[bodies]), np.array(resist_row),
                 np.array([b in brake_caps for b in bodies], dtype=bool),
                 np.array([mdl.w_index(b) for b in bodies], dtype=np.intp),
-                torque_rows)  # (kept alive with its parts, so that its id stays its own)
-        rows, resist, is_brake, wi, _ = parts
-        states = np.array([state[b] for b in bodies], dtype=np.int64)
-        caps = np.array([brake_caps[b] if b in brake_caps else 0.0 for b in bodies])
-        zero = np.array([b in zero_speed for b in bodies], dtype=bool)
-        out = np.empty((4 * len(bodies), 4))
+                torque_rows,  # (kept alive with its parts, so that its id stays its own)
+                # the kernel's inputs and outputs, filled at each call (no arrays built
+                # per call: a switch resolves the friction states at least once)
+                np.zeros(n, dtype=np.int64), np.zeros(n), np.zeros(n, dtype=bool),
+                np.empty((4 * n, 4)))
+        rows, resist, is_brake, wi, _, states, caps, zero, out = parts
+        for j, b in enumerate(bodies):
+            states[j] = state[b]
+            caps[j] = brake_caps.get(b, 0.0)
+            zero[j] = b in zero_speed
         n = kernels.resolve_friction(states, x, rows, resist, caps, is_brake, wi, zero, out)
         for b, s in zip(bodies, states.tolist()):
             state[b] = s

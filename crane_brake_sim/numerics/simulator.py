@@ -441,8 +441,7 @@ class BrakingSimulator:
             self._record(t, *self._rope.at_event("slack", self._x, mdl.idelta, self._theta5)[1])
             rows = self._rope.rows(mdl)  # (the slack rope's)
         # (the rope's rows as it is now: the same throughout, only friction states change)
-        brake_caps = {body: cap for body, (cap, _) in
-                      self.brakes.capacities(t, _time_tolerance(t)).items()}
+        brake_caps = self.brakes.holding_capacities(t, _time_tolerance(t))
         for kind, body, tq, cap in self._friction.resolve(
                 mdl, self._state, self._x, self.brakes.friction_bodies, brake_caps, rows[1],
                 rows[2], zero_speed):
