@@ -76,7 +76,7 @@ class SegmentPlan:
     def __init__(self, start: SegmentStart):
         self.start = start
         self.context = context = start.context
-        mdl = self.mdl = context.model
+        self.mdl = context.model
         self.t0 = start.t0
         self.state = start.state
         # (capacity, slope) of each working brake at the segment's start: fixed for the
@@ -92,9 +92,6 @@ class SegmentPlan:
         self.end: SegmentEnd | None = None  # (the commit: the state at the segment's end)
         self._seg = None  # (the modal start state and forcing: seg, when first needed)
         self._fused = None  # (or kernels.run_segment's coefficients: adopt)
-        brakes, state = mdl.brakes, self.state
-        self.work_terms = [(ib, state[brakes[ib].body], *caps[brakes[ib].body], r1, r2)
-                           for ib, r1, r2 in data.work_rows]
         self.funcs = data.funcs
         self.n_events = len(data.funcs)
         self.W_state, self.W_ev0, self.W_l1, self.W_ev1, self.W_l2 = (
@@ -103,6 +100,19 @@ class SegmentPlan:
         self.W_l1_kept = data.W_l1_kept
         self.P = self._polynomials(caps)
         self.program = None
+
+    @property
+    def work_terms(self) -> list:
+        """The friction work terms (brake, s, cap, slope, level-1 row, level-2 row or -1)
+        of the segment (built when first asked for: a segment computed by
+        kernels.run_segment builds its own)."""
+        terms = self.__dict__.get("_work_terms")
+        if terms is None:
+            brakes, state, caps = self.mdl.brakes, self.state, self.caps
+            terms = self._work_terms = [
+                (ib, state[brakes[ib].body], *caps[brakes[ib].body], r1, r2)
+                for ib, r1, r2 in self.data.work_rows]
+        return terms
 
     @property
     def seg(self) -> Segment:
