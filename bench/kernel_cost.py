@@ -41,7 +41,10 @@ t2 = time.perf_counter()
 kernels.warm_up()
 t3 = time.perf_counter()
 from crane_brake_sim.model.parameters import config_dir, load_config
-from crane_brake_sim.numerics.simulator import simulate
+try:  # (batch.py since issue 20; before, simulator.py)
+    from crane_brake_sim.numerics.batch import simulate
+except ImportError:
+    from crane_brake_sim.numerics.simulator import simulate
 cfg = load_config(config_dir() / "scenarios" / "scenario_a.yaml")
 t4 = time.perf_counter()
 simulate(cfg, until_held=True)

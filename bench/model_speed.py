@@ -37,7 +37,8 @@ sys.path.insert(0, str(HERE))
 from crane_brake_sim import process  # noqa: E402
 from crane_brake_sim.model.parameters import config_dir, load_config  # noqa: E402
 from crane_brake_sim.numerics import kernels  # noqa: E402
-from crane_brake_sim.numerics.simulator import clear_mode_cache, simulate  # noqa: E402
+from crane_brake_sim.numerics.batch import simulate  # noqa: E402
+from crane_brake_sim.numerics.simulator import clear_mode_cache  # noqa: E402
 from reference import reference_run  # noqa: E402
 
 

@@ -43,7 +43,10 @@ try:  # a tree after issue 20: the heap setting is made by the program, not at i
 except ImportError:
     pass
 from crane_brake_sim.model.parameters import config_dir, load_config
-from crane_brake_sim.numerics.simulator import simulate
+try:  # (batch.py since issue 20; before, simulator.py)
+    from crane_brake_sim.numerics.batch import simulate
+except ImportError:
+    from crane_brake_sim.numerics.simulator import simulate
 out = {}
 for name in ("scenario_a", "scenario_b"):
     cfg = load_config(config_dir() / "scenarios" / f"{name}.yaml")

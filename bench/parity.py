@@ -33,7 +33,8 @@ sys.path.insert(0, str(HERE.parent))
 from crane_brake_sim.model.actions import BrakeFault, BrakeRelease, SensorFault, SpeedCommand  # noqa: E402
 from crane_brake_sim.model.parameters import config_dir, load_config  # noqa: E402
 from crane_brake_sim.model.summary import summarize  # noqa: E402
-from crane_brake_sim.numerics.simulator import BrakingSimulator, simulate  # noqa: E402
+from crane_brake_sim.numerics.batch import simulate  # noqa: E402
+from crane_brake_sim.numerics.simulator import BrakingSimulator  # noqa: E402
 
 SCENARIOS = config_dir() / "scenarios"
 SLACK = {"rope_length_m": 2, "motor_speed_rpm": 712, "payload_mass_kg": 500,

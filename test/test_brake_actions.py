@@ -9,7 +9,8 @@ import pytest
 from crane_brake_sim.model.actions import BrakeFault, BrakeRelease, SensorFault, SpeedCommand
 from crane_brake_sim.model.parameters import config_dir, load_config
 from crane_brake_sim.model.telemetry import PHASE_BRAKING, PHASE_HELD, PHASE_RUNNING, Telemetry
-from crane_brake_sim.numerics.simulator import BrakingSimulator, simulate
+from crane_brake_sim.numerics.batch import simulate
+from crane_brake_sim.numerics.simulator import BrakingSimulator
 
 SCEN = config_dir() / "scenarios"
 

@@ -8,7 +8,8 @@ from scipy.integrate import solve_ivp, trapezoid
 from crane_brake_sim.model.crane import CraneModel
 from crane_brake_sim.model.parameters import config_dir, load_config
 from crane_brake_sim.model.telemetry import BRAKE_STUCK, PHASE_HELD, Telemetry
-from crane_brake_sim.numerics.simulator import BrakingSimulator, simulate
+from crane_brake_sim.numerics.batch import simulate
+from crane_brake_sim.numerics.simulator import BrakingSimulator
 
 SCEN = config_dir() / "scenarios"
 

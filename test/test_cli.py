@@ -28,8 +28,8 @@ from crane_brake_sim.cli import export  # noqa: E402
 from crane_brake_sim.cli.main import main  # noqa: E402
 from crane_brake_sim.model.parameters import load_config  # noqa: E402
 from crane_brake_sim.model.telemetry import Telemetry  # noqa: E402
-from crane_brake_sim.numerics.simulator import (BrakingSimulator, SimulationResult,  # noqa: E402
-                                                simulate)
+from crane_brake_sim.numerics.batch import SimulationResult, simulate  # noqa: E402
+from crane_brake_sim.numerics.simulator import BrakingSimulator  # noqa: E402
 from crane_brake_sim.recording import run_metadata as RM  # noqa: E402
 from crane_brake_sim.recording.mcap_ros2 import Ros2McapWriter  # noqa: E402
 from crane_brake_sim.ros import messages as M  # noqa: E402

@@ -17,7 +17,7 @@ from crane_brake_sim.studies import grid as S  # noqa: E402
 from crane_brake_sim.studies import points  # noqa: E402
 from crane_brake_sim.cli.main import main  # noqa: E402
 from crane_brake_sim.model.parameters import load_config  # noqa: E402
-from crane_brake_sim.numerics import simulator  # noqa: E402
+from crane_brake_sim.numerics import batch, simulator  # noqa: E402
 
 SCENARIOS = REPO_ROOT / "config" / "scenarios"
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -35,7 +35,7 @@ def read_csv(path: Path) -> list[dict[str, str]]:
 
 
 def model_row(config) -> dict[str, str]:
-    flat = flatten_summary(extend_summary(simulator.simulate(config).summary, config))
+    flat = flatten_summary(extend_summary(batch.simulate(config).summary, config))
     from crane_brake_sim.cli.export import csv_value
 
     return {k: csv_value(v) for k, v in flat.items()}
@@ -181,14 +181,14 @@ def test_sweep_interrupted_then_resumed(tmp_path, capsys, monkeypatch):
 
 def test_sweep_failed_run_is_recorded_and_retried(tmp_path, capsys, monkeypatch):
     out = tmp_path / "f.csv"
-    real = simulator.simulate
+    real = batch.simulate
 
     def fails_for_long_ropes(config, *a, **k):
         if config.rope_length_m > 10:
             raise simulator.SimulationError("chattering (test)")
         return real(config, *a, **k)
 
-    monkeypatch.setattr(simulator, "simulate", fails_for_long_ropes)
+    monkeypatch.setattr(batch, "simulate", fails_for_long_ropes)
     args = ["sweep", "--grid", "rope_length_m=3,20", "--duration", "0.25", "--jobs", "1",
             "--out", out]
     rc, _, err = cli(capsys, *args)
@@ -196,7 +196,7 @@ def test_sweep_failed_run_is_recorded_and_retried(tmp_path, capsys, monkeypatch)
     rows = read_csv(out)
     assert [r["run_status"] for r in rows] == ["ok", "error"]
     assert "chattering (test)" in rows[1]["error"]
-    monkeypatch.setattr(simulator, "simulate", real)
+    monkeypatch.setattr(batch, "simulate", real)
     rc, _, err = cli(capsys, *args)
     assert rc == 0 and "1 already in the table, 1 to run" in err
     assert [r["run_status"] for r in read_csv(out)] == ["ok", "ok"]

@@ -21,7 +21,8 @@ from crane_brake_sim.model.crane import CraneModel  # noqa: E402
 from crane_brake_sim.model.parameters import (ConfigError, config_dir, drive_settings,  # noqa: E402
                                               load_config, parse_overrides)
 from crane_brake_sim.model.telemetry import BRAKE_OPEN  # noqa: E402
-from crane_brake_sim.numerics.simulator import BrakingSimulator, simulate  # noqa: E402
+from crane_brake_sim.numerics.batch import simulate  # noqa: E402
+from crane_brake_sim.numerics.simulator import BrakingSimulator  # noqa: E402
 
 SCEN = config_dir() / "scenarios"
 RATE = 1000.0

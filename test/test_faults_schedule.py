@@ -5,7 +5,7 @@ import pytest
 from crane_brake_sim.model.actions import BrakeFault, BrakeRelease, SensorFault
 from crane_brake_sim.model.faults import FaultSchedule
 from crane_brake_sim.model.parameters import ConfigError, config_dir, load_config
-from crane_brake_sim.numerics.simulator import simulate
+from crane_brake_sim.numerics.batch import simulate
 
 SCEN = config_dir() / "scenarios"
 

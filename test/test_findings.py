@@ -7,7 +7,7 @@ import pytest
 
 from crane_brake_sim.model.crane import CraneModel
 from crane_brake_sim.model.parameters import config_dir, load_config
-from crane_brake_sim.numerics.simulator import simulate
+from crane_brake_sim.numerics.batch import simulate
 
 SCEN = config_dir() / "scenarios"
 RATED_LOAD_KG = 32816.0

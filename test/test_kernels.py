@@ -12,7 +12,7 @@ from crane_brake_sim.model.parameters import config_dir, load_config
 from crane_brake_sim.model.summary import summarize
 from crane_brake_sim.model.telemetry import Telemetry
 from crane_brake_sim.numerics import kernels
-from crane_brake_sim.numerics.simulator import simulate
+from crane_brake_sim.numerics.batch import simulate
 
 SCENARIOS = config_dir() / "scenarios"
 SLACK = {"rope_length_m": 2, "motor_speed_rpm": 712, "payload_mass_kg": 500,

@@ -6,7 +6,8 @@ import pytest
 
 from crane_brake_sim.model.crane import CraneModel
 from crane_brake_sim.model.parameters import config_dir, load_config
-from crane_brake_sim.numerics.simulator import BrakingSimulator, simulate
+from crane_brake_sim.numerics.batch import simulate
+from crane_brake_sim.numerics.simulator import BrakingSimulator
 
 J1 = {"crane.drivetrain.inertia_kgm2.J1": 5000.0, "crane.drivetrain.stiffness_Nm_per_rad.k1": 2.0e9}
 

@@ -14,7 +14,8 @@ import yaml
 
 from crane_brake_sim.model.actions import BrakeFault, BrakeRelease
 from crane_brake_sim.model.parameters import config_dir, load_config
-from crane_brake_sim.numerics.simulator import BrakingSimulator, simulate
+from crane_brake_sim.numerics.batch import simulate
+from crane_brake_sim.numerics.simulator import BrakingSimulator
 from crane_brake_sim.recording.mcap_reader import read_run
 from crane_brake_sim.testing import CraneSim
 from crane_brake_sim.testing.harness import matched_peer, reserve_domain, running_node

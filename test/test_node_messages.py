@@ -24,7 +24,7 @@ from crane_brake_sim.ros.param_bridge import descriptor_for, ros_value  # noqa: 
 
 @pytest.fixture(scope="module")
 def run():
-    from crane_brake_sim.numerics.simulator import simulate
+    from crane_brake_sim.numerics.batch import simulate
 
     cfg = load_config(overrides={"rope_length_m": 10.0})
     res = simulate(cfg.with_overrides({"simulation.pre_stop_s": 0.1}), duration_s=1.0,

@@ -50,7 +50,7 @@ def run_config():
 
 
 def batch(stop_time_s: float, t_end_s: float):
-    from crane_brake_sim.numerics.simulator import simulate
+    from crane_brake_sim.numerics.batch import simulate
 
     cfg = run_config().with_overrides({"simulation.pre_stop_s": 0.0})
     res = simulate(cfg, duration_s=t_end_s - stop_time_s + 0.01, sample_rate_hz=RATE_HZ,

@@ -9,7 +9,8 @@ from crane_brake_sim.cli.main import main
 from crane_brake_sim.model.actions import BrakeRelease
 from crane_brake_sim.model.parameters import ConfigError, config_dir, load_config
 from crane_brake_sim.numerics.outcomes import OutcomeTracker
-from crane_brake_sim.numerics.simulator import BrakingSimulator, simulate
+from crane_brake_sim.numerics.batch import simulate
+from crane_brake_sim.numerics.simulator import BrakingSimulator
 
 SCEN = config_dir() / "scenarios"
 BOTH_FAILED = {"brakes.brake4.failed": True, "brakes.brake6.failed": True}

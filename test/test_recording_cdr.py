@@ -20,7 +20,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from crane_brake_sim.cli import export
 from crane_brake_sim.model.parameters import load_config
-from crane_brake_sim.numerics.simulator import simulate
+from crane_brake_sim.numerics.batch import simulate
 from crane_brake_sim.recording import node_interface as NI
 from crane_brake_sim.recording.cdr import SampleEncoder, encode_bool, encode_status
 from crane_brake_sim.recording.mcap_ros2 import offered_qos_profiles_yaml

@@ -7,7 +7,7 @@ import pytest
 
 from crane_brake_sim.model.actions import SensorFault
 from crane_brake_sim.model.parameters import load_config
-from crane_brake_sim.numerics.simulator import simulate
+from crane_brake_sim.numerics.batch import simulate
 from crane_brake_sim.recording.cdr import SensorEncoder
 from crane_brake_sim.sensors import SensorSet
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from crane_brake_sim.model.parameters import load_config
-from crane_brake_sim.numerics.simulator import simulate
+from crane_brake_sim.numerics.batch import simulate
 from crane_brake_sim.sensors import SensorSet
 from crane_brake_sim.sensors.conditioning import ChainSettings, MeasurementChain
 from crane_brake_sim.sensors.encoder import Encoder, EncoderSettings

@@ -9,7 +9,8 @@ import pytest
 from scipy.integrate import trapezoid
 
 from crane_brake_sim.model.parameters import load_config
-from crane_brake_sim.numerics.simulator import BrakingSimulator, simulate
+from crane_brake_sim.numerics.batch import simulate
+from crane_brake_sim.numerics.simulator import BrakingSimulator
 
 from test_braking import _energy_and_dissipation
 

@@ -233,7 +233,7 @@ def test_a_scenario_fault_schedule_reaches_the_sweep_workers(tmp_path, capsys):
         assert rc == 0, err
         rows[name] = read_csv(out)
     from crane_brake_sim.model.parameters import load_config
-    from crane_brake_sim.numerics.simulator import simulate
+    from crane_brake_sim.numerics.batch import simulate
 
     expected = simulate(load_config(scenario, overrides={"simulation.duration_s": 6.0})
                         ).summary["braking_time_s"]

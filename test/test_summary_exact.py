@@ -9,7 +9,8 @@ from crane_brake_sim.model.crane import CraneModel
 from crane_brake_sim.model.parameters import config_dir, load_config
 from crane_brake_sim.model.summary import SummaryAccumulator
 from crane_brake_sim.model.telemetry import Telemetry
-from crane_brake_sim.numerics.simulator import BrakingSimulator, simulate
+from crane_brake_sim.numerics.batch import simulate
+from crane_brake_sim.numerics.simulator import BrakingSimulator
 
 SCEN = config_dir() / "scenarios"
 PEAKS = ("peak_rope_force_N", "min_rope_force_N", "peak_girder_moment_Nm", "min_girder_moment_Nm")

@@ -120,7 +120,8 @@ def _check_until_held(args) -> None:
 
 def _run_model(config, quiet: bool, until_held: bool = False, settle_s: float = SETTLE_S,
                max_duration_s: float = MAX_DURATION_S):
-    from crane_brake_sim.numerics.simulator import SimulationError, simulate
+    from crane_brake_sim.numerics.batch import simulate
+    from crane_brake_sim.numerics.simulator import SimulationError
 
     after = (f"until held + {settle_s:g} s (at most {max_duration_s:g} s) after" if until_held
              else f"{config.simulation.duration_s:g} s after")
@@ -286,8 +287,8 @@ def rerun_recording(rec):
     from crane_brake_sim.model.parameters import ConfigError
     from crane_brake_sim.model.summary import summarize
     from crane_brake_sim.model.telemetry import Telemetry
-    from crane_brake_sim.numerics.simulator import (BrakingSimulator, SimulationError,
-                                                    SimulationResult)
+    from crane_brake_sim.numerics.batch import SimulationResult
+    from crane_brake_sim.numerics.simulator import BrakingSimulator, SimulationError
 
     meta = rec.metadata
     try:

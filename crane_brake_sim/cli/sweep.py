@@ -208,7 +208,8 @@ def _axis_key(name: str, axes: Sequence[Axis]) -> str:
 
 def history_figures(base, axes: Sequence[Axis], points, outdir, outs, prefix: str):
     """Re-run each (cheap) grid point and overlay the histories (Figures 9-11, 13)."""
-    from crane_brake_sim.numerics.simulator import SimulationError, simulate
+    from crane_brake_sim.numerics.batch import simulate
+    from crane_brake_sim.numerics.simulator import SimulationError
 
     from . import plots
 

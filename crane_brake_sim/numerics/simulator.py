@@ -661,12 +661,3 @@ class BrakingSimulator:
         return self.assembly.constant_state_block(
             self.model, times, self._x, np.full(K, self._theta5), np.full(K, hook),
             np.zeros(K), np.zeros(K), self._work, self.phase_code)
-
-
-def __getattr__(name: str):
-    """``simulate`` and ``SimulationResult`` (batch.py), here too (the public API's old
-    home), imported when first asked for: batch.py imports this module."""
-    if name in ("simulate", "SimulationResult"):
-        from . import batch
-        return getattr(batch, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -33,12 +33,12 @@ class PointResult:
 
 def run_point(base, overrides: Mapping[str, Any]) -> PointResult:
     """Run the model for ``base`` (a Config) with ``overrides``; never raises for the model."""
-    from crane_brake_sim.numerics import simulator  # ~0.4 s of scipy: only where runs happen
+    from crane_brake_sim.numerics import batch  # ~0.4 s of scipy: only where runs happen
 
     t0 = time.perf_counter()
     try:
         config = base.with_overrides(dict(overrides))
-        result = simulator.simulate(config)
+        result = batch.simulate(config)
         row = flatten_summary(extend_summary(result.summary, config))
         return PointResult(row, time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - a failed run is recorded in the table
