@@ -4,8 +4,8 @@ Python start to exit, median of N, for ``crane-brake-sim --help``, ``COMMAND --h
 command, and ``simulate config/scenarios/scenario_a.yaml`` (until held, default settle) with
 the kernels compiled ahead of time (``CRANE_BRAKE_SIM_KERNELS=aot``, the default: the module
 in the user's cache, built first by ``python -m crane_brake_sim.numerics.kernels.build``),
-with numba's JIT kernels (``=jit``: numba imported, its cached kernels loaded) and with the
-numpy path (``=numpy``, until it is removed). ``python -c pass`` (the interpreter and the
+and with numba's JIT kernels of the same source (``=jit``: numba imported, its cached
+kernels loaded); the kernels are the model's one implementation. ``python -c pass`` (the interpreter and the
 environment's site packages) is measured alongside as the floor. Each run's peak resident
 memory (the child's ru_maxrss) and the 1-minute load average are kept with its time.
 
@@ -42,8 +42,7 @@ LAUNCHER = ("import sys; sys.path.insert(0, sys.argv.pop(1)); "
 COMMANDS = ("simulate", "sweep", "montecarlo", "worstcase", "report", "plot", "watch", "stop",
             "reset")
 SCENARIO = str(REPO / "config" / "scenarios" / "scenario_a.yaml")
-AOT, JIT, NUMPY = ("simulate scenario_a (aot kernels)", "simulate scenario_a (jit kernels)",
-                   "simulate scenario_a (numpy)")
+AOT, JIT = "simulate scenario_a (aot kernels)", "simulate scenario_a (jit kernels)"
 TARGETS_S = {"--help": 0.25, AOT: 0.6}
 
 
@@ -60,7 +59,7 @@ def cases() -> list[tuple[str, list[str], dict[str, str]]]:
     out = [("python -c pass", [], {}), ("--help", ["--help"], {})]
     out += [(f"{c} --help", [c, "--help"], {}) for c in COMMANDS]
     out += [(name, ["simulate", SCENARIO], {"CRANE_BRAKE_SIM_KERNELS": how})
-            for name, how in ((AOT, "aot"), (JIT, "jit"), (NUMPY, "numpy"))]
+            for name, how in ((AOT, "aot"), (JIT, "jit"))]
     return out
 
 
@@ -85,8 +84,7 @@ def run_once(tree: Path, args: list[str], env_changes: dict[str, str]) -> tuple[
 def import_profile(tree: Path, args: list[str], env_changes: dict[str, str], top: int = 12):
     """The slowest imports of one run (``python -X importtime``: cumulative microseconds of
     every module imported by the tool's modules or at top level), slowest first."""
-    env = {k: v for k, v in os.environ.items() if k != "CRANE_BRAKE_SIM_KERNELS"}
-    env.update(env_changes)
+    env = dict(os.environ, **env_changes)
     done = subprocess.run([sys.executable, "-X", "importtime", "-c", LAUNCHER, str(tree), *args],
                           cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                           text=True)
@@ -164,9 +162,7 @@ def main(argv=None) -> int:
         case: import_profile(REPO, case_args, env) for case, case_args, env in chosen
         if case in TARGETS_S}
     for tree in trees:  # the ways of compiling against each other, paired within a tree
-        for name, (one, other) in {"aot_over_numpy_paired": (AOT, NUMPY),
-                                   "aot_over_jit_paired": (AOT, JIT),
-                                   "jit_over_numpy_paired": (JIT, NUMPY)}.items():
+        for name, (one, other) in {"aot_over_jit_paired": (AOT, JIT)}.items():
             if (one, tree) not in samples or (other, tree) not in samples:
                 continue
             ratio = statistics.median(a / b for a, b in zip(samples[one, tree],

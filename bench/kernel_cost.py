@@ -3,13 +3,15 @@ question of docs/architecture.md, "The numerics core").
 
 Starts fresh processes in turn on the kernels compiled ahead of time
 (CRANE_BRAKE_SIM_KERNELS=aot: the module in the user's cache, numba not imported), on
-numba's JIT kernels (=jit) and on the numpy path (=numpy, until it is removed), each pinned
+numba's JIT kernels of the same source (=jit) and, with --other, on another checkout, each pinned
 to one core, and measures in each: importing numpy + scipy, importing the kernels package,
 loading the kernels (kernels.warm_up: the compiled module, or numba and its cached JIT
 kernels), the first run
 of scenario A until held (what a single ``crane-brake-sim simulate`` computes), the warm
 runs after it (the same crane again: a study, a HIL rig's reset) and the process's peak
 resident memory. Prints the medians and writes them to bench/results/kernel_cost.json.
+(Until 0.2 the model also had a numpy path, CRANE_BRAKE_SIM_KERNELS=numpy; the figures
+of that comparison are in the results file of that time's commit.)
 
     .venv/bin/python bench/kernel_cost.py [--rounds 5] [--warm-runs 9]
 """
@@ -42,7 +44,10 @@ t2 = time.perf_counter()
 kernels.warm_up()
 t3 = time.perf_counter()
 from crane_brake_sim.model.parameters import config_dir, load_config
-from crane_brake_sim.numerics.simulator import simulate
+try:  # (batch.py since issue 20; before, simulator.py)
+    from crane_brake_sim.numerics.batch import simulate
+except ImportError:
+    from crane_brake_sim.numerics.simulator import simulate
 cfg = load_config(config_dir() / "scenarios" / "scenario_a.yaml")
 t4 = time.perf_counter()
 simulate(cfg, until_held=True)
@@ -52,7 +57,7 @@ for _ in range(runs):
     a = time.perf_counter()
     simulate(cfg, until_held=True)
     warm.append(time.perf_counter() - a)
-print(json.dumps({"compiled": bool(kernels.ENABLED), "kind": getattr(kernels, "kind", lambda: None)(),
+print(json.dumps({"kind": getattr(kernels, "kind", lambda: None)(),
                   "numba_imported": "numba" in sys.modules, "numpy_scipy_import_s": t1 - t0,
                   "numba_and_kernels_import_s": t2 - t1, "kernels_load_s": t3 - t2,
                   "first_run_s": t5 - t4, "warm_run_s": statistics.median(warm),
@@ -66,23 +71,21 @@ def main(argv=None):
     ap.add_argument("--warm-runs", type=int, default=9)
     ap.add_argument("--core", type=int, default=0)
     ap.add_argument("--other", default=None,
-                    help="another checkout measured alternately with this one (its compiled "
-                         "path: 'other compiled'), e.g. a git worktree of the code before")
+                    help="another checkout measured alternately with this one ('other'), "
+                         "e.g. a git worktree of the code before")
     ap.add_argument("--out", default=None, help="default bench/results/kernel_cost.json")
     args = ap.parse_args(argv)
     pin = ["taskset", "-c", str(args.core)] if shutil.which("taskset") else []
     paths = {"aot": (ROOT, {"CRANE_BRAKE_SIM_KERNELS": "aot"}),
-             "jit": (ROOT, {"CRANE_BRAKE_SIM_KERNELS": "jit"}),
-             "numpy": (ROOT, {"CRANE_BRAKE_SIM_KERNELS": "numpy"})}
+             "jit": (ROOT, {"CRANE_BRAKE_SIM_KERNELS": "jit"})}
     if args.other:
-        paths["other compiled"] = (Path(args.other).resolve(), {})
+        paths["other"] = (Path(args.other).resolve(), {})
     samples: dict = {name: [] for name in paths}
     for rnd in range(args.rounds):
         order = list(paths) if rnd % 2 == 0 else list(paths)[::-1]
         for name in order:
             tree, extra = paths[name]
-            env = {k: v for k, v in os.environ.items() if k != "CRANE_BRAKE_SIM_KERNELS"}
-            env.update(extra)
+            env = dict(os.environ, **extra)
             done = subprocess.run(pin + [sys.executable, "-c", CHILD, str(tree),
                                          str(args.warm_runs)],
                                   env=env, capture_output=True, text=True, check=True)
@@ -92,7 +95,6 @@ def main(argv=None):
     result = {"this": _results.context()["commit"], "other": args.other, "rounds": args.rounds, "warm_runs": args.warm_runs, "scenario": "scenario_a",
               "until_held": True}
     for name, rows in samples.items():
-        assert all(r["compiled"] == (name != "numpy") for r in rows), name
         if name in ("aot", "jit"):  # (not the fallback: the kind asked for)
             assert all(r["kind"] == name for r in rows), (name, [r["kind"] for r in rows])
         med = {key: statistics.median(r[key] for r in rows) for key in rows[0]
@@ -102,16 +104,13 @@ def main(argv=None):
         result[name] = med
         print(f"{name:15s} " + "  ".join(f"{k} {v:.3f}" for k, v in med.items()
                                         if isinstance(v, float)))
-    n = result["numpy"]
     for name in ("aot", "jit"):
         c = result[name]
-        c["warm_run_speedup_over_numpy"] = n["warm_run_s"] / c["warm_run_s"]
-        c["process_overhead_over_numpy_s"] = (c["numba_and_kernels_import_s"]
-                                              + c["kernels_load_s"]
-                                              - n["numba_and_kernels_import_s"])
-        print(f"{name}: warm runs {c['warm_run_speedup_over_numpy']:.2f}x faster than numpy; "
-              f"loading costs {c['process_overhead_over_numpy_s']:.2f} s and "
-              f"{c['peak_rss_MB'] - n['peak_rss_MB']:.0f} MB more per process")
+        c["process_overhead_s"] = c["numba_and_kernels_import_s"] + c["kernels_load_s"]
+        print(f"{name}: importing and loading the kernels costs {c['process_overhead_s']:.2f} s")
+    if args.other:
+        result["warm_run_ratio_other_to_aot"] = (result["other"]["warm_run_s"]
+                                                 / result["aot"]["warm_run_s"])
     result["aot_warm_run_over_jit"] = result["aot"]["warm_run_s"] / result["jit"]["warm_run_s"]
     _results.write("kernel_cost", result, args.out)
 

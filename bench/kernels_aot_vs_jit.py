@@ -29,7 +29,7 @@ import _results  # noqa: E402
 from crane_brake_sim import process  # noqa: E402
 from crane_brake_sim.model.parameters import config_dir, load_config  # noqa: E402
 from crane_brake_sim.numerics import kernels  # noqa: E402
-from crane_brake_sim.numerics.simulator import simulate  # noqa: E402
+from crane_brake_sim.numerics.batch import simulate  # noqa: E402
 
 
 def main(argv=None) -> int:

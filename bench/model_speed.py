@@ -7,12 +7,12 @@ crane run again, its modes and model kept from the run before), then compares th
 T_s4 and the rope force with a tight-tolerance solve_ivp Radau reference computed here
 (bench/reference.py). Prints the figures and writes them to bench/results/model_speed.json.
 
-    .venv/bin/python bench/model_speed.py [--repeat 21] [--rtol 1e-9] [--jit | --numpy]
+    .venv/bin/python bench/model_speed.py [--repeat 21] [--rtol 1e-9] [--jit]
 
 The model runs its kernels compiled ahead of time (crane_brake_sim/numerics/kernels/, the
 default); --jit measures numba's JIT kernels of the same source instead
-(CRANE_BRAKE_SIM_KERNELS=jit, writes bench/results/model_speed_jit.json), --numpy the numpy
-code (CRANE_BRAKE_SIM_KERNELS=numpy, model_speed_numpy.json), unless --out says otherwise.
+(CRANE_BRAKE_SIM_KERNELS=jit, writes bench/results/model_speed_jit.json) unless --out says
+otherwise.
 
 The package keeps freed heap memory in the process (crane_brake_sim/heap.py); run with
 CRANE_BRAKE_SIM_KEEP_HEAP=0 to measure without (each repeated run then page-faults).
@@ -23,7 +23,7 @@ import os
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"  # one core, as the target says (set before numpy loads)
-for _how in ("numpy", "jit"):  # (before the package decides on its kernels)
+for _how in ("jit",):  # (before the package decides on its kernels)
     if f"--{_how}" in __import__("sys").argv:
         os.environ["CRANE_BRAKE_SIM_KERNELS"] = _how
 
@@ -43,7 +43,8 @@ sys.path.insert(0, str(HERE))
 from crane_brake_sim import process  # noqa: E402
 from crane_brake_sim.model.parameters import config_dir, load_config  # noqa: E402
 from crane_brake_sim.numerics import kernels  # noqa: E402
-from crane_brake_sim.numerics.simulator import clear_mode_cache, simulate  # noqa: E402
+from crane_brake_sim.numerics.batch import simulate  # noqa: E402
+from crane_brake_sim.numerics.simulator import clear_mode_cache  # noqa: E402
 from reference import reference_run  # noqa: E402
 
 
@@ -60,23 +61,19 @@ def main(argv=None):
     ap.add_argument("--rtol", type=float, default=1e-9)
     ap.add_argument("--reference-duration", type=float, default=1.0,
                     help="simulated seconds of the Radau reference (the peaks occur before)")
-    ap.add_argument("--numpy", action="store_true",
-                    help="the numpy code, not the compiled kernels (numba)")
     ap.add_argument("--jit", action="store_true",
                     help="numba's JIT kernels, not those compiled ahead of time")
     ap.add_argument("--out", default=None,
-                    help="default bench/results/model_speed.json (model_speed_numpy.json)")
+                    help="default bench/results/model_speed.json (model_speed_jit.json)")
     args = ap.parse_args(argv)
     if args.out is None:
-        args.out = str(HERE / "results" / ("model_speed_numpy.json" if args.numpy else
-                                           "model_speed_jit.json" if args.jit else
+        args.out = str(HERE / "results" / ("model_speed_jit.json" if args.jit else
                                            "model_speed.json"))
     kernels.warm_up()
     from importlib.metadata import version
     results = {"machine": platform.processor() or platform.machine(), "python": platform.python_version(),
                "numpy": np.__version__, "heap_kept": process.HEAP_KEPT,
-               "kernels": (f"numba {version('numba')} {kernels.kind()}" if kernels.ENABLED
-                           else "numpy"),
+               "kernels": (f"numba {version('numba')} {kernels.kind()}"),
                "load_average_at_start": list(os.getloadavg()),
                "scenarios": {}}
     print(f"model code: {results['kernels']}")

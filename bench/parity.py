@@ -12,7 +12,6 @@ arrays, event kinds and subjects exactly, event times within rtol of the clock v
 
     .venv/bin/python bench/parity.py --save /work/parity_base.npz
     .venv/bin/python bench/parity.py --compare /work/parity_base.npz
-    CRANE_BRAKE_SIM_KERNELS=numpy .venv/bin/python bench/parity.py --compare ...
 
 Exit status 0 where every case agrees, 1 otherwise (each difference printed). Keep the
 snapshot outside the repository: it is a few tens of MB, and it belongs to a commit.
@@ -34,7 +33,8 @@ sys.path.insert(0, str(HERE.parent))
 from crane_brake_sim.model.actions import BrakeFault, BrakeRelease, SensorFault, SpeedCommand  # noqa: E402
 from crane_brake_sim.model.parameters import config_dir, load_config  # noqa: E402
 from crane_brake_sim.model.summary import summarize  # noqa: E402
-from crane_brake_sim.numerics.simulator import BrakingSimulator, simulate  # noqa: E402
+from crane_brake_sim.numerics.batch import simulate  # noqa: E402
+from crane_brake_sim.numerics.simulator import BrakingSimulator  # noqa: E402
 
 SCENARIOS = config_dir() / "scenarios"
 SLACK = {"rope_length_m": 2, "motor_speed_rpm": 712, "payload_mass_kg": 500,

@@ -10,20 +10,18 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from crane_brake_sim.model.parameters import config_dir
 from crane_brake_sim.numerics import kernels
 from crane_brake_sim.numerics.kernels import cache
 
-pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="the kernels are turned off")
 
 SCENARIOS = config_dir() / "scenarios"
 RUN_SCENARIO_A = f"""
 import sys
 from crane_brake_sim.model.parameters import load_config
 from crane_brake_sim.numerics import kernels
-from crane_brake_sim.numerics.simulator import simulate
+from crane_brake_sim.numerics.batch import simulate
 result = simulate(load_config({str(SCENARIOS / 'scenario_a.yaml')!r}), until_held=True)
 print(kernels.kind(), "numba" in sys.modules, len(result.telemetry))
 """

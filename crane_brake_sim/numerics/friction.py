@@ -11,10 +11,11 @@ times) until nothing changes: one element's change changes the others' torques.
 """
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 
 from . import kernels
-from .events import STUCK
 
 _KINDS = {kernels.SLIP: "slip", kernels.STICK: "stick", kernels.REVERSE: "reverse"}
 
@@ -29,9 +30,24 @@ def describe(kind: str, tq: float, cap: float) -> str:
     return f"torque {tq:.1f} N m beyond capacity {cap:.1f}"
 
 
+class ChatterWatch:
+    """Too many switching events too close together: ``events`` within ``window_s``."""
+
+    def __init__(self, events: int = 500, window_s: float = 1e-3):
+        self.events, self.window_s = events, window_s
+        self.recent: deque = deque(maxlen=events)
+
+    def switch(self, t: float) -> str:
+        """A switching event at t: a description where it makes the run chatter, else ""."""
+        self.recent.append(t)
+        if len(self.recent) == self.events and t - self.recent[0] < self.window_s:
+            return f"{self.events} switching events within {self.window_s * 1e3:g} ms"
+        return ""
+
+
 class FrictionElements:
     """Resolves the friction states of a run (and keeps the compiled loop's rows per rope
-    state: the torque rows it is given are kept by the caller, BrakingSimulator._rope_rows)."""
+    state: the torque rows it is given are kept by the caller, RopeState.rows)."""
 
     def __init__(self):
         self._parts_of: dict = {}
@@ -42,61 +58,27 @@ class FrictionElements:
         gets speed 0 in x): ``bodies`` the friction elements, ``brake_caps`` the brakes'
         capacities now (by body; the others are held by the resistance, ``resist_row`` x),
         ``torque_rows`` the bodies' holding-torque rows, ``zero_speed`` the bodies whose
-        speed reached zero (emptied of those resolved). Returns the changes (kind "slip",
-        "stick" or "reverse", body, holding torque, capacity) in order."""
-        if kernels.ENABLED:
-            return self._resolve_compiled(mdl, state, x, bodies, brake_caps, torque_rows,
-                                          resist_row, zero_speed)
-        changes = []
-        for _ in range(4):
-            changed = False
-            for body in bodies:
-                s = state[body]
-                w = x[mdl.w_index(body)]
-                tq = float(torque_rows[body] @ x)  # the holding torque
-                cap = (brake_caps[body] if body in brake_caps
-                       else float(resist_row @ x))  # the resistance's capacity
-                if s == STUCK:
-                    if abs(tq) > cap:
-                        state[body] = 1 if tq > 0 else -1
-                        changes.append(("slip", body, tq, cap))
-                        changed = True
-                elif body in zero_speed:
-                    if abs(tq) <= cap and (cap > 0.0 or tq == 0.0):
-                        state[body] = STUCK
-                        x[mdl.w_index(body)] = 0.0
-                        changes.append(("stick", body, tq, cap))
-                        changed = True
-                    else:
-                        new = 1 if tq > cap else -1
-                        if new != s:
-                            changes.append(("reverse", body, tq, cap))
-                            changed = True
-                        state[body] = new
-                    zero_speed.discard(body)
-                elif w != 0.0 and (1 if w > 0 else -1) != s:
-                    state[body] = 1 if w > 0 else -1  # a direction change not seen as an event
-                    changed = True
-            if not changed:
-                break
-        return changes
-
-    def _resolve_compiled(self, mdl, state, x, bodies, brake_caps, torque_rows, resist_row,
-                          zero_speed) -> list:
-        """:meth:`resolve`'s loop in one compiled call (kernels.resolve_friction)."""
+        speed reached zero. Returns the changes (kind "slip",
+        "stick" or "reverse", body, holding torque, capacity) in order. The loop is one
+        compiled call (kernels.resolve_friction)."""
         key = (id(torque_rows), tuple(bodies))  # (the rope rows are kept by the caller)
         parts = self._parts_of.get(key)
         if parts is None:
+            n = len(bodies)
             parts = self._parts_of[key] = (
                 np.ascontiguousarray(torque_rows[bodies]), np.array(resist_row),
                 np.array([b in brake_caps for b in bodies], dtype=bool),
                 np.array([mdl.w_index(b) for b in bodies], dtype=np.intp),
-                torque_rows)  # (kept alive with its parts, so that its id stays its own)
-        rows, resist, is_brake, wi, _ = parts
-        states = np.array([state[b] for b in bodies], dtype=np.int64)
-        caps = np.array([brake_caps[b] if b in brake_caps else 0.0 for b in bodies])
-        zero = np.array([b in zero_speed for b in bodies], dtype=bool)
-        out = np.empty((4 * len(bodies), 4))
+                torque_rows,  # (kept alive with its parts, so that its id stays its own)
+                # the kernel's inputs and outputs, filled at each call (no arrays built
+                # per call: a switch resolves the friction states at least once)
+                np.zeros(n, dtype=np.int64), np.zeros(n), np.zeros(n, dtype=bool),
+                np.empty((4 * n, 4)))
+        rows, resist, is_brake, wi, _, states, caps, zero, out = parts
+        for j, b in enumerate(bodies):
+            states[j] = state[b]
+            caps[j] = brake_caps.get(b, 0.0)
+            zero[j] = b in zero_speed
         n = kernels.resolve_friction(states, x, rows, resist, caps, is_brake, wi, zero, out)
         for b, s in zip(bodies, states.tolist()):
             state[b] = s

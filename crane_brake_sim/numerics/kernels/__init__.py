@@ -7,6 +7,8 @@ loop (scan_segment), a segment's projection onto the modes and its program coeff
 taut segment's end (finish_segment), its telemetry written into the run's arrays
 (telemetry_into), the outcome limits, and the grid extrema and the refinement and settling
 of the extremum candidates (refine_candidates); run_segment does a whole taut segment.
+They are the model's one implementation of these numerics (numba is required to build
+them); the Python modules of numerics/ around them orchestrate.
 
 The kernels are grouped by concern: evaluation.py (the closed form on grids and at
 instants), extrema.py (the exact extrema), segment.py (one segment's loop, end, samples,
@@ -24,14 +26,12 @@ How they are compiled (CRANE_BRAKE_SIM_KERNELS chooses; docs/numerics.md):
   (tools/install.sh runs it). Where the build fails (no C compiler, a numba without pycc)
   a warning names why, once, and the JIT kernels are used.
 - ``jit``: numba's JIT with its disk cache (cache=True), in each process.
-- ``numpy``: the callers' numpy code (``ENABLED`` is False), until it is removed.
 
 The kernels are this package's attributes (``kernels.eval_grid``), bound at first use to the
 chosen implementation; :func:`use` switches it (the tests compare both).
 """
 from __future__ import annotations
 
-import importlib.util
 import os
 import subprocess
 import sys
@@ -39,9 +39,9 @@ import warnings
 from pathlib import Path
 
 from . import cache
-from .constants import REVERSE, SLIP, STICK
+from .constants import REVERSE, SLIP, STICK  # noqa: F401 - (the callers use kernels.SLIP ...)
 
-CHOICES = ("aot", "jit", "numpy")
+CHOICES = ("aot", "jit")
 _choice = os.environ.get("CRANE_BRAKE_SIM_KERNELS", "").strip().lower() or "aot"
 if _choice not in CHOICES:
     warnings.warn(f"crane_brake_sim: CRANE_BRAKE_SIM_KERNELS={_choice!r} is not one of "
@@ -51,37 +51,21 @@ if _choice == "aot" and os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"
     _choice = "jit"  # (numba's pure-Python debugging: the kernels run as Python)
 _SUBMODULES = {path.stem for path in Path(__file__).parent.glob("*.py")}
 
-AVAILABLE = _choice != "numpy" and importlib.util.find_spec("numba") is not None
-ENABLED = AVAILABLE  # the callers' switch (set_enabled: tests compare both paths)
 _implementation = None  # the loaded kernels: the compiled module, or jit.KERNELS's namespace
 _kind = None            # "aot" or "jit": how they were compiled
 _bound: set[str] = set()  # the kernel names bound as this package's attributes
 _warm = False
 
 
-def set_enabled(on: bool) -> bool:
-    """Use the kernels (True, where numba is installed) or the numpy code; returns the
-    previous setting."""
-    global ENABLED
-    previous = ENABLED
-    ENABLED = bool(on) and AVAILABLE
-    return previous
-
-
 def warm_up() -> None:
     """Load every kernel now (the compiled module, or numba's JIT kernels compiled or loaded
     from its cache on small inputs), so that the first braking segment does not wait for it.
-    Once per process."""
+    Once per process; a kernel that cannot be loaded raises."""
     global _warm
-    if not ENABLED or _warm:
+    if _warm:
         return
+    _compile_all()
     _warm = True
-    try:
-        _compile_all()
-    except Exception as exc:  # noqa: BLE001 - a numba that cannot compile them: numpy code
-        set_enabled(False)
-        warnings.warn(f"crane_brake_sim: the compiled kernels are not available ({exc!r}); "
-                      "the model runs its numpy code", RuntimeWarning, stacklevel=2)
 
 
 def _compile_all() -> None:

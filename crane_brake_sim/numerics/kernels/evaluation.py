@@ -9,6 +9,7 @@ import cmath
 
 import numpy as np
 
+from ..events import newton_bisect_step, secant_start
 from ..tolerances import EXPONENT_FLOOR
 from .jit import compiled
 
@@ -215,7 +216,7 @@ def first_crossing(prev, G):
 @compiled
 def scan_chunk(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, t0, t_from,
                t_to, ev_lo, ev_hi, prev, shared):
-    """One chunk of a segment's event grid, evaluated and scanned, as simulator._grid,
+    """One chunk of a segment's event grid, evaluated and scanned, as grid.EventGrid,
     modal.Program.__call__ (with step h) and first_crossing one after the other: the grid
     points start + h j strictly inside (t_from, t_to) and t_to, as clock times (K,) and as
     tau since the segment start t0; the stacked program S at those times, (F, K); the
@@ -238,7 +239,7 @@ def scan_chunk(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, t0
         grid[i] = start + h * j
         tau[i] = h * float(j - j_seg) + c0
     grid[n_in] = t_to
-    # (simulator._end_tau: on the grid as the grid's other points)
+    # (grid.end_tau: on the grid as the grid's other points)
     x = (t_to - start) / h
     j_end = np.round(x)
     tau[n_in] = (h * float(int(j_end) - j_seg) + c0) if abs(x - j_end) <= 1e-9 else t_to - t0
@@ -349,32 +350,24 @@ def _column_at(S, lam, nr, tau):
     return value, slope
 
 
+_secant_start = compiled(secant_start)  # (events.py's, compiled: written once)
+_newton_bisect_step = compiled(newton_bisect_step)
+
+
 @compiled
 def column_root(S, lam, nr, a, b, fa, fb, xtol):
     """events.locate_root of one stacked column S (the event function): Newton steps kept
     inside [a, b] with f(a) <= 0 < f(b), bisection where a step would leave it, the first
-    guess the secant's root from the grid values fa, fb."""
+    guess the secant's root from the grid values fa, fb (events.secant_start and
+    events.newton_bisect_step, compiled)."""
     if fa > 0:
         return a
-    x = 0.5 * (a + b)
-    if fb > fa:
-        x = a + (b - a) * (-fa / (fb - fa))
-        if not (a < x < b):
-            x = 0.5 * (a + b)
+    x = _secant_start(a, b, fa, fb)
     for _ in range(200):
         fx, dfx = _column_at(S, lam, nr, x)
-        if fx > 0:
-            b = x
-        else:
-            a = x
-        step = fx / dfx if dfx != 0.0 else np.inf
-        if abs(step) <= xtol and a <= x - step <= b:
-            return x - step
-        x = x - step
-        if not (a < x < b):
-            x = 0.5 * (a + b)
-        if b - a <= xtol:
-            break
+        a, b, x, done = _newton_bisect_step(a, b, x, fx, dfx, xtol)
+        if done:
+            return x
     return 0.5 * (a + b)
 
 

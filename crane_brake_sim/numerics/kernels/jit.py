@@ -8,22 +8,20 @@ time by numba in each process (its disk cache makes that a load, about 0.7 s, af
 process). Importing this module imports numba (0.3 s): the ahead-of-time module loads
 without it.
 
-numba is on PyPI (``pip install numba``); rosdep has no key for it on Ubuntu 24.04, Jazzy's
-platform. With CRANE_BRAKE_SIM_KERNELS=numpy in the environment (the numpy path, until it is
-removed) ``AVAILABLE`` is False and :func:`compiled` returns the function as it is.
+numba is required: the kernels are the model's one implementation of the segment loop.
+rosdep has no key for it on Ubuntu 24.04 (Jazzy's platform), so it comes from PyPI
+(``pip install numba``; setup.py's install_requires, tools/install.sh).
 """
 from __future__ import annotations
 
-import os
-
-try:  # (numba is needed for the kernels; without it the callers' numpy code runs)
-    if os.environ.get("CRANE_BRAKE_SIM_KERNELS", "").lower() == "numpy":
-        raise ImportError("numpy path chosen by CRANE_BRAKE_SIM_KERNELS")
+try:
     import numba
-except ImportError:  # pragma: no cover - depends on the installation
-    numba = None
-
-AVAILABLE = numba is not None
+except ImportError as exc:  # pragma: no cover - depends on the installation
+    raise ImportError(
+        "crane_brake_sim needs numba (its compiled kernels are the model's numerics): "
+        "install it with `python3 -m pip install numba` (in a colcon workspace: into the "
+        "Python that runs ROS 2; rosdep has no key for it), see docs/installation.md"
+    ) from exc
 
 # the njit flags of every kernel: error_model="numpy" (a float division by zero gives inf or
 # nan, as numpy does, rather than raising), nogil (the node's gateway and rclpy threads run
@@ -36,9 +34,7 @@ KERNELS: dict = {}  # name -> the compiled kernel (numba's dispatcher), in defin
 
 def compiled(func):
     """``func`` compiled by numba (cached on disk: next to the module or in the user's cache
-    directory) and recorded in :data:`KERNELS`, or as it is without numba."""
-    if numba is None:
-        return func
+    directory) and recorded in :data:`KERNELS`."""
     try:
         kernel = numba.njit(cache=True, **FLAGS)(func)
     except RuntimeError:  # no writable cache directory at all: compile in each process
