@@ -97,19 +97,29 @@ print(json.dumps({name: [str(sig) for sig in d.signatures if sig not in before[n
     assert out.stdout.strip().splitlines()[-1] == "{}"
 
 
-def test_without_numba_the_import_says_what_to_install():
-    """numba is required: without it importing the model fails at once, with one message
-    naming numba and how to install it (not a NameError in the middle of a run)."""
+def test_without_numba_the_kernels_say_what_to_install():
+    """numba is required to compile the kernels: without it (and without a module compiled
+    ahead of time to load) the first use fails at once, with one message naming numba and how
+    to install it (not a NameError in the middle of a run). (A module compiled ahead of time
+    loads without importing numba, but its key names numba's version: test_kernel_build.)"""
     script = ("import sys; sys.modules['numba'] = None\n"
+              "from crane_brake_sim.model.parameters import config_dir, load_config\n"
+              "from crane_brake_sim.numerics.batch import simulate\n"
+              "cfg = load_config(config_dir() / 'scenarios' / 'scenario_a.yaml')\n"
               "try:\n"
-              "    import crane_brake_sim.numerics.simulator\n"
+              "    simulate(cfg, duration_s=0.05)\n"
               "except ImportError as exc:\n"
               "    print(exc)\n"
               "else:\n"
-              "    print('imported')\n")
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                         check=True)
-    message = out.stdout.strip()
+              "    print('ran')\n")
+
+    def run(kernels_choice: str) -> str:
+        env = dict(os.environ, CRANE_BRAKE_SIM_KERNELS=kernels_choice)
+        out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                             check=True, env=env)
+        return out.stdout.strip()
+
+    message = run("jit")
     assert "needs numba" in message and "pip install numba" in message, message
 
 
