@@ -37,6 +37,15 @@ class SpeedCommand:
 
 
 @dataclass(frozen=True)
+class DriveTakeover:
+    """Brake-failure takeover ("load float"): after a stop whose drive is off, the drive is
+    enabled again with its own torque limit (``drive.takeover_torque_limit_Nm``), ramps its
+    speed reference from the motor speed to zero and holds the load there; later speed
+    commands up to ``drive.creep_speed_rpm`` move it at creep speed. Refused before the stop
+    (the drive is on), while the drive still has power, and as a repeat."""
+
+
+@dataclass(frozen=True)
 class SensorFault:
     """A sensor fails (``stuck`` at its last value, ``dropout``: no output, ``bias``: adds
     ``value`` in the sensor's unit) or recovers (``none``)."""
@@ -45,8 +54,9 @@ class SensorFault:
     value: float = 0.0
 
 
-Action = Union[BrakeRelease, BrakeFault, SpeedCommand, SensorFault]
-ACTION_TYPES = {cls.__name__: cls for cls in (BrakeRelease, BrakeFault, SpeedCommand, SensorFault)}
+Action = Union[BrakeRelease, BrakeFault, SpeedCommand, DriveTakeover, SensorFault]
+ACTION_TYPES = {cls.__name__: cls for cls in (BrakeRelease, BrakeFault, SpeedCommand,
+                                              DriveTakeover, SensorFault)}
 #: the brake settings a BrakeFault changes (also node parameters and faults: keys)
 BRAKE_FAULT_SETTINGS = tuple(f.name for f in fields(BrakeFault) if f.name != "brake")
 #: what an applied-action record holds besides the action (``applied_actions``)

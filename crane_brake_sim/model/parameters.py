@@ -99,6 +99,12 @@ SCHEMA: dict[str, Field] = {f.key: f for f in [
        required=False, default=0.2),
     _f("drive.brake_speed_rpm", "category 1 stop: the brakes drop when |motor speed| falls to "
        "this, rpm", 0, 3000, required=False, default=20.0),
+    _f("drive.takeover_torque_limit_Nm", "brake-failure takeover (DriveTakeover after a stop): "
+       "the drive's torque limit on the motor shaft while it holds or creeps the load, N m",
+       0, 1e7, gt=True, required=False, default=1200.0),
+    _f("drive.creep_speed_rpm", "brake-failure takeover: the largest |speed command| the "
+       "drive takes while it has taken over (a larger one is refused), motor rpm", 0, 3000,
+       gt=True, required=False, default=70.0),
     # numerics
     _f("simulation.duration_s", "simulated time after the emergency stop (batch), s", 0, 3600, gt=True),
     _f("simulation.pre_stop_s", "steady motion simulated before the stop (batch), s", 0, 3600),
@@ -623,6 +629,8 @@ class Drive:
     decel_rpm_per_s: float
     brake_speed_rpm: float
     torque_ramp_down_s: float
+    takeover_torque_limit_Nm: float
+    creep_speed_rpm: float
 
 
 def drive_settings(config: Config) -> Drive:

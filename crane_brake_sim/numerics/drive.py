@@ -22,7 +22,7 @@ zero, then up), as a drive's ramp generator does; :class:`SpeedReference`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -62,6 +62,8 @@ class DriveLoop:
     integrator: int
     motor_inertia: float
     ramp_down_s: float
+    takeover_torque_limit: float = 0.0  # brake-failure takeover (take_over), drum axis
+    creep_speed_rpm: float = 0.0        # the largest |command| while taken over, motor rpm
 
     @classmethod
     def from_config(cls, config: Config, model) -> "DriveLoop":
@@ -71,7 +73,7 @@ class DriveLoop:
         return cls(kp, ki, d.torque_limit_Nm * ig, d.accel_rpm_per_s * RPM / ig,
                    d.decel_rpm_per_s * RPM / ig, d.brake_speed_rpm * RPM / ig,
                    model.w_index(model.motor), model.iint, float(model.J[model.motor]),
-                   d.torque_ramp_down_s)
+                   d.torque_ramp_down_s, d.takeover_torque_limit_Nm * ig, d.creep_speed_rpm)
 
     def add_loop_rows(self, A: np.ndarray) -> None:
         """The PI loop's state feedback into A (full state): -Kp w_m + I on J2, I' = -Ki w_m."""
@@ -190,6 +192,7 @@ class DriveControl:
         self.model = model
         self.limit_angles = limit_angles
         self.record = record
+        self.taken_over_s: float | None = None  # brake-failure takeover (take_over)
 
     # ---------------------------------------------------------------- torque and forcing
 
@@ -228,7 +231,10 @@ class DriveControl:
         """A speed command at the model time t: the reference ramps to it, or it is ignored
         after a stop (a stop ends the run's motion until a reset)."""
         late_text = f", applied {late * 1e3:.3f} ms late" if late > 0 else ""
-        if stopped:
+        creep = self.creep_refusal(rpm)
+        if creep:
+            return self.record(t, "speed_command", "drive", f"ignored: {creep}{late_text}")
+        if stopped and self.taken_over_s is None:
             return self.record(t, "speed_command", "drive", f"ignored: {rpm:g} rpm after the "
                                f"category {self.stop_category} stop{late_text}")
         if not self.changes_reference(rpm):
@@ -251,6 +257,47 @@ class DriveControl:
             self.pending_commands.pop(0)
             self.command_now(t, rpm, late, stopped)
         return None
+
+    # ---------------------------------------------------------------- brake-failure takeover
+
+    def takeover_refusal(self, stopped: bool) -> str:
+        """Why the drive cannot take over now ("" if it can): it must be off after a stop."""
+        if self.taken_over_s is not None:
+            return f"repeat: the drive took over at t = {self.taken_over_s:.6f} s already"
+        if not stopped:
+            return "the drive is on (running): a takeover acts after a stop"
+        if self.mode != DRIVE_OFF:
+            return (f"the drive is on (category {self.stop_category} stop, power not removed): "
+                    "it holds the load already")
+        return ""
+
+    def creep_refusal(self, rpm: float) -> str:
+        """Why a speed command cannot act while taken over ("" if it can, or not taken over)."""
+        limit = self.loop.creep_speed_rpm
+        if self.taken_over_s is not None and abs(rpm) > limit:
+            return (f"{rpm:g} rpm is beyond the takeover's creep speed "
+                    f"(drive.creep_speed_rpm = {limit:g})")
+        return ""
+
+    def take_over(self, t: float, x: np.ndarray, late_text: str = "") -> Event:
+        """Enable the drive again at t (power off after a stop, brakes failed or lifted): the
+        PI loop with the takeover torque limit, its integrator from zero (the drive does not
+        know the load), the reference from the motor speed (as a drive's flying restart does)
+        ramped to zero at ``drive.decel_rpm_per_s``. Changes x's integrator in place."""
+        loop = self.loop = replace(self.loop, torque_limit=self.loop.takeover_torque_limit)
+        x[loop.integrator] = 0.0
+        self.reference = SpeedReference(t, float(x[loop.motor_w]))
+        self.reference.ramp_to(t, 0.0, loop.accel, loop.decel)
+        self.reference_reached_s = None
+        self.power_off_s = None
+        self.mode = DRIVE_PI
+        self.taken_over_s = t
+        ig = self.model.i_g
+        return self.record(t, "drive_takeover", "drive",
+                           f"drive enabled at {x[loop.motor_w] * ig / RPM:.3f} rpm: holding 0 rpm "
+                           f"by {self.reference.pieces[-1][0]:.6f} s, torque limit "
+                           f"{loop.torque_limit / ig:g} N m" + (f", {late_text}" if late_text
+                                                                else ""))
 
     # ---------------------------------------------------------------- the stop
 

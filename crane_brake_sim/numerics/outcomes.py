@@ -1,14 +1,20 @@
 """The named outcome of a run: what a test of a safety controller asserts on.
 
-Outcomes: ``held``, ``rope_slack``, ``overload``, ``runaway``, ``load_dropped`` ("" while
-undecided). Precedence, in three classes:
+Outcomes: ``held``, ``drive_holding``, ``rope_slack``, ``overload``, ``runaway``,
+``load_dropped`` ("" while undecided). Precedence, in three classes:
 
 1. the loss of the load, ``runaway`` or ``load_dropped``: the first of them wins (a runaway
    that ends with the rope paid out stays ``runaway``, the cause; the drop is still an event);
 2. otherwise a limit exceeded, ``rope_slack`` or ``overload``: the first of them wins;
 3. otherwise ``held`` while the mechanism is held: it goes back to undecided if a brake
    slips again, and any fact of class 1 or 2 overrides it (held with a shaft overloaded on
-   the way is ``overload``).
+   the way is ``overload``); else ``drive_holding`` while the drive, taken over after the
+   stop (brake-failure takeover, numerics/takeover.py), holds the load at zero speed with no
+   brake holding: undecided again when it no longer does.
+
+A drive takeover withdraws a ``runaway`` noted because no working brake was left and the drum
+accelerated downwards (a braking means is back; noted again if the drive cannot hold); a
+runaway noted for overspeed stays (the speed limit was exceeded).
 
 A lasting fact (1, 2) keeps its first instant as ``outcome_time_s``. The definitions and the
 limits they use are in docs/model.md, section 11 (the ``safety.*`` keys).
@@ -21,7 +27,9 @@ import numpy as np
 
 from . import kernels
 
-OUTCOMES = ("held", "rope_slack", "overload", "runaway", "load_dropped")
+OUTCOMES = ("held", "drive_holding", "rope_slack", "overload", "runaway", "load_dropped")
+#: the detail of a runaway for want of braking (a takeover withdraws it; not overspeed)
+NO_BRAKING_RUNAWAY = "no working brake and the drum accelerating downwards"
 _CLASS = {"rope_slack": 1, "overload": 1, "runaway": 2, "load_dropped": 2}  # (held: 0)
 
 
@@ -52,6 +60,7 @@ class OutcomeTracker:
     def __init__(self):
         self.facts: dict[str, tuple[float, str]] = {}  # lasting facts: first (time, why)
         self.held: tuple[float, str] | None = None      # held since (time, why)
+        self.driven: tuple[float, str] | None = None    # the drive holding since (time, why)
 
     @property
     def outcome(self) -> str:
@@ -72,6 +81,8 @@ class OutcomeTracker:
             return (name, *self.facts[name])
         if self.held is not None:
             return ("held", *self.held)
+        if self.driven is not None:
+            return ("drive_holding", *self.driven)
         return ("", None, "")
 
     def note(self, name: str, t: float, detail: str = "") -> bool:
@@ -80,6 +91,9 @@ class OutcomeTracker:
         if name == "held":
             if self.held is None:
                 self.held = (t, detail)
+        elif name == "drive_holding":
+            if self.driven is None:
+                self.driven = (t, detail)
         elif name not in self.facts:
             self.facts[name] = (t, detail)
         return self.outcome != before
@@ -88,6 +102,21 @@ class OutcomeTracker:
         """The mechanism is no longer held; True if the outcome changed."""
         before = self.outcome
         self.held = None
+        return self.outcome != before
+
+    def undriven(self) -> bool:
+        """The drive no longer holds the load; True if the outcome changed."""
+        before = self.outcome
+        self.driven = None
+        return self.outcome != before
+
+    def withdraw_no_braking_runaway(self) -> bool:
+        """A braking means is back (drive takeover): the runaway for want of one is withdrawn
+        (not one for overspeed); True if the outcome changed."""
+        before = self.outcome
+        fact = self.facts.get("runaway")
+        if fact is not None and fact[1].startswith(NO_BRAKING_RUNAWAY):
+            del self.facts["runaway"]
         return self.outcome != before
 
 

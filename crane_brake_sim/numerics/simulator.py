@@ -34,7 +34,8 @@ from typing import Iterable
 
 import numpy as np
 
-from ..model.actions import (Action, BrakeFault, BrakeRelease, SensorFault, SpeedCommand,
+from ..model.actions import (Action, BrakeFault, BrakeRelease, DriveTakeover, SensorFault,
+                             SpeedCommand,
                              action_of_record, action_record, action_to_dict)
 from ..model.parameters import BRAKE_FIELDS, Config, stop_category
 from ..model.telemetry import (BRAKE_FAILED, BRAKE_OPEN, PHASE_BRAKING, PHASE_HELD,
@@ -47,6 +48,7 @@ from .events import STUCK, locate_root
 from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, DRIVE_PI, EV_BRAKE_SPEED,
                     EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveControl, DriveLoop)
 from . import boundary, kernels
+from . import takeover as drive_takeover
 from .modal import _BLOCK, _POLY, ModalSystem
 from .outcomes import (OutcomeTracker, SafetyLimits, first_beyond_limits, steady_overload,
                        watched_lengths)
@@ -218,6 +220,12 @@ class BrakingSimulator:
         return self._outcomes.time_s
 
     @property
+    def drive_holding_since_s(self) -> float | None:
+        """Since when the drive, taken over, holds the load (None: not now; takeover.py)."""
+        driven = self._outcomes.driven
+        return driven[0] if driven is not None and self.outcome == "drive_holding" else None
+
+    @property
     def ended_at_s(self) -> float | None:
         """Where the model ended (the load dropped: later samples repeat that state)."""
         return self._ended_at
@@ -247,6 +255,8 @@ class BrakingSimulator:
           the next drop / lift). brake_linings.py has the details.
         * ``SpeedCommand``: the drive's speed set-point (drive.py): at the model time it
           acts at once and returns its event.
+        * ``DriveTakeover``: the drive enabled again after a stop (takeover.py): at the model
+          time it acts at once (ValueError with the reason where it cannot).
         * ``SensorFault``: not the crane's (TypeError: SensorSet.apply takes it).
 
         Unknown brake names and out-of-range values raise ValueError.
@@ -256,6 +266,8 @@ class BrakingSimulator:
                             "(SensorSet.apply), not the crane model")
         if isinstance(action, SpeedCommand):
             return self._apply_speed_command(action, t_s)
+        if isinstance(action, DriveTakeover):  # brake-failure takeover (takeover.py)
+            return drive_takeover.apply_now_or_later(self, action, t_s)
         if not isinstance(action, (BrakeRelease, BrakeFault)):
             raise TypeError(f"{action!r}: not an action of the crane model (BrakeRelease, "
                             "BrakeFault, SpeedCommand)")
@@ -987,7 +999,10 @@ class BrakingSimulator:
             self._act(t, action, late)
 
     def _act(self, t: float, action: Action, late: str) -> None:
-        """One brake action at the model time t."""
+        """One brake action (or a takeover that waited) at the model time t."""
+        if isinstance(action, DriveTakeover):
+            drive_takeover.act_due(self, t, late)
+            return
         lining = self._lining_named(action.brake)
         changed, effect = act_on_lining(lining, action, t, _time_tolerance(t), self.model.i_g)
         kind = "brake_release" if isinstance(action, BrakeRelease) else "brake_fault"
@@ -1064,7 +1079,8 @@ class BrakingSimulator:
             self._ended_at = t_x
             return
         mdl = self.model
-        if self.drive.mode == DRIVE_OFF and "runaway" not in self._outcomes.facts:
+        if ((self.drive.mode == DRIVE_OFF or drive_takeover.cannot_hold(self.drive))
+                and "runaway" not in self._outcomes.facts):
             wi = mdl.w_index(mdl.drum)
             w0, w1 = plan.x0[wi], self._x[wi]
             if w1 < 0.0 and w1 < w0 and not any(
@@ -1081,7 +1097,10 @@ class BrakingSimulator:
                         return -X[0, wi], -x_dot[k]
                     t_run = plan.t0 + locate_root(w_at, 0.0, t - plan.t0, -w0, -w1)
                 self._note_outcome("runaway", t_run, "no working brake and the drum "
-                                   "accelerating downwards")
+                                   "accelerating downwards" + (
+                                       ", the drive at its takeover torque limit"
+                                       if self.drive.taken_over_s is not None else ""))
+        drive_takeover.judge(self, t)
         self._at_boundary(t)
 
     def _note_outcome(self, name: str, t: float, detail: str) -> None:
@@ -1092,6 +1111,9 @@ class BrakingSimulator:
         """After the model ended (load dropped): samples that repeat the state there."""
         while self._pending_actions and self._pending_actions[0][0] <= t_end:
             t, _, action, late = self._pending_actions.pop(0)  # recorded, nothing to act on
+            if isinstance(action, DriveTakeover):
+                self._record(t, "drive_takeover", "drive", "ignored: the model had ended")
+                continue
             self._record(t, "brake_release" if isinstance(action, BrakeRelease) else "brake_fault",
                          action.brake, action_detail(action, late),
                          {"action": action_to_dict(action), "effect": "the model had ended"})
@@ -1180,6 +1202,8 @@ def simulate(config: Config, duration_s: float | None = None, sample_rate_hz: fl
             if sim.ended_at_s is not None:  # the load dropped: nothing left to compute
                 break
             held_since = sim.held_since_s
+            if held_since is None:  # (or the drive holding it: brake-failure takeover)
+                held_since = sim.drive_holding_since_s
             if held_since is not None and sim.time_s >= held_since + settle_s - time_tolerance(sim.time_s):
                 break
             step = _UNTIL_HELD_STEP_S if held_since is None else held_since + settle_s - sim.time_s

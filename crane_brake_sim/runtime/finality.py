@@ -12,6 +12,10 @@ may read a braking time that is not the run's. The outcome is **final** when:
   brake counts as failed), whatever the outcome's name then is (``held``, or ``overload`` /
   ``rope_slack`` met on the way).
 
+With the drive taken over after a stop (brake-failure takeover, outcome ``drive_holding``),
+*settled* is the drive holding zero speed instead: every sample's motor speed within
+``HOLD_SPEED_TOLERANCE_RPM`` (numerics/takeover.py) for ``settle_s``.
+
 Final means final unless something acts on the crane again: an applied action (a brake
 lifted, a brake fault) starts the settle time again. The stick margin (1 - the largest
 torque / capacity of a stuck brake over the settled window) says how close the holding
@@ -22,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from crane_brake_sim.model.telemetry import BRAKE_FAILED, BRAKE_STUCK, PHASE_HELD
+from crane_brake_sim.numerics.takeover import HOLD_SPEED_TOLERANCE_RPM
 
 DEFAULT_SETTLE_S = 0.5
 LASTING = ("runaway", "load_dropped")
@@ -36,14 +41,17 @@ class FinalityTracker:
         self.final_s: float | None = None       # settled for settle_s at (model time)
         self.peak_ratio = 0.0                   # largest torque / capacity while settled
         self._last_capacity: np.ndarray | None = None
+        self.driven = False                     # settled by the drive holding (takeover)
 
     def restart(self) -> None:
         """An action acted: the run has to settle again."""
         self.since_s = self.final_s = None
         self.peak_ratio = 0.0
 
-    def update(self, tel) -> bool:
-        """Feed published samples (a Telemetry block); True if ``final_s`` was set now."""
+    def update(self, tel, drive_holding: bool = False) -> bool:
+        """Feed published samples (a Telemetry block); True if ``final_s`` was set now.
+        ``drive_holding``: the outcome is ``drive_holding`` (the drive, taken over, holds the
+        load): a sample is settled where the motor is at zero speed."""
         n = len(tel)
         if not n:
             return False
@@ -58,6 +66,12 @@ class FinalityTracker:
         stuck = state == BRAKE_STUCK
         brakes_ok = np.all(stuck | (state == BRAKE_FAILED), axis=1) & np.any(stuck, axis=1)
         settled = (np.asarray(tel.phase) == PHASE_HELD) & brakes_ok & steady_cap
+        if drive_holding:
+            settled = np.abs(np.asarray(tel.motor_speed_rpm)) <= HOLD_SPEED_TOLERANCE_RPM
+        if drive_holding != self.driven:  # (held and driven settle separately)
+            self.driven = drive_holding
+            self.since_s = self.final_s = None
+            self.peak_ratio = 0.0
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(stuck & (cap > 0), torque / np.where(cap > 0, cap, 1.0), 0.0)
         times = np.asarray(tel.time_s, dtype=float)
@@ -82,6 +96,10 @@ class FinalityTracker:
         out: dict[str, object] = {"outcome_final": self.is_final(outcome)}
         if outcome in LASTING:
             out["outcome_final_reason"] = f"{outcome}: the loss of the load is lasting"
+        elif self.final_s is not None and outcome and self.driven:
+            out["outcome_final_reason"] = (
+                f"settled for {self.settle_s:g} s (the drive holding the load at zero speed "
+                f"since t = {self.since_s:.6f} s)")
         elif self.final_s is not None and outcome:
             out["outcome_final_reason"] = (
                 f"settled for {self.settle_s:g} s (every working brake stuck at its full "

@@ -116,7 +116,9 @@ class Publisher:
             if run.finality is not None:
                 # (the next periodic status says when it became final: final_at_s; no status
                 # of its own, the status cadence stays as it was)
-                run.finality.update(part)
+                outcome = next((ev.subject for ev in reversed(now_events)
+                                if ev.kind == "outcome"), run.outcome)
+                run.finality.update(part, drive_holding=outcome == "drive_holding")
         elif now_events:
             run.acc.update(tel.take(slice(0, 0)), now_events)
         for ev in now_events:
