@@ -202,3 +202,20 @@ def test_brake_feedback_contacts_drop_after_the_armature_and_the_switching_delay
         # the armature drops at t_bs (the lining starts to act), the contact 20 ms later
         assert 0.1 + delay + 0.020 - 1e-9 <= first <= 0.1 + delay + 0.020 + 2 * period, i
     assert images[-1][1]["stop_latched"] == 1
+
+
+def test_drive_enable_0_then_1_is_the_brake_failure_takeover_once_per_run():
+    from crane_brake_sim.model.actions import DriveTakeover
+
+    b = Bench(owns="stop,brakes,drive")
+    b.write(stop_channel=1, brake_1_release=1, brake_2_release=1, drive_enable=1,
+            speed_setpoint=736.0, heartbeat=1)
+    b.write(drive_enable=0)
+    assert b.stops() == ["fieldbus_drive_disabled"]
+    b.write(drive_enable=1, speed_setpoint=-50.0)
+    assert b.actions() == [DriveTakeover(), SpeedCommand(-50.0)]
+    b.write(speed_setpoint=0.0)
+    b.write(drive_enable=0)
+    b.write(drive_enable=1)        # no second takeover in the run (nor a second stop)
+    assert b.actions() == [DriveTakeover(), SpeedCommand(-50.0), SpeedCommand(0.0)]
+    assert b.stops() == ["fieldbus_drive_disabled"]

@@ -36,7 +36,7 @@ from typing import Any, Callable
 from crane_brake_sim.fieldbus.contacts import BrakeContacts
 from crane_brake_sim.fieldbus.io_map import (OUTCOMES, PHASES, STOP_SOURCES, Signal, by_name,
                                              owned_parts)
-from crane_brake_sim.model.actions import BrakeRelease, SpeedCommand
+from crane_brake_sim.model.actions import BrakeRelease, DriveTakeover, SpeedCommand
 from crane_brake_sim.model.telemetry import PHASE_NAMES
 from crane_brake_sim.runtime.commands import ApplyAction, EmergencyStop
 
@@ -102,6 +102,7 @@ class _RunState:
     index: int = -1
     stop_sent: bool = False            # the stop channel's stop of this run went out
     drive_stop_sent: bool = False
+    takeover_sent: bool = False        # drive_enable 0 -> 1 after its stop: DriveTakeover
     brakes: dict[str, bool] = field(default_factory=dict)   # release state the model has
     speed_rpm: float = 0.0             # set-point the model has
 
@@ -201,6 +202,13 @@ class FieldbusGateway:
             if not out["drive_enable"] and not run.drive_stop_sent:
                 run.drive_stop_sent = True
                 self._send(EmergencyStop(source=DRIVE_DISABLED_SOURCE))
+            if (out["drive_enable"] and due("drive_enable") and run.drive_stop_sent
+                    and not run.takeover_sent):
+                # the edge 0 -> 1 after the drive-disabled stop: brake-failure takeover (the
+                # drive holds 0 rpm; a set-point up to drive.creep_speed_rpm then acts)
+                run.takeover_sent = True
+                run.speed_rpm = 0.0
+                self._send(ApplyAction(action=DriveTakeover(), source=iface))
             rpm = float(out["speed_setpoint"])
             if out["drive_enable"] and (due("speed_setpoint") or due("drive_enable")) \
                     and rpm != run.speed_rpm:

@@ -178,7 +178,9 @@ def io_map(brake_names: tuple[str, ...] | list[str] = ("brake4", "brake6")) -> l
                "emergency stop channel: 1 = healthy, 0 = stop (category as configured; "
                "safe)", owner="stop"),
         Signal("drive_enable", "out", "Commands", "bool", "", 1, 0, 1, co, 1,
-               "drive enable: 1 = enabled, 0 = power removed (a stop, stop_source 7; safe)",
+               "drive enable: 1 = enabled, 0 = power removed (a stop, stop_source 7; safe); "
+               "0 -> 1 after that: brake-failure takeover (the drive holds the load at 0 "
+               "rpm, speed_setpoint up to drive.creep_speed_rpm)",
                owner="drive"),
         Signal("reset_request", "out", "Commands", "bool", "", 1, 0, 1, co, 2,
                "a rising edge (0 -> 1) starts a new run from steady motion (refused while "

@@ -48,6 +48,10 @@ BRAKE_RELEASE_TOPIC = "brakes/{brake}/release"
 BRAKE_RELEASE_TYPE = "std_msgs/msg/Bool"
 SPEED_COMMAND_TOPIC = "motor/speed_command"
 SPEED_COMMAND_TYPE = "std_msgs/msg/Float64"
+#: brake-failure takeover (std_msgs/Bool, true): the drive enabled again after a stop
+#: (model/actions.py DriveTakeover); false is refused (only a stop switches the drive off)
+DRIVE_TAKEOVER_TOPIC = "motor/drive_takeover"
+DRIVE_TAKEOVER_TYPE = "std_msgs/msg/Bool"
 #: every action that acted on the run (brake release, brake or sensor fault, speed command),
 #: as JSON in a std_msgs/String, stamped at the instant it acted: what ``simulate --from``
 #: applies again

@@ -43,6 +43,7 @@ from crane_brake_sim.model.telemetry import Telemetry
 # CDR encoder of the CLI (crane_brake_sim.recording.cdr); re-exported here for the node.
 from crane_brake_sim.recording.node_interface import (  # noqa: F401
     APPLIED_ACTIONS_TOPIC, BRAKE_RELEASE_TYPE, SPEED_COMMAND_TOPIC, SPEED_COMMAND_TYPE,
+    DRIVE_TAKEOVER_TOPIC, DRIVE_TAKEOVER_TYPE,
     brake_release_topic, EMERGENCY_STOP_TOPIC, EMERGENCY_STOP_TYPE, FRAME_DRIVETRAIN, FRAME_GIRDER, FRAME_HOOK,
     FRAME_LOAD_CELL, HOOK_JOINT, NODE_NAME, SAMPLE_TOPICS, SENSOR_TOPICS, STATUS_TOPIC,
     TELEMETRY_TOPICS, TOPIC_TYPES, format_value as _fmt, sample_stamp_ns, split_stamp,

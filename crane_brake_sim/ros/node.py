@@ -44,7 +44,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from crane_brake_sim.fieldbus.node_hook import FIELDBUS_PARAMETERS, start_gateways
 from crane_brake_sim.model.actions import (BRAKE_FAULT_SETTINGS, BrakeFault, BrakeRelease,
-                                           SpeedCommand)
+                                           DriveTakeover, SpeedCommand)
 from crane_brake_sim.foxglove.parameters import ENABLED as FOXGLOVE_ENABLED
 from crane_brake_sim.foxglove.parameters import FOXGLOVE_PARAMETERS
 from crane_brake_sim.model.parameters import (Config, ConfigError, brake_setting,
@@ -192,9 +192,11 @@ class BrakeSimNode(Node):
             lambda msg: self._on_action(SpeedCommand(float(msg.data)),
                                         topic=M.SPEED_COMMAND_TOPIC), COMMAND_QOS))
         self._command_subs.append(self.create_subscription(
+            Bool, M.DRIVE_TAKEOVER_TOPIC, self._on_drive_takeover_msg, COMMAND_QOS))
+        self._command_subs.append(self.create_subscription(
             String, SENSOR_FAULT_TOPIC, self._on_sensor_fault_msg, COMMAND_QOS))
         for topic in [M.brake_release_topic(b.name) for b in config.brakes] + [
-                M.SPEED_COMMAND_TOPIC, SENSOR_FAULT_TOPIC]:
+                M.SPEED_COMMAND_TOPIC, M.DRIVE_TAKEOVER_TOPIC, SENSOR_FAULT_TOPIC]:
             self.received[topic] = 0
         self._service_handles = [
             self.create_service(Trigger, "trigger_emergency_stop", self._on_trigger_service,
@@ -438,6 +440,17 @@ class BrakeSimNode(Node):
         if topic:
             self.received[topic] = self.received.get(topic, 0) + 1
         self.queue.put(ApplyAction(action=action, source=source))
+
+    def _on_drive_takeover_msg(self, msg: Bool) -> None:
+        """``motor/drive_takeover``: true enables the drive after a stop (DriveTakeover); false
+        is refused (only a stop switches the drive off)."""
+        if msg.data:
+            self._on_action(DriveTakeover(), topic=M.DRIVE_TAKEOVER_TOPIC)
+            return
+        self.received[M.DRIVE_TAKEOVER_TOPIC] += 1
+        reason = "drive_takeover false refused: only a stop switches the drive off"
+        self._log.warning(reason)
+        self.loop.note_refused(reason)
 
     def _on_sensor_fault_msg(self, msg: String) -> None:
         """``sensor_fault``: JSON ``{"sensor": ..., "mode": ..., "value": ...}`` (a live

@@ -484,6 +484,15 @@ class CraneSim:
         self._publish(self._command_publisher(M.SPEED_COMMAND_TOPIC, Float64),
                       Float64(data=float(rpm)))
 
+    def drive_takeover(self) -> None:
+        """``motor/drive_takeover`` (brake-failure takeover): after a stop the drive is enabled
+        again, holds the load at zero speed (outcome ``drive_holding``) and takes speed
+        commands up to ``drive.creep_speed_rpm``; acts at the start of the next step. Refused
+        before the stop, while the drive still has power, and as a repeat."""
+        from std_msgs.msg import Bool
+
+        self._publish(self._command_publisher(M.DRIVE_TAKEOVER_TOPIC, Bool), Bool(data=True))
+
     def sensor_fault(self, sensor: str, mode: str, value: float = 0.0) -> None:
         """A live sensor fault (``sensor_fault``): ``mode`` stuck, dropout, bias (``value``
         in the sensor's unit) or none (recovered), from the next step's first sample on."""
