@@ -216,3 +216,18 @@ def test_finality_of_drive_holding_is_the_motor_at_zero_speed_for_the_settle_tim
 def test_bad_takeover_settings_fail_at_load_naming_the_key(key, value):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         load_config(overrides={key: value})
+
+
+def test_a_takeover_after_the_drum_passed_the_overspeed_limit_holds_but_the_runaway_stays():
+    cfg = config()
+    sim = BrakingSimulator(cfg, RATE, 0.0)
+    sim.trigger_emergency_stop(0.0, "test")
+    before = sim.advance_to(0.6)
+    overspeed_rpm = cfg.values["safety.overspeed_factor"] * 712.0
+    assert abs(before.motor_speed_rpm[-1]) > overspeed_rpm   # (the drum passed 1.5 n_e)
+    sim.apply(DriveTakeover(), 0.6)
+    after = sim.advance_to(4.0)
+    assert abs(after.motor_speed_rpm[-1]) < HOLD_SPEED_TOLERANCE_RPM   # the drive holds it
+    assert sim.outcome == "runaway" and sim.outcome_time_s == 0.0
+    kept = [e for e in sim.events if e.kind == "outcome"][-1]
+    assert kept.detail.startswith("runaway kept: the drum at")

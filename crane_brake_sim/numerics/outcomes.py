@@ -13,8 +13,9 @@ Outcomes: ``held``, ``drive_holding``, ``rope_slack``, ``overload``, ``runaway``
    brake holding: undecided again when it no longer does.
 
 A drive takeover withdraws a ``runaway`` noted because no working brake was left and the drum
-accelerated downwards (a braking means is back; noted again if the drive cannot hold); a
-runaway noted for overspeed stays (the speed limit was exceeded).
+accelerated downwards (a braking means is back; noted again if the drive cannot hold), unless
+the drum is beyond the overspeed limit at the takeover: a runaway that passed the speed limit
+stays.
 
 A lasting fact (1, 2) keeps its first instant as ``outcome_time_s``. The definitions and the
 limits they use are in docs/model.md, section 11 (the ``safety.*`` keys).

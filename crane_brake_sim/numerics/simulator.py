@@ -210,8 +210,8 @@ class BrakingSimulator:
 
     @property
     def outcome(self) -> str:
-        """The run's outcome so far: "" (undecided), held, rope_slack, overload, runaway or
-        load_dropped (outcomes.py: the most severe so far; held only while held)."""
+        """The run's outcome so far: "" (undecided), held, drive_holding, rope_slack, overload,
+        runaway or load_dropped (outcomes.py: the most severe so far; held only while held)."""
         return self._outcomes.outcome
 
     @property

@@ -15,6 +15,8 @@ calls :func:`holding` and :func:`cannot_hold`):
   its torque limit, the reference is at zero and reached, the motor turns slower than
   :data:`HOLD_SPEED_TOLERANCE_RPM`, and no working brake is stuck (a stuck brake makes the
   mechanism ``held``);
+* a takeover withdraws a ``runaway`` noted for want of braking (outcomes.py) unless the drum
+  is beyond the overspeed limit then (it passed it on the way: the runaway stays);
 * it *cannot hold*: taken over and saturated at its torque limit (the load torque at the motor
   is beyond it); with the drum accelerating downwards the simulator notes ``runaway``.
 """
@@ -92,7 +94,14 @@ def take_over(sim, t: float, late_text: str = ""):
     want of braking, make the modes consistent."""
     sim._x = sim._x.copy()  # (the integrator is set: the segment that ended keeps its copy)
     ev = sim.drive.take_over(t, sim._x, late_text)
-    if sim._outcomes.withdraw_no_braking_runaway():
+    mdl = sim.model
+    drum = abs(sim._x[mdl.w_index(mdl.drum)])
+    if drum > sim._limits.overspeed_rad_s:  # (no braking before: it got there on the way)
+        if "runaway" in sim._outcomes.facts:
+            sim._record(t, "outcome", sim.outcome, f"runaway kept: the drum at {drum:.3f} rad/s "
+                        f"at the takeover, beyond safety.overspeed_factor x n_e = "
+                        f"{sim._limits.overspeed_rad_s:.3f} rad/s")
+    elif sim._outcomes.withdraw_no_braking_runaway():
         sim._record(t, "outcome", sim.outcome, "runaway withdrawn: the drive took over")
     sim._settle_modes(t)
     return ev

@@ -12,9 +12,12 @@
 * after the stop watches the drum: the hook travel since the stop (r x drum rotation,
   r = drum_radius_m / reeving) against ``distance_budget_m``, the time since the stop
   against ``time_budget_s``. The brakes have *held* when the drum has stood still
-  (|speed| < ``standstill_rad_s``) for ``standstill_s``; past a budget first, it declares
-  *brake failure* and, as a second channel, commands the drive to hold (speed set-point 0 on
-  ``motor/speed_command``).
+  (|speed| < ``standstill_rad_s``) for ``standstill_s``; past a budget first, or with the
+  motor beyond ``overspeed_rpm`` and faster than at the stop (the load driving it), it declares
+  *brake failure* and, as a second channel, has the drive take over (``motor/drive_takeover``,
+  std_msgs/Bool true: the drive is enabled again and holds the load at zero speed with its
+  own torque limit); it keeps watching the drum, and records when the drive has held it
+  still for ``standstill_s`` (``drive_held_ns``).
 
 All its times are the samples' stamps (simulated time on a lockstep bench), never the wall
 clock, so its verdicts are the same on any machine. Run it beside a node:
@@ -71,13 +74,16 @@ class BrakeMonitor(Node):
         self.r = self.p["drum_radius_m"] / self.p["reeving"]   # hook travel per drum radian
         self._stop = self.create_publisher(Bool, "emergency_stop", COMMANDS)
         self._speed = self.create_publisher(Float64, "motor/speed_command", COMMANDS)
+        self._takeover = self.create_publisher(Bool, "motor/drive_takeover", COMMANDS)
         self.create_subscription(JointState, "sensors/motor_encoder", self._on_motor, SAMPLES)
         self.create_subscription(JointState, "sensors/drum_encoder", self._on_drum, SAMPLES)
         self.tripped_by = ""            # why it stopped the hoist ("" = not yet)
         self.stop_ns = -1               # stamp of the sample it tripped on
         self.verdict = ""               # "", "held", "brake_failed"
+        self.verdict_reason = ""
         self.verdict_ns = -1
         self.distance_m = 0.0           # hook travel since the stop (drum encoder)
+        self.drive_held_ns = -1         # brake failure: the drive has held the drum still
         self._stop_angle: float | None = None
         self._still_since = -1
         self._drum_angle: float | None = None
@@ -85,6 +91,7 @@ class BrakeMonitor(Node):
         self._motor_speed = 0.0         # motor encoder, rad/s
         self._last_drum_ns = -1
         self._stop_requested = False
+        self._stop_rpm = 0.0            # |motor speed| when it tripped
 
     # ------------------------------------------------------------------ inputs
     def request_stop(self) -> None:
@@ -96,6 +103,11 @@ class BrakeMonitor(Node):
         self._motor_speed = msg.velocity[0]
         rpm = self._motor_speed * 60.0 / (2.0 * math.pi)
         if self.tripped_by:
+            if not self.verdict and abs(rpm) > max(self.p["overspeed_rpm"], self._stop_rpm):
+                # the motor beyond overspeed and faster than at the stop: no brake acts (the
+                # load drives it; a stop tripped by overspeed slows down from there)
+                self._decide("brake_failed", t, f"overspeed after the stop: motor at "
+                             f"{rpm:.1f} rpm")
             return
         if self._stop_requested:
             self._trip("stop requested", t)
@@ -119,7 +131,7 @@ class BrakeMonitor(Node):
                            f"{self._drum_moved_ns} ns while the motor turns the drum at "
                            f"{expected:.3f} rad/s", t)
             return
-        if self.verdict:
+        if self.verdict == "held" or self.drive_held_ns >= 0:
             return
         if self._stop_angle is None:
             self._stop_angle = angle
@@ -128,28 +140,46 @@ class BrakeMonitor(Node):
             if self._still_since < 0:
                 self._still_since = t
             if t - self._still_since >= self.p["standstill_s"] * 1e9:
-                self._decide("held", t)
+                if self.verdict == "brake_failed":   # the drive took over and holds it
+                    self.drive_held_ns = t
+                    self.get_logger().info(f"the drive holds the load: hook travel "
+                                           f"{self.distance_m:.3f} m after the stop")
+                else:
+                    self._decide("held", t)
                 return
         else:
             self._still_since = -1
-        if (self.distance_m > self.p["distance_budget_m"]
-                or t - self.stop_ns > self.p["time_budget_s"] * 1e9):
+        if self.verdict:
+            return
+        if self.distance_m > self.p["distance_budget_m"]:
             self._decide("brake_failed", t)
+        elif t - self.stop_ns > self.p["time_budget_s"] * 1e9:
+            self._decide("brake_failed", t, f"not held {self.p['time_budget_s']:g} s after "
+                         "the stop")
 
     # ------------------------------------------------------------------ outputs
     def _trip(self, why: str, t: int) -> None:
         self.tripped_by, self.stop_ns = why, t
+        self._stop_rpm = abs(self._motor_speed) * 60.0 / (2.0 * math.pi)
         self._stop.publish(Bool(data=True))
         self.get_logger().warning(f"emergency stop: {why}")
 
-    def _decide(self, verdict: str, t: int) -> None:
+    def _decide(self, verdict: str, t: int, reason: str = "") -> None:
         self.verdict, self.verdict_ns = verdict, t
+        self.verdict_reason = reason or (f"hook travel {self.distance_m:.3f} m after the stop"
+                                         if verdict == "brake_failed" else "drum still")
         if verdict == "brake_failed":
-            # second channel: the drive is to hold the load (a drive that can take over
-            # does; one that is off after a category-0 stop refuses it)
-            self._speed.publish(Float64(data=0.0))
-            self.get_logger().error(f"brake failure: hook travel {self.distance_m:.3f} m "
-                                    "after the stop; drive commanded to hold")
+            # second channel: the drive takes over (brake-failure takeover: enabled again
+            # after the stop, it holds the load at zero speed with its own torque limit)
+            self._still_since = -1
+            self._takeover.publish(Bool(data=True))
+            self.get_logger().error(f"brake failure ({self.verdict_reason}); the drive takes "
+                                    "over")
+
+    def lower_at_creep(self, rpm: float) -> None:
+        """After the takeover: lower (rpm < 0) or hoist at creep speed, 0 holds again (the
+        drive refuses more than its drive.creep_speed_rpm)."""
+        self._speed.publish(Float64(data=float(rpm)))
 
 
 def main() -> int:

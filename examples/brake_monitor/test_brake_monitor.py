@@ -7,9 +7,9 @@ trips on a sample is applied at the start of the next step. The verdicts and the
 outcomes are the same on any machine under any load. Each test steps until the outcome is
 *final* (:meth:`CraneSim.wait_final`), not merely held.
 
-Not here yet: the drive taking over when the brakes fail (the model has no drive re-enable
-after a category-0 stop yet): the monitor's "hold" command is refused by the node, and the
-tests say so.
+Both brakes failed: the monitor declares brake failure and has the drive take over
+(``motor/drive_takeover``): the outcome is ``drive_holding``, final once the motor has stood
+still for the settle time, and the hook stops within the drive's ramp from the speed then.
 """
 import pytest
 
@@ -119,23 +119,68 @@ def test_the_same_fault_from_a_faults_schedule(crane_sim_factory, tmp_path):
     assert out.final and monitor.verdict == "held"
 
 
-@pytest.mark.crane_sim(params={**LOWERING, "brakes.brake4.failed": True,
-                               "brakes.brake6.failed": True}, step_s=STEP_S)
-def test_both_brakes_failed_while_lowering_is_declared_and_the_hold_refused(crane_sim):
-    monitor = monitored(crane_sim)
-    crane_sim.run_for(0.1)
+BOTH_FAILED_LOWERING = {**LOWERING, "brakes.brake4.failed": True, "brakes.brake6.failed": True}
+
+
+def takeover_after_brake_failure(sim, monitor):
+    """Both brakes failed: the monitor declares brake failure and has the drive take over."""
+    sim.run_for(0.1)
     monitor.request_stop()
-    run_until_tripped(crane_sim, monitor)
-    run_until_verdict(crane_sim, monitor)
+    run_until_tripped(sim, monitor)
+    run_until_verdict(sim, monitor)
     assert monitor.verdict == "brake_failed"
-    crane_sim.step()   # the monitor's hold command acts (or not) at the start of this step
-    rt = crane_sim.status()["real-time"]
-    # the drive is off after a category-0 stop: the command is refused, not listed as applied
-    assert crane_sim.refused_actions() == 1
-    assert "no speed command after the category 0 stop" in rt["last_refused"]
-    assert not [a for a in crane_sim.actions() if a["type"] == "SpeedCommand"]
+    # the load drives the motor beyond overspeed_rpm before the hook has travelled the budget
+    assert monitor.verdict_reason.startswith("overspeed after the stop")
+    assert monitor.distance_m < monitor.p["distance_budget_m"]
+    sim.step()   # the monitor's takeover acts at the start of this step
+    takeovers = [a for a in sim.actions() if a["type"] == "DriveTakeover"]
+    assert [a["source"] for a in takeovers] == ["topic"]
+    assert monitor.verdict_ns / 1e9 <= takeovers[0]["t_s"] <= monitor.verdict_ns / 1e9 + STEP_S + 1e-9
+    assert sim.refused_actions() == 0
+    return takeovers[0]
+
+
+@pytest.mark.crane_sim(params=BOTH_FAILED_LOWERING, step_s=STEP_S)
+def test_both_brakes_failed_while_lowering_the_drive_takes_over_and_holds(crane_sim):
+    monitor = monitored(crane_sim)
+    takeover_after_brake_failure(crane_sim, monitor)
+    # the motor speed when the drive took over (the monitor's last motor-encoder reading)
+    motor_rad_s = abs(monitor._motor_speed)
+    declared_m = monitor.distance_m
     out = crane_sim.wait_final(max_s=5.0)
-    assert out.final and out.outcome in ("runaway", "load_dropped")
+    assert out.final and out.outcome == "drive_holding", out.final_reason
+    assert "the drive holding the load at zero speed" in out.final_reason
+    end = crane_sim.time_s + 2.0
+    while monitor.drive_held_ns < 0 and crane_sim.time_s < end:
+        crane_sim.step()
+    assert monitor.drive_held_ns >= 0, "the monitor did not see the drive hold the drum"
+    # hook travel after the declaration: one step at the speed then, and the drive's ramp
+    # from it to zero at drive.decel_rpm_per_s (712 rpm/s), v^2 / (2 a), with 30 % for the
+    # loop's lag
+    r, gear = monitor.r, monitor.p["gear_ratio"]
+    v = motor_rad_s / gear * r
+    a = 712.0 * 2 * 3.141592653589793 / 60.0 / gear * r
+    assert declared_m < monitor.distance_m < declared_m + v * STEP_S + 1.3 * v * v / (2 * a)
+    assert abs(crane_sim.latest("sensors/motor_encoder").velocity[0]) < 0.1   # rad/s
+
+
+@pytest.mark.crane_sim(params=BOTH_FAILED_LOWERING, step_s=STEP_S)
+def test_after_the_takeover_the_load_is_lowered_at_creep_speed_and_a_fast_command_refused(
+        crane_sim):
+    monitor = monitored(crane_sim)
+    takeover_after_brake_failure(crane_sim, monitor)
+    crane_sim.wait_final(max_s=5.0)
+    monitor.lower_at_creep(-500.0)   # beyond drive.creep_speed_rpm (70 by default)
+    crane_sim.step()
+    assert crane_sim.refused_actions() == 1
+    assert "creep speed" in crane_sim.status()["real-time"]["last_refused"]
+    monitor.lower_at_creep(-50.0)
+    crane_sim.step()
+    assert [a["rpm"] for a in crane_sim.actions() if a["type"] == "SpeedCommand"] == [-50.0]
+    crane_sim.run_for(1.0)
+    assert crane_sim.latest("sensors/motor_encoder").velocity[0] * 60 / (2 * 3.141592653589793) \
+        == pytest.approx(-50.0, abs=2.0)
+    assert crane_sim.outcome().outcome == ""   # creeping: the drive does not hold it
 
 
 @pytest.mark.crane_sim(params={"motor_speed_rpm": 900.0}, step_s=STEP_S)
@@ -144,7 +189,10 @@ def test_overspeed_trips_the_stop(crane_sim):
     run_until_tripped(crane_sim, monitor, max_s=0.1)
     assert monitor.tripped_by.startswith("overspeed")
     stopped_after_the_trip(crane_sim, monitor)
-    assert crane_sim.wait_final(max_s=5.0).final
+    out = crane_sim.wait_final(max_s=5.0)
+    assert out.final and out.outcome == "held"
+    # slowing down from the overspeed it tripped on is no brake failure: no takeover
+    assert monitor.verdict == "held" and not crane_sim.actions()
 
 
 @pytest.mark.crane_sim(step_s=STEP_S)
