@@ -236,3 +236,43 @@ def test_a_runaway_is_a_named_outcome_and_the_node_goes_on(tmp_path):
         path = rt["mcap_file"]
     meta = read_run(path).metadata
     assert meta.run_extra.get("outcome") == "runaway"
+
+
+def test_drive_takeover_through_the_node_is_refused_applied_recorded_and_replayed(tmp_path):
+    """Both brakes failed while lowering: the takeover is refused before the stop, applied
+    after it (outcome drive_holding, final), refused as a repeat, a set-point beyond the creep
+    speed refused; the recorded run is the batch model's and ``simulate --from`` re-runs it."""
+    from crane_brake_sim.model.actions import DriveTakeover
+
+    params = {"motor_speed_rpm": -712.0, "brakes.brake4.failed": True,
+              "brakes.brake6.failed": True}
+    with CraneSim(tmp_path, params, step_s=0.005) as sim:
+        sim.run_for(0.05)
+        sim.drive_takeover()
+        sim.step()
+        assert sim.refused_actions() == 1
+        assert "the drive is on (running)" in sim.status()["real-time"]["last_refused"]
+        sim.stop()
+        sim.run_for(0.1)
+        sim.drive_takeover()
+        sim.step()
+        assert sim.applied_actions() == 1
+        assert "DriveTakeover" in sim.status()["real-time"]["last_action"]
+        sim.drive_takeover()
+        sim.speed_command(-500.0)
+        sim.step()
+        assert sim.refused_actions() == 3
+        out = sim.wait_final(max_s=6.0)
+        assert out.final and out.outcome == "drive_holding", out.final_reason
+        path = sim.status()["real-time"]["mcap_file"]
+    rec = read_run(path)
+    [action] = rec.actions
+    assert action["type"] == "DriveTakeover" and action["source"] == "topic"
+    cfg = load_config(overrides=params)
+    tel, model = _batch(cfg, [(rec.stop_time_s, "stop"), (action["t_s"], DriveTakeover())],
+                        float(rec.time_s[-1]))
+    assert model.outcome == "drive_holding"
+    k = np.rint(rec.time_s * RATE_HZ).astype(int)
+    assert np.max(np.abs(rec.shaft_torque_Nm - tel.shaft_torque_Nm[k])) < 1e-6
+    res = _replay(path)
+    assert res.returncode == 0, res.stdout + res.stderr
