@@ -231,3 +231,11 @@ def test_a_takeover_after_the_drum_passed_the_overspeed_limit_holds_but_the_runa
     assert sim.outcome == "runaway" and sim.outcome_time_s == 0.0
     kept = [e for e in sim.events if e.kind == "outcome"][-1]
     assert kept.detail.startswith("runaway kept: the drum at")
+
+
+def test_no_stick_margin_while_the_drive_holds():
+    sim, _, blocks = taken_over(config(), 4.0)
+    tracker = FinalityTracker(settle_s=0.5)
+    tracker.update(blocks[1], drive_holding=True)
+    assert "settled_since_s" in tracker.status("drive_holding")
+    assert "stick_margin" not in tracker.status("drive_holding")

@@ -112,7 +112,8 @@ class FinalityTracker:
             out["outcome_final_reason"] = "provisional: not settled"
         if self.since_s is not None:
             out["settled_since_s"] = self.since_s
-            out["stick_margin"] = 1.0 - self.peak_ratio
+            if not self.driven:  # (a margin of the holding brakes: none hold then)
+                out["stick_margin"] = 1.0 - self.peak_ratio
         if self.final_s is not None:
             out["final_at_s"] = self.final_s
         return out

@@ -10,9 +10,10 @@ the speed set-point too). Safety functions:
 * hoist limit trip: the hook above ``hoist_limit_mm``;
 * brake monitor: once every brake's feedback contact reports "dropped", the drum encoder
   must stop within ``brake_budget_s``; a drum still turning after that is a brake failure
-  (``brake_failure``), and the PLC asks the drive to hold (drive enable 1, set-point 0).
-  In the model a category 0 stop removes the drive for the rest of the run, so the hold is
-  recorded (``applied_actions``) and changes nothing: the outcome shows what the brakes did.
+  (``brake_failure``), and, where it owns the drive, the PLC has the drive take over: drive
+  enable 0 for one scan, then 1 with set-point 0 (the gateway's brake-failure takeover: the
+  edge 0 -> 1 after the stop enables the drive again, which holds the load at zero speed;
+  docs/fieldbus.md).
 
 A trip opens the stop channel (0) and latches until :meth:`SoftPlc.acknowledge`. Timers use
 the node's ``sim_time`` (in lockstep the whole cycle is then deterministic). Run it beside a
@@ -90,6 +91,7 @@ class SoftPlc:
     last: Inputs | None = None
     _heartbeat: int = 0
     _dropped_since_ms: int | None = None
+    _takeover_written: bool = False    # brake failure: drive enable 0 written (then 1)
     log: list[str] = field(default_factory=list)
 
     def read(self) -> Inputs:
@@ -125,11 +127,15 @@ class SoftPlc:
 
     def write(self) -> None:
         self._heartbeat = (self._heartbeat + 1) & 0xFFFF
-        coils = [not self.tripped_by, True]                 # stop channel, drive enable
+        # stop channel, drive enable (brake failure: 0 for one scan, then 1: the takeover)
+        enable = not (self.owns_drive and self.brake_failure and not self._takeover_written)
+        if self.owns_drive and self.brake_failure and not enable:
+            self._takeover_written = True
+        coils = [not self.tripped_by, enable]
         self._ok(self.client.write_coils(0, coils, device_id=self.unit))
         regs = [self._heartbeat]
         if self.owns_drive and self.brake_failure:
-            regs.append(0)                                  # drive hold: set-point 0
+            regs.append(0)                                  # taken over: hold, set-point 0
         self._ok(self.client.write_registers(0, regs, device_id=self.unit))
 
     @staticmethod
@@ -150,6 +156,7 @@ class SoftPlc:
         """The operator's reset of a trip (the crane then needs a reset of the run too)."""
         self.tripped_by = ""
         self.brake_failure = False
+        self._takeover_written = False
 
     def run(self, stop: threading.Event, period_s: float = 0.01) -> None:
         """Scan every ``period_s`` on the steady clock until ``stop`` is set."""

@@ -121,3 +121,25 @@ def test_soft_plc_at_real_time_in_sim_mode(tmp_path):
         rc = node.stop()
         domain.release()
     assert rc == 0, node.log()
+
+
+@pytest.mark.crane_sim(params={**GATEWAY, "fieldbus.owns": "stop,brakes,drive",
+                               "rope_length_m": 30.0, "brakes.brake4.failed": True,
+                               "brakes.brake6.failed": True}, step_s=0.01)
+def test_brake_failure_the_plc_has_the_drive_take_over(crane_sim):
+    sim = crane_sim
+    plc = _plc(sim, brake_budget_s=0.2, owns_drive=True)
+    plc.hoist_limit_mm = plc.read().hook_mm + 20
+    assert _scan_until(sim, plc, lambda: plc.tripped_by, max_s=10.0)
+    assert _scan_until(sim, plc, lambda: plc.brake_failure, max_s=5.0)
+    # drive enable 0 for one scan, then 1: the gateway's takeover edge
+    assert _scan_until(sim, plc, lambda: any(a["type"] == "DriveTakeover"
+                                             for a in sim.actions()), max_s=1.0)
+    [takeover] = [a for a in sim.actions() if a["type"] == "DriveTakeover"]
+    assert takeover["source"] == "modbus"
+    assert _scan_until(sim, plc, lambda: sim.outcome().final, max_s=5.0)
+    out = sim.outcome()
+    assert out.outcome == "drive_holding", out.final_reason
+    assert "the drive holding the load at zero speed" in out.final_reason
+    assert abs(plc.last.motor_rpm) < 1.0 and out.refused_actions == 0
+    plc.client.close()
