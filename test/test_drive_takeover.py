@@ -20,6 +20,7 @@ from crane_brake_sim.model.actions import (DriveTakeover, SpeedCommand,  # noqa:
                                            action_from_dict, action_of_record, action_record,
                                            action_to_dict)
 from crane_brake_sim.model.parameters import ConfigError, load_config  # noqa: E402
+from crane_brake_sim.numerics import kernels  # noqa: E402
 from crane_brake_sim.numerics.simulator import BrakingSimulator, simulate  # noqa: E402
 from crane_brake_sim.numerics.takeover import HOLD_SPEED_TOLERANCE_RPM  # noqa: E402
 from crane_brake_sim.runtime.finality import FinalityTracker  # noqa: E402
@@ -239,3 +240,22 @@ def test_no_stick_margin_while_the_drive_holds():
     tracker.update(blocks[1], drive_holding=True)
     assert "settled_since_s" in tracker.status("drive_holding")
     assert "stick_margin" not in tracker.status("drive_holding")
+
+
+@pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
+def test_the_compiled_kernels_give_the_numpy_takeover_to_round_off():
+    runs = []
+    for compiled in (True, False):
+        previous = kernels.set_enabled(compiled)
+        try:
+            runs.append(simulate(config(), duration_s=3.0,
+                                 actions=[(TAKEOVER_S, DriveTakeover())]))
+        finally:
+            kernels.set_enabled(previous)
+    fast, slow = runs
+    assert [(e.kind, e.subject) for e in fast.events] == [(e.kind, e.subject) for e in slow.events]
+    np.testing.assert_allclose([e.time_s for e in fast.events], [e.time_s for e in slow.events],
+                               rtol=0, atol=1e-10)
+    for name in ("motor_speed_rpm", "shaft_torque_Nm", "rope_force_N", "hook_position_m"):
+        x, y = getattr(fast.telemetry, name), getattr(slow.telemetry, name)
+        assert np.all(np.abs(x - y) <= 1e-9 * np.maximum(np.abs(y).max(axis=0), 1e-6)), name

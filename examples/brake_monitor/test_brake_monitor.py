@@ -135,7 +135,8 @@ def takeover_after_brake_failure(sim, monitor):
     sim.step()   # the monitor's takeover acts at the start of this step
     takeovers = [a for a in sim.actions() if a["type"] == "DriveTakeover"]
     assert [a["source"] for a in takeovers] == ["topic"]
-    assert monitor.verdict_ns / 1e9 <= takeovers[0]["t_s"] <= monitor.verdict_ns / 1e9 + STEP_S + 1e-9
+    verdict_s = monitor.verdict_ns / 1e9
+    assert verdict_s <= takeovers[0]["t_s"] <= verdict_s + STEP_S + 1e-9
     assert sim.refused_actions() == 0
     return takeovers[0]
 
