@@ -193,6 +193,7 @@ class DriveControl:
         self.limit_angles = limit_angles
         self.record = record
         self.taken_over_s: float | None = None  # brake-failure takeover (take_over)
+        self.next_judge_s: float | None = None  # taken over: a segment ends here (takeover.py)
 
     # ---------------------------------------------------------------- torque and forcing
 
@@ -430,6 +431,8 @@ class DriveControl:
     def times(self, pending_stop_s: float | None) -> list:
         """The instants the drive acts at (a stop, a command, power removal, a ramp end)."""
         times = [c[0] for c in self.pending_commands]
+        if self.next_judge_s is not None:
+            times.append(self.next_judge_s)
         if pending_stop_s is not None:
             times.append(pending_stop_s)
         if self.power_off_s is not None:

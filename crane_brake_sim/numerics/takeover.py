@@ -8,8 +8,8 @@ PI speed loop of docs/model.md section 7 with the torque limit
 speed ramped to zero at ``drive.decel_rpm_per_s``. Speed commands up to
 ``drive.creep_speed_rpm`` then move the load at creep speed.
 
-What this module judges, from the model's state at the end of each segment (the simulator
-calls :func:`holding` and :func:`cannot_hold`):
+What this module judges, from the model's state at the end of each segment (while taken over
+a segment ends at least every :data:`JUDGE_STEP_S`; the simulator calls :func:`judge`):
 
 * the drive *holds* the load (outcome ``drive_holding``): it has taken over, its loop is within
   its torque limit, the reference is at zero and reached, the motor turns slower than
@@ -31,6 +31,9 @@ from .tolerances import time_tolerance
 #: |motor speed| below which the drive counts as at zero speed, motor rpm (the PI loop's
 #: residual after its ramp settles is far below this; a creeping load is far above it)
 HOLD_SPEED_TOLERANCE_RPM = 1.0
+#: while taken over, a segment ends at least this often (s) so that drive_holding is judged
+#: within this of its instant (a segment boundary keeps the exact solution)
+JUDGE_STEP_S = 0.01
 
 
 def holding(drive, x: np.ndarray, t: float, tol: float, brake_stuck: bool) -> bool:
@@ -94,6 +97,7 @@ def take_over(sim, t: float, late_text: str = ""):
     want of braking, make the modes consistent."""
     sim._x = sim._x.copy()  # (the integrator is set: the segment that ended keeps its copy)
     ev = sim.drive.take_over(t, sim._x, late_text)
+    sim.drive.next_judge_s = t + JUDGE_STEP_S
     mdl = sim.model
     drum = abs(sim._x[mdl.w_index(mdl.drum)])
     if drum > sim._limits.overspeed_rad_s:  # (no braking before: it got there on the way)
@@ -113,6 +117,7 @@ def judge(sim, t: float) -> None:
     drive = sim.drive
     if drive.taken_over_s is None:
         return
+    drive.next_judge_s = t + JUDGE_STEP_S
     working = [ln.body for ln in sim._linings if not ln.released and ln.body in
                sim._brake_of_body]
     brake_stuck = any(sim._state.get(b) == STUCK for b in working)
