@@ -19,6 +19,7 @@ from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
 
 from crane_brake_sim.foxglove import commands as C
+from crane_brake_sim.model.actions import DriveTakeover
 from crane_brake_sim.recording import run_metadata as run_meta
 from crane_brake_sim.recording.mcap_ros2 import message_definition
 from crane_brake_sim.ros import messages as M
@@ -73,8 +74,14 @@ def test_client_messages_decode_and_refuse():
             C.decode_bool(enc, data)
     with pytest.raises(C.Refused):
         C.decode_float64("json", b'{"data": NaN}')
-    table = C.targets(STOP, {"brake4": RELEASE4}, "/crane/motor/speed_command")
+    table = C.targets(STOP, {"brake4": RELEASE4}, "/crane/motor/speed_command",
+                      "/crane/motor/drive_takeover")
     assert C.check_advertised(table, STOP, "cdr", "std_msgs/Bool").type_name == C.BOOL
+    takeover = C.check_advertised(table, "/crane/motor/drive_takeover", "json", "std_msgs/Bool")
+    cmd = takeover.command("cdr", C.bool_cdr(True))
+    assert cmd.action == DriveTakeover() and cmd.source == "foxglove"
+    with pytest.raises(C.Refused, match="only a stop switches the drive off"):
+        takeover.command("json", b'{"data": false}')
     for topic, enc, schema in ((STOP, "protobuf", ""), (STOP, "cdr", "std_msgs/msg/String"),
                                ("/crane/status", "cdr", "")):
         with pytest.raises(C.Refused):

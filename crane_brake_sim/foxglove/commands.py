@@ -2,11 +2,12 @@
 
 A client advertises a channel (Foxglove's Publish panel, a script) on one of the topics the
 node subscribes to (full names: ``/crane/emergency_stop``, ``/crane/brakes/<brake>/release``,
-``/crane/motor/speed_command``) with the same type, and sends messages in ``cdr`` (what
+``/crane/motor/speed_command``, ``/crane/motor/drive_takeover``) with the same type, and sends messages in ``cdr`` (what
 Foxglove sends to a ROS 2 server) or ``json`` (``{"data": true}``). Each message becomes the
 node's command for that topic, as a ROS message on it would, with source ``foxglove``: the
 stop is applied and recorded (``emergency_stop`` in the MCAP file, ``stop.source`` on status),
-a brake release or speed command goes through ``applied_actions``. Anything else is refused
+a brake release, speed command or drive takeover (``true``; ``false`` is refused: only a stop
+switches the drive off) goes through ``applied_actions``. Anything else is refused
 with a reason (the server tells the client). No ROS and no foxglove import here.
 """
 from __future__ import annotations
@@ -17,7 +18,7 @@ import struct
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from crane_brake_sim.model.actions import BrakeRelease, SpeedCommand
+from crane_brake_sim.model.actions import BrakeRelease, DriveTakeover, SpeedCommand
 from crane_brake_sim.runtime.commands import ApplyAction, EmergencyStop, StopReleased
 
 SOURCE = "foxglove"
@@ -92,15 +93,24 @@ def _stop(encoding: str, data: bytes):
     return StopReleased(info={}, data=cdr)
 
 
-def targets(stop_topic: str, brake_topics: dict[str, str], speed_topic: str) -> dict[str, Target]:
-    """{full topic: Target} for the stop, each brake's release ({brake: full topic}) and the
-    motor speed command."""
+def _takeover(encoding: str, data: bytes):
+    if not decode_bool(encoding, data):
+        raise Refused("drive_takeover false: only a stop switches the drive off")
+    return ApplyAction(action=DriveTakeover(), source=SOURCE)
+
+
+def targets(stop_topic: str, brake_topics: dict[str, str], speed_topic: str,
+            takeover_topic: str | None = None) -> dict[str, Target]:
+    """{full topic: Target} for the stop, each brake's release ({brake: full topic}), the
+    motor speed command and (where given) the drive takeover."""
     out = {stop_topic: Target(stop_topic, BOOL, _stop)}
     for brake, topic in brake_topics.items():
         out[topic] = Target(topic, BOOL, lambda enc, data, b=brake: ApplyAction(
             action=BrakeRelease(b, decode_bool(enc, data)), source=SOURCE))
     out[speed_topic] = Target(speed_topic, FLOAT64, lambda enc, data: ApplyAction(
         action=SpeedCommand(decode_float64(enc, data)), source=SOURCE))
+    if takeover_topic is not None:
+        out[takeover_topic] = Target(takeover_topic, BOOL, _takeover)
     return out
 
 

@@ -33,7 +33,8 @@ from std_srvs.srv import SetBool, Trigger
 from crane_brake_sim.foxglove import commands as C
 from crane_brake_sim.foxglove.schemas import (MESSAGE_ENCODING, SCHEMA_ENCODING, channel_specs,
                                               service_definitions)
-from crane_brake_sim.recording.node_interface import SPEED_COMMAND_TOPIC, brake_release_topic
+from crane_brake_sim.recording.node_interface import (DRIVE_TAKEOVER_TOPIC, SPEED_COMMAND_TOPIC,
+                                                      brake_release_topic)
 from crane_brake_sim.runtime.commands import EmergencyStop
 
 TIME_PERIOD_NS = 20_000_000   # sim: broadcast the server time at most this often (wall)
@@ -94,7 +95,8 @@ class FoxgloveServer:
         self._targets = C.targets(
             node.sink.stop_topic_name,
             {name: node.resolve_topic_name(brake_release_topic(name)) for name in brakes},
-            node.resolve_topic_name(SPEED_COMMAND_TOPIC))
+            node.resolve_topic_name(SPEED_COMMAND_TOPIC),
+            node.resolve_topic_name(DRIVE_TAKEOVER_TOPIC))
         capabilities = [Capability.ClientPublish, Capability.Services]
         if self.lossless_time:
             capabilities.append(Capability.Time)
