@@ -259,3 +259,13 @@ def test_the_compiled_kernels_give_the_numpy_takeover_to_round_off():
     for name in ("motor_speed_rpm", "shaft_torque_Nm", "rope_force_N", "hook_position_m"):
         x, y = getattr(fast.telemetry, name), getattr(slow.telemetry, name)
         assert np.all(np.abs(x - y) <= 1e-9 * np.maximum(np.abs(y).max(axis=0), 1e-6)), name
+
+
+def test_refused_once_the_load_has_dropped():
+    cfg = config(**{"safety.ground_rope_length_m": 10.2})   # (the ground 0.2 m down)
+    sim = BrakingSimulator(cfg, RATE, 0.0)
+    sim.trigger_emergency_stop(0.0, "test")
+    sim.advance_to(3.0)
+    assert sim.ended_at_s is not None and sim.outcome == "runaway"
+    with pytest.raises(ValueError, match="the model ended at t = "):
+        sim.apply(DriveTakeover(), 3.0)

@@ -73,6 +73,8 @@ def apply_now_or_later(sim, action, t_s: float):
     late_text = f"applied {late * 1e3:.3f} ms late" if late > 0 else ""
     if t <= sim.time_s and not sim._stop_due_by(t):
         reason = sim.drive.takeover_refusal(sim.stop_time_s is not None)
+        if sim.ended_at_s is not None:
+            reason = f"the model ended at t = {sim.ended_at_s:.6f} s (the load dropped)"
         if reason:
             raise ValueError(f"DriveTakeover: {reason}")
         return take_over(sim, t, late_text)
