@@ -79,6 +79,7 @@ def test_the_drive_holds_the_load_with_the_static_torque_without_resistance():
     outcomes = [(e.subject, e.detail) for e in sim.events if e.kind == "outcome"]
     assert outcomes[0][0] == "runaway"
     assert outcomes[1] == ("", "runaway withdrawn: the drive took over")
+    assert "drive_creeping" not in [name for name, _ in outcomes]
     assert outcomes[-1][0] == "drive_holding"
     # the hook stopped: its travel after the takeover is that of the reference's ramp from
     # the takeover's speed to zero at drive.decel_rpm_per_s, v0^2 / (2 a), plus the loop's lag
@@ -113,7 +114,7 @@ def test_a_creep_command_lowers_at_the_creep_speed_through_gear_and_drum():
     assert np.mean(tel.motor_speed_rpm[late]) == pytest.approx(-50.0, rel=1e-3)
     assert np.mean(tel.hook_velocity_m_s[late]) == pytest.approx(creep_hook_speed(cfg, -50.0),
                                                                  rel=2e-3)
-    assert sim.outcome == ""    # creeping: not holding (undecided)
+    assert sim.outcome == "drive_creeping"
     sim.apply(SpeedCommand(0.0), 8.0)
     sim.advance_to(10.0)
     assert sim.outcome == "drive_holding"

@@ -43,7 +43,7 @@ TYPE_LIMITS = {"int16": (-2**15, 2**15 - 1), "uint16": (0, 2**16 - 1),
 #: enumerations shown as numbers on the bus
 PHASES = {"running": 0, "braking": 1, "held": 2}
 OUTCOMES = {"": 0, "held": 1, "rope_slack": 2, "overload": 3, "runaway": 4, "load_dropped": 5,
-            "drive_holding": 6}
+            "drive_holding": 6, "drive_creeping": 7}
 STOP_SOURCES = {"": 0, "topic": 1, "service": 2, "limit_switch": 3, "modbus": 4, "opcua": 5,
                 "fieldbus_watchdog": 6, "fieldbus_drive_disabled": 7, "other": 15}
 
@@ -148,9 +148,9 @@ def io_map(brake_names: tuple[str, ...] | list[str] = ("brake4", "brake6")) -> l
         # ---- to the controller: the run
         Signal("phase", "in", "Run", u16, "", 1, 0, 2, ir, 10,
                "0 running, 1 braking, 2 held"),
-        Signal("outcome", "in", "Run", u16, "", 1, 0, 6, ir, 11,
+        Signal("outcome", "in", "Run", u16, "", 1, 0, 7, ir, 11,
                "0 none yet, 1 held, 2 rope_slack, 3 overload, 4 runaway, 5 load_dropped, "
-               "6 drive_holding"),
+               "6 drive_holding, 7 drive_creeping"),
         Signal("stop_source", "in", "Run", u16, "", 1, 0, 15, ir, 12,
                "0 none, 1 ROS topic, 2 ROS service, 3 limit switch, 4 Modbus, 5 OPC UA, "
                "6 fieldbus watchdog, 7 fieldbus drive disabled, 15 other"),

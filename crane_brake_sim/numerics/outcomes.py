@@ -1,7 +1,7 @@
 """The named outcome of a run: what a test of a safety controller asserts on.
 
-Outcomes: ``held``, ``drive_holding``, ``rope_slack``, ``overload``, ``runaway``,
-``load_dropped`` ("" while undecided). Precedence, in three classes:
+Outcomes: ``held``, ``drive_holding``, ``drive_creeping``, ``rope_slack``, ``overload``,
+``runaway``, ``load_dropped`` ("" while undecided). Precedence, in three classes:
 
 1. the loss of the load, ``runaway`` or ``load_dropped``: the first of them wins (a runaway
    that ends with the rope paid out stays ``runaway``, the cause; the drop is still an event);
@@ -10,7 +10,8 @@ Outcomes: ``held``, ``drive_holding``, ``rope_slack``, ``overload``, ``runaway``
    slips again, and any fact of class 1 or 2 overrides it (held with a shaft overloaded on
    the way is ``overload``); else ``drive_holding`` while the drive, taken over after the
    stop (brake-failure takeover, numerics/takeover.py), holds the load at zero speed with no
-   brake holding: undecided again when it no longer does.
+   brake holding, or ``drive_creeping`` while it moves the load at a creep set-point it has
+   reached: undecided again when neither holds.
 
 A drive takeover withdraws a ``runaway`` noted because no working brake was left and the drum
 accelerated downwards (a braking means is back; noted again if the drive cannot hold), unless
@@ -28,7 +29,10 @@ import numpy as np
 
 from . import kernels
 
-OUTCOMES = ("held", "drive_holding", "rope_slack", "overload", "runaway", "load_dropped")
+OUTCOMES = ("held", "drive_holding", "drive_creeping", "rope_slack", "overload", "runaway",
+            "load_dropped")
+#: the outcomes of the drive after a takeover (class 0, below held)
+DRIVEN = ("drive_holding", "drive_creeping")
 #: the detail of a runaway for want of braking (a takeover withdraws it; not overspeed)
 NO_BRAKING_RUNAWAY = "no working brake and the drum accelerating downwards"
 _CLASS = {"rope_slack": 1, "overload": 1, "runaway": 2, "load_dropped": 2}  # (held: 0)
@@ -61,7 +65,7 @@ class OutcomeTracker:
     def __init__(self):
         self.facts: dict[str, tuple[float, str]] = {}  # lasting facts: first (time, why)
         self.held: tuple[float, str] | None = None      # held since (time, why)
-        self.driven: tuple[float, str] | None = None    # the drive holding since (time, why)
+        self.driven: tuple[str, float, str] | None = None  # (DRIVEN name, since, why)
 
     @property
     def outcome(self) -> str:
@@ -83,7 +87,7 @@ class OutcomeTracker:
         if self.held is not None:
             return ("held", *self.held)
         if self.driven is not None:
-            return ("drive_holding", *self.driven)
+            return self.driven
         return ("", None, "")
 
     def note(self, name: str, t: float, detail: str = "") -> bool:
@@ -92,9 +96,9 @@ class OutcomeTracker:
         if name == "held":
             if self.held is None:
                 self.held = (t, detail)
-        elif name == "drive_holding":
-            if self.driven is None:
-                self.driven = (t, detail)
+        elif name in DRIVEN:
+            if self.driven is None or self.driven[0] != name:
+                self.driven = (name, t, detail)
         elif name not in self.facts:
             self.facts[name] = (t, detail)
         return self.outcome != before
@@ -106,7 +110,7 @@ class OutcomeTracker:
         return self.outcome != before
 
     def undriven(self) -> bool:
-        """The drive no longer holds the load; True if the outcome changed."""
+        """The drive neither holds nor creeps the load; True if the outcome changed."""
         before = self.outcome
         self.driven = None
         return self.outcome != before

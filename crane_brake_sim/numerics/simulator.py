@@ -210,8 +210,8 @@ class BrakingSimulator:
 
     @property
     def outcome(self) -> str:
-        """The run's outcome so far: "" (undecided), held, drive_holding, rope_slack, overload,
-        runaway or load_dropped (outcomes.py: the most severe so far; held only while held)."""
+        """The run's outcome so far: "" (undecided), held, drive_holding, drive_creeping,
+        rope_slack, overload, runaway or load_dropped (outcomes.py: the most severe so far; held only while held)."""
         return self._outcomes.outcome
 
     @property
@@ -223,7 +223,7 @@ class BrakingSimulator:
     def drive_holding_since_s(self) -> float | None:
         """Since when the drive, taken over, holds the load (None: not now; takeover.py)."""
         driven = self._outcomes.driven
-        return driven[0] if driven is not None and self.outcome == "drive_holding" else None
+        return driven[1] if driven is not None and self.outcome == "drive_holding" else None
 
     @property
     def ended_at_s(self) -> float | None:

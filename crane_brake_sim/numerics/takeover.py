@@ -15,6 +15,8 @@ a segment ends at least every :data:`JUDGE_STEP_S`; the simulator calls :func:`j
   its torque limit, the reference is at zero and reached, the motor turns slower than
   :data:`HOLD_SPEED_TOLERANCE_RPM`, and no working brake is stuck (a stuck brake makes the
   mechanism ``held``);
+* it *creeps* the load (``drive_creeping``): the same with a creep set-point (not zero)
+  reached and the motor within :data:`HOLD_SPEED_TOLERANCE_RPM` of it;
 * a takeover withdraws a ``runaway`` noted for want of braking (outcomes.py) unless the drum
   is beyond the overspeed limit then (it passed it on the way: the runaway stays);
 * it *cannot hold*: taken over and saturated at its torque limit (the load torque at the motor
@@ -36,15 +38,22 @@ HOLD_SPEED_TOLERANCE_RPM = 1.0
 JUDGE_STEP_S = 0.01
 
 
-def holding(drive, x: np.ndarray, t: float, tol: float, brake_stuck: bool) -> bool:
-    """Whether the drive holds the load at zero speed at t (see the module docstring)."""
+def driven_state(drive, x: np.ndarray, t: float, tol: float, brake_stuck: bool) -> str:
+    """``drive_holding``, ``drive_creeping`` or "" at t (see the module docstring)."""
     if drive.taken_over_s is None or drive.mode != DRIVE_PI or brake_stuck:
-        return False
+        return ""
     ref = drive.reference
-    if ref.target != 0.0 or ref.pieces[-1][0] > t + tol:
-        return False
-    rpm = abs(x[drive.loop.motor_w]) * drive.model.i_g / RPM
-    return rpm <= HOLD_SPEED_TOLERANCE_RPM
+    if ref.pieces[-1][0] > t + tol:
+        return ""   # (still ramping)
+    error_rpm = abs(x[drive.loop.motor_w] - ref.target) * drive.model.i_g / RPM
+    if error_rpm > HOLD_SPEED_TOLERANCE_RPM:
+        return ""
+    return "drive_holding" if ref.target == 0.0 else "drive_creeping"
+
+
+def holding(drive, x: np.ndarray, t: float, tol: float, brake_stuck: bool) -> bool:
+    """Whether the drive holds the load at zero speed at t."""
+    return driven_state(drive, x, t, tol, brake_stuck) == "drive_holding"
 
 
 def cannot_hold(drive) -> bool:
@@ -123,9 +132,14 @@ def judge(sim, t: float) -> None:
     working = [ln.body for ln in sim._linings if not ln.released and ln.body in
                sim._brake_of_body]
     brake_stuck = any(sim._state.get(b) == STUCK for b in working)
-    if holding(drive, sim._x, t, time_tolerance(t), brake_stuck):
-        sim._note_outcome("drive_holding", t, f"the drive holds the load at "
-                          f"{motor_speed_rpm(drive, sim._x):+.4f} rpm (no brake holding)")
+    state = driven_state(drive, sim._x, t, time_tolerance(t), brake_stuck)
+    rpm = motor_speed_rpm(drive, sim._x)
+    if state == "drive_holding":
+        sim._note_outcome(state, t, f"the drive holds the load at {rpm:+.4f} rpm (no brake "
+                          "holding)")
+    elif state:
+        sim._note_outcome(state, t, f"the drive moves the load at creep speed, {rpm:+.3f} rpm "
+                          "(no brake holding)")
     elif sim._outcomes.driven is not None and sim._outcomes.undriven():
-        sim._record(t, "outcome", sim.outcome, "the drive no longer holds the load at "
-                    f"zero speed ({motor_speed_rpm(drive, sim._x):+.3f} rpm)")
+        sim._record(t, "outcome", sim.outcome, f"the drive no longer holds the load at its "
+                    f"set-point (motor at {rpm:+.3f} rpm)")

@@ -119,8 +119,8 @@ class Run:
     released_s: float = -math.inf   # events up to this model time have been released
     actions: list = field(default_factory=list)   # applied actions (dicts, JSON-able)
     schedule: Any = None            # the scenario's faults: schedule (FaultSchedule)
-    outcome: str = ""               # held / drive_holding / runaway / load_dropped / rope_slack /
-                                    # overload
+    outcome: str = ""               # held / drive_holding / drive_creeping / runaway /
+                                    # load_dropped / rope_slack / overload
     commands: Any = None            # CommandState: set-point and release outputs (refusals)
     finality: Any = None            # FinalityTracker: is the outcome final
     refused: list = field(default_factory=list)   # refused commands (dicts, JSON-able)

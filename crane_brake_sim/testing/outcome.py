@@ -40,8 +40,8 @@ class Outcome:
     final_brake_torque_Nm: dict[str, float] = field(default_factory=dict)
     mcap_path: str = ""
     summary: dict[str, str] = field(default_factory=dict)   # every summary value on status
-    outcome: str = ""          # held / drive_holding / runaway / load_dropped / rope_slack /
-                               # overload ("": none yet)
+    outcome: str = ""          # held / drive_holding / drive_creeping / runaway /
+                               # load_dropped / rope_slack / overload ("": none yet)
     final: bool = False        # the outcome will not change (see the class docstring)
     final_reason: str = ""
     stick_margin: float | None = None   # 1 - largest torque/capacity of a stuck brake, settled

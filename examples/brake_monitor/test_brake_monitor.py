@@ -181,7 +181,8 @@ def test_after_the_takeover_the_load_is_lowered_at_creep_speed_and_a_fast_comman
     crane_sim.run_for(1.0)
     assert crane_sim.latest("sensors/motor_encoder").velocity[0] * 60 / (2 * 3.141592653589793) \
         == pytest.approx(-50.0, abs=2.0)
-    assert crane_sim.outcome().outcome == ""   # creeping: the drive does not hold it
+    out = crane_sim.outcome()
+    assert out.outcome == "drive_creeping" and not out.final   # moving: never final
 
 
 @pytest.mark.crane_sim(params={"motor_speed_rpm": 900.0}, step_s=STEP_S)
