@@ -488,8 +488,8 @@ class CraneSim:
         """``motor/drive_takeover`` (brake-failure takeover): after a stop the drive is enabled
         again, holds the load at zero speed (outcome ``drive_holding``) and takes speed
         commands up to ``drive.creep_speed_rpm`` (outcome ``drive_creeping``); acts at the start
-        of the next step. Refused
-        before the stop, while the drive still has power, and as a repeat."""
+        of the next step. Refused before the stop, while the drive still has power, and as a
+        repeat."""
         from std_msgs.msg import Bool
 
         self._publish(self._command_publisher(M.DRIVE_TAKEOVER_TOPIC, Bool), Bool(data=True))
