@@ -101,6 +101,8 @@ def simulate(config: Config, duration_s: float | None = None, sample_rate_hz: fl
             if sim.ended_at_s is not None:  # the load dropped: nothing left to compute
                 break
             held_since = sim.held_since_s
+            if held_since is None:  # (or the drive holding it: brake-failure takeover)
+                held_since = sim.drive_holding_since_s
             if held_since is not None and sim.time_s >= held_since + settle_s - time_tolerance(sim.time_s):
                 break
             step = _UNTIL_HELD_STEP_S if held_since is None else held_since + settle_s - sim.time_s

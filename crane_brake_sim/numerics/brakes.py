@@ -11,10 +11,12 @@ from __future__ import annotations
 import copy
 from dataclasses import replace
 
-from ..model.actions import BrakeFault, BrakeRelease
+from ..model.actions import BrakeFault, BrakeRelease, action_to_dict
 from ..model.crane import CraneModel
 from ..model.parameters import BRAKE_FIELDS, Config
-from .brake_linings import (BrakeLining, act_on_lining, capacity_breakpoints, lining_named)
+from ..model.telemetry import Event
+from .brake_linings import (BrakeLining, act_on_lining, action_detail, capacity_breakpoints,
+                            lining_named)
 
 
 class Brakes:
@@ -46,6 +48,14 @@ class Brakes:
                 value = getattr(action, key)
                 if value is not None:
                     BRAKE_FIELDS[key].coerce(value)  # ConfigError (a ValueError) if out of range
+
+    def apply(self, action, t: float, detail: str) -> Event:
+        """BrakingSimulator.apply of a brake action: checked, scheduled at t (the model time
+        or later; ``detail``: how late, lateness), its event."""
+        self.check(action)
+        self.schedule(t, action, detail)
+        return Event(t, action_kind(action), action.brake, action_detail(action, detail),
+                     {"action": action_to_dict(action)})
 
     def schedule(self, t: float, action, detail: str) -> None:
         """``action`` to act at t (ties in the order scheduled)."""
@@ -135,6 +145,13 @@ class Brakes:
         w = x[mdl.w_index(lining.body)]
         state[lining.body] = 1 if w >= 0 else -1
         return mdl, ({lining.body} if w == 0.0 else set())
+
+
+def lateness(t_s: float, now_s: float) -> tuple[float, str]:
+    """An action for t_s at the model time now_s: (its instant, not before now_s; how late
+    it is applied, as the event's detail says it, "" if not late)."""
+    late = now_s - float(t_s)
+    return max(float(t_s), now_s), (f"applied {late * 1e3:.3f} ms late" if late > 0 else "")
 
 
 def action_kind(action) -> str:

@@ -1,14 +1,22 @@
 """The named outcome of a run: what a test of a safety controller asserts on.
 
-Outcomes: ``held``, ``rope_slack``, ``overload``, ``runaway``, ``load_dropped`` ("" while
-undecided). Precedence, in three classes:
+Outcomes: ``held``, ``drive_holding``, ``drive_creeping``, ``rope_slack``, ``overload``,
+``runaway``, ``load_dropped`` ("" while undecided). Precedence, in three classes:
 
 1. the loss of the load, ``runaway`` or ``load_dropped``: the first of them wins (a runaway
    that ends with the rope paid out stays ``runaway``, the cause; the drop is still an event);
 2. otherwise a limit exceeded, ``rope_slack`` or ``overload``: the first of them wins;
 3. otherwise ``held`` while the mechanism is held: it goes back to undecided if a brake
    slips again, and any fact of class 1 or 2 overrides it (held with a shaft overloaded on
-   the way is ``overload``).
+   the way is ``overload``); else ``drive_holding`` while the drive, taken over after the
+   stop (brake-failure takeover, numerics/takeover.py), holds the load at zero speed with no
+   brake holding, or ``drive_creeping`` while it moves the load at a creep set-point it has
+   reached: undecided again when neither holds.
+
+A drive takeover withdraws a ``runaway`` noted because no working brake was left and the drum
+accelerated downwards (a braking means is back; noted again if the drive cannot hold), unless
+the drum is beyond the overspeed limit at the takeover: a runaway that passed the speed limit
+stays.
 
 A lasting fact (1, 2) keeps its first instant as ``outcome_time_s``. The definitions and the
 limits they use are in docs/model.md, section 11 (the ``safety.*`` keys).
@@ -22,7 +30,12 @@ import numpy as np
 from . import kernels
 from .events import locate_root
 
-OUTCOMES = ("held", "rope_slack", "overload", "runaway", "load_dropped")
+OUTCOMES = ("held", "drive_holding", "drive_creeping", "rope_slack", "overload", "runaway",
+            "load_dropped")
+#: the outcomes of the drive after a takeover (class 0, below held)
+DRIVEN = ("drive_holding", "drive_creeping")
+#: the detail of a runaway for want of braking (a takeover withdraws it; not overspeed)
+NO_BRAKING_RUNAWAY = "no working brake and the drum accelerating downwards"
 _CLASS = {"rope_slack": 1, "overload": 1, "runaway": 2, "load_dropped": 2}  # (held: 0)
 
 
@@ -53,6 +66,7 @@ class OutcomeTracker:
     def __init__(self):
         self.facts: dict[str, tuple[float, str]] = {}  # lasting facts: first (time, why)
         self.held: tuple[float, str] | None = None      # held since (time, why)
+        self.driven: tuple[str, float, str] | None = None  # (DRIVEN name, since, why)
 
     @property
     def outcome(self) -> str:
@@ -73,6 +87,8 @@ class OutcomeTracker:
             return (name, *self.facts[name])
         if self.held is not None:
             return ("held", *self.held)
+        if self.driven is not None:
+            return self.driven
         return ("", None, "")
 
     def note(self, name: str, t: float, detail: str = "") -> bool:
@@ -81,6 +97,9 @@ class OutcomeTracker:
         if name == "held":
             if self.held is None:
                 self.held = (t, detail)
+        elif name in DRIVEN:
+            if self.driven is None or self.driven[0] != name:
+                self.driven = (name, t, detail)
         elif name not in self.facts:
             self.facts[name] = (t, detail)
         return self.outcome != before
@@ -89,6 +108,35 @@ class OutcomeTracker:
         """The mechanism is no longer held; True if the outcome changed."""
         before = self.outcome
         self.held = None
+        return self.outcome != before
+
+    def on_event(self, kind: str, t: float) -> str:
+        """What a simulator event of ``kind`` at t says of the outcome (``held``: held, noted;
+        ``braking``: no longer held; ``slack``: rope_slack): the outcome event's detail where
+        it changed the outcome, else ""."""
+        if kind == "held":
+            detail = "every working brake holds its drum"
+            return detail if self.note("held", t, detail) else ""
+        if kind == "braking":
+            return "no longer held" if self.unheld() else ""
+        if kind == "slack":
+            detail = "the rope went slack"
+            return detail if self.note("rope_slack", t, detail) else ""
+        return ""
+
+    def undriven(self) -> bool:
+        """The drive neither holds nor creeps the load; True if the outcome changed."""
+        before = self.outcome
+        self.driven = None
+        return self.outcome != before
+
+    def withdraw_no_braking_runaway(self) -> bool:
+        """A braking means is back (drive takeover): the runaway for want of one is withdrawn
+        (not one for overspeed); True if the outcome changed."""
+        before = self.outcome
+        fact = self.facts.get("runaway")
+        if fact is not None and fact[1].startswith(NO_BRAKING_RUNAWAY):
+            del self.facts["runaway"]
         return self.outcome != before
 
 

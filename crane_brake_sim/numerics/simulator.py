@@ -30,13 +30,13 @@ import math
 
 import numpy as np
 
-from ..model.actions import (Action, BrakeFault, BrakeRelease, SensorFault, SpeedCommand,
-                             action_to_dict)
+from ..model.actions import (Action, BrakeFault, BrakeRelease, DriveTakeover, SensorFault,
+                             SpeedCommand, action_to_dict)
 from ..model.parameters import Config, stop_category
 from ..model.telemetry import (PHASE_BRAKING, PHASE_HELD,
                                PHASE_NAMES, PHASE_RUNNING, Event, ExactExtrema, Telemetry)
 from .brake_linings import action_detail
-from .brakes import Brakes, action_kind
+from .brakes import Brakes, action_kind, lateness
 from .drive import (DRIVE_EVENT_KINDS, DRIVE_OFF, EV_BRAKE_SPEED,
                     EV_LIMIT_UPPER, EV_SATURATE, EV_UNSATURATE, RPM, DriveControl)
 from .events import STUCK
@@ -51,6 +51,7 @@ from .segment import SegmentPlan, SegmentStart
 from .rope import ROPE_EVENT_KINDS
 from .segment_loop import SegmentLoop, at_any
 from .steady import SteadyMotion, position_data
+from .takeover import Takeover
 from .telemetry import TelemetryAssembly, TelemetryBuffer
 from .tolerances import time_tolerance
 from . import kernels
@@ -124,6 +125,9 @@ class BrakingSimulator:
                                  config.rope_length_m, np.array(shaft_rows[:, mdl.iq]),
                                  np.array(shaft_rows[:, mdl.iw]))
         self._ended_at: float | None = None
+        #: the brake-failure takeover: the drive enabled again after a stop (takeover.py)
+        self._takeover = Takeover(self.drive, self.brakes, self._outcomes, self._limits,
+                                  self._record)
         if steady_overload(self._steady.x, mdl, self._limits):
             self._note_outcome("overload", self.start_time_s,
                                "the steady motion's loads are beyond the design limits "
@@ -167,14 +171,20 @@ class BrakingSimulator:
 
     @property
     def outcome(self) -> str:
-        """The run's outcome so far: "" (undecided), held, rope_slack, overload, runaway or
-        load_dropped (outcomes.py: the most severe so far; held only while held)."""
+        """The run's outcome so far: "" (undecided), held, drive_holding, drive_creeping,
+        rope_slack, overload, runaway or load_dropped (outcomes.py: the most severe so far;
+        held only while held)."""
         return self._outcomes.outcome
 
     @property
     def outcome_time_s(self) -> float | None:
         """When the outcome happened (clock time; None while undecided)."""
         return self._outcomes.time_s
+
+    @property
+    def drive_holding_since_s(self) -> float | None:
+        """Since when the drive, taken over, holds the load (None: not now; takeover.py)."""
+        return self.outcome_time_s if self.outcome == "drive_holding" else None
 
     @property
     def ended_at_s(self) -> float | None:
@@ -199,6 +209,8 @@ class BrakingSimulator:
           drops the others (a brake dropped already keeps its origin).
         * ``SpeedCommand``: the drive's speed set-point (drive.py): at the model time it
           acts at once and returns its event.
+        * ``DriveTakeover``: the drive enabled again after a stop (takeover.py): at the model
+          time it acts at once (ValueError with the reason where it cannot act).
         * ``SensorFault``: not the crane's (TypeError: SensorSet.apply takes it).
 
         Unknown brake names and out-of-range values raise ValueError.
@@ -208,16 +220,16 @@ class BrakingSimulator:
                             "(SensorSet.apply), not the crane model")
         if isinstance(action, SpeedCommand):
             return self._apply_speed_command(action, t_s)
+        if isinstance(action, DriveTakeover):  # brake-failure takeover (takeover.py)
+            t, late_text = lateness(t_s, self.time_s)
+            if t > self.time_s or self._stop_due_by(t):  # (later: it waits for its instant)
+                return self._takeover.schedule(action, t, late_text)
+            self._takeover.check_now(self.stop_time_s is not None, self._ended_at)
+            return self._take_over(t, late_text)
         if not isinstance(action, (BrakeRelease, BrakeFault)):
             raise TypeError(f"{action!r}: not an action of the crane model (BrakeRelease, "
                             "BrakeFault, SpeedCommand)")
-        self.brakes.check(action)
-        late = self.time_s - t_s
-        t = max(float(t_s), self.time_s)
-        detail = f"applied {late * 1e3:.3f} ms late" if late > 0 else ""
-        self.brakes.schedule(t, action, detail)
-        return Event(t, action_kind(action), action.brake, action_detail(action, detail),
-                     {"action": action_to_dict(action)})
+        return self.brakes.apply(action, *lateness(t_s, self.time_s))
 
     def trigger_emergency_stop(self, t_s: float, source: str = "") -> Event | None:
         """Cut the motor and release the brake actuators at time ``t_s``.
@@ -273,12 +285,9 @@ class BrakingSimulator:
         ev = Event(float(t), kind, subject, detail, data)
         self._events.append(ev)
         self._new_events.append(ev)
-        if kind == "held":
-            self._note_outcome("held", t, "every working brake holds its drum")
-        elif kind == "braking" and self._outcomes.unheld():
-            self._record(t, "outcome", self.outcome, "no longer held")
-        elif kind == "slack":
-            self._note_outcome("rope_slack", t, "the rope went slack")
+        changed = self._outcomes.on_event(kind, t)  # (held, no longer held, the rope slack)
+        if changed:
+            self._record(t, "outcome", self.outcome, changed)
         return ev
 
     # ------------------------------------------------------------------ steady motion
@@ -288,29 +297,19 @@ class BrakingSimulator:
     _buffer: "TelemetryBuffer | None" = None  # (the arrays of the advance_to under way)
 
     def _run_steady(self, t_end: float) -> tuple | None:
-        stop = self._steady.first_stop(self._pending_stop, self._limit_time, t_end)
-        t_to = t_end if stop is None or stop[0] > t_end else stop[0]
-        t_leave = self.drive.steady_left_at(t_to, None if stop is None else stop[0],
-                                            self.stop_time_s is not None)
-        if t_leave is not None:
-            t_to, stop = t_leave, None
-        # a brake action before the stop (at the stop's instant the stop goes first) or at
-        # a speed command's instant (the action first)
-        t_act = self.brakes.next_action_time()
-        acting = t_act is not None and t_act <= t_to and (stop is None or stop[0] > t_end
-                                                          or t_act < stop[0])
-        if acting:
-            t_to, t_leave = t_act, None
+        t_to, what, stop = self._steady.stretch(  # (steady.py: to a stop, a command, an action)
+            self._pending_stop, self._limit_time, t_end, self.drive,
+            self.brakes.next_action_time(), self.stop_time_s is not None)
         times = self._samples.take(t_to)
         block = (self._steady.telemetry(self.model, self.assembly, times, self._work)
                  if times.size else None)
         self.time_s = t_to
-        if acting:
+        if what == "act":
             self._apply_due(t_to)
-        elif t_leave is not None:
-            self._enter_dynamic(t_leave)
-            self._handle_due_drive_times(t_leave)
-        elif stop is not None and stop[0] <= t_end:
+        elif what == "leave":
+            self._enter_dynamic(t_to)
+            self._handle_due_drive_times(t_to)
+        elif what == "stop":
             self._start_braking(*stop)
         return block
 
@@ -496,12 +495,10 @@ class BrakingSimulator:
 
     def _init_drive(self) -> None:
         self._dynamic = False  # False: the analytic steady motion (_run_steady)
-        limits = tuple((self.config.rope_length_m - length) / self.model.r for length in
-                       (self.config.rope.upper_limit_rope_length_m,
-                        self.config.rope.lower_limit_rope_length_m))
         #: the drive's state machine (drive.py)
         self.drive = DriveControl(self._crane_parts["drive"], stop_category(self.config),
-                                  self.start_time_s, self._w0, self.model, limits, self._record)
+                                  self.start_time_s, self._w0, self.model,
+                                  self._steady.limit_angles, self._record)
 
     def _apply_speed_command(self, command: SpeedCommand, t_s: float) -> Event:
         rpm = float(command.rpm)
@@ -517,6 +514,11 @@ class BrakingSimulator:
                 self._settle_modes(t)
             return event
         return self.drive.schedule(t, rpm, late)
+
+    def _take_over(self, t: float, late_text: str) -> Event:
+        self._x, event = self._takeover.take_over(t, self._x, late_text)  # (x: a new copy)
+        self._settle_modes(t)
+        return event
 
     def _stop_due_by(self, t: float) -> bool:
         """A stop (the emergency stop or, on the steady path, the limit switch) is due at or
@@ -601,7 +603,10 @@ class BrakingSimulator:
 
     def _apply_due(self, t: float) -> None:
         for _, action, late in self.brakes.due(t, _time_tolerance(t)):
-            self._act(t, action, late)
+            if not isinstance(action, DriveTakeover):
+                self._act(t, action, late)
+            elif self._takeover.acts_when_due(t, late, self.stop_time_s is not None):
+                self._take_over(t, late)  # (a takeover that waited for its instant)
 
     def _act(self, t: float, action: Action, late: str) -> None:
         """One brake action at the model time t."""
@@ -635,12 +640,14 @@ class BrakingSimulator:
             self._note_outcome("load_dropped", t_x, detail)
             self._ended_at = t_x
             return
-        if self.drive.mode == DRIVE_OFF and "runaway" not in self._outcomes.facts:
+        if ((self.drive.mode == DRIVE_OFF or self._takeover.cannot_hold())
+                and "runaway" not in self._outcomes.facts):
             wi = self.model.w_index(self.model.drum)
             if (self._x[wi] < 0.0 and self._x[wi] < plan.x0[wi]
                     and not self.brakes.any_can_act_after(t, _time_tolerance(t))):
                 self._note_outcome("runaway", runaway_start(plan, t, self._x),
-                                   "no working brake and the drum accelerating downwards")
+                                   self._takeover.runaway_detail())
+        self._takeover.judge(t, self._x, self._state)
         self._at_boundary(t)
 
     def _note_outcome(self, name: str, t: float, detail: str) -> None:
@@ -650,14 +657,13 @@ class BrakingSimulator:
     def _run_ended(self, t_end: float) -> tuple | None:
         """After the model ended (load dropped): samples that repeat the state there."""
         for t, action, late in self.brakes.due(t_end, 0.0):  # recorded, nothing to act on
+            if isinstance(action, DriveTakeover):
+                self._takeover.ignored_after_end(t)
+                continue
             self._record(t, action_kind(action), action.brake, action_detail(action, late),
                          {"action": action_to_dict(action), "effect": "the model had ended"})
         times = self._samples.take(t_end)
         self.time_s = t_end
-        if not times.size:
-            return None
-        K = times.size
-        hook = self._position_data()["hook_position_m"]
-        return self.assembly.constant_state_block(
-            self.model, times, self._x, np.full(K, self._theta5), np.full(K, hook),
-            np.zeros(K), np.zeros(K), self._work, self.phase_code)
+        return self.assembly.ended_block(self.model, times, self._x, self._theta5,
+                                         self._position_data()["hook_position_m"], self._work,
+                                         self.phase_code) if times.size else None

@@ -32,6 +32,10 @@ class SteadyMotion:
         self.start_time_s = start_time_s
         self.rope_length_m = config.rope_length_m
         self.limit_time = self._limit_switch_time(mdl, config)
+        #: the drum angles (from the start) at the upper and the lower limit switch
+        self.limit_angles = tuple((config.rope_length_m - length) / mdl.r for length in
+                                  (config.rope.upper_limit_rope_length_m,
+                                   config.rope.lower_limit_rope_length_m))
 
     def _limit_switch_time(self, mdl: CraneModel, config: Config) -> float | None:
         """When the limit switch stops the steady motion (None: never, no motion)."""
@@ -56,6 +60,27 @@ class SteadyMotion:
                 which = "upper" if self.w0 > 0 else "lower"
                 stop = (limit_time, "limit_switch", f"{which} limit switch")
         return stop
+
+    def stretch(self, pending_stop: tuple | None, limit_time: float | None, t_end: float,
+                drive, t_act: float | None, stopped: bool) -> tuple:
+        """How far the steady motion runs towards t_end and what ends it there: (t_to, what,
+        stop), ``what`` "act" (the brake action due at ``t_act``), "leave" (a speed command
+        leaves it: DriveControl.steady_left_at), "stop" (``stop``, first_stop's) or ""."""
+        stop = self.first_stop(pending_stop, limit_time, t_end)
+        t_to = t_end if stop is None or stop[0] > t_end else stop[0]
+        t_leave = drive.steady_left_at(t_to, None if stop is None else stop[0], stopped)
+        if t_leave is not None:
+            t_to, stop = t_leave, None
+        # a brake action before the stop (at the stop's instant the stop goes first) or at
+        # a speed command's instant (the action first)
+        if t_act is not None and t_act <= t_to and (stop is None or stop[0] > t_end
+                                                    or t_act < stop[0]):
+            return t_act, "act", None
+        if t_leave is not None:
+            return t_to, "leave", None
+        if stop is not None and stop[0] <= t_end:
+            return t_to, "stop", stop
+        return t_to, "", None
 
     def theta5(self, t):
         """The drum angle at t (a float or an array of times)."""

@@ -103,6 +103,14 @@ class TelemetryAssembly:
                               states=np.tile(states, (K, 1)), work=np.tile(work, (K, 1)),
                               phase=np.full(K, phase, np.int8))
 
+    def ended_block(self, mdl: CraneModel, times, x, theta5: float, hook: float, work,
+                    phase: int) -> tuple:
+        """:meth:`constant_state_block` where the model ended (the load dropped): the state
+        there, at rest (no rope tension, no resistance) at every sample time."""
+        K = times.size
+        return self.constant_state_block(mdl, times, x, np.full(K, theta5), np.full(K, hook),
+                                         np.zeros(K), np.zeros(K), work, phase)
+
     def final_fields(self, raw: tuple) -> tuple:
         """The Telemetry's arrays (in Telemetry.array_fields' order) of a raw block, each
         computed sample by sample from it (the blocks that are not a taut rope's segment:
