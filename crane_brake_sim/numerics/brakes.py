@@ -1,6 +1,7 @@
 """The brakes of one run: their linings (brake_linings.py), which of them work (friction
-elements with a capacity), the brake actions waiting for their instant, and the capacity
-profile's breakpoints (segment boundaries).
+elements with a capacity), the brake actions waiting for their instant (and the drive
+takeovers, which wait in the same queue: takeover.py), and the capacity profile's
+breakpoints (segment boundaries).
 
 The simulator asks it for capacities, the next action's instant and the actions due, and
 tells it what acted; what an action does to the motion (leaving the steady motion,
@@ -31,7 +32,8 @@ class Brakes:
         self.linings = [BrakeLining(bk, cb.capacity_Nm, mdl.i_g, cb.capacity_factor, cb.failed)
                         for bk, cb in zip(mdl.brakes, config.brakes)]
         self.lining_of_body = {ln.body: ln for ln in self.linings}
-        self.pending: list = []  # (time, sequence, action, detail), in time order
+        self.pending: list = []  # (time, sequence, action, detail), in time order (also
+        # DriveTakeover: the simulator hands it to takeover.py when due)
         self.count = 0
         self.breakpoints: list = []  # the capacity profile's: from the brakes' drop
 
