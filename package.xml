@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>crane_brake_sim</name>
-  <version>0.2.0</version>
+  <version>0.3.0</version>
   <description>Real-time emergency-braking simulation of an overhead crane hoist (Niu and Ouyang 2020): flexible girders, elastic drivetrain and rope, two stick-slip brakes; telemetry topics and MCAP recording.</description>
   <maintainer email="dev@crane-brake-sim.invalid">crane_brake_sim developers</maintainer>
   <license>Apache-2.0</license>

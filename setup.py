@@ -44,7 +44,7 @@ class ColconAwareInstall(install):
 
 setup(
     name=package_name,
-    version="0.2.0",
+    version="0.3.0",
     packages=find_packages(exclude=["test", "test.*"]),
     # the Fast DDS profile of the test bench (short heartbeats: fast acknowledged commands)
     package_data={"crane_brake_sim.ros": ["*.xml"]},

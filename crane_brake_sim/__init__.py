@@ -16,4 +16,4 @@ Importing the package imports nothing and changes nothing (no environment variab
 allocator settings): the pytest plugin imports it in every pytest run of its environment.
 """
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
