@@ -13,6 +13,10 @@ memory (the child's ru_maxrss) and the 1-minute load average are kept with its t
 
 ``--only TEXT``: only the cases whose name contains TEXT (e.g. ``simulate``) and the floor.
 
+``--base-kernels KIND``: the base tree's simulate runs with CRANE_BRAKE_SIM_KERNELS=KIND
+(``numpy``: a tree from before 0.3.0 on its numpy path, the issue's "compiled never slower
+than the numpy path" pairing).
+
 ``--base DIR``: also run the tool from the source tree DIR (for example ``git archive 72ae0b9
 | tar -x -C DIR``), paired with this tree: each repetition runs both, in alternating order,
 one right after the other, and the ratio of each pair is reported (load on a shared machine
@@ -114,6 +118,10 @@ def main(argv=None) -> int:
     ap.add_argument("--base", type=Path, help="a second source tree, run paired with this one")
     ap.add_argument("--base-label", default="",
                     help="what --base is, for the results (e.g. 'commit 72ae0b9')")
+    ap.add_argument("--base-kernels", default="",
+                    help="CRANE_BRAKE_SIM_KERNELS for every simulate run of --base (e.g. "
+                         "'numpy': a tree before 0.3.0 on its numpy path, paired with this "
+                         "tree's kernels)")
     ap.add_argument("--out", help="default bench/results/cli_startup.json")
     args = ap.parse_args(argv)
     trees = {"this tree": REPO}
@@ -130,7 +138,10 @@ def main(argv=None) -> int:
         order = list(trees) if rep % 2 == 0 else list(reversed(trees))
         for case, case_args, env in chosen:
             for tree in order:
-                wall, peak = run_once(trees[tree], case_args, env)
+                run_env = env
+                if tree == "base" and args.base_kernels and "CRANE_BRAKE_SIM_KERNELS" in env:
+                    run_env = dict(env, CRANE_BRAKE_SIM_KERNELS=args.base_kernels)
+                wall, peak = run_once(trees[tree], case_args, run_env)
                 if rep:  # the first repetition warms the caches
                     samples[case, tree].append(wall)
                     rss[case, tree].append(peak)
@@ -138,7 +149,7 @@ def main(argv=None) -> int:
         print(f"repetition {rep}/{args.runs} done", file=sys.stderr)
 
     result = {"runs": args.runs, "trees": {k: str(v) for k, v in trees.items()},
-              "base_label": args.base_label, "notes": NOTES,
+              "base_label": args.base_label, "base_kernels": args.base_kernels, "notes": NOTES,
               "load_average_at_start": [round(x, 2) for x in load_before], "cases": {}}
     print(f"{'case':42s}" + "".join(f"{t:>14s}" for t in trees)
           + ("      base/this (paired)" if args.base else ""))
