@@ -202,3 +202,77 @@ def test_brake_feedback_contacts_drop_after_the_armature_and_the_switching_delay
         # the armature drops at t_bs (the lining starts to act), the contact 20 ms later
         assert 0.1 + delay + 0.020 - 1e-9 <= first <= 0.1 + delay + 0.020 + 2 * period, i
     assert images[-1][1]["stop_latched"] == 1
+
+
+@pytest.mark.parametrize("failed", [False, True])
+def test_the_image_built_on_read_is_the_image_built_at_every_sample(failed):
+    """The simulation thread only notes the blocks; the image is built when read. A reader
+    every sample, one every 7 blocks and one that never reads (the simulation thread folds
+    the blocks itself every MAX_PENDING) see the same images, through a stop, the contacts'
+    switching and sensor dropouts (a dropout shows the last finite reading)."""
+    import dataclasses
+
+    from crane_brake_sim.fieldbus.gateway import MAX_PENDING
+
+    overrides = {"brakes.brake6.failed": True} if failed else {}
+    benches = [Bench(feedback_ms=20.0) for _ in range(3)]
+    runs = [_run(**overrides) for _ in benches]
+    every, sparse, never = (b.gw for b in benches)
+    blocks = 0
+    while runs[0].sim.time_s < 0.6 - 1e-12:
+        t = min(runs[0].sim.time_s + 0.001 * (1 + blocks % 3), 0.6)
+        for gw, run in zip((every, sparse, never), runs):
+            tel = run.sim.advance_to(t)
+            if abs(t - 0.1) < 0.0015 and run.sim.stop_time_s is None:
+                run.sim.trigger_emergency_stop(t, source="test")
+            if not len(tel):
+                continue
+            m = run.sensors.measure(tel)
+            drop = (tel.time_s > 0.05) & (tel.time_s < 0.08) | (tel.time_s > 0.3)
+            m = dataclasses.replace(m, load_cell_N=np.where(drop, np.nan, m.load_cell_N),
+                                    drum_speed_rad_s=np.where(tel.time_s > 0.2, np.nan,
+                                                              m.drum_speed_rad_s))
+            gw.on_samples(run, tel, 0, len(tel), m)
+            assert len(gw._pending) < MAX_PENDING
+        blocks += 1
+        raw = dict(every.inputs.raw)
+        if blocks % 7 == 0:
+            assert sparse.inputs.raw == raw, blocks
+    assert never.inputs.raw == sparse.inputs.raw == every.inputs.raw
+    last = every.inputs.raw
+    assert last["load_cell_ok"] == 0 and last["stop_latched"] == 1
+    assert last["brake_1_lifted"] == last["brake_2_lifted"] == 0
+
+
+def test_the_contacts_follow_the_armature_as_a_sample_by_sample_switch_would():
+    """BrakeContacts works on whole blocks (numpy); against the plain per-sample rule on
+    random armature sequences, block lengths and switching delays."""
+    import random
+
+    from crane_brake_sim.fieldbus.contacts import BrakeContacts
+
+    def per_sample(state, times, lifted):
+        for t, up in zip(times, lifted):
+            t = float(t)
+            if bool(up) != state["target"]:
+                state["target"], state["at"] = bool(up), t + state["switch"]
+            if t + 1e-12 >= state["at"]:
+                state["lifted"], state["at"] = state["target"], math.inf
+
+    rng = random.Random(23)
+    for _ in range(2000):
+        switch = rng.choice([0.0, 0.001, 0.0025, 0.02])
+        n = rng.randint(1, 60)
+        times = np.arange(1, n + 1) * 0.001
+        p_drop = rng.random() * 0.3
+        lifted = np.array([rng.random() > p_drop for _ in range(n)])
+        contacts = BrakeContacts(["b"], [0.1], switch)
+        ref = {"target": True, "at": math.inf, "switch": switch, "lifted": True}
+        i = 0
+        while i < n:
+            j = min(n, i + rng.randint(1, 12))
+            contacts._follow(0, times[i:j], lifted[i:j])
+            per_sample(ref, times[i:j], lifted[i:j])
+            assert (contacts.lifted[0], contacts._target[0], contacts._switch_at[0]) == (
+                ref["lifted"], ref["target"], ref["at"]), (switch, lifted.tolist(), i, j)
+            i = j

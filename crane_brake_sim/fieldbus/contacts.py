@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from crane_brake_sim.model.telemetry import BRAKE_FAILED
 
 
@@ -52,17 +54,30 @@ class BrakeContacts:
             j = index.get(name)
             if j is None:
                 continue
-            acting = tel.brake_capacity_Nm[k0:k1, j] > 0
+            dropped = tel.brake_capacity_Nm[k0:k1, j] > 0
             failed = tel.brake_state[k0:k1, j] == BRAKE_FAILED
-            for k in range(len(times)):
-                t = float(times[k])
-                if failed[k]:
-                    dropped = bool(acting[k]) or self._commanded_drop(b, t, stop_s, actions)
-                else:
-                    dropped = bool(acting[k])
-                if (not dropped) != self._target[b]:
-                    self._target[b] = not dropped
-                    self._switch_at[b] = t + self._switch
-                if t + 1e-12 >= self._switch_at[b]:
-                    self.lifted[b] = self._target[b]
-                    self._switch_at[b] = math.inf
+            if failed.any():   # a failed lining: its armature drops when it is told to
+                dropped = dropped.copy()
+                for k in np.flatnonzero(failed & ~dropped):
+                    dropped[k] = self._commanded_drop(b, float(times[k]), stop_s, actions)
+            self._follow(b, times, ~dropped)
+
+    def _follow(self, b: int, times, lifted) -> None:
+        """The armature's states ``lifted`` at ``times`` (in order): where it changes the
+        contact is due ``switch_delay_s`` later, and follows at the first sample from then
+        (the samples between two changes are one segment: only its last time matters)."""
+        prev = np.empty(len(lifted), dtype=bool)
+        prev[0] = self._target[b]
+        prev[1:] = lifted[:-1]
+        changes = np.flatnonzero(lifted != prev)
+        bounds = list(changes) + [len(lifted)]
+        if bounds[0] != 0:
+            bounds.insert(0, 0)
+        change_set = set(changes.tolist())
+        for s, e in zip(bounds[:-1], bounds[1:]):
+            if s in change_set:
+                self._target[b] = bool(lifted[s])
+                self._switch_at[b] = float(times[s]) + self._switch
+            if float(times[e - 1]) + 1e-12 >= self._switch_at[b]:
+                self.lifted[b] = self._target[b]
+                self._switch_at[b] = math.inf

@@ -5,7 +5,13 @@ Threads: the servers (:mod:`.modbus_server`, :mod:`.opcua_server`) call :meth:`w
 :meth:`connection_closed` from their own threads and read :attr:`inputs` (an immutable image,
 replaced whole: a reader never sees half a sample). The simulation thread calls
 :meth:`on_samples` for every published block (:class:`~crane_brake_sim.runtime.publishing.
-Publisher` observers): it builds the new image and runs the watchdog.
+Publisher` observers): it only notes the block (a reference, O(1): the simulation thread
+shares the GIL with the servers' threads and has no time to spare at 1 kHz) and runs the
+watchdog. The image is built when it is read (:attr:`inputs`, in the reader's thread: at the
+client's cycle, not at the sample rate) from the blocks noted since the last read: the
+newest sample, the brake contacts over every sample in between (they have a switching delay),
+the last finite value of a sensor that has dropped out. So a read shows exactly what an image
+built at each sample would show for the latest one.
 
 Commands go into the node's command queue exactly like the ROS ones (an
 :class:`~crane_brake_sim.runtime.commands.EmergencyStop` with ``source`` ``modbus`` /
@@ -33,6 +39,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+import numpy as np
+
 from crane_brake_sim.fieldbus.contacts import BrakeContacts
 from crane_brake_sim.fieldbus.io_map import (OUTCOMES, PHASES, STOP_SOURCES, Signal, by_name,
                                              owned_parts)
@@ -57,6 +65,9 @@ class _TimedEvent(threading.Event):
 
 
 LATENCY_WINDOW = 4096
+#: blocks noted before the simulation thread folds them into the image itself (nobody reads:
+#: the references would pile up); a reader folds them long before that at any usual cycle
+MAX_PENDING = 256
 
 
 class GatewayError(ValueError):
@@ -124,7 +135,7 @@ class FieldbusGateway:
         self.log = log
         self._lock = threading.RLock()
         self.outputs: dict[str, float] = {s.name: 0 for s in signals if s.direction == "out"}
-        self.inputs = InputImage(raw={s.name: 0 for s in signals if s.direction == "in"})
+        self._inputs = InputImage(raw={s.name: 0 for s in signals if s.direction == "in"})
         self.armed = False
         self.controller: tuple[str, Any] | None = None   # (interface, connection) of the heartbeat
         self._heartbeat_ns = 0
@@ -132,7 +143,12 @@ class FieldbusGateway:
                               brakes={b: True for b in self.brake_names})
         self._contacts: BrakeContacts | None = None
         self._contacts_run = -1
-        self._last_raw = dict(self.inputs.raw)
+        self._last_raw = dict(self._inputs.raw)
+        # blocks published since the image was last built: (run, tel, k0, k1, measured,
+        # published_mono_ns, outcome, stop, stop_s, heartbeat, armed); appended by the
+        # simulation thread only
+        self._pending: collections.deque = collections.deque()
+        self._image_lock = threading.Lock()
         self.trips = 0
         self.last_trip = ""
         self.commands_sent = 0
@@ -274,22 +290,51 @@ class FieldbusGateway:
     # ------------------------------------------------------------------ inputs
     def on_samples(self, run, tel, k0: int, k1: int, measured) -> None:
         """Simulation thread: samples k0..k1-1 of ``tel`` were published (``measured``: their
-        sensor readings); the newest becomes the input image; the watchdog looks."""
+        sensor readings); noted for the next read of :attr:`inputs`; the watchdog looks."""
         if k1 <= k0:
             return
         if run.index != self._contacts_run:
             self._new_run(run)
-        stop_s = run.stop_time_s()
-        self._contacts.update(tel, k0, k1, stop_s, run.actions)
-        raw = self._image(run, tel, k1 - 1, measured, len(measured) - 1)
-        self.inputs = InputImage(raw=raw, run=run.index, sample=raw["sample_index"],
-                                 model_time_s=float(tel.time_s[k1 - 1]),
-                                 published_mono_ns=time.monotonic_ns())
+        # (what the image shows of the run and of the controller as of this sample)
+        self._pending.append((run, tel, k0, k1, measured, time.monotonic_ns(), run.outcome,
+                              run.stop, run.stop_time_s(), self.outputs["heartbeat"],
+                              self.armed))
+        if len(self._pending) >= MAX_PENDING and self._image_lock.acquire(blocking=False):
+            try:             # (a reader holding the lock folds them itself)
+                self._fold()
+            finally:
+                self._image_lock.release()
         self.check_watchdog()
+
+    @property
+    def inputs(self) -> InputImage:
+        """The image of the latest published sample (built here from the blocks noted)."""
+        if self._pending:
+            with self._image_lock:
+                self._fold()
+        return self._inputs
+
+    def _fold(self) -> None:
+        """The noted blocks into the contacts and the image (under ``_image_lock``)."""
+        pending = self._pending
+        blocks = []
+        while pending:
+            blocks.append(pending.popleft())
+        if not blocks:
+            return
+        for run, tel, k0, k1, *_, stop_s, _hb, _armed in blocks:
+            self._contacts.update(tel, k0, k1, stop_s, run.actions)
+        run, tel, _, k1, measured, mono_ns, outcome, stop, _, heartbeat, armed = blocks[-1]
+        raw = self._image(run, tel, k1 - 1, outcome, stop, heartbeat, armed, blocks)
+        self._inputs = InputImage(raw=raw, run=run.index, sample=raw["sample_index"],
+                                  model_time_s=float(tel.time_s[k1 - 1]),
+                                  published_mono_ns=mono_ns)
 
     def _new_run(self, run) -> None:
         from crane_brake_sim.sensors.sensor_set import _setting
 
+        with self._image_lock:   # the old run's blocks with the old run's contacts
+            self._fold()
         cfg = run.config
         by = {b.name: b for b in cfg.brakes}
         self._contacts = BrakeContacts(self.brake_names,
@@ -307,38 +352,41 @@ class FieldbusGateway:
             if self.armed:   # the controller's outputs act on the new run from its start
                 self._sync(self.controller[0] if self.controller else "fieldbus", None)
 
-    def _image(self, run, tel, k: int, m, j: int) -> dict[str, int]:
+    def _image(self, run, tel, k: int, outcome, stop, heartbeat, armed,
+               blocks) -> dict[str, int]:
         sig = self.sig
-        last = self._last_raw
-        raw = dict(last)
+        raw = dict(self._last_raw)
 
-        def put(name: str, value: float, ok_name: str | None = None) -> None:
-            ok = value is not None and math.isfinite(value)
-            if ok:
-                raw[name] = sig[name].raw_of(value)
+        def put(name: str, channel: str, factor: float, ok_name: str | None = None,
+                wrap_cpr: int = 0) -> None:
+            # the latest sample's reading; during a dropout the last finite one (as an image
+            # built at every sample would keep it)
+            value = _latest_finite(blocks, channel)
+            ok = value is not None and value[1]
+            if value is not None:
+                v = value[0] * factor
+                raw[name] = sig[name].raw_of(_wrapped(v * wrap_cpr / _TWO_PI)
+                                             if wrap_cpr else v)
             if ok_name:
                 raw[ok_name] = int(ok)
         motor_cpr, drum_cpr = self._cpr
-        put("motor_encoder_counts", _wrapped(m.motor_angle_rad[j] * motor_cpr / _TWO_PI),
-            "motor_encoder_ok")
-        put("motor_speed", m.motor_speed_rad_s[j] * 60.0 / _TWO_PI)
-        put("drum_encoder_counts", _wrapped(m.drum_angle_rad[j] * drum_cpr / _TWO_PI),
-            "drum_encoder_ok")
-        put("drum_speed", m.drum_speed_rad_s[j] * 60.0 / _TWO_PI)
-        put("load_cell", m.load_cell_N[j], "load_cell_ok")
-        put("hook_position", m.hook_position_m[j] * 1e3, "hook_position_ok")
+        put("motor_encoder_counts", "motor_angle_rad", 1.0, "motor_encoder_ok", motor_cpr)
+        put("motor_speed", "motor_speed_rad_s", 60.0 / _TWO_PI)
+        put("drum_encoder_counts", "drum_angle_rad", 1.0, "drum_encoder_ok", drum_cpr)
+        put("drum_speed", "drum_speed_rad_s", 60.0 / _TWO_PI)
+        put("load_cell", "load_cell_N", 1.0, "load_cell_ok")
+        put("hook_position", "hook_position_m", 1e3, "hook_position_ok")
         raw["phase"] = PHASES.get(PHASE_NAMES.get(int(tel.phase[k]), ""), 0)
-        raw["outcome"] = OUTCOMES.get(run.outcome or "", 0)
-        stop = run.stop or {}
-        source = stop.get("source") or ""
+        raw["outcome"] = OUTCOMES.get(outcome or "", 0)
+        source = (stop or {}).get("source") or ""
         raw["stop_source"] = STOP_SOURCES.get(source, STOP_SOURCES["other"]) if source else 0
         raw["stop_latched"] = int(bool(source) or raw["phase"] != 0)
         raw["run_index"] = run.index & 0xFFFF
         t = float(tel.time_s[k])
         raw["sim_time"] = int(round(t * 1e3)) & 0xFFFFFFFF
         raw["sample_index"] = int(round(t * run.config.publish_rate_hz)) & 0xFFFFFFFF
-        raw["heartbeat_echo"] = int(self.outputs["heartbeat"]) & 0xFFFF
-        raw["outputs_owned"] = int(self.armed)
+        raw["heartbeat_echo"] = int(heartbeat) & 0xFFFF
+        raw["outputs_owned"] = int(armed)
         for i, lifted in enumerate(self._contacts.lifted, start=1):
             raw[f"brake_{i}_lifted"] = int(lifted)
         self._last_raw = raw
@@ -365,6 +413,22 @@ class FieldbusGateway:
         for iface, n in sorted(self.connections.items()):
             out[f"fieldbus.{iface}_connections"] = n
         return out
+
+
+def _latest_finite(blocks, channel: str) -> tuple[float, bool] | None:
+    """(value, the latest sample's own) of a measured channel: the newest sample's reading
+    if it is finite, else the newest finite one of the blocks (None: none is)."""
+    latest = True
+    for block in reversed(blocks):
+        values = np.asarray(getattr(block[4], channel), dtype=float)
+        if len(values):
+            if latest and math.isfinite(values[-1]):
+                return float(values[-1]), True
+            ok = np.flatnonzero(np.isfinite(values))
+            if len(ok):
+                return float(values[ok[-1]]), False
+            latest = False
+    return None
 
 
 def _wrapped(counts: float) -> float:

@@ -5,9 +5,13 @@ the map), each a variable with its DataType (Boolean, Int16/UInt16/Int32/UInt32 
 and states, Double for scaled values in engineering units), and the properties
 EngineeringUnits (the UNECE code where there is one) and EURange. The outputs
 (``Crane/Commands``) are writable; a write goes to the gateway, which refuses a value out of
-range (``BadOutOfRange``, nothing changes). The inputs are refreshed from the gateway's input
-image every :data:`REFRESH_S` (only the values that changed), so subscriptions (monitored
-items) deliver the changes at the sampling and publishing intervals the client asks for.
+range (``BadOutOfRange``, nothing changes). A read of an input is answered from the gateway's
+input image at once (a value callback: nothing is copied into the address space for it). The
+variables a client monitors (a subscription's monitored items) are written into the address
+space, where they changed, only while they are monitored and at the publishing interval the
+client asked for (at most every :data:`REFRESH_S`), so the monitored items deliver the
+changes at the intervals the client asks for; with nothing monitored the server's thread does
+nothing between requests (it shares the GIL with the simulation thread).
 
 Security: on a localhost endpoint anonymous access without security is offered (a test
 bench on one machine); on any other host only Basic256Sha256 (sign and encrypt) with the
@@ -34,7 +38,7 @@ from crane_brake_sim.fieldbus.io_map import Signal
 
 IFACE = "opcua"
 NAMESPACE = "urn:crane_brake_sim:fieldbus"
-REFRESH_S = 0.005
+REFRESH_S = 0.005            # monitored inputs: written at most this often
 START_TIMEOUT_S = 60.0
 LOCAL_HOSTS = {"localhost", "127.0.0.1", "::1", "[::1]"}
 _VARIANT = {"bool": ua.VariantType.Boolean, "int16": ua.VariantType.Int16,
@@ -120,7 +124,11 @@ class OpcUaGatewayServer:
         self.nodes: dict[str, Any] = {}          # signal name -> Node
         self._writable: dict[Any, Signal] = {}   # NodeId -> output signal
         self._shown: dict[str, Any] = {}
-        self._image_seen = None
+        self._inputs: dict[Any, Signal] = {}       # NodeId -> input signal
+        self._monitored: dict[Any, set] = {}      # NodeId of an input -> its callback handles
+        self._read_image = None                   # the image the cached read values are of
+        self._read_values: dict[Any, Any] = {}
+        self._wake: asyncio.Event | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._server: Server | None = None
         self._thread: threading.Thread | None = None
@@ -165,6 +173,7 @@ class OpcUaGatewayServer:
 
     async def _serve(self) -> None:
         self._stop = asyncio.Event()
+        self._wake = asyncio.Event()
         server = Server(user_manager=_Users(self.user, self.password,
                                             self._trusted_certificates(), self.local))
         await server.init()
@@ -184,14 +193,19 @@ class OpcUaGatewayServer:
         idx = await server.register_namespace(NAMESPACE)
         await self._build(server, idx)
         self._guard_writes(server)
+        self._track_monitoring(server)
         self._server = server
         try:
             async with server:
                 self._up()
                 while not self._stop.is_set():
-                    await self._refresh()
+                    interval = None      # nothing monitored: wait for a monitored item
+                    if self._monitored:
+                        await self._refresh()
+                        interval = self._refresh_interval_s()
+                    self._wake.clear()
                     try:
-                        await asyncio.wait_for(self._stop.wait(), REFRESH_S)
+                        await asyncio.wait_for(self._wake.wait(), interval)
                     except asyncio.TimeoutError:
                         pass
         except OSError as exc:
@@ -228,6 +242,9 @@ class OpcUaGatewayServer:
             if sig.writable:
                 await node.set_writable()
                 self._writable[node.nodeid] = sig
+            if sig.direction == "in":
+                self._inputs[node.nodeid] = sig
+                server.set_attribute_value_callback(node.nodeid, self._read_input)
             self.nodes[sig.name] = node
             self._shown[sig.name] = value
 
@@ -252,31 +269,85 @@ class OpcUaGatewayServer:
             return await plain(nodeid, attr, value)
         aspace.write_attribute_value = guarded
 
-    async def _refresh(self) -> None:
-        """The input image's changed values into the address space (nothing to do while no
-        new sample has been published: the image is replaced whole)."""
+    def _read_input(self, nodeid, attr=ua.AttributeIds.Value) -> ua.DataValue:
+        """An input's value as a read shows it: from the latest image (built on demand)."""
         image = self.gateway.inputs
-        if image is self._image_seen:
-            return
-        self._image_seen = image
+        if image is not self._read_image:
+            self._read_image, self._read_values = image, {}
+        dv = self._read_values.get(nodeid)
+        if dv is None:
+            sig = self._inputs[nodeid]
+            vtype = ua.VariantType.Double if is_double(sig) else _VARIANT[sig.type]
+            dv = self._read_values[nodeid] = ua.DataValue(
+                ua.Variant(engineering(sig, image.raw[sig.name]), vtype))
+        return dv
+
+    def _track_monitoring(self, server: Server) -> None:
+        """Note which inputs are monitored (the address space's data-change callbacks: a
+        monitored item registers one, deleting it removes it) and wake the refresh."""
+        aspace = server.iserver.aspace
+        add, delete = aspace.add_datachange_callback, aspace.delete_datachange_callback
+        handles: dict[int, Any] = {}
+
+        def added(nodeid, attr, callback):
+            result = add(nodeid, attr, callback)
+            code, handle = result
+            if nodeid in self._inputs and attr == ua.AttributeIds.Value and code.is_good():
+                self._monitored.setdefault(nodeid, set()).add(handle)
+                handles[handle] = nodeid
+                self._shown.pop(self._inputs[nodeid].name, None)   # its first value: now
+                if self._wake is not None:
+                    self._wake.set()
+            return result
+
+        def deleted(handle):
+            delete(handle)
+            nodeid = handles.pop(handle, None)
+            if nodeid is not None:
+                left = self._monitored.get(nodeid, set())
+                left.discard(handle)
+                if not left:
+                    self._monitored.pop(nodeid, None)
+        aspace.add_datachange_callback = added
+        aspace.delete_datachange_callback = deleted
+
+    def _refresh_interval_s(self) -> float:
+        """The shortest publishing interval of the subscriptions (at least REFRESH_S)."""
+        subs = getattr(getattr(self._server.iserver, "subscription_service", None),
+                       "subscriptions", {})
+        ms = [float(getattr(getattr(sub, "data", None), "RevisedPublishingInterval", 0) or 0)
+              for sub in list(subs.values())]
+        ms = [m for m in ms if m > 0]
+        return max(REFRESH_S, min(ms) / 1e3) if ms else REFRESH_S
+
+    async def _refresh(self) -> None:
+        """The monitored inputs that changed into the address space (their monitored items
+        see the change); a read keeps being answered from the image."""
+        image = self.gateway.inputs
         raw = image.raw
         server = self._server
-        for sig in self.gateway.signals:
-            if sig.direction != "in":
-                continue
+        for nodeid in list(self._monitored):
+            sig = self._inputs[nodeid]
             value = engineering(sig, raw[sig.name])
-            if value != self._shown[sig.name]:
-                self._shown[sig.name] = value
-                vtype = ua.VariantType.Double if is_double(sig) else _VARIANT[sig.type]
-                await server.write_attribute_value(self.nodes[sig.name].nodeid,
-                                                   ua.DataValue(ua.Variant(value, vtype)))
+            if sig.name in self._shown and value == self._shown[sig.name]:
+                continue
+            self._shown[sig.name] = value
+            vtype = ua.VariantType.Double if is_double(sig) else _VARIANT[sig.type]
+            await server.write_attribute_value(nodeid, ua.DataValue(ua.Variant(value, vtype)))
+            # (the write replaced the value callback with the value written: reads go on
+            # being answered from the image)
+            server.set_attribute_value_callback(nodeid, self._read_input)
 
     def close(self) -> None:
         loop = self._loop
         if loop is None or loop.is_closed() or self._stop is None:
             return
+        def stop():
+            self._stop.set()
+            if self._wake is not None:
+                self._wake.set()
         try:
-            loop.call_soon_threadsafe(self._stop.set)
+            loop.call_soon_threadsafe(stop)
         except RuntimeError:
             return
         if self._thread is not None:
