@@ -144,3 +144,88 @@ def test_a_remote_endpoint_needs_a_certificate_and_a_user(tmp_path):
         node.stop()
     finally:
         domain.release()
+
+
+def _certificate(tmp_path, name: str, app_uri: str, usage) -> tuple[str, str]:
+    """A self-signed application certificate (DER) and its key (PEM), as asyncua makes them."""
+    from asyncua.crypto import cert_gen
+    from cryptography import x509
+    from cryptography.hazmat.primitives.serialization import Encoding
+
+    key = cert_gen.generate_private_key()
+    cert = cert_gen.generate_self_signed_app_certificate(
+        key, name, {"organizationName": "crane_brake_sim tests"},
+        [x509.UniformResourceIdentifier(app_uri), x509.DNSName("localhost")], extended=[usage])
+    cert_path, key_path = tmp_path / f"{name}.der", tmp_path / f"{name}_key.pem"
+    cert_path.write_bytes(cert.public_bytes(Encoding.DER))
+    key_path.write_bytes(cert_gen.dump_private_key_as_pem(key))
+    return str(cert_path), str(key_path)
+
+
+def test_the_secure_endpoint_with_asyncuas_client_on_loopback(tmp_path):
+    """opcua.security = basic256sha256 on 127.0.0.1: Basic256Sha256 sign and encrypt with
+    a user is the only way in; such a client reads the inputs and takes the outputs over."""
+    from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
+    from cryptography.x509.oid import ExtendedKeyUsageOID
+
+    server_cert, server_key = _certificate(tmp_path, "server", "urn:crane_brake_sim:server",
+                                           ExtendedKeyUsageOID.SERVER_AUTH)
+    client_cert, client_key = _certificate(tmp_path, "client", "urn:crane_brake_sim:client",
+                                           ExtendedKeyUsageOID.CLIENT_AUTH)
+    endpoint = f"opc.tcp://127.0.0.1:{_free_port()}/crane_brake_sim/"
+    params = {"opcua.enabled": True, "opcua.endpoint": endpoint,
+              "opcua.security": "basic256sha256", "opcua.certificate": server_cert,
+              "opcua.private_key": server_key, "opcua.user": "plc",
+              "opcua.password": "s3cret", "opcua.watchdog_ms": 1000.0}
+    loop = asyncio.new_event_loop()
+    run = loop.run_until_complete
+
+    def secure_client(user: str, password: str) -> Client:
+        client = Client(endpoint, timeout=60)
+        client.application_uri = "urn:crane_brake_sim:client"
+        run(client.set_security(SecurityPolicyBasic256Sha256, client_cert, client_key,
+                                server_certificate=server_cert,
+                                mode=ua.MessageSecurityMode.SignAndEncrypt))
+        client.set_user(user)
+        client.set_password(password)
+        return client
+
+    with CraneSim(tmp_path / "node", params, step_s=STEP_S) as sim:
+        sim.run_for(0.02)
+        client = None
+        for _ in range(600):      # the server takes seconds to come up
+            client = secure_client("plc", "s3cret")
+            try:
+                run(client.connect())
+                break
+            except (OSError, asyncio.TimeoutError):
+                run(asyncio.sleep(0.2))
+        else:
+            raise AssertionError(f"no OPC UA server at {endpoint}")
+        try:
+            # only the secure policy is offered, with a user name
+            endpoints = run(client.get_endpoints())
+            assert {e.SecurityPolicyUri for e in endpoints} == {
+                SecurityPolicyBasic256Sha256.URI}
+            assert {e.SecurityMode for e in endpoints} == {
+                ua.MessageSecurityMode.SignAndEncrypt}
+            idx = run(client.get_namespace_index(NAMESPACE))
+            node = lambda p: client.get_node(ua.NodeId(p, idx))  # noqa: E731
+            assert run(node("Crane/Link/sample_index").read_value()) == round(
+                sim.time_s * 1000)
+            run(node("Crane/Commands/stop_channel").write_value(
+                ua.DataValue(ua.Variant(True, ua.VariantType.Boolean))))
+            run(node("Crane/Commands/heartbeat").write_value(
+                ua.DataValue(ua.Variant(1, ua.VariantType.UInt16))))
+            sim.step()
+            assert run(node("Crane/Link/outputs_owned").read_value()) is True
+            # no way in without security, nor with a wrong password
+            plain = Client(endpoint, timeout=60)
+            with pytest.raises(Exception):
+                run(plain.connect())
+            wrong = secure_client("plc", "guess")
+            with pytest.raises(Exception):
+                run(wrong.connect())
+        finally:
+            run(client.disconnect())
+            loop.close()

@@ -53,6 +53,10 @@ FIELDBUS_PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     "opcua.endpoint": (DEFAULT_OPCUA_ENDPOINT, _d(_S, "OPC UA endpoint URL; a host other than "
                                                       "localhost needs Basic256Sha256 with "
                                                       "opcua.user/password or a certificate")),
+    "opcua.security": ("auto", _d(_S, "auto: anonymous without security on a localhost "
+                                      "endpoint, Basic256Sha256 elsewhere; basic256sha256: "
+                                      "Basic256Sha256 only, on any host",
+                                  additional_constraints="one of auto, basic256sha256")),
     "opcua.watchdog_ms": (100.0, _d(_D, "as modbus.watchdog_ms, for an OPC UA controller",
                                     **_frange(1.0, 60000.0))),
     "opcua.certificate": ("", _d(_S, "server certificate (DER/PEM) for Basic256Sha256")),
@@ -140,7 +144,8 @@ def start_gateways(node, config) -> GatewayHandle | None:
                 certificate=_param(node, "opcua.certificate"),
                 private_key=_param(node, "opcua.private_key"),
                 user=_param(node, "opcua.user"), password=_param(node, "opcua.password"),
-                trusted=_param(node, "opcua.trusted_certificates"), log=log).start())
+                trusted=_param(node, "opcua.trusted_certificates"),
+                security=_param(node, "opcua.security"), log=log).start())
     except BaseException:
         for server in servers:
             server.close()

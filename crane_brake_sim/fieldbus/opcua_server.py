@@ -14,10 +14,11 @@ changes at the intervals the client asks for; with nothing monitored the server'
 nothing between requests (it shares the GIL with the simulation thread).
 
 Security: on a localhost endpoint anonymous access without security is offered (a test
-bench on one machine); on any other host only Basic256Sha256 (sign and encrypt) with the
-server certificate ``opcua.certificate`` / ``opcua.private_key``, and a user
-(``opcua.user`` / ``opcua.password``) or a client certificate from
-``opcua.trusted_certificates``: anonymous access is not offered there.
+bench on one machine); on any other host, or with ``opcua.security`` = ``basic256sha256``
+on any host, only Basic256Sha256 (sign and encrypt) with the server certificate
+``opcua.certificate`` / ``opcua.private_key``, and a user (``opcua.user`` /
+``opcua.password``) or a client certificate from ``opcua.trusted_certificates``: anonymous
+access is not offered there.
 
 An OPC UA session that goes away without a word is found by the heartbeat watchdog
 (``opcua.watchdog_ms``).
@@ -41,6 +42,9 @@ NAMESPACE = "urn:crane_brake_sim:fieldbus"
 REFRESH_S = 0.005            # monitored inputs: written at most this often
 START_TIMEOUT_S = 60.0
 LOCAL_HOSTS = {"localhost", "127.0.0.1", "::1", "[::1]"}
+#: opcua.security: auto (none on localhost, Basic256Sha256 elsewhere), or Basic256Sha256
+#: everywhere (e.g. to commission the secure endpoint on one machine)
+SECURITY_MODES = ("auto", "basic256sha256")
 _VARIANT = {"bool": ua.VariantType.Boolean, "int16": ua.VariantType.Int16,
             "uint16": ua.VariantType.UInt16, "int32": ua.VariantType.Int32,
             "uint32": ua.VariantType.UInt32}
@@ -101,22 +105,27 @@ class OpcUaGatewayServer:
 
     def __init__(self, gateway: FieldbusGateway, *, endpoint: str, certificate: str = "",
                  private_key: str = "", user: str = "", password: str = "", trusted: str = "",
-                 log):
+                 security: str = "auto", log):
         self.gateway = gateway
         self.endpoint = endpoint
         url = urlparse(endpoint)
         if url.scheme != "opc.tcp" or not url.hostname or not url.port:
             raise ValueError(f"opcua.endpoint = {endpoint!r}: must be "
                              "opc.tcp://HOST:PORT/PATH")
-        self.local = url.hostname in LOCAL_HOSTS
+        if security not in SECURITY_MODES:
+            raise ValueError(f"opcua.security = {security!r}: must be one of "
+                             + ", ".join(SECURITY_MODES))
+        # local: anonymous access without security (a localhost endpoint, security auto)
+        self.local = url.hostname in LOCAL_HOSTS and security == "auto"
         if not self.local:
+            why = (f"opcua.endpoint = {endpoint!r} is not localhost" if security == "auto"
+                   else f"opcua.security = {security!r}")
             if not (certificate and private_key):
-                raise ValueError(f"opcua.endpoint = {endpoint!r} is not localhost: set "
-                                 "opcua.certificate and opcua.private_key (Basic256Sha256; "
-                                 "anonymous access is offered on localhost only)")
+                raise ValueError(f"{why}: set opcua.certificate and opcua.private_key "
+                                 "(Basic256Sha256; anonymous access is offered on localhost "
+                                 "only)")
             if not ((user and password) or trusted):
-                raise ValueError(f"opcua.endpoint = {endpoint!r} is not localhost: set "
-                                 "opcua.user and opcua.password, or "
+                raise ValueError(f"{why}: set opcua.user and opcua.password, or "
                                  "opcua.trusted_certificates")
         self.certificate, self.private_key = certificate, private_key
         self.user, self.password, self.trusted = user, password, trusted
