@@ -156,8 +156,11 @@ def _exc(resp) -> int:
     return resp.exception_code
 
 
-def test_bad_requests_garbage_stalled_clients_and_the_connection_limit(tmp_path):
-    params = {"modbus.enabled": True, "modbus.port": 0, "modbus.max_connections": 3}
+@pytest.mark.parametrize("server_process", [True, False], ids=["own_process", "threads"])
+def test_bad_requests_garbage_stalled_clients_and_the_connection_limit(tmp_path,
+                                                                       server_process):
+    params = {"modbus.enabled": True, "modbus.port": 0, "modbus.max_connections": 3,
+              "fieldbus.server_process": server_process}
     with CraneSim(tmp_path, params, step_s=STEP_S) as sim:
         c = _client(sim)
         sim.step()
@@ -234,6 +237,36 @@ def test_watchdog_by_simulated_time_and_a_reset_request(tmp_path):
         raw = _inputs(c)
         assert raw["stop_latched"] == 0 and raw["phase"] == 0 and raw["outputs_owned"] == 1
         c.close()
+
+
+def test_the_servers_process_ending_is_a_watchdog_stop(tmp_path):
+    """The servers run in a process of their own: if it dies the controller is lost."""
+    import os
+    import signal
+
+    params = {"modbus.enabled": True, "modbus.port": 0, "modbus.watchdog_ms": 60000.0}
+    with CraneSim(tmp_path, params, step_s=STEP_S) as sim:
+        c = _client(sim)
+        _ok(c.write_coil(0, True, device_id=UNIT))
+        _ok(c.write_register(0, 1, device_id=UNIT))    # the take-over
+        sim.run_for(0.2)                               # (status: the servers' pid)
+        rt = sim.status()["real-time"]
+        assert rt.get("stop.source") in (None, "")
+        pid = int(rt["fieldbus.server_pid"])
+        assert pid != sim.node.proc.pid
+        t_kill = sim.time_s
+        os.kill(pid, signal.SIGKILL)
+        deadline = time.monotonic() + WAIT_S
+        while sim.status()["real-time"].get("stop.source") in (None, ""):
+            assert time.monotonic() < deadline, "no stop"
+            sim.step()
+        rt = sim.status()["real-time"]
+        assert rt["stop.source"] == "fieldbus_watchdog"
+        assert rt["fieldbus.server_process"] == "ended"
+        # (not the heartbeat's 60 s: the process's end)
+        assert float(rt["stop.model_time_s"]) < t_kill + 1.0
+        c.close()
+        assert sim.node.alive
 
 
 def test_no_gateway_no_server_library():

@@ -69,6 +69,9 @@ FIELDBUS_PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
                                      "only), stop,brakes or stop,brakes,drive; the others "
                                      "keep the ROS interface's behaviour",
                                  additional_constraints="one of " + ", ".join(OWNERSHIP))),
+    "fieldbus.server_process": (True, _d(_B, "run the Modbus/OPC UA servers in a process of "
+                                             "their own (their request handling then takes "
+                                             "no GIL time from the simulation thread)")),
     "fieldbus.feedback_delay_ms": (20.0, _d(_D, "brake feedback contacts switch this long "
                                                 "after the armature", **_frange(0.0, 10000.0))),
 }
@@ -126,26 +129,35 @@ def start_gateways(node, config) -> GatewayHandle | None:
                               request_reset=lambda src: request_reset(node, src), log=log,
                               motor_speed_rpm=config.motor_speed_rpm)
     node.loop.publisher.observers.append(gateway)
+    modbus_kw = opcua_kw = None
+    if modbus:
+        modbus_kw = dict(host=_param(node, "modbus.bind"), port=int(_param(node, "modbus.port")),
+                         unit_id=int(_param(node, "modbus.unit_id")),
+                         word_order=_param(node, "modbus.word_order"),
+                         max_connections=int(_param(node, "modbus.max_connections")))
+    if opcua:
+        opcua_kw = dict(endpoint=_param(node, "opcua.endpoint"),
+                        certificate=_param(node, "opcua.certificate"),
+                        private_key=_param(node, "opcua.private_key"),
+                        user=_param(node, "opcua.user"), password=_param(node, "opcua.password"),
+                        trusted=_param(node, "opcua.trusted_certificates"),
+                        security=_param(node, "opcua.security"))
     servers = []
     try:
-        if modbus:
-            from crane_brake_sim.fieldbus.modbus_server import ModbusGatewayServer
+        if bool(_param(node, "fieldbus.server_process")):
+            from crane_brake_sim.fieldbus.server_process import GatewayServerProcess
 
-            servers.append(ModbusGatewayServer(
-                gateway, host=_param(node, "modbus.bind"), port=int(_param(node, "modbus.port")),
-                unit_id=int(_param(node, "modbus.unit_id")),
-                word_order=_param(node, "modbus.word_order"),
-                max_connections=int(_param(node, "modbus.max_connections")), log=log).start())
-        if opcua:
-            from crane_brake_sim.fieldbus.opcua_server import OpcUaGatewayServer
+            servers.append(GatewayServerProcess(gateway, brakes, modbus=modbus_kw,
+                                                opcua=opcua_kw, log=log).start())
+        else:
+            if modbus:
+                from crane_brake_sim.fieldbus.modbus_server import ModbusGatewayServer
 
-            servers.append(OpcUaGatewayServer(
-                gateway, endpoint=_param(node, "opcua.endpoint"),
-                certificate=_param(node, "opcua.certificate"),
-                private_key=_param(node, "opcua.private_key"),
-                user=_param(node, "opcua.user"), password=_param(node, "opcua.password"),
-                trusted=_param(node, "opcua.trusted_certificates"),
-                security=_param(node, "opcua.security"), log=log).start())
+                servers.append(ModbusGatewayServer(gateway, log=log, **modbus_kw).start())
+            if opcua:
+                from crane_brake_sim.fieldbus.opcua_server import OpcUaGatewayServer
+
+                servers.append(OpcUaGatewayServer(gateway, log=log, **opcua_kw).start())
     except BaseException:
         for server in servers:
             server.close()

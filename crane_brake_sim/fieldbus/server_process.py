@@ -1,0 +1,257 @@
+"""The gateway's servers in a process of their own (``fieldbus.server_process``, the default).
+
+Why: the servers' request handling is Python (pymodbus, asyncua) and, in the node's process,
+takes the GIL from the simulation thread: with a Modbus and an OPC UA client on a 10 ms cycle
+that is 100-170 ms of CPU a second (bench/fieldbus_latency.py), the node's missed ticks and
+latency. In a child process they have their own interpreter; the node keeps the gateway core
+(:class:`~crane_brake_sim.fieldbus.gateway.FieldbusGateway`: outputs, ownership, watchdog,
+commands, the input image) and answers the child over a pipe, in a thread of its own:
+
+* ``inputs``: the latest input image (built on demand, as in-process);
+* ``write``: a controller's write, checked and applied by the gateway in the node *before*
+  the child answers the client, so a command is in the node's queue when the client's write
+  returns (lockstep stays deterministic; the queue stamps its receipt instant in the node);
+* ``opened`` / ``closed`` (a connection; the controller's closing trips the watchdog),
+  ``refused``, ``controller``, ``log`` and, every :data:`STATUS_PERIOD_S`, the servers' status.
+
+The servers (:mod:`.modbus_server`, :mod:`.opcua_server`) are the same classes as in-process:
+the child hands them a :class:`GatewayProxy` in place of the gateway. If the child dies, the
+controller is lost: a watchdog stop, as for a closed connection.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import threading
+import time
+from typing import Any
+
+STATUS_PERIOD_S = 0.2
+START_TIMEOUT_S = 60.0
+
+
+class GatewayServerProcess:
+    """Node side: starts the child, answers it, caches its status (see the module docstring)."""
+
+    def __init__(self, gateway, brakes, *, modbus: dict | None, opcua: dict | None, log):
+        self.gateway = gateway
+        self.brakes = tuple(brakes)
+        self.modbus, self.opcua = modbus, opcua
+        self.log = log
+        self._status: dict[str, Any] = {"fieldbus.server_process": "starting"}
+        self._proc = None
+        self._conn = self._ctl = None
+        self._thread: threading.Thread | None = None
+        self._closing = False
+
+    def start(self) -> "GatewayServerProcess":
+        ctx = multiprocessing.get_context("spawn")   # (the node has DDS threads: no fork)
+        conn, child_conn = ctx.Pipe()
+        ctl, child_ctl = ctx.Pipe()
+        self._proc = ctx.Process(target=child_main, name="fieldbus-servers", daemon=True,
+                                 args=(child_conn, child_ctl, self.brakes,
+                                       dict(self.gateway.outputs), self.modbus, self.opcua))
+        self._proc.start()
+        child_conn.close()
+        child_ctl.close()
+        self._conn, self._ctl = conn, ctl
+        while True:   # the child's log lines until it is up (or why it is not)
+            if not conn.poll(START_TIMEOUT_S):
+                self.close()
+                raise OSError("fieldbus: the server process did not start within "
+                              f"{START_TIMEOUT_S:g} s")
+            msg = conn.recv()
+            if msg[0] == "log":
+                self._log(msg[1], msg[2])
+            elif msg[0] == "error":
+                self.close()
+                raise (ValueError if msg[1] == "ValueError" else OSError)(msg[2])
+            elif msg[0] == "ready":
+                self._status = msg[1]
+                break
+        self._thread = threading.Thread(target=self._serve, name="fieldbus-ipc", daemon=True)
+        self._thread.start()
+        return self
+
+    def _log(self, level: str, text: str) -> None:
+        # (one call site per severity: rclpy's logger refuses two severities at one site)
+        if level == "error":
+            self.log.error(text)
+        elif level == "warning":
+            self.log.warning(text)
+        else:
+            self.log.info(text)
+
+    def _serve(self) -> None:
+        gateway, conn = self.gateway, self._conn
+        from crane_brake_sim.fieldbus.gateway import GatewayError
+        try:
+            while True:
+                msg = conn.recv()
+                kind = msg[0]
+                if kind == "inputs":
+                    conn.send(gateway.inputs)
+                elif kind == "write":
+                    try:
+                        gateway.write(msg[1], msg[2], msg[3])
+                        conn.send(("ok", dict(gateway.outputs)))
+                    except GatewayError as exc:
+                        conn.send(("refused", str(exc), exc.code))
+                elif kind == "opened":
+                    gateway.connection_opened(msg[1])
+                elif kind == "closed":
+                    gateway.connection_closed(msg[1], msg[2])
+                elif kind == "refused":
+                    gateway.refused_writes += 1
+                elif kind == "controller":
+                    conn.send(gateway.controller)
+                elif kind == "status":
+                    self._status = msg[1]
+                elif kind == "log":
+                    self._log(msg[1], msg[2])
+        except (EOFError, OSError):
+            pass
+        if not self._closing:
+            self._status = {**self._status, "fieldbus.server_process": "ended"}
+            self.log.error("fieldbus: the server process ended")
+            with gateway._lock:
+                if gateway.armed:
+                    gateway._trip("the fieldbus server process ended")
+
+    def status(self) -> dict[str, Any]:
+        return dict(self._status)
+
+    def close(self) -> None:
+        self._closing = True
+        if self._ctl is not None:
+            try:
+                self._ctl.send("close")
+            except (OSError, ValueError):
+                pass
+        if self._proc is not None:
+            self._proc.join(20.0)
+            if self._proc.is_alive():
+                self._proc.kill()
+                self._proc.join(5.0)
+        for c in (self._conn, self._ctl):
+            if c is not None:
+                c.close()
+        self._conn = self._ctl = None
+
+
+class _ChildLog:
+    """The child's logger: lines go to the node's logger (a throttled warning at most once a
+    second, as rclpy's ``throttle_duration_sec``)."""
+
+    def __init__(self, send):
+        self._send = send
+        self._last: dict[str, float] = {}
+
+    def _emit(self, level: str, text: str, throttle_duration_sec: float = 0.0, **_) -> None:
+        if throttle_duration_sec:
+            now = time.monotonic()
+            if now - self._last.get(text, -1e9) < throttle_duration_sec:
+                return
+            self._last[text] = now
+        self._send(("log", level, text))
+
+    def info(self, text, **kw):
+        self._emit("info", text, **kw)
+
+    def warning(self, text, **kw):
+        self._emit("warning", text, **kw)
+
+    def error(self, text, **kw):
+        self._emit("error", text, **kw)
+
+
+class GatewayProxy:
+    """What the servers see of the gateway, in the child: the I/O map, the outputs as the
+    gateway has them, and the rest asked of the node over the pipe."""
+
+    def __init__(self, conn, brakes, outputs: dict):
+        from crane_brake_sim.fieldbus.io_map import by_name, io_map
+
+        self._conn = conn
+        self._lock = threading.Lock()       # (both servers' threads share the pipe)
+        self.signals = io_map(brakes)
+        self.sig = by_name(self.signals)
+        self.outputs = dict(outputs)
+        self._refused = 0
+
+    def _ask(self, msg):
+        with self._lock:
+            self._conn.send(msg)
+            return self._conn.recv()
+
+    def send(self, msg) -> None:
+        with self._lock:
+            self._conn.send(msg)
+
+    @property
+    def inputs(self):
+        return self._ask(("inputs",))
+
+    @property
+    def controller(self):
+        return self._ask(("controller",))
+
+    def write(self, iface: str, conn: Any, values: dict) -> None:
+        from crane_brake_sim.fieldbus.gateway import GatewayError
+
+        answer = self._ask(("write", iface, conn, values))
+        if answer[0] == "refused":
+            raise GatewayError(answer[1], answer[2])
+        self.outputs = answer[1]
+
+    def connection_opened(self, iface: str) -> None:
+        self.send(("opened", iface))
+
+    def connection_closed(self, iface: str, conn: Any) -> None:
+        self.send(("closed", iface, conn))
+
+    @property
+    def refused_writes(self) -> int:
+        return self._refused
+
+    @refused_writes.setter
+    def refused_writes(self, value: int) -> None:
+        for _ in range(int(value) - self._refused):
+            self.send(("refused",))
+        self._refused = int(value)
+
+
+def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | None) -> None:
+    """The child process: the servers on a :class:`GatewayProxy` until told to close."""
+    proxy = GatewayProxy(conn, brakes, outputs)
+    log = _ChildLog(proxy.send)
+    servers = []
+    try:
+        if modbus is not None:
+            from crane_brake_sim.fieldbus.modbus_server import ModbusGatewayServer
+
+            servers.append(ModbusGatewayServer(proxy, log=log, **modbus).start())
+        if opcua is not None:
+            from crane_brake_sim.fieldbus.opcua_server import OpcUaGatewayServer
+
+            servers.append(OpcUaGatewayServer(proxy, log=log, **opcua).start())
+    except (ValueError, OSError) as exc:
+        for server in servers:
+            server.close()
+        proxy.send(("error", "ValueError" if isinstance(exc, ValueError) else "OSError",
+                    str(exc)))
+        return
+
+    def status() -> dict:
+        out = {"fieldbus.server_process": "running", "fieldbus.server_pid": os.getpid()}
+        for server in servers:
+            out.update(server.status())
+        return out
+    proxy.send(("ready", status()))
+    try:
+        while not ctl.poll(STATUS_PERIOD_S):
+            proxy.send(("status", status()))
+    except (EOFError, OSError):
+        pass
+    for server in servers:
+        server.close()
