@@ -149,6 +149,9 @@ class FieldbusGateway:
         # simulation thread only
         self._pending: collections.deque = collections.deque()
         self._image_lock = threading.Lock()
+        # counts the blocks noted, for a reader in another process (a shared integer: a
+        # reader that sees it unchanged has the latest image already); None: nobody
+        self.noted_counter = None
         self.trips = 0
         self.last_trip = ""
         self.commands_sent = 0
@@ -299,6 +302,8 @@ class FieldbusGateway:
         self._pending.append((run, tel, k0, k1, measured, time.monotonic_ns(), run.outcome,
                               run.stop, run.stop_time_s(), self.outputs["heartbeat"],
                               self.armed))
+        if self.noted_counter is not None:
+            self.noted_counter.value += 1
         if len(self._pending) >= MAX_PENDING and self._image_lock.acquire(blocking=False):
             try:             # (a reader holding the lock folds them itself)
                 self._fold()

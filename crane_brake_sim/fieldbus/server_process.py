@@ -7,12 +7,14 @@ latency. In a child process they have their own interpreter; the node keeps the 
 (:class:`~crane_brake_sim.fieldbus.gateway.FieldbusGateway`: outputs, ownership, watchdog,
 commands, the input image) and answers the child over a pipe, in a thread of its own:
 
-* ``inputs``: the latest input image (built on demand, as in-process);
+* ``inputs``: the latest input image (built on demand, as in-process; not asked again while
+  no block has been published since: a shared counter the simulation thread increments);
 * ``write``: a controller's write, checked and applied by the gateway in the node *before*
   the child answers the client, so a command is in the node's queue when the client's write
   returns (lockstep stays deterministic; the queue stamps its receipt instant in the node);
 * ``opened`` / ``closed`` (a connection; the controller's closing trips the watchdog),
-  ``refused``, ``controller``, ``log`` and, every :data:`STATUS_PERIOD_S`, the servers' status.
+  ``refused``, ``controller``, ``log`` and the servers' status when it changes (looked at every
+  :data:`STATUS_PERIOD_S`).
 
 The servers (:mod:`.modbus_server`, :mod:`.opcua_server`) are the same classes as in-process:
 the child hands them a :class:`GatewayProxy` in place of the gateway. If the child dies, the
@@ -26,7 +28,7 @@ import threading
 import time
 from typing import Any
 
-STATUS_PERIOD_S = 0.2
+STATUS_PERIOD_S = 0.02       # the child looks at its servers' status this often; sends changes
 START_TIMEOUT_S = 60.0
 
 
@@ -48,9 +50,12 @@ class GatewayServerProcess:
         ctx = multiprocessing.get_context("spawn")   # (the node has DDS threads: no fork)
         conn, child_conn = ctx.Pipe()
         ctl, child_ctl = ctx.Pipe()
+        # (written by the simulation thread for every block, read by the child: no lock)
+        self.gateway.noted_counter = ctx.Value("q", 0, lock=False)
         self._proc = ctx.Process(target=child_main, name="fieldbus-servers", daemon=True,
                                  args=(child_conn, child_ctl, self.brakes,
-                                       dict(self.gateway.outputs), self.modbus, self.opcua))
+                                       dict(self.gateway.outputs), self.modbus, self.opcua,
+                                       self.gateway.noted_counter))
         self._proc.start()
         child_conn.close()
         child_ctl.close()
@@ -169,10 +174,13 @@ class GatewayProxy:
     """What the servers see of the gateway, in the child: the I/O map, the outputs as the
     gateway has them, and the rest asked of the node over the pipe."""
 
-    def __init__(self, conn, brakes, outputs: dict):
+    def __init__(self, conn, brakes, outputs: dict, noted=None):
         from crane_brake_sim.fieldbus.io_map import by_name, io_map
 
         self._conn = conn
+        self._noted = noted                  # the node's count of the blocks noted
+        self._image = None                   # the image last had, at that count
+        self._image_at = -1
         self._lock = threading.Lock()       # (both servers' threads share the pipe)
         self.signals = io_map(brakes)
         self.sig = by_name(self.signals)
@@ -190,7 +198,15 @@ class GatewayProxy:
 
     @property
     def inputs(self):
-        return self._ask(("inputs",))
+        """The latest image: asked of the node unless no block was published since the
+        last one was had (read the count first: a block noted meanwhile shows next time)."""
+        if self._noted is None:
+            return self._ask(("inputs",))
+        count = self._noted.value
+        if count != self._image_at or self._image is None:
+            self._image = self._ask(("inputs",))
+            self._image_at = count
+        return self._image
 
     @property
     def controller(self):
@@ -221,9 +237,10 @@ class GatewayProxy:
         self._refused = int(value)
 
 
-def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | None) -> None:
+def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | None,
+               noted=None) -> None:
     """The child process: the servers on a :class:`GatewayProxy` until told to close."""
-    proxy = GatewayProxy(conn, brakes, outputs)
+    proxy = GatewayProxy(conn, brakes, outputs, noted)
     log = _ChildLog(proxy.send)
     servers = []
     try:
@@ -247,10 +264,14 @@ def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | No
         for server in servers:
             out.update(server.status())
         return out
-    proxy.send(("ready", status()))
+    last = status()
+    proxy.send(("ready", last))
     try:
         while not ctl.poll(STATUS_PERIOD_S):
-            proxy.send(("status", status()))
+            now = status()
+            if now != last:
+                proxy.send(("status", now))
+                last = now
     except (EOFError, OSError):
         pass
     for server in servers:
