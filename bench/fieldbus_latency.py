@@ -7,6 +7,11 @@ alternating order, and measures over the same window length:
 
 * missed ticks (status ``missed_ticks`` over the window, as a share of the ticks due:
   ``ticks`` + ``missed_ticks``), off vs on, paired;
+* the node process's CPU over the window (user + system, % of one core), the CPU ms per
+  second of its threads by name (``brake-sim`` the simulation thread; ``fieldbus-ipc`` the
+  thread answering the servers' process, or ``fieldbus-modbus`` / ``fieldbus-opcua`` with
+  ``--in-process``: what they take of the GIL is at most that) and of the servers' process,
+  and the machine's load average (1 min) at the window's start and end (it may be shared);
 * input age (Modbus): the client's clock when a read's answer is in, minus the instant of the
   sample it shows (run origin + ``sample_index`` / rate; 1 ms resolution at 1 kHz);
 * command write to applied in the model: after the window, speed set-points written by each
@@ -15,7 +20,10 @@ alternating order, and measures over the same window length:
   simulation thread when it has applied it) and the client the write's round trip; write to
   applied is at most the round trip plus receipt to applied (reported as ``bound``).
 
-    python bench/fieldbus_latency.py [--rounds 2] [--window-s 20]
+    python bench/fieldbus_latency.py [--rounds 2] [--window-s 20] [--in-process]
+
+(``--in-process``: the servers as threads of the node, ``fieldbus.server_process`` false;
+figures of that to ``--out``, e.g. bench/results/fieldbus_latency_threads.json.)
 
 Targets (issue 23): write to applied p99 < 2 ms (Modbus), < 5 ms (OPC UA); input age p99
 < 2 ms (Modbus); missed ticks up by at most 0.5 points. Figures: bench/results/
@@ -25,7 +33,10 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import os
+import re
 import socket
+import subprocess
 import sys
 import tempfile
 import threading
@@ -62,6 +73,45 @@ def free_port() -> int:
 
 def rt(peer) -> dict:
     return peer.last_status().get("real-time", {})
+
+
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far (/proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def thread_names(pid: int) -> dict[int, str]:
+    """Native thread id -> Python thread name of a process (py-spy dump, without pausing
+    it); {} without py-spy."""
+    exe = Path(sys.executable).with_name("py-spy")
+    try:
+        out = subprocess.run([str(exe), "dump", "--nonblocking", "--pid", str(pid)],
+                             capture_output=True, text=True, timeout=60).stdout
+    except (OSError, subprocess.TimeoutExpired):
+        return {}
+    return {int(tid, 0): name for tid, name in
+            re.findall(r'Thread (0x[0-9a-fA-F]+|\d+) \([^)]*\): "([^"]+)"', out)}
+
+
+def thread_cpu_s(pid: int, names: dict[int, str]) -> dict[str, float]:
+    """CPU seconds (user + system) so far of each named thread of a process, by name (the
+    threads of one name summed; "other": the rest)."""
+    out: dict[str, float] = {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        name = names.get(int(task.name), "other")
+        out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / tick
+    return out
+
+
+#: the node's threads by role (Python thread names)
+SIM_THREAD = "brake-sim"
+GATEWAY_THREADS = ("fieldbus-modbus", "fieldbus-opcua", "fieldbus-ipc")
 
 
 def ticks(peer) -> tuple[int, int]:
@@ -193,14 +243,16 @@ def latency_phase(out: dict, peer, mb, ua_c, n_cmds: int) -> None:
             out[f"write_rtt_ms_{iface}"]["p99"] + float(r[p + "_p99_ms"]))
 
 
-def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path) -> dict:
+def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
+            server_process: bool = True) -> dict:
     domain = reserve_domain()
     endpoint = f"opc.tcp://127.0.0.1:{free_port()}/crane_brake_sim/"
     params = {"record": False, "publish_rate_hz": RATE_HZ}
     if on:
         params.update({"modbus.enabled": True, "modbus.port": 0, "opcua.enabled": True,
                        "opcua.endpoint": endpoint, "modbus.watchdog_ms": 5000.0,
-                       "opcua.watchdog_ms": 5000.0, "fieldbus.owns": "stop,brakes,drive"})
+                       "opcua.watchdog_ms": 5000.0, "fieldbus.owns": "stop,brakes,drive",
+                       "fieldbus.server_process": server_process})
     node = NodeProcess(workdir, domain.domain_id, params)
     peer = Peer(domain.domain_id)
     out: dict = {"gateway": on}
@@ -218,10 +270,24 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path) -> dict:
             ua_c.start()
             assert ua_c.ready.wait(WAIT_S) and not ua_c.error, ua_c.error
         time.sleep(3.0)                                   # warm-up
+        names = thread_names(node.proc.pid)
+        server_pid = int(rt(peer).get("fieldbus.server_pid", 0) or 0)   # its own process
         t0, m0 = ticks(peer)
+        s0 = cpu_s(server_pid) if server_pid else 0.0
+        c0, w0, load0 = cpu_s(node.proc.pid), time.monotonic(), os.getloadavg()[0]
+        th0 = thread_cpu_s(node.proc.pid, names)
         time.sleep(window_s)
         t1, m1 = ticks(peer)
+        c1, w1 = cpu_s(node.proc.pid), time.monotonic()
+        th1 = thread_cpu_s(node.proc.pid, names)
+        if server_pid:   # the servers' process (fieldbus.server_process): CPU, not GIL
+            out["server_process_cpu_ms_per_s"] = 1e3 * (cpu_s(server_pid) - s0) / (w1 - w0)
         out["ticks"], out["missed_ticks"] = t1 - t0, m1 - m0
+        out["node_cpu_pct"] = 100.0 * (c1 - c0) / (w1 - w0)
+        # CPU ms per second of each thread (the GIL's share they took: load-robust)
+        out["thread_cpu_ms_per_s"] = {k: 1e3 * (th1.get(k, 0.0) - v) / (w1 - w0)
+                                      for k, v in sorted(th0.items())}
+        out["loadavg_1min"] = [load0, os.getloadavg()[0]]
         # of the ticks due in the window, the share skipped (a tick that wakes after the next
         # was due counts those it skipped as missed; ticks counts the ones that ran)
         out["missed_pct"] = 100.0 * (m1 - m0) / max((t1 - t0) + (m1 - m0), 1)
@@ -242,19 +308,29 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path) -> dict:
     return out
 
 
+def _mean_thread(runs, on: bool, names) -> float:
+    """Mean over the runs (gateway ``on``) of the CPU ms/s of the threads ``names``."""
+    values = [sum(x.get("thread_cpu_ms_per_s", {}).get(n, 0.0) for n in names)
+              for x in runs if x["gateway"] == on]
+    return float(np.mean(values)) if values else float("nan")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--window-s", type=float, default=20.0)
     ap.add_argument("--commands", type=int, default=100)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--in-process", action="store_true",
+                    help="the servers as threads of the node (fieldbus.server_process false)")
     args = ap.parse_args(argv)
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
             order = (False, True) if r % 2 == 0 else (True, False)
             for on in order:
-                res = one_run(on, args.window_s, args.commands, Path(tmp) / f"r{r}_{int(on)}")
+                res = one_run(on, args.window_s, args.commands, Path(tmp) / f"r{r}_{int(on)}",
+                              server_process=not args.in_process)
                 res["round"] = r
                 runs.append(res)
                 print({k: v for k, v in res.items()}, flush=True)
@@ -262,10 +338,21 @@ def main(argv=None) -> int:
     on = [x for x in runs if x["gateway"]]
     result = {
         "rate_hz": RATE_HZ, "client_cycle_ms": 10.0, "window_s": args.window_s,
+        "server_process": not args.in_process,
         "runs": runs,
         "missed_pct_off_mean": float(np.mean(off)),
         "missed_pct_on_mean": float(np.mean([x["missed_pct"] for x in on])),
         "missed_points_on_minus_off": float(np.mean([x["missed_pct"] for x in on]) - np.mean(off)),
+        "node_cpu_pct_off_mean": float(np.mean([x["node_cpu_pct"] for x in runs
+                                                if not x["gateway"]])),
+        "node_cpu_pct_on_mean": float(np.mean([x["node_cpu_pct"] for x in on])),
+        "sim_thread_cpu_ms_per_s_off_mean": _mean_thread(runs, False, (SIM_THREAD,)),
+        "sim_thread_cpu_ms_per_s_on_mean": _mean_thread(runs, True, (SIM_THREAD,)),
+        "gateway_threads_cpu_ms_per_s_mean": _mean_thread(runs, True, GATEWAY_THREADS),
+        "server_process_cpu_ms_per_s_mean": float(np.mean(
+            [x.get("server_process_cpu_ms_per_s", 0.0) for x in on])),
+        "loadavg_1min_range": [min(min(x["loadavg_1min"]) for x in runs),
+                               max(max(x["loadavg_1min"]) for x in runs)],
         "input_age_p99_ms_modbus_worst": max(x["input_age_ms_modbus"]["p99"] for x in on),
         "write_to_applied_bound_p99_ms_modbus_worst": max(
             (x.get("write_to_applied_bound_p99_ms_modbus", float("nan")) for x in on)),
@@ -274,7 +361,10 @@ def main(argv=None) -> int:
         "targets": {"write_to_applied_p99_ms_modbus": 2.0, "write_to_applied_p99_ms_opcua": 5.0,
                     "input_age_p99_ms_modbus": 2.0, "missed_points_on_minus_off": 0.5},
     }
-    for k in ("missed_points_on_minus_off", "input_age_p99_ms_modbus_worst",
+    for k in ("missed_points_on_minus_off", "node_cpu_pct_off_mean", "node_cpu_pct_on_mean",
+              "sim_thread_cpu_ms_per_s_off_mean", "sim_thread_cpu_ms_per_s_on_mean",
+              "gateway_threads_cpu_ms_per_s_mean", "server_process_cpu_ms_per_s_mean",
+              "input_age_p99_ms_modbus_worst",
               "write_to_applied_bound_p99_ms_modbus_worst",
               "write_to_applied_bound_p99_ms_opcua_worst"):
         print(f"{k}: {result[k]:.3f}")
