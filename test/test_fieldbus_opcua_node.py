@@ -220,11 +220,11 @@ def test_the_secure_endpoint_with_asyncuas_client_on_loopback(tmp_path):
             sim.step()
             assert run(node("Crane/Link/outputs_owned").read_value()) is True
             # no way in without security, nor with a wrong password
-            plain = Client(endpoint, timeout=60)
-            with pytest.raises(Exception):
+            plain = Client(endpoint, timeout=60)   # (no endpoint without security)
+            with pytest.raises(ua.UaError, match="No matching endpoints"):
                 run(plain.connect())
             wrong = secure_client("plc", "guess")
-            with pytest.raises(Exception):
+            with pytest.raises(ua.uaerrors.BadUserAccessDenied):
                 run(wrong.connect())
         finally:
             run(client.disconnect())
