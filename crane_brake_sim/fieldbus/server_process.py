@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import threading
 import time
 from typing import Any
@@ -240,6 +241,9 @@ class GatewayProxy:
 def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | None,
                noted=None) -> None:
     """The child process: the servers on a :class:`GatewayProxy` until told to close."""
+    # Ctrl-C in a terminal reaches the whole process group: the node closes this process
+    # itself on its way down (or it sees the node's end on the pipe)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     proxy = GatewayProxy(conn, brakes, outputs, noted)
     log = _ChildLog(proxy.send)
     servers = []
