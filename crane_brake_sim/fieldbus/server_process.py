@@ -88,33 +88,50 @@ class GatewayServerProcess:
         else:
             self.log.info(text)
 
+    def _answer(self, msg) -> None:
+        from crane_brake_sim.fieldbus.gateway import GatewayError
+
+        gateway, conn = self.gateway, self._conn
+        kind = msg[0]
+        if kind == "inputs":
+            conn.send(gateway.inputs)
+        elif kind == "write":
+            try:
+                gateway.write(msg[1], msg[2], msg[3])
+                conn.send(("ok", dict(gateway.outputs)))
+            except GatewayError as exc:
+                conn.send(("refused", str(exc), exc.code))
+        elif kind == "opened":
+            gateway.connection_opened(msg[1])
+        elif kind == "closed":
+            gateway.connection_closed(msg[1], msg[2])
+        elif kind == "refused":
+            gateway.refused_writes += 1
+        elif kind == "controller":
+            conn.send(gateway.controller)
+        elif kind == "status":
+            self._status = msg[1]
+        elif kind == "log":
+            self._log(msg[1], msg[2])
+
     def _serve(self) -> None:
         gateway, conn = self.gateway, self._conn
-        from crane_brake_sim.fieldbus.gateway import GatewayError
         try:
             while True:
                 msg = conn.recv()
-                kind = msg[0]
-                if kind == "inputs":
-                    conn.send(gateway.inputs)
-                elif kind == "write":
-                    try:
-                        gateway.write(msg[1], msg[2], msg[3])
-                        conn.send(("ok", dict(gateway.outputs)))
-                    except GatewayError as exc:
-                        conn.send(("refused", str(exc), exc.code))
-                elif kind == "opened":
-                    gateway.connection_opened(msg[1])
-                elif kind == "closed":
-                    gateway.connection_closed(msg[1], msg[2])
-                elif kind == "refused":
-                    gateway.refused_writes += 1
-                elif kind == "controller":
-                    conn.send(gateway.controller)
-                elif kind == "status":
-                    self._status = msg[1]
-                elif kind == "log":
-                    self._log(msg[1], msg[2])
+                try:
+                    self._answer(msg)
+                except (EOFError, OSError):
+                    raise
+                except Exception as exc:  # noqa: BLE001 - the child must get its answer
+                    self.log.error(f"fieldbus: {msg[0]} from the servers' process failed: "
+                                   f"{exc!r}")
+                    if msg[0] == "write":
+                        conn.send(("refused", f"the gateway failed: {exc!r}", 3))
+                    elif msg[0] == "inputs":
+                        conn.send(gateway._inputs)
+                    elif msg[0] == "controller":
+                        conn.send(None)
         except (EOFError, OSError):
             pass
         if not self._closing:
