@@ -122,7 +122,7 @@ def test_non_live_change_waits_for_reset_then_lowering_hits_lower_limit(sim, pee
     assert rt["stop_requests"] == "0"
     expected = BrakingSimulator(cfg.with_overrides(
         {"motor_speed_rpm": -712.0, "rope_length_m": 42.8}), sample_rate_hz=1000.0)
-    t_limit = expected._limit_switch_time()
+    t_limit = expected.limit_switch_time_s
     assert float(rt["stop.model_time_s"]) == pytest.approx(t_limit, abs=1e-9)
     assert int(rt["stop.stamp_ns"]) == origin + round(t_limit * 1e9)
     phases = peer.phases(run=2)
