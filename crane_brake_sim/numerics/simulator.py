@@ -127,7 +127,7 @@ class BrakingSimulator:
         self._ended_at: float | None = None
         #: the brake-failure takeover: the drive enabled again after a stop (takeover.py)
         self._takeover = Takeover(self.drive, self.brakes, self._outcomes, self._limits,
-                                  self._record)
+                                  self._record, self._note_outcome)
         if steady_overload(self._steady.x, mdl, self._limits):
             self._note_outcome("overload", self.start_time_s,
                                "the steady motion's loads are beyond the design limits "

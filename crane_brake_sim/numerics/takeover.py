@@ -54,11 +54,6 @@ def driven_state(drive, x: np.ndarray, t: float, tol: float, brake_stuck: bool) 
     return "drive_holding" if ref.target == 0.0 else "drive_creeping"
 
 
-def holding(drive, x: np.ndarray, t: float, tol: float, brake_stuck: bool) -> bool:
-    """Whether the drive holds the load at zero speed at t."""
-    return driven_state(drive, x, t, tol, brake_stuck) == "drive_holding"
-
-
 def cannot_hold(drive) -> bool:
     """Taken over and at its torque limit (the runaway check applies, as with the drive off)."""
     return drive.taken_over_s is not None and drive.mode in (DRIVE_UPPER, DRIVE_LOWER)
@@ -74,12 +69,13 @@ class Takeover:
     """The takeover's part of one run, beside the simulator (which calls it at an action,
     at its instant and at each segment's end): the run's ``drive`` (DriveControl),
     ``brakes`` (Brakes), ``outcomes`` (OutcomeTracker), ``limits`` (SafetyLimits) and
-    ``record`` (the simulator's event recorder). The model's state crosses as arguments:
+    ``record`` (the simulator's event recorder) and ``note`` (its outcome noting: recorded
+    where the outcome changes). The model's state crosses as arguments:
     ``x`` (full state), ``state`` (friction states by body)."""
 
-    def __init__(self, drive, brakes, outcomes, limits, record):
+    def __init__(self, drive, brakes, outcomes, limits, record, note):
         self.drive, self.brakes, self.outcomes = drive, brakes, outcomes
-        self.limits, self.record = limits, record
+        self.limits, self.record, self.note = limits, record, note
 
     def check_now(self, stopped: bool, ended_at_s: float | None) -> None:
         """ValueError with the reason where a takeover cannot act at the model time."""
@@ -152,16 +148,11 @@ class Takeover:
         driven = driven_state(drive, x, t, time_tolerance(t), brake_stuck)
         rpm = motor_speed_rpm(drive, x)
         if driven == "drive_holding":
-            self._note(driven, t, f"the drive holds the load at {rpm:+.4f} rpm (no brake "
+            self.note(driven, t, f"the drive holds the load at {rpm:+.4f} rpm (no brake "
                        "holding)")
         elif driven:
-            self._note(driven, t, f"the drive moves the load at creep speed, {rpm:+.3f} rpm "
+            self.note(driven, t, f"the drive moves the load at creep speed, {rpm:+.3f} rpm "
                        "(no brake holding)")
         elif outcomes.driven is not None and outcomes.undriven():
             self.record(t, "outcome", outcomes.outcome, f"the drive no longer holds the load "
                         f"at its set-point (motor at {rpm:+.3f} rpm)")
-
-    def _note(self, name: str, t: float, detail: str) -> None:
-        """As the simulator notes an outcome: recorded where it changes the outcome."""
-        if self.outcomes.note(name, t, detail):
-            self.record(t, "outcome", self.outcomes.outcome, detail)
