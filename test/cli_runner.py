@@ -21,3 +21,21 @@ def cli(capsys, *argv) -> tuple[int, str, str]:
 def read_csv(path: Path) -> list[dict[str, str]]:
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
+
+
+def interrupt_run_point_at(monkeypatch, n: int):
+    """Make the study engine's n-th run (studies.points.run_point) raise KeyboardInterrupt,
+    as a Ctrl-C during a sweep does; returns the real run_point, to put back."""
+    from crane_brake_sim.studies import points
+
+    real = points.run_point
+    calls = []
+
+    def interrupted_at_n(base, point):
+        calls.append(point)
+        if len(calls) == n:
+            raise KeyboardInterrupt
+        return real(base, point)
+
+    monkeypatch.setattr(points, "run_point", interrupted_at_n)
+    return real

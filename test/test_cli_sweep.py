@@ -14,7 +14,7 @@ from crane_brake_sim.cli.common import extend_summary, flatten_summary  # noqa: 
 from crane_brake_sim.studies import StudyError  # noqa: E402
 from crane_brake_sim.studies import grid as S  # noqa: E402
 from crane_brake_sim.studies import points  # noqa: E402
-from cli_runner import cli, read_csv  # noqa: E402
+from cli_runner import cli, interrupt_run_point_at, read_csv  # noqa: E402
 from crane_brake_sim.model.parameters import load_config  # noqa: E402
 from crane_brake_sim.numerics import batch, simulator  # noqa: E402
 
@@ -145,16 +145,7 @@ def test_sweep_resume(tmp_path, capsys):
 
 def test_sweep_interrupted_then_resumed(tmp_path, capsys, monkeypatch):
     out = tmp_path / "i.csv"
-    real = points.run_point
-    calls = []
-
-    def flaky(base, point):
-        calls.append(point)
-        if len(calls) == 3:
-            raise KeyboardInterrupt
-        return real(base, point)
-
-    monkeypatch.setattr(points, "run_point", flaky)
+    real = interrupt_run_point_at(monkeypatch, 3)
     args = ["sweep", "--grid", "rope_length_m=3,6,9,12", "--duration", "0.25", "--jobs", "1",
             "--out", out]
     rc, _, err = cli(capsys, *args)

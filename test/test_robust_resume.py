@@ -15,7 +15,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
-from cli_runner import cli, read_csv  # noqa: E402
+from cli_runner import cli, interrupt_run_point_at, read_csv  # noqa: E402
 from crane_brake_sim.studies import points  # noqa: E402
 from crane_brake_sim.studies import table as T  # noqa: E402
 
@@ -27,16 +27,7 @@ GRID = ["--grid", "rope_length_m=3,6,9", "--duration", "0.2", "--set",
 def interrupted(tmp_path, capsys, monkeypatch):
     """A sweep of 3 points stopped after 2 rows: its partial table, as the engine wrote it."""
     out = tmp_path / "sw.csv"
-    real = points.run_point
-    calls = []
-
-    def stop_at_third(base, point):
-        calls.append(point)
-        if len(calls) == 3:
-            raise KeyboardInterrupt
-        return real(base, point)
-
-    monkeypatch.setattr(points, "run_point", stop_at_third)
+    real = interrupt_run_point_at(monkeypatch, 3)
     rc, _, err = cli(capsys, "sweep", *GRID, "--out", out)
     assert rc == 130, err
     monkeypatch.setattr(points, "run_point", real)
