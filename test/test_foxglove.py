@@ -147,7 +147,9 @@ def test_channels_services_and_the_same_bytes_as_the_mcap_file(sim):
         for topic, ch in topics.items():
             assert (ch["encoding"], ch["schemaEncoding"]) == ("cdr", "ros2msg"), topic
             assert ch["schema"] == message_definition(ch["schemaName"]), topic
-        assert {"/crane/trigger_emergency_stop", "/crane/reset", "/crane/step"} <= set(c.services)
+        # the services come in a message of their own, which may follow the channels
+        wanted = {"/crane/trigger_emergency_stop", "/crane/reset", "/crane/step"}
+        c.wait(lambda: wanted <= set(c.services), WAIT_S, f"the services {sorted(wanted)}")
         c.subscribe(sorted(topics))
         wait_for(lambda: sim.step() is not None
                  and _status(sim).get("foxglove_subscribed_clients") == "1",
