@@ -177,3 +177,86 @@ def test_the_exports_keep_the_kernels_error_model_and_release_the_gil(tmp_path):
     assert probe.divide(1.0, 0.0) == np.inf
     assert b"PyEval_SaveThread" in path.read_bytes()
     assert b"PyEval_SaveThread" in cache.module_file(_built_directory()).read_bytes()
+
+
+COUNT_UNPICKLING = """
+import pickle
+calls = [0]
+loads = pickle.loads
+def counting(*args, **kwargs):
+    calls[0] += 1
+    return loads(*args, **kwargs)
+pickle.loads = counting  # (before the module loads: its numba_unpickle keeps this function)
+"""
+
+
+def _probe_returning_arrays(directory: Path, boxed_from_environment: bool):
+    """A module of one export returning two arrays, built with or without build.py's boxer,
+    loaded after pickle.loads is counted; (the export, the unpickling count)."""
+    import importlib.util
+    import pickle
+
+    import numba
+    from numba.pycc import CC
+
+    from crane_brake_sim.numerics.kernels import build, jit
+
+    @numba.njit(**jit.FLAGS)
+    def halves(a):
+        return a / 2.0, np.arange(a.size)
+
+    name = "_boxing_probe_" + ("environment" if boxed_from_environment else "numba")
+    cc = CC(name)
+    cc.output_dir = str(directory)
+    cc.export("halves", "Tuple((f8[:], i8[:]))(f8[:])")(build._wrapper("halves", halves))
+    if boxed_from_environment:
+        with build._export_flags(), build._arrays_boxed_from_environment():
+            cc.compile()
+    else:
+        with build._export_flags():
+            cc.compile()
+    namespace: dict = {}
+    original = pickle.loads
+    exec(COUNT_UNPICKLING, namespace)  # noqa: S102
+    try:
+        path = next(directory.glob(name + "*"))
+        spec = importlib.util.spec_from_file_location(name, path)
+        probe = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(probe)
+    finally:
+        pickle.loads = original
+    return probe.halves, namespace["calls"]
+
+
+def test_the_exports_box_returned_arrays_without_unpickling_their_type(tmp_path):
+    """numba boxes a returned array with its Python type unpickled at each call, which in a
+    pycc module is a pickle.loads per array (0.45 us: 5 us on run_segment's return); build.py's
+    boxer reads it from the environment, unpickled once when the module loads."""
+    halves, calls = _probe_returning_arrays(tmp_path, boxed_from_environment=True)
+    loaded = calls[0]
+    for _ in range(10):
+        a, idx = halves(np.array([1.0, 3.0, 5.0]))
+    assert calls[0] == loaded
+    np.testing.assert_array_equal(a, [0.5, 1.5, 2.5])
+    np.testing.assert_array_equal(idx, [0, 1, 2])
+    assert (type(a), a.dtype, idx.dtype, a.flags.writeable) == (np.ndarray, np.float64,
+                                                                np.int64, True)
+    a[0] = 7.0  # (owned by the array: writable, and freed with it)
+    # numba's own boxer, for comparison: one unpickling per returned array and call
+    numba_halves, numba_calls = _probe_returning_arrays(tmp_path, boxed_from_environment=False)
+    loaded = numba_calls[0]
+    for _ in range(10):
+        numba_halves(np.array([1.0, 3.0, 5.0]))
+    assert numba_calls[0] - loaded == 20
+
+
+def test_the_model_boxes_no_array_by_unpickling(tmp_path):
+    """The kernels' module built by build.py: a run unpickles nothing after the module loads."""
+    directory = _built_directory()
+    code = COUNT_UNPICKLING + RUN_SCENARIO_A.replace(
+        "result = simulate", "kernels.warm_up()\n"
+        "loaded = calls[0]\nresult = simulate") + "print(calls[0] - loaded)\n"
+    out, err = _fresh(code, directory.parent).communicate()
+    kind, _numba, samples, unpickled = out.split()
+    assert (kind, int(unpickled)) == ("aot", 0), err
+    assert int(samples) > 1000

@@ -105,6 +105,47 @@ def _export_flags():
         compiler.Flags = Flags
 
 
+def _box_array_from_environment(typ, val, c):
+    """numba's array boxer (numba.core.boxing.box_array) with the array's Python type read
+    from the function's environment, as its dtype already is. numba's own unpickles that
+    type at every boxing; in a pycc module that is a pickle.loads per returned array (the
+    JIT caches it, numba._helperlib's numba_unpickle), about 0.45 us each, which made
+    run_segment's 19-value return 5 us slower than the JIT's. The environment's constants
+    are unpickled once, when the module loads (numba/pycc/modulemixin.c)."""
+    from llvmlite import ir
+    from numba.core import cgutils, types
+    from numba.np import numpy_support
+    env = c.env_manager
+    dtype = env.read_const(env.add_const(numpy_support.as_dtype(typ.dtype)))
+    pytype = env.read_const(env.add_const(typ.box_type))
+    pyapi = c.pyapi
+    fnty = ir.FunctionType(pyapi.pyobj, [pyapi.voidptr, pyapi.pyobj, ir.IntType(32),
+                                         ir.IntType(32), pyapi.pyobj])
+    fn = pyapi._get_function(fnty, name="NRT_adapt_ndarray_to_python_acqref")
+    fn.args[0].add_attribute("captures(none)")
+    ndim = c.context.get_constant(types.int32, typ.ndim)
+    writable = c.context.get_constant(types.int32, int(typ.mutable))
+    aryptr = cgutils.alloca_once_value(c.builder, val)
+    boxed = c.builder.call(fn, [c.builder.bitcast(aryptr, pyapi.voidptr), pytype, ndim,
+                                writable, dtype])
+    c.context.nrt.decref(c.builder, typ, val)  # (a boxer steals the NRT reference)
+    return boxed
+
+
+@contextmanager
+def _arrays_boxed_from_environment():
+    """The exports' returned arrays boxed by _box_array_from_environment."""
+    from numba.core import boxing, pythonapi, types  # (boxing registers numba's boxers)
+    assert pythonapi._boxers.lookup(types.Array) is boxing.box_array
+    boxers = pythonapi._boxers.functions
+    original = boxers[types.Array]
+    boxers[types.Array] = _box_array_from_environment
+    try:
+        yield
+    finally:
+        boxers[types.Array] = original
+
+
 def compile_module(directory: Path, target_cpu: str = "host") -> list[str]:
     """Compile every exported kernel into ``directory``/cache.module_file; returns the
     exported names."""
@@ -115,7 +156,7 @@ def compile_module(directory: Path, target_cpu: str = "host") -> list[str]:
     cc.target_cpu = target_cpu
     for name, (kernel, args) in exports.items():
         cc.export(name, args)(_wrapper(name, kernel))
-    with _export_flags():
+    with _export_flags(), _arrays_boxed_from_environment():
         cc.compile()
     return list(exports)
 
