@@ -304,10 +304,15 @@ class Program:
         the brakes' slip directions, capacities and slopes)."""
         tp = self.template
         o = tp.offsets
-        return kernels.scan_segment(
+        (status, tau_e, hit, t_new, times, s_tau, s_out, next_sample, g_tau,
+         g_Q) = kernels.scan_segment(
             self._stacked, tp.lam, tp.nr, *tp._rate_arrays, tp.block_offsets(h), BLOCK, start,
             h, j_seg, sub, t0, t_seg, *chunks, o[events], o[events + 1], *at_start, *roots,
             *samples, *quantities, tp.shared_columns)
+        # (the kernel's sample outputs are the first columns of its buffer: those alone,
+        # contiguous, as the kernels they go on to take them)
+        s_out = np.ascontiguousarray(s_out[:, :times.size])
+        return status, tau_e, hit, t_new, times, s_tau, s_out, next_sample, g_tau, g_Q
 
     def column_root(self, request: int, col: int, a: float, b: float, fa: float,
                     fb: float, xtol: float) -> float:

@@ -112,7 +112,7 @@ def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, 
 
     Returns (status, tau of the event, which event functions it is, the segment's end,
     the samples' clock times (n,) and their tau (n,), the samples of every output row
-    (F, n), the next sample, the grid instants (g,) and their quantities (g, Q)); status 1:
+    in the first n columns of an (F, n or more) array, the next sample, the grid instants (g,) and their quantities (g, Q)); status 1:
     an event, 0: none,
     -1: a chunk's samples were not the expected grid points (the caller then runs its
     own loop, which handles that case)."""
@@ -190,8 +190,10 @@ def scan_segment(S, lam, nr, rates_r, rates_c, offsets, block, start, h, j_seg, 
             n_s += n
             next_sample = k_last + 1
         t_cur = t_chunk
-    return (status, tau_e, hit, t_cur, s_time[:n_s], s_tau[:n_s], s_out[:, :n_s].copy(),
-            next_sample, g_tau[:n_g], g_Q[:n_g])
+    # (s_out whole: its first n_s columns are the samples; a copy of them would cost more
+    # than the rest of a long segment's bookkeeping, and run_segment writes them from here)
+    return (status, tau_e, hit, t_cur, s_time[:n_s], s_tau[:n_s], s_out, next_sample,
+            g_tau[:n_g], g_Q[:n_g])
 
 
 @compiled
@@ -414,7 +416,8 @@ def run_segment(mode, crane, seg, tel, k_out, f_out):  # (boundary.py's structur
     faster at each call than a NamedTuple's: 20 us a segment); the kernel unpacks them in
     their fields' order (test_kernels.py checks that order). Returns (status as
     scan_segment's, tau of the event, which event functions, the segment's end, the next sample, whether the samples are written,
-    whether the grid is within the limits, the samples' times, tau and outputs, the grid
+    whether the grid is within the limits, the samples' times, tau and (where not written:
+    no room left; else an (F, 0) array) outputs, the grid
     instants and quantities, the end state, drum angle and friction work, the quantities'
     slopes at both ends, the number of extremum points, the modal coefficients (6, M):
     z0, beta0, beta1, p0, p1, c, and the program's stacked coefficients); on status -1
@@ -456,8 +459,9 @@ def run_segment(mode, crane, seg, tel, k_out, f_out):  # (boundary.py's structur
         x0k, sign, P, xtol, simultaneous, sample_start, dt,
         next_sample, want, n_out, Q, first_power, s, c0, c1, shared)
     if status < 0:
-        return (status, tau_e, hit, t_new, next_sample, False, True, times, s_tau, s_out, g_tau,
-                g_Q, x0.copy(), theta5_0, work0.copy(), np.zeros((2, Q)), 0, coef, S)
+        return (status, tau_e, hit, t_new, next_sample, False, True, times, s_tau,
+                s_out[:, :0].copy(), g_tau, g_Q, x0.copy(), theta5_0, work0.copy(),
+                np.zeros((2, Q)), 0, coef, S)
     within = True
     if judge and g_tau.size:
         within = within_limits(g_Q, n_shafts, shaft_limit, rope_limit,
@@ -487,6 +491,8 @@ def run_segment(mode, crane, seg, tel, k_out, f_out):  # (boundary.py's structur
         W_state, W_l1, W_l2, keep, x0, i_int, theta5_0,
         drum_free, work0, terms, want, U, UA, b0, b1, qpoly,
         first_power, s, c0, c1, g_tau, g_Q, k_out, f_out)
-    return (status, tau_e, hit, t_new, next_sample, written, within, times, s_tau, s_out,
+    # the samples' outputs go back only where they are not written (no room left)
+    samples = s_out[:, :0].copy() if written else s_out[:, :K].copy()
+    return (status, tau_e, hit, t_new, next_sample, written, within, times, s_tau, samples,
             g_tau, g_Q, x, theta5, work, slopes, n, coef, S)
 
