@@ -113,8 +113,10 @@ def _box_array_from_environment(typ, val, c):
     run_segment's 19-value return 5 us slower than the JIT's. The environment's constants
     are unpickled once, when the module loads (numba/pycc/modulemixin.c)."""
     from llvmlite import ir
-    from numba.core import cgutils, types
+    from numba.core import boxing, cgutils, types
     from numba.np import numpy_support
+    if not c.context.enable_nrt:  # (no runtime: numba's boxer returns the parent array)
+        return boxing.box_array(typ, val, c)
     env = c.env_manager
     dtype = env.read_const(env.add_const(numpy_support.as_dtype(typ.dtype)))
     pytype = env.read_const(env.add_const(typ.box_type))
