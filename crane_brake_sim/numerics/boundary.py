@@ -159,7 +159,7 @@ def pack_mode(data, U: np.ndarray, UA: np.ndarray) -> ModeArrays:
         ev_lo=int(o[data.EVENTS]), ev_hi=int(o[data.EVENTS + 1]), R0=data.R0,
         n_out=int(data.n_out), W_state=data.W_state, W_l1=data.W_l1_kept, W_l2=c(data.W_l2),
         keep=c(data.keep), U=U, UA=UA,
-        work_rows=np.array(data.work_rows, dtype=np.int64).reshape(-1, 3),
+        work_rows=data.work_row_array,
         drum_free=bool(data.drum_free), o_l2=int(o[3]), o_end=int(o[4]),
         shared=tp.shared_columns)
 
@@ -201,16 +201,11 @@ if SegmentInputs._fields != _SEGMENT_ORDER:  # pragma: no cover
     raise ImportError("boundary.pack_segment does not build SegmentInputs' fields in order")
 
 
-def pack_segment(*, t0: float, t_seg: float, j_seg: int, next_sample: int, want: bool,
-                 judge: bool, x0: np.ndarray, forcing: tuple, sign: np.ndarray,
-                 P: np.ndarray, theta5_0: float, work0: np.ndarray, brake_bodies: list,
-                 state: dict, caps: dict, hook_const: float, phase_code: int,
-                 drum_state: float, offsets: np.ndarray, row0: int,
-                 failed: np.ndarray) -> tuple:
-    """A segment's SegmentInputs, as the plain tuple kernels.run_segment takes: ``state``
-    and ``caps`` are the friction bodies' slip states and (capacity, slope) by body, given
-    per brake (of ``brake_bodies``) here."""
-    b0, b1 = forcing
+def brake_arrays(brake_bodies, state: dict, caps: dict) -> tuple:
+    """Per brake (of ``brake_bodies``): its slip state, capacity and slope as float arrays
+    (B,) each, from the friction bodies' slip states and (capacity, slope) by body (0 where
+    a body has none: a failed brake), as the kernels take them (SegmentInputs' state, cap,
+    cap_slope; kernels.brake_columns)."""
     n = len(brake_bodies)
     cap, slope = np.zeros(n), np.zeros(n)
     for ib, body in enumerate(brake_bodies):
@@ -218,6 +213,18 @@ def pack_segment(*, t0: float, t_seg: float, j_seg: int, next_sample: int, want:
         if cs is not None:
             cap[ib], slope[ib] = cs
     states = np.array([state.get(body, 0) for body in brake_bodies], dtype=float)
+    return states, cap, slope
+
+
+def pack_segment(*, t0: float, t_seg: float, j_seg: int, next_sample: int, want: bool,
+                 judge: bool, x0: np.ndarray, forcing: tuple, sign: np.ndarray,
+                 P: np.ndarray, theta5_0: float, work0: np.ndarray, per_brake: tuple,
+                 hook_const: float, phase_code: int, drum_state: float, offsets: np.ndarray,
+                 row0: int, failed: np.ndarray) -> tuple:
+    """A segment's SegmentInputs, as the plain tuple kernels.run_segment takes
+    (``per_brake``: brake_arrays)."""
+    b0, b1 = forcing
+    states, cap, slope = per_brake
     return (t0, t_seg, j_seg, next_sample, want, judge, x0, b0, b1, sign, P, float(theta5_0),
             work0, states, cap, slope, float(hook_const), int(phase_code), float(drum_state),
             offsets, row0, failed)  # (_SEGMENT_ORDER)

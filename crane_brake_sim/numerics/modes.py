@@ -153,6 +153,8 @@ class ModeData:
                 rows2.append(unit)
                 r2 = len(rows2) - 1
             self.work_rows.append((ib, len(rows1) - 1, r2))
+        # (as the kernels take them: kernels.work_terms)
+        self.work_row_array = np.array(self.work_rows, dtype=np.int64).reshape(-1, 3)
         self.stuck = stuck
         self._quantity_rows = None
         self._build_events(inputs, stuck, active, slack_watch)

@@ -101,18 +101,27 @@ class SegmentPlan:
         self.P = self._polynomials(caps)
         self.program = None
 
-    @property
-    def work_terms(self) -> list:
-        """The friction work terms (brake, s, cap, slope, level-1 row, level-2 row or -1)
-        of the segment (built when first asked for: a segment computed by
-        kernels.run_segment builds its own)."""
-        terms = self.__dict__.get("_work_terms")
-        if terms is None:
-            brakes, state, caps = self.mdl.brakes, self.state, self.caps
-            terms = self._work_terms = [
-                (ib, state[brakes[ib].body], *caps[brakes[ib].body], r1, r2)
-                for ib, r1, r2 in self.data.work_rows]
-        return terms
+    def per_brake(self) -> tuple:
+        """Per brake: slip state, capacity and slope at the segment's start (boundary.
+        brake_arrays; the same arrays at every call: fixed for the segment, read only)."""
+        arrays = self.__dict__.get("_per_brake")
+        if arrays is None:
+            arrays = self._per_brake = boundary.brake_arrays(
+                self.context.assembly.brake_bodies, self.state, self.caps)
+        return arrays
+
+    def _brake_parts(self) -> tuple:
+        """kernels.brake_columns of the segment: (s, cap0, slope) of the slipping brakes,
+        the telemetry's (capacity, slope, stuck) columns, the quantities' polynomial parts."""
+        parts = self.__dict__.get("_parts")
+        if parts is None:
+            mdl = self.mdl
+            states, cap, slope = self.per_brake()
+            self._failed = np.array([bk.failed for bk in mdl.brakes], dtype=bool)
+            parts = self._parts = kernels.brake_columns(
+                states, cap, slope, self._failed, mdl.m - 1, float(mdl.i_g),
+                len(self.data.quantity_rows()[0]))
+        return parts
 
     @property
     def seg(self) -> Segment:
@@ -136,9 +145,8 @@ class SegmentPlan:
         return boundary.pack_segment(  # (a plain tuple: kernels.run_segment)
             t0=self.t0, t_seg=t_seg, j_seg=j_seg, next_sample=next_sample, want=want,
             judge=judge, x0=self.x0, forcing=self.seg_forcing, sign=self.sign, P=self.P,
-            theta5_0=self.theta5_0, work0=self.work0,
-            brake_bodies=self.context.assembly.brake_bodies, state=self.state,
-            caps=self.caps, hook_const=hook_const, phase_code=self.phase_code,
+            theta5_0=self.theta5_0, work0=self.work0, per_brake=self.per_brake(),
+            hook_const=hook_const, phase_code=self.phase_code,
             drum_state=self.state[self.mdl.drum], offsets=offsets, row0=row0, failed=failed)
 
     def functions_hit(self, hit: np.ndarray) -> list:
@@ -200,21 +208,14 @@ class SegmentPlan:
 
     def _quantity_poly(self) -> np.ndarray:
         """The parts of the quantity columns that are polynomials in tau, not functionals
-        of the state, (Q, 3): a slipping brake's torque -s cap(tau) / i_g, the payload's
-        speed in free flight v0 - g tau."""
+        of the state, (Q, 3): a slipping brake's torque -s cap(tau) / i_g
+        (kernels.brake_columns), the payload's speed in free flight v0 - g tau."""
         poly = self.__dict__.get("_qpoly")
         if poly is None:
-            mdl = self.mdl
-            poly = np.zeros((len(self.data.quantity_rows()[0]), 3))
-            S, ig = mdl.m - 1, mdl.i_g
-            for ib, bk in enumerate(mdl.brakes):
-                if bk.failed or self.state[bk.body] == STUCK:
-                    continue
-                s = self.state[bk.body]
-                cap0, slope = self.caps[bk.body]
-                poly[S + 2 + ib, :2] = (-s * cap0 / ig, -s * slope / ig)
+            poly = self._brake_parts()[6]
             if not self.taut:  # free flight: v = v0 - g t
-                poly[-1, :2] = (self.x0[mdl.ivq], -mdl.g)
+                poly = poly.copy()
+                poly[-1, :2] = (self.x0[self.mdl.ivq], -self.mdl.g)
             self._qpoly = poly
         return poly
 
@@ -226,19 +227,9 @@ class SegmentPlan:
 
     def power_brakes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per brake: the slip direction s (0 for a failed or stuck brake, whose friction
-        power is 0), the capacity at the segment's start and its slope (the same arrays at
-        every call: fixed for the segment, read only)."""
-        per_brake = self.__dict__.get("_power_brakes")
-        if per_brake is None:
-            mdl = self.mdl
-            s, cap0, slope = (np.zeros(len(mdl.brakes)) for _ in range(3))
-            for ib, bk in enumerate(mdl.brakes):
-                if bk.failed or self.state[bk.body] == STUCK:
-                    continue
-                s[ib] = self.state[bk.body]
-                cap0[ib], slope[ib] = self.caps[bk.body]
-            per_brake = self._power_brakes = (s, cap0, slope)
-        return per_brake
+        power is 0), the capacity at the segment's start and its slope (kernels.
+        brake_columns; the same arrays at every call: fixed for the segment, read only)."""
+        return self._brake_parts()[:3]
 
     def evaluate(self, tau: np.ndarray, step: float | None = None) -> dict:
         """Outputs (not the full state, unless the state is logged), events, integrals;
@@ -283,12 +274,9 @@ class SegmentPlan:
             data = self.data
             tp = data.template(self.context.state_log is not None)
             # event functions: sign * (W_ev0 z + W_ev1 int z) + P(tau)
-            scale = np.ones(tp.F)
-            extra = np.zeros((tp.F, 3))
-            extra[data.n_out:tp.offsets[1]] = self._quantity_poly()
-            ev = slice(tp.offsets[data.EVENTS], tp.offsets[data.EVENTS + 1])
-            scale[ev] = self.sign
-            extra[ev] = self.P
+            scale, extra = kernels.program_parts(
+                tp.F, data.n_out, self._quantity_poly(), int(tp.offsets[data.EVENTS]),
+                int(tp.offsets[data.EVENTS + 1]), self.sign, self.P)
             self.program = tp.bind(self.seg, scale, extra)
         return self.program
 
@@ -315,33 +303,19 @@ class SegmentPlan:
     def _brake_columns(self):
         """Per brake (B,): capacity and slope at the segment's start (0 for a failed one),
         and which are failed and which stuck: the telemetry's capacity and state columns
-        (the same arrays at every call: fixed for the segment, read only)."""
-        columns = self.__dict__.get("_columns")
-        if columns is None:
-            mdl = self.mdl
-            cap0, slope = np.zeros(len(mdl.brakes)), np.zeros(len(mdl.brakes))
-            failed = np.array([bk.failed for bk in mdl.brakes], dtype=bool)
-            stuck = np.array([not bk.failed and self.state[bk.body] == STUCK
-                              for bk in mdl.brakes], dtype=bool)
-            for ib, bk in enumerate(mdl.brakes):
-                if not bk.failed:
-                    cap0[ib], slope[ib] = self.caps[bk.body]
-            columns = self._columns = (cap0, slope, failed, stuck)
-        return columns
+        (kernels.brake_columns; read only)."""
+        parts = self._brake_parts()
+        return parts[3], parts[4], self._failed, parts[5]
 
     def _angle_and_work(self, ev: dict):
-        """Drum angle (K,) and cumulative friction work of each brake (K, B)."""
+        """Drum angle (K,) and cumulative friction work of each brake (K, B)
+        (kernels.friction_works)."""
         tau = ev["tau"]
         K = tau.size
         theta5 = self.theta5_0 + ev["l1"][:, 0] if self.drum_free else np.full(K, self.theta5_0)
-        work = np.empty((K, self.work0.size))
-        work[:] = self.work0  # (as np.tile, without its reshaping)
-        for ib, s, cap, slope, r1, r2 in self.work_terms:
-            theta = ev["l1"][:, r1]
-            w = cap * theta  # int (cap + slope t) omega dt = (cap + slope tau) Theta - slope int Theta
-            if slope:
-                w = w + slope * (tau * theta - ev["l2"][:, r2])
-            work[:, ib] += s * w
+        work = kernels.friction_works(
+            np.ascontiguousarray(ev["l1"].T), np.ascontiguousarray(ev["l2"].T),
+            np.ascontiguousarray(tau, dtype=float), self.work0, self.work_array())
         return theta5, work
 
     def _slack_payload(self, tau, theta5, Nd_a):
@@ -398,11 +372,12 @@ class SegmentPlan:
 
     def work_array(self) -> np.ndarray:
         """The friction work terms (brake, s, cap, slope, level-1 row, level-2 row or -1)
-        as a (terms, 6) float array (the kernels')."""
+        as a (terms, 6) float array (kernels.work_terms)."""
         arr = self.__dict__.get("_work_array")
         if arr is None:
-            arr = self._work_array = np.array([t[:4] + t[4:] for t in self.work_terms],
-                                              dtype=float).reshape(-1, 6)
+            states, cap, slope = self.per_brake()
+            arr = self._work_array = kernels.work_terms(self.data.work_row_array, states,
+                                                        cap, slope)
         return arr
 
     def commit(self, ev: dict) -> None:
@@ -416,12 +391,8 @@ class SegmentPlan:
         x[self.keep] = ev["x"][0]
         theta5 = self.theta5_0 + float(l1[0]) if self.drum_free else self.theta5_0
         work = self.work0.copy()
-        for ib, s, cap, slope, r1, r2 in self.work_terms:  # as _angle_and_work
-            theta = l1[r1]
-            w = cap * theta
-            if slope:
-                w = w + slope * (tau * theta - l2[r2])
-            work[ib] += s * w
+        kernels.add_friction_work(work, np.ascontiguousarray(l1, dtype=float),
+                                  np.ascontiguousarray(l2, dtype=float), tau, self.work_array())
         if not self.taut:
             x[mdl.ivq], x[mdl.idelta] = self._slack_payload(tau, theta5, x[mdl.ia] @ mdl.N_d)
         self.commit_values(x, float(theta5), work, tau)

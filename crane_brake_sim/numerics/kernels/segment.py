@@ -28,6 +28,17 @@ def end_state(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau, W0, W1, W2
         x[keep[j]] = xk[j]
     theta5 = theta5_0 + l1[0] if drum_free else theta5_0
     work = work0.copy()
+    add_friction_work(work, l1, l2, tau, terms)
+    return x, theta5, work
+
+
+@compiled
+def add_friction_work(work, l1, l2, tau, terms):
+    """Each slipping brake's friction work from the segment's start to tau added to
+    ``work`` (B,): int (cap + slope t) omega dt = (cap + slope tau) Theta - slope int Theta,
+    with Theta the brake's angle (level-1 value l1[row]) and int Theta its level-2 value;
+    ``terms`` (brake, s, cap, slope, level-1 row, level-2 row or -1) a row each (work_terms).
+    The one friction-work integral: end_state, telemetry_into and friction_works use it."""
     for t in range(terms.shape[0]):
         ib, sgn, cap, sl = int(terms[t, 0]), terms[t, 1], terms[t, 2], terms[t, 3]
         th = l1[int(terms[t, 4])]
@@ -35,7 +46,17 @@ def end_state(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau, W0, W1, W2
         if sl != 0.0:
             wk = wk + sl * (tau * th - l2[int(terms[t, 5])])
         work[ib] += sgn * wk
-    return x, theta5, work
+
+
+@compiled
+def friction_works(L1t, L2t, tau, work0, terms):
+    """add_friction_work at each of the times tau (K,) from work0, the level-1 and level-2
+    values L1t, L2t (each (., K)): the brakes' cumulative friction work (K, B)."""
+    out = np.empty((tau.size, work0.size))
+    for k in range(tau.size):
+        out[k] = work0
+        add_friction_work(out[k], L1t[:, k], L2t[:, k], tau[k], terms)
+    return out
 
 
 @compiled
@@ -273,13 +294,7 @@ def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slop
                 brake_state[i, b] = codes[1] if c > 0.0 else codes[0]
             friction_power_W[i, b] = abs(torque * speed)
             friction_work_J[i, b] = work0[b]
-        for t in range(terms.shape[0]):
-            ib, sgn, cap, sl = int(terms[t, 0]), terms[t, 1], terms[t, 2], terms[t, 3]
-            th = L1t[int(terms[t, 4]), k]
-            wk = cap * th
-            if sl != 0.0:
-                wk = wk + sl * (tau[k] * th - L2t[int(terms[t, 5]), k])
-            friction_work_J[i, ib] += sgn * wk
+        add_friction_work(friction_work_J[i], L1t[:, k], L2t[:, k], tau[k], terms)
         if drum_stuck:  # held by the resistance: the shafts' torque on J5 less the rope's
             shaft = 0.0
             for j in range(nq):
@@ -350,11 +365,12 @@ def resolve_friction(state, x, rows, resist_row, caps, is_brake, wi, zero, out):
 
 
 @compiled
-def _brake_columns(state, cap, cap_slope, failed, n_shafts, ig, Q):
-    """Per brake: the slip direction, capacity and slope of the slipping ones (0 for a
-    failed or stuck brake: SegmentPlan.power_brakes), the telemetry's capacity, slope and
-    stuck columns (SegmentPlan._brake_columns), and the quantity columns' polynomial parts
-    (Q, 3) (SegmentPlan._quantity_poly: a slipping brake's torque -s cap(tau) / i_g)."""
+def brake_columns(state, cap, cap_slope, failed, n_shafts, ig, Q):
+    """A segment's per-brake parts (``state``, ``cap``, ``cap_slope``, ``failed``: per
+    brake, boundary.brake_arrays): the slip direction, capacity and slope of the slipping
+    ones (0 for a failed or stuck brake: their friction power is 0), the telemetry's
+    capacity, slope and stuck columns, and the quantity columns' polynomial parts (Q, 3): a
+    slipping brake's torque -s cap(tau) / i_g. run_segment and segment.SegmentPlan use it."""
     B = state.size
     s, c0, c1 = np.zeros(B), np.zeros(B), np.zeros(B)
     bc0, bc1, stuck = np.zeros(B), np.zeros(B), np.zeros(B, dtype=np.bool_)
@@ -372,9 +388,10 @@ def _brake_columns(state, cap, cap_slope, failed, n_shafts, ig, Q):
 
 
 @compiled
-def _work_terms(work_rows, state, cap, cap_slope):
+def work_terms(work_rows, state, cap, cap_slope):
     """The friction work terms (brake, s, cap, slope, level-1 row, level-2 row or -1), a
-    row each (SegmentPlan.work_array)."""
+    row each, of ``work_rows`` (brake, level-1 row, level-2 row or -1: modes.ModeData) and
+    the per-brake slip directions and capacities (add_friction_work's ``terms``)."""
     terms = np.empty((work_rows.shape[0], 6))
     for t in range(work_rows.shape[0]):
         ib = work_rows[t, 0]
@@ -385,10 +402,10 @@ def _work_terms(work_rows, state, cap, cap_slope):
 
 
 @compiled
-def _program_parts(F, n_out, qpoly, ev_lo, ev_hi, sign, P):
-    """The program's output scale and polynomial parts (F,) and (F, 3) (SegmentPlan.
-    _program): the quantity rows' polynomials, the event functions' signs and
-    polynomials."""
+def program_parts(F, n_out, qpoly, ev_lo, ev_hi, sign, P):
+    """The program's output scale and polynomial parts (F,) and (F, 3): the quantity rows'
+    polynomials (after the n_out outputs), the event functions' (rows ev_lo to ev_hi)
+    signs and polynomials. run_segment and segment.SegmentPlan's program use it."""
     scale = np.ones(F)
     extra = np.zeros((F, 3))
     for q in range(qpoly.shape[0]):
@@ -440,10 +457,10 @@ def run_segment(mode, crane, seg, tel, k_out, f_out):  # (boundary.py's structur
      hook_velocity_m_s, rope_length_m, resistance_torque_Nm, body_angle_rad,
      body_speed_rad_s) = tel
     Q = U.shape[0]
-    s, c0, c1, bc0, bc1, stuck, qpoly = _brake_columns(state, cap, cap_slope, failed,
+    s, c0, c1, bc0, bc1, stuck, qpoly = brake_columns(state, cap, cap_slope, failed,
                                                        n_shafts, ig, Q)
-    terms = _work_terms(work_rows, state, cap, cap_slope)
-    scale, extra = _program_parts(A.shape[0] // 3, n_out, qpoly, ev_lo, ev_hi, sign, P)
+    terms = work_terms(work_rows, state, cap, cap_slope)
+    scale, extra = program_parts(A.shape[0] // 3, n_out, qpoly, ev_lo, ev_hi, sign, P)
     x0k = np.empty(keep.size)
     for j in range(keep.size):
         x0k[j] = x0[keep[j]]

@@ -10,8 +10,9 @@ from .evaluation import (bind_stacked, column_root, eval_grid, first_crossing, m
 from .extrema import (end_values, grid_extrema, pack_brackets, quantities_into,
                       refine_candidates, segment_extrema, settle_candidates)
 from .jit import numba
-from .segment import (end_state, finish_segment, resolve_friction, run_segment, scan_segment,
-                      telemetry_into, within_limits)
+from .segment import (add_friction_work, brake_columns, end_state, finish_segment,
+                      friction_works, program_parts, resolve_friction, run_segment,
+                      scan_segment, telemetry_into, within_limits, work_terms)
 
 
 def compile_all() -> None:
@@ -34,6 +35,7 @@ def compile_all() -> None:
     end_state(lam, z, z, z, z, np.zeros(1, dtype=np.intp), z, z, z, 1e-3, W, W, W[:0],
               np.arange(3), np.ones(4), 3, 0.0, True, np.ones(2),
               np.array([[0, 1.0, 1.0, 0.0, 0, -1]]))
+    _segment_parts()
     first_crossing(np.zeros(2), np.ones((3, 2)))
     scan_segment(np.ones((8, 2)), lam, 1, np.ones(1), np.ones(1), offsets, 64, 0.0, 2e-4, 1, 1,
                  0.0, 1e-3, 2e-4, 128, 4, 4000, 1, 2, np.ones((1, 3)), np.ones(3), np.ones(1),
@@ -114,3 +116,13 @@ def compile_all() -> None:
     if hasattr(run_segment, "compile"):  # (not with NUMBA_DISABLE_JIT=1: plain Python)
         run_segment.compile(tuple(numba.typeof(a) for a in args))
 
+
+
+def _segment_parts() -> None:
+    """A segment's per-brake parts and friction work, as segment.SegmentPlan calls them."""
+    terms = np.array([[0, 1.0, 1.0, 0.0, 0, -1]])
+    add_friction_work(np.zeros(2), np.ones(2), np.ones(1), 1e-3, terms)
+    friction_works(np.ones((2, 3)), np.ones((1, 3)), np.ones(3), np.zeros(2), terms)
+    brake_columns(np.ones(2), np.ones(2), np.ones(2), np.zeros(2, dtype=np.bool_), 1, 1.0, 5)
+    work_terms(np.zeros((1, 3), np.int64), np.ones(2), np.ones(2), np.ones(2))
+    program_parts(8, 1, np.ones((2, 3)), 3, 4, np.ones(1), np.ones((1, 3)))
