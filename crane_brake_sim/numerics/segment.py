@@ -14,17 +14,15 @@ from typing import NamedTuple
 import numpy as np
 
 from ..model.crane import CraneModel
-from ..model.telemetry import BRAKE_FAILED, BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK
 from .drive import DRIVE_EVENT_KINDS, DriveControl
 from . import boundary, kernels
 from .events import ROOT_XTOL, STUCK
 from .modal import Program, Segment
 from .modes import ModeData
 from .rope import RopeState
-from .telemetry import TelemetryAssembly
+from .telemetry import BRAKE_CODES, TelemetryAssembly
 
 
-BRAKE_CODES = np.array([BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK, BRAKE_FAILED], np.int8)
 # SegmentPlan.finish without extrema: empty grid values and outputs of the kernel's types
 NO_EXTREMA = (np.zeros(0), np.zeros((0, 1)), np.zeros((2, 1), dtype=np.intp), np.zeros((6, 2, 1)))
 REFINE_POINTS = 17  # points across a candidate's bracket of two event-grid steps (0.4 ms)
@@ -397,8 +395,9 @@ class SegmentPlan:
             x[mdl.ivq], x[mdl.idelta] = self._slack_payload(tau, theta5, x[mdl.ia] @ mdl.N_d)
         self.commit_values(x, float(theta5), work, tau)
 
-    def telemetry(self, times: np.ndarray, ev: dict) -> tuple:
-        """The block's samples as a raw block (telemetry.TelemetryAssembly.raw_block)."""
+    def telemetry(self, times: np.ndarray, ev: dict):
+        """The block's samples as a raw block (telemetry.RawBlock: a slack rope's or a
+        logged state's; telemetry_into writes a taut rope's)."""
         start, mdl = self.start, self.mdl
         tau = ev["tau"]
         Y = ev["y"]
@@ -419,25 +418,17 @@ class SegmentPlan:
             X, _, _ = self.full(ev)
             start.context.state_log.append((times.copy(), X, theta5.copy(), self.taut,
                                             start.context.rope.band_length))
-        hook = Nd_a + mdl.r * theta5 - delta + start.hook_const
-        K = times.size
-        # brake torques (drum axis): a stuck brake's holding torque, a slipping one's -s cap,
-        # 0 for a failed one (the quantity columns are on the high-speed side)
-        brake_torque = quantity[:, S + 2:S + 2 + B] * mdl.i_g
+        hook = Nd_a + mdl.r * theta5 - delta + start.hook_const  # (as kernels.telemetry_into)
+        c = np.ascontiguousarray
+        q, w, T = c(q, dtype=float), c(w, dtype=float), c(T, dtype=float)
+        resist = kernels.resistance_torques(
+            self.state[mdl.drum] == STUCK, float(self.state[mdl.drum]), mdl.eta, mdl.r, T, q, w,
+            start.context.drum_shaft_q, start.context.drum_shaft_w)
         cap0, slope, failed, stuck = self._brake_columns()
-        capacity = cap0 + slope * (times - self.t0)[:, None]  # (K, B); 0 where failed
-        states = np.where(capacity > 0.0, BRAKE_SLIPPING, BRAKE_OPEN).astype(np.int8)
-        states[:, stuck] = BRAKE_STUCK
-        states[:, failed] = BRAKE_FAILED
-        sd = self.state[mdl.drum]
-        if sd == STUCK:  # held by the resistance: the shafts' torque on J5 less the rope's
-            shaft = q @ start.context.drum_shaft_q + w @ start.context.drum_shaft_w
-            resist = -(shaft - mdl.r * T)
-        else:
-            resist = -sd * (1.0 - mdl.eta) * mdl.r * T
+        # brake torques: the quantity columns on the high-speed side, times i_g (drum axis)
         return self.context.assembly.raw_block(
-            times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity, states,
-            work, np.full(K, self.phase_code, np.int8))
+            times, q, w, vq, moment, theta5, hook, T, resist, quantity[:, S + 2:S + 2 + B],
+            mdl.i_g, (cap0, slope, self.t0, failed, stuck), work, self.phase_code)
 
     def telemetry_into(self, times: np.ndarray, ev: dict, buffer) -> None:
         """:meth:`telemetry` of a taut rope made into the Telemetry's arrays in the next

@@ -11,6 +11,7 @@ import numpy as np
 from ..model.crane import CraneModel
 from ..model.parameters import Config
 from ..model.telemetry import PHASE_RUNNING
+from . import kernels
 from .rope import RopeState
 
 
@@ -96,7 +97,10 @@ class SteadyMotion:
         """The raw block of the samples at ``times`` (telemetry.TelemetryAssembly)."""
         theta5 = self.theta5(times)
         T = np.full(times.size, mdl.m_Q * mdl.g)
-        resist = -np.sign(self.w0) * (1.0 - mdl.eta) * mdl.r * T
+        none = np.zeros(0)  # (the drum turns: no shaft torques needed)
+        resist = np.full(times.size, kernels.resistance_torque(
+            False, float(np.sign(self.w0)), mdl.eta, mdl.r, float(mdl.m_Q * mdl.g), none, none,
+            none, none))
         return assembly.constant_state_block(mdl, times, self.x, theta5, mdl.r * theta5, T,
                                              resist, work, PHASE_RUNNING)
 

@@ -1,19 +1,53 @@
 """Telemetry assembly: from the model's outputs on a block of samples to the Telemetry's
 arrays, and the arrays of one advance_to filled block after block.
 
-A block (steady motion, a segment's samples, the repeated state after the model ended) is
-first a *raw block* (:meth:`TelemetryAssembly.raw_block`: the twists, speeds, drum angle
-and the drum-referred forces), then the Telemetry's fields, each computed sample by sample
-from it (:meth:`TelemetryAssembly.final_fields`; kernels.telemetry_into writes a taut-rope
-segment's samples straight into the arrays instead), into a
-:class:`TelemetryBuffer`.
+A block (steady motion, a slack rope's or a logged state's segment, the repeated state after
+the model ended) is first a :class:`RawBlock` (the model's values at its samples: twists,
+speeds, drum angle, forces), then the Telemetry's fields, written sample by sample into a
+:class:`TelemetryBuffer` by kernels.raw_block_into with the same kernel (write_sample) that
+kernels.telemetry_into uses to write a taut-rope segment's samples straight from its outputs.
 """
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
 from ..model.crane import CraneModel
-from ..model.telemetry import BRAKE_FAILED, BRAKE_OPEN, Telemetry
+from ..model.telemetry import BRAKE_FAILED, BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK, Telemetry
+from . import kernels
+
+# the brake state codes in write_sample's order: open, slipping, stuck, failed
+BRAKE_CODES = np.array([BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK, BRAKE_FAILED], np.int8)
+
+
+class RawBlock(NamedTuple):
+    """A block's values at its K samples (kernels.raw_block_into's, C-contiguous)."""
+    times: np.ndarray        # (K,)
+    q: np.ndarray            # (K, S) shaft twists
+    w: np.ndarray            # (K, R) body speeds
+    vq: np.ndarray           # (K,) hook speed
+    moment: np.ndarray       # (K,) girder moment
+    theta5: np.ndarray       # (K,) drum angle
+    hook: np.ndarray         # (K,) hook position
+    T: np.ndarray            # (K,) rope force
+    resist: np.ndarray       # (K,) resistance torque at J5
+    torque: np.ndarray       # (K, B) brake torques, times torque_scale on the drum axis
+    torque_scale: float
+    cap0: np.ndarray         # (B,) capacities at t0 (drum axis) ...
+    slope: np.ndarray        # (B,) ... and their slopes
+    t0: float
+    failed: np.ndarray       # (B,) bool
+    stuck: np.ndarray        # (B,) bool
+    work: np.ndarray         # (K, B) cumulative friction work
+    phase_code: int
+
+
+def _kernel_array(a, dtype) -> np.ndarray:
+    """``a`` as a C-contiguous, writable array (a read-only view, such as a column of a
+    broadcast state, would be another type to the kernels)."""
+    a = np.ascontiguousarray(a, dtype=dtype)
+    return a if a.flags.writeable else a.copy()
 
 
 def output_rows(mdl: CraneModel) -> tuple[np.ndarray, dict]:
@@ -65,68 +99,61 @@ class TelemetryAssembly:
         self.model = mdl  # (the fields used here do not change with a brake fault)
         self.rope_length_m = rope_length_m
         self.output_rows, self.output_index = outputs
-        self.twist_to_angle = twist_to_angle
+        self.twist_to_angle = np.ascontiguousarray(twist_to_angle, dtype=float)
         self.own_shaft = own_shaft
         self.brake_names = tuple(b.name for b in mdl.brakes)
         self.brake_bodies = [b.body for b in mdl.brakes]
         ig = mdl.i_g
-        # kernels.telemetry_into's constants (final_fields')
+        # the telemetry kernels' constants (write_sample's)
         self.kernel_constants = (
             np.ascontiguousarray(mdl.k / ig, dtype=float),
             np.array([ig, mdl.m_Q * mdl.g, ig * 60.0 / (2 * np.pi), rope_length_m, mdl.r]),
             np.array([bk.body for bk in mdl.brakes], dtype=np.intp), int(mdl.motor),
             np.array(own_shaft, dtype=float))
 
-    def raw_block(self, times, q, w, vq, moment, theta5, hook, T, resist, brake_torque,
-                  capacity, states, work, phase) -> tuple:
-        """One block of samples as the arrays the Telemetry's fields are computed from,
-        sample by sample (:meth:`final_fields`), with the body angles from the drum angle
-        and the twists (q_s = theta_s - theta_s+1): the twists q (K, m-1), speeds w (K, m),
-        hook speed, girder moment, drum angle and the force/torque arrays (drum-referred)."""
-        theta = theta5[:, None] + q @ self.twist_to_angle
-        return (times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity,
-                states, work, phase, theta)
+    def raw_block(self, times, q, w, vq, moment, theta5, hook, T, resist, torque,
+                  torque_scale: float, brakes: tuple, work, phase_code: int) -> RawBlock:
+        """A :class:`RawBlock` of K samples (``brakes``: the block's per-brake capacities
+        at t0, their slopes, t0, which brakes are failed and which stuck), its arrays made
+        C-contiguous (as the kernel takes them)."""
+        c = _kernel_array
+        cap0, slope, t0, failed, stuck = brakes
+        return RawBlock(c(times, dtype=float), c(q, dtype=float), c(w, dtype=float),
+                        c(vq, dtype=float), c(moment, dtype=float), c(theta5, dtype=float),
+                        c(hook, dtype=float), c(T, dtype=float), c(resist, dtype=float),
+                        c(torque, dtype=float), float(torque_scale), c(cap0, dtype=float),
+                        c(slope, dtype=float), float(t0), c(failed, dtype=bool),
+                        c(stuck, dtype=bool), c(work, dtype=float), int(phase_code))
 
     def constant_state_block(self, mdl: CraneModel, times, x, theta5, hook, T, resist, work,
-                             phase: int) -> tuple:
-        """:meth:`raw_block` of samples at ``times`` of one full state ``x`` (the steady
+                             phase: int) -> RawBlock:
+        """A raw block of samples at ``times`` of one full state ``x`` (the steady
         motion's, or the state where the model ended), the brakes open (or failed) with no
         torque, their friction work ``work``: ``mdl`` the crane model now (its brakes)."""
         K = times.size
-        X = np.broadcast_to(x, (K, mdl.size))  # read-only view; the fields are copies
+        X = np.broadcast_to(x, (K, mdl.size))  # read-only view; raw_block copies its columns
         B = len(mdl.brakes)
-        states = np.array([BRAKE_FAILED if bk.failed else BRAKE_OPEN for bk in mdl.brakes],
-                          np.int8)
+        failed = np.array([bk.failed for bk in mdl.brakes], dtype=bool)
+        no_capacity = (np.zeros(B), np.zeros(B), 0.0, failed, np.zeros(B, dtype=bool))
         return self.raw_block(times, X[:, mdl.iq], X[:, mdl.iw], X[:, mdl.ivq],
                               X[:, mdl.ia] @ mdl.moment_row, theta5, hook, T, resist,
-                              brake_torque=np.zeros((K, B)), capacity=np.zeros((K, B)),
-                              states=np.tile(states, (K, 1)), work=np.tile(work, (K, 1)),
-                              phase=np.full(K, phase, np.int8))
+                              torque=np.zeros((K, B)), torque_scale=1.0, brakes=no_capacity,
+                              work=np.tile(work, (K, 1)), phase_code=phase)
 
     def ended_block(self, mdl: CraneModel, times, x, theta5: float, hook: float, work,
-                    phase: int) -> tuple:
+                    phase: int) -> RawBlock:
         """:meth:`constant_state_block` where the model ended (the load dropped): the state
         there, at rest (no rope tension, no resistance) at every sample time."""
         K = times.size
         return self.constant_state_block(mdl, times, x, np.full(K, theta5), np.full(K, hook),
                                          np.zeros(K), np.zeros(K), work, phase)
 
-    def final_fields(self, raw: tuple) -> tuple:
-        """The Telemetry's arrays (in Telemetry.array_fields' order) of a raw block, each
-        computed sample by sample from it (the blocks that are not a taut rope's segment:
-        kernels.telemetry_into writes those)."""
-        (times, q, w, vq, moment, theta5, hook, T, resist, brake_torque, capacity, states, work,
-         phase, theta) = raw
-        mdl = self.model
-        ig = mdl.i_g
-        bi = [bk.body for bk in mdl.brakes]
-        brake_speed = w[:, bi]
-        return (times, phase, q * (mdl.k / ig), brake_torque / ig, capacity / ig,
-                theta[:, bi] * ig, brake_speed * ig, states, np.abs(brake_torque * brake_speed),
-                work, T, np.asarray(T, float) / (mdl.m_Q * mdl.g), moment,
-                w[:, mdl.motor] * (ig * 60.0 / (2 * np.pi)), hook, vq,
-                self.rope_length_m - mdl.r * theta5, resist, theta * self.own_shaft,
-                w * self.own_shaft)
+    def write_raw(self, raw: RawBlock, row: int, arrays) -> None:
+        """The Telemetry's fields of a raw block into ``arrays`` (in Telemetry.array_fields'
+        order) from ``row`` on (kernels.raw_block_into)."""
+        kk, consts, brake_bodies, motor, own = self.kernel_constants
+        kernels.raw_block_into(*raw, row, BRAKE_CODES, self.twist_to_angle, kk, consts,
+                               brake_bodies, motor, own, *arrays)
 
     def empty(self, stop_time_s: float | None) -> Telemetry:
         """A Telemetry without samples."""
@@ -176,11 +203,10 @@ class TelemetryBuffer:
             self.arrays_tuple = tuple(grown)
         return self.n
 
-    def add_raw(self, raw: tuple) -> None:
-        K = len(raw[0])
+    def add_raw(self, raw: RawBlock) -> None:
+        K = raw.times.size
         row = self.room(K)
-        for out, values in zip(self.arrays, self.assembly.final_fields(raw)):
-            out[row:row + K] = values
+        self.assembly.write_raw(raw, row, self.arrays)
         self.n += K
 
     def telemetry(self, stop_time_s: float | None) -> Telemetry:

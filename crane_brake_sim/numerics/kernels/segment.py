@@ -11,6 +11,7 @@ from .evaluation import bind_stacked, column_root, point_values, project_segment
 from .extrema import end_values, quantities_into, segment_extrema
 from .constants import REVERSE, SLIP, STICK
 from .jit import compiled
+from .telemetry import resistance_torque, write_sample
 
 
 @compiled
@@ -260,62 +261,25 @@ def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slop
         idx[12], idx[13]
     theta5_0, hook_const, r, ig, t0, eta, sd = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], \
         fpar[5], fpar[6]
-    mqg, rpm, length = consts[1], consts[2], consts[3]
     theta = np.empty(nw)
     for k in range(K):
         i = row0 + k
         theta5 = theta5_0 + L1t[0, k] if drum_free else theta5_0
         T = Yt[n_out + S, k]
-        time_s[i] = times[k]
-        phase[i] = phase_code
-        for j in range(kk.size):
-            shaft_torque_Nm[i, j] = Yt[q0 + j, k] * kk[j]
-        # body angles: the drum angle and the twists (q_s = theta_s - theta_s+1)
-        for b in range(nw):
-            theta[b] = theta5
-            for j in range(nq):
-                tw = twist[j, b]
-                if tw != 0.0:
-                    theta[b] += Yt[q0 + j, k] * tw
+        q, w = Yt[q0:q0 + nq, k], Yt[w0:w0 + nw, k]
+        resist = resistance_torque(drum_stuck != 0, sd, eta, r, T, q, w, shaft_q, shaft_w)
+        hook = Yt[i_nda, k] + r * theta5 - Yt[i_delta, k] + hook_const
+        write_sample(i, times[k], phase_code, q, w, theta5, T, resist, hook, Yt[i_vq, k],
+                     Yt[i_moment, k], Yt[n_out + S + 2:n_out + S + 2 + B, k], ig, cap0, slope,
+                     t0, failed, stuck, codes, kk, consts, brake_bodies, motor, own, twist,
+                     theta, time_s, phase, shaft_torque_Nm, brake_torque_Nm, brake_capacity_Nm,
+                     brake_angle_rad, brake_speed_rad_s, brake_state, friction_power_W,
+                     rope_force_N, relative_rope_force, girder_moment_Nm, motor_speed_rpm,
+                     hook_position_m, hook_velocity_m_s, rope_length_m, resistance_torque_Nm,
+                     body_angle_rad, body_speed_rad_s)
         for b in range(B):
-            body = brake_bodies[b]
-            torque = Yt[n_out + S + 2 + b, k] * ig  # (drum axis)
-            c = cap0[b] + slope[b] * (times[k] - t0)
-            speed = Yt[w0 + body, k]
-            brake_torque_Nm[i, b] = torque / ig
-            brake_capacity_Nm[i, b] = c / ig
-            brake_angle_rad[i, b] = theta[body] * ig
-            brake_speed_rad_s[i, b] = speed * ig
-            if failed[b]:
-                brake_state[i, b] = codes[3]
-            elif stuck[b]:
-                brake_state[i, b] = codes[2]
-            else:
-                brake_state[i, b] = codes[1] if c > 0.0 else codes[0]
-            friction_power_W[i, b] = abs(torque * speed)
             friction_work_J[i, b] = work0[b]
         add_friction_work(friction_work_J[i], L1t[:, k], L2t[:, k], tau[k], terms)
-        if drum_stuck:  # held by the resistance: the shafts' torque on J5 less the rope's
-            shaft = 0.0
-            for j in range(nq):
-                shaft += Yt[q0 + j, k] * shaft_q[j]
-            for j in range(nw):
-                shaft += Yt[w0 + j, k] * shaft_w[j]
-            resistance_torque_Nm[i] = -(shaft - r * T)
-        else:
-            resistance_torque_Nm[i] = -sd * (1.0 - eta) * r * T
-        rope_force_N[i] = T
-        relative_rope_force[i] = T / mqg
-        girder_moment_Nm[i] = Yt[i_moment, k]
-        motor_speed_rpm[i] = Yt[w0 + motor, k] * rpm
-        hook_position_m[i] = Yt[i_nda, k] + r * theta5 - Yt[i_delta, k] + hook_const
-        hook_velocity_m_s[i] = Yt[i_vq, k]
-        rope_length_m[i] = length - r * theta5
-        for b in range(own.size):
-            body_angle_rad[i, b] = theta[b] * own[b]
-            body_speed_rad_s[i, b] = Yt[w0 + b, k] * own[b]
-
-
 
 
 @compiled

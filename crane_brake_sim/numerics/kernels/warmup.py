@@ -10,6 +10,7 @@ from .evaluation import (bind_stacked, column_root, eval_grid, first_crossing, m
 from .extrema import (end_values, grid_extrema, pack_brackets, quantities_into,
                       refine_candidates, segment_extrema, settle_candidates)
 from .jit import numba
+from .telemetry import raw_block_into, resistance_torque, resistance_torques
 from .segment import (add_friction_work, brake_columns, end_state, finish_segment,
                       friction_works, program_parts, resolve_friction, run_segment,
                       scan_segment, telemetry_into, within_limits, work_terms)
@@ -69,20 +70,7 @@ def compile_all() -> None:
     # transpose where K fills whole column blocks; and C-contiguous)
     for Y in (np.ones((6, 16))[:, :3].T, np.ones((6, 3)).T, np.ones((3, 6))):
         quantities_into(Y, 1, tau[:3], np.ones((3, 5)), 1, ones, ones, ones)
-    K, f1, f2, i1, i2 = 4, np.zeros(4), np.zeros((4, 2)), np.zeros(4, np.int8), np.zeros((4, 2),
-                                                                                  np.int8)
-    tel = boundary.TelemetryArrays(
-        time_s=f1, phase=i1, shaft_torque_Nm=np.zeros((K, 1)), brake_torque_Nm=f2,
-        brake_capacity_Nm=f2, brake_angle_rad=f2, brake_speed_rad_s=f2, brake_state=i2,
-        friction_power_W=f2, friction_work_J=f2, rope_force_N=f1, relative_rope_force=f1,
-        girder_moment_Nm=f1, motor_speed_rpm=f1, hook_position_m=f1, hook_velocity_m_s=f1,
-        rope_length_m=f1, resistance_torque_Nm=f1, body_angle_rad=f2, body_speed_rad_s=f2)
-    telemetry_into(tau, tau, np.ones((12, 4)), np.ones((1, 4)), np.ones((1, 4)),
-                   np.array([0, 1, 1, 3, 3, 4, 5, 6, 7, 1, 2, 1, 0, 1]), np.ones(7), ones,
-                   np.array([[0, 1.0, 1.0, 0.0, 0, -1]]), ones, ones,
-                   np.zeros(2, dtype=np.bool_), np.zeros(2, dtype=np.bool_), np.ones(1),
-                   ones, np.ones((1, 2)), np.arange(4, dtype=np.int8), 0, np.ones(1),
-                   np.ones(5), np.zeros(2, dtype=np.intp), 0, ones, *tel)
+    tel = _telemetry(tau, ones)
     end_values(np.ones((2, 2)), np.ones((3, 2)), np.ones((3, 2)), ones, ones, 1e-3,
                np.ones((3, 3)), 1, ones, ones, ones)
     settle_candidates(cols, cols, ones, ones, ones, ones, np.ones(2, dtype=np.bool_), ones,
@@ -126,3 +114,36 @@ def _segment_parts() -> None:
     brake_columns(np.ones(2), np.ones(2), np.ones(2), np.zeros(2, dtype=np.bool_), 1, 1.0, 5)
     work_terms(np.zeros((1, 3), np.int64), np.ones(2), np.ones(2), np.ones(2))
     program_parts(8, 1, np.ones((2, 3)), 3, 4, np.ones(1), np.ones((1, 3)))
+
+
+def _raw_block(tel) -> None:
+    """A raw block into the Telemetry arrays ``tel`` and the resistance torques, as
+    numerics/telemetry.py and segment.py call them (C-contiguous arrays)."""
+    K, ones, none = 4, np.ones(2), np.zeros(0)
+    f1, f2, flags = np.ones(K), np.ones((K, 2)), np.zeros(2, dtype=np.bool_)
+    resistance_torque(False, 1.0, 0.9, 0.4, 1.0, none, none, none, none)
+    resistance_torques(True, 0.0, 0.9, 0.4, f1, np.ones((K, 1)), f2, np.ones(1), ones)
+    raw_block_into(f1, np.ones((K, 1)), f2, f1, f1, f1, f1, f1, f1, f2, 1.0, ones, ones, 0.0,
+                   flags, flags.copy(), f2, 1, 0, np.arange(4, dtype=np.int8), np.ones((1, 2)),
+                   np.ones(1), np.ones(5), np.zeros(2, dtype=np.intp), 0, ones, *tel)
+
+
+def _telemetry(tau, ones) -> "boundary.TelemetryArrays":
+    """The Telemetry arrays' kernels (telemetry_into, raw_block_into) on small arrays of
+    the advance_to's types; returns those arrays."""
+    K, f1, f2, i1, i2 = 4, np.zeros(4), np.zeros((4, 2)), np.zeros(4, np.int8), np.zeros((4, 2),
+                                                                                  np.int8)
+    tel = boundary.TelemetryArrays(
+        time_s=f1, phase=i1, shaft_torque_Nm=np.zeros((K, 1)), brake_torque_Nm=f2,
+        brake_capacity_Nm=f2, brake_angle_rad=f2, brake_speed_rad_s=f2, brake_state=i2,
+        friction_power_W=f2, friction_work_J=f2, rope_force_N=f1, relative_rope_force=f1,
+        girder_moment_Nm=f1, motor_speed_rpm=f1, hook_position_m=f1, hook_velocity_m_s=f1,
+        rope_length_m=f1, resistance_torque_Nm=f1, body_angle_rad=f2, body_speed_rad_s=f2)
+    telemetry_into(tau, tau, np.ones((12, 4)), np.ones((1, 4)), np.ones((1, 4)),
+                   np.array([0, 1, 1, 3, 3, 4, 5, 6, 7, 1, 2, 1, 0, 1]), np.ones(7), ones,
+                   np.array([[0, 1.0, 1.0, 0.0, 0, -1]]), ones, ones,
+                   np.zeros(2, dtype=np.bool_), np.zeros(2, dtype=np.bool_), np.ones(1),
+                   ones, np.ones((1, 2)), np.arange(4, dtype=np.int8), 0, np.ones(1),
+                   np.ones(5), np.zeros(2, dtype=np.intp), 0, ones, *tel)
+    _raw_block(tel)
+    return tel
