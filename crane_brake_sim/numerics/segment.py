@@ -388,9 +388,10 @@ class SegmentPlan:
         x[mdl.iint] = self.x0[mdl.iint]  # the drive's integrator, where held (not kept)
         x[self.keep] = ev["x"][0]
         theta5 = self.theta5_0 + float(l1[0]) if self.drum_free else self.theta5_0
-        work = self.work0.copy()
-        kernels.add_friction_work(work, np.ascontiguousarray(l1, dtype=float),
-                                  np.ascontiguousarray(l2, dtype=float), tau, self.work_array())
+        work = kernels.friction_works(
+            np.ascontiguousarray(l1, dtype=float).reshape(-1, 1),
+            np.ascontiguousarray(l2, dtype=float).reshape(-1, 1), np.full(1, tau), self.work0,
+            self.work_array())[0]
         if not self.taut:
             x[mdl.ivq], x[mdl.idelta] = self._slack_payload(tau, theta5, x[mdl.ia] @ mdl.N_d)
         self.commit_values(x, float(theta5), work, tau)
@@ -421,9 +422,11 @@ class SegmentPlan:
         hook = Nd_a + mdl.r * theta5 - delta + start.hook_const  # (as kernels.telemetry_into)
         c = np.ascontiguousarray
         q, w, T = c(q, dtype=float), c(w, dtype=float), c(T, dtype=float)
-        resist = kernels.resistance_torques(
-            self.state[mdl.drum] == STUCK, float(self.state[mdl.drum]), mdl.eta, mdl.r, T, q, w,
-            start.context.drum_shaft_q, start.context.drum_shaft_w)
+        resist = np.empty(T.size)
+        kernels.resistance_into(
+            resist, 0, self.state[mdl.drum] == STUCK, float(self.state[mdl.drum]), mdl.eta,
+            mdl.r, T, c(q.T), 0, c(w.T), 0, start.context.drum_shaft_q,
+            start.context.drum_shaft_w)
         cap0, slope, failed, stuck = self._brake_columns()
         # brake torques: the quantity columns on the high-speed side, times i_g (drum axis)
         return self.context.assembly.raw_block(

@@ -97,10 +97,10 @@ class SteadyMotion:
         """The raw block of the samples at ``times`` (telemetry.TelemetryAssembly)."""
         theta5 = self.theta5(times)
         T = np.full(times.size, mdl.m_Q * mdl.g)
-        none = np.zeros(0)  # (the drum turns: no shaft torques needed)
-        resist = np.full(times.size, kernels.resistance_torque(
-            False, float(np.sign(self.w0)), mdl.eta, mdl.r, float(mdl.m_Q * mdl.g), none, none,
-            none, none))
+        none, no_rows = np.zeros(0), np.zeros((0, times.size))  # (the drum turns)
+        resist = np.empty(times.size)
+        kernels.resistance_into(resist, 0, False, float(np.sign(self.w0)), mdl.eta, mdl.r, T,
+                                no_rows, 0, no_rows, 0, none, none)
         return assembly.constant_state_block(mdl, times, self.x, theta5, mdl.r * theta5, T,
                                              resist, work, PHASE_RUNNING)
 

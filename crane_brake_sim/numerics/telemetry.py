@@ -24,15 +24,15 @@ BRAKE_CODES = np.array([BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK, BRAKE_FAILED], 
 class RawBlock(NamedTuple):
     """A block's values at its K samples (kernels.raw_block_into's, C-contiguous)."""
     times: np.ndarray        # (K,)
-    q: np.ndarray            # (K, S) shaft twists
-    w: np.ndarray            # (K, R) body speeds
+    Q: np.ndarray            # (S, K) shaft twists (a column per sample, as the kernel reads)
+    W: np.ndarray            # (R, K) body speeds
     vq: np.ndarray           # (K,) hook speed
     moment: np.ndarray       # (K,) girder moment
     theta5: np.ndarray       # (K,) drum angle
     hook: np.ndarray         # (K,) hook position
     T: np.ndarray            # (K,) rope force
     resist: np.ndarray       # (K,) resistance torque at J5
-    torque: np.ndarray       # (K, B) brake torques, times torque_scale on the drum axis
+    TB: np.ndarray           # (B, K) brake torques, times torque_scale on the drum axis
     torque_scale: float
     cap0: np.ndarray         # (B,) capacities at t0 (drum axis) ...
     slope: np.ndarray        # (B,) ... and their slopes
@@ -113,15 +113,16 @@ class TelemetryAssembly:
 
     def raw_block(self, times, q, w, vq, moment, theta5, hook, T, resist, torque,
                   torque_scale: float, brakes: tuple, work, phase_code: int) -> RawBlock:
-        """A :class:`RawBlock` of K samples (``brakes``: the block's per-brake capacities
-        at t0, their slopes, t0, which brakes are failed and which stuck), its arrays made
-        C-contiguous (as the kernel takes them)."""
+        """A :class:`RawBlock` of K samples (twists q (K, S), speeds w (K, R), brake torques
+        (K, B); ``brakes``: the block's per-brake capacities at t0, their slopes, t0, which
+        brakes are failed and which stuck), its arrays made C-contiguous (as the kernel
+        takes them)."""
         c = _kernel_array
         cap0, slope, t0, failed, stuck = brakes
-        return RawBlock(c(times, dtype=float), c(q, dtype=float), c(w, dtype=float),
+        return RawBlock(c(times, dtype=float), c(q.T, dtype=float), c(w.T, dtype=float),
                         c(vq, dtype=float), c(moment, dtype=float), c(theta5, dtype=float),
                         c(hook, dtype=float), c(T, dtype=float), c(resist, dtype=float),
-                        c(torque, dtype=float), float(torque_scale), c(cap0, dtype=float),
+                        c(torque.T, dtype=float), float(torque_scale), c(cap0, dtype=float),
                         c(slope, dtype=float), float(t0), c(failed, dtype=bool),
                         c(stuck, dtype=bool), c(work, dtype=float), int(phase_code))
 

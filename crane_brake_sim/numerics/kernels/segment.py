@@ -11,7 +11,7 @@ from .evaluation import bind_stacked, column_root, point_values, project_segment
 from .extrema import end_values, quantities_into, segment_extrema
 from .constants import REVERSE, SLIP, STICK
 from .jit import compiled
-from .telemetry import resistance_torque, write_sample
+from .telemetry import resistance_into, samples_into
 
 
 @compiled
@@ -28,35 +28,40 @@ def end_state(lam, c, p0, p1, inv, zero_index, z0, beta0, beta1, tau, W0, W1, W2
     for j in range(keep.size):
         x[keep[j]] = xk[j]
     theta5 = theta5_0 + l1[0] if drum_free else theta5_0
-    work = work0.copy()
-    add_friction_work(work, l1, l2, tau, terms)
-    return x, theta5, work
+    work = np.empty((1, work0.size))
+    friction_work_into(work, 0, l1.reshape((l1.size, 1)), l2.reshape((l2.size, 1)),
+                       np.full(1, tau), work0, terms)
+    return x, theta5, work[0]
 
 
 @compiled
-def add_friction_work(work, l1, l2, tau, terms):
-    """Each slipping brake's friction work from the segment's start to tau added to
-    ``work`` (B,): int (cap + slope t) omega dt = (cap + slope tau) Theta - slope int Theta,
-    with Theta the brake's angle (level-1 value l1[row]) and int Theta its level-2 value;
-    ``terms`` (brake, s, cap, slope, level-1 row, level-2 row or -1) a row each (work_terms).
-    The one friction-work integral: end_state, telemetry_into and friction_works use it."""
-    for t in range(terms.shape[0]):
-        ib, sgn, cap, sl = int(terms[t, 0]), terms[t, 1], terms[t, 2], terms[t, 3]
-        th = l1[int(terms[t, 4])]
-        wk = cap * th
-        if sl != 0.0:
-            wk = wk + sl * (tau * th - l2[int(terms[t, 5])])
-        work[ib] += sgn * wk
+def friction_work_into(work, row0, L1, L2, tau, work0, terms):
+    """The brakes' cumulative friction work at the K times tau (since the segment's start)
+    into rows row0 on of ``work`` (., B): work0 plus each slipping brake's
+    int (cap + slope t) omega dt = (cap + slope tau) Theta - slope int Theta, with Theta the
+    brake's angle (level-1 value L1[row, k]) and int Theta its level-2 value L2[row, k];
+    ``terms`` (brake, s, cap, slope, level-1 row, level-2 row or -1) a row each
+    (work_terms). The one friction-work integral: end_state, telemetry_into and
+    friction_works use it."""
+    for k in range(tau.size):
+        i = row0 + k
+        for b in range(work0.size):
+            work[i, b] = work0[b]
+        for t in range(terms.shape[0]):
+            ib, sgn, cap, sl = int(terms[t, 0]), terms[t, 1], terms[t, 2], terms[t, 3]
+            th = L1[int(terms[t, 4]), k]
+            wk = cap * th
+            if sl != 0.0:
+                wk = wk + sl * (tau[k] * th - L2[int(terms[t, 5]), k])
+            work[i, ib] += sgn * wk
 
 
 @compiled
 def friction_works(L1t, L2t, tau, work0, terms):
-    """add_friction_work at each of the times tau (K,) from work0, the level-1 and level-2
-    values L1t, L2t (each (., K)): the brakes' cumulative friction work (K, B)."""
+    """friction_work_into of the K times tau from work0, the level-1 and level-2 values L1t,
+    L2t (each (., K)): the brakes' cumulative friction work (K, B)."""
     out = np.empty((tau.size, work0.size))
-    for k in range(tau.size):
-        out[k] = work0
-        add_friction_work(out[k], L1t[:, k], L2t[:, k], tau[k], terms)
+    friction_work_into(out, 0, L1t, L2t, tau, work0, terms)
     return out
 
 
@@ -256,30 +261,26 @@ def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slop
     factor."""
     K = times.size
     q0, w0, i_vq, i_delta, i_nda, i_moment = idx[0], idx[2], idx[4], idx[5], idx[6], idx[7]
-    nq, nw = idx[1] - idx[0], idx[3] - idx[2]
     n_out, S, B, drum_free, drum_stuck, phase_code = idx[8], idx[9], idx[10], idx[11], \
         idx[12], idx[13]
     theta5_0, hook_const, r, ig, t0, eta, sd = fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], \
         fpar[5], fpar[6]
-    theta = np.empty(nw)
+    theta5 = np.empty(K)
+    hook = np.empty(K)
     for k in range(K):
-        i = row0 + k
-        theta5 = theta5_0 + L1t[0, k] if drum_free else theta5_0
-        T = Yt[n_out + S, k]
-        q, w = Yt[q0:q0 + nq, k], Yt[w0:w0 + nw, k]
-        resist = resistance_torque(drum_stuck != 0, sd, eta, r, T, q, w, shaft_q, shaft_w)
-        hook = Yt[i_nda, k] + r * theta5 - Yt[i_delta, k] + hook_const
-        write_sample(i, times[k], phase_code, q, w, theta5, T, resist, hook, Yt[i_vq, k],
-                     Yt[i_moment, k], Yt[n_out + S + 2:n_out + S + 2 + B, k], ig, cap0, slope,
-                     t0, failed, stuck, codes, kk, consts, brake_bodies, motor, own, twist,
-                     theta, time_s, phase, shaft_torque_Nm, brake_torque_Nm, brake_capacity_Nm,
-                     brake_angle_rad, brake_speed_rad_s, brake_state, friction_power_W,
-                     rope_force_N, relative_rope_force, girder_moment_Nm, motor_speed_rpm,
-                     hook_position_m, hook_velocity_m_s, rope_length_m, resistance_torque_Nm,
-                     body_angle_rad, body_speed_rad_s)
-        for b in range(B):
-            friction_work_J[i, b] = work0[b]
-        add_friction_work(friction_work_J[i], L1t[:, k], L2t[:, k], tau[k], terms)
+        theta5[k] = theta5_0 + L1t[0, k] if drum_free else theta5_0
+        hook[k] = Yt[i_nda, k] + r * theta5[k] - Yt[i_delta, k] + hook_const
+    T = Yt[n_out + S, :K]
+    samples_into(row0, times, phase_code, Yt, q0, Yt, w0, theta5, T, hook, Yt[i_vq, :K],
+                 Yt[i_moment, :K], Yt, n_out + S + 2, ig, cap0, slope, t0, failed, stuck, codes,
+                 kk, consts, brake_bodies, motor, own, twist, time_s, phase, shaft_torque_Nm,
+                 brake_torque_Nm, brake_capacity_Nm, brake_angle_rad, brake_speed_rad_s,
+                 brake_state, friction_power_W, rope_force_N, relative_rope_force,
+                 girder_moment_Nm, motor_speed_rpm, hook_position_m, hook_velocity_m_s,
+                 rope_length_m, body_angle_rad, body_speed_rad_s)
+    resistance_into(resistance_torque_Nm, row0, drum_stuck != 0, sd, eta, r, T, Yt, q0, Yt, w0,
+                    shaft_q, shaft_w)
+    friction_work_into(friction_work_J, row0, L1t, L2t, tau, work0, terms)
 
 
 @compiled

@@ -10,9 +10,9 @@ from .evaluation import (bind_stacked, column_root, eval_grid, first_crossing, m
 from .extrema import (end_values, grid_extrema, pack_brackets, quantities_into,
                       refine_candidates, segment_extrema, settle_candidates)
 from .jit import numba
-from .telemetry import raw_block_into, resistance_torque, resistance_torques
-from .segment import (add_friction_work, brake_columns, end_state, finish_segment,
-                      friction_works, program_parts, resolve_friction, run_segment,
+from .telemetry import raw_block_into, resistance_into
+from .segment import (brake_columns, end_state, finish_segment, friction_works,
+                      program_parts, resolve_friction, run_segment,
                       scan_segment, telemetry_into, within_limits, work_terms)
 
 
@@ -109,7 +109,6 @@ def compile_all() -> None:
 def _segment_parts() -> None:
     """A segment's per-brake parts and friction work, as segment.SegmentPlan calls them."""
     terms = np.array([[0, 1.0, 1.0, 0.0, 0, -1]])
-    add_friction_work(np.zeros(2), np.ones(2), np.ones(1), 1e-3, terms)
     friction_works(np.ones((2, 3)), np.ones((1, 3)), np.ones(3), np.zeros(2), terms)
     brake_columns(np.ones(2), np.ones(2), np.ones(2), np.zeros(2, dtype=np.bool_), 1, 1.0, 5)
     work_terms(np.zeros((1, 3), np.int64), np.ones(2), np.ones(2), np.ones(2))
@@ -119,11 +118,12 @@ def _segment_parts() -> None:
 def _raw_block(tel) -> None:
     """A raw block into the Telemetry arrays ``tel`` and the resistance torques, as
     numerics/telemetry.py and segment.py call them (C-contiguous arrays)."""
-    K, ones, none = 4, np.ones(2), np.zeros(0)
+    K, ones = 4, np.ones(2)
     f1, f2, flags = np.ones(K), np.ones((K, 2)), np.zeros(2, dtype=np.bool_)
-    resistance_torque(False, 1.0, 0.9, 0.4, 1.0, none, none, none, none)
-    resistance_torques(True, 0.0, 0.9, 0.4, f1, np.ones((K, 1)), f2, np.ones(1), ones)
-    raw_block_into(f1, np.ones((K, 1)), f2, f1, f1, f1, f1, f1, f1, f2, 1.0, ones, ones, 0.0,
+    resistance_into(f1.copy(), 0, True, 0.0, 0.9, 0.4, f1, np.ones((1, K)), 0, np.ones((2, K)), 0,
+                    np.ones(1), ones)
+    raw_block_into(f1, np.ones((1, K)), np.ones((2, K)), f1, f1, f1, f1, f1, f1,
+                   np.ones((2, K)), 1.0, ones, ones, 0.0,
                    flags, flags.copy(), f2, 1, 0, np.arange(4, dtype=np.int8), np.ones((1, 2)),
                    np.ones(1), np.ones(5), np.zeros(2, dtype=np.intp), 0, ones, *tel)
 
