@@ -149,14 +149,17 @@ class ModbusCycle(threading.Thread):
             nxt += 0.01
             self.stop.wait(max(nxt - time.monotonic(), 0.0))
 
-    def set_points(self, n: int) -> list[float]:
-        rtts = []
+    def set_points(self, n: int) -> tuple[list[float], dict[int, int]]:
+        """``n`` speed set-points, each a value of its own (700.0, 700.1, ... rpm): the round
+        trips (ms) and, by raw value, the steady clock just before each was sent."""
+        rtts, sent = [], {}
         for i in range(n):
-            t0 = time.perf_counter()
-            self.client.write_register(1, 7120 + (i % 2 == 0), device_id=1)
-            rtts.append((time.perf_counter() - t0) * 1e3)
+            raw = SET_POINT_RAW["modbus"] + i
+            sent[raw] = t0 = time.monotonic_ns()
+            self.client.write_register(1, raw, device_id=1)
+            rtts.append((time.monotonic_ns() - t0) / 1e6)
             time.sleep(0.02)
-        return rtts
+        return rtts, sent
 
 
 class OpcUaCycle(threading.Thread):
@@ -169,6 +172,7 @@ class OpcUaCycle(threading.Thread):
         self.ready = threading.Event()
         self.requests: list = []
         self.rtts: list[float] = []
+        self.sent: dict[int, int] = {}
         self.error = ""
 
     def run(self):
@@ -200,10 +204,11 @@ class OpcUaCycle(threading.Thread):
             if self.requests:
                 n = self.requests.pop()
                 for i in range(n):
-                    t0 = time.perf_counter()
+                    raw = SET_POINT_RAW["opcua"] + i
+                    self.sent[raw] = t0 = time.monotonic_ns()
                     await speed.write_value(ua.DataValue(ua.Variant(
-                        712.0 + 0.1 * (i % 2 == 0), ua.VariantType.Double)))
-                    self.rtts.append((time.perf_counter() - t0) * 1e3)
+                        raw / 10.0, ua.VariantType.Double)))
+                    self.rtts.append((time.monotonic_ns() - t0) / 1e6)
                     await asyncio.sleep(0.02)
                 self.done.set()
             await sim_time.read_value()
@@ -213,7 +218,7 @@ class OpcUaCycle(threading.Thread):
             await asyncio.sleep(max(nxt - time.monotonic(), 0.0))
         await client.disconnect()
 
-    def set_points(self, n: int) -> list[float]:
+    def set_points(self, n: int) -> tuple[list[float], dict[int, int]]:
         self.done = threading.Event()
         self.requests.append(n)
         end = time.monotonic() + WAIT_S + 5.0 * n
@@ -221,33 +226,73 @@ class OpcUaCycle(threading.Thread):
             assert not self.error, f"OPC UA client failed: {self.error}"
             assert time.monotonic() < end, (f"OPC UA set-points: {len(self.rtts)} of {n} "
                                             "written in time")
-        return self.rtts
+        return self.rtts, self.sent
 
 
-def latency_phase(out: dict, peer, mb, ua_c, n_cmds: int) -> None:
-    """Speed set-points from each client; round trips here, receipt to applied on status.
-    (The OPC UA client's heartbeat keeps the outputs owned meanwhile; the set-points come
-    before any stop: after one, the wall clock's look-ahead would re-compute the run for
-    each, which is not what is measured here.)"""
-    out["write_rtt_ms_modbus"] = summary(mb.set_points(n_cmds))
-    out["write_rtt_ms_opcua"] = summary(ua_c.set_points(n_cmds))
+#: the speed set-points' raw values (0.1 rpm) start here, one value per write: each applied
+#: SpeedCommand is matched to the write that caused it by its value
+SET_POINT_RAW = {"modbus": 7000, "opcua": 6500}
+
+
+def latency_phase(out: dict, peer, mb, ua_c, n_cmds: int) -> dict[str, dict[int, int]]:
+    """Speed set-points from each client; round trips here, the node's own figures from
+    status; returns the send instants (steady clock) by interface and raw value, to match
+    with the node's timing log (:func:`end_to_end`). (The OPC UA client's heartbeat keeps the
+    outputs owned meanwhile; the set-points come before any stop: after one, the wall
+    clock's look-ahead would re-compute the run for each, which is not what is measured.)"""
+    sent = {}
+    rtts, sent["modbus"] = mb.set_points(n_cmds)
+    out["write_rtt_ms_modbus"] = summary(rtts)
+    rtts, sent["opcua"] = ua_c.set_points(n_cmds)
+    out["write_rtt_ms_opcua"] = summary(rtts)
     peer.wait_status(lambda s: int(s["real-time"].get(
         "fieldbus.opcua_apply_latency_n", 0)) >= n_cmds, WAIT_S, "latency on status")
     r = rt(peer)
     for iface in ("modbus", "opcua"):
-        p = f"fieldbus.{iface}_apply_latency"
-        out[f"receipt_to_applied_ms_{iface}"] = {
-            "n": int(r[p + "_n"]), "p50": float(r[p + "_p50_ms"]),
-            "p99": float(r[p + "_p99_ms"]), "max": float(r[p + "_max_ms"])}
-        out[f"write_to_applied_bound_p99_ms_{iface}"] = (
-            out[f"write_rtt_ms_{iface}"]["p99"] + float(r[p + "_p99_ms"]))
+        for name, key in (("apply_latency", "gateway_to_applied"),
+                          ("server_to_applied", "server_to_applied_status")):
+            p = f"fieldbus.{iface}_{name}"
+            if p + "_n" in r:
+                out[f"{key}_ms_{iface}"] = {
+                    "n": int(r[p + "_n"]), "p50": float(r[p + "_p50_ms"]),
+                    "p99": float(r[p + "_p99_ms"]), "max": float(r[p + "_max_ms"])}
+    return sent
+
+
+def end_to_end(out: dict, timing_log: Path, sent: dict[str, dict[int, int]]) -> None:
+    """Write to applied, end to end: each speed set-point applied in the model (the node's
+    timing log: the steady clock when the simulation thread applied it, and when the
+    servers' socket delivered the write) matched by its value to the client's send instant.
+    CLOCK_MONOTONIC (time.monotonic_ns) is one clock for every process of the machine."""
+    d = np.load(timing_log)
+    for iface, by_raw in sent.items():
+        pick = (d["action_source"] == iface) & (d["action_type"] == "SpeedCommand")
+        w2a, c2s, s2a, q2a = [], [], [], []
+        for value, rx, queued, applied in zip(d["action_value"][pick],
+                                              d["action_received_mono_ns"][pick],
+                                              d["action_queued_mono_ns"][pick],
+                                              d["action_applied_mono_ns"][pick]):
+            t_send = by_raw.get(int(round(value * 10)))
+            if t_send is None:
+                continue           # (the set-point written before the window)
+            w2a.append((applied - t_send) / 1e6)
+            q2a.append((applied - queued) / 1e6)
+            if rx:
+                c2s.append((rx - t_send) / 1e6)
+                s2a.append((applied - rx) / 1e6)
+        out[f"write_to_applied_ms_{iface}"] = summary(w2a)
+        out[f"write_to_server_ms_{iface}"] = summary(c2s)
+        out[f"server_to_applied_ms_{iface}"] = summary(s2a)
+        out[f"queue_to_applied_ms_{iface}"] = summary(q2a)
+        out[f"unmatched_writes_{iface}"] = len(by_raw) - len(w2a)
 
 
 def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
             server_process: bool = True) -> dict:
     domain = reserve_domain()
     endpoint = f"opc.tcp://127.0.0.1:{free_port()}/crane_brake_sim/"
-    params = {"record": False, "publish_rate_hz": RATE_HZ}
+    timing_log = workdir / "timing.npz"
+    params = {"record": False, "publish_rate_hz": RATE_HZ, "timing_log": str(timing_log)}
     if on:
         params.update({"modbus.enabled": True, "modbus.port": 0, "opcua.enabled": True,
                        "opcua.endpoint": endpoint, "modbus.watchdog_ms": 5000.0,
@@ -256,6 +301,7 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
     node = NodeProcess(workdir, domain.domain_id, params)
     peer = Peer(domain.domain_id)
     out: dict = {"gateway": on}
+    sent = None
     try:
         # (asyncua builds its address space for seconds: the window starts once it is up)
         peer.wait_status(lambda s: "ticks" in s.get("real-time", {}) and (
@@ -296,7 +342,7 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
             mb.stop.set()
             mb.join()
             try:
-                latency_phase(out, peer, mb, ua_c, n_cmds)
+                sent = latency_phase(out, peer, mb, ua_c, n_cmds)
             except AssertionError as exc:   # a slow machine: keep the figures there are
                 out["latency_error"] = str(exc) or "timed out"
             ua_c.stop.set()
@@ -305,6 +351,8 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
         peer.close()
         node.stop()
         domain.release()
+    if sent is not None:    # (the timing log is written as the node ends)
+        end_to_end(out, timing_log, sent)
     return out
 
 
@@ -354,10 +402,10 @@ def main(argv=None) -> int:
         "loadavg_1min_range": [min(min(x["loadavg_1min"]) for x in runs),
                                max(max(x["loadavg_1min"]) for x in runs)],
         "input_age_p99_ms_modbus_worst": max(x["input_age_ms_modbus"]["p99"] for x in on),
-        "write_to_applied_bound_p99_ms_modbus_worst": max(
-            (x.get("write_to_applied_bound_p99_ms_modbus", float("nan")) for x in on)),
-        "write_to_applied_bound_p99_ms_opcua_worst": max(
-            (x.get("write_to_applied_bound_p99_ms_opcua", float("nan")) for x in on)),
+        "write_to_applied_p99_ms_modbus_worst": max(
+            (x.get("write_to_applied_ms_modbus", {}).get("p99", float("nan")) for x in on)),
+        "write_to_applied_p99_ms_opcua_worst": max(
+            (x.get("write_to_applied_ms_opcua", {}).get("p99", float("nan")) for x in on)),
         "targets": {"write_to_applied_p99_ms_modbus": 2.0, "write_to_applied_p99_ms_opcua": 5.0,
                     "input_age_p99_ms_modbus": 2.0, "missed_points_on_minus_off": 0.5},
     }
@@ -365,8 +413,8 @@ def main(argv=None) -> int:
               "sim_thread_cpu_ms_per_s_off_mean", "sim_thread_cpu_ms_per_s_on_mean",
               "gateway_threads_cpu_ms_per_s_mean", "server_process_cpu_ms_per_s_mean",
               "input_age_p99_ms_modbus_worst",
-              "write_to_applied_bound_p99_ms_modbus_worst",
-              "write_to_applied_bound_p99_ms_opcua_worst"):
+              "write_to_applied_p99_ms_modbus_worst",
+              "write_to_applied_p99_ms_opcua_worst"):
         print(f"{k}: {result[k]:.3f}")
     _results.write("fieldbus_latency", result, args.out)
     return 0

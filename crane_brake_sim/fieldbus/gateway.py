@@ -159,6 +159,7 @@ class FieldbusGateway:
         self.refused_writes = 0
         self.connections: dict[str, int] = {}   # interface -> open connections (servers)
         self.sent: collections.deque = collections.deque(maxlen=LATENCY_WINDOW)
+        self._received_ns = 0        # the write being handled: when its server received it
 
     # ------------------------------------------------------------------ writes
     def check_write(self, name: str, value: float) -> Signal:
@@ -173,9 +174,12 @@ class FieldbusGateway:
                                f"{sig.unit}".rstrip(), 3)
         return sig
 
-    def write(self, iface: str, conn: Any, values: dict[str, float]) -> None:
+    def write(self, iface: str, conn: Any, values: dict[str, float],
+              received_ns: int = 0) -> None:
         """Outputs written by a controller (engineering values), all or none: GatewayError
-        if any is refused (nothing changes then)."""
+        if any is refused (nothing changes then). ``received_ns``: steady clock when the
+        server received the write (its socket, in the servers' process); the commands carry
+        it to the node's queue (0: received here)."""
         try:
             for name, value in values.items():
                 self.check_write(name, value)
@@ -183,16 +187,23 @@ class FieldbusGateway:
             self.refused_writes += 1
             raise
         with self._lock:
-            old = dict(self.outputs)
-            self.outputs.update({k: (bool(v) if self.sig[k].type == "bool" else v)
-                                 for k, v in values.items()})
-            if "heartbeat" in values:
-                self._on_heartbeat(iface, conn, old["heartbeat"], values["heartbeat"])
-            if not self.armed:
-                return
-            if "reset_request" in values and values["reset_request"] and not old["reset_request"]:
-                self._reset(iface)
-            self._sync(iface, changed=set(values))
+            self._received_ns = int(received_ns or 0)
+            try:
+                self._apply_write(iface, conn, values)
+            finally:
+                self._received_ns = 0
+
+    def _apply_write(self, iface: str, conn: Any, values: dict[str, float]) -> None:
+        old = dict(self.outputs)
+        self.outputs.update({k: (bool(v) if self.sig[k].type == "bool" else v)
+                             for k, v in values.items()})
+        if "heartbeat" in values:
+            self._on_heartbeat(iface, conn, old["heartbeat"], values["heartbeat"])
+        if not self.armed:
+            return
+        if "reset_request" in values and values["reset_request"] and not old["reset_request"]:
+            self._reset(iface)
+        self._sync(iface, changed=set(values))
 
     def _on_heartbeat(self, iface: str, conn: Any, old, new) -> None:
         if not self.armed:
@@ -244,14 +255,27 @@ class FieldbusGateway:
     def _send(self, cmd) -> None:
         self.commands_sent += 1
         cmd.done = _TimedEvent()
-        self.sent.append((time.monotonic_ns(), cmd.done, getattr(cmd, "source", "")))
+        received = self._received_ns          # (0 but in a write: e.g. the watchdog's stop)
+        cmd.received_mono_ns = received
+        self.sent.append((time.monotonic_ns(), cmd.done, getattr(cmd, "source", ""),
+                          received))
         self._submit(cmd)
 
-    def apply_latencies_ms(self, source: str | None = None) -> list[float]:
-        """Receipt (the write reached the gateway) to applied in the model, of the recent
-        commands (of ``source``) that have been applied."""
-        return [(ev.set_ns - t0) / 1e6 for t0, ev, src in list(self.sent)
-                if ev.set_ns and (source is None or src == source)]
+    def apply_latencies_ms(self, source: str | None = None,
+                           since: str = "gateway") -> list[float]:
+        """Receipt to applied in the model, of the recent commands (of ``source``) that have
+        been applied. ``since`` "gateway": the write reached the gateway (in the node);
+        "server": the server received it (its socket; commands with that instant only)."""
+        out = []
+        for t0, ev, src, received in list(self.sent):
+            if not ev.set_ns or (source is not None and src != source):
+                continue
+            if since == "server":
+                if received:
+                    out.append((ev.set_ns - received) / 1e6)
+            else:
+                out.append((ev.set_ns - t0) / 1e6)
+        return out
 
     def _reset(self, iface: str) -> None:
         if "stop" in self.owned and not self.outputs["stop_channel"]:
@@ -416,13 +440,15 @@ class FieldbusGateway:
         if self.last_trip:
             out["fieldbus.last_trip"] = self.last_trip
         for iface in ("modbus", "opcua"):
-            lat = sorted(self.apply_latencies_ms(iface))
-            if lat:
-                p = f"fieldbus.{iface}_apply_latency"
-                out[p + "_p50_ms"] = lat[len(lat) // 2]
-                out[p + "_p99_ms"] = lat[min(len(lat) - 1, int(0.99 * len(lat)))]
-                out[p + "_max_ms"] = lat[-1]
-                out[p + "_n"] = len(lat)
+            for since, name in (("gateway", "apply_latency"),
+                                ("server", "server_to_applied")):
+                lat = sorted(self.apply_latencies_ms(iface, since))
+                if lat:
+                    p = f"fieldbus.{iface}_{name}"
+                    out[p + "_p50_ms"] = lat[len(lat) // 2]
+                    out[p + "_p99_ms"] = lat[min(len(lat) - 1, int(0.99 * len(lat)))]
+                    out[p + "_max_ms"] = lat[-1]
+                    out[p + "_n"] = len(lat)
         for iface, n in sorted(self.connections.items()):
             out[f"fieldbus.{iface}_connections"] = n
         return out

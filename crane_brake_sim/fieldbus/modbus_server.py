@@ -49,6 +49,8 @@ _FUNCTION_TABLE = {1: COIL, 5: COIL, 15: COIL, 2: DISCRETE_INPUT, 4: INPUT_REGIS
                    3: HOLDING_REGISTER, 6: HOLDING_REGISTER, 16: HOLDING_REGISTER,
                    22: HOLDING_REGISTER, 23: HOLDING_REGISTER}
 _CONNECTION: contextvars.ContextVar = contextvars.ContextVar("modbus_connection", default="")
+#: steady clock when the socket delivered the request being handled (0: unknown)
+_RECEIVED: contextvars.ContextVar = contextvars.ContextVar("modbus_received", default=0)
 
 
 class _Tables:
@@ -90,7 +92,7 @@ class _Datastore(ModbusServerContext):
     async def async_setValues(self, device_id, func_code, address, values):
         self._check_unit(device_id)
         return self._owner.write(_FUNCTION_TABLE.get(func_code, ""), address, list(values),
-                                 _CONNECTION.get())
+                                 _CONNECTION.get(), _RECEIVED.get())
 
 
 class _Handler(ServerRequestHandler):
@@ -100,6 +102,7 @@ class _Handler(ServerRequestHandler):
         super().__init__(server, *args)
         self.owner = owner
         self.last_rx = time.monotonic()
+        self.rx_ns = 0            # steady clock when the socket delivered the last bytes
         self.opened = time.monotonic()
         self._gone = False
         self.reject = False
@@ -132,7 +135,10 @@ class _Handler(ServerRequestHandler):
         self._went()
 
     def callback_data(self, data: bytes, addr=None) -> int:
-        self.last_rx = time.monotonic()
+        # (a write's receipt instant: the bytes that complete it came in now; a client sends
+        # one request and waits for its answer, so these are its bytes)
+        self.rx_ns = time.monotonic_ns()
+        self.last_rx = self.rx_ns / 1e9
         # every complete MBAP header in the buffer must be Modbus/TCP's: protocol id 0 and a
         # length (unit id + PDU) of 2..254; else this is not a Modbus client: close it
         at = 0
@@ -147,9 +153,11 @@ class _Handler(ServerRequestHandler):
 
     async def handle_request(self, pdu, addr=None) -> None:
         token = _CONNECTION.set(self.unique_id)
+        received = _RECEIVED.set(self.rx_ns)
         try:
             await super().handle_request(pdu, addr)
         finally:
+            _RECEIVED.reset(received)
             _CONNECTION.reset(token)
 
 
@@ -220,7 +228,7 @@ class ModbusGatewayServer:
                 out.append(pack(sig, raw_of[sig.name], self.word_order)[w])
         return out
 
-    def write(self, table: str, address: int, values: list, conn: str):
+    def write(self, table: str, address: int, values: list, conn: str, received_ns: int = 0):
         if table not in (COIL, HOLDING_REGISTER):
             return ExcCodes.ILLEGAL_ADDRESS
         cells = self.tables.cells[table]
@@ -240,7 +248,7 @@ class ModbusGatewayServer:
             else:
                 new[name] = sig.value_of(unpack(sig, ws, self.word_order))
         try:
-            self.gateway.write(IFACE, conn, new)
+            self.gateway.write(IFACE, conn, new, received_ns)
         except GatewayError as exc:
             _warn_throttled(self.log, f"modbus: write refused (exception {exc.code:02d}): "
                                       f"{exc}")

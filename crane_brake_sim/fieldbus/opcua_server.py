@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import asyncio
 import threading
+import time
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlparse
@@ -265,12 +266,13 @@ class OpcUaGatewayServer:
         gateway = self.gateway
 
         async def guarded(nodeid, attr, value):
+            received = time.monotonic_ns()    # (the request decoded: its receipt instant)
             sig = self._writable.get(nodeid)
             if sig is not None and attr == ua.AttributeIds.Value and value.Value is not None:
                 v = value.Value.Value
                 try:
                     gateway.write(IFACE, IFACE, {sig.name: (bool(v) if sig.type == "bool"
-                                                            else float(v))})
+                                                            else float(v))}, received)
                 except (GatewayError, TypeError, ValueError) as exc:
                     self.refused += 1
                     self.log.warning(f"opcua: write refused: {exc}")

@@ -97,7 +97,7 @@ class GatewayServerProcess:
             conn.send(gateway.inputs)
         elif kind == "write":
             try:
-                gateway.write(msg[1], msg[2], msg[3])
+                gateway.write(msg[1], msg[2], msg[3], msg[4] if len(msg) > 4 else 0)
                 conn.send(("ok", dict(gateway.outputs)))
             except GatewayError as exc:
                 conn.send(("refused", str(exc), exc.code))
@@ -230,10 +230,11 @@ class GatewayProxy:
     def controller(self):
         return self._ask(("controller",))
 
-    def write(self, iface: str, conn: Any, values: dict) -> None:
+    def write(self, iface: str, conn: Any, values: dict, received_ns: int = 0) -> None:
         from crane_brake_sim.fieldbus.gateway import GatewayError
 
-        answer = self._ask(("write", iface, conn, values))
+        # (the steady clock is the machine's: the node maps it to its clock)
+        answer = self._ask(("write", iface, conn, values, received_ns))
         if answer[0] == "refused":
             raise GatewayError(answer[1], answer[2])
         self.outputs = answer[1]

@@ -67,7 +67,8 @@ class WallClock:
         self._period = int(period_ns)
         self._t_next = time.monotonic_ns()
         with queue.cond:
-            return self._read()
+            queue.taken_ns = self._read()
+            return queue.taken_ns
 
     def wait(self, queue: CommandQueue, shutdown: threading.Event) -> Tick | None:
         delay = self._t_next - time.monotonic_ns()
@@ -84,7 +85,7 @@ class WallClock:
         if shutdown.is_set():
             return None
         with queue.cond:
-            now = self._read()
+            now = queue.taken_ns = self._read()
             cmds = queue.take_locked()
         return Tick(now, cmds, wake_ns=wake, late_ns=late, missed=int(missed))
 

@@ -19,6 +19,9 @@ class Command:
     t_ns: int = 0                   # clock reading when it was taken (set by the queue)
     mono_ns: int = 0                # steady clock when it was taken
     wall_ns: int = 0                # system clock when it was taken (latency from a sender)
+    #: steady clock when the interface received it, before the queue (the fieldbus servers'
+    #: process stamps a write where its socket delivered it); 0: received at the queue
+    received_mono_ns: int = 0
     done: threading.Event = field(default_factory=threading.Event)
     ok: bool = False
     message: str = ""
@@ -76,12 +79,23 @@ class CommandQueue:
         self.cond = threading.Condition(threading.Lock())
         self._items: list[Command] = []
         self.clock = clock
+        #: wall mode: the clock reading the loop last advanced to (set under the lock by the
+        #: clock when it takes commands) and the last stamp given: a stamp never goes behind
+        #: either (the model is never asked to act in its past; stamps keep arrival order)
+        self.taken_ns = 0
+        self._last_ns = 0
 
     def put(self, cmd: Command) -> Command:
         with self.cond:
-            cmd.t_ns = self.clock.now_ns()
+            now = self.clock.now_ns()
             cmd.mono_ns = time.monotonic_ns()
             cmd.wall_ns = time.time_ns()
+            if cmd.received_mono_ns and getattr(self.clock, "mode", "") == "wall":
+                # received before the queue (another process, a socket): the node clock at
+                # that instant, as far as the model is not already past it
+                now = max(now - max(cmd.mono_ns - cmd.received_mono_ns, 0), self.taken_ns,
+                          self._last_ns)
+            cmd.t_ns = self._last_ns = now
             self._items.append(cmd)
             self.cond.notify_all()
         return cmd

@@ -339,6 +339,8 @@ class SimulationLoop:
             # a value no crane can take, or one the model cannot act on: counted like the rest
             cmd.finish(False, self._refuse(run, action, str(exc), cmd.source, t_s))
             return
+        if self.timing is not None:
+            self.timing.action(cmd, action, time.monotonic_ns())
         run.commands.on_applied(action)
         if not isinstance(action, SensorFault):
             run.finality.restart()   # the crane changed: it has to settle again
@@ -559,6 +561,17 @@ class TimingLog:
         self.path = Path(path)
         self.columns = {name: array.array("q") for name in self.FIELDS}
         self.stops: list[dict] = []
+        self.actions: list[tuple] = []
+
+    def action(self, cmd: ApplyAction, action, applied_mono_ns: int) -> None:
+        """An action applied in the model: its source, set-point (a speed command's rpm, a
+        brake release 1/0, else NaN) and instants (bench/fieldbus_latency.py matches them
+        to the writes that caused them)."""
+        value = getattr(action, "rpm", None)
+        if value is None:
+            value = float(getattr(action, "released", math.nan))
+        self.actions.append((cmd.source, type(action).__name__, float(value),
+                             cmd.received_mono_ns, cmd.mono_ns, applied_mono_ns))
 
     def tick(self, tick: Tick, done_ns: int, samples: int, run: int, first_stamp: int) -> None:
         c = self.columns
@@ -578,6 +591,12 @@ class TimingLog:
                                              dtype=np.int64)
         for key in ("model_time_s", "apply_delay_ms", "requested_model_time_s"):
             arrays["stop_" + key] = np.array([s.get(key, math.nan) for s in self.stops])
+        acts = self.actions
+        arrays["action_source"] = np.array([a[0] for a in acts], dtype=str)
+        arrays["action_type"] = np.array([a[1] for a in acts], dtype=str)
+        arrays["action_value"] = np.array([a[2] for a in acts], dtype=float)
+        for i, key in enumerate(("received_mono_ns", "queued_mono_ns", "applied_mono_ns"), 3):
+            arrays["action_" + key] = np.array([a[i] for a in acts], dtype=np.int64)
         arrays["period_ns"] = np.array([period_ns])
         self.path.parent.mkdir(parents=True, exist_ok=True)
         np.savez(self.path, **arrays)
