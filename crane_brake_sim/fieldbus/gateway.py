@@ -257,8 +257,7 @@ class FieldbusGateway:
         cmd.done = _TimedEvent()
         received = self._received_ns          # (0 but in a write: e.g. the watchdog's stop)
         cmd.received_mono_ns = received
-        self.sent.append((time.monotonic_ns(), cmd.done, getattr(cmd, "source", ""),
-                          received))
+        self.sent.append((time.monotonic_ns(), cmd, getattr(cmd, "source", ""), received))
         self._submit(cmd)
 
     def apply_latencies_ms(self, source: str | None = None,
@@ -267,14 +266,16 @@ class FieldbusGateway:
         been applied. ``since`` "gateway": the write reached the gateway (in the node);
         "server": the server received it (its socket; commands with that instant only)."""
         out = []
-        for t0, ev, src, received in list(self.sent):
-            if not ev.set_ns or (source is not None and src != source):
+        for t0, cmd, src, received in list(self.sent):
+            # (an action: when the model applied it; a stop: when the loop answered it)
+            applied = getattr(cmd, "applied_mono_ns", 0) or cmd.done.set_ns
+            if not cmd.done.set_ns or (source is not None and src != source):
                 continue
             if since == "server":
                 if received:
-                    out.append((ev.set_ns - received) / 1e6)
+                    out.append((applied - received) / 1e6)
             else:
-                out.append((ev.set_ns - t0) / 1e6)
+                out.append((applied - t0) / 1e6)
         return out
 
     def _reset(self, iface: str) -> None:

@@ -14,8 +14,9 @@ stamped behind the model. Nothing else in the node reads a clock.
 ``lockstep``  simulated time advances only by a :class:`~.commands.Step` command, by
               ``step_ns`` each.
 
-In ``sim`` and ``lockstep`` commands wake the loop at once: a command taken at simulated time
-T is applied at T, which in lockstep is the start of the next step.
+Commands wake the loop at once: a command taken at simulated time T is applied at T, which in
+lockstep is the start of the next step; in ``wall`` the loop advances the model to the
+command's instant between two ticks.
 """
 from __future__ import annotations
 
@@ -71,9 +72,17 @@ class WallClock:
             return queue.taken_ns
 
     def wait(self, queue: CommandQueue, shutdown: threading.Event) -> Tick | None:
-        delay = self._t_next - time.monotonic_ns()
-        if delay > 0:
-            time.sleep(delay * 1e-9)
+        with queue.cond:
+            while True:
+                delay = self._t_next - time.monotonic_ns()
+                if delay <= 0 or shutdown.is_set():
+                    break
+                if queue.pending_locked():
+                    # a command wakes the loop at once (it acts at its instant: the loop
+                    # advances the model to it); the ticks keep their schedule
+                    return Tick(self._read(), queue.take_locked(),
+                                wake_ns=time.monotonic_ns(), advanced=False)
+                queue.cond.wait(delay * 1e-9)
         wake = time.monotonic_ns()
         scheduled = self._t_next
         late = wake - scheduled

@@ -22,6 +22,7 @@ class Command:
     #: steady clock when the interface received it, before the queue (the fieldbus servers'
     #: process stamps a write where its socket delivered it); 0: received at the queue
     received_mono_ns: int = 0
+    applied_mono_ns: int = 0        # steady clock when the model applied it (0: not)
     done: threading.Event = field(default_factory=threading.Event)
     ok: bool = False
     message: str = ""

@@ -15,17 +15,13 @@ after all of that. Who computes the model:
 """
 from __future__ import annotations
 
-import array
 import json
 import math
 import pickle
 import threading
 import time
 import traceback
-from pathlib import Path
 from typing import Any, Callable
-
-import numpy as np
 
 from crane_brake_sim.runtime.clock import WALL, Tick
 from crane_brake_sim.model.actions import (BrakeFault, SensorFault, action_record,
@@ -42,6 +38,7 @@ from crane_brake_sim.runtime.refusals import CommandState
 from crane_brake_sim.recording.node_interface import sample_stamp_ns
 from crane_brake_sim.runtime.publishing import Publisher
 from crane_brake_sim.runtime.run import Run, finish_run
+from crane_brake_sim.runtime.timing_log import TimingLog
 
 MAX_CATCHUP_S = 0.5             # wall: at most this much model time per tick after a stall
 INLINE_CHUNK_S = 0.05           # sim/lockstep after the stop: compute this far ahead at a time
@@ -60,6 +57,9 @@ class SimulationLoop:
         self.log = log
         self._start_recording = start_recording    # run -> RunRecording | None
         self._held: dict = {}   # output -> the command to it not yet applied (_hold)
+        # wall mode: output -> the held command already acting in the model (_try_early)
+        self._early: dict = {}
+        self._blocks_appended = 0   # blocks queued by _compute_inline so far (_undo_early)
         self._on_fatal = on_fatal
         self.publisher = Publisher(sink, log, runtime_status)
         self.run: Run | None = None
@@ -241,6 +241,7 @@ class SimulationLoop:
             self.log.error(f"run {run.index}: {run.error}; call reset to start a new run")
             return
         run.blocks.append((tel, events))
+        self._blocks_appended += 1
         run.computed_s = float(sim.time_s)
         if sim.stop_time_s is not None:
             self._hand_over(run)
@@ -312,6 +313,11 @@ class SimulationLoop:
         """Apply one action at its instant, record it (``applied_actions``) and answer."""
         action = cmd.action
         t_s = (cmd.t_ns - run.origin_ns) / 1e9
+        early = self._early.get(command_slot(cmd)) if self._early else None
+        if early is not None and early.cmd is cmd:    # acting in the model already
+            del self._early[command_slot(cmd)]
+            self._finish_action(run, cmd, action, early.t_s, early.detail)
+            return
         if run.error:
             cmd.finish(False, f"{type(action).__name__} not applied: {run.error}; call reset")
             return
@@ -339,8 +345,14 @@ class SimulationLoop:
             # a value no crane can take, or one the model cannot act on: counted like the rest
             cmd.finish(False, self._refuse(run, action, str(exc), cmd.source, t_s))
             return
+        cmd.applied_mono_ns = time.monotonic_ns()
+        self._finish_action(run, cmd, action, t_s, detail)
+
+    def _finish_action(self, run: Run, cmd: ApplyAction, action, t_s: float,
+                       detail: str) -> None:
+        """An action acting in the model: counted, recorded, published, answered."""
         if self.timing is not None:
-            self.timing.action(cmd, action, time.monotonic_ns())
+            self.timing.action(cmd, action, cmd.applied_mono_ns)
         run.commands.on_applied(action)
         if not isinstance(action, SensorFault):
             run.finality.restart()   # the crane changed: it has to settle again
@@ -372,10 +384,67 @@ class SimulationLoop:
         held = self._held.get(slot)
         if held is not None:
             if same_sample(held, cmd, run.origin_ns, run.period_ns):
+                if slot in self._early:
+                    self._undo_early(run, slot)
                 self._record_coalesced(run, held)
-            else:
-                self._apply_action(run, held)
+                self._held[slot] = cmd    # (acts when the model advances, as before)
+                return
+            self._apply_action(run, held)
         self._held[slot] = cmd
+        if self.clock.mode == WALL:
+            self._try_early(run, slot, cmd)
+
+    # Wall mode: a held command (the first to its output in its sample period) acts in the
+    # model at once, at its instant, instead of when the model next advances (the clock
+    # wakes the loop for it: write -> applied is then the wake-up, not the rest of the
+    # period). Should another command to that output come in the same sample period, the
+    # model goes back to the instant before it (its anchor: the simulator as it was, pickled;
+    # nothing has been published since: samples go out when the model advances, after the
+    # held commands are final) and the commands held to other outputs since are re-applied:
+    # exactly as if it had been held (only the last acts; that one waits for the model's
+    # advance, so an undo happens at most once per output and sample).
+
+    def _try_early(self, run: Run, slot, cmd: ApplyAction) -> None:
+        sim, action = run.sim, cmd.action
+        t_s = (cmd.t_ns - run.origin_ns) / 1e9
+        limit = sim.limit_switch_time_s
+        if (run.stopped or run.error or t_s < sim.time_s or run.commands.refusal(action)
+                or (limit is not None and limit <= t_s + time_tolerance(t_s))):
+            return       # (held: acts when the model advances, as in sim and lockstep)
+        try:
+            check_action(action)
+        except (ValueError, TypeError, NotImplementedError):
+            return
+        if t_s > sim.time_s:
+            self._compute_inline(run, t_s)     # the samples up to it (before the anchor)
+            if run.stopped or run.error:
+                return
+        anchor, appended = _pickled(run.sim), self._blocks_appended
+        try:
+            ev = run.sim.apply(action, t_s)
+        except (ValueError, TypeError, NotImplementedError):
+            run.sim = pickle.loads(anchor)     # (refused when it is final, as before)
+            return
+        cmd.applied_mono_ns = time.monotonic_ns()
+        self._early[slot] = _Early(cmd, anchor, appended, float(ev.time_s) if ev else t_s,
+                                   ev.detail if ev is not None else "")
+
+    def _undo_early(self, run: Run, slot) -> None:
+        """The model back to before the early command to ``slot``; those to other outputs
+        that acted after it act again (see above)."""
+        items = list(self._early.items())
+        i = next(n for n, (s, _) in enumerate(items) if s == slot)
+        first = items[i][1]
+        for _ in range(self._blocks_appended - first.appended):
+            run.blocks.pop()                   # (computed after the anchor: no sample)
+        self._blocks_appended = first.appended
+        run.sim = pickle.loads(first.anchor)
+        run.computed_s = float(run.sim.time_s)
+        first.cmd.applied_mono_ns = 0
+        for s, _ in items[i:]:
+            del self._early[s]
+        for s, early in items[i + 1:]:
+            self._try_early(run, s, early.cmd)
 
     def _apply_held(self, run: Run) -> None:
         if self._held:
@@ -546,57 +615,16 @@ class SimulationLoop:
         cmd.finish(not new.record_error, msg)
 
 
+class _Early:
+    """A held command acting in the model already (``_try_early``)."""
+
+    __slots__ = ("cmd", "anchor", "appended", "t_s", "detail")
+
+    def __init__(self, cmd, anchor: bytes, appended: int, t_s: float, detail: str):
+        self.cmd, self.anchor, self.appended = cmd, anchor, appended
+        self.t_s, self.detail = t_s, detail
+
+
 def _pickled(sim) -> bytes:
     """A run's anchor: the simulator as the look-ahead process receives it."""
     return pickle.dumps(sim, protocol=pickle.HIGHEST_PROTOCOL)
-
-
-class TimingLog:
-    """Per-tick timing for ``bench/node_timing.py`` (written as ``.npz`` at shutdown)."""
-
-    FIELDS = ("scheduled_ns", "wake_ns", "done_ns", "samples", "run", "node_ns",
-              "first_stamp_ns")
-
-    def __init__(self, path: str):
-        self.path = Path(path)
-        self.columns = {name: array.array("q") for name in self.FIELDS}
-        self.stops: list[dict] = []
-        self.actions: list[tuple] = []
-
-    def action(self, cmd: ApplyAction, action, applied_mono_ns: int) -> None:
-        """An action applied in the model: its source, set-point (a speed command's rpm, a
-        brake release 1/0, else NaN) and instants (bench/fieldbus_latency.py matches them
-        to the writes that caused them)."""
-        value = getattr(action, "rpm", None)
-        if value is None:
-            value = float(getattr(action, "released", math.nan))
-        self.actions.append((cmd.source, type(action).__name__, float(value),
-                             cmd.received_mono_ns, cmd.mono_ns, applied_mono_ns))
-
-    def tick(self, tick: Tick, done_ns: int, samples: int, run: int, first_stamp: int) -> None:
-        c = self.columns
-        c["scheduled_ns"].append(tick.wake_ns - tick.late_ns)
-        c["wake_ns"].append(tick.wake_ns)
-        c["done_ns"].append(done_ns)
-        c["samples"].append(samples)
-        c["run"].append(run)
-        c["node_ns"].append(tick.now_ns)
-        c["first_stamp_ns"].append(first_stamp)
-
-    def write(self, period_ns: int) -> None:
-        arrays = {k: np.frombuffer(v, dtype=np.int64) for k, v in self.columns.items()}
-        for key in ("source_timestamp_ns", "received_ns", "rmw_received_ns", "stamp_ns",
-                    "applied_monotonic_ns"):
-            arrays["stop_" + key] = np.array([s.get(key, -1) for s in self.stops],
-                                             dtype=np.int64)
-        for key in ("model_time_s", "apply_delay_ms", "requested_model_time_s"):
-            arrays["stop_" + key] = np.array([s.get(key, math.nan) for s in self.stops])
-        acts = self.actions
-        arrays["action_source"] = np.array([a[0] for a in acts], dtype=str)
-        arrays["action_type"] = np.array([a[1] for a in acts], dtype=str)
-        arrays["action_value"] = np.array([a[2] for a in acts], dtype=float)
-        for i, key in enumerate(("received_mono_ns", "queued_mono_ns", "applied_mono_ns"), 3):
-            arrays["action_" + key] = np.array([a[i] for a in acts], dtype=np.int64)
-        arrays["period_ns"] = np.array([period_ns])
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(self.path, **arrays)

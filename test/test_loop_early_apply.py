@@ -1,0 +1,176 @@
+"""Wall mode: a command to an output acts in the model when it comes (the loop is woken for
+it), not when the model next advances; another command to that output in the same sample
+period undoes it (only the last acts, issue 25). Checked against the loop holding every
+command to the period's end: the same samples, the same records, byte for byte. The clock
+is a counter the test sets (no timing)."""
+from __future__ import annotations
+
+import logging
+import threading
+
+import pytest
+
+from crane_brake_sim.model.actions import BrakeRelease, SpeedCommand
+from crane_brake_sim.model.parameters import load_config
+from crane_brake_sim.numerics.simulator import BrakingSimulator
+from crane_brake_sim.recording.cdr import SampleEncoder
+from crane_brake_sim.runtime.clock import Tick, WallClock
+from crane_brake_sim.runtime.commands import ApplyAction, CommandQueue, EmergencyStop
+from crane_brake_sim.runtime.loop import SimulationLoop
+from crane_brake_sim.runtime.run import prepare_run
+
+RATE_HZ = 1000.0
+P = 1_000_000                      # the sample period, ns
+ORIGIN = 10**15                    # the run's origin on the test's node clock
+
+
+class _Sink:
+    """What the loop publishes, kept."""
+
+    sample_topic_names = [f"topic{i}" for i in range(32)]
+    status_topic_name = actions_topic_name = stop_topic_name = "x"
+
+    def __init__(self):
+        self.samples, self.actions = [], []
+
+    def publish_sample(self, datas):
+        self.samples.append(tuple(datas))
+
+    def publish_action(self, data):
+        self.actions.append(data)
+
+    def publish_status(self, *args):
+        return b""
+
+    def publish_clock(self, ns):
+        pass
+
+
+def _encoder(config, sim_cls):
+    tel = sim_cls(config, sample_rate_hz=config.publish_rate_hz,
+                  start_time_s=0.0).advance_to(5.5 / config.publish_rate_hz)
+    return SampleEncoder(tel.shaft_names, tel.brake_names, tel.body_names)
+
+
+class _Loop:
+    """A SimulationLoop in wall mode on a clock the test reads out; ``early`` False: every
+    command held to the model's advance (the loop before commands acted early)."""
+
+    def __init__(self, early: bool):
+        self.t_ns = ORIGIN
+        self.clock = WallClock(P, read_ns=lambda: self.t_ns)
+        self.queue = CommandQueue(self.clock)
+        self.sink = _Sink()
+        self.loop = SimulationLoop(clock=self.clock, queue=self.queue, sink=self.sink,
+                                   log=logging.getLogger("test_early"),
+                                   start_recording=lambda run: None,
+                                   runtime_status=lambda *a: {}, on_fatal=pytest.fail,
+                                   use_lookahead=False)
+        if not early:
+            self.loop._try_early = lambda *a: None
+        config = load_config(overrides={"publish_rate_hz": RATE_HZ})
+        self.loop._begin(prepare_run(config, 1, _encoder))
+        assert self.loop.run.origin_ns == ORIGIN
+
+    def advance(self, k: int) -> None:
+        """The tick at sample k (a little after it), with the commands given."""
+        self.t_ns = ORIGIN + k * P + 20_000
+        self.loop._tick(Tick(self.t_ns, []))
+
+    def command(self, at_ns: int, action=None, tick: bool = True, stop: bool = False):
+        cmd = EmergencyStop(source="test") if stop else ApplyAction(action=action,
+                                                                    source="modbus")
+        cmd.t_ns = ORIGIN + at_ns
+        cmd.done = threading.Event()
+        if tick:     # the loop woken for it (wall mode): a tick that does not advance
+            self.loop._tick(Tick(cmd.t_ns, [cmd], advanced=False))
+        return cmd
+
+    def tick_with(self, k: int, cmds) -> None:
+        self.t_ns = ORIGIN + k * P + 20_000
+        self.loop._tick(Tick(self.t_ns, list(cmds)))
+
+
+def _pair(script):
+    """Run ``script`` on a loop that acts early and on one that holds; both results."""
+    out = []
+    for early in (True, False):
+        b = _Loop(early)
+        script(b, early)
+        for k in range(8, 40):
+            b.advance(k)
+        out.append(b)
+    return out
+
+
+def _same(a: _Loop, b: _Loop) -> None:
+    assert len(a.sink.samples) == len(b.sink.samples) > 30
+    assert a.sink.samples == b.sink.samples          # the model's samples, byte for byte
+    assert a.sink.actions == b.sink.actions          # applied_actions, coalesced included
+    assert a.loop.run.actions == b.loop.run.actions
+
+
+def test_a_command_acts_when_it_comes_at_its_instant():
+    seen = {}
+
+    def script(b, early):
+        for k in range(1, 6):
+            b.advance(k)
+        cmd = b.command(5 * P + 300_000, SpeedCommand(700.0), tick=early)
+        # early: in the model now (before the next tick), at its own instant
+        seen[early] = (cmd.applied_mono_ns, cmd.done.is_set(), b.loop.run.sim.time_s)
+        b.tick_with(6, [] if early else [cmd])
+        assert cmd.done.is_set() and cmd.ok
+        assert b.loop.run.actions[-1]["t_s"] == pytest.approx(0.0053, abs=1e-12)
+    a, b = _pair(script)
+    assert seen[True][0] > 0 and not seen[True][1]            # acting, final at the tick
+    assert seen[True][2] == pytest.approx(0.0053, abs=1e-12)  # the model went to its instant
+    assert seen[False][0] == 0
+    _same(a, b)
+
+
+def test_a_second_command_to_the_output_in_the_sample_undoes_the_first():
+    """Speed 700 at 5.3 ms (early), brake4 dropped at 5.5 ms (early), speed 650 at 5.8 ms:
+    the first speed command is coalesced, the brake acts at 5.5 ms, 650 rpm at 5.8 ms."""
+    def script(b, early):
+        for k in range(1, 6):
+            b.advance(k)
+        cmds = [b.command(5 * P + 300_000, SpeedCommand(700.0), tick=early),
+                b.command(5 * P + 500_000, BrakeRelease("brake4", False), tick=early),
+                b.command(5 * P + 800_000, SpeedCommand(650.0), tick=early)]
+        if early:
+            assert cmds[0].done.is_set() and cmds[0].applied_mono_ns == 0   # undone
+            assert cmds[1].applied_mono_ns > 0 and not cmds[1].done.is_set()  # again
+        b.tick_with(6, [] if early else cmds)
+        acts = b.loop.run.actions
+        assert [a.get("rpm", a.get("released")) for a in acts] == [False, 650.0]
+        assert [a["t_s"] for a in acts] == pytest.approx([0.0055, 0.0058], abs=1e-12)
+        assert b.loop.run.stats.coalesced_commands == 1
+    _same(*_pair(script))
+
+
+def test_a_stop_between_makes_the_early_command_final():
+    """Speed 700 at 5.2 ms, a stop at 5.4 ms, speed 650 at 5.6 ms: as when held, the first
+    acts before the stop (commands act in the order they came) and is not coalesced."""
+    def script(b, early):
+        for k in range(1, 6):
+            b.advance(k)
+        cmds = [b.command(5 * P + 200_000, SpeedCommand(700.0), tick=early),
+                b.command(5 * P + 400_000, stop=True, tick=early),
+                b.command(5 * P + 600_000, SpeedCommand(650.0), tick=early)]
+        b.tick_with(6, [] if early else cmds)
+        assert b.loop.run.stats.coalesced_commands == 0
+        assert b.loop.run.stop["source"] == "test"
+    _same(*_pair(script))
+
+
+def test_commands_in_different_samples_each_act():
+    def script(b, early):
+        for k in range(1, 6):
+            b.advance(k)
+        first = b.command(5 * P + 900_000, SpeedCommand(700.0), tick=early)
+        b.tick_with(6, [] if early else [first])
+        second = b.command(6 * P + 100_000, SpeedCommand(650.0), tick=early)
+        b.tick_with(7, [] if early else [second])
+        assert [a["rpm"] for a in b.loop.run.actions] == [700.0, 650.0]
+    _same(*_pair(script))
