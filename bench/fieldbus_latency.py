@@ -13,12 +13,20 @@ alternating order, and measures over the same window length:
   ``--in-process``: what they take of the GIL is at most that) and of the servers' process,
   and the machine's load average (1 min) at the window's start and end (it may be shared);
 * input age (Modbus): the client's clock when a read's answer is in, minus the instant of the
-  sample it shows (run origin + ``sample_index`` / rate; 1 ms resolution at 1 kHz);
-* command write to applied in the model: after the window, speed set-points written by each
-  client (alternating 712.0 / 712.1 rpm, every 20 ms); the node measures receipt to applied
-  (``fieldbus.<iface>_apply_latency_*`` on status: its command's done event, set by the
-  simulation thread when it has applied it) and the client the write's round trip; write to
-  applied is at most the round trip plus receipt to applied (reported as ``bound``).
+  sample it shows (run origin + ``sample_index`` / rate; 1 ms resolution at 1 kHz), both the
+  system clock (CLOCK_REALTIME, time.time_ns: the node clock in wall mode);
+* command write to applied in the model, end to end: after the window, speed set-points
+  written by each client, each a value of its own (Modbus 700.0, 700.1, ... rpm; OPC UA
+  650.0, ...), every 20 ms. The client stamps the steady clock (CLOCK_MONOTONIC,
+  time.monotonic_ns: one clock for every process of the machine) just before it sends each;
+  the servers' process stamps where its socket delivered the write (Modbus: the request's
+  bytes in; OPC UA: the write request decoded); the node's timing log (``timing_log``) has,
+  for each action the model applied, that stamp, the instant the node's queue took it and
+  the instant the simulation thread applied it in the model. Matched by value:
+  ``write_to_applied`` (send -> applied: the figure of the target), and its legs
+  ``write_to_server``, ``server_to_applied``, ``queue_to_applied``; the client's round trip
+  ``write_rtt``; the node's own ``gateway_to_applied`` (status:
+  ``fieldbus.<iface>_apply_latency_*``).
 
     python bench/fieldbus_latency.py [--rounds 2] [--window-s 20] [--in-process]
 

@@ -150,9 +150,9 @@ class FieldbusGateway:
         # simulation thread only
         self._pending: collections.deque = collections.deque()
         self._image_lock = threading.Lock()
-        # counts the blocks noted, for a reader in another process (a shared integer: a
-        # reader that sees it unchanged has the latest image already); None: nobody
-        self.noted_counter = None
+        # the servers' process reads the image from here (shared_image.py): built and
+        # written as each block is noted; None: the image is built when it is read
+        self.shared_image = None
         self.trips = 0
         self.last_trip = ""
         self.commands_sent = 0
@@ -335,9 +335,12 @@ class FieldbusGateway:
         self._pending.append((run, tel, k0, k1, measured, time.monotonic_ns(), run.outcome,
                               run.stop, run.stop_time_s(), self.outputs["heartbeat"],
                               self.armed))
-        if self.noted_counter is not None:
-            self.noted_counter.value += 1
-        if len(self._pending) >= MAX_PENDING and self._image_lock.acquire(blocking=False):
+        if self.shared_image is not None:
+            # (the reader is in another process: it cannot build the image on its read)
+            with self._image_lock:
+                self._fold()
+            self.shared_image.write(self._inputs)
+        elif len(self._pending) >= MAX_PENDING and self._image_lock.acquire(blocking=False):
             try:             # (a reader holding the lock folds them itself)
                 self._fold()
             finally:

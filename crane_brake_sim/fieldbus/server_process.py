@@ -5,10 +5,11 @@ takes the GIL from the simulation thread: with a Modbus and an OPC UA client on 
 that is 100-170 ms of CPU a second (bench/fieldbus_latency.py), the node's missed ticks and
 latency. In a child process they have their own interpreter; the node keeps the gateway core
 (:class:`~crane_brake_sim.fieldbus.gateway.FieldbusGateway`: outputs, ownership, watchdog,
-commands, the input image) and answers the child over a pipe, in a thread of its own:
+commands, the input image) and answers the child over a pipe, in a thread of its own. The
+input image goes the other way through shared memory (:mod:`.shared_image`: written as each
+block is noted; a read in the child never waits on the node):
 
-* ``inputs``: the latest input image (built on demand, as in-process; not asked again while
-  no block has been published since: a shared counter the simulation thread increments);
+* ``inputs``: the latest input image (only if the shared memory has none);
 * ``write``: a controller's write, checked and applied by the gateway in the node *before*
   the child answers the client, so a command is in the node's queue when the client's write
   returns (lockstep stays deterministic; the queue stamps its receipt instant in the node);
@@ -25,12 +26,20 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import sys
 import threading
 import time
 from typing import Any
 
+from crane_brake_sim.fieldbus.shared_image import SharedImage, input_names
+
 STATUS_PERIOD_S = 0.02       # the child looks at its servers' status this often; sends changes
 START_TIMEOUT_S = 60.0
+#: the GIL switch interval in the child and, while it runs, in the node (Python's default is
+#: 5 ms: a thread woken by a request waits for the GIL until the thread holding it blocks or
+#: 5 ms pass; the node's simulation thread holds it through each tick, the OPC UA server's
+#: thread through each of its requests). A request then waits at most about this long.
+SWITCH_INTERVAL_S = 0.0002
 
 
 class GatewayServerProcess:
@@ -48,15 +57,19 @@ class GatewayServerProcess:
         self._closing = False
 
     def start(self) -> "GatewayServerProcess":
+        self._switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         ctx = multiprocessing.get_context("spawn")   # (the node has DDS threads: no fork)
         conn, child_conn = ctx.Pipe()
         ctl, child_ctl = ctx.Pipe()
-        # (written by the simulation thread for every block, read by the child: no lock)
-        self.gateway.noted_counter = ctx.Value("q", 0, lock=False)
+        # (written by the simulation thread as it notes each block, read by the child)
+        shared = SharedImage.allocate(ctx, input_names(self.gateway.signals))
+        shared.write(self.gateway.inputs)
+        self.gateway.shared_image = shared
         self._proc = ctx.Process(target=child_main, name="fieldbus-servers", daemon=True,
                                  args=(child_conn, child_ctl, self.brakes,
                                        dict(self.gateway.outputs), self.modbus, self.opcua,
-                                       self.gateway.noted_counter))
+                                       shared.memory))
         self._proc.start()
         child_conn.close()
         child_ctl.close()
@@ -146,6 +159,9 @@ class GatewayServerProcess:
 
     def close(self) -> None:
         self._closing = True
+        if getattr(self, "_switch_interval", None) is not None:
+            sys.setswitchinterval(self._switch_interval)
+            self._switch_interval = None
         if self._ctl is not None:
             try:
                 self._ctl.send("close")
@@ -192,16 +208,16 @@ class GatewayProxy:
     """What the servers see of the gateway, in the child: the I/O map, the outputs as the
     gateway has them, and the rest asked of the node over the pipe."""
 
-    def __init__(self, conn, brakes, outputs: dict, noted=None):
+    def __init__(self, conn, brakes, outputs: dict, shared_memory=None):
         from crane_brake_sim.fieldbus.io_map import by_name, io_map
 
         self._conn = conn
-        self._noted = noted                  # the node's count of the blocks noted
-        self._image = None                   # the image last had, at that count
-        self._image_at = -1
         self._lock = threading.Lock()       # (both servers' threads share the pipe)
         self.signals = io_map(brakes)
         self.sig = by_name(self.signals)
+        # the node's image (None: asked over the pipe)
+        self._shared = (SharedImage(input_names(self.signals), shared_memory)
+                        if shared_memory is not None else None)
         self.outputs = dict(outputs)
         self._refused = 0
 
@@ -216,15 +232,10 @@ class GatewayProxy:
 
     @property
     def inputs(self):
-        """The latest image: asked of the node unless no block was published since the
-        last one was had (read the count first: a block noted meanwhile shows next time)."""
-        if self._noted is None:
-            return self._ask(("inputs",))
-        count = self._noted.value
-        if count != self._image_at or self._image is None:
-            self._image = self._ask(("inputs",))
-            self._image_at = count
-        return self._image
+        """The latest image: from the shared memory the node writes (never waits on the
+        node), else asked over the pipe."""
+        image = self._shared.read() if self._shared is not None else None
+        return image if image is not None else self._ask(("inputs",))
 
     @property
     def controller(self):
@@ -257,12 +268,13 @@ class GatewayProxy:
 
 
 def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | None,
-               noted=None) -> None:
+               shared_memory=None) -> None:
     """The child process: the servers on a :class:`GatewayProxy` until told to close."""
     # Ctrl-C in a terminal reaches the whole process group: the node closes this process
     # itself on its way down (or it sees the node's end on the pipe)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    proxy = GatewayProxy(conn, brakes, outputs, noted)
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    proxy = GatewayProxy(conn, brakes, outputs, shared_memory)
     log = _ChildLog(proxy.send)
     servers = []
     try:

@@ -57,9 +57,6 @@ class SimulationLoop:
         self.log = log
         self._start_recording = start_recording    # run -> RunRecording | None
         self._held: dict = {}   # output -> the command to it not yet applied (_hold)
-        # wall mode: output -> the held command already acting in the model (_try_early)
-        self._early: dict = {}
-        self._blocks_appended = 0   # blocks queued by _compute_inline so far (_undo_early)
         self._on_fatal = on_fatal
         self.publisher = Publisher(sink, log, runtime_status)
         self.run: Run | None = None
@@ -241,7 +238,6 @@ class SimulationLoop:
             self.log.error(f"run {run.index}: {run.error}; call reset to start a new run")
             return
         run.blocks.append((tel, events))
-        self._blocks_appended += 1
         run.computed_s = float(sim.time_s)
         if sim.stop_time_s is not None:
             self._hand_over(run)
@@ -313,11 +309,6 @@ class SimulationLoop:
         """Apply one action at its instant, record it (``applied_actions``) and answer."""
         action = cmd.action
         t_s = (cmd.t_ns - run.origin_ns) / 1e9
-        early = self._early.get(command_slot(cmd)) if self._early else None
-        if early is not None and early.cmd is cmd:    # acting in the model already
-            del self._early[command_slot(cmd)]
-            self._finish_action(run, cmd, action, early.t_s, early.detail)
-            return
         if run.error:
             cmd.finish(False, f"{type(action).__name__} not applied: {run.error}; call reset")
             return
@@ -384,67 +375,23 @@ class SimulationLoop:
         held = self._held.get(slot)
         if held is not None:
             if same_sample(held, cmd, run.origin_ns, run.period_ns):
-                if slot in self._early:
-                    self._undo_early(run, slot)
                 self._record_coalesced(run, held)
-                self._held[slot] = cmd    # (acts when the model advances, as before)
-                return
-            self._apply_action(run, held)
+            else:
+                self._apply_action(run, held)
         self._held[slot] = cmd
         if self.clock.mode == WALL:
-            self._try_early(run, slot, cmd)
+            self._advance_to_held(run)
 
-    # Wall mode: a held command (the first to its output in its sample period) acts in the
-    # model at once, at its instant, instead of when the model next advances (the clock
-    # wakes the loop for it: write -> applied is then the wake-up, not the rest of the
-    # period). Should another command to that output come in the same sample period, the
-    # model goes back to the instant before it (its anchor: the simulator as it was, pickled;
-    # nothing has been published since: samples go out when the model advances, after the
-    # held commands are final) and the commands held to other outputs since are re-applied:
-    # exactly as if it had been held (only the last acts; that one waits for the model's
-    # advance, so an undo happens at most once per output and sample).
-
-    def _try_early(self, run: Run, slot, cmd: ApplyAction) -> None:
-        sim, action = run.sim, cmd.action
-        t_s = (cmd.t_ns - run.origin_ns) / 1e9
-        limit = sim.limit_switch_time_s
-        if (run.stopped or run.error or t_s < sim.time_s or run.commands.refusal(action)
-                or (limit is not None and limit <= t_s + time_tolerance(t_s))):
-            return       # (held: acts when the model advances, as in sim and lockstep)
-        try:
-            check_action(action)
-        except (ValueError, TypeError, NotImplementedError):
-            return
-        if t_s > sim.time_s:
-            self._compute_inline(run, t_s)     # the samples up to it (before the anchor)
-            if run.stopped or run.error:
-                return
-        anchor, appended = _pickled(run.sim), self._blocks_appended
-        try:
-            ev = run.sim.apply(action, t_s)
-        except (ValueError, TypeError, NotImplementedError):
-            run.sim = pickle.loads(anchor)     # (refused when it is final, as before)
-            return
-        cmd.applied_mono_ns = time.monotonic_ns()
-        self._early[slot] = _Early(cmd, anchor, appended, float(ev.time_s) if ev else t_s,
-                                   ev.detail if ev is not None else "")
-
-    def _undo_early(self, run: Run, slot) -> None:
-        """The model back to before the early command to ``slot``; those to other outputs
-        that acted after it act again (see above)."""
-        items = list(self._early.items())
-        i = next(n for n, (s, _) in enumerate(items) if s == slot)
-        first = items[i][1]
-        for _ in range(self._blocks_appended - first.appended):
-            run.blocks.pop()                   # (computed after the anchor: no sample)
-        self._blocks_appended = first.appended
-        run.sim = pickle.loads(first.anchor)
-        run.computed_s = float(run.sim.time_s)
-        first.cmd.applied_mono_ns = 0
-        for s, _ in items[i:]:
-            del self._early[s]
-        for s, early in items[i + 1:]:
-            self._try_early(run, s, early.cmd)
+    def _advance_to_held(self, run: Run) -> None:
+        """Wall mode, the loop woken for a held command: the model advanced now to the first
+        held command's instant (what applying them at the model's advance would do first,
+        and never past one of them), so that then only the commands are left to do.
+        (Applying a command here at once, and undoing it should another command to its
+        output come in the same sample period, needs a copy of the simulator first: that
+        took about as long as the wait it saves; bench/fieldbus_latency.py.)"""
+        t_s = (min(c.t_ns for c in self._held.values()) - run.origin_ns) / 1e9
+        if not (run.stopped or run.error) and t_s > run.sim.time_s:
+            self._compute_inline(run, t_s)
 
     def _apply_held(self, run: Run) -> None:
         if self._held:
@@ -613,16 +560,6 @@ class SimulationLoop:
         else:
             self.log.info(msg)
         cmd.finish(not new.record_error, msg)
-
-
-class _Early:
-    """A held command acting in the model already (``_try_early``)."""
-
-    __slots__ = ("cmd", "anchor", "appended", "t_s", "detail")
-
-    def __init__(self, cmd, anchor: bytes, appended: int, t_s: float, detail: str):
-        self.cmd, self.anchor, self.appended = cmd, anchor, appended
-        self.t_s, self.detail = t_s, detail
 
 
 def _pickled(sim) -> bytes:

@@ -1,8 +1,8 @@
-"""Wall mode: a command to an output acts in the model when it comes (the loop is woken for
-it), not when the model next advances; another command to that output in the same sample
-period undoes it (only the last acts, issue 25). Checked against the loop holding every
-command to the period's end: the same samples, the same records, byte for byte. The clock
-is a counter the test sets (no timing)."""
+"""Wall mode: the loop is woken for a command; a command to an output (held to the model's
+advance: of those to one output in a sample period only the last acts, issue 25) has the
+model advanced to its instant at once, so that at the advance only the command is left to
+do. Checked against the loop taking every command at the tick: the same samples, the same
+records, byte for byte. The clock is a counter the test sets (no timing)."""
 from __future__ import annotations
 
 import logging
@@ -53,8 +53,8 @@ def _encoder(config, sim_cls):
 
 
 class _Loop:
-    """A SimulationLoop in wall mode on a clock the test reads out; ``early`` False: every
-    command held to the model's advance (the loop before commands acted early)."""
+    """A SimulationLoop in wall mode on a clock the test reads out; ``early`` False: the
+    model not advanced to a command when it comes (as before the loop was woken for it)."""
 
     def __init__(self, early: bool):
         self.t_ns = ORIGIN
@@ -67,7 +67,7 @@ class _Loop:
                                    runtime_status=lambda *a: {}, on_fatal=pytest.fail,
                                    use_lookahead=False)
         if not early:
-            self.loop._try_early = lambda *a: None
+            self.loop._advance_to_held = lambda *a: None
         config = load_config(overrides={"publish_rate_hz": RATE_HZ})
         self.loop._begin(prepare_run(config, 1, _encoder))
         assert self.loop.run.origin_ns == ORIGIN
@@ -92,7 +92,7 @@ class _Loop:
 
 
 def _pair(script):
-    """Run ``script`` on a loop that acts early and on one that holds; both results."""
+    """Run ``script`` on a loop that advances to each command and on one that waits."""
     out = []
     for early in (True, False):
         b = _Loop(early)
@@ -110,28 +110,26 @@ def _same(a: _Loop, b: _Loop) -> None:
     assert a.loop.run.actions == b.loop.run.actions
 
 
-def test_a_command_acts_when_it_comes_at_its_instant():
+def test_the_model_goes_to_a_command_when_it_comes_and_it_acts_at_the_advance():
     seen = {}
 
     def script(b, early):
         for k in range(1, 6):
             b.advance(k)
         cmd = b.command(5 * P + 300_000, SpeedCommand(700.0), tick=early)
-        # early: in the model now (before the next tick), at its own instant
-        seen[early] = (cmd.applied_mono_ns, cmd.done.is_set(), b.loop.run.sim.time_s)
+        seen[early] = (cmd.applied_mono_ns, b.loop.run.sim.time_s)
         b.tick_with(6, [] if early else [cmd])
-        assert cmd.done.is_set() and cmd.ok
+        assert cmd.done.is_set() and cmd.ok and cmd.applied_mono_ns > 0
         assert b.loop.run.actions[-1]["t_s"] == pytest.approx(0.0053, abs=1e-12)
     a, b = _pair(script)
-    assert seen[True][0] > 0 and not seen[True][1]            # acting, final at the tick
-    assert seen[True][2] == pytest.approx(0.0053, abs=1e-12)  # the model went to its instant
-    assert seen[False][0] == 0
+    assert seen[True] == (0, pytest.approx(0.0053, abs=1e-12))   # at its instant, held
+    assert seen[False] == (0, pytest.approx(0.005020, abs=1e-12))
     _same(a, b)
 
 
-def test_a_second_command_to_the_output_in_the_sample_undoes_the_first():
-    """Speed 700 at 5.3 ms (early), brake4 dropped at 5.5 ms (early), speed 650 at 5.8 ms:
-    the first speed command is coalesced, the brake acts at 5.5 ms, 650 rpm at 5.8 ms."""
+def test_a_second_command_to_the_output_in_the_sample_coalesces_the_first():
+    """Speed 700 at 5.3 ms, brake4 dropped at 5.5 ms, speed 650 at 5.8 ms: the first speed
+    command is coalesced, the brake acts at 5.5 ms, 650 rpm at 5.8 ms."""
     def script(b, early):
         for k in range(1, 6):
             b.advance(k)
@@ -139,8 +137,7 @@ def test_a_second_command_to_the_output_in_the_sample_undoes_the_first():
                 b.command(5 * P + 500_000, BrakeRelease("brake4", False), tick=early),
                 b.command(5 * P + 800_000, SpeedCommand(650.0), tick=early)]
         if early:
-            assert cmds[0].done.is_set() and cmds[0].applied_mono_ns == 0   # undone
-            assert cmds[1].applied_mono_ns > 0 and not cmds[1].done.is_set()  # again
+            assert cmds[0].done.is_set() and not cmds[1].done.is_set()   # coalesced; held
         b.tick_with(6, [] if early else cmds)
         acts = b.loop.run.actions
         assert [a.get("rpm", a.get("released")) for a in acts] == [False, 650.0]
@@ -149,9 +146,9 @@ def test_a_second_command_to_the_output_in_the_sample_undoes_the_first():
     _same(*_pair(script))
 
 
-def test_a_stop_between_makes_the_early_command_final():
-    """Speed 700 at 5.2 ms, a stop at 5.4 ms, speed 650 at 5.6 ms: as when held, the first
-    acts before the stop (commands act in the order they came) and is not coalesced."""
+def test_a_stop_between_applies_the_held_command_first():
+    """Speed 700 at 5.2 ms, a stop at 5.4 ms, speed 650 at 5.6 ms: the first acts before
+    the stop (commands act in the order they came) and is not coalesced."""
     def script(b, early):
         for k in range(1, 6):
             b.advance(k)
