@@ -12,7 +12,6 @@ import pytest
 
 from crane_brake_sim.model.actions import BrakeRelease, SpeedCommand
 from crane_brake_sim.model.parameters import load_config
-from crane_brake_sim.numerics.simulator import BrakingSimulator
 from crane_brake_sim.recording.cdr import SampleEncoder
 from crane_brake_sim.runtime.clock import Tick, WallClock
 from crane_brake_sim.runtime.commands import ApplyAction, CommandQueue, EmergencyStop

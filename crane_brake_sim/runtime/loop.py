@@ -337,11 +337,6 @@ class SimulationLoop:
             cmd.finish(False, self._refuse(run, action, str(exc), cmd.source, t_s))
             return
         cmd.applied_mono_ns = time.monotonic_ns()
-        self._finish_action(run, cmd, action, t_s, detail)
-
-    def _finish_action(self, run: Run, cmd: ApplyAction, action, t_s: float,
-                       detail: str) -> None:
-        """An action acting in the model: counted, recorded, published, answered."""
         if self.timing is not None:
             self.timing.action(cmd, action, cmd.applied_mono_ns)
         run.commands.on_applied(action)
