@@ -10,7 +10,7 @@ input image goes the other way through shared memory (:mod:`.shared_image`: writ
 block is noted; a read in the child never waits on the node):
 
 * ``inputs``: the latest input image (only if the shared memory has none);
-* ``write``: a controller's write, checked and applied by the gateway in the node *before*
+* ``write`` (on a pipe of each server's own): a controller's write, checked and applied by the gateway in the node *before*
   the child answers the client, so a command is in the node's queue when the client's write
   returns (lockstep stays deterministic; the queue stamps its receipt instant in the node);
 * ``opened`` / ``closed`` (a connection; the controller's closing trips the watchdog),
@@ -53,6 +53,7 @@ class GatewayServerProcess:
         self._status: dict[str, Any] = {"fieldbus.server_process": "starting"}
         self._proc = None
         self._conn = self._ctl = None
+        self._writes: list = []
         self._thread: threading.Thread | None = None
         self._closing = False
 
@@ -62,6 +63,10 @@ class GatewayServerProcess:
         ctx = multiprocessing.get_context("spawn")   # (the node has DDS threads: no fork)
         conn, child_conn = ctx.Pipe()
         ctl, child_ctl = ctx.Pipe()
+        # a pipe of its own for each server's writes: a Modbus write does not wait behind
+        # an OPC UA request to the node (or a log line), nor the other way round
+        writes = {iface: ctx.Pipe() for iface, kw in (("modbus", self.modbus),
+                                                      ("opcua", self.opcua)) if kw is not None}
         # (written by the simulation thread as it notes each block, read by the child)
         shared = SharedImage.allocate(ctx, input_names(self.gateway.signals))
         shared.write(self.gateway.inputs)
@@ -69,11 +74,14 @@ class GatewayServerProcess:
         self._proc = ctx.Process(target=child_main, name="fieldbus-servers", daemon=True,
                                  args=(child_conn, child_ctl, self.brakes,
                                        dict(self.gateway.outputs), self.modbus, self.opcua,
-                                       shared.memory))
+                                       shared.memory, {k: c for k, (_, c) in writes.items()}))
         self._proc.start()
         child_conn.close()
         child_ctl.close()
+        for _, child_end in writes.values():
+            child_end.close()
         self._conn, self._ctl = conn, ctl
+        self._writes = [node_end for node_end, _ in writes.values()]
         while True:   # the child's log lines until it is up (or why it is not)
             if not conn.poll(START_TIMEOUT_S):
                 self.close()
@@ -90,6 +98,9 @@ class GatewayServerProcess:
                 break
         self._thread = threading.Thread(target=self._serve, name="fieldbus-ipc", daemon=True)
         self._thread.start()
+        for write_conn in self._writes:
+            threading.Thread(target=self._serve, args=(write_conn, False), name="fieldbus-ipc",
+                             daemon=True).start()
         return self
 
     def _log(self, level: str, text: str) -> None:
@@ -101,10 +112,10 @@ class GatewayServerProcess:
         else:
             self.log.info(text)
 
-    def _answer(self, msg) -> None:
+    def _answer(self, msg, conn) -> None:
         from crane_brake_sim.fieldbus.gateway import GatewayError
 
-        gateway, conn = self.gateway, self._conn
+        gateway = self.gateway
         kind = msg[0]
         if kind == "inputs":
             conn.send(gateway.inputs)
@@ -127,13 +138,14 @@ class GatewayServerProcess:
         elif kind == "log":
             self._log(msg[1], msg[2])
 
-    def _serve(self) -> None:
-        gateway, conn = self.gateway, self._conn
+    def _serve(self, conn=None, main: bool = True) -> None:
+        """Answer the child on ``conn`` (the main pipe: its end is the child's end)."""
+        gateway, conn = self.gateway, conn or self._conn
         try:
             while True:
                 msg = conn.recv()
                 try:
-                    self._answer(msg)
+                    self._answer(msg, conn)
                 except (EOFError, OSError):
                     raise
                 except Exception as exc:  # noqa: BLE001 - the child must get its answer
@@ -147,7 +159,7 @@ class GatewayServerProcess:
                         conn.send(None)
         except (EOFError, OSError):
             pass
-        if not self._closing:
+        if main and not self._closing:
             self._status = {**self._status, "fieldbus.server_process": "ended"}
             self.log.error("fieldbus: the server process ended")
             with gateway._lock:
@@ -172,10 +184,11 @@ class GatewayServerProcess:
             if self._proc.is_alive():
                 self._proc.kill()
                 self._proc.join(5.0)
-        for c in (self._conn, self._ctl):
+        for c in (self._conn, self._ctl, *self._writes):
             if c is not None:
                 c.close()
         self._conn = self._ctl = None
+        self._writes = []
 
 
 class _ChildLog:
@@ -208,11 +221,13 @@ class GatewayProxy:
     """What the servers see of the gateway, in the child: the I/O map, the outputs as the
     gateway has them, and the rest asked of the node over the pipe."""
 
-    def __init__(self, conn, brakes, outputs: dict, shared_memory=None):
+    def __init__(self, conn, brakes, outputs: dict, shared_memory=None, writes=None):
         from crane_brake_sim.fieldbus.io_map import by_name, io_map
 
         self._conn = conn
         self._lock = threading.Lock()       # (both servers' threads share the pipe)
+        # interface -> (its pipe for writes, its lock); else the main pipe
+        self._writes = {iface: (c, threading.Lock()) for iface, c in (writes or {}).items()}
         self.signals = io_map(brakes)
         self.sig = by_name(self.signals)
         # the node's image (None: asked over the pipe)
@@ -245,7 +260,14 @@ class GatewayProxy:
         from crane_brake_sim.fieldbus.gateway import GatewayError
 
         # (the steady clock is the machine's: the node maps it to its clock)
-        answer = self._ask(("write", iface, conn, values, received_ns))
+        msg = ("write", iface, conn, values, received_ns)
+        pipe = self._writes.get(iface)
+        if pipe is None:
+            answer = self._ask(msg)
+        else:
+            with pipe[1]:
+                pipe[0].send(msg)
+                answer = pipe[0].recv()
         if answer[0] == "refused":
             raise GatewayError(answer[1], answer[2])
         self.outputs = answer[1]
@@ -268,13 +290,13 @@ class GatewayProxy:
 
 
 def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | None,
-               shared_memory=None) -> None:
+               shared_memory=None, writes=None) -> None:
     """The child process: the servers on a :class:`GatewayProxy` until told to close."""
     # Ctrl-C in a terminal reaches the whole process group: the node closes this process
     # itself on its way down (or it sees the node's end on the pipe)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    proxy = GatewayProxy(conn, brakes, outputs, shared_memory)
+    proxy = GatewayProxy(conn, brakes, outputs, shared_memory, writes)
     log = _ChildLog(proxy.send)
     servers = []
     try:
