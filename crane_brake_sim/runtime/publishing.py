@@ -72,6 +72,8 @@ class Publisher:
         else:
             encoded = self.sink.serialize_samples(tel, run.origin_ns, k0, k1)
         measured = run.sensors.measure(tel, k0, k1)
+        for observer in self.observers:   # (first: a fieldbus controller's image is out now)
+            observer.on_samples(run, tel, k0, k1, measured)
         sensed = run.sensor_encoder.encode_block(measured, run.origin_ns)
         recording = run.recording
         mirror = self.mirror
@@ -97,8 +99,6 @@ class Publisher:
             stamps[:n_model] = [encoded[-1][0]] * n_model
         self.tick_samples += k1 - k0
         run.stats.samples += k1 - k0
-        for observer in self.observers:
-            observer.on_samples(run, tel, k0, k1, measured)
         return encoded[0][0] if encoded else -1
 
     def _release(self, run, tel, k0: int, k1: int, due: float) -> None:
