@@ -380,6 +380,11 @@ def main(argv=None) -> int:
     ap.add_argument("--in-process", action="store_true",
                     help="the servers as threads of the node (fieldbus.server_process false)")
     args = ap.parse_args(argv)
+    # the Modbus and OPC UA clients share this process: at Python's 5 ms switch interval the
+    # Modbus client's reads and writes waited for the GIL behind the OPC UA client's thread,
+    # in its measurement (a PLC has no such neighbour); the node and its servers' process
+    # run at this interval too (fieldbus/server_process.py)
+    sys.setswitchinterval(0.0002)
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):

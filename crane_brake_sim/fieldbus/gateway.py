@@ -11,7 +11,13 @@ watchdog. The image is built when it is read (:attr:`inputs`, in the reader's th
 client's cycle, not at the sample rate) from the blocks noted since the last read: the
 newest sample, the brake contacts over every sample in between (they have a switching delay),
 the last finite value of a sensor that has dropped out. So a read shows exactly what an image
-built at each sample would show for the latest one.
+built at each sample would show for the latest one. With the servers in a process of their
+own (:mod:`.server_process`) a read cannot build it: the simulation thread builds it as it
+notes each block and writes it to :attr:`shared_image` (:mod:`.shared_image`, ~30 us).
+
+A write carries ``received_ns``, the steady clock where the server's socket delivered it;
+its commands carry it to the node's queue (``received_mono_ns``), which stamps them, in
+``wall`` mode, with the node clock at that instant.
 
 Commands go into the node's command queue exactly like the ROS ones (an
 :class:`~crane_brake_sim.runtime.commands.EmergencyStop` with ``source`` ``modbus`` /
