@@ -375,16 +375,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--window-s", type=float, default=20.0)
-    ap.add_argument("--commands", type=int, default=100)
+    ap.add_argument("--commands", type=int, default=300,
+                    help="set-points written by each client (a p99 of 300 is their 3rd worst)")
     ap.add_argument("--out", default=None)
     ap.add_argument("--in-process", action="store_true",
                     help="the servers as threads of the node (fieldbus.server_process false)")
     args = ap.parse_args(argv)
-    # the Modbus and OPC UA clients share this process: at Python's 5 ms switch interval the
-    # Modbus client's reads and writes waited for the GIL behind the OPC UA client's thread,
-    # in its measurement (a PLC has no such neighbour); the node and its servers' process
-    # run at this interval too (fieldbus/server_process.py)
-    sys.setswitchinterval(0.0002)
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
