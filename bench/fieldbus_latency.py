@@ -375,8 +375,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--window-s", type=float, default=20.0)
-    ap.add_argument("--commands", type=int, default=300,
-                    help="set-points written by each client (a p99 of 300 is their 3rd worst)")
+    ap.add_argument("--commands", type=int, default=100,
+                    help="set-points written by each client (a p99 of 100: their 2nd worst)")
     ap.add_argument("--out", default=None)
     ap.add_argument("--in-process", action="store_true",
                     help="the servers as threads of the node (fieldbus.server_process false)")
