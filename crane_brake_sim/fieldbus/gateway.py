@@ -11,7 +11,13 @@ watchdog. The image is built when it is read (:attr:`inputs`, in the reader's th
 client's cycle, not at the sample rate) from the blocks noted since the last read: the
 newest sample, the brake contacts over every sample in between (they have a switching delay),
 the last finite value of a sensor that has dropped out. So a read shows exactly what an image
-built at each sample would show for the latest one.
+built at each sample would show for the latest one. With the servers in a process of their
+own (:mod:`.server_process`) a read cannot build it: the simulation thread builds it as it
+notes each block and writes it to :attr:`shared_image` (:mod:`.shared_image`, ~30 us).
+
+A write carries ``received_ns``, the steady clock where the server's socket delivered it;
+its commands carry it to the node's queue (``received_mono_ns``), which stamps them, in
+``wall`` mode, with the node clock at that instant.
 
 Commands go into the node's command queue exactly like the ROS ones (an
 :class:`~crane_brake_sim.runtime.commands.EmergencyStop` with ``source`` ``modbus`` /
@@ -150,15 +156,16 @@ class FieldbusGateway:
         # simulation thread only
         self._pending: collections.deque = collections.deque()
         self._image_lock = threading.Lock()
-        # counts the blocks noted, for a reader in another process (a shared integer: a
-        # reader that sees it unchanged has the latest image already); None: nobody
-        self.noted_counter = None
+        # the servers' process reads the image from here (shared_image.py): built and
+        # written as each block is noted; None: the image is built when it is read
+        self.shared_image = None
         self.trips = 0
         self.last_trip = ""
         self.commands_sent = 0
         self.refused_writes = 0
         self.connections: dict[str, int] = {}   # interface -> open connections (servers)
         self.sent: collections.deque = collections.deque(maxlen=LATENCY_WINDOW)
+        self._received_ns = 0        # the write being handled: when its server received it
 
     # ------------------------------------------------------------------ writes
     def check_write(self, name: str, value: float) -> Signal:
@@ -173,9 +180,12 @@ class FieldbusGateway:
                                f"{sig.unit}".rstrip(), 3)
         return sig
 
-    def write(self, iface: str, conn: Any, values: dict[str, float]) -> None:
+    def write(self, iface: str, conn: Any, values: dict[str, float],
+              received_ns: int = 0) -> None:
         """Outputs written by a controller (engineering values), all or none: GatewayError
-        if any is refused (nothing changes then)."""
+        if any is refused (nothing changes then). ``received_ns``: steady clock when the
+        server received the write (its socket, in the servers' process); the commands carry
+        it to the node's queue (0: received here)."""
         try:
             for name, value in values.items():
                 self.check_write(name, value)
@@ -183,16 +193,23 @@ class FieldbusGateway:
             self.refused_writes += 1
             raise
         with self._lock:
-            old = dict(self.outputs)
-            self.outputs.update({k: (bool(v) if self.sig[k].type == "bool" else v)
-                                 for k, v in values.items()})
-            if "heartbeat" in values:
-                self._on_heartbeat(iface, conn, old["heartbeat"], values["heartbeat"])
-            if not self.armed:
-                return
-            if "reset_request" in values and values["reset_request"] and not old["reset_request"]:
-                self._reset(iface)
-            self._sync(iface, changed=set(values))
+            self._received_ns = int(received_ns or 0)
+            try:
+                self._apply_write(iface, conn, values)
+            finally:
+                self._received_ns = 0
+
+    def _apply_write(self, iface: str, conn: Any, values: dict[str, float]) -> None:
+        old = dict(self.outputs)
+        self.outputs.update({k: (bool(v) if self.sig[k].type == "bool" else v)
+                             for k, v in values.items()})
+        if "heartbeat" in values:
+            self._on_heartbeat(iface, conn, old["heartbeat"], values["heartbeat"])
+        if not self.armed:
+            return
+        if "reset_request" in values and values["reset_request"] and not old["reset_request"]:
+            self._reset(iface)
+        self._sync(iface, changed=set(values))
 
     def _on_heartbeat(self, iface: str, conn: Any, old, new) -> None:
         if not self.armed:
@@ -244,14 +261,28 @@ class FieldbusGateway:
     def _send(self, cmd) -> None:
         self.commands_sent += 1
         cmd.done = _TimedEvent()
-        self.sent.append((time.monotonic_ns(), cmd.done, getattr(cmd, "source", "")))
+        received = self._received_ns          # (0 but in a write: e.g. the watchdog's stop)
+        cmd.received_mono_ns = received
+        self.sent.append((time.monotonic_ns(), cmd, getattr(cmd, "source", ""), received))
         self._submit(cmd)
 
-    def apply_latencies_ms(self, source: str | None = None) -> list[float]:
-        """Receipt (the write reached the gateway) to applied in the model, of the recent
-        commands (of ``source``) that have been applied."""
-        return [(ev.set_ns - t0) / 1e6 for t0, ev, src in list(self.sent)
-                if ev.set_ns and (source is None or src == source)]
+    def apply_latencies_ms(self, source: str | None = None,
+                           since: str = "gateway") -> list[float]:
+        """Receipt to applied in the model, of the recent commands (of ``source``) that have
+        been applied. ``since`` "gateway": the write reached the gateway (in the node);
+        "server": the server received it (its socket; commands with that instant only)."""
+        out = []
+        for t0, cmd, src, received in list(self.sent):
+            # (an action: when the model applied it; a stop: when the loop answered it)
+            applied = getattr(cmd, "applied_mono_ns", 0) or cmd.done.set_ns
+            if not cmd.done.set_ns or (source is not None and src != source):
+                continue
+            if since == "server":
+                if received:
+                    out.append((applied - received) / 1e6)
+            else:
+                out.append((applied - t0) / 1e6)
+        return out
 
     def _reset(self, iface: str) -> None:
         if "stop" in self.owned and not self.outputs["stop_channel"]:
@@ -310,9 +341,12 @@ class FieldbusGateway:
         self._pending.append((run, tel, k0, k1, measured, time.monotonic_ns(), run.outcome,
                               run.stop, run.stop_time_s(), self.outputs["heartbeat"],
                               self.armed))
-        if self.noted_counter is not None:
-            self.noted_counter.value += 1
-        if len(self._pending) >= MAX_PENDING and self._image_lock.acquire(blocking=False):
+        if self.shared_image is not None:
+            # (the reader is in another process: it cannot build the image on its read)
+            with self._image_lock:
+                self._fold()
+            self.shared_image.write(self._inputs)
+        elif len(self._pending) >= MAX_PENDING and self._image_lock.acquire(blocking=False):
             try:             # (a reader holding the lock folds them itself)
                 self._fold()
             finally:
@@ -416,13 +450,15 @@ class FieldbusGateway:
         if self.last_trip:
             out["fieldbus.last_trip"] = self.last_trip
         for iface in ("modbus", "opcua"):
-            lat = sorted(self.apply_latencies_ms(iface))
-            if lat:
-                p = f"fieldbus.{iface}_apply_latency"
-                out[p + "_p50_ms"] = lat[len(lat) // 2]
-                out[p + "_p99_ms"] = lat[min(len(lat) - 1, int(0.99 * len(lat)))]
-                out[p + "_max_ms"] = lat[-1]
-                out[p + "_n"] = len(lat)
+            for since, name in (("gateway", "apply_latency"),
+                                ("server", "server_to_applied")):
+                lat = sorted(self.apply_latencies_ms(iface, since))
+                if lat:
+                    p = f"fieldbus.{iface}_{name}"
+                    out[p + "_p50_ms"] = lat[len(lat) // 2]
+                    out[p + "_p99_ms"] = lat[min(len(lat) - 1, int(0.99 * len(lat)))]
+                    out[p + "_max_ms"] = lat[-1]
+                    out[p + "_n"] = len(lat)
         for iface, n in sorted(self.connections.items()):
             out[f"fieldbus.{iface}_connections"] = n
         return out

@@ -5,11 +5,12 @@ takes the GIL from the simulation thread: with a Modbus and an OPC UA client on 
 that is 100-170 ms of CPU a second (bench/fieldbus_latency.py), the node's missed ticks and
 latency. In a child process they have their own interpreter; the node keeps the gateway core
 (:class:`~crane_brake_sim.fieldbus.gateway.FieldbusGateway`: outputs, ownership, watchdog,
-commands, the input image) and answers the child over a pipe, in a thread of its own:
+commands, the input image) and answers the child over a pipe, in a thread of its own. The
+input image goes the other way through shared memory (:mod:`.shared_image`: written as each
+block is noted; a read in the child never waits on the node):
 
-* ``inputs``: the latest input image (built on demand, as in-process; not asked again while
-  no block has been published since: a shared counter the simulation thread increments);
-* ``write``: a controller's write, checked and applied by the gateway in the node *before*
+* ``inputs``: the latest input image (only if the shared memory has none);
+* ``write`` (on a pipe of each server's own): a controller's write, checked and applied by the gateway in the node *before*
   the child answers the client, so a command is in the node's queue when the client's write
   returns (lockstep stays deterministic; the queue stamps its receipt instant in the node);
 * ``opened`` / ``closed`` (a connection; the controller's closing trips the watchdog),
@@ -25,12 +26,20 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import sys
 import threading
 import time
 from typing import Any
 
+from crane_brake_sim.fieldbus.shared_image import SharedImage, input_names
+
 STATUS_PERIOD_S = 0.02       # the child looks at its servers' status this often; sends changes
 START_TIMEOUT_S = 60.0
+#: the GIL switch interval in the child and, while it runs, in the node (Python's default is
+#: 5 ms: a thread woken by a request waits for the GIL until the thread holding it blocks or
+#: 5 ms pass; the node's simulation thread holds it through each tick, the OPC UA server's
+#: thread through each of its requests). A request then waits at most about this long.
+SWITCH_INTERVAL_S = 0.0002
 
 
 class GatewayServerProcess:
@@ -44,23 +53,35 @@ class GatewayServerProcess:
         self._status: dict[str, Any] = {"fieldbus.server_process": "starting"}
         self._proc = None
         self._conn = self._ctl = None
+        self._writes: list = []
         self._thread: threading.Thread | None = None
         self._closing = False
 
     def start(self) -> "GatewayServerProcess":
+        self._switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         ctx = multiprocessing.get_context("spawn")   # (the node has DDS threads: no fork)
         conn, child_conn = ctx.Pipe()
         ctl, child_ctl = ctx.Pipe()
-        # (written by the simulation thread for every block, read by the child: no lock)
-        self.gateway.noted_counter = ctx.Value("q", 0, lock=False)
+        # a pipe of its own for each server's writes: a Modbus write does not wait behind
+        # an OPC UA request to the node (or a log line), nor the other way round
+        writes = {iface: ctx.Pipe() for iface, kw in (("modbus", self.modbus),
+                                                      ("opcua", self.opcua)) if kw is not None}
+        # (written by the simulation thread as it notes each block, read by the child)
+        shared = SharedImage.allocate(ctx, input_names(self.gateway.signals))
+        shared.write(self.gateway.inputs)
+        self.gateway.shared_image = shared
         self._proc = ctx.Process(target=child_main, name="fieldbus-servers", daemon=True,
                                  args=(child_conn, child_ctl, self.brakes,
                                        dict(self.gateway.outputs), self.modbus, self.opcua,
-                                       self.gateway.noted_counter))
+                                       shared.memory, {k: c for k, (_, c) in writes.items()}))
         self._proc.start()
         child_conn.close()
         child_ctl.close()
+        for _, child_end in writes.values():
+            child_end.close()
         self._conn, self._ctl = conn, ctl
+        self._writes = [node_end for node_end, _ in writes.values()]
         while True:   # the child's log lines until it is up (or why it is not)
             if not conn.poll(START_TIMEOUT_S):
                 self.close()
@@ -77,6 +98,9 @@ class GatewayServerProcess:
                 break
         self._thread = threading.Thread(target=self._serve, name="fieldbus-ipc", daemon=True)
         self._thread.start()
+        for write_conn in self._writes:
+            threading.Thread(target=self._serve, args=(write_conn, False), name="fieldbus-ipc",
+                             daemon=True).start()
         return self
 
     def _log(self, level: str, text: str) -> None:
@@ -88,16 +112,16 @@ class GatewayServerProcess:
         else:
             self.log.info(text)
 
-    def _answer(self, msg) -> None:
+    def _answer(self, msg, conn) -> None:
         from crane_brake_sim.fieldbus.gateway import GatewayError
 
-        gateway, conn = self.gateway, self._conn
+        gateway = self.gateway
         kind = msg[0]
         if kind == "inputs":
             conn.send(gateway.inputs)
         elif kind == "write":
             try:
-                gateway.write(msg[1], msg[2], msg[3])
+                gateway.write(msg[1], msg[2], msg[3], msg[4] if len(msg) > 4 else 0)
                 conn.send(("ok", dict(gateway.outputs)))
             except GatewayError as exc:
                 conn.send(("refused", str(exc), exc.code))
@@ -114,13 +138,14 @@ class GatewayServerProcess:
         elif kind == "log":
             self._log(msg[1], msg[2])
 
-    def _serve(self) -> None:
-        gateway, conn = self.gateway, self._conn
+    def _serve(self, conn=None, main: bool = True) -> None:
+        """Answer the child on ``conn`` (the main pipe: its end is the child's end)."""
+        gateway, conn = self.gateway, conn or self._conn
         try:
             while True:
                 msg = conn.recv()
                 try:
-                    self._answer(msg)
+                    self._answer(msg, conn)
                 except (EOFError, OSError):
                     raise
                 except Exception as exc:  # noqa: BLE001 - the child must get its answer
@@ -134,7 +159,7 @@ class GatewayServerProcess:
                         conn.send(None)
         except (EOFError, OSError):
             pass
-        if not self._closing:
+        if main and not self._closing:
             self._status = {**self._status, "fieldbus.server_process": "ended"}
             self.log.error("fieldbus: the server process ended")
             with gateway._lock:
@@ -146,6 +171,9 @@ class GatewayServerProcess:
 
     def close(self) -> None:
         self._closing = True
+        if getattr(self, "_switch_interval", None) is not None:
+            sys.setswitchinterval(self._switch_interval)
+            self._switch_interval = None
         if self._ctl is not None:
             try:
                 self._ctl.send("close")
@@ -156,10 +184,11 @@ class GatewayServerProcess:
             if self._proc.is_alive():
                 self._proc.kill()
                 self._proc.join(5.0)
-        for c in (self._conn, self._ctl):
+        for c in (self._conn, self._ctl, *self._writes):
             if c is not None:
                 c.close()
         self._conn = self._ctl = None
+        self._writes = []
 
 
 class _ChildLog:
@@ -192,16 +221,18 @@ class GatewayProxy:
     """What the servers see of the gateway, in the child: the I/O map, the outputs as the
     gateway has them, and the rest asked of the node over the pipe."""
 
-    def __init__(self, conn, brakes, outputs: dict, noted=None):
+    def __init__(self, conn, brakes, outputs: dict, shared_memory=None, writes=None):
         from crane_brake_sim.fieldbus.io_map import by_name, io_map
 
         self._conn = conn
-        self._noted = noted                  # the node's count of the blocks noted
-        self._image = None                   # the image last had, at that count
-        self._image_at = -1
         self._lock = threading.Lock()       # (both servers' threads share the pipe)
+        # interface -> (its pipe for writes, its lock); else the main pipe
+        self._writes = {iface: (c, threading.Lock()) for iface, c in (writes or {}).items()}
         self.signals = io_map(brakes)
         self.sig = by_name(self.signals)
+        # the node's image (None: asked over the pipe)
+        self._shared = (SharedImage(input_names(self.signals), shared_memory)
+                        if shared_memory is not None else None)
         self.outputs = dict(outputs)
         self._refused = 0
 
@@ -216,24 +247,27 @@ class GatewayProxy:
 
     @property
     def inputs(self):
-        """The latest image: asked of the node unless no block was published since the
-        last one was had (read the count first: a block noted meanwhile shows next time)."""
-        if self._noted is None:
-            return self._ask(("inputs",))
-        count = self._noted.value
-        if count != self._image_at or self._image is None:
-            self._image = self._ask(("inputs",))
-            self._image_at = count
-        return self._image
+        """The latest image: from the shared memory the node writes (never waits on the
+        node), else asked over the pipe."""
+        image = self._shared.read() if self._shared is not None else None
+        return image if image is not None else self._ask(("inputs",))
 
     @property
     def controller(self):
         return self._ask(("controller",))
 
-    def write(self, iface: str, conn: Any, values: dict) -> None:
+    def write(self, iface: str, conn: Any, values: dict, received_ns: int = 0) -> None:
         from crane_brake_sim.fieldbus.gateway import GatewayError
 
-        answer = self._ask(("write", iface, conn, values))
+        # (the steady clock is the machine's: the node maps it to its clock)
+        msg = ("write", iface, conn, values, received_ns)
+        pipe = self._writes.get(iface)
+        if pipe is None:
+            answer = self._ask(msg)
+        else:
+            with pipe[1]:
+                pipe[0].send(msg)
+                answer = pipe[0].recv()
         if answer[0] == "refused":
             raise GatewayError(answer[1], answer[2])
         self.outputs = answer[1]
@@ -256,12 +290,13 @@ class GatewayProxy:
 
 
 def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | None,
-               noted=None) -> None:
+               shared_memory=None, writes=None) -> None:
     """The child process: the servers on a :class:`GatewayProxy` until told to close."""
     # Ctrl-C in a terminal reaches the whole process group: the node closes this process
     # itself on its way down (or it sees the node's end on the pipe)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    proxy = GatewayProxy(conn, brakes, outputs, noted)
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    proxy = GatewayProxy(conn, brakes, outputs, shared_memory, writes)
     log = _ChildLog(proxy.send)
     servers = []
     try:

@@ -15,17 +15,13 @@ after all of that. Who computes the model:
 """
 from __future__ import annotations
 
-import array
 import json
 import math
 import pickle
 import threading
 import time
 import traceback
-from pathlib import Path
 from typing import Any, Callable
-
-import numpy as np
 
 from crane_brake_sim.runtime.clock import WALL, Tick
 from crane_brake_sim.model.actions import (BrakeFault, SensorFault, action_record,
@@ -42,6 +38,7 @@ from crane_brake_sim.runtime.refusals import CommandState
 from crane_brake_sim.recording.node_interface import sample_stamp_ns
 from crane_brake_sim.runtime.publishing import Publisher
 from crane_brake_sim.runtime.run import Run, finish_run
+from crane_brake_sim.runtime.timing_log import TimingLog
 
 MAX_CATCHUP_S = 0.5             # wall: at most this much model time per tick after a stall
 INLINE_CHUNK_S = 0.05           # sim/lockstep after the stop: compute this far ahead at a time
@@ -339,6 +336,9 @@ class SimulationLoop:
             # a value no crane can take, or one the model cannot act on: counted like the rest
             cmd.finish(False, self._refuse(run, action, str(exc), cmd.source, t_s))
             return
+        cmd.applied_mono_ns = time.monotonic_ns()
+        if self.timing is not None:
+            self.timing.action(cmd, action, cmd.applied_mono_ns)
         run.commands.on_applied(action)
         if not isinstance(action, SensorFault):
             run.finality.restart()   # the crane changed: it has to settle again
@@ -374,6 +374,19 @@ class SimulationLoop:
             else:
                 self._apply_action(run, held)
         self._held[slot] = cmd
+        if self.clock.mode == WALL:
+            self._advance_to_held(run)
+
+    def _advance_to_held(self, run: Run) -> None:
+        """Wall mode, the loop woken for a held command: the model advanced now to the first
+        held command's instant (what applying them at the model's advance would do first,
+        and never past one of them), so that then only the commands are left to do.
+        (Applying a command here at once, and undoing it should another command to its
+        output come in the same sample period, needs a copy of the simulator first: that
+        took about as long as the wait it saves; bench/fieldbus_latency.py.)"""
+        t_s = (min(c.t_ns for c in self._held.values()) - run.origin_ns) / 1e9
+        if not (run.stopped or run.error) and t_s > run.sim.time_s:
+            self._compute_inline(run, t_s)
 
     def _apply_held(self, run: Run) -> None:
         if self._held:
@@ -547,37 +560,3 @@ class SimulationLoop:
 def _pickled(sim) -> bytes:
     """A run's anchor: the simulator as the look-ahead process receives it."""
     return pickle.dumps(sim, protocol=pickle.HIGHEST_PROTOCOL)
-
-
-class TimingLog:
-    """Per-tick timing for ``bench/node_timing.py`` (written as ``.npz`` at shutdown)."""
-
-    FIELDS = ("scheduled_ns", "wake_ns", "done_ns", "samples", "run", "node_ns",
-              "first_stamp_ns")
-
-    def __init__(self, path: str):
-        self.path = Path(path)
-        self.columns = {name: array.array("q") for name in self.FIELDS}
-        self.stops: list[dict] = []
-
-    def tick(self, tick: Tick, done_ns: int, samples: int, run: int, first_stamp: int) -> None:
-        c = self.columns
-        c["scheduled_ns"].append(tick.wake_ns - tick.late_ns)
-        c["wake_ns"].append(tick.wake_ns)
-        c["done_ns"].append(done_ns)
-        c["samples"].append(samples)
-        c["run"].append(run)
-        c["node_ns"].append(tick.now_ns)
-        c["first_stamp_ns"].append(first_stamp)
-
-    def write(self, period_ns: int) -> None:
-        arrays = {k: np.frombuffer(v, dtype=np.int64) for k, v in self.columns.items()}
-        for key in ("source_timestamp_ns", "received_ns", "rmw_received_ns", "stamp_ns",
-                    "applied_monotonic_ns"):
-            arrays["stop_" + key] = np.array([s.get(key, -1) for s in self.stops],
-                                             dtype=np.int64)
-        for key in ("model_time_s", "apply_delay_ms", "requested_model_time_s"):
-            arrays["stop_" + key] = np.array([s.get(key, math.nan) for s in self.stops])
-        arrays["period_ns"] = np.array([period_ns])
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(self.path, **arrays)
