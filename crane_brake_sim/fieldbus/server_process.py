@@ -121,7 +121,7 @@ class GatewayServerProcess:
             conn.send(gateway.inputs)
         elif kind == "write":
             try:
-                gateway.write(msg[1], msg[2], msg[3], msg[4] if len(msg) > 4 else 0)
+                gateway.write(msg[1], msg[2], msg[3], msg[4])
                 conn.send(("ok", dict(gateway.outputs)))
             except GatewayError as exc:
                 conn.send(("refused", str(exc), exc.code))

@@ -38,6 +38,7 @@ class SegmentContext(NamedTuple):
     drum_shaft_q: np.ndarray  # the shafts' torque on the drum: rows on the twists, speeds
     drum_shaft_w: np.ndarray
     state_log: list | None    # (BrakingSimulator.state_log)
+    failed: np.ndarray        # which of the model's brakes are failed (B,), read only
 
 
 class SegmentStart(NamedTuple):
@@ -115,9 +116,8 @@ class SegmentPlan:
         if parts is None:
             mdl = self.mdl
             states, cap, slope = self.per_brake()
-            self._failed = np.array([bk.failed for bk in mdl.brakes], dtype=bool)
             parts = self._parts = kernels.brake_columns(
-                states, cap, slope, self._failed, mdl.m - 1, float(mdl.i_g),
+                states, cap, slope, self.context.failed, mdl.m - 1, float(mdl.i_g),
                 len(self.data.quantity_rows()[0]))
         return parts
 
@@ -303,7 +303,7 @@ class SegmentPlan:
         and which are failed and which stuck: the telemetry's capacity and state columns
         (kernels.brake_columns; read only)."""
         parts = self._brake_parts()
-        return parts[3], parts[4], self._failed, parts[5]
+        return parts[3], parts[4], self.context.failed, parts[5]
 
     def _angle_and_work(self, ev: dict):
         """Drum angle (K,) and cumulative friction work of each brake (K, B)

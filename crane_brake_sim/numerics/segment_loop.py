@@ -23,8 +23,8 @@ from .modal import BLOCK, POLY
 from .modes import RunModes
 from .outcomes import SafetyLimits, first_beyond_limits, watched_lengths
 from .scan import cut_at_watched_length, scan_chunks, scan_compiled
-from .segment import BRAKE_CODES, NO_EXTREMA, SegmentContext, SegmentPlan, SegmentStart
-from .telemetry import TelemetryAssembly
+from .segment import NO_EXTREMA, SegmentContext, SegmentPlan, SegmentStart
+from .telemetry import BRAKE_CODES, TelemetryAssembly
 from .tolerances import (CHUNK_GROWTH, CHUNK_POINTS, FIRST_CHUNK_POINTS, ROOT_XTOL,
                          SIMULTANEOUS, time_tolerance)
 
@@ -102,7 +102,7 @@ class SegmentLoop:
             context = self.context = SegmentContext(
                 model=mdl, rope=rope, drive=drive, assembly=self.assembly,
                 drum_shaft_q=self.shaft_q[mdl.drum], drum_shaft_w=self.shaft_w[mdl.drum],
-                state_log=state_log)
+                state_log=state_log, failed=self.failed_brakes(mdl))
         return context
 
     def run(self, plan: SegmentPlan, t0: float, t_seg: float, extrema, facts,
@@ -165,7 +165,7 @@ class SegmentLoop:
             plan.fused_arguments(t_seg, origin[2], want, judge,
                                  plan.data.template(False).block_offsets(origin[1]), buffer.n,
                                  self.samples.next, plan.start.hook_const,
-                                 self.failed_brakes(plan.mdl)),
+                                 plan.context.failed),
             buffer.arrays_tuple, k_out, f_out)
         plan.adopt(coef, stacked)
         if status < 0:
