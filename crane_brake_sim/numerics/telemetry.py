@@ -4,7 +4,7 @@ arrays, and the arrays of one advance_to filled block after block.
 A block (steady motion, a slack rope's or a logged state's segment, the repeated state after
 the model ended) is first a :class:`RawBlock` (the model's values at its samples: twists,
 speeds, drum angle, forces), then the Telemetry's fields, written sample by sample into a
-:class:`TelemetryBuffer` by kernels.raw_block_into with the same kernel (write_sample) that
+:class:`TelemetryBuffer` by kernels.raw_block_into with the same kernel (samples_into) that
 kernels.telemetry_into uses to write a taut-rope segment's samples straight from its outputs.
 """
 from __future__ import annotations
@@ -17,7 +17,7 @@ from ..model.crane import CraneModel
 from ..model.telemetry import BRAKE_FAILED, BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK, Telemetry
 from . import kernels
 
-# the brake state codes in write_sample's order: open, slipping, stuck, failed
+# the brake state codes in samples_into's order: open, slipping, stuck, failed
 BRAKE_CODES = np.array([BRAKE_OPEN, BRAKE_SLIPPING, BRAKE_STUCK, BRAKE_FAILED], np.int8)
 
 
@@ -104,7 +104,7 @@ class TelemetryAssembly:
         self.brake_names = tuple(b.name for b in mdl.brakes)
         self.brake_bodies = [b.body for b in mdl.brakes]
         ig = mdl.i_g
-        # the telemetry kernels' constants (write_sample's)
+        # the telemetry kernels' constants (samples_into's)
         self.kernel_constants = (
             np.ascontiguousarray(mdl.k / ig, dtype=float),
             np.array([ig, mdl.m_Q * mdl.g, ig * 60.0 / (2 * np.pi), rope_length_m, mdl.r]),

@@ -246,10 +246,10 @@ def telemetry_into(times, tau, Yt, L1t, L2t, idx, fpar, work0, terms, cap0, slop
                    friction_work_J, rope_force_N, relative_rope_force, girder_moment_Nm,
                    motor_speed_rpm, hook_position_m, hook_velocity_m_s, rope_length_m,
                    resistance_torque_Nm, body_angle_rad, body_speed_rad_s):
-    """segment.SegmentPlan.telemetry, telemetry.TelemetryAssembly's raw_block and
-    final_fields of a taut-rope block, sample by sample into the rows row0 on of the
-    advance_to's Telemetry arrays (named as its fields, in Telemetry.array_fields' order),
-    from the evaluated outputs Yt (n_y, K) and the level-1 and level-2 rows L1t, L2t (each
+    """A taut-rope segment's samples into the rows row0 on of the advance_to's Telemetry
+    arrays (named as its fields, in Telemetry.array_fields' order; the other blocks go
+    through raw_block_into, with the same samples_into, resistance_into and
+    friction_work_into), from the evaluated outputs Yt (n_y, K) and the level-1 and level-2 rows L1t, L2t (each
     (., K)) at times (K,), tau since the segment's start.
     ``idx``: the output rows (q start / end, w start / end, vq, delta, N_d a, moment), the
     first quantity row, shafts S, brakes B, drum free, drum stuck, phase code; ``fpar``:
@@ -356,7 +356,7 @@ def brake_columns(state, cap, cap_slope, failed, n_shafts, ig, Q):
 def work_terms(work_rows, state, cap, cap_slope):
     """The friction work terms (brake, s, cap, slope, level-1 row, level-2 row or -1), a
     row each, of ``work_rows`` (brake, level-1 row, level-2 row or -1: modes.ModeData) and
-    the per-brake slip directions and capacities (add_friction_work's ``terms``)."""
+    the per-brake slip directions and capacities (friction_work_into's ``terms``)."""
     terms = np.empty((work_rows.shape[0], 6))
     for t in range(work_rows.shape[0]):
         ib = work_rows[t, 0]
