@@ -1,8 +1,10 @@
-"""Wall mode: the loop is woken for a command; a command to an output (held to the model's
-advance: of those to one output in a sample period only the last acts, issue 25) has the
-model advanced to its instant at once, so that at the advance only the command is left to
-do. Checked against the loop taking every command at the tick: the same samples, the same
-records, byte for byte. The clock is a counter the test sets (no timing)."""
+"""Wall mode: the loop is woken for a command. The first command to an output in a sample
+period acts when it comes (the model advanced to its instant, then applied); a later one in
+the same period is held to the model's advance, and of those only the last acts (issue 25:
+at most two changes per output and sample). Checked against the loop taking every command
+at the tick: the same samples, the same records, byte for byte (the model is not advanced to
+a held command, which may yet be coalesced: it breaks its motion only where something acts).
+The clock is a counter the test sets (no timing)."""
 from __future__ import annotations
 
 import logging
@@ -52,8 +54,8 @@ def _encoder(config, sim_cls):
 
 
 class _Loop:
-    """A SimulationLoop in wall mode on a clock the test reads out; ``early`` False: the
-    model not advanced to a command when it comes (as before the loop was woken for it)."""
+    """A SimulationLoop in wall mode on a clock the test reads out; ``early``: the loop
+    woken for each command when it comes, else the commands taken with the next tick."""
 
     def __init__(self, early: bool):
         self.t_ns = ORIGIN
@@ -65,8 +67,6 @@ class _Loop:
                                    start_recording=lambda run: None,
                                    runtime_status=lambda *a: {}, on_fatal=pytest.fail,
                                    use_lookahead=False)
-        if not early:
-            self.loop._advance_to_held = lambda *a: None
         config = load_config(overrides={"publish_rate_hz": RATE_HZ})
         self.loop._begin(prepare_run(config, 1, _encoder))
         assert self.loop.run.origin_ns == ORIGIN
@@ -91,7 +91,8 @@ class _Loop:
 
 
 def _pair(script):
-    """Run ``script`` on a loop that advances to each command and on one that waits."""
+    """Run ``script`` on a loop woken for each command and on one that takes them at the
+    tick."""
     out = []
     for early in (True, False):
         b = _Loop(early)
@@ -109,45 +110,70 @@ def _same(a: _Loop, b: _Loop) -> None:
     assert a.loop.run.actions == b.loop.run.actions
 
 
-def test_the_model_goes_to_a_command_when_it_comes_and_it_acts_at_the_advance():
+def test_a_command_acts_when_it_comes():
     seen = {}
 
     def script(b, early):
         for k in range(1, 6):
             b.advance(k)
         cmd = b.command(5 * P + 300_000, SpeedCommand(700.0), tick=early)
-        seen[early] = (cmd.applied_mono_ns, b.loop.run.sim.time_s)
+        seen[early] = (cmd.done.is_set(), cmd.applied_mono_ns > 0, b.loop.run.sim.time_s)
         b.tick_with(6, [] if early else [cmd])
         assert cmd.done.is_set() and cmd.ok and cmd.applied_mono_ns > 0
         assert b.loop.run.actions[-1]["t_s"] == pytest.approx(0.0053, abs=1e-12)
     a, b = _pair(script)
-    assert seen[True] == (0, pytest.approx(0.0053, abs=1e-12))   # at its instant, held
-    assert seen[False] == (0, pytest.approx(0.005020, abs=1e-12))
+    assert seen[True] == (True, True, pytest.approx(0.0053, abs=1e-12))   # applied at once
+    assert seen[False] == (False, False, pytest.approx(0.005020, abs=1e-12))
     _same(a, b)
 
 
-def test_a_second_command_to_the_output_in_the_sample_coalesces_the_first():
-    """Speed 700 at 5.3 ms, brake4 dropped at 5.5 ms, speed 650 at 5.8 ms: the first speed
-    command is coalesced, the brake acts at 5.5 ms, 650 rpm at 5.8 ms."""
+def test_later_commands_to_the_output_in_the_sample_wait_and_the_last_of_them_acts():
+    """Speed 700 at 5.3 ms acts at once, brake4 dropped at 5.5 ms acts at once (another
+    output), speed 650 at 5.7 ms waits and is coalesced by speed 600 at 5.8 ms, which acts at
+    the advance."""
     def script(b, early):
         for k in range(1, 6):
             b.advance(k)
         cmds = [b.command(5 * P + 300_000, SpeedCommand(700.0), tick=early),
                 b.command(5 * P + 500_000, BrakeRelease("brake4", False), tick=early),
-                b.command(5 * P + 800_000, SpeedCommand(650.0), tick=early)]
+                b.command(5 * P + 700_000, SpeedCommand(650.0), tick=early),
+                b.command(5 * P + 800_000, SpeedCommand(600.0), tick=early)]
         if early:
-            assert cmds[0].done.is_set() and not cmds[1].done.is_set()   # coalesced; held
+            assert [c.done.is_set() for c in cmds] == [True, True, True, False]
+            assert b.loop.run.sim.time_s == pytest.approx(0.0055, abs=1e-12)
         b.tick_with(6, [] if early else cmds)
         acts = b.loop.run.actions
-        assert [a.get("rpm", a.get("released")) for a in acts] == [False, 650.0]
-        assert [a["t_s"] for a in acts] == pytest.approx([0.0055, 0.0058], abs=1e-12)
+        assert [a.get("rpm", a.get("released")) for a in acts] == [700.0, False, 600.0]
+        assert [a["t_s"] for a in acts] == pytest.approx([0.0053, 0.0055, 0.0058], abs=1e-12)
         assert b.loop.run.stats.coalesced_commands == 1
+    _same(*_pair(script))
+
+
+def test_while_a_command_waits_every_command_to_an_output_waits_behind_it():
+    """Speed 700 at 5.2 ms acts at once, speed 650 at 5.4 ms waits, brake4 dropped at
+    5.6 ms (another output, nothing acted on it yet) waits too: the commands act in the
+    order they came, the model never past a waiting one."""
+    def script(b, early):
+        for k in range(1, 6):
+            b.advance(k)
+        cmds = [b.command(5 * P + 200_000, SpeedCommand(700.0), tick=early),
+                b.command(5 * P + 400_000, SpeedCommand(650.0), tick=early),
+                b.command(5 * P + 600_000, BrakeRelease("brake4", False), tick=early)]
+        if early:
+            assert [c.done.is_set() for c in cmds] == [True, False, False]
+            assert b.loop.run.sim.time_s == pytest.approx(0.0052, abs=1e-12)
+        b.tick_with(6, [] if early else cmds)
+        acts = b.loop.run.actions
+        assert [a.get("rpm", a.get("released")) for a in acts] == [700.0, 650.0, False]
+        assert [a["t_s"] for a in acts] == pytest.approx([0.0052, 0.0054, 0.0056], abs=1e-12)
+        assert b.loop.run.stats.coalesced_commands == 0
     _same(*_pair(script))
 
 
 def test_a_stop_between_applies_the_held_command_first():
     """Speed 700 at 5.2 ms, a stop at 5.4 ms, speed 650 at 5.6 ms: the first acts before
-    the stop (commands act in the order they came) and is not coalesced."""
+    the stop, the second after it (commands act in the order they came); none is
+    coalesced."""
     def script(b, early):
         for k in range(1, 6):
             b.advance(k)

@@ -125,3 +125,16 @@ def test_sensor_messages_encode_as_rclpy_does(lowering):
             ref = serialize_message(msgs[topic])
             assert all(a == b for i, (a, b) in enumerate(zip(ref, data))
                        if i not in enc.pad[topic]), (topic, k)
+
+
+def test_the_lag_of_a_few_samples_is_lfilters_bit_for_bit():
+    """The node's ticks (one sample) take the lag's recursion in Python; a block of any
+    length gives the same bits through lfilter, as one block or in pieces of 1 to 3."""
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=600) * 10.0 ** rng.integers(-3, 5, size=600)
+    for lag_s in (0.0005, 0.02, 1.0):
+        whole = MeasurementChain(ChainSettings(lag_s=lag_s), RATE, rng).apply(x)
+        chain = MeasurementChain(ChainSettings(lag_s=lag_s), RATE, rng)
+        cuts = np.cumsum(rng.integers(1, 4, size=600))
+        pieces = [chain.apply(p) for p in np.split(x, cuts[cuts < x.size]) if p.size]
+        assert np.array_equal(np.concatenate(pieces), whole), lag_s

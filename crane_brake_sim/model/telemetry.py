@@ -14,6 +14,8 @@ from typing import Mapping
 
 import numpy as np
 
+_ARRAY_FIELDS: dict = {}  # Telemetry class -> its array fields' names (array_fields)
+
 # brake_state codes
 BRAKE_OPEN = 0      # capacity still zero (before t_bs) or no stop yet
 BRAKE_SLIPPING = 1
@@ -116,8 +118,13 @@ class Telemetry:
 
     @classmethod
     def array_fields(cls) -> list[str]:
-        return [f.name for f in fields(cls) if f.name not in
-                ("shaft_names", "brake_names", "body_names", "stop_time_s", "extrema")]
+        """The names of the per-sample arrays, in field order (a new list each call)."""
+        names = _ARRAY_FIELDS.get(cls)
+        if names is None:  # (dataclasses.fields is slow: the node asks every tick)
+            names = _ARRAY_FIELDS[cls] = tuple(
+                f.name for f in fields(cls) if f.name not in
+                ("shaft_names", "brake_names", "body_names", "stop_time_s", "extrema"))
+        return list(names)
 
     @classmethod
     def concatenate(cls, blocks: "list[Telemetry]") -> "Telemetry":

@@ -110,6 +110,18 @@ class TelemetryAssembly:
             np.array([ig, mdl.m_Q * mdl.g, ig * 60.0 / (2 * np.pi), rope_length_m, mdl.r]),
             np.array([bk.body for bk in mdl.brakes], dtype=np.intp), int(mdl.motor),
             np.array(own_shaft, dtype=float))
+        S, B, R = mdl.m - 1, len(mdl.brakes), mdl.m
+        shapes = {"shaft_torque_Nm": (S,), "brake_torque_Nm": (B,), "brake_capacity_Nm": (B,),
+                  "brake_angle_rad": (B,), "brake_speed_rad_s": (B,), "brake_state": (B,),
+                  "friction_power_W": (B,), "friction_work_J": (B,), "body_angle_rad": (R,),
+                  "body_speed_rad_s": (R,)}
+        int8 = ("phase", "brake_state")
+        self._layout = tuple((shapes.get(name, ()), np.int8 if name in int8 else float)
+                             for name in Telemetry.array_fields())
+
+    def array_layout(self) -> tuple:
+        """(shape of one sample, dtype) of each Telemetry array field, in field order."""
+        return self._layout
 
     def raw_block(self, times, q, w, vq, moment, theta5, hook, T, resist, torque,
                   torque_scale: float, brakes: tuple, work, phase_code: int) -> RawBlock:
@@ -180,16 +192,9 @@ class TelemetryBuffer:
     __slots__ = ("assembly", "arrays", "arrays_tuple", "n")
 
     def __init__(self, assembly: TelemetryAssembly, rows: int):
-        mdl = assembly.model
-        S, B, R = mdl.m - 1, len(mdl.brakes), mdl.m
-        shapes = {"shaft_torque_Nm": (S,), "brake_torque_Nm": (B,), "brake_capacity_Nm": (B,),
-                  "brake_angle_rad": (B,), "brake_speed_rad_s": (B,), "brake_state": (B,),
-                  "friction_power_W": (B,), "friction_work_J": (B,), "body_angle_rad": (R,),
-                  "body_speed_rad_s": (R,)}
-        int8 = ("phase", "brake_state")
         self.assembly = assembly
-        self.arrays = [np.empty((rows,) + shapes.get(name, ()), np.int8 if name in int8 else float)
-                       for name in Telemetry.array_fields()]
+        self.arrays = [np.empty((rows,) + shape, dtype)
+                       for shape, dtype in assembly.array_layout()]
         self.arrays_tuple = tuple(self.arrays)  # (kernels.run_segment's TelemetryArrays)
         self.n = 0
 

@@ -56,6 +56,14 @@ class FinalityTracker:
         if not n:
             return False
         was_final = self.final_s is not None
+        held = np.asarray(tel.phase) == PHASE_HELD
+        if not drive_holding and not self.driven and not held.any():
+            # nothing held: no sample is settled (the common case before the stop and while
+            # braking, every tick: the same result as the loop below, without it)
+            self.since_s = self.final_s = None
+            self.peak_ratio = 0.0
+            self._last_capacity = np.array(tel.brake_capacity_Nm[-1:], dtype=float)
+            return False
         state = np.asarray(tel.brake_state)
         cap = np.asarray(tel.brake_capacity_Nm, dtype=float)
         torque = np.abs(np.asarray(tel.brake_torque_Nm, dtype=float))
@@ -65,7 +73,7 @@ class FinalityTracker:
                                        atol=1e-9), axis=1)
         stuck = state == BRAKE_STUCK
         brakes_ok = np.all(stuck | (state == BRAKE_FAILED), axis=1) & np.any(stuck, axis=1)
-        settled = (np.asarray(tel.phase) == PHASE_HELD) & brakes_ok & steady_cap
+        settled = held & brakes_ok & steady_cap
         if drive_holding:
             settled = np.abs(np.asarray(tel.motor_speed_rpm)) <= HOLD_SPEED_TOLERANCE_RPM
         if drive_holding != self.driven:  # (held and driven settle separately)

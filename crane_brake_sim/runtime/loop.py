@@ -31,7 +31,7 @@ from crane_brake_sim.numerics.tolerances import time_tolerance
 from crane_brake_sim.recording.cdr import encode_string
 from crane_brake_sim.runtime.commands import (ApplyAction, Command, CommandQueue, EmergencyStop,
                                               Reset, Step, StopReleased, command_slot,
-                                              same_sample)
+                                              same_sample, sample_of)
 from crane_brake_sim.runtime.finality import DEFAULT_SETTLE_S, FinalityTracker
 from crane_brake_sim.runtime.lookahead import LookaheadWorker
 from crane_brake_sim.runtime.refusals import CommandState
@@ -57,6 +57,7 @@ class SimulationLoop:
         self.log = log
         self._start_recording = start_recording    # run -> RunRecording | None
         self._held: dict = {}   # output -> the command to it not yet applied (_hold)
+        self._acted_in: dict = {}   # output -> the sample period a command to it last acted in
         self._on_fatal = on_fatal
         self.publisher = Publisher(sink, log, runtime_status)
         self.run: Run | None = None
@@ -91,6 +92,7 @@ class SimulationLoop:
         run.stats.started_monotonic_ns = time.monotonic_ns()
         run.commands = CommandState(run.config)
         run.finality = FinalityTracker(self.settle_s)
+        self._acted_in.clear()
         self._next_status_ns = run.origin_ns
         self.run = run
         if run.recording is not None:
@@ -362,11 +364,23 @@ class SimulationLoop:
             self.publisher.mirror.write(self.sink.actions_topic_name, data, stamp)
 
     def _hold(self, run: Run, cmd: ApplyAction) -> None:
-        """Keep a command to an output until the model advances: a later command to the same
-        output within the same sample period replaces it (the replaced one is recorded as
-        coalesced), so a flood of commands reaches the model as at most one change per output
-        and sample (runtime/commands.py)."""
+        """A command to an output (a brake's release, the speed set-point) acts at most once
+        at once in each sample period, and the rest of the period's commands to it are
+        coalesced: the first acts when it comes (wall mode, nothing held: the model is
+        advanced to its instant and it is applied); a later one is held until the model
+        next advances, and a later one still in the same period replaces it (the replaced one
+        is recorded as coalesced). So a flood of commands reaches the model as at most two
+        changes per output and sample (runtime/commands.py), and commands act in the order
+        they came: while one is held, every command to an output is held. The model is not
+        advanced to a held command before it acts (it may yet be coalesced): the model
+        breaks its motion only where something acts, as a replay of the run does. In ``sim``
+        and ``lockstep`` every command is held to the next advance, as the step rules say."""
         slot = command_slot(cmd)
+        period = sample_of(cmd, run.origin_ns, run.period_ns)
+        if self.clock.mode == WALL and not self._held and self._acted_in.get(slot) != period:
+            self._acted_in[slot] = period
+            self._apply_action(run, cmd)
+            return
         held = self._held.get(slot)
         if held is not None:
             if same_sample(held, cmd, run.origin_ns, run.period_ns):
@@ -374,25 +388,14 @@ class SimulationLoop:
             else:
                 self._apply_action(run, held)
         self._held[slot] = cmd
-        if self.clock.mode == WALL:
-            self._advance_to_held(run)
-
-    def _advance_to_held(self, run: Run) -> None:
-        """Wall mode, the loop woken for a held command: the model advanced now to the first
-        held command's instant (what applying them at the model's advance would do first,
-        and never past one of them), so that then only the commands are left to do.
-        (Applying a command here at once, and undoing it should another command to its
-        output come in the same sample period, needs a copy of the simulator first: that
-        took about as long as the wait it saves; bench/fieldbus_latency.py.)"""
-        t_s = (min(c.t_ns for c in self._held.values()) - run.origin_ns) / 1e9
-        if not (run.stopped or run.error) and t_s > run.sim.time_s:
-            self._compute_inline(run, t_s)
 
     def _apply_held(self, run: Run) -> None:
         if self._held:
             held = sorted(self._held.values(), key=lambda c: c.t_ns)
             self._held.clear()
             for cmd in held:
+                self._acted_in[command_slot(cmd)] = sample_of(cmd, run.origin_ns,
+                                                              run.period_ns)
                 self._apply_action(run, cmd)
 
     def _record_coalesced(self, run: Run, cmd: ApplyAction) -> None:

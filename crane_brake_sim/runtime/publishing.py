@@ -67,13 +67,13 @@ class Publisher:
         return first
 
     def _publish_samples(self, run, tel, k0: int, k1: int) -> int:
+        measured = run.sensors.measure(tel, k0, k1)
+        for observer in self.observers:   # (first: a fieldbus controller's image is out now)
+            observer.on_samples(run, tel, k0, k1, measured)
         if run.encoder is not None:
             encoded = run.encoder.encode_block(tel, run.origin_ns, k0, k1)
         else:
             encoded = self.sink.serialize_samples(tel, run.origin_ns, k0, k1)
-        measured = run.sensors.measure(tel, k0, k1)
-        for observer in self.observers:   # (first: a fieldbus controller's image is out now)
-            observer.on_samples(run, tel, k0, k1, measured)
         sensed = run.sensor_encoder.encode_block(measured, run.origin_ns)
         recording = run.recording
         mirror = self.mirror

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
+_SHORT_BLOCK = 8   # samples: up to this, the lag is computed without lfilter (MeasurementChain._lag)
+
 
 @dataclass(frozen=True)
 class ChainSettings:
@@ -38,6 +40,22 @@ class MeasurementChain:
         self._history = np.empty(0)          # the last ``delay`` conditioned values
         self._rng = rng
 
+    def _lag(self, x: np.ndarray) -> np.ndarray:
+        """The first-order lag of the block: scipy's lfilter, or for a few finite samples
+        (the node's ticks) its recursion in Python, the same operations in the same order
+        (bit for bit the same values: test_sensors; lfilter's call costs ~15 us a tick)."""
+        a = self._a
+        if x.size > _SHORT_BLOCK or not np.isfinite(x).all():
+            y, _ = lfilter([1.0 - a], [1.0, -a], x, zi=[a * self._lag_state])
+            return y
+        b0, z = 1.0 - a, a * self._lag_state
+        out = []
+        for xi in x.tolist():
+            yi = b0 * xi + z
+            out.append(yi)
+            z = a * yi
+        return np.array(out)
+
     def apply(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         if not x.size:
@@ -47,8 +65,7 @@ class MeasurementChain:
         if self._a:
             if self._lag_state is None:
                 self._lag_state = float(x[0])
-            y, zf = lfilter([1.0 - self._a], [1.0, -self._a], x,
-                            zi=[self._a * self._lag_state])
+            y = self._lag(x)
             self._lag_state = float(y[-1])
         if s.noise:
             y = y + self._rng.normal(0.0, s.noise, size=y.shape)
