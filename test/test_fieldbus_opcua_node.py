@@ -229,3 +229,60 @@ def test_the_secure_endpoint_with_asyncuas_client_on_loopback(tmp_path):
         finally:
             run(client.disconnect())
             loop.close()
+
+
+def test_modbus_and_opc_ua_each_in_a_process_of_its_own_show_one_image(tmp_path):
+    """Both servers enabled: a process each (a Modbus request never waits behind the OPC UA
+    server's), one input image in shared memory for both; either process ending is the
+    controller lost (a watchdog stop)."""
+    import os
+    import signal
+    import time
+
+    from pymodbus.client import ModbusTcpClient
+
+    from crane_brake_sim.fieldbus.registers import unpack
+
+    endpoint = f"opc.tcp://127.0.0.1:{_free_port()}/crane_brake_sim/"
+    params = {"opcua.enabled": True, "opcua.endpoint": endpoint, "modbus.enabled": True,
+              "modbus.port": 0, "modbus.watchdog_ms": 60000.0, "opcua.watchdog_ms": 60000.0}
+    with CraneSim(tmp_path, params, step_s=STEP_S) as sim:
+        sim.step()
+        rt = sim.status()["real-time"]
+        pids = {int(rt["fieldbus.modbus_server_pid"]), int(rt["fieldbus.opcua_server_pid"])}
+        assert len(pids) == 2 and sim.node.proc.pid not in pids
+        assert rt["fieldbus.server_process"] == "running"
+        host, port = rt["fieldbus.modbus_endpoint"].rsplit(":", 1)
+        mb = ModbusTcpClient(host, port=int(port), timeout=30, retries=0)
+        assert mb.connect()
+        ua_client = UaClient(endpoint)
+        index = _sig("sample_index")
+        try:
+            for _ in range(3):
+                sim.step()
+                regs = mb.read_input_registers(index.address, count=index.registers,
+                                               device_id=1)
+                assert not regs.isError(), regs
+                assert unpack(index, regs.registers) == ua_client.read("sample_index") > 0
+            assert not mb.write_coil(0, True, device_id=1).isError()       # stop channel 1
+            assert not mb.write_register(0, 1, device_id=1).isError()      # the take-over
+            sim.step()
+            t_kill = sim.time_s
+            os.kill(int(rt["fieldbus.opcua_server_pid"]), signal.SIGKILL)
+            deadline = time.monotonic() + 120.0
+            while sim.status()["real-time"].get("stop.source") in (None, ""):
+                assert time.monotonic() < deadline, "no stop"
+                sim.step()
+            rt = sim.status()["real-time"]
+            assert rt["stop.source"] == "fieldbus_watchdog"
+            assert rt["fieldbus.server_process"] == "ended"
+            assert float(rt["stop.model_time_s"]) < t_kill + 1.0
+            regs = mb.read_input_registers(index.address, count=index.registers, device_id=1)
+            assert not regs.isError()   # the Modbus server's process is still up
+        finally:
+            mb.close()
+            try:
+                ua_client.close()
+            except Exception:  # noqa: BLE001 - its server is gone
+                pass
+        assert sim.node.alive
