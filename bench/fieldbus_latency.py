@@ -325,22 +325,17 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
             assert ua_c.ready.wait(WAIT_S) and not ua_c.error, ua_c.error
         time.sleep(3.0)                                   # warm-up
         names = thread_names(node.proc.pid)
-        status = rt(peer)   # the servers' processes (fieldbus.server_process): one each
-        server_pids = {iface: int(status.get(f"fieldbus.{iface}_server_pid", 0) or 0)
-                       for iface in ("modbus", "opcua")}
-        server_pids = {k: v for k, v in server_pids.items() if v}
+        server_pid = int(rt(peer).get("fieldbus.server_pid", 0) or 0)   # its own process
         t0, m0 = ticks(peer)
-        s0 = {k: cpu_s(pid) for k, pid in server_pids.items()}
+        s0 = cpu_s(server_pid) if server_pid else 0.0
         c0, w0, load0 = cpu_s(node.proc.pid), time.monotonic(), os.getloadavg()[0]
         th0 = thread_cpu_s(node.proc.pid, names)
         time.sleep(window_s)
         t1, m1 = ticks(peer)
         c1, w1 = cpu_s(node.proc.pid), time.monotonic()
         th1 = thread_cpu_s(node.proc.pid, names)
-        if server_pids:   # the servers' processes (fieldbus.server_process): CPU, not GIL
-            per = {k: 1e3 * (cpu_s(pid) - s0[k]) / (w1 - w0) for k, pid in server_pids.items()}
-            out["server_process_cpu_ms_per_s_by_interface"] = per
-            out["server_process_cpu_ms_per_s"] = sum(per.values())
+        if server_pid:   # the servers' process (fieldbus.server_process): CPU, not GIL
+            out["server_process_cpu_ms_per_s"] = 1e3 * (cpu_s(server_pid) - s0) / (w1 - w0)
         out["ticks"], out["missed_ticks"] = t1 - t0, m1 - m0
         out["node_cpu_pct"] = 100.0 * (c1 - c0) / (w1 - w0)
         # CPU ms per second of each thread (the GIL's share they took: load-robust)

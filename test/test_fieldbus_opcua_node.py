@@ -231,9 +231,9 @@ def test_the_secure_endpoint_with_asyncuas_client_on_loopback(tmp_path):
             loop.close()
 
 
-def test_modbus_and_opc_ua_each_in_a_process_of_its_own_show_one_image(tmp_path):
-    """Both servers enabled: a process each (a Modbus request never waits behind the OPC UA
-    server's), one input image in shared memory for both; either process ending is the
+def test_modbus_and_opc_ua_at_once_show_one_image(tmp_path):
+    """Both servers enabled (one servers' process, one input image in shared memory): a
+    Modbus read and an OPC UA read show the same sample; the process ending is the
     controller lost (a watchdog stop)."""
     import os
     import signal
@@ -249,9 +249,8 @@ def test_modbus_and_opc_ua_each_in_a_process_of_its_own_show_one_image(tmp_path)
     with CraneSim(tmp_path, params, step_s=STEP_S) as sim:
         sim.step()
         rt = sim.status()["real-time"]
-        pids = {int(rt["fieldbus.modbus_server_pid"]), int(rt["fieldbus.opcua_server_pid"])}
-        assert len(pids) == 2 and sim.node.proc.pid not in pids
-        assert rt["fieldbus.server_process"] == "running"
+        pid = int(rt["fieldbus.server_pid"])
+        assert pid != sim.node.proc.pid and rt["fieldbus.server_process"] == "running"
         host, port = rt["fieldbus.modbus_endpoint"].rsplit(":", 1)
         mb = ModbusTcpClient(host, port=int(port), timeout=30, retries=0)
         assert mb.connect()
@@ -268,7 +267,7 @@ def test_modbus_and_opc_ua_each_in_a_process_of_its_own_show_one_image(tmp_path)
             assert not mb.write_register(0, 1, device_id=1).isError()      # the take-over
             sim.step()
             t_kill = sim.time_s
-            os.kill(int(rt["fieldbus.opcua_server_pid"]), signal.SIGKILL)
+            os.kill(pid, signal.SIGKILL)
             deadline = time.monotonic() + 120.0
             while sim.status()["real-time"].get("stop.source") in (None, ""):
                 assert time.monotonic() < deadline, "no stop"
@@ -277,8 +276,6 @@ def test_modbus_and_opc_ua_each_in_a_process_of_its_own_show_one_image(tmp_path)
             assert rt["stop.source"] == "fieldbus_watchdog"
             assert rt["fieldbus.server_process"] == "ended"
             assert float(rt["stop.model_time_s"]) < t_kill + 1.0
-            regs = mb.read_input_registers(index.address, count=index.registers, device_id=1)
-            assert not regs.isError()   # the Modbus server's process is still up
         finally:
             mb.close()
             try:

@@ -90,19 +90,12 @@ class GatewayHandle:
 
     def status(self) -> dict[str, Any]:
         out = self.gateway.status()
-        processes = []
         for server in self.servers:
-            status = server.status()
-            if "fieldbus.server_process" in status:
-                processes.append(status["fieldbus.server_process"])
-            out.update(status)
-        if processes:   # (one process per server: "ended" if any has ended)
-            out["fieldbus.server_process"] = next(
-                (state for state in ("ended", "starting") if state in processes), processes[0])
+            out.update(server.status())
         return out
 
     def close(self) -> None:
-        for server in reversed(self.servers):   # (each restores what it found: last first)
+        for server in self.servers:
             server.close()
         self.servers = []
 
@@ -154,14 +147,8 @@ def start_gateways(node, config) -> GatewayHandle | None:
         if bool(_param(node, "fieldbus.server_process")):
             from crane_brake_sim.fieldbus.server_process import GatewayServerProcess
 
-            # a process for each server: a Modbus request never waits for the GIL or the
-            # event loop behind the OPC UA server's (heavier) request handling
-            if modbus:
-                servers.append(GatewayServerProcess(gateway, brakes, modbus=modbus_kw,
-                                                    opcua=None, log=log).start())
-            if opcua:
-                servers.append(GatewayServerProcess(gateway, brakes, modbus=None,
-                                                    opcua=opcua_kw, log=log).start())
+            servers.append(GatewayServerProcess(gateway, brakes, modbus=modbus_kw,
+                                                opcua=opcua_kw, log=log).start())
         else:
             if modbus:
                 from crane_brake_sim.fieldbus.modbus_server import ModbusGatewayServer
@@ -172,7 +159,7 @@ def start_gateways(node, config) -> GatewayHandle | None:
 
                 servers.append(OpcUaGatewayServer(gateway, log=log, **opcua_kw).start())
     except BaseException:
-        for server in reversed(servers):
+        for server in servers:
             server.close()
         node.loop.publisher.observers.remove(gateway)
         raise

@@ -3,9 +3,7 @@
 Why: the servers' request handling is Python (pymodbus, asyncua) and, in the node's process,
 takes the GIL from the simulation thread: with a Modbus and an OPC UA client on a 10 ms cycle
 that is 100-170 ms of CPU a second (bench/fieldbus_latency.py), the node's missed ticks and
-latency. In a child process they have their own interpreter (the node starts one for each
-server: node_hook.start_gateways, so that neither waits behind the other's GIL or event
-loop, and the children share one input image); the node keeps the gateway core
+latency. In a child process they have their own interpreter; the node keeps the gateway core
 (:class:`~crane_brake_sim.fieldbus.gateway.FieldbusGateway`: outputs, ownership, watchdog,
 commands, the input image) and answers the child over a pipe, in a thread of its own. The
 input image goes the other way through shared memory (:mod:`.shared_image`: written as each
@@ -69,13 +67,10 @@ class GatewayServerProcess:
         # an OPC UA request to the node (or a log line), nor the other way round
         writes = {iface: ctx.Pipe() for iface, kw in (("modbus", self.modbus),
                                                       ("opcua", self.opcua)) if kw is not None}
-        # (written by the simulation thread as it notes each block, read by the children:
-        # one image for every servers' process of the gateway)
-        shared = self.gateway.shared_image
-        if shared is None:
-            shared = SharedImage.allocate(ctx, input_names(self.gateway.signals))
-            shared.write(self.gateway.inputs)
-            self.gateway.shared_image = shared
+        # (written by the simulation thread as it notes each block, read by the child)
+        shared = SharedImage.allocate(ctx, input_names(self.gateway.signals))
+        shared.write(self.gateway.inputs)
+        self.gateway.shared_image = shared
         self._proc = ctx.Process(target=child_main, name="fieldbus-servers", daemon=True,
                                  args=(child_conn, child_ctl, self.brakes,
                                        dict(self.gateway.outputs), self.modbus, self.opcua,
@@ -321,10 +316,8 @@ def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | No
         return
 
     def status() -> dict:
-        out = {"fieldbus.server_process": "running"}
-        for server, iface in zip(servers, [k for k, kw in (("modbus", modbus), ("opcua", opcua))
-                                           if kw is not None]):
-            out[f"fieldbus.{iface}_server_pid"] = os.getpid()
+        out = {"fieldbus.server_process": "running", "fieldbus.server_pid": os.getpid()}
+        for server in servers:
             out.update(server.status())
         return out
     last = status()
