@@ -28,6 +28,10 @@ alternating order, and measures over the same window length:
   ``write_rtt``; the node's own ``gateway_to_applied`` (status:
   ``fieldbus.<iface>_apply_latency_*``).
 
+Each client runs in a process of its own, as two controllers would be two devices (``--clients
+threads``: both as threads of the benchmark's process, beside its ROS peer, as before: a
+client's stamps then also wait for that process's GIL, up to its 5 ms switch interval).
+
     python bench/fieldbus_latency.py [--rounds 2] [--window-s 20] [--in-process]
 
 (``--in-process``: the servers as threads of the node, ``fieldbus.server_process`` false;
@@ -41,6 +45,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import multiprocessing
 import os
 import re
 import socket
@@ -237,6 +242,86 @@ class OpcUaCycle(threading.Thread):
         return self.rtts, self.sent
 
 
+def _client_main(conn, kind: str, args: tuple) -> None:
+    """A client's process: its cycle, then what the benchmark asks over ``conn``."""
+    cycle = ModbusCycle(*args) if kind == "modbus" else OpcUaCycle(*args)
+    cycle.start()
+    ready = kind != "opcua" or cycle.ready.wait(WAIT_S)
+    conn.send(getattr(cycle, "error", "") or ("" if ready else "the OPC UA client not ready"))
+    while True:
+        msg = conn.recv()
+        if msg[0] == "ages":          # the cycle ends; its input ages
+            cycle.stop.set()
+            cycle.join()
+            conn.send(cycle.ages_ms)
+        elif msg[0] == "set_points":
+            try:
+                conn.send(("ok", cycle.set_points(msg[1])))
+            except AssertionError as exc:
+                conn.send(("failed", str(exc)))
+        else:
+            cycle.stop.set()
+            cycle.join(30)
+            conn.send("closed")
+            return
+
+
+class ClientProcess:
+    """A :class:`ModbusCycle` or :class:`OpcUaCycle` in a process of its own (spawned), with
+    the same calls: ``ages_ms`` (ends the cycle), ``set_points``, ``close``."""
+
+    def __init__(self, kind: str, *args):
+        ctx = multiprocessing.get_context("spawn")
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_client_main, args=(child, kind, args), daemon=True)
+        self.proc.start()
+        child.close()
+        assert self.conn.poll(WAIT_S), f"the {kind} client did not start"
+        self.error = self.conn.recv()
+
+    def ages(self) -> list[float]:
+        self.conn.send(("ages",))
+        return self.conn.recv()
+
+    def set_points(self, n: int) -> tuple[list[float], dict[int, int]]:
+        self.conn.send(("set_points", n))
+        status, result = self.conn.recv()
+        assert status == "ok", result
+        return result
+
+    def close(self) -> None:
+        try:
+            self.conn.send(("close",))
+            self.conn.poll(60) and self.conn.recv()
+        except (OSError, EOFError):
+            pass
+        self.proc.join(10)
+        if self.proc.is_alive():
+            self.proc.kill()
+
+
+class _ClientThreads:
+    """The clients as threads of this process (``--clients threads``): the same calls."""
+
+    def __init__(self, kind: str, *args):
+        self.cycle = ModbusCycle(*args) if kind == "modbus" else OpcUaCycle(*args)
+        self.cycle.start()
+        ready = kind != "opcua" or self.cycle.ready.wait(WAIT_S)
+        self.error = getattr(self.cycle, "error", "") or ("" if ready else "not ready")
+
+    def ages(self) -> list[float]:
+        self.cycle.stop.set()
+        self.cycle.join()
+        return self.cycle.ages_ms
+
+    def set_points(self, n: int):
+        return self.cycle.set_points(n)
+
+    def close(self) -> None:
+        self.cycle.stop.set()
+        self.cycle.join(30)
+
+
 #: the speed set-points' raw values (0.1 rpm) start here, one value per write: each applied
 #: SpeedCommand is matched to the write that caused it by its value
 SET_POINT_RAW = {"modbus": 7000, "opcua": 6500}
@@ -296,7 +381,7 @@ def end_to_end(out: dict, timing_log: Path, sent: dict[str, dict[int, int]]) -> 
 
 
 def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
-            server_process: bool = True) -> dict:
+            server_process: bool = True, clients: str = "processes") -> dict:
     domain = reserve_domain()
     endpoint = f"opc.tcp://127.0.0.1:{free_port()}/crane_brake_sim/"
     timing_log = workdir / "timing.npz"
@@ -318,11 +403,10 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
             # the Modbus client takes the outputs over (coils, then heartbeat) and cycles;
             # the OPC UA client then joins with its own heartbeat
             host, port = rt(peer)["fieldbus.modbus_endpoint"].rsplit(":", 1)
-            mb = ModbusCycle(host, int(port), int(rt(peer)["run_origin_ns"]))
-            mb.start()
-            ua_c = OpcUaCycle(endpoint)
-            ua_c.start()
-            assert ua_c.ready.wait(WAIT_S) and not ua_c.error, ua_c.error
+            client = ClientProcess if clients == "processes" else _ClientThreads
+            mb = client("modbus", host, int(port), int(rt(peer)["run_origin_ns"]))
+            ua_c = client("opcua", endpoint)
+            assert not ua_c.error, ua_c.error
         time.sleep(3.0)                                   # warm-up
         names = thread_names(node.proc.pid)
         server_pid = int(rt(peer).get("fieldbus.server_pid", 0) or 0)   # its own process
@@ -346,15 +430,13 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
         # was due counts those it skipped as missed; ticks counts the ones that ran)
         out["missed_pct"] = 100.0 * (m1 - m0) / max((t1 - t0) + (m1 - m0), 1)
         if on:
-            out["input_age_ms_modbus"] = summary(mb.ages_ms)
-            mb.stop.set()
-            mb.join()
+            out["input_age_ms_modbus"] = summary(mb.ages())
             try:
                 sent = latency_phase(out, peer, mb, ua_c, n_cmds)
             except AssertionError as exc:   # a slow machine: keep the figures there are
                 out["latency_error"] = str(exc) or "timed out"
-            ua_c.stop.set()
-            ua_c.join(30)
+            ua_c.close()
+            mb.close()
     finally:
         peer.close()
         node.stop()
@@ -380,6 +462,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None)
     ap.add_argument("--in-process", action="store_true",
                     help="the servers as threads of the node (fieldbus.server_process false)")
+    ap.add_argument("--clients", choices=("processes", "threads"), default="processes",
+                    help="the Modbus and OPC UA clients each in a process of its own "
+                         "(default) or as threads of the benchmark's process")
     args = ap.parse_args(argv)
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -387,7 +472,7 @@ def main(argv=None) -> int:
             order = (False, True) if r % 2 == 0 else (True, False)
             for on in order:
                 res = one_run(on, args.window_s, args.commands, Path(tmp) / f"r{r}_{int(on)}",
-                              server_process=not args.in_process)
+                              server_process=not args.in_process, clients=args.clients)
                 res["round"] = r
                 runs.append(res)
                 print({k: v for k, v in res.items()}, flush=True)
@@ -395,7 +480,7 @@ def main(argv=None) -> int:
     on = [x for x in runs if x["gateway"]]
     result = {
         "rate_hz": RATE_HZ, "client_cycle_ms": 10.0, "window_s": args.window_s,
-        "server_process": not args.in_process,
+        "server_process": not args.in_process, "clients": args.clients,
         "runs": runs,
         "missed_pct_off_mean": float(np.mean(off)),
         "missed_pct_on_mean": float(np.mean([x["missed_pct"] for x in on])),

@@ -123,7 +123,7 @@ class ExtremaTracker:
         eigenvalues padded to the most modes of any of them) and
         their end slopes (known: the kernels' segment ends give them)."""
         segs = cand.segments
-        used = np.unique(cand.group).tolist()
+        used = sorted(set(cand.group.tolist()))  # (np.unique: 30 us for a few segments)
         programs = {i: segs[i][0].bound_program() for i in used}
         M = max(p.template.lam.size for p in programs.values())
         Q, B = self.hi.size, self.n_brakes
