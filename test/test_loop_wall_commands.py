@@ -196,3 +196,23 @@ def test_commands_in_different_samples_each_act():
         b.tick_with(7, [] if early else [second])
         assert [a["rpm"] for a in b.loop.run.actions] == [700.0, 650.0]
     _same(*_pair(script))
+
+
+def test_after_the_stop_commands_to_an_output_wait_for_the_period_and_the_last_acts():
+    """After the stop an action re-computes the run's future from its instant: the commands
+    to one output wait for the end of their sample period and only the last of them acts
+    (one change per output and sample)."""
+    def script(b, early):
+        for k in range(1, 6):
+            b.advance(k)
+        b.command(5 * P + 100_000, stop=True, tick=True)
+        b.tick_with(6, [])
+        cmds = [b.command(6 * P + 300_000, BrakeRelease("brake4", False), tick=early),
+                b.command(6 * P + 700_000, BrakeRelease("brake4", True), tick=early)]
+        if early:
+            assert [c.done.is_set() for c in cmds] == [True, False]   # coalesced; held
+        b.tick_with(7, [] if early else cmds)
+        acts = [a for a in b.loop.run.actions if a.get("type") == "BrakeRelease"]
+        assert [(a["released"], a["t_s"]) for a in acts] == [(True, pytest.approx(0.0067))]
+        assert b.loop.run.stats.coalesced_commands == 1
+    _same(*_pair(script))

@@ -134,9 +134,9 @@ class CommandQueue:
 # release toggled at 10 kHz ended a run in "chattering ... call reset". What one sample of the
 # output can show of a command is its last value, so of the commands to one output (a brake's
 # release, the speed set-point) that fall within one sample period at most two act: the first
-# when it comes (wall mode; runtime/loop.py, SimulationLoop._hold) and the last of the rest at
-# the period's end; the others are recorded as coalesced. The model's chattering guard is then
-# left to the physics.
+# when it comes (wall mode, before the stop; runtime/loop.py, SimulationLoop._hold) and the
+# last of the rest at the period's end (elsewhere only the last); the others are recorded as
+# coalesced. The model's chattering guard is then left to the physics.
 
 def command_slot(cmd: Command) -> tuple | None:
     """The output a command sets (None: not coalesced: stops, faults, resets, ...)."""

@@ -364,20 +364,22 @@ class SimulationLoop:
             self.publisher.mirror.write(self.sink.actions_topic_name, data, stamp)
 
     def _hold(self, run: Run, cmd: ApplyAction) -> None:
-        """A command to an output (a brake's release, the speed set-point) acts at most once
-        at once in each sample period, and the rest of the period's commands to it are
-        coalesced: the first acts when it comes (wall mode, nothing held: the model is
-        advanced to its instant and it is applied); a later one is held until the model
-        next advances, and a later one still in the same period replaces it (the replaced one
-        is recorded as coalesced). So a flood of commands reaches the model as at most two
-        changes per output and sample (runtime/commands.py), and commands act in the order
-        they came: while one is held, every command to an output is held. The model is not
-        advanced to a held command before it acts (it may yet be coalesced): the model
-        breaks its motion only where something acts, as a replay of the run does. In ``sim``
-        and ``lockstep`` every command is held to the next advance, as the step rules say."""
+        """A command to an output (a brake's release, the speed set-point). In wall mode
+        before the stop, the first to its output in a sample period acts when it comes (the
+        model advanced to its instant, then applied). Any other is held until the model next
+        advances, and a later one to the same output in the same period replaces it (the
+        replaced one is recorded as coalesced). So a flood of commands reaches the model as
+        at most two changes per output and sample before the stop, one after it (where each
+        action re-computes the future from its instant: _rewind_and_apply), and commands act
+        in the order they came: while one is held, every command to an output is held. The
+        model is not advanced to a held command before it acts (it may yet be coalesced):
+        it breaks its motion only where something acts, as a replay of the run does. In
+        ``sim`` and ``lockstep`` every command is held to the next advance (runtime/
+        commands.py)."""
         slot = command_slot(cmd)
         period = sample_of(cmd, run.origin_ns, run.period_ns)
-        if self.clock.mode == WALL and not self._held and self._acted_in.get(slot) != period:
+        if (self.clock.mode == WALL and not run.stopped and not self._held
+                and self._acted_in.get(slot) != period):
             self._acted_in[slot] = period
             self._apply_action(run, cmd)
             return
