@@ -14,6 +14,7 @@ from crane_brake_sim.fieldbus.io_map import STOP_SOURCES, io_map
 from crane_brake_sim.fieldbus.registers import unpack
 from crane_brake_sim.recording.mcap_reader import read_run
 from crane_brake_sim.testing import CraneSim
+from fieldbus_checks import kill_servers_and_see_the_watchdog_stop
 
 STEP_S = 0.005
 WAIT_S = 120.0
@@ -241,9 +242,6 @@ def test_watchdog_by_simulated_time_and_a_reset_request(tmp_path):
 
 def test_the_servers_process_ending_is_a_watchdog_stop(tmp_path):
     """The servers run in a process of their own: if it dies the controller is lost."""
-    import os
-    import signal
-
     params = {"modbus.enabled": True, "modbus.port": 0, "modbus.watchdog_ms": 60000.0}
     with CraneSim(tmp_path, params, step_s=STEP_S) as sim:
         c = _client(sim)
@@ -254,17 +252,7 @@ def test_the_servers_process_ending_is_a_watchdog_stop(tmp_path):
         assert rt.get("stop.source") in (None, "")
         pid = int(rt["fieldbus.server_pid"])
         assert pid != sim.node.proc.pid
-        t_kill = sim.time_s
-        os.kill(pid, signal.SIGKILL)
-        deadline = time.monotonic() + WAIT_S
-        while sim.status()["real-time"].get("stop.source") in (None, ""):
-            assert time.monotonic() < deadline, "no stop"
-            sim.step()
-        rt = sim.status()["real-time"]
-        assert rt["stop.source"] == "fieldbus_watchdog"
-        assert rt["fieldbus.server_process"] == "ended"
-        # (not the heartbeat's 60 s: the process's end)
-        assert float(rt["stop.model_time_s"]) < t_kill + 1.0
+        kill_servers_and_see_the_watchdog_stop(sim, pid, WAIT_S)   # (not the heartbeat's 60 s)
         c.close()
         assert sim.node.alive
 

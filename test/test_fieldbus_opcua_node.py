@@ -12,6 +12,7 @@ from crane_brake_sim.fieldbus.opcua_server import NAMESPACE, engineering, is_dou
 from crane_brake_sim.recording.mcap_reader import read_run
 from crane_brake_sim.testing import CraneSim
 from crane_brake_sim.testing.harness import NodeProcess, reserve_domain
+from fieldbus_checks import kill_servers_and_see_the_watchdog_stop
 
 STEP_S = 0.005
 SIGNALS = io_map()
@@ -235,10 +236,6 @@ def test_modbus_and_opc_ua_at_once_show_one_image(tmp_path):
     """Both servers enabled (one servers' process, one input image in shared memory): a
     Modbus read and an OPC UA read show the same sample; the process ending is the
     controller lost (a watchdog stop)."""
-    import os
-    import signal
-    import time
-
     from pymodbus.client import ModbusTcpClient
 
     from crane_brake_sim.fieldbus.registers import unpack
@@ -266,16 +263,7 @@ def test_modbus_and_opc_ua_at_once_show_one_image(tmp_path):
             assert not mb.write_coil(0, True, device_id=1).isError()       # stop channel 1
             assert not mb.write_register(0, 1, device_id=1).isError()      # the take-over
             sim.step()
-            t_kill = sim.time_s
-            os.kill(pid, signal.SIGKILL)
-            deadline = time.monotonic() + 120.0
-            while sim.status()["real-time"].get("stop.source") in (None, ""):
-                assert time.monotonic() < deadline, "no stop"
-                sim.step()
-            rt = sim.status()["real-time"]
-            assert rt["stop.source"] == "fieldbus_watchdog"
-            assert rt["fieldbus.server_process"] == "ended"
-            assert float(rt["stop.model_time_s"]) < t_kill + 1.0
+            kill_servers_and_see_the_watchdog_stop(sim, pid, 120.0)
         finally:
             mb.close()
             try:
