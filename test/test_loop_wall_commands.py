@@ -1,7 +1,7 @@
 """Wall mode: the loop is woken for a command. The first command to an output in a sample
 period acts when it comes (the model advanced to its instant, then applied); a later one in
 the same period is held to the model's advance, and of those only the last acts (issue 25:
-at most two changes per output and sample). Checked against the loop taking every command
+about two changes per output and sample). Checked against the loop taking every command
 at the tick: the same samples, the same records, byte for byte (the model is not advanced to
 a held command, which may yet be coalesced: it breaks its motion only where something acts).
 The clock is a counter the test sets (no timing)."""

@@ -133,7 +133,7 @@ class CommandQueue:
 # A controller (or a fault in one) can send commands far faster than the model samples: brake4's
 # release toggled at 10 kHz ended a run in "chattering ... call reset". What one sample of the
 # output can show of a command is its last value, so of the commands to one output (a brake's
-# release, the speed set-point) that fall within one sample period at most two act: the first
+# release, the speed set-point) that fall within one sample period about two act: the first
 # when it comes (wall mode, before the stop; runtime/loop.py, SimulationLoop._hold) and the
 # last of the rest at the period's end (elsewhere only the last); the others are recorded as
 # coalesced. The model's chattering guard is then left to the physics.

@@ -369,8 +369,8 @@ class SimulationLoop:
         model advanced to its instant, then applied). Any other is held until the model next
         advances, and a later one to the same output in the same period replaces it (the
         replaced one is recorded as coalesced). So a flood of commands reaches the model as
-        at most two changes per output and sample before the stop, one after it (where each
-        action re-computes the future from its instant: _rewind_and_apply), and commands act
+        about two changes per output and sample before the stop, about one after it (where
+        each action re-computes the future from its instant: _rewind_and_apply), and commands act
         in the order they came: while one is held, every command to an output is held. The
         model is not advanced to a held command before it acts (it may yet be coalesced):
         it breaks its motion only where something acts, as a replay of the run does. In

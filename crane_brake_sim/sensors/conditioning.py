@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-_SHORT_BLOCK = 8   # samples: up to this, the lag is computed without lfilter (MeasurementChain._lag)
+#: samples: up to this, the lag is computed without lfilter (MeasurementChain._lag)
+_SHORT_BLOCK = 8
 
 
 @dataclass(frozen=True)
