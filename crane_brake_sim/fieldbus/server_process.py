@@ -236,10 +236,13 @@ class GatewayProxy:
         self.outputs = dict(outputs)
         self._refused = 0
 
-    def _ask(self, msg):
-        with self._lock:
-            self._conn.send(msg)
-            return self._conn.recv()
+    def _ask(self, msg, pipe: tuple | None = None):
+        """Send ``msg`` and wait for the answer, on ``pipe`` ((connection, its lock); None:
+        the main pipe)."""
+        conn, lock = pipe or (self._conn, self._lock)
+        with lock:
+            conn.send(msg)
+            return conn.recv()
 
     def send(self, msg) -> None:
         with self._lock:
@@ -260,14 +263,7 @@ class GatewayProxy:
         from crane_brake_sim.fieldbus.gateway import GatewayError
 
         # (the steady clock is the machine's: the node maps it to its clock)
-        msg = ("write", iface, conn, values, received_ns)
-        pipe = self._writes.get(iface)
-        if pipe is None:
-            answer = self._ask(msg)
-        else:
-            with pipe[1]:
-                pipe[0].send(msg)
-                answer = pipe[0].recv()
+        answer = self._ask(("write", iface, conn, values, received_ns), self._writes.get(iface))
         if answer[0] == "refused":
             raise GatewayError(answer[1], answer[2])
         self.outputs = answer[1]

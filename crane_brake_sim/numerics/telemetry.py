@@ -171,18 +171,10 @@ class TelemetryAssembly:
     def empty(self, stop_time_s: float | None) -> Telemetry:
         """A Telemetry without samples."""
         mdl = self.model
-        B, S, R = len(mdl.brakes), mdl.m - 1, mdl.m
-        z = lambda *shape: np.zeros((0,) + shape)  # noqa: E731
-        return Telemetry(
-            shaft_names=mdl.shaft_names, brake_names=self.brake_names,
-            body_names=mdl.body_names, time_s=z(), phase=np.zeros(0, np.int8),
-            shaft_torque_Nm=z(S), brake_torque_Nm=z(B), brake_capacity_Nm=z(B),
-            brake_angle_rad=z(B), brake_speed_rad_s=z(B), brake_state=np.zeros((0, B), np.int8),
-            friction_power_W=z(B), friction_work_J=z(B), rope_force_N=z(),
-            relative_rope_force=z(), girder_moment_Nm=z(), motor_speed_rpm=z(),
-            hook_position_m=z(), hook_velocity_m_s=z(), rope_length_m=z(),
-            resistance_torque_Nm=z(), body_angle_rad=z(R), body_speed_rad_s=z(R),
-            stop_time_s=stop_time_s)
+        return Telemetry(shaft_names=mdl.shaft_names, brake_names=self.brake_names,
+                         body_names=mdl.body_names, stop_time_s=stop_time_s,
+                         **{name: np.zeros((0,) + shape, dtype) for name, (shape, dtype)
+                            in zip(Telemetry.array_fields(), self._layout)})
 
 
 class TelemetryBuffer:
