@@ -243,32 +243,27 @@ class OpcUaCycle(threading.Thread):
 
 
 def _client_main(conn, kind: str, args: tuple) -> None:
-    """A client's process: its cycle, then what the benchmark asks over ``conn``."""
-    cycle = ModbusCycle(*args) if kind == "modbus" else OpcUaCycle(*args)
-    cycle.start()
-    ready = kind != "opcua" or cycle.ready.wait(WAIT_S)
-    conn.send(getattr(cycle, "error", "") or ("" if ready else "the OPC UA client not ready"))
+    """A client's process: its cycle (a :class:`ClientThreads`), then what the benchmark asks
+    over ``conn``."""
+    client = ClientThreads(kind, *args)
+    conn.send(client.error)
     while True:
         msg = conn.recv()
         if msg[0] == "ages":          # the cycle ends; its input ages
-            cycle.stop.set()
-            cycle.join()
-            conn.send(cycle.ages_ms)
+            conn.send(client.ages())
         elif msg[0] == "set_points":
             try:
-                conn.send(("ok", cycle.set_points(msg[1])))
+                conn.send(("ok", client.set_points(msg[1])))
             except AssertionError as exc:
                 conn.send(("failed", str(exc)))
         else:
-            cycle.stop.set()
-            cycle.join(30)
+            client.close()
             conn.send("closed")
             return
 
 
 class ClientProcess:
-    """A :class:`ModbusCycle` or :class:`OpcUaCycle` in a process of its own (spawned), with
-    the same calls: ``ages_ms`` (ends the cycle), ``set_points``, ``close``."""
+    """A :class:`ClientThreads` in a process of its own (spawned), with the same calls."""
 
     def __init__(self, kind: str, *args):
         ctx = multiprocessing.get_context("spawn")
@@ -300,14 +295,17 @@ class ClientProcess:
             self.proc.kill()
 
 
-class _ClientThreads:
-    """The clients as threads of this process (``--clients threads``): the same calls."""
+class ClientThreads:
+    """A :class:`ModbusCycle` or :class:`OpcUaCycle` as a thread of this process (``--clients
+    threads``; in a :class:`ClientProcess`, of that process): ``ages`` (ends the cycle),
+    ``set_points``, ``close``."""
 
     def __init__(self, kind: str, *args):
         self.cycle = ModbusCycle(*args) if kind == "modbus" else OpcUaCycle(*args)
         self.cycle.start()
         ready = kind != "opcua" or self.cycle.ready.wait(WAIT_S)
-        self.error = getattr(self.cycle, "error", "") or ("" if ready else "not ready")
+        self.error = getattr(self.cycle, "error", "") or ("" if ready else
+                                                         f"the {kind} client not ready")
 
     def ages(self) -> list[float]:
         self.cycle.stop.set()
@@ -403,7 +401,7 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
             # the Modbus client takes the outputs over (coils, then heartbeat) and cycles;
             # the OPC UA client then joins with its own heartbeat
             host, port = rt(peer)["fieldbus.modbus_endpoint"].rsplit(":", 1)
-            client = ClientProcess if clients == "processes" else _ClientThreads
+            client = ClientProcess if clients == "processes" else ClientThreads
             mb = client("modbus", host, int(port), int(rt(peer)["run_origin_ns"]))
             ua_c = client("opcua", endpoint)
             assert not ua_c.error, ua_c.error

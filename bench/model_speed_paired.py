@@ -23,18 +23,12 @@ tree, for example, in the same minutes:
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import shutil
 import statistics
-import subprocess
-import sys
-from pathlib import Path
 
+import _paired
 import _results
 
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
 
 # the child: warm runs of one tree, CPU seconds per run as JSON
 CHILD = r"""
@@ -74,50 +68,34 @@ print(json.dumps(out))
 """
 
 
-def _commit(tree: Path) -> str:
-    out = subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
-                         capture_output=True, text=True)
-    return out.stdout.strip() or "unknown"
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("other", help="the other code's checkout (e.g. a git worktree)")
-    ap.add_argument("--this", default=str(ROOT), help="this code's checkout (default: here)")
-    ap.add_argument("--rounds", type=int, default=6)
+    _paired.add_arguments(ap, "model_speed_paired")
     ap.add_argument("--runs", type=int, default=9, help="timed warm runs per round")
-    ap.add_argument("--core", type=int, default=0, help="the core both codes run on")
-    ap.add_argument("--out", default=None, help="default bench/results/model_speed_paired.json")
-    ap.add_argument("--other-commit", default=None,
-                    help="the other code's commit, where its tree is no git checkout "
-                         "(e.g. a git archive export)")
-    ap.add_argument("--this-commit", default=None, help="likewise for this code's tree")
     ap.add_argument("--other-kernels", default=None, choices=("aot", "jit", "numpy"),
                     help="CRANE_BRAKE_SIM_KERNELS of the other code's processes")
     ap.add_argument("--this-kernels", default=None, choices=("aot", "jit", "numpy"),
                     help="CRANE_BRAKE_SIM_KERNELS of this code's processes")
     args = ap.parse_args(argv)
     other, this = "other", "this"
-    trees = {other: str(Path(args.other).resolve()), this: str(Path(args.this).resolve())}
+    trees = _paired.trees(args)
     chosen = {other: args.other_kernels, this: args.this_kernels}
-    pin = ["taskset", "-c", str(args.core)] if shutil.which("taskset") else []
+
+    def env_of(side: str) -> dict:
+        env = {k: v for k, v in os.environ.items() if k != "CRANE_BRAKE_SIM_KERNELS"}
+        if chosen[side]:
+            env["CRANE_BRAKE_SIM_KERNELS"] = chosen[side]
+        return env
+
     cpu: dict = {side: {} for side in trees}
     facts: dict = {side: {"kernels": set(), "load_average_1min": []} for side in trees}
-    for rnd in range(args.rounds):
-        for side in ([other, this] if rnd % 2 == 0 else [this, other]):
-            env = {k: v for k, v in os.environ.items() if k != "CRANE_BRAKE_SIM_KERNELS"}
-            if chosen[side]:
-                env["CRANE_BRAKE_SIM_KERNELS"] = chosen[side]
-            done = subprocess.run(pin + [sys.executable, "-c", CHILD, trees[side],
-                                         str(args.runs)],
-                                  capture_output=True, text=True, check=True, env=env)
-            row = json.loads(done.stdout)
+    for side, results in _paired.run_rounds(args, CHILD, [str(args.runs)], env_of).items():
+        for row in results:
             facts[side]["kernels"].add(row.pop("kernels"))
             facts[side]["load_average_1min"].append(round(row.pop("load_average_1min"), 2))
             for key, values in row.items():
                 cpu[side].setdefault(key, []).extend(values)
-    label = {other: args.other_commit or _commit(Path(trees[other])),
-             this: args.this_commit or _commit(Path(trees[this]))}
+    label = _paired.labels(args)
     for side in trees:
         if chosen[side]:
             label[side] += f" ({chosen[side]})"

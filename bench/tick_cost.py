@@ -15,17 +15,14 @@ Figures: ``bench/results/tick_cost.json``.
 from __future__ import annotations
 
 import argparse
-import json
-import shutil
 import statistics
-import subprocess
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _paired  # noqa: E402
 import _results  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
 
 #: one process: the tree's loop, ``ticks`` timed ticks; prints the CPU per tick (us)
 CHILD = r"""
@@ -94,34 +91,15 @@ print(json.dumps({"us_per_tick": (time.process_time() - t) / n * 1e6}))
 """
 
 
-def _commit(tree: Path) -> str:
-    out = subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
-                         capture_output=True, text=True, check=False)
-    return out.stdout.strip() or "?"
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("other", help="the other code's checkout (e.g. a git archive export)")
-    ap.add_argument("--this", default=str(ROOT), help="this code's checkout (default: here)")
-    ap.add_argument("--rounds", type=int, default=6)
+    _paired.add_arguments(ap, "tick_cost")
     ap.add_argument("--ticks", type=int, default=3000, help="timed ticks per process")
-    ap.add_argument("--core", type=int, default=0, help="the core both codes run on")
-    ap.add_argument("--other-commit", default=None,
-                    help="the other code's commit, where its tree is no git checkout")
-    ap.add_argument("--out", default=None, help="default bench/results/tick_cost.json")
     args = ap.parse_args(argv)
-    trees = {"other": str(Path(args.other).resolve()), "this": str(Path(args.this).resolve())}
-    pin = ["taskset", "-c", str(args.core)] if shutil.which("taskset") else []
-    per_tick: dict = {side: [] for side in trees}
-    for rnd in range(args.rounds):
-        for side in (["other", "this"] if rnd % 2 == 0 else ["this", "other"]):
-            done = subprocess.run(pin + [sys.executable, "-c", CHILD, trees[side],
-                                         str(args.ticks)],
-                                  capture_output=True, text=True, check=True)
-            per_tick[side].append(json.loads(done.stdout.strip().splitlines()[-1])["us_per_tick"])
-    label = {"other": args.other_commit or _commit(Path(trees["other"])),
-             "this": _commit(Path(trees["this"]))}
+    trees = _paired.trees(args)
+    per_tick = {side: [row["us_per_tick"] for row in results] for side, results in
+                _paired.run_rounds(args, CHILD, [str(args.ticks)]).items()}
+    label = _paired.labels(args)
     a, b = statistics.median(per_tick["other"]), statistics.median(per_tick["this"])
     print(f"CPU per tick (no ROS publish): {label['other']} {a:.1f} us -> {label['this']} "
           f"{b:.1f} us ({(b / a - 1) * 100:+.1f} %)")
