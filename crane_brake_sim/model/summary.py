@@ -12,6 +12,7 @@ from typing import Iterable
 
 import numpy as np
 
+from ..numerics import kernels
 from .parameters import Config, stop_category
 from .telemetry import PHASE_HELD, PHASE_NAMES, PHASE_RUNNING, Event, ExactExtrema, Telemetry
 
@@ -20,6 +21,7 @@ _REVERSAL_RPM = 0.5  # motor speed against n0 beyond this counts as a reversal
 # The quantities whose largest and smallest values the summary reports, with their instants.
 _EXTREME_FIELDS = ("shaft_torque_Nm", "rope_force_N", "girder_moment_Nm", "friction_power_W",
                    "brake_torque_Nm")
+_EMPTY = np.zeros(0)  # (no extrema located: the kernels read it, never write it)
 
 
 class SummaryAccumulator:
@@ -115,6 +117,8 @@ class SummaryAccumulator:
             hi, lo, t_hi, t_lo = _column_extremes(values, times)
             if name in exact:  # located between the samples
                 (ehi, et_hi), (elo, et_lo) = exact[name]
+                if values.ndim == 1:
+                    ehi, et_hi, elo, et_lo = ehi[0], et_hi[0], elo[0], et_lo[0]
                 t_hi, t_lo = np.where(ehi > hi, et_hi, t_hi), np.where(elo < lo, et_lo, t_lo)
                 hi, lo = np.maximum(hi, ehi), np.minimum(lo, elo)
             if name in self.peaks:
@@ -123,7 +127,7 @@ class SummaryAccumulator:
                 hi, lo = np.maximum(self.peaks[name], hi), np.minimum(self.mins[name], lo)
             self.peaks[name], self.mins[name] = hi, lo
             self.peak_times[name], self.min_times[name] = t_hi, t_lo
-        self._record_motion(tel, sl, exact)
+        self._record_motion(tel, after, exact)
         # the load drives the mechanism backwards before any brake grips (paper Fig. 12)
         times = tel.time_s[sl]
         before_grip = times < (self.first_grip_s if self.first_grip_s is not None else np.inf)
@@ -141,63 +145,36 @@ class SummaryAccumulator:
         col, val, t = ex.column[keep], ex.value[keep], ex.time_s[keep]
         layout = _column_layout(tel.shaft_names, tel.brake_names)
         # per column the first of its largest and the first of its smallest values (as an
-        # argmax / argmin per column would pick), all columns in two sorts
-        n_cols = layout["n"]
-        HI, LO = np.full(n_cols, -np.inf), np.full(n_cols, np.inf)
-        T_HI, T_LO = np.full(n_cols, np.nan), np.full(n_cols, np.nan)
-        if col.size:
-            order = np.arange(col.size)
-            for key, V, T in ((-val, HI, T_HI), (val, LO, T_LO)):
-                srt = np.lexsort((order, key, col))
-                cs = col[srt]
-                first = np.flatnonzero(np.concatenate(([True], cs[1:] != cs[:-1])))
-                pick = srt[first]
-                V[cs[first]] = val[pick]
-                T[cs[first]] = t[pick]
+        # argmax / argmin per column would pick)
+        HI, LO, T_HI, T_LO = kernels.located_by_column(
+            np.ascontiguousarray(col, dtype=np.int64), np.ascontiguousarray(val, dtype=float),
+            np.ascontiguousarray(t, dtype=float), layout["n"])
         out = {}
-        scalar = bool(tel.shaft_torque_Nm.ndim)
         for name in _EXTREME_FIELDS:
             idx = layout[name]
-            hi, lo, t_hi, t_lo = HI[idx], LO[idx], T_HI[idx], T_LO[idx]
-            if scalar and getattr(tel, name).ndim == 1:
-                hi, lo, t_hi, t_lo = hi[0], lo[0], t_hi[0], t_lo[0]
-            out[name] = ((hi, t_hi), (lo, t_lo))
+            out[name] = ((HI[idx], T_HI[idx]), (LO[idx], T_LO[idx]))
         out["motion"] = [(t[col == c], val[col == c]) for c in layout["motion"]]
         return out
 
-    def _record_motion(self, tel: Telemetry, sl, exact: dict) -> None:
-        """Add this block's drum and payload speeds against n0 (samples, and the extrema
-        located between them) to the backward-speed staircases."""
+    def _record_motion(self, tel: Telemetry, after: np.ndarray, exact: dict) -> None:
+        """Add this block's drum and payload speeds against n0 (the samples where ``after``,
+        and the extrema located between them) to the backward-speed staircases."""
         if not self.n0_sign:
             return
         drum = tel.body_names.index("J5")
-        t = tel.time_s[sl]
-        series = [(t, -self.n0_sign * tel.body_speed_rad_s[sl][:, drum]),
-                  (t, -self.n0_sign * tel.hook_velocity_m_s[sl])]
-        ex = exact.get("motion")
-        if ex:
-            series = [((ts, te), (vs, -self.n0_sign * ve)) for (ts, vs), (te, ve) in zip(series, ex)]
-        else:
-            series = [((ts,), (vs,)) for ts, vs in series]
-        for (t_parts, v_parts), (steps_t, steps_v) in zip(series, self._backward_steps):
-            # nothing above the record so far: no step (the common case, checked without
-            # joining and sorting; a NaN fails the test and takes the full path)
+        times = np.ascontiguousarray(tel.time_s)
+        located = exact.get("motion") or ((_EMPTY, _EMPTY), (_EMPTY, _EMPTY))
+        series = ((np.ascontiguousarray(tel.body_speed_rad_s), drum),
+                  (np.ascontiguousarray(tel.hook_velocity_m_s[:, None]), 0))
+        for (values, column), (t_loc, v_loc), (steps_t, steps_v) in zip(
+                series, located, self._backward_steps):
             last = steps_v[-1] if steps_v else 0.0
-            if all(not v.size or v.max() <= last for v in v_parts):
-                continue
-            # only values above the record so far can make a step (the others never
-            # exceed the running record): those, in time order
-            ups = [(t_[v_ > last], v_[v_ > last]) for t_, v_ in zip(t_parts, v_parts)]
-            times, speeds = ((ups[0][0], ups[0][1]) if len(ups) == 1
-                             else (np.concatenate([u[0] for u in ups]),
-                                   np.concatenate([u[1] for u in ups])))
-            order = np.argsort(times, kind="stable")
-            times, speeds = times[order], speeds[order]
-            record = np.maximum.accumulate(speeds)
-            prev = np.concatenate([[last], record[:-1]])
-            grew = record > prev
-            steps_t.extend(times[grew].tolist())
-            steps_v.extend(record[grew].tolist())
+            new_t, new_v = kernels.staircase_steps(
+                values, column, self.n0_sign, times, after, np.ascontiguousarray(t_loc),
+                np.ascontiguousarray(v_loc), last)
+            if new_t.size:
+                steps_t.extend(new_t.tolist())
+                steps_v.extend(new_v.tolist())
 
     def _backward(self, t_until: float | None):
         """Largest drum speed (rad/s) and payload speed (m/s) against n0 after the stop

@@ -73,6 +73,27 @@ def _model_key(config: Config) -> tuple:
     return key
 
 
+class HashedKey:
+    """A cache key's tuple with its hash computed once: a tuple does not keep its hash, and
+    the crane's ~90 values were hashed again at every look-up of a mode (~7 us each)."""
+
+    __slots__ = ("key", "_hash")
+
+    def __init__(self, key: tuple):
+        self.key = key
+        self._hash = hash(key)
+
+    def __hash__(self) -> int:
+        return self._hash
+
+    def __eq__(self, other) -> bool:
+        return self is other or (isinstance(other, HashedKey) and self._hash == other._hash
+                                 and self.key == other.key)
+
+    def __reduce__(self):  # (a string's hash differs between processes: computed anew)
+        return HashedKey, (self.key,)
+
+
 def _shallow_copy(mdl: CraneModel) -> CraneModel:
     """copy.copy of a CraneModel (a plain class: its __dict__), without copy's protocol
     look-ups (~10 us a run)."""
@@ -93,7 +114,7 @@ def crane_model(config: Config) -> tuple[CraneModel, dict]:
             if isinstance(value, np.ndarray):
                 value.setflags(write=False)
         # (the modes depend on the crane, not on how long or how finely a run is sampled)
-        modes_key = tuple((k, v) for k, v in key if k not in _NOT_IN_MODES)
+        modes_key = HashedKey(tuple((k, v) for k, v in key if k not in _NOT_IN_MODES))
         entry = _MODEL_CACHE[key] = (mdl, {"modes_key": modes_key})
         if len(_MODEL_CACHE) > _MODEL_CACHE_SIZE:
             _MODEL_CACHE.popitem(last=False)
@@ -329,7 +350,7 @@ class RunModes:
     (the crane, the rope length at the stop and c_w from it)."""
 
     def __init__(self, crane_key: tuple):
-        self.crane_key = crane_key
+        self.crane_key = HashedKey(crane_key)
         self.systems: dict = {}
         self.modes: dict = {}
 

@@ -151,10 +151,12 @@ class SegmentPlan:
         """The event functions a compiled scan found crossing (``hit``: bool per function)."""
         return [f for f, on in zip(self.funcs, hit.tolist()) if on]
 
-    def adopt(self, coef: np.ndarray, stacked: np.ndarray) -> None:
-        """The modal coefficients (z0, beta0, beta1, p0, p1, c) and the program's stacked
-        coefficients as kernels.run_segment computed them."""
+    def adopt(self, coef: np.ndarray, stacked: np.ndarray, power: np.ndarray) -> None:
+        """The modal coefficients (z0, beta0, beta1, p0, p1, c), the program's stacked
+        coefficients and the slipping brakes' (s, cap0, slope) rows (:meth:`power_brakes`)
+        as kernels.run_segment computed them."""
         self._fused = (coef, stacked)  # (seg and _program() made of them when needed)
+        self._power = (power[0], power[1], power[2])
 
     def _polynomials(self, caps) -> np.ndarray:
         """Per-segment parts of the event functions: p0 + p1 tau + p2 tau^2, (F, 3); and the
@@ -226,8 +228,10 @@ class SegmentPlan:
     def power_brakes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per brake: the slip direction s (0 for a failed or stuck brake, whose friction
         power is 0), the capacity at the segment's start and its slope (kernels.
-        brake_columns; the same arrays at every call: fixed for the segment, read only)."""
-        return self._brake_parts()[:3]
+        brake_columns, or run_segment's; the same arrays at every call: fixed for the
+        segment, read only)."""
+        power = self.__dict__.get("_power")
+        return power if power is not None else self._brake_parts()[:3]
 
     def evaluate(self, tau: np.ndarray, step: float | None = None) -> dict:
         """Outputs (not the full state, unless the state is logged), events, integrals;

@@ -160,14 +160,14 @@ class SegmentLoop:
         judge = not ("overload" in facts and "runaway" in facts)  # (as judge)
         k_out, f_out = extrema.rows() if want else NO_EXTREMA[2:]
         (status, tau_e, hit, t_new, next_sample, written, within, times, s_tau, s_out, g_tau,
-         g_Q, x, theta5, work, slopes, n, coef, stacked) = kernels.run_segment(
+         g_Q, x, theta5, work, slopes, n, coef, stacked, power) = kernels.run_segment(
             plan.data.fused_constants(), self.fused_constants(plan.mdl),
             plan.fused_arguments(t_seg, origin[2], want, judge,
                                  plan.data.template(False).block_offsets(origin[1]), buffer.n,
                                  self.samples.next, plan.start.hook_const,
                                  plan.context.failed),
             buffer.arrays_tuple, k_out, f_out)
-        plan.adopt(coef, stacked)
+        plan.adopt(coef, stacked, power)
         if status < 0:
             return None
         self.samples.next = next_sample

@@ -402,9 +402,10 @@ def run_segment(mode, crane, seg, tel, k_out, f_out):  # (boundary.py's structur
     no room left; else an (F, 0) array) outputs, the grid
     instants and quantities, the end state, drum angle and friction work, the quantities'
     slopes at both ends, the number of extremum points, the modal coefficients (6, M):
-    z0, beta0, beta1, p0, p1, c, and the program's stacked coefficients); on status -1
-    only the last two and the samples' arguments mean anything (the caller's loop goes on
-    from there)."""
+    z0, beta0, beta1, p0, p1, c, the program's stacked coefficients, and the slipping
+    brakes' slip directions, capacities and slopes (3, B), brake_columns'); on status -1
+    only the last three and the samples' arguments mean anything (the caller's loop goes
+    on from there)."""
     # the structures' fields in their order (boundary.py; test_kernels.py checks these
     # unpackings against the NamedTuples' fields)
     (Vinv, inv, zero, zero_index, lam_sys, A, Tm, order, nr, lam, rates_r, rates_c, ev_lo,
@@ -440,10 +441,12 @@ def run_segment(mode, crane, seg, tel, k_out, f_out):  # (boundary.py's structur
         first_points, growth, max_points, ev_lo, ev_hi, R0,
         x0k, sign, P, xtol, simultaneous, sample_start, dt,
         next_sample, want, n_out, Q, first_power, s, c0, c1, shared)
+    power = np.empty((3, s.size))  # (the extrema's refinement needs them again)
+    power[0], power[1], power[2] = s, c0, c1
     if status < 0:
         return (status, tau_e, hit, t_new, next_sample, False, True, times, s_tau,
                 s_out[:, :0].copy(), g_tau, g_Q, x0.copy(), theta5_0, work0.copy(),
-                np.zeros((2, Q)), 0, coef, S)
+                np.zeros((2, Q)), 0, coef, S, power)
     within = True
     if judge and g_tau.size:
         within = within_limits(g_Q, n_shafts, shaft_limit, rope_limit,
@@ -476,5 +479,5 @@ def run_segment(mode, crane, seg, tel, k_out, f_out):  # (boundary.py's structur
     # the samples' outputs go back only where they are not written (no room left)
     samples = s_out[:, :0].copy() if written else s_out[:, :K].copy()
     return (status, tau_e, hit, t_new, next_sample, written, within, times, s_tau, samples,
-            g_tau, g_Q, x, theta5, work, slopes, n, coef, S)
+            g_tau, g_Q, x, theta5, work, slopes, n, coef, S, power)
 

@@ -10,6 +10,7 @@ from .evaluation import (bind_stacked, column_root, eval_grid, first_crossing, m
 from .extrema import (end_values, grid_extrema, pack_brackets, quantities_into,
                       refine_candidates, segment_extrema, settle_candidates)
 from .jit import numba
+from .summary import located_by_column, staircase_steps
 from .telemetry import raw_block_into, resistance_into
 from .segment import (brake_columns, end_state, finish_segment, friction_works,
                       program_parts, resolve_friction, run_segment,
@@ -37,6 +38,7 @@ def compile_all() -> None:
               np.arange(3), np.ones(4), 3, 0.0, True, np.ones(2),
               np.array([[0, 1.0, 1.0, 0.0, 0, -1]]))
     _segment_parts()
+    _summary()
     first_crossing(np.zeros(2), np.ones((3, 2)))
     scan_segment(np.ones((8, 2)), lam, 1, np.ones(1), np.ones(1), offsets, 64, 0.0, 2e-4, 1, 1,
                  0.0, 1e-3, 2e-4, 128, 4, 4000, 1, 2, np.ones((1, 3)), np.ones(3), np.ones(1),
@@ -147,3 +149,11 @@ def _telemetry(tau, ones) -> "boundary.TelemetryArrays":
                    np.ones(5), np.zeros(2, dtype=np.intp), 0, ones, *tel)
     _raw_block(tel)
     return tel
+
+
+def _summary() -> None:
+    """The run summary's kernels (model/summary.py), for its types: the located extrema's
+    columns, values and instants; a block's speeds (K, C), times and after-the-stop mask."""
+    K, mask = 4, np.ones(4, dtype=np.bool_)
+    located_by_column(np.zeros(2, dtype=np.int64), np.ones(2), np.ones(2), 3)
+    staircase_steps(np.ones((K, 2)), 1, 1.0, np.ones(K), mask, np.ones(2), np.ones(2), 0.0)
