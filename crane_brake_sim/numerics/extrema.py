@@ -124,17 +124,16 @@ class ExtremaTracker:
         their end slopes (known: the kernels' segment ends give them)."""
         segs = cand.segments
         used = sorted(set(cand.group.tolist()))  # (np.unique: 30 us for a few segments)
-        programs = {i: segs[i][0].bound_program() for i in used}
-        M = max(p.template.lam.size for p in programs.values())
+        rows = {i: segs[i][0].program_rows() for i in used}  # (stacked, lam, nr)
+        M = max(r[1].size for r in rows.values())
         Q, B = self.hi.size, self.n_brakes
         lam = np.zeros((len(segs), M), dtype=complex)
         coef = np.zeros((len(segs), Q, 5 + 2 * M))
         power = np.zeros((len(segs), 3, B))
         slopes = np.zeros((len(segs), 2, Q))
-        for i, program in programs.items():
-            plan, tp = segs[i][0], program.template
-            kernels.pack_brackets(program.stacked, tp.lam, tp.nr, plan.data.n_out, lam[i],
-                                  coef[i])
+        for i, (stacked, lam_i, nr) in rows.items():
+            plan = segs[i][0]
+            kernels.pack_brackets(stacked, lam_i, nr, plan.data.n_out, lam[i], coef[i])
             power[i] = plan.power_brakes()
             slopes[i] = segs[i][3]
         return kernels.refine_candidates(

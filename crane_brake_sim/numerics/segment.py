@@ -269,6 +269,16 @@ class SegmentPlan:
         """The segment's program (modal.Program: its requests bound to this segment)."""
         return self._program()
 
+    def program_rows(self) -> tuple:
+        """The program's stacked coefficients and its template's eigenvalues and number of
+        real ones (what the extrema's refinement packs), without binding a Program where
+        kernels.run_segment computed them."""
+        if self.program is None and self._fused is not None:
+            tp = self.data.template(False)
+            return self._fused[1], tp.lam, tp.nr
+        program = self._program()
+        return program.stacked, program.template.lam, program.template.nr
+
     def _program(self):
         if self.program is None and self._fused is not None:
             self.program = Program.from_stacked(self.data.template(False), self._fused[1])
