@@ -40,7 +40,7 @@ class SummaryAccumulator:
         self.first_time_s: float | None = None
         self.length_at_stop: float | None = None
         self.length_at_held: float | None = None
-        self.peaks: dict[str, np.ndarray] = {}
+        self.peaks: dict[str, np.ndarray] = {}   # (a scalar for a field of one column)
         self.mins: dict[str, np.ndarray] = {}
         self.reversed = False
         self.first_grip_s: float | None = None  # first time a brake stuck
@@ -49,6 +49,8 @@ class SummaryAccumulator:
         self.transitions: dict[str, int] = {}
         self.peak_times: dict[str, np.ndarray] = {}
         self.min_times: dict[str, np.ndarray] = {}
+        # the same per field as arrays of its columns: (max, min, at, at)
+        self._extremes: dict[str, tuple] = {}
         # the largest backward drum (rad/s) and payload (m/s) speeds since the stop as a
         # staircase: (instant, new record) each time one grows; from the samples and the
         # extrema the model located between them
@@ -109,26 +111,23 @@ class SummaryAccumulator:
             self.length_at_held = None
         if not after.any():
             return
-        sl = slice(int(np.argmax(after)), None) if after[int(np.argmax(after)):].all() else after
-        times = tel.time_s[sl]
         exact = self._exact_extrema(tel, after)
+        times = np.ascontiguousarray(tel.time_s)
         for name in _EXTREME_FIELDS:
-            values = getattr(tel, name)[sl]
-            hi, lo, t_hi, t_lo = _column_extremes(values, times)
-            if name in exact:  # located between the samples
-                (ehi, et_hi), (elo, et_lo) = exact[name]
-                if values.ndim == 1:
-                    ehi, et_hi, elo, et_lo = ehi[0], et_hi[0], elo[0], et_lo[0]
-                t_hi, t_lo = np.where(ehi > hi, et_hi, t_hi), np.where(elo < lo, et_lo, t_lo)
-                hi, lo = np.maximum(hi, ehi), np.minimum(lo, elo)
-            if name in self.peaks:
-                t_hi = np.where(hi > self.peaks[name], t_hi, self.peak_times[name])
-                t_lo = np.where(lo < self.mins[name], t_lo, self.min_times[name])
-                hi, lo = np.maximum(self.peaks[name], hi), np.minimum(self.mins[name], lo)
+            values = getattr(tel, name)
+            columns = np.ascontiguousarray(values if values.ndim == 2 else values[:, None])
+            (e_hi, et_hi), (e_lo, et_lo) = exact.get(name) or _none_located(columns.shape[1])
+            before = self._extremes.get(name)
+            hi, lo, t_hi, t_lo = self._extremes[name] = kernels.block_extremes(
+                columns, times, after, e_hi, et_hi, e_lo, et_lo,
+                *(before or (e_hi, e_lo, et_hi, et_lo)), before is not None)
+            if values.ndim == 1:
+                hi, lo, t_hi, t_lo = hi[0], lo[0], t_hi[0], t_lo[0]
             self.peaks[name], self.mins[name] = hi, lo
             self.peak_times[name], self.min_times[name] = t_hi, t_lo
         self._record_motion(tel, after, exact)
         # the load drives the mechanism backwards before any brake grips (paper Fig. 12)
+        sl = slice(int(np.argmax(after)), None) if after[int(np.argmax(after)):].all() else after
         times = tel.time_s[sl]
         before_grip = times < (self.first_grip_s if self.first_grip_s is not None else np.inf)
         if self.n0_sign and before_grip.any():
@@ -299,19 +298,12 @@ class SummaryAccumulator:
         return self.transitions.get(body, 0)
 
 
-def _column_extremes(values: np.ndarray, times: np.ndarray):
-    """Max, min of each column of (K,) or (K, C) samples, and the sample times of each.
-
-    Columns are reduced as contiguous rows of the transpose: numpy's reduction over
-    axis 0 of a narrow (K, C) array runs an inner loop of length C, ten times slower.
-    """
-    if values.ndim == 1:
-        i, k = int(values.argmax()), int(values.argmin())
-        return values[i], values[k], times[i], times[k]
-    cols = np.ascontiguousarray(values.T)
-    i, k = cols.argmax(axis=1), cols.argmin(axis=1)
-    r = np.arange(cols.shape[0])
-    return cols[r, i], cols[r, k], times[i], times[k]
+@lru_cache(maxsize=None)
+def _none_located(n_columns: int) -> tuple:
+    """No extremum located between the samples, for a field of ``n_columns``: (max, at),
+    (min, at) as kernels.block_extremes takes them (it never writes them)."""
+    return ((np.full(n_columns, -np.inf), np.full(n_columns, np.nan)),
+            (np.full(n_columns, np.inf), np.full(n_columns, np.nan)))
 
 
 @lru_cache(maxsize=64)

@@ -10,7 +10,7 @@ from .evaluation import (bind_stacked, column_root, eval_grid, first_crossing, m
 from .extrema import (end_values, grid_extrema, pack_brackets, quantities_into,
                       refine_candidates, segment_extrema, settle_candidates)
 from .jit import numba
-from .summary import located_by_column, staircase_steps
+from .summary import block_extremes, located_by_column, staircase_steps
 from .telemetry import raw_block_into, resistance_into
 from .segment import (brake_columns, end_state, finish_segment, friction_works,
                       program_parts, resolve_friction, run_segment,
@@ -153,7 +153,11 @@ def _telemetry(tau, ones) -> "boundary.TelemetryArrays":
 
 def _summary() -> None:
     """The run summary's kernels (model/summary.py), for its types: the located extrema's
-    columns, values and instants; a block's speeds (K, C), times and after-the-stop mask."""
+    columns, values and instants; a block's columns (K, C), times and after-the-stop mask,
+    per column extremes and their instants."""
     K, mask = 4, np.ones(4, dtype=np.bool_)
     located_by_column(np.zeros(2, dtype=np.int64), np.ones(2), np.ones(2), 3)
     staircase_steps(np.ones((K, 2)), 1, 1.0, np.ones(K), mask, np.ones(2), np.ones(2), 0.0)
+    two = np.ones(2)
+    block_extremes(np.ones((K, 2)), np.ones(K), mask, two, two, two, two, two, two, two, two,
+                   True)
