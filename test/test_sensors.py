@@ -138,3 +138,24 @@ def test_the_lag_of_a_few_samples_is_lfilters_bit_for_bit():
         cuts = np.cumsum(rng.integers(1, 4, size=600))
         pieces = [chain.apply(p) for p in np.split(x, cuts[cuts < x.size]) if p.size]
         assert np.array_equal(np.concatenate(pieces), whole), lag_s
+
+
+@pytest.mark.parametrize("settings", [
+    ChainSettings(lag_s=0.02, noise=3.0, resolution=0.5, delay_s=0.003),
+    ChainSettings(noise=0.2, resolution=1.0),   # zeros of either sign from the rounding
+    ChainSettings(resolution=0.25, delay_s=0.001),
+])
+def test_a_chain_in_ticks_gives_the_bits_of_one_block(settings):
+    """Blocks of up to 8 samples (the node's ticks) are conditioned on Python floats; any
+    cut of a signal gives the same bytes as the whole through numpy (lfilter, np.round),
+    the sign of a rounded zero included, and the same noise draws."""
+    rng = np.random.default_rng(5)
+    x = np.concatenate([rng.normal(size=300) * 10.0 ** rng.integers(-3, 3, size=300),
+                        np.linspace(-0.6, 0.6, 97), [0.0, -0.0, 0.25, -0.25, 0.125, -0.125]])
+    whole = MeasurementChain(settings, RATE, np.random.default_rng(9)).apply(x)
+    chain = MeasurementChain(settings, RATE, np.random.default_rng(9))
+    cuts = np.cumsum(rng.integers(1, 9, size=x.size))
+    pieces = [chain.apply(p) for p in np.split(x, cuts[cuts < x.size]) if p.size]
+    assert np.concatenate(pieces).tobytes() == whole.tobytes()
+    zeros = whole == 0.0
+    assert (zeros & np.signbit(whole)).any() and (zeros & ~np.signbit(whole)).any()

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-#: samples: up to this, the lag is computed without lfilter (MeasurementChain._lag)
+#: samples: up to this, a block is conditioned on Python floats (MeasurementChain._apply_short)
 _SHORT_BLOCK = 8
 
 
@@ -38,44 +38,71 @@ class MeasurementChain:
         self._a = math.exp(-dt / settings.lag_s) if settings.lag_s > 0 else 0.0
         self._lag_state: float | None = None
         self._delay = int(round(settings.delay_s * sample_rate_hz))
-        self._history = np.empty(0)          # the last ``delay`` conditioned values
+        self._history: list = []             # the last ``delay`` conditioned values
         self._rng = rng
-
-    def _lag(self, x: np.ndarray) -> np.ndarray:
-        """The first-order lag of the block: scipy's lfilter, or for a few finite samples
-        (the node's ticks) its recursion in Python, the same operations in the same order
-        (bit for bit the same values: test_sensors; lfilter's call costs ~15 us a tick)."""
-        a = self._a
-        if x.size > _SHORT_BLOCK or not np.isfinite(x).all():
-            y, _ = lfilter([1.0 - a], [1.0, -a], x, zi=[a * self._lag_state])
-            return y
-        b0, z = 1.0 - a, a * self._lag_state
-        out = []
-        for xi in x.tolist():
-            yi = b0 * xi + z
-            out.append(yi)
-            z = a * yi
-        return np.array(out)
 
     def apply(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         if not x.size:
             return x.copy()
+        if not (self._a or self.settings.noise or self.settings.resolution or self._delay):
+            return x.copy()  # (an ideal chain)
+        if x.size <= _SHORT_BLOCK and np.isfinite(x).all():
+            return np.array(self._apply_short(x.tolist()))
         s = self.settings
         y = x
         if self._a:
             if self._lag_state is None:
                 self._lag_state = float(x[0])
-            y = self._lag(x)
+            y, _ = lfilter([1.0 - self._a], [1.0, -self._a], x, zi=[self._a * self._lag_state])
             self._lag_state = float(y[-1])
         if s.noise:
             y = y + self._rng.normal(0.0, s.noise, size=y.shape)
         if s.resolution:
             y = np.round(y / s.resolution) * s.resolution
         if self._delay:
-            if not self._history.size:       # settled on the first value before the run
-                self._history = np.full(self._delay, y[0])
-            joined = np.concatenate([self._history, y])
-            self._history = joined[-self._delay:]
+            joined = np.concatenate([np.array(self._delay_history(float(y[0]))), y])
+            self._history = joined[-self._delay:].tolist()
             y = joined[:len(y)]
         return np.array(y, dtype=float, copy=True)
+
+    def _apply_short(self, values: list) -> list:
+        """:meth:`apply` of a few finite samples (the node's ticks: one) on Python floats:
+        the same operations in the same order, so the same bits (test_sensors), where the
+        numpy calls on a one-sample block cost about 10 us a chain and tick."""
+        s, a = self.settings, self._a
+        if a:
+            if self._lag_state is None:
+                self._lag_state = values[0]
+            b0, z = 1.0 - a, a * self._lag_state
+            lagged = []
+            for xi in values:  # (lfilter's direct form: y = b0 x + z, z = a y)
+                yi = b0 * xi + z
+                lagged.append(yi)
+                z = a * yi
+            values = lagged
+            self._lag_state = values[-1]
+        if s.noise:  # (the generator's draws as for the whole block)
+            noise = self._rng.normal(0.0, s.noise, size=len(values)).tolist()
+            values = [v + n for v, n in zip(values, noise)]
+        if s.resolution:
+            values = [_round_to(v, s.resolution) for v in values]
+        if self._delay:
+            joined = self._delay_history(values[0]) + values
+            self._history = joined[-self._delay:]
+            values = joined[:len(values)]
+        return values
+
+    def _delay_history(self, first: float) -> list:
+        """The last ``delay`` conditioned values (settled on the first value before the run)."""
+        if not self._history:
+            self._history = [first] * self._delay
+        return self._history
+
+
+def _round_to(v: float, step: float) -> float:
+    """np.round(v / step) * step of one finite float: round half to even as np.rint, and
+    a zero keeps the sign of v / step, as rint's does."""
+    q = v / step
+    n = round(q)
+    return n * step if n else math.copysign(0.0, q) * step
