@@ -75,6 +75,17 @@ def _live_row(S, f, r, lr, lc, nr, m_all):
 
 
 @compiled
+def _padded(rows, K, width):
+    """An array (rows, width) whose columns from K on are zeros (the product's padding: the
+    fills write every row of the first K columns; zeroing those too cost a memset)."""
+    out = np.empty((rows, width))
+    for r in range(rows):
+        for k in range(K, width):
+            out[r, k] = 0.0
+    return out
+
+
+@compiled
 def eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block, shared):
     """modal.Program.__call__'s product: the stacked coefficients S (5 + m + nc, F) of the
     live modes (the first ``lr`` real and ``lc`` complex ones of lam, stored real first)
@@ -99,7 +110,7 @@ def eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block, shared):
     # sample's value must not depend on where its chunk ends
     width = -(-K // 16) * 16
     if shared.shape[1] == 0:
-        B = np.zeros((rows, width))
+        B = _padded(rows, K, width)
         _fill_powers(B, tau)
         _fill_exponentials(B, 5, lam, nr, lr, lc, tau, n, offsets, block)
         Sub = np.empty((F, rows))
@@ -109,9 +120,9 @@ def eval_grid(S, lam, nr, lr, lc, tau, n, offsets, block, shared):
             for r in range(E):
                 Sub[f, 5 + r] = _live_row(S, f, r, lr, lc, nr, m_all)
         return (Sub @ B)[:, :K]
-    powers = np.zeros((5, width))
+    powers = _padded(5, K, width)
     _fill_powers(powers, tau)
-    expo = np.zeros((E, width))
+    expo = _padded(E, K, width)
     _fill_exponentials(expo, 0, lam, nr, lr, lc, tau, n, offsets, block)
     U = 0
     for f in range(F):
