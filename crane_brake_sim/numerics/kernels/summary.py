@@ -106,31 +106,23 @@ def staircase_steps(values, column, sign, times, mask, t_located, v_located, las
     up = np.flatnonzero(loc_v > last)
     order = up[np.argsort(t_located[up], kind="mergesort")]  # (stable; a few)
     steps_t, steps_v = [], []
-    record, j, previous = last, 0, -np.inf
-    for k in range(times.size):
-        if not mask[k]:
-            continue
-        t = times[k]
-        if t < previous:  # pragma: no cover - the samples of a block are in time order
-            raise ValueError("staircase_steps: the samples are not in time order")
-        previous = t
-        while j < order.size and t_located[order[j]] < t:
-            i = order[j]
-            if loc_v[i] > record:
-                record = loc_v[i]
-                steps_t.append(t_located[i])
-                steps_v.append(record)
+    record, j, k, previous = last, 0, 0, -np.inf
+    while True:  # the samples and the located extrema merged in time order
+        while k < times.size and not mask[k]:
+            k += 1
+        if j < order.size and (k == times.size or t_located[order[j]] < times[k]):
+            t, v = t_located[order[j]], loc_v[order[j]]
             j += 1
-        v = s * values[k, column]
+        elif k < times.size:
+            t, v = times[k], s * values[k, column]
+            if t < previous:  # pragma: no cover - a block's samples are in time order
+                raise ValueError("staircase_steps: the samples are not in time order")
+            previous = t
+            k += 1
+        else:
+            break
         if v > record:
             record = v
             steps_t.append(t)
             steps_v.append(record)
-    while j < order.size:
-        i = order[j]
-        if loc_v[i] > record:
-            record = loc_v[i]
-            steps_t.append(t_located[i])
-            steps_v.append(record)
-        j += 1
     return np.array(steps_t, dtype=np.float64), np.array(steps_v, dtype=np.float64)
