@@ -125,13 +125,12 @@ class SummaryAccumulator:
                 hi, lo, t_hi, t_lo = hi[0], lo[0], t_hi[0], t_lo[0]
             self.peaks[name], self.mins[name] = hi, lo
             self.peak_times[name], self.min_times[name] = t_hi, t_lo
-        self._record_motion(tel, after, exact)
+        self._record_motion(tel, times, after, exact)
         # the load drives the mechanism backwards before any brake grips (paper Fig. 12)
-        sl = slice(int(np.argmax(after)), None) if after[int(np.argmax(after)):].all() else after
-        times = tel.time_s[sl]
-        before_grip = times < (self.first_grip_s if self.first_grip_s is not None else np.inf)
+        before_grip = after & (times < (self.first_grip_s if self.first_grip_s is not None
+                                        else np.inf))
         if self.n0_sign and before_grip.any():
-            against = tel.motor_speed_rpm[sl][before_grip] * self.n0_sign < -_REVERSAL_RPM
+            against = tel.motor_speed_rpm[before_grip] * self.n0_sign < -_REVERSAL_RPM
             self.reversed |= bool(against.any())
 
     def _exact_extrema(self, tel: Telemetry, after: np.ndarray) -> dict:
@@ -155,13 +154,14 @@ class SummaryAccumulator:
         out["motion"] = [(t[col == c], val[col == c]) for c in layout["motion"]]
         return out
 
-    def _record_motion(self, tel: Telemetry, after: np.ndarray, exact: dict) -> None:
+    def _record_motion(self, tel: Telemetry, times: np.ndarray, after: np.ndarray,
+                       exact: dict) -> None:
         """Add this block's drum and payload speeds against n0 (the samples where ``after``,
-        and the extrema located between them) to the backward-speed staircases."""
+        at ``times``, and the extrema located between them) to the backward-speed
+        staircases."""
         if not self.n0_sign:
             return
         drum = tel.body_names.index("J5")
-        times = np.ascontiguousarray(tel.time_s)
         located = exact.get("motion") or ((_EMPTY, _EMPTY), (_EMPTY, _EMPTY))
         series = ((np.ascontiguousarray(tel.body_speed_rad_s), drum),
                   (np.ascontiguousarray(tel.hook_velocity_m_s[:, None]), 0))

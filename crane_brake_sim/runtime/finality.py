@@ -44,7 +44,8 @@ class FinalityTracker:
         self.driven = False                     # settled by the drive holding (takeover)
 
     def restart(self) -> None:
-        """An action acted: the run has to settle again."""
+        """Not settled (an action acted, a sample is not settled): the run has to settle
+        again."""
         self.since_s = self.final_s = None
         self.peak_ratio = 0.0
 
@@ -60,8 +61,7 @@ class FinalityTracker:
         if not drive_holding and not self.driven and not held.any():
             # nothing held: no sample is settled (the common case before the stop and while
             # braking, every tick: the same result as the loop below, without it)
-            self.since_s = self.final_s = None
-            self.peak_ratio = 0.0
+            self.restart()
             self._last_capacity = np.array(tel.brake_capacity_Nm[-1:], dtype=float)
             return False
         state = np.asarray(tel.brake_state)
@@ -78,15 +78,13 @@ class FinalityTracker:
             settled = np.abs(np.asarray(tel.motor_speed_rpm)) <= HOLD_SPEED_TOLERANCE_RPM
         if drive_holding != self.driven:  # (held and driven settle separately)
             self.driven = drive_holding
-            self.since_s = self.final_s = None
-            self.peak_ratio = 0.0
+            self.restart()
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(stuck & (cap > 0), torque / np.where(cap > 0, cap, 1.0), 0.0)
         times = np.asarray(tel.time_s, dtype=float)
         for k in range(n):
             if not settled[k]:
-                self.since_s = self.final_s = None
-                self.peak_ratio = 0.0
+                self.restart()
                 continue
             if self.since_s is None:
                 self.since_s = float(times[k])
