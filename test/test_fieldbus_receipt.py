@@ -97,6 +97,7 @@ def test_the_receipt_instant_comes_from_the_servers_process():
     try:
         port = int(proc.status()["fieldbus.modbus_endpoint"].rsplit(":", 1)[1])
         before, after = _speed_write(port)
+        b.gw.drain_writes()             # (what the node's next tick does: the ring's writes)
         speed = _speed_commands(b)
         # stamped in the child (one steady clock for the machine's processes), before the
         # node's gateway had it

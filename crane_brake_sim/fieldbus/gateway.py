@@ -84,6 +84,26 @@ class GatewayError(ValueError):
         self.code = code
 
 
+def check_output(sig: dict[str, Signal], name: str, value: float) -> Signal:
+    """The output ``name`` of the map ``sig``, if ``value`` may be written to it; else
+    GatewayError (2: not an output; 3: out of range). The node's gateway and the servers'
+    process check with this one function."""
+    signal = sig.get(name)
+    if signal is None or signal.direction != "out":
+        raise GatewayError(f"{name!r} is not an output of the I/O map", 2)
+    if isinstance(value, float) and not math.isfinite(value):
+        raise GatewayError(f"{name} = {value!r}: not a number", 3)
+    if not signal.in_range(value):
+        raise GatewayError(f"{name} = {value!r}: outside {signal.low:g} .. {signal.high:g} "
+                           f"{signal.unit}".rstrip(), 3)
+    return signal
+
+
+def written(sig: dict[str, Signal], values: dict[str, float]) -> dict[str, float]:
+    """The outputs as a write leaves them (a bool output as a bool)."""
+    return {k: (bool(v) if sig[k].type == "bool" else v) for k, v in values.items()}
+
+
 @dataclass(frozen=True)
 class InputImage:
     """What the controller reads, for one published sample: raw bus values by signal name."""
@@ -130,7 +150,7 @@ class FieldbusGateway:
     def __init__(self, signals: list[Signal], brake_names, settings: GatewaySettings, *,
                  submit: Callable[[Any], Any], now_ns: Callable[[], int],
                  request_reset: Callable[[str], tuple[bool, str]], log,
-                 motor_speed_rpm: float = 0.0):
+                 motor_speed_rpm: float = 0.0, wall_clock: bool = False):
         self.signals = signals
         self.sig = by_name(signals)
         self.brake_names = tuple(brake_names)
@@ -138,6 +158,7 @@ class FieldbusGateway:
         self.owned = owned_parts(settings.owns)
         self._submit = submit
         self._now_ns = now_ns
+        self._wall_clock = bool(wall_clock)   # now_ns is the node's wall clock
         self._request_reset = request_reset
         self.log = log
         self._lock = threading.RLock()
@@ -159,6 +180,9 @@ class FieldbusGateway:
         # the servers' process reads the image from here (shared_image.py): built and
         # written as each block is noted; None: the image is built when it is read
         self.shared_image = None
+        # the servers' process's writes wait here (write_ring.py); None: they come as calls
+        self.write_ring = None
+        self._sending = self._draining = False
         self.trips = 0
         self.last_trip = ""
         self.commands_sent = 0
@@ -170,15 +194,7 @@ class FieldbusGateway:
     # ------------------------------------------------------------------ writes
     def check_write(self, name: str, value: float) -> Signal:
         """The signal, if ``value`` may be written to it; else GatewayError (2 or 3)."""
-        sig = self.sig.get(name)
-        if sig is None or sig.direction != "out":
-            raise GatewayError(f"{name!r} is not an output of the I/O map", 2)
-        if isinstance(value, float) and not math.isfinite(value):
-            raise GatewayError(f"{name} = {value!r}: not a number", 3)
-        if not sig.in_range(value):
-            raise GatewayError(f"{name} = {value!r}: outside {sig.low:g} .. {sig.high:g} "
-                               f"{sig.unit}".rstrip(), 3)
-        return sig
+        return check_output(self.sig, name, value)
 
     def write(self, iface: str, conn: Any, values: dict[str, float],
               received_ns: int = 0) -> None:
@@ -199,10 +215,34 @@ class FieldbusGateway:
             finally:
                 self._received_ns = 0
 
+    def drain_writes(self) -> None:
+        """Apply the writes waiting in :attr:`write_ring` (the servers' process put them
+        there, checked), in their order (:mod:`.write_ring`). Any thread; a call while the
+        gateway sends a command (the queue's hook: :meth:`_send`) does nothing."""
+        ring = self.write_ring
+        if ring is None:
+            return
+        # (in this order: a drain in another thread has taken the ring before it is empty)
+        if not ring.pending() and not self._draining:
+            ring.mark_taken()
+            return
+        with self._lock:
+            if self._draining or self._sending:
+                return
+            self._draining = True
+            try:
+                for iface, conn, values, received_ns in ring.take():
+                    try:
+                        self.write(iface, conn, values, received_ns)
+                    except GatewayError as exc:   # (checked there: the maps would differ)
+                        self.log.error(f"fieldbus: a write of the servers' process refused "
+                                       f"in the node: {exc}")
+            finally:
+                self._draining = False
+
     def _apply_write(self, iface: str, conn: Any, values: dict[str, float]) -> None:
         old = dict(self.outputs)
-        self.outputs.update({k: (bool(v) if self.sig[k].type == "bool" else v)
-                             for k, v in values.items()})
+        self.outputs.update(written(self.sig, values))
         if "heartbeat" in values:
             self._on_heartbeat(iface, conn, old["heartbeat"], values["heartbeat"])
         if not self.armed:
@@ -223,6 +263,10 @@ class FieldbusGateway:
         self.controller = (iface, conn)
         if new != old:
             self._heartbeat_ns = self._now_ns()
+            if self._wall_clock and self._received_ns:
+                # (wall: the node clock when the server received it, as the queue stamps a
+                # command: the write may have waited in the ring for a tick)
+                self._heartbeat_ns -= max(time.monotonic_ns() - self._received_ns, 0)
 
     def _sync(self, iface: str, changed: set[str] | None) -> None:
         """Owned outputs that differ from what the model has -> commands (``changed`` None:
@@ -264,7 +308,12 @@ class FieldbusGateway:
         received = self._received_ns          # (0 but in a write: e.g. the watchdog's stop)
         cmd.received_mono_ns = received
         self.sent.append((time.monotonic_ns(), cmd, getattr(cmd, "source", ""), received))
-        self._submit(cmd)
+        # (the queue's hook drains the ring before a command: not in the middle of this one)
+        sending, self._sending = self._sending, True
+        try:
+            self._submit(cmd)
+        finally:
+            self._sending = sending
 
     def apply_latencies_ms(self, source: str | None = None,
                            since: str = "gateway") -> list[float]:
@@ -333,6 +382,7 @@ class FieldbusGateway:
     def on_samples(self, run, tel, k0: int, k1: int, measured) -> None:
         """Simulation thread: samples k0..k1-1 of ``tel`` were published (``measured``: their
         sensor readings); noted for the next read of :attr:`inputs`; the watchdog looks."""
+        self.drain_writes()      # (first: the image shows the latest heartbeat)
         if k1 <= k0:
             return
         if run.index != self._contacts_run:

@@ -127,8 +127,11 @@ def start_gateways(node, config) -> GatewayHandle | None:
     gateway = FieldbusGateway(signals, brakes, settings, submit=node.queue.put,
                               now_ns=node.clock.now_ns,
                               request_reset=lambda src: request_reset(node, src), log=log,
-                              motor_speed_rpm=config.motor_speed_rpm)
+                              motor_speed_rpm=config.motor_speed_rpm,
+                              wall_clock=node.clock.mode == "wall")
     node.loop.publisher.observers.append(gateway)
+    # (the servers' process's writes wait in shared memory: they go in before any command)
+    node.queue.before_put.append(gateway.drain_writes)
     modbus_kw = opcua_kw = None
     if modbus:
         modbus_kw = dict(host=_param(node, "modbus.bind"), port=int(_param(node, "modbus.port")),
@@ -162,5 +165,6 @@ def start_gateways(node, config) -> GatewayHandle | None:
         for server in servers:
             server.close()
         node.loop.publisher.observers.remove(gateway)
+        node.queue.before_put.remove(gateway.drain_writes)
         raise
     return GatewayHandle(gateway, servers)

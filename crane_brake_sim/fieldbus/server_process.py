@@ -5,16 +5,22 @@ takes the GIL from the simulation thread: with a Modbus and an OPC UA client on 
 that is 100-170 ms of CPU a second (bench/fieldbus_latency.py), the node's missed ticks and
 latency. In a child process they have their own interpreter; the node keeps the gateway core
 (:class:`~crane_brake_sim.fieldbus.gateway.FieldbusGateway`: outputs, ownership, watchdog,
-commands, the input image) and answers the child over a pipe, in a thread of its own. The
-input image goes the other way through shared memory (:mod:`.shared_image`: written as each
-block is noted; a read in the child never waits on the node):
+commands, the input image). Between the two:
 
-* ``inputs``: the latest input image (only if the shared memory has none);
-* ``write`` (on a pipe of each server's own): a controller's write, checked and applied by the gateway in the node *before*
-  the child answers the client, so a command is in the node's queue when the client's write
-  returns (lockstep stays deterministic; the queue stamps its receipt instant in the node);
-* ``opened`` / ``closed`` (a connection; the controller's closing trips the watchdog),
-  ``refused``, ``controller``, ``log`` and the servers' status when it changes (looked at every
+* the input image, node to child, in shared memory (:mod:`.shared_image`: written as each
+  block is noted; a read in the child never waits on the node);
+* a controller's write, child to node, in shared memory too (:mod:`.write_ring`): the child
+  checks it against the I/O map (exception 02 / 03 as the node would give them), keeps the
+  outputs as written, puts it in the ring and answers the client without waiting for the
+  node. The node applies the ring's writes in their order at its next tick, before any
+  command enters its queue (a lockstep step after the write included: lockstep stays
+  deterministic) and before a message of the child. A node that has not looked for
+  :data:`~.write_ring.STALE_NS` (between lockstep steps, paused) is sent ``drain``, which
+  its pipe thread does at once. A write that finds the ring full goes as ``write`` over a
+  pipe of its server's own, and waits for its answer;
+* over the main pipe, answered by a thread of the node: ``opened`` / ``closed`` (a
+  connection; the controller's closing trips the watchdog), ``refused``, ``controller``,
+  ``log``, ``drain`` and the servers' status when it changes (looked at every
   :data:`STATUS_PERIOD_S`).
 
 The servers (:mod:`.modbus_server`, :mod:`.opcua_server`) are the same classes as in-process:
@@ -31,9 +37,12 @@ import threading
 import time
 from typing import Any
 
+from crane_brake_sim.fieldbus.gateway import GatewayError, check_output, written
 from crane_brake_sim.fieldbus.shared_image import SharedImage, input_names
+from crane_brake_sim.fieldbus.write_ring import STALE_NS, WriteRing
 
 STATUS_PERIOD_S = 0.02       # the child looks at its servers' status this often; sends changes
+DOORBELL_CHECK_S = 0.005     # ... and at the writes waiting for a node that stopped looking
 START_TIMEOUT_S = 60.0
 #: the GIL switch interval in the child and, while it runs, in the node (Python's default is
 #: 5 ms: a thread woken by a request waits for the GIL until the thread holding it blocks or
@@ -71,10 +80,13 @@ class GatewayServerProcess:
         shared = SharedImage.allocate(ctx, input_names(self.gateway.signals))
         shared.write(self.gateway.inputs)
         self.gateway.shared_image = shared
+        ring = WriteRing.allocate(ctx)
+        self.gateway.write_ring = ring
         self._proc = ctx.Process(target=child_main, name="fieldbus-servers", daemon=True,
                                  args=(child_conn, child_ctl, self.brakes,
                                        dict(self.gateway.outputs), self.modbus, self.opcua,
-                                       shared.memory, {k: c for k, (_, c) in writes.items()}))
+                                       shared.memory, {k: c for k, (_, c) in writes.items()},
+                                       (ring.memory, ring.lock)))
         self._proc.start()
         child_conn.close()
         child_ctl.close()
@@ -113,10 +125,10 @@ class GatewayServerProcess:
             self.log.info(text)
 
     def _answer(self, msg, conn) -> None:
-        from crane_brake_sim.fieldbus.gateway import GatewayError
-
         gateway = self.gateway
         kind = msg[0]
+        if kind in ("write", "closed", "controller", "drain"):
+            gateway.drain_writes()     # (the writes before it, in the ring, come first)
         if kind == "inputs":
             conn.send(gateway.inputs)
         elif kind == "write":
@@ -189,6 +201,9 @@ class GatewayServerProcess:
                 c.close()
         self._conn = self._ctl = None
         self._writes = []
+        if self.gateway.write_ring is not None:
+            self.gateway.drain_writes()      # (what the child answered before it closed)
+            self.gateway.write_ring = None
 
 
 class _ChildLog:
@@ -221,7 +236,8 @@ class GatewayProxy:
     """What the servers see of the gateway, in the child: the I/O map, the outputs as the
     gateway has them, and the rest asked of the node over the pipe."""
 
-    def __init__(self, conn, brakes, outputs: dict, shared_memory=None, writes=None):
+    def __init__(self, conn, brakes, outputs: dict, shared_memory=None, writes=None,
+                 ring=None):
         from crane_brake_sim.fieldbus.io_map import by_name, io_map
 
         self._conn = conn
@@ -235,6 +251,10 @@ class GatewayProxy:
                         if shared_memory is not None else None)
         self.outputs = dict(outputs)
         self._refused = 0
+        # the writes go to the node through this (None: over the pipe, answered)
+        self.ring = WriteRing(*ring) if ring is not None else None
+        self.ring_lock = threading.Lock()     # (both servers' threads write)
+        self._rung = 0                         # the node's last take when we rang
 
     def _ask(self, msg, pipe: tuple | None = None):
         """Send ``msg`` and wait for the answer, on ``pipe`` ((connection, its lock); None:
@@ -260,13 +280,35 @@ class GatewayProxy:
         return self._ask(("controller",))
 
     def write(self, iface: str, conn: Any, values: dict, received_ns: int = 0) -> None:
-        from crane_brake_sim.fieldbus.gateway import GatewayError
-
+        """As :meth:`FieldbusGateway.write`: checked here, then into the ring (the node
+        applies it at its next look) or, if the ring is full, over the pipe."""
+        try:
+            for name, value in values.items():
+                check_output(self.sig, name, value)
+        except GatewayError:
+            self.refused_writes += 1
+            raise
         # (the steady clock is the machine's: the node maps it to its clock)
+        if self.ring is not None:
+            with self.ring_lock:
+                if self.ring.put(iface, conn, values, received_ns):
+                    self.outputs = {**self.outputs, **written(self.sig, values)}
+                    self.ring_if_stale()
+                    return
         answer = self._ask(("write", iface, conn, values, received_ns), self._writes.get(iface))
         if answer[0] == "refused":
             raise GatewayError(answer[1], answer[2])
         self.outputs = answer[1]
+
+    def ring_if_stale(self) -> None:
+        """Writes wait and the node has not looked for STALE_NS: ``drain`` (once until it
+        has looked again). At each write, and every :data:`DOORBELL_CHECK_S` (a write put
+        just after the node's last look, which then stopped looking: lockstep, paused)."""
+        ring = self.ring
+        last = ring.last_taken_ns()
+        if time.monotonic_ns() - last > STALE_NS and last != self._rung and ring.pending():
+            self._rung = last
+            self.send(("drain",))
 
     def connection_opened(self, iface: str) -> None:
         self.send(("opened", iface))
@@ -286,13 +328,13 @@ class GatewayProxy:
 
 
 def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | None,
-               shared_memory=None, writes=None) -> None:
+               shared_memory=None, writes=None, ring=None) -> None:
     """The child process: the servers on a :class:`GatewayProxy` until told to close."""
     # Ctrl-C in a terminal reaches the whole process group: the node closes this process
     # itself on its way down (or it sees the node's end on the pipe)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    proxy = GatewayProxy(conn, brakes, outputs, shared_memory, writes)
+    proxy = GatewayProxy(conn, brakes, outputs, shared_memory, writes, ring)
     log = _ChildLog(proxy.send)
     servers = []
     try:
@@ -318,12 +360,18 @@ def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | No
         return out
     last = status()
     proxy.send(("ready", last))
+    next_status = time.monotonic() + STATUS_PERIOD_S
     try:
-        while not ctl.poll(STATUS_PERIOD_S):
-            now = status()
-            if now != last:
-                proxy.send(("status", now))
-                last = now
+        while not ctl.poll(DOORBELL_CHECK_S):
+            if proxy.ring is not None:
+                with proxy.ring_lock:
+                    proxy.ring_if_stale()
+            if time.monotonic() >= next_status:
+                next_status += STATUS_PERIOD_S
+                now = status()
+                if now != last:
+                    proxy.send(("status", now))
+                    last = now
     except (EOFError, OSError):
         pass
     for server in servers:
