@@ -409,6 +409,7 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
         names = thread_names(node.proc.pid)
         server_pid = int(rt(peer).get("fieldbus.server_pid", 0) or 0)   # its own process
         t0, m0 = ticks(peer)
+        bells0 = rt(peer).get("fieldbus.ring_doorbells")
         s0 = cpu_s(server_pid) if server_pid else 0.0
         c0, w0, load0 = cpu_s(node.proc.pid), time.monotonic(), os.getloadavg()[0]
         th0 = thread_cpu_s(node.proc.pid, names)
@@ -427,6 +428,10 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
         # of the ticks due in the window, the share skipped (a tick that wakes after the next
         # was due counts those it skipped as missed; ticks counts the ones that ran)
         out["missed_pct"] = 100.0 * (m1 - m0) / max((t1 - t0) + (m1 - m0), 1)
+        if on and bells0 is not None:
+            # (the servers' process rang the node: it had not taken the writes for 2 ms)
+            out["ring_doorbells_per_s"] = (int(rt(peer)["fieldbus.ring_doorbells"])
+                                           - int(bells0)) / (w1 - w0)
         if on:
             out["input_age_ms_modbus"] = summary(mb.ages())
             try:

@@ -293,3 +293,34 @@ def test_the_contacts_follow_the_armature_as_a_sample_by_sample_switch_would():
             assert (contacts.lifted[0], contacts._target[0], contacts._switch_at[0]) == (
                 ref["lifted"], ref["target"], ref["at"]), (switch, lifted.tolist(), i, j)
             i = j
+
+
+@pytest.mark.parametrize("failed", [False, True])
+def test_the_contacts_of_one_sample_at_a_time_are_those_of_whole_blocks(failed):
+    """A node's tick gives the contacts one sample (a float path); a block goes through numpy.
+    Over a run through a stop (a failed lining: the armature drops at its t_bs), sample by
+    sample and in random blocks, the contacts agree at every block's end."""
+    import random
+
+    from crane_brake_sim.fieldbus.contacts import BrakeContacts
+    from crane_brake_sim.model.telemetry import Telemetry
+
+    run = _run(**({"brakes.brake6.failed": True} if failed else {}))
+    before = run.sim.advance_to(0.1)
+    run.sim.trigger_emergency_stop(0.1, source="test")
+    tel = Telemetry.concatenate([before, run.sim.advance_to(0.5)])
+    names = [b.name for b in run.config.brakes]
+    delays = [b.delay_s for b in run.config.brakes]
+    one, blocks = (BrakeContacts(names, delays, 0.02) for _ in range(2))
+    rng = random.Random(5)
+    k, n, changes = 0, len(tel), 0
+    while k < n:
+        j = min(n, k + rng.randint(1, 9))
+        for i in range(k, j):
+            one.update(tel, i, i + 1, 0.1, run.actions)
+        blocks.update(tel, k, j, 0.1, run.actions)
+        assert (one.lifted, one._target, one._switch_at) == (
+            blocks.lifted, blocks._target, blocks._switch_at), k
+        changes += one.lifted != [True] * len(names)
+        k = j
+    assert changes and one.lifted == [False] * len(names)

@@ -54,7 +54,7 @@ def _queue_bench():
     clock = LockstepClock(1_000_000)
     q = CommandQueue(clock)
     b.gw._submit = q.put
-    q.before_put.append(b.gw.drain_writes)
+    q.feeders.append(b.gw.drain_writes)
     return b, q
 
 

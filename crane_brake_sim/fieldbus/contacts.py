@@ -28,6 +28,8 @@ class BrakeContacts:
         self.lifted = [True] * n          # what the contact reports now (a run starts lifted)
         self._target = [True] * n         # the armature's state
         self._switch_at = [math.inf] * n  # when the contact follows the armature
+        self._index_of: tuple | None = None  # the telemetry's brake names, their columns
+        self._index: dict[str, int] = {}
 
     def _commanded_drop(self, b: int, t: float, stop_s: float | None, actions) -> bool:
         """Told to drop by ``t`` and its t_bs has passed (failed linings only)."""
@@ -48,7 +50,23 @@ class BrakeContacts:
         """Samples k0..k1-1 of a telemetry block (the next ones in time)."""
         if k1 <= k0:
             return
-        index = {n: j for j, n in enumerate(tel.brake_names)}
+        if tel.brake_names is not self._index_of:
+            self._index = {n: j for j, n in enumerate(tel.brake_names)}
+            self._index_of = tel.brake_names
+        index = self._index
+        if k1 - k0 == 1:     # (a node's tick at the publish rate: on floats, the same rule)
+            t = float(tel.time_s[k0])
+            capacity = tel.brake_capacity_Nm[k0].tolist()
+            state = tel.brake_state[k0].tolist()
+            for b, name in enumerate(self.names):
+                j = index.get(name)
+                if j is None:
+                    continue
+                dropped = capacity[j] > 0
+                if not dropped and state[j] == BRAKE_FAILED:
+                    dropped = self._commanded_drop(b, t, stop_s, actions)
+                self._follow_one(b, t, not dropped)
+            return
         times = tel.time_s[k0:k1]
         for b, name in enumerate(self.names):
             j = index.get(name)
@@ -61,6 +79,15 @@ class BrakeContacts:
                 for k in np.flatnonzero(failed & ~dropped):
                     dropped[k] = self._commanded_drop(b, float(times[k]), stop_s, actions)
             self._follow(b, times, ~dropped)
+
+    def _follow_one(self, b: int, t: float, lifted: bool) -> None:
+        """:meth:`_follow` for one sample."""
+        if lifted != self._target[b]:
+            self._target[b] = lifted
+            self._switch_at[b] = t + self._switch
+        if t + 1e-12 >= self._switch_at[b]:
+            self.lifted[b] = self._target[b]
+            self._switch_at[b] = math.inf
 
     def _follow(self, b: int, times, lifted) -> None:
         """The armature's states ``lifted`` at ``times`` (in order): where it changes the

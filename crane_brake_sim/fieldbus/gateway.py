@@ -517,6 +517,11 @@ class FieldbusGateway:
 def _latest_finite(blocks, channel: str) -> tuple[float, bool] | None:
     """(value, the latest sample's own) of a measured channel: the newest sample's reading
     if it is finite, else the newest finite one of the blocks (None: none is)."""
+    values = getattr(blocks[-1][4], channel)
+    if len(values):                # (the usual case first: the newest reading is finite)
+        value = float(values[-1])
+        if math.isfinite(value):
+            return value, True
     latest = True
     for block in reversed(blocks):
         values = np.asarray(getattr(block[4], channel), dtype=float)

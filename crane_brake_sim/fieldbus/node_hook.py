@@ -131,7 +131,7 @@ def start_gateways(node, config) -> GatewayHandle | None:
                               wall_clock=node.clock.mode == "wall")
     node.loop.publisher.observers.append(gateway)
     # (the servers' process's writes wait in shared memory: they go in before any command)
-    node.queue.before_put.append(gateway.drain_writes)
+    node.queue.feeders.append(gateway.drain_writes)
     modbus_kw = opcua_kw = None
     if modbus:
         modbus_kw = dict(host=_param(node, "modbus.bind"), port=int(_param(node, "modbus.port")),
@@ -165,6 +165,6 @@ def start_gateways(node, config) -> GatewayHandle | None:
         for server in servers:
             server.close()
         node.loop.publisher.observers.remove(gateway)
-        node.queue.before_put.remove(gateway.drain_writes)
+        node.queue.feeders.remove(gateway.drain_writes)
         raise
     return GatewayHandle(gateway, servers)

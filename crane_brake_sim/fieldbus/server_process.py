@@ -65,6 +65,7 @@ class GatewayServerProcess:
         self._writes: list = []
         self._thread: threading.Thread | None = None
         self._closing = False
+        self.doorbells = 0          # the child's drain messages (the node had not looked)
 
     def start(self) -> "GatewayServerProcess":
         self._switch_interval = sys.getswitchinterval()
@@ -129,6 +130,7 @@ class GatewayServerProcess:
         kind = msg[0]
         if kind in ("write", "closed", "controller", "drain"):
             gateway.drain_writes()     # (the writes before it, in the ring, come first)
+            self.doorbells += kind == "drain"
         if kind == "inputs":
             conn.send(gateway.inputs)
         elif kind == "write":
@@ -179,7 +181,7 @@ class GatewayServerProcess:
                     gateway._trip("the fieldbus server process ended")
 
     def status(self) -> dict[str, Any]:
-        return dict(self._status)
+        return {**self._status, "fieldbus.ring_doorbells": self.doorbells}
 
     def close(self) -> None:
         self._closing = True

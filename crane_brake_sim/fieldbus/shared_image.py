@@ -11,6 +11,7 @@ even and unchanged (else it copies again: the writer takes microseconds). The me
 """
 from __future__ import annotations
 
+import operator
 import struct
 
 from crane_brake_sim.fieldbus.gateway import InputImage
@@ -31,6 +32,7 @@ class SharedImage:
     def __init__(self, names, memory):
         self.names = tuple(names)
         self._body = struct.Struct(_HEAD + "q" * len(self.names))
+        self._values = operator.itemgetter(*self.names)     # (the raw values: ints)
         self.memory = memory
         self._buf = memoryview(memory).cast("B")
         self._seq = -1
@@ -50,7 +52,7 @@ class SharedImage:
         _SEQ.pack_into(buf, 0, seq + 1)                   # odd: being written
         self._body.pack_into(buf, _SEQ.size, image.run, image.sample,
                              image.published_mono_ns, image.model_time_s,
-                             *(int(raw[n]) for n in self.names))
+                             *self._values(raw))
         _SEQ.pack_into(buf, 0, seq + 2)
 
     def read(self) -> InputImage | None:

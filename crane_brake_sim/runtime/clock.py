@@ -93,6 +93,7 @@ class WallClock:
         self._t_next += self._period
         if shutdown.is_set():
             return None
+        queue.feed()      # (what waits to go in, e.g. a fieldbus write, is this tick's)
         with queue.cond:
             now = queue.taken_ns = self._read()
             cmds = queue.take_locked()

@@ -85,13 +85,17 @@ class CommandQueue:
         #: either (the model is never asked to act in its past; stamps keep arrival order)
         self.taken_ns = 0
         self._last_ns = 0
-        #: called (without the lock) before a command goes in: what came in earlier by
-        #: another way goes in first (the fieldbus gateway's writes from shared memory)
-        self.before_put: list = []
+        #: called (without the lock) before a command goes in and before the clock takes a
+        #: tick's commands: what came in earlier by another way goes in first (the fieldbus
+        #: gateway's writes from shared memory)
+        self.feeders: list = []
+
+    def feed(self) -> None:
+        for feeder in self.feeders:
+            feeder()
 
     def put(self, cmd: Command) -> Command:
-        for hook in self.before_put:
-            hook()
+        self.feed()
         with self.cond:
             now = self.clock.now_ns()
             cmd.mono_ns = time.monotonic_ns()
