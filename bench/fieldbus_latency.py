@@ -411,6 +411,10 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
         t0, m0 = ticks(peer)
         bells0 = rt(peer).get("fieldbus.ring_doorbells")
         s0 = cpu_s(server_pid) if server_pid else 0.0
+        # (the clients' processes: two controllers' CPU on the same machine)
+        client_pids = {} if not on else {
+            k: c.proc.pid for k, c in (("modbus", mb), ("opcua", ua_c)) if hasattr(c, "proc")}
+        k0 = {k: cpu_s(pid) for k, pid in client_pids.items()}
         c0, w0, load0 = cpu_s(node.proc.pid), time.monotonic(), os.getloadavg()[0]
         th0 = thread_cpu_s(node.proc.pid, names)
         time.sleep(window_s)
@@ -419,6 +423,8 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
         th1 = thread_cpu_s(node.proc.pid, names)
         if server_pid:   # the servers' process (fieldbus.server_process): CPU, not GIL
             out["server_process_cpu_ms_per_s"] = 1e3 * (cpu_s(server_pid) - s0) / (w1 - w0)
+        for k, pid in client_pids.items():
+            out[f"client_{k}_cpu_ms_per_s"] = 1e3 * (cpu_s(pid) - k0[k]) / (w1 - w0)
         out["ticks"], out["missed_ticks"] = t1 - t0, m1 - m0
         out["node_cpu_pct"] = 100.0 * (c1 - c0) / (w1 - w0)
         # CPU ms per second of each thread (the GIL's share they took: load-robust)
