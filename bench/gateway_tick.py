@@ -108,6 +108,13 @@ def main(argv=None) -> int:
         print(f"{name}: on_samples per 1-sample block, median of round medians "
               f"{medians[len(medians) // 2]:.1f} us CPU (rounds {medians[0]:.1f}-"
               f"{medians[-1]:.1f})")
+    if "other" in rows:   # (each round's two runs are minutes apart at most: the pair's ratio)
+        ratios = sorted(a["cpu_us_median"] / b["cpu_us_median"]
+                        for a, b in zip(rows["this"], rows["other"]))
+        result["this_over_other_median_ratio"] = ratios[len(ratios) // 2]
+        result["this_over_other_ratios"] = ratios
+        print(f"this / other, round by round: median {ratios[len(ratios) // 2]:.2f} "
+              f"(rounds {ratios[0]:.2f}-{ratios[-1]:.2f})")
     _results.write("gateway_tick", result, args.out)
     return 0
 
