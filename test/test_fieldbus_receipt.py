@@ -106,3 +106,30 @@ def test_the_receipt_instant_comes_from_the_servers_process():
         assert speed[0].received_mono_ns < t_gateway
     finally:
         proc.close()
+
+
+def _heartbeat_gateway(wall: bool):
+    from crane_brake_sim.fieldbus.gateway import FieldbusGateway, GatewaySettings
+    from crane_brake_sim.fieldbus.io_map import io_map
+
+    clock = [10**15]
+    sent = []
+    gw = FieldbusGateway(io_map(BRAKES), BRAKES, GatewaySettings(watchdog_ms={"modbus": 50.0}),
+                         submit=sent.append, now_ns=lambda: clock[0],
+                         request_reset=lambda src: (True, ""), log=LOG, wall_clock=wall)
+    return gw, clock, sent
+
+
+def test_wall_mode_dates_a_heartbeat_at_its_receipt_sim_and_lockstep_at_its_handling():
+    """A heartbeat may wait in the ring for a tick: in wall mode the watchdog counts from
+    where the server received it (30 ms before it was handled here), as the queue stamps a
+    command; on a simulated clock from the instant it is handled."""
+    for wall, trips in ((True, 1), (False, 0)):
+        gw, clock, sent = _heartbeat_gateway(wall)
+        gw.write("modbus", "c1", {"stop_channel": 1, "heartbeat": 1})     # the take-over
+        gw.write("modbus", "c1", {"heartbeat": 2}, received_ns=time.monotonic_ns() - 30 * P)
+        clock[0] += 25 * P                 # 25 ms later on the node clock: 55 ms or 25 ms
+        gw.check_watchdog()
+        assert gw.trips == trips, wall
+        assert [c.source for c in sent if isinstance(c, EmergencyStop)] == (
+            ["fieldbus_watchdog"] if trips else [])

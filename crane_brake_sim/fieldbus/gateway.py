@@ -13,7 +13,10 @@ newest sample, the brake contacts over every sample in between (they have a swit
 the last finite value of a sensor that has dropped out. So a read shows exactly what an image
 built at each sample would show for the latest one. With the servers in a process of their
 own (:mod:`.server_process`) a read cannot build it: the simulation thread builds it as it
-notes each block and writes it to :attr:`shared_image` (:mod:`.shared_image`, ~30 us).
+notes each block and writes it to :attr:`shared_image` (:mod:`.shared_image`), and the
+servers' writes arrive in :attr:`write_ring` (:mod:`.write_ring`), checked there, to be
+applied by :meth:`drain_writes` in whichever thread of the node looks first (the simulation
+thread at each tick; the command queue before any command goes in).
 
 A write carries ``received_ns``, the steady clock where the server's socket delivered it;
 its commands carry it to the node's queue (``received_mono_ns``), which stamps them, in
@@ -255,18 +258,23 @@ class FieldbusGateway:
         if not self.armed:
             self.armed = True
             self.controller = (iface, conn)
-            self._heartbeat_ns = self._now_ns()
+            self._heartbeat_ns = self._write_instant_ns()
             self.log.info(f"fieldbus: {iface} controller took the outputs over (owns "
                           f"{self.settings.owns}; watchdog {self._watchdog_ms():g} ms)")
             self._sync(iface, changed=None)
             return
         self.controller = (iface, conn)
         if new != old:
-            self._heartbeat_ns = self._now_ns()
-            if self._wall_clock and self._received_ns:
-                # (wall: the node clock when the server received it, as the queue stamps a
-                # command: the write may have waited in the ring for a tick)
-                self._heartbeat_ns -= max(time.monotonic_ns() - self._received_ns, 0)
+            self._heartbeat_ns = self._write_instant_ns()
+
+    def _write_instant_ns(self) -> int:
+        """The node clock when the write being handled was received: in wall mode the
+        server's receipt on the node clock (as the queue stamps a command: the write may
+        have waited in the ring for a tick), else now (sim, lockstep)."""
+        now = self._now_ns()
+        if self._wall_clock and self._received_ns:
+            now -= max(time.monotonic_ns() - self._received_ns, 0)
+        return now
 
     def _sync(self, iface: str, changed: set[str] | None) -> None:
         """Owned outputs that differ from what the model has -> commands (``changed`` None:

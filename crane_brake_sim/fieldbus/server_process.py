@@ -235,8 +235,9 @@ class _ChildLog:
 
 
 class GatewayProxy:
-    """What the servers see of the gateway, in the child: the I/O map, the outputs as the
-    gateway has them, and the rest asked of the node over the pipe."""
+    """What the servers see of the gateway, in the child: the I/O map, the outputs as written,
+    the input image (shared memory), the writes into the ring (else over a pipe) and the rest
+    asked of the node over the pipe."""
 
     def __init__(self, conn, brakes, outputs: dict, shared_memory=None, writes=None,
                  ring=None):
