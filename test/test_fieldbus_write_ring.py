@@ -157,3 +157,20 @@ def test_more_writes_than_the_ring_holds_all_arrive_in_order(n):
         proc.close()
     assert seen == list(range(1, n + 1))
     assert b.gw.outputs["heartbeat"] == n
+
+
+def test_a_servers_process_that_dies_is_a_watchdog_stop_and_leaves_no_ring():
+    b = Bench(owns="stop")
+    proc, c = _process(b)
+    try:
+        assert not c.write_coils(0, [True], device_id=1).isError()
+        assert not c.write_registers(0, [1], device_id=1).isError()     # the take-over
+        assert _wait(lambda: b.gw.armed)
+        proc._proc.kill()                  # (as if it crashed, maybe in the middle of a put)
+        assert _wait(lambda: b.gw.write_ring is None and b.gw.trips == 1)
+        assert [s.source for s in b.sent] == ["fieldbus_watchdog"]
+        assert proc.status()["fieldbus.server_process"] == "ended"
+        b.gw.drain_writes()                # (nothing to take, nothing to wait for)
+    finally:
+        c.close()
+        proc.close()

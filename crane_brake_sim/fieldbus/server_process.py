@@ -176,6 +176,8 @@ class GatewayServerProcess:
         if main and not self._closing:
             self._status = {**self._status, "fieldbus.server_process": "ended"}
             self.log.error("fieldbus: the server process ended")
+            gateway.drain_writes()         # (what it answered before it ended; then no ring:
+            gateway.write_ring = None      # its lock may have gone with it)
             with gateway._lock:
                 if gateway.armed:
                     gateway._trip("the fieldbus server process ended")

@@ -28,7 +28,11 @@ import time
 _HEAD = struct.Struct("<qqq")     # head (bytes written), tail (bytes taken), last take (ns)
 _LEN = struct.Struct("<I")
 CAPACITY = 1 << 16                # ~400 writes of a PLC cycle's size
-LOCK_TIMEOUT_S = 0.05             # (a process that died holding the lock must not stall us)
+#: waits for the lock at most (the other side holds it for microseconds; a process that was
+#: preempted or died holding it must not stall the simulation thread: its writes wait for the
+#: next look, or go over the pipe)
+PUT_TIMEOUT_S = 0.05
+TAKE_TIMEOUT_S = 0.005
 #: the node has not taken the ring for this long: a write rings the doorbell (at 1 kHz the
 #: simulation thread takes it every 1 ms)
 STALE_NS = 2_000_000
@@ -56,7 +60,7 @@ class WriteRing:
         then sends the write over the pipe)."""
         record = pickle.dumps((iface, conn, values, int(received_ns)), protocol=5)
         n = _LEN.size + len(record)
-        if not self.lock.acquire(timeout=LOCK_TIMEOUT_S):
+        if not self.lock.acquire(timeout=PUT_TIMEOUT_S):
             return False
         try:
             head, tail, _ = _HEAD.unpack_from(self._buf, 0)
@@ -84,7 +88,7 @@ class WriteRing:
 
     def take(self) -> list[tuple]:
         """The writes in their order: (interface, connection, values, receipt instant)."""
-        if not self.lock.acquire(timeout=LOCK_TIMEOUT_S):
+        if not self.lock.acquire(timeout=TAKE_TIMEOUT_S):
             return []
         try:
             head, tail, _ = _HEAD.unpack_from(self._buf, 0)
