@@ -237,9 +237,10 @@ class FieldbusGateway:
                 for iface, conn, values, received_ns in ring.take():
                     try:
                         self.write(iface, conn, values, received_ns)
-                    except GatewayError as exc:   # (checked there: the maps would differ)
-                        self.log.error(f"fieldbus: a write of the servers' process refused "
-                                       f"in the node: {exc}")
+                    except Exception as exc:  # noqa: BLE001 - (checked there already; the
+                        # command that had the queue drain the ring must still go in)
+                        self.log.error(f"fieldbus: a write of the servers' process failed "
+                                       f"in the node: {exc!r}")
             finally:
                 self._draining = False
 
