@@ -27,7 +27,7 @@ import time
 
 _HEAD = struct.Struct("<qqq")     # head (bytes written), tail (bytes taken), last take (ns)
 _LEN = struct.Struct("<I")
-CAPACITY = 1 << 16                # ~400 writes of a PLC cycle's size
+CAPACITY = 1 << 16                # 500-900 writes (a record: 70-130 bytes)
 #: waits for the lock at most (the other side holds it for microseconds; a process that was
 #: preempted or died holding it must not stall the simulation thread: its writes wait for the
 #: next look, or go over the pipe)
