@@ -19,6 +19,7 @@ The GIL is the one resource the threads share; the node lowers Python's switch i
 from __future__ import annotations
 
 import gc
+import os
 import signal
 import sys
 import threading
@@ -596,7 +597,7 @@ def install_signal_handlers() -> None:
     signal.signal(signal.SIGTERM, signal.default_int_handler)
 
 
-def spin(executor) -> None:
+def spin(executor, parent: int = 0) -> None:
     """``executor.spin()``, but waking at least every SPIN_WAKE_S to look at the context.
 
     The node has no timers, so its executor waits for a service call, a message or a guard
@@ -605,9 +606,31 @@ def spin(executor) -> None:
     the shutdown was not seen when the executor woke, it waited again with nothing left to
     wake it (seen on a loaded machine: SIGINT-ed nodes, their context shut down, that did
     not end within 30-60 s). Waking now and then, it raises the pending KeyboardInterrupt or
-    sees the context gone (ExternalShutdownException) within SPIN_WAKE_S whatever the order."""
+    sees the context gone (ExternalShutdownException) within SPIN_WAKE_S whatever the order.
+    ``parent``: a process id (:func:`watched_parent`); when it has ended, so does this."""
     while executor.context.ok():
         executor.spin_once(timeout_sec=SPIN_WAKE_S)
+        if parent and os.getppid() != parent:
+            print("brake_sim_node: the process that started it has ended "
+                  f"({EXIT_WITH_PARENT}): shutting down", file=sys.stderr)
+            return
+
+
+#: set by the test harness (``testing/harness.py``) to its process id: a test or benchmark
+#: killed before its cleanup then leaves no node behind, on a ROS domain that the next run may
+#: reserve (its messages and services would answer that run's peers)
+EXIT_WITH_PARENT = "CRANE_BRAKE_SIM_EXIT_WITH_PARENT"
+
+
+def watched_parent() -> int:
+    """The parent process to end with (its id; 0: none): only the one that started this node
+    itself and named itself in :data:`EXIT_WITH_PARENT` (a node started further down, by a
+    script that inherited the variable, is not watched)."""
+    try:
+        pid = int(os.environ.get(EXIT_WITH_PARENT, "0"))
+    except ValueError:
+        return 0
+    return pid if pid > 1 and pid == os.getppid() else 0
 
 
 def main(args=None) -> int:
@@ -619,6 +642,7 @@ def main(args=None) -> int:
 
         print(usage_text(NODE_PARAMETERS))
         return 0
+    parent = watched_parent()         # (first: its end during the start-up counts too)
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     install_signal_handlers()
     rclpy.init(args=args)
@@ -628,7 +652,7 @@ def main(args=None) -> int:
     try:
         node = BrakeSimNode()
         executor.add_node(node)
-        spin(executor)
+        spin(executor, parent)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigError, rclpy.exceptions.InvalidParameterValueException,

@@ -101,6 +101,8 @@ def ros_env(domain_id: int) -> dict[str, str]:
     env["PYTHONPATH"] = os.pathsep.join(
         [str(PACKAGE_PARENT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
     env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
+    # a node started with this ends when this process does, cleanup or not (ros/node.py)
+    env["CRANE_BRAKE_SIM_EXIT_WITH_PARENT"] = str(os.getpid())
     return env
 
 
