@@ -15,8 +15,9 @@ built at each sample would show for the latest one. With the servers in a proces
 own (:mod:`.server_process`) a read cannot build it: the simulation thread builds it as it
 notes each block and writes it to :attr:`shared_image` (:mod:`.shared_image`), and the
 servers' writes arrive in :attr:`write_ring` (:mod:`.write_ring`), checked there, to be
-applied by :meth:`drain_writes` in whichever thread of the node looks first (the simulation
-thread at each tick; the command queue before any command goes in).
+applied by :meth:`drain_writes` in whichever thread of the node looks first: the command
+queue's feeder, called by the clock before it takes a tick's commands and before any command
+goes in.
 
 A write carries ``received_ns``, the steady clock where the server's socket delivered it;
 its commands carry it to the node's queue (``received_mono_ns``), which stamps them, in
@@ -391,7 +392,6 @@ class FieldbusGateway:
     def on_samples(self, run, tel, k0: int, k1: int, measured) -> None:
         """Simulation thread: samples k0..k1-1 of ``tel`` were published (``measured``: their
         sensor readings); noted for the next read of :attr:`inputs`; the watchdog looks."""
-        self.drain_writes()      # (first: the image shows the latest heartbeat)
         if k1 <= k0:
             return
         if run.index != self._contacts_run:

@@ -5,11 +5,11 @@ thread for every one (the heartbeats alone: 100 a second per controller), and th
 took the GIL from the simulation thread; the write's answer waited for it too. Now the
 servers' process checks a write against the I/O map itself (it refuses what the node would:
 exception 02 / 03), puts it in this ring and answers the client at once. The node takes the
-ring's writes, in their order, where the gateway needs them (:meth:`~crane_brake_sim.
-fieldbus.gateway.FieldbusGateway.drain_writes`): at each published block (the simulation
-thread, every tick), before any command enters the node's queue (so a write always comes
-before a command sent after it, e.g. a lockstep step: lockstep stays deterministic), before
-its status and before a message of the servers' process. If the node has not taken the ring
+ring's writes, in their order (:meth:`~crane_brake_sim.fieldbus.gateway.FieldbusGateway.
+drain_writes`, a feeder of the node's command queue): before the clock takes a tick's
+commands (the simulation thread, every tick), before any command enters the queue (so a
+write always comes before a command sent after it, e.g. a lockstep step: lockstep stays
+deterministic) and before a message of the servers' process. If the node has not taken the ring
 for :data:`STALE_NS` (a lockstep node between steps, a paused one), the servers' process
 rings its doorbell: a message that has the node's pipe thread take it at once.
 
@@ -26,6 +26,8 @@ import struct
 import time
 
 _HEAD = struct.Struct("<qqq")     # head (bytes written), tail (bytes taken), last take (ns)
+_COUNT = struct.Struct("<q")      # one of them, at its offset:
+_HEAD_AT, _LAST_TAKEN_AT = 0, 16
 _LEN = struct.Struct("<I")
 CAPACITY = 1 << 16                # 500-900 writes (a record: 70-130 bytes)
 #: waits for the lock at most (the other side holds it for microseconds; a process that was
@@ -67,14 +69,14 @@ class WriteRing:
             if head + n - tail > self._cap:
                 return False
             self._copy_in(head, _LEN.pack(len(record)) + record)
-            struct.pack_into("<q", self._buf, 0, head + n)
+            _COUNT.pack_into(self._buf, _HEAD_AT, head + n)
             return True
         finally:
             self.lock.release()
 
     def last_taken_ns(self) -> int:
         """Steady clock when the node last looked at the ring."""
-        return _HEAD.unpack_from(self._buf, 0)[2]
+        return _COUNT.unpack_from(self._buf, _LAST_TAKEN_AT)[0]
 
     # ------------------------------------------------------------------ the node's side
     def pending(self) -> bool:
@@ -84,7 +86,7 @@ class WriteRing:
 
     def mark_taken(self) -> None:
         """The node looked (nothing to take): the servers' process then rings no doorbell."""
-        struct.pack_into("<q", self._buf, 16, time.monotonic_ns())
+        _COUNT.pack_into(self._buf, _LAST_TAKEN_AT, time.monotonic_ns())
 
     def take(self) -> list[tuple]:
         """The writes in their order: (interface, connection, values, receipt instant)."""

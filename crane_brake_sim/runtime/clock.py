@@ -176,6 +176,7 @@ class SimClock:
         return min(due_k, self._k + batch), 0.0
 
     def wait(self, queue: CommandQueue, shutdown: threading.Event) -> Tick | None:
+        queue.feed()      # (what waits to go in, e.g. a fieldbus write, before this tick)
         with queue.cond:
             while not shutdown.is_set():
                 if queue.pending_locked():
