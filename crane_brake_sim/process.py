@@ -20,6 +20,11 @@ import os
 import sys
 
 BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+#: set by the test harness (``testing/harness.py``) to its process id in the environment of a
+#: node it starts: a test or benchmark killed before its cleanup then leaves no node behind,
+#: on a ROS domain that the next run may reserve (its messages and services would answer that
+#: run's peers); ``brake_sim_node`` ends when that process has (ros/node.py, ``spin``)
+EXIT_WITH_PARENT = "CRANE_BRAKE_SIM_EXIT_WITH_PARENT"
 
 BLAS_LIMITED = False   # numpy loaded after the limit was set (in this process)
 HEAP_KEPT = False      # glibc keeps freed memory (heap.keep_freed_memory)
@@ -44,3 +49,14 @@ def prepare_process() -> None:
     from .heap import keep_freed_memory
 
     HEAP_KEPT = keep_freed_memory()
+
+
+def watched_parent() -> int:
+    """The parent process to end with (its id; 0: none): only the one that started this
+    process itself and named itself in :data:`EXIT_WITH_PARENT` (a process started further
+    down, by a script that inherited the variable, is not watched)."""
+    try:
+        pid = int(os.environ.get(EXIT_WITH_PARENT, "0"))
+    except ValueError:
+        return 0
+    return pid if pid > 1 and pid == os.getppid() else 0

@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from crane_brake_sim.ros.node import EXIT_WITH_PARENT, watched_parent
+from crane_brake_sim.process import EXIT_WITH_PARENT, watched_parent
 from crane_brake_sim.testing.harness import Peer, reserve_domain, ros_env, wait_for
 
 WAIT_S = 120.0

@@ -26,7 +26,7 @@ import threading
 from datetime import datetime
 from typing import Any
 
-from crane_brake_sim.process import prepare_process
+from crane_brake_sim.process import EXIT_WITH_PARENT, prepare_process, watched_parent
 
 # this module is the node's program (brake_sim_node, python -m): its process settings are made
 # before the imports below load numpy (crane_brake_sim/process.py)
@@ -615,22 +615,6 @@ def spin(executor, parent: int = 0) -> None:
                   f"({EXIT_WITH_PARENT}): shutting down", file=sys.stderr)
             return
 
-
-#: set by the test harness (``testing/harness.py``) to its process id: a test or benchmark
-#: killed before its cleanup then leaves no node behind, on a ROS domain that the next run may
-#: reserve (its messages and services would answer that run's peers)
-EXIT_WITH_PARENT = "CRANE_BRAKE_SIM_EXIT_WITH_PARENT"
-
-
-def watched_parent() -> int:
-    """The parent process to end with (its id; 0: none): only the one that started this node
-    itself and named itself in :data:`EXIT_WITH_PARENT` (a node started further down, by a
-    script that inherited the variable, is not watched)."""
-    try:
-        pid = int(os.environ.get(EXIT_WITH_PARENT, "0"))
-    except ValueError:
-        return 0
-    return pid if pid > 1 and pid == os.getppid() else 0
 
 
 def main(args=None) -> int:

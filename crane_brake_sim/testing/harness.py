@@ -35,6 +35,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
+from crane_brake_sim.process import EXIT_WITH_PARENT
 from crane_brake_sim.ros import messages as M
 from crane_brake_sim.testing.timeouts import wait_on_condition
 from crane_brake_sim.ros.topics import use_fast_ack_profile
@@ -102,7 +103,7 @@ def ros_env(domain_id: int) -> dict[str, str]:
         [str(PACKAGE_PARENT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
     env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
     # a node started with this ends when this process does, cleanup or not (ros/node.py)
-    env["CRANE_BRAKE_SIM_EXIT_WITH_PARENT"] = str(os.getpid())
+    env[EXIT_WITH_PARENT] = str(os.getpid())
     return env
 
 
