@@ -379,18 +379,22 @@ def end_to_end(out: dict, timing_log: Path, sent: dict[str, dict[int, int]]) -> 
 
 
 def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
-            server_process: bool = True, clients: str = "processes") -> dict:
+            server_process: bool = True, clients: str = "processes",
+            ros_reader: str = "telemetry", realtime_priority: int = 0) -> dict:
     domain = reserve_domain()
     endpoint = f"opc.tcp://127.0.0.1:{free_port()}/crane_brake_sim/"
     timing_log = workdir / "timing.npz"
-    params = {"record": False, "publish_rate_hz": RATE_HZ, "timing_log": str(timing_log)}
+    params = {"record": False, "publish_rate_hz": RATE_HZ, "timing_log": str(timing_log),
+              "realtime_priority": realtime_priority}
     if on:
         params.update({"modbus.enabled": True, "modbus.port": 0, "opcua.enabled": True,
                        "opcua.endpoint": endpoint, "modbus.watchdog_ms": 5000.0,
                        "opcua.watchdog_ms": 5000.0, "fieldbus.owns": "stop,brakes,drive",
                        "fieldbus.server_process": server_process})
     node = NodeProcess(workdir, domain.domain_id, params)
-    peer = Peer(domain.domain_id)
+    # the benchmark's ROS peer: every telemetry topic at 1 kHz (a ROS user watching beside the
+    # PLC) or the status only (a PLC alone; the node's publishes then reach no reader)
+    peer = Peer(domain.domain_id, telemetry=ros_reader == "telemetry")
     out: dict = {"gateway": on}
     sent = None
     try:
@@ -406,7 +410,11 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
             ua_c = client("opcua", endpoint)
             assert not ua_c.error, ua_c.error
         time.sleep(3.0)                                   # warm-up
-        names = thread_names(node.proc.pid)
+        names = {}
+        for _ in range(3):    # (a dump can miss the threads: the node was busy; look again)
+            names = thread_names(node.proc.pid)
+            if SIM_THREAD in names.values():
+                break
         server_pid = int(rt(peer).get("fieldbus.server_pid", 0) or 0)   # its own process
         t0, m0 = ticks(peer)
         bells0 = rt(peer).get("fieldbus.ring_doorbells")
@@ -416,10 +424,12 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
             k: c.proc.pid for k, c in (("modbus", mb), ("opcua", ua_c)) if hasattr(c, "proc")}
         k0 = {k: cpu_s(pid) for k, pid in client_pids.items()}
         c0, w0, load0 = cpu_s(node.proc.pid), time.monotonic(), os.getloadavg()[0]
+        b0 = time.process_time()   # this process: the ROS peer (and clients as threads)
         th0 = thread_cpu_s(node.proc.pid, names)
         time.sleep(window_s)
         t1, m1 = ticks(peer)
         c1, w1 = cpu_s(node.proc.pid), time.monotonic()
+        out["bench_process_cpu_ms_per_s"] = 1e3 * (time.process_time() - b0) / (w1 - w0)
         th1 = thread_cpu_s(node.proc.pid, names)
         if server_pid:   # the servers' process (fieldbus.server_process): CPU, not GIL
             out["server_process_cpu_ms_per_s"] = 1e3 * (cpu_s(server_pid) - s0) / (w1 - w0)
@@ -474,6 +484,11 @@ def main(argv=None) -> int:
     ap.add_argument("--clients", choices=("processes", "threads"), default="processes",
                     help="the Modbus and OPC UA clients each in a process of its own "
                          "(default) or as threads of the benchmark's process")
+    ap.add_argument("--ros-reader", choices=("telemetry", "status"), default="telemetry",
+                    help="what the benchmark's ROS peer reads: every telemetry topic and the "
+                         "status (default), or the status only")
+    ap.add_argument("--realtime-priority", type=int, default=0,
+                    help="the node's realtime_priority (0: the normal scheduler)")
     args = ap.parse_args(argv)
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -481,7 +496,9 @@ def main(argv=None) -> int:
             order = (False, True) if r % 2 == 0 else (True, False)
             for on in order:
                 res = one_run(on, args.window_s, args.commands, Path(tmp) / f"r{r}_{int(on)}",
-                              server_process=not args.in_process, clients=args.clients)
+                              server_process=not args.in_process, clients=args.clients,
+                              ros_reader=args.ros_reader,
+                              realtime_priority=args.realtime_priority)
                 res["round"] = r
                 runs.append(res)
                 print({k: v for k, v in res.items()}, flush=True)
@@ -490,6 +507,7 @@ def main(argv=None) -> int:
     result = {
         "rate_hz": RATE_HZ, "client_cycle_ms": 10.0, "window_s": args.window_s,
         "server_process": not args.in_process, "clients": args.clients,
+        "ros_reader": args.ros_reader, "realtime_priority": args.realtime_priority,
         "runs": runs,
         "missed_pct_off_mean": float(np.mean(off)),
         "missed_pct_on_mean": float(np.mean([x["missed_pct"] for x in on])),

@@ -1,12 +1,14 @@
 """The controllers' writes through shared memory (write_ring.py): taken in their order, across
 the ring's end, never past its capacity; through the servers' process they are refused
 there as the node refuses them, reach the gateway before any later command of the queue,
-and reach it without a tick when the node does not look (the doorbell). Nothing here
-depends on how long anything takes: what waits, waits on an event with a generous limit."""
+and reach it without a tick when the node does not look (the doorbell); on the wall clock
+a write beyond the heartbeat wakes the node at once. Nothing here depends on how long
+anything takes: what waits, waits on an event with a generous limit."""
 from __future__ import annotations
 
 import logging
 import multiprocessing
+import threading
 import time
 
 import pytest
@@ -15,7 +17,7 @@ from pymodbus.client import ModbusTcpClient
 from crane_brake_sim.fieldbus.server_process import GatewayServerProcess
 from crane_brake_sim.fieldbus.write_ring import WriteRing
 from crane_brake_sim.model.actions import SpeedCommand
-from crane_brake_sim.runtime.clock import LockstepClock
+from crane_brake_sim.runtime.clock import LockstepClock, WallClock
 from crane_brake_sim.runtime.commands import ApplyAction, CommandQueue, EmergencyStop, Step
 from test_fieldbus_gateway import BRAKES, Bench
 
@@ -174,3 +176,43 @@ def test_a_servers_process_that_dies_is_a_watchdog_stop_and_leaves_no_ring():
     finally:
         c.close()
         proc.close()
+
+
+def test_only_a_write_beyond_the_heartbeat_announces_itself():
+    ring = WriteRing.allocate(CTX, wake=True)
+    ring.put("modbus", 1, {"heartbeat": 1}, 1)
+    ring.announce({"heartbeat": 1})
+    assert not ring.wake.acquire(False)          # a heartbeat waits for the next tick
+    for values in ({"heartbeat": 2, "speed_setpoint": 300.0}, {"stop_channel": 0.0}):
+        ring.put("modbus", 1, values, 2)
+        ring.announce(values)
+        assert ring.wake.acquire(False) and not ring.wake.acquire(False)
+    assert WriteRing.allocate(CTX).wake is None  # (sim, lockstep: the ticks take the ring)
+
+
+def test_a_set_point_wakes_the_wall_clock_at_once_not_at_its_next_tick():
+    """Over Modbus, through the servers' process: the wall clock, whose next tick is a minute
+    away, returns with the set-point's command (a wake-up, not a tick)."""
+    b = Bench(owns="stop,brakes,drive")
+    b.gw.wall_clock = True                       # (the servers' process then gets a wake)
+    clock = WallClock(60_000_000_000)
+    q = CommandQueue(clock)
+    b.gw._submit = q.put
+    q.feeders.append(b.gw.drain_writes)
+    shutdown = threading.Event()
+    assert clock.wait(q, shutdown).advanced      # the run's first tick; the next in 60 s
+    proc, c = _process(b)
+    q.wake = b.gw.write_ring.wake
+    try:
+        assert not c.write_coils(0, [True, True, False, True, True], device_id=1).isError()
+        assert not c.write_registers(0, [1], device_id=1).isError()     # take-over
+        q.feed()
+        with q.cond:
+            q.take_locked()                      # (the take-over's commands)
+        assert not c.write_registers(1, [4000], device_id=1).isError()  # 400.0 rpm
+        tick = clock.wait(q, shutdown)
+    finally:
+        c.close()
+        proc.close()
+    assert not tick.advanced, "the clock waited for its tick"
+    assert [cmd.action for cmd in tick.commands] == [SpeedCommand(400.0)]

@@ -162,7 +162,7 @@ class FieldbusGateway:
         self.owned = owned_parts(settings.owns)
         self._submit = submit
         self._now_ns = now_ns
-        self._wall_clock = bool(wall_clock)   # now_ns is the node's wall clock
+        self.wall_clock = bool(wall_clock)   # now_ns is the node's wall clock
         self._request_reset = request_reset
         self.log = log
         self._lock = threading.RLock()
@@ -274,7 +274,7 @@ class FieldbusGateway:
         server's receipt on the node clock (as the queue stamps a command: the write may
         have waited in the ring for a tick), else now (sim, lockstep)."""
         now = self._now_ns()
-        if self._wall_clock and self._received_ns:
+        if self.wall_clock and self._received_ns:
             now -= max(time.monotonic_ns() - self._received_ns, 0)
         return now
 

@@ -40,6 +40,7 @@ from typing import Any
 from crane_brake_sim.fieldbus.gateway import GatewayError, check_output, written
 from crane_brake_sim.fieldbus.shared_image import SharedImage, input_names
 from crane_brake_sim.fieldbus.write_ring import STALE_NS, WriteRing
+from crane_brake_sim.runtime.realtime import use_priority
 
 STATUS_PERIOD_S = 0.02       # the child looks at its servers' status this often; sends changes
 DOORBELL_CHECK_S = 0.005     # ... and at the writes waiting for a node that stopped looking
@@ -54,8 +55,11 @@ SWITCH_INTERVAL_S = 0.0002
 class GatewayServerProcess:
     """Node side: starts the child, answers it, caches its status (see the module docstring)."""
 
-    def __init__(self, gateway, brakes, *, modbus: dict | None, opcua: dict | None, log):
+    def __init__(self, gateway, brakes, *, modbus: dict | None, opcua: dict | None, log,
+                 realtime_priority: int = 0):
         self.gateway = gateway
+        # (one below the simulation thread's: runtime/realtime.py)
+        self.realtime_priority = max(int(realtime_priority) - 1, 1) if realtime_priority else 0
         self.brakes = tuple(brakes)
         self.modbus, self.opcua = modbus, opcua
         self.log = log
@@ -81,13 +85,13 @@ class GatewayServerProcess:
         shared = SharedImage.allocate(ctx, input_names(self.gateway.signals))
         shared.write(self.gateway.inputs)
         self.gateway.shared_image = shared
-        ring = WriteRing.allocate(ctx)
+        ring = WriteRing.allocate(ctx, wake=self.gateway.wall_clock)
         self.gateway.write_ring = ring
         self._proc = ctx.Process(target=child_main, name="fieldbus-servers", daemon=True,
                                  args=(child_conn, child_ctl, self.brakes,
                                        dict(self.gateway.outputs), self.modbus, self.opcua,
                                        shared.memory, {k: c for k, (_, c) in writes.items()},
-                                       (ring.memory, ring.lock)))
+                                       ring.shared, self.realtime_priority))
         self._proc.start()
         child_conn.close()
         child_ctl.close()
@@ -297,6 +301,7 @@ class GatewayProxy:
         if self.ring is not None:
             with self.ring_lock:
                 if self.ring.put(iface, conn, values, received_ns):
+                    self.ring.announce(values)
                     self.outputs = {**self.outputs, **written(self.sig, values)}
                     self.ring_if_stale()
                     return
@@ -333,14 +338,19 @@ class GatewayProxy:
 
 
 def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | None,
-               shared_memory=None, writes=None, ring=None) -> None:
+               shared_memory=None, writes=None, ring=None, realtime_priority: int = 0) -> None:
     """The child process: the servers on a :class:`GatewayProxy` until told to close."""
     # Ctrl-C in a terminal reaches the whole process group: the node closes this process
     # itself on its way down (or it sees the node's end on the pipe)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     sys.setswitchinterval(SWITCH_INTERVAL_S)
+    # (before the servers start their threads: they inherit it)
+    realtime = use_priority(realtime_priority)
     proxy = GatewayProxy(conn, brakes, outputs, shared_memory, writes, ring)
     log = _ChildLog(proxy.send)
+    if realtime.startswith("refused"):
+        log.warning(f"fieldbus servers' process: realtime priority {realtime_priority} "
+                    f"{realtime}; it runs on the normal scheduler")
     servers = []
     try:
         if modbus is not None:
@@ -360,6 +370,8 @@ def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | No
 
     def status() -> dict:
         out = {"fieldbus.server_process": "running", "fieldbus.server_pid": os.getpid()}
+        if realtime_priority:
+            out["fieldbus.server_realtime"] = realtime
         for server in servers:
             out.update(server.status())
         return out

@@ -68,6 +68,7 @@ from crane_brake_sim.runtime.commands import (ApplyAction, CommandQueue, Emergen
 from crane_brake_sim.sensors.faults import sensor_fault_of_json
 from crane_brake_sim.runtime.finality import DEFAULT_SETTLE_S
 from crane_brake_sim.runtime.loop import SimulationLoop
+from crane_brake_sim.runtime.realtime import MAX_PRIORITY
 from crane_brake_sim.runtime.run import (RecordingSpec, RunRecording, file_prefix, prepare_run,
                                          realtime_status)
 
@@ -119,6 +120,14 @@ NODE_PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
                     "(status outcome_final); applies at once",
         floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0,
                                                  step=0.0)])),
+    "realtime_priority": (0, ParameterDescriptor(
+        type=ParameterType.PARAMETER_INTEGER, read_only=True,
+        description="Linux SCHED_FIFO priority of the simulation thread (and, one lower, of "
+                    "the fieldbus servers' process): a woken tick runs at once on a shared "
+                    "machine. 0: the normal scheduler. Needs root, CAP_SYS_NICE or an rtprio "
+                    "limit (ulimit -r); refused, the node warns and runs as with 0 (status "
+                    "realtime_priority)",
+        integer_range=[IntegerRange(from_value=0, to_value=MAX_PRIORITY, step=1)])),
     "lockstep_step_s": (0.001, ParameterDescriptor(
         type=ParameterType.PARAMETER_DOUBLE,
         description="lockstep mode: simulated seconds per call of the step service; applies "
@@ -227,7 +236,8 @@ class BrakeSimNode(Node):
             clock=self.clock, queue=self.queue, sink=self.sink, log=self._log,
             start_recording=lambda run: RunRecording.open(run, self._recording_spec, self._log),
             runtime_status=self._realtime_status, on_fatal=self._on_fatal,
-            timing_log=self.get_parameter("timing_log").value or "")
+            timing_log=self.get_parameter("timing_log").value or "",
+            realtime_priority=int(self.get_parameter("realtime_priority").value))
         self.loop.status_period_ns = int(1e9 / config.status_rate_hz)
         self.loop.publisher.mirror = self.foxglove
         self.loop.settle_s = float(self.get_parameter("outcome_settle_s").value)
@@ -323,6 +333,8 @@ class BrakeSimNode(Node):
             clock["publish_retries"] = self.sink.retries
         if self.foxglove is not None:
             clock.update(self.foxglove.status())
+        if self.loop.realtime_priority:
+            clock["realtime_priority"] = self.loop.realtime
         status = realtime_status(run, clock, lookahead, pending)
         if self.fieldbus is not None:
             status.update(self.fieldbus.status())

@@ -37,6 +37,7 @@ from crane_brake_sim.runtime.lookahead import LookaheadWorker
 from crane_brake_sim.runtime.refusals import CommandState
 from crane_brake_sim.recording.node_interface import sample_stamp_ns
 from crane_brake_sim.runtime.publishing import Publisher
+from crane_brake_sim.runtime.realtime import check_priority, use_priority
 from crane_brake_sim.runtime.run import Run, finish_run
 from crane_brake_sim.runtime.timing_log import TimingLog
 
@@ -50,7 +51,8 @@ class SimulationLoop:
 
     def __init__(self, *, clock, queue: CommandQueue, sink, log, start_recording: Callable,
                  runtime_status: Callable, on_fatal: Callable[[str], None],
-                 use_lookahead: bool = True, timing_log: str = ""):
+                 use_lookahead: bool = True, timing_log: str = "",
+                 realtime_priority: int = 0):
         self.clock = clock
         self.queue = queue
         self.sink = sink
@@ -77,6 +79,8 @@ class SimulationLoop:
                 log.warning(f"no look-ahead process ({exc!r}); stepping the model inline")
                 self.worker = None
         self.timing = TimingLog(timing_log) if timing_log else None
+        self.realtime_priority = check_priority(realtime_priority)
+        self.realtime = "off"   # what the thread got of it (runtime/realtime.py): status
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, run: Run) -> None:
@@ -126,6 +130,14 @@ class SimulationLoop:
 
     # ------------------------------------------------------------------ the thread
     def _main(self) -> None:
+        if self.realtime_priority:
+            self.realtime = use_priority(self.realtime_priority)
+            if self.realtime.startswith("refused"):
+                self.log.warning(f"realtime_priority {self.realtime_priority}: "
+                                 f"{self.realtime}; the simulation thread runs on the "
+                                 "normal scheduler")
+            else:
+                self.log.info(f"simulation thread: {self.realtime}")
         try:
             while not self._shutdown.is_set():
                 tick = self.clock.wait(self.queue, self._shutdown)
