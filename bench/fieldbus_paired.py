@@ -9,6 +9,7 @@ each pair alternates), and writes every run's figures side by side with the p99s
 
     .venv/bin/python bench/fieldbus_paired.py /tmp/old --other-commit X [--pairs 2]
         [--window-s 20] [--out bench/results/fieldbus_latency_paired.json]
+        [--ros-reader status]
 """
 from __future__ import annotations
 
@@ -28,11 +29,11 @@ FIGURES = (("missed_points", None), ("write_to_applied_ms_modbus", "p99"),
            ("write_to_applied_ms_modbus", "p50"), ("input_age_ms_modbus", "p50"))
 
 
-def one(tree: Path, window_s: float, out: Path) -> dict:
+def one(tree: Path, window_s: float, out: Path, extra: list[str]) -> dict:
     env = {**os.environ, "PYTHONPATH": str(tree)}
     subprocess.run([sys.executable, str(tree / "bench" / "fieldbus_latency.py"), "--rounds",
-                    "1", "--window-s", str(window_s), "--out", str(out)], env=env, check=True,
-                   stdout=subprocess.DEVNULL)
+                    "1", "--window-s", str(window_s), "--out", str(out), *extra], env=env,
+                   check=True, stdout=subprocess.DEVNULL)
     return row_of(json.loads(out.read_text()))
 
 
@@ -56,19 +57,25 @@ def main(argv=None) -> int:
     ap.add_argument("--pairs", type=int, default=2)
     ap.add_argument("--window-s", type=float, default=20.0)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--ros-reader", default=None,
+                    help="passed to both trees' fieldbus_latency.py (the other tree's must "
+                         "know it: copy this tree's benchmark there)")
     args = ap.parse_args(argv)
+    extra = ["--ros-reader", args.ros_reader] if args.ros_reader else []
     trees = {"this": HERE.parent, "other": Path(args.other).resolve()}
     pairs = []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.pairs):
             pair = {}
             for name in (("other", "this") if i % 2 == 0 else ("this", "other")):
-                pair[name] = one(trees[name], args.window_s, Path(tmp) / f"{name}_{i}.json")
+                pair[name] = one(trees[name], args.window_s, Path(tmp) / f"{name}_{i}.json",
+                                 extra)
                 print(f"pair {i + 1} {name}: " + ", ".join(
                     f"{k} {v:.2f}" for k, v in pair[name].items() if isinstance(v, float)),
                     flush=True)
             pairs.append(pair)
-    result = {"other_commit": args.other_commit, "pairs": pairs, "window_s": args.window_s}
+    result = {"other_commit": args.other_commit, "pairs": pairs, "window_s": args.window_s,
+              "ros_reader": args.ros_reader or "telemetry"}
     for name, q in FIGURES:
         key = name if q is None else f"{name}_{q}"
         result[key] = {tree: [p[tree][key] for p in pairs] for tree in trees}

@@ -15,7 +15,7 @@ import pytest
 from pymodbus.client import ModbusTcpClient
 
 from crane_brake_sim.fieldbus.server_process import GatewayServerProcess
-from crane_brake_sim.fieldbus.write_ring import WriteRing
+from crane_brake_sim.fieldbus.write_ring import WriteRing, wakes_the_node
 from crane_brake_sim.model.actions import SpeedCommand
 from crane_brake_sim.runtime.clock import LockstepClock, WallClock
 from crane_brake_sim.runtime.commands import ApplyAction, CommandQueue, EmergencyStop, Step
@@ -178,23 +178,19 @@ def test_a_servers_process_that_dies_is_a_watchdog_stop_and_leaves_no_ring():
         proc.close()
 
 
-def test_only_a_write_beyond_the_heartbeat_announces_itself():
-    ring = WriteRing.allocate(CTX, wake=True)
-    ring.put("modbus", 1, {"heartbeat": 1}, 1)
-    ring.announce({"heartbeat": 1})
-    assert not ring.wake.acquire(False)          # a heartbeat waits for the next tick
-    for values in ({"heartbeat": 2, "speed_setpoint": 300.0}, {"stop_channel": 0.0}):
-        ring.put("modbus", 1, values, 2)
-        ring.announce(values)
-        assert ring.wake.acquire(False) and not ring.wake.acquire(False)
-    assert WriteRing.allocate(CTX).wake is None  # (sim, lockstep: the ticks take the ring)
+def test_a_write_beyond_the_heartbeat_is_one_the_node_takes_at_once():
+    assert not wakes_the_node({"heartbeat": 7})       # (the tick takes it: nothing acts)
+    for values in ({"heartbeat": 2, "speed_setpoint": 300.0}, {"stop_channel": 0.0},
+                   {"brake_1_release": 1.0}, {"reset_request": 1.0}):
+        assert wakes_the_node(values)
 
 
 def test_a_set_point_wakes_the_wall_clock_at_once_not_at_its_next_tick():
     """Over Modbus, through the servers' process: the wall clock, whose next tick is a minute
-    away, returns with the set-point's command (a wake-up, not a tick)."""
+    away, returns with the set-point's command (a wake-up, not a tick); a heartbeat alone
+    leaves the clock waiting for its tick."""
     b = Bench(owns="stop,brakes,drive")
-    b.gw.wall_clock = True                       # (the servers' process then gets a wake)
+    b.gw.wall_clock = True                       # (the servers' process then sends wake)
     clock = WallClock(60_000_000_000)
     q = CommandQueue(clock)
     b.gw._submit = q.put
@@ -202,13 +198,16 @@ def test_a_set_point_wakes_the_wall_clock_at_once_not_at_its_next_tick():
     shutdown = threading.Event()
     assert clock.wait(q, shutdown).advanced      # the run's first tick; the next in 60 s
     proc, c = _process(b)
-    q.wake = b.gw.write_ring.wake
     try:
         assert not c.write_coils(0, [True, True, False, True, True], device_id=1).isError()
         assert not c.write_registers(0, [1], device_id=1).isError()     # take-over
-        q.feed()
+        assert _wait(lambda: b.gw.armed)
+        with b.gw._lock:                         # (the take-over's commands are all in)
+            pass
         with q.cond:
             q.take_locked()                      # (the take-over's commands)
+        wakes = proc.status()["fieldbus.ring_wakes"]
+        assert not c.write_registers(0, [2], device_id=1).isError()     # a heartbeat only
         assert not c.write_registers(1, [4000], device_id=1).isError()  # 400.0 rpm
         tick = clock.wait(q, shutdown)
     finally:
@@ -216,3 +215,5 @@ def test_a_set_point_wakes_the_wall_clock_at_once_not_at_its_next_tick():
         proc.close()
     assert not tick.advanced, "the clock waited for its tick"
     assert [cmd.action for cmd in tick.commands] == [SpeedCommand(400.0)]
+    assert proc.status()["fieldbus.ring_wakes"] == wakes + 1      # (not the heartbeat)
+    assert b.gw.outputs["heartbeat"] == 2

@@ -153,8 +153,6 @@ def start_gateways(node, config) -> GatewayHandle | None:
             servers.append(GatewayServerProcess(
                 gateway, brakes, modbus=modbus_kw, opcua=opcua_kw, log=log,
                 realtime_priority=int(node.get_parameter("realtime_priority").value)).start())
-            # (wall clock: a write the servers' process announces wakes the loop at once)
-            node.queue.wake = gateway.write_ring.wake
         else:
             if modbus:
                 from crane_brake_sim.fieldbus.modbus_server import ModbusGatewayServer

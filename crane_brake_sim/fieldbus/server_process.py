@@ -16,11 +16,12 @@ commands, the input image). Between the two:
   command enters its queue (a lockstep step after the write included: lockstep stays
   deterministic) and before a message of the child. A node that has not looked for
   :data:`~.write_ring.STALE_NS` (between lockstep steps, paused) is sent ``drain``, which
-  its pipe thread does at once. A write that finds the ring full goes as ``write`` over a
-  pipe of its server's own, and waits for its answer;
+  its pipe thread does at once; on the wall clock, so is a write beyond the heartbeat
+  (``wake``: it acts now, as a ROS command would, not at the next tick). A write that finds
+  the ring full goes as ``write`` over a pipe of its server's own, and waits for its answer;
 * over the main pipe, answered by a thread of the node: ``opened`` / ``closed`` (a
   connection; the controller's closing trips the watchdog), ``refused``, ``controller``,
-  ``log``, ``drain`` and the servers' status when it changes (looked at every
+  ``log``, ``drain``, ``wake`` and the servers' status when it changes (looked at every
   :data:`STATUS_PERIOD_S`).
 
 The servers (:mod:`.modbus_server`, :mod:`.opcua_server`) are the same classes as in-process:
@@ -39,7 +40,7 @@ from typing import Any
 
 from crane_brake_sim.fieldbus.gateway import GatewayError, check_output, written
 from crane_brake_sim.fieldbus.shared_image import SharedImage, input_names
-from crane_brake_sim.fieldbus.write_ring import STALE_NS, WriteRing
+from crane_brake_sim.fieldbus.write_ring import STALE_NS, WriteRing, wakes_the_node
 from crane_brake_sim.runtime.realtime import use_priority
 
 STATUS_PERIOD_S = 0.02       # the child looks at its servers' status this often; sends changes
@@ -70,6 +71,7 @@ class GatewayServerProcess:
         self._thread: threading.Thread | None = None
         self._closing = False
         self.doorbells = 0          # the child's drain messages (the node had not looked)
+        self.wakes = 0              # ... its wake messages (a write beyond the heartbeat)
 
     def start(self) -> "GatewayServerProcess":
         self._switch_interval = sys.getswitchinterval()
@@ -85,13 +87,14 @@ class GatewayServerProcess:
         shared = SharedImage.allocate(ctx, input_names(self.gateway.signals))
         shared.write(self.gateway.inputs)
         self.gateway.shared_image = shared
-        ring = WriteRing.allocate(ctx, wake=self.gateway.wall_clock)
+        ring = WriteRing.allocate(ctx)
         self.gateway.write_ring = ring
         self._proc = ctx.Process(target=child_main, name="fieldbus-servers", daemon=True,
                                  args=(child_conn, child_ctl, self.brakes,
                                        dict(self.gateway.outputs), self.modbus, self.opcua,
                                        shared.memory, {k: c for k, (_, c) in writes.items()},
-                                       ring.shared, self.realtime_priority))
+                                       ring.shared, self.realtime_priority,
+                                       self.gateway.wall_clock))
         self._proc.start()
         child_conn.close()
         child_ctl.close()
@@ -132,9 +135,10 @@ class GatewayServerProcess:
     def _answer(self, msg, conn) -> None:
         gateway = self.gateway
         kind = msg[0]
-        if kind in ("write", "closed", "controller", "drain"):
-            gateway.drain_writes()     # (the writes before it, in the ring, come first)
+        if kind in ("write", "closed", "controller", "drain", "wake"):
             self.doorbells += kind == "drain"
+            self.wakes += kind == "wake"
+            gateway.drain_writes()     # (the writes before it, in the ring, come first)
         if kind == "inputs":
             conn.send(gateway.inputs)
         elif kind == "write":
@@ -187,7 +191,8 @@ class GatewayServerProcess:
                     gateway._trip("the fieldbus server process ended")
 
     def status(self) -> dict[str, Any]:
-        return {**self._status, "fieldbus.ring_doorbells": self.doorbells}
+        return {**self._status, "fieldbus.ring_doorbells": self.doorbells,
+                "fieldbus.ring_wakes": self.wakes}
 
     def close(self) -> None:
         self._closing = True
@@ -246,7 +251,7 @@ class GatewayProxy:
     asked of the node over the pipe."""
 
     def __init__(self, conn, brakes, outputs: dict, shared_memory=None, writes=None,
-                 ring=None):
+                 ring=None, wake_on_write: bool = False):
         from crane_brake_sim.fieldbus.io_map import by_name, io_map
 
         self._conn = conn
@@ -264,6 +269,8 @@ class GatewayProxy:
         self.ring = WriteRing(*ring) if ring is not None else None
         self.ring_lock = threading.Lock()     # (both servers' threads write)
         self._rung = 0                         # the node's last take when we rang
+        #: wall clock: a write beyond the heartbeat is sent ``wake`` (write_ring.py)
+        self.wake_on_write = bool(wake_on_write)
 
     def _ask(self, msg, pipe: tuple | None = None):
         """Send ``msg`` and wait for the answer, on ``pipe`` ((connection, its lock); None:
@@ -301,9 +308,11 @@ class GatewayProxy:
         if self.ring is not None:
             with self.ring_lock:
                 if self.ring.put(iface, conn, values, received_ns):
-                    self.ring.announce(values)
                     self.outputs = {**self.outputs, **written(self.sig, values)}
-                    self.ring_if_stale()
+                    if self.wake_on_write and wakes_the_node(values):
+                        self.send(("wake",))     # (the node takes it now, not at its tick)
+                    else:
+                        self.ring_if_stale()
                     return
         answer = self._ask(("write", iface, conn, values, received_ns), self._writes.get(iface))
         if answer[0] == "refused":
@@ -338,7 +347,8 @@ class GatewayProxy:
 
 
 def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | None,
-               shared_memory=None, writes=None, ring=None, realtime_priority: int = 0) -> None:
+               shared_memory=None, writes=None, ring=None, realtime_priority: int = 0,
+               wake_on_write: bool = False) -> None:
     """The child process: the servers on a :class:`GatewayProxy` until told to close."""
     # Ctrl-C in a terminal reaches the whole process group: the node closes this process
     # itself on its way down (or it sees the node's end on the pipe)
@@ -346,7 +356,7 @@ def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | No
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     # (before the servers start their threads: they inherit it)
     realtime = use_priority(realtime_priority)
-    proxy = GatewayProxy(conn, brakes, outputs, shared_memory, writes, ring)
+    proxy = GatewayProxy(conn, brakes, outputs, shared_memory, writes, ring, wake_on_write)
     log = _ChildLog(proxy.send)
     if realtime.startswith("refused"):
         log.warning(f"fieldbus servers' process: realtime priority {realtime_priority} "

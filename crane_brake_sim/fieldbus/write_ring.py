@@ -13,10 +13,11 @@ deterministic) and before a message of the servers' process. If the node has not
 for :data:`STALE_NS` (a lockstep node between steps, a paused one), the servers' process
 rings its doorbell: a message that has the node's pipe thread take it at once.
 
-On the wall clock a write that is more than a heartbeat (a stop, a brake's release, a set-point)
-also releases :attr:`WriteRing.wake`, a semaphore the node's clock waits on between ticks: the
-write then acts at once, as a command that reaches the node over ROS does, instead of at the next
-tick (up to a period later). A heartbeat waits for the next tick: it changes nothing in the model.
+On the wall clock a write that is more than a heartbeat (:func:`wakes_the_node`: a stop, a
+brake's release, a set-point) also has the servers' process send ``wake``: the node's pipe thread
+takes the ring at once, and the command it makes wakes the simulation loop as a ROS command does,
+instead of waiting for the next tick (up to a period). A heartbeat waits for the tick: it changes
+nothing in the model, and 200 of them a second would wake that thread again for nothing.
 
 One writer (the servers' process; its threads take turns under a lock of their own) and one
 reader at a time (the gateway's lock). ``head`` and ``tail`` count bytes written and taken;
@@ -45,22 +46,24 @@ TAKE_TIMEOUT_S = 0.005
 STALE_NS = 2_000_000
 
 
+def wakes_the_node(values: dict) -> bool:
+    """A write the node takes at once on the wall clock: more than the heartbeat."""
+    return any(name != "heartbeat" for name in values)
+
+
 class WriteRing:
     """A byte ring of pickled writes in shared memory (see the module docstring)."""
 
-    def __init__(self, memory, lock, wake=None):
+    def __init__(self, memory, lock):
         self.memory = memory
         self.lock = lock
-        self.wake = wake      # a semaphore (None: the node takes the ring at its ticks only)
         self._buf = memoryview(memory).cast("B")
         self._cap = len(self._buf) - _HEAD.size
 
     @classmethod
-    def allocate(cls, ctx, capacity: int = CAPACITY, wake: bool = False) -> "WriteRing":
-        """New shared memory and its lock (``ctx``: a multiprocessing context), and with
-        ``wake`` the semaphore that announces a write."""
-        ring = cls(ctx.RawArray("B", _HEAD.size + int(capacity)), ctx.Lock(),
-                   ctx.Semaphore(0) if wake else None)
+    def allocate(cls, ctx, capacity: int = CAPACITY) -> "WriteRing":
+        """New shared memory and its lock (``ctx``: a multiprocessing context)."""
+        ring = cls(ctx.RawArray("B", _HEAD.size + int(capacity)), ctx.Lock())
         ring.mark_taken()
         return ring
 
@@ -82,15 +85,10 @@ class WriteRing:
         finally:
             self.lock.release()
 
-    def announce(self, values: dict) -> None:
-        """After :meth:`put`: wake the node if the write is more than a heartbeat."""
-        if self.wake is not None and any(name != "heartbeat" for name in values):
-            self.wake.release()
-
     @property
     def shared(self) -> tuple:
         """What the servers' process is given of the ring (``WriteRing(*shared)``)."""
-        return self.memory, self.lock, self.wake
+        return self.memory, self.lock
 
     def last_taken_ns(self) -> int:
         """Steady clock when the node last looked at the ring."""

@@ -72,8 +72,8 @@ class WallClock:
             return queue.taken_ns
 
     def wait(self, queue: CommandQueue, shutdown: threading.Event) -> Tick | None:
-        while True:
-            with queue.cond:
+        with queue.cond:
+            while True:
                 delay = self._t_next - time.monotonic_ns()
                 if delay <= 0 or shutdown.is_set():
                     break
@@ -82,9 +82,7 @@ class WallClock:
                     # advances the model to it); the ticks keep their schedule
                     return Tick(self._read(), queue.take_locked(),
                                 wake_ns=time.monotonic_ns(), advanced=False)
-                woken = queue.wait_locked(delay * 1e-9)
-            if woken:
-                queue.feed()   # (a fieldbus write announced by the servers' process)
+                queue.cond.wait(delay * 1e-9)
         wake = time.monotonic_ns()
         scheduled = self._t_next
         late = wake - scheduled

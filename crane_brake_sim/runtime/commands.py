@@ -89,12 +89,6 @@ class CommandQueue:
         #: tick's commands: what came in earlier by another way goes in first (the fieldbus
         #: gateway's writes from shared memory)
         self.feeders: list = []
-        #: a semaphore another process can release too (the fieldbus servers' process, for a
-        #: write that is more than a heartbeat): the wall clock then waits on it between ticks
-        #: instead of on :attr:`cond`, so that such a write wakes the loop at once, as a
-        #: command put here does (:meth:`wait_locked`)
-        self.wake = None
-        self._wake_waiting = False
 
     def feed(self) -> None:
         for feeder in self.feeders:
@@ -114,31 +108,10 @@ class CommandQueue:
             cmd.t_ns = self._last_ns = now
             self._items.append(cmd)
             self.cond.notify_all()
-            if self._wake_waiting:
-                self.wake.release()
         return cmd
 
     def pending_locked(self) -> bool:
         return bool(self._items)
-
-    def wait_locked(self, timeout_s: float) -> bool:
-        """With :attr:`cond` held: wait until a command is put or ``timeout_s`` passes (or
-        spuriously). True if :attr:`wake` was released (perhaps by another process: the
-        caller then feeds the queue, without the lock, to take what was announced)."""
-        wake = self.wake
-        if wake is None:
-            self.cond.wait(timeout_s)
-            return False
-        self._wake_waiting = True
-        self.cond.release()
-        try:
-            woken = wake.acquire(timeout=timeout_s)
-            while woken and wake.acquire(False):   # (one look takes all that was announced)
-                pass
-        finally:
-            self.cond.acquire()
-            self._wake_waiting = False
-        return woken
 
     def take_locked(self, until: type | None = None) -> list[Command]:
         """Take the queued commands (up to and including the first of type ``until``)."""
