@@ -15,7 +15,7 @@ from crane_brake_sim.testing.harness import NodeProcess, Peer, reserve_domain
 WAIT_S = 120.0
 
 
-@pytest.mark.parametrize("bad", [-1, MAX_PRIORITY + 1, 2.5, True])
+@pytest.mark.parametrize("bad", [-1, MAX_PRIORITY + 1, 2.5, True, "3"])
 def test_a_priority_outside_0_to_99_is_refused_naming_it_and_the_range(bad):
     with pytest.raises(ValueError) as err:
         check_priority(bad)

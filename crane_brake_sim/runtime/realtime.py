@@ -22,7 +22,8 @@ MAX_PRIORITY = 99
 
 def check_priority(priority: int) -> int:
     """``priority`` as an int in 0..99, else ValueError naming the value and the range."""
-    if isinstance(priority, bool) or int(priority) != priority or not 0 <= priority <= MAX_PRIORITY:
+    whole = isinstance(priority, int) and not isinstance(priority, bool)
+    if not whole or not 0 <= priority <= MAX_PRIORITY:
         raise ValueError(f"realtime_priority = {priority!r}: must be an integer from 0 (off: the "
                          f"normal scheduler) to {MAX_PRIORITY} (SCHED_FIFO priority)")
     return int(priority)
