@@ -186,17 +186,23 @@ def test_a_write_beyond_the_heartbeat_is_one_the_node_takes_at_once():
 
 
 def test_a_set_point_wakes_the_wall_clock_at_once_not_at_its_next_tick():
-    """Over Modbus, through the servers' process: the wall clock, whose next tick is a minute
+    """Over Modbus, through the servers' process: the wall clock, whose next tick is an hour
     away, returns with the set-point's command (a wake-up, not a tick); a heartbeat alone
     leaves the clock waiting for its tick."""
     b = Bench(owns="stop,brakes,drive")
     b.gw.wall_clock = True                       # (the servers' process then sends wake)
-    clock = WallClock(60_000_000_000)
+    clock = WallClock(3_600_000_000_000)
     q = CommandQueue(clock)
     b.gw._submit = q.put
     q.feeders.append(b.gw.drain_writes)
     shutdown = threading.Event()
-    assert clock.wait(q, shutdown).advanced      # the run's first tick; the next in 60 s
+    assert clock.wait(q, shutdown).advanced      # the run's first tick; the next in an hour
+
+    def give_up():                               # (no wake: the wait ends, the test fails)
+        shutdown.set()
+        with q.cond:
+            q.cond.notify_all()
+    guard = threading.Timer(WAIT_S, give_up)
     proc, c = _process(b)
     try:
         assert not c.write_coils(0, [True, True, False, True, True], device_id=1).isError()
@@ -209,10 +215,13 @@ def test_a_set_point_wakes_the_wall_clock_at_once_not_at_its_next_tick():
         wakes = proc.status()["fieldbus.ring_wakes"]
         assert not c.write_registers(0, [2], device_id=1).isError()     # a heartbeat only
         assert not c.write_registers(1, [4000], device_id=1).isError()  # 400.0 rpm
+        guard.start()
         tick = clock.wait(q, shutdown)
     finally:
+        guard.cancel()
         c.close()
         proc.close()
+    assert tick is not None, "no wake within the limit"
     assert not tick.advanced, "the clock waited for its tick"
     assert [cmd.action for cmd in tick.commands] == [SpeedCommand(400.0)]
     assert proc.status()["fieldbus.ring_wakes"] == wakes + 1      # (not the heartbeat)
