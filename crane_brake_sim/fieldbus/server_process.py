@@ -41,7 +41,7 @@ from typing import Any
 from crane_brake_sim.fieldbus.gateway import GatewayError, check_output, written
 from crane_brake_sim.fieldbus.shared_image import SharedImage, input_names
 from crane_brake_sim.fieldbus.write_ring import STALE_NS, WriteRing, wakes_the_node
-from crane_brake_sim.runtime.realtime import use_priority
+from crane_brake_sim.runtime.realtime import REFUSED, use_priority
 
 STATUS_PERIOD_S = 0.02       # the child looks at its servers' status this often; sends changes
 DOORBELL_CHECK_S = 0.005     # ... and at the writes waiting for a node that stopped looking
@@ -184,8 +184,7 @@ class GatewayServerProcess:
         if main and not self._closing:
             self._status = {**self._status, "fieldbus.server_process": "ended"}
             self.log.error("fieldbus: the server process ended")
-            gateway.drain_writes()         # (what it answered before it ended; then no ring:
-            gateway.write_ring = None      # its lock may have gone with it)
+            self._release_ring()           # (its lock may have gone with it)
             with gateway._lock:
                 if gateway.armed:
                     gateway._trip("the fieldbus server process ended")
@@ -214,8 +213,12 @@ class GatewayServerProcess:
                 c.close()
         self._conn = self._ctl = None
         self._writes = []
+        self._release_ring()
+
+    def _release_ring(self) -> None:
+        """The child has ended: apply the writes it answered before it did, then no ring."""
         if self.gateway.write_ring is not None:
-            self.gateway.drain_writes()      # (what the child answered before it closed)
+            self.gateway.drain_writes()
             self.gateway.write_ring = None
 
 
@@ -358,7 +361,7 @@ def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | No
     realtime = use_priority(realtime_priority)
     proxy = GatewayProxy(conn, brakes, outputs, shared_memory, writes, ring, wake_on_write)
     log = _ChildLog(proxy.send)
-    if realtime.startswith("refused"):
+    if realtime.startswith(REFUSED):
         log.warning(f"fieldbus servers' process: realtime priority {realtime_priority} "
                     f"{realtime}; it runs on the normal scheduler")
     servers = []

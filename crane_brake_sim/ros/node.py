@@ -628,7 +628,6 @@ def spin(executor, parent: int = 0) -> None:
             return
 
 
-
 def main(args=None) -> int:
     """Console-script entry point ``brake_sim_node``."""
     argv = sys.argv[1:] if args is None else list(args)[1:]

@@ -37,7 +37,7 @@ from crane_brake_sim.runtime.lookahead import LookaheadWorker
 from crane_brake_sim.runtime.refusals import CommandState
 from crane_brake_sim.recording.node_interface import sample_stamp_ns
 from crane_brake_sim.runtime.publishing import Publisher
-from crane_brake_sim.runtime.realtime import check_priority, use_priority
+from crane_brake_sim.runtime.realtime import REFUSED, check_priority, use_priority
 from crane_brake_sim.runtime.run import Run, finish_run
 from crane_brake_sim.runtime.timing_log import TimingLog
 
@@ -132,7 +132,7 @@ class SimulationLoop:
     def _main(self) -> None:
         if self.realtime_priority:
             self.realtime = use_priority(self.realtime_priority)
-            if self.realtime.startswith("refused"):
+            if self.realtime.startswith(REFUSED):
                 self.log.warning(f"realtime_priority {self.realtime_priority}: "
                                  f"{self.realtime}; the simulation thread runs on the "
                                  "normal scheduler")

@@ -18,6 +18,7 @@ import os
 
 #: the range Linux gives SCHED_FIFO (sched_get_priority_min/max); 0 is "off" here
 MAX_PRIORITY = 99
+REFUSED = "refused: "      # what use_priority's answer starts with when the system said no
 
 
 def check_priority(priority: int) -> int:
@@ -40,11 +41,11 @@ def use_priority(priority: int, setter=None) -> str:
     if setter is None:
         setter = getattr(os, "sched_setscheduler", None)
         if setter is None or not hasattr(os, "SCHED_FIFO"):
-            return "refused: no SCHED_FIFO on this system"
+            return REFUSED + "no SCHED_FIFO on this system"
     try:
         # (pid 0: the calling thread on Linux, whose threads are tasks of their own)
         setter(0, os.SCHED_FIFO, os.sched_param(priority))
     except OSError as exc:
-        return (f"refused: {exc.strerror or exc} (needs root, CAP_SYS_NICE or an rtprio "
+        return (f"{REFUSED}{exc.strerror or exc} (needs root, CAP_SYS_NICE or an rtprio "
                 f"limit of at least {priority}: ulimit -r)")
     return f"SCHED_FIFO {priority}"
