@@ -2,8 +2,9 @@
 """Fieldbus gateway figures at 1 kHz (wall clock) with a 10 ms client cycle, Modbus and OPC UA.
 
 Each round starts the node twice, gateway off and gateway on (both servers, a Modbus client
-and an OPC UA client each cycling every 10 ms: read the inputs, write the heartbeat), in
-alternating order, and measures over the same window length:
+and an OPC UA client each cycling every 10 ms, 10.037 to see every phase of the node's tick
+(CYCLE_S): read the inputs, write the heartbeat), in alternating order, and measures over
+the same window length:
 
 * missed ticks (status ``missed_ticks`` over the window, as a share of the ticks due:
   ``ticks`` + ``missed_ticks``), off vs on, paired;
@@ -65,6 +66,12 @@ from crane_brake_sim.testing.harness import NodeProcess, Peer, reserve_domain  #
 
 RATE_HZ = 1000.0
 WAIT_S = 120.0
+#: the clients' cycle: 10 ms and a little more. The node ticks every 1 ms of the same steady
+#: clock, so a cycle of exactly 10 ms would read at one phase of the tick for the whole run
+#: (the phase it happened to start at: an input age of a few tenths of a millisecond in one
+#: run, over a millisecond in the next). A PLC's own clock is not the node's; 37 us more a
+#: cycle sweeps every phase of the 1 ms tick once in 27 cycles, so a run sees them all alike.
+CYCLE_S = 0.010037
 
 
 def pct(values, q) -> float:
@@ -159,7 +166,7 @@ class ModbusCycle(threading.Thread):
             self.client.read_discrete_inputs(0, count=10, device_id=1)
             self.hb = (self.hb + 1) & 0xFFFF
             self.client.write_register(0, self.hb, device_id=1)
-            nxt += 0.01
+            nxt += CYCLE_S
             self.stop.wait(max(nxt - time.monotonic(), 0.0))
 
     def set_points(self, n: int) -> tuple[list[float], dict[int, int]]:
@@ -227,7 +234,7 @@ class OpcUaCycle(threading.Thread):
             await sim_time.read_value()
             beat = (beat + 1) & 0xFFFF
             await hb.write_value(ua.DataValue(ua.Variant(beat, ua.VariantType.UInt16)))
-            nxt += 0.01
+            nxt += CYCLE_S
             await asyncio.sleep(max(nxt - time.monotonic(), 0.0))
         await client.disconnect()
 
@@ -405,9 +412,11 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
     params = {"record": False, "publish_rate_hz": RATE_HZ, "timing_log": str(timing_log),
               "realtime_priority": realtime_priority}
     if on:
+        # (each client's heartbeat pauses while it writes its set-points: 20 ms apart, 6 s
+        # for 300; the watchdog is not what is measured)
         params.update({"modbus.enabled": True, "modbus.port": 0, "opcua.enabled": True,
-                       "opcua.endpoint": endpoint, "modbus.watchdog_ms": 5000.0,
-                       "opcua.watchdog_ms": 5000.0, "fieldbus.owns": "stop,brakes,drive",
+                       "opcua.endpoint": endpoint, "modbus.watchdog_ms": 60000.0,
+                       "opcua.watchdog_ms": 60000.0, "fieldbus.owns": "stop,brakes,drive",
                        "fieldbus.server_process": server_process})
     node = NodeProcess(workdir, domain.domain_id, params)
     # the benchmark's ROS peer: every telemetry topic at 1 kHz (a ROS user watching beside the
@@ -495,8 +504,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--window-s", type=float, default=20.0)
-    ap.add_argument("--commands", type=int, default=100,
-                    help="set-points written by each client (a p99 of 100: their 2nd worst)")
+    ap.add_argument("--commands", type=int, default=300,
+                    help="set-points written by each client (a p99 of 300: their 4th worst)")
     ap.add_argument("--out", default=None)
     ap.add_argument("--in-process", action="store_true",
                     help="the servers as threads of the node (fieldbus.server_process false)")
@@ -524,7 +533,7 @@ def main(argv=None) -> int:
     off = [x["missed_pct"] for x in runs if not x["gateway"]]
     on = [x for x in runs if x["gateway"]]
     result = {
-        "rate_hz": RATE_HZ, "client_cycle_ms": 10.0, "window_s": args.window_s,
+        "rate_hz": RATE_HZ, "client_cycle_ms": CYCLE_S * 1e3, "window_s": args.window_s,
         "server_process": not args.in_process, "clients": args.clients,
         "ros_reader": args.ros_reader, "realtime_priority": args.realtime_priority,
         "runs": runs,

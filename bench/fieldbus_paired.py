@@ -9,7 +9,7 @@ each pair alternates), and writes every run's figures side by side with the p99s
 
     .venv/bin/python bench/fieldbus_paired.py /tmp/old --other-commit X [--pairs 2]
         [--window-s 20] [--out bench/results/fieldbus_latency_paired.json]
-        [--ros-reader status]
+        [--ros-reader status] [--realtime-priority N]
 """
 from __future__ import annotations
 
@@ -60,8 +60,13 @@ def main(argv=None) -> int:
     ap.add_argument("--ros-reader", default=None,
                     help="passed to both trees' fieldbus_latency.py (the other tree's must "
                          "know it: copy this tree's benchmark there)")
+    ap.add_argument("--realtime-priority", type=int, default=0,
+                    help="the node's realtime_priority in both trees (0: the normal "
+                         "scheduler; the other tree's benchmark must know it)")
     args = ap.parse_args(argv)
     extra = ["--ros-reader", args.ros_reader] if args.ros_reader else []
+    if args.realtime_priority:
+        extra += ["--realtime-priority", str(args.realtime_priority)]
     trees = {"this": HERE.parent, "other": Path(args.other).resolve()}
     pairs = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -75,7 +80,8 @@ def main(argv=None) -> int:
                     flush=True)
             pairs.append(pair)
     result = {"other_commit": args.other_commit, "pairs": pairs, "window_s": args.window_s,
-              "ros_reader": args.ros_reader or "telemetry"}
+              "ros_reader": args.ros_reader or "telemetry",
+              "realtime_priority": args.realtime_priority}
     for name, q in FIGURES:
         key = name if q is None else f"{name}_{q}"
         result[key] = {tree: [p[tree][key] for p in pairs] for tree in trees}
