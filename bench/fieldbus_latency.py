@@ -385,24 +385,6 @@ def end_to_end(out: dict, timing_log: Path, sent: dict[str, dict[int, int]]) -> 
         out[f"unmatched_writes_{iface}"] = len(by_raw) - len(w2a)
 
 
-def servers_pids(status: dict) -> dict[str, int]:
-    """The servers' processes: server (modbus, opcua; or "servers", both in one process, as
-    before 2026-12-25) -> pid; a pid once."""
-    out: dict[str, int] = {}
-    for key, value in sorted(status.items()):
-        m = re.fullmatch(r"fieldbus\.(?:(\w+)_)?server_pid", key)
-        if m and int(value or 0) and int(value) not in out.values():
-            out[m.group(1) or "servers"] = int(value)
-    return out
-
-
-def doorbells(status: dict) -> int | None:
-    """The servers' processes' doorbells so far (None: no ring)."""
-    rings = [int(v) for k, v in status.items()
-             if re.fullmatch(r"fieldbus\.(?:\w+_)?ring_doorbells", k)]
-    return sum(rings) if rings else None
-
-
 def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
             server_process: bool = True, clients: str = "processes",
             ros_reader: str = "telemetry", realtime_priority: int = 0) -> dict:
@@ -442,10 +424,10 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
             names = thread_names(node.proc.pid)
             if SIM_THREAD in names.values():
                 break
-        server_pids = servers_pids(rt(peer))   # (fieldbus.server_process: their own)
+        server_pid = int(rt(peer).get("fieldbus.server_pid", 0) or 0)   # its own process
         t0, m0 = ticks(peer)
-        bells0 = doorbells(rt(peer))
-        s0 = {k: cpu_s(pid) for k, pid in server_pids.items()}
+        bells0 = rt(peer).get("fieldbus.ring_doorbells")
+        s0 = cpu_s(server_pid) if server_pid else 0.0
         # (the clients' processes: two controllers' CPU on the same machine)
         client_pids = {} if not on else {
             k: c.proc.pid for k, c in (("modbus", mb), ("opcua", ua_c)) if hasattr(c, "proc")}
@@ -458,10 +440,8 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
         c1, w1 = cpu_s(node.proc.pid), time.monotonic()
         out["bench_process_cpu_ms_per_s"] = 1e3 * (time.process_time() - b0) / (w1 - w0)
         th1 = thread_cpu_s(node.proc.pid, names)
-        if server_pids:   # the servers' processes (fieldbus.server_process): CPU, not GIL
-            each = {k: 1e3 * (cpu_s(pid) - s0[k]) / (w1 - w0) for k, pid in server_pids.items()}
-            out["server_process_cpu_ms_per_s"] = sum(each.values())
-            out["server_process_cpu_ms_per_s_each"] = each
+        if server_pid:   # the servers' process (fieldbus.server_process): CPU, not GIL
+            out["server_process_cpu_ms_per_s"] = 1e3 * (cpu_s(server_pid) - s0) / (w1 - w0)
         for k, pid in client_pids.items():
             out[f"client_{k}_cpu_ms_per_s"] = 1e3 * (cpu_s(pid) - k0[k]) / (w1 - w0)
         out["ticks"], out["missed_ticks"] = t1 - t0, m1 - m0
@@ -475,7 +455,8 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
         out["missed_pct"] = 100.0 * (m1 - m0) / max((t1 - t0) + (m1 - m0), 1)
         if on and bells0 is not None:
             # (the servers' process rang the node: it had not taken the writes for 2 ms)
-            out["ring_doorbells_per_s"] = (doorbells(rt(peer)) - bells0) / (w1 - w0)
+            out["ring_doorbells_per_s"] = (int(rt(peer)["fieldbus.ring_doorbells"])
+                                           - int(bells0)) / (w1 - w0)
         if on:
             out["input_age_ms_modbus"] = summary(mb.ages())
             try:

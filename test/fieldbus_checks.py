@@ -6,13 +6,11 @@ import signal
 import time
 
 
-def kill_servers_and_see_the_watchdog_stop(sim, pid: int, wait_s: float,
-                                           iface: str = "modbus") -> dict:
-    """Kill the ``iface`` server's process ``pid`` (the controller's) and step ``sim`` until
-    the stop: it must be the controller lost (source ``fieldbus_watchdog``, status
-    ``fieldbus.<iface>_server_process`` ended), within a second of model time of the kill
-    (the process's end, not a heartbeat's watchdog time). Returns the status's real-time
-    part."""
+def kill_servers_and_see_the_watchdog_stop(sim, pid: int, wait_s: float) -> dict:
+    """Kill the servers' process ``pid`` and step ``sim`` until the stop: it must be the
+    controller lost (source ``fieldbus_watchdog``, status ``fieldbus.server_process``
+    ended), within a second of model time of the kill (the process's end, not a heartbeat's
+    watchdog time). Returns the status's real-time part."""
     t_kill = sim.time_s
     os.kill(pid, signal.SIGKILL)
     deadline = time.monotonic() + wait_s
@@ -21,6 +19,6 @@ def kill_servers_and_see_the_watchdog_stop(sim, pid: int, wait_s: float,
         sim.step()
     rt = sim.status()["real-time"]
     assert rt["stop.source"] == "fieldbus_watchdog"
-    assert rt[f"fieldbus.{iface}_server_process"] == "ended"
+    assert rt["fieldbus.server_process"] == "ended"
     assert float(rt["stop.model_time_s"]) < t_kill + 1.0
     return rt

@@ -250,7 +250,7 @@ def test_the_servers_process_ending_is_a_watchdog_stop(tmp_path):
         sim.run_for(0.2)                               # (status: the servers' pid)
         rt = sim.status()["real-time"]
         assert rt.get("stop.source") in (None, "")
-        pid = int(rt["fieldbus.modbus_server_pid"])
+        pid = int(rt["fieldbus.server_pid"])
         assert pid != sim.node.proc.pid
         kill_servers_and_see_the_watchdog_stop(sim, pid, WAIT_S)   # (not the heartbeat's 60 s)
         c.close()

@@ -2,10 +2,7 @@
 from __future__ import annotations
 
 import asyncio
-import os
-import signal
 import socket
-import time
 
 import pytest
 from asyncua import Client, ua
@@ -236,10 +233,9 @@ def test_the_secure_endpoint_with_asyncuas_client_on_loopback(tmp_path):
 
 
 def test_modbus_and_opc_ua_at_once_show_one_image(tmp_path):
-    """Both servers enabled (a process each, one input image in shared memory): a Modbus
-    read and an OPC UA read show the same sample. The OPC UA server's process ending leaves
-    the Modbus controller in charge; the Modbus server's ending is that controller lost (a
-    watchdog stop)."""
+    """Both servers enabled (one servers' process, one input image in shared memory): a
+    Modbus read and an OPC UA read show the same sample; the process ending is the
+    controller lost (a watchdog stop)."""
     from pymodbus.client import ModbusTcpClient
 
     from crane_brake_sim.fieldbus.registers import unpack
@@ -250,9 +246,8 @@ def test_modbus_and_opc_ua_at_once_show_one_image(tmp_path):
     with CraneSim(tmp_path, params, step_s=STEP_S) as sim:
         sim.step()
         rt = sim.status()["real-time"]
-        pids = {iface: int(rt[f"fieldbus.{iface}_server_pid"]) for iface in ("modbus", "opcua")}
-        assert len({sim.node.proc.pid, *pids.values()}) == 3
-        assert all(rt[f"fieldbus.{iface}_server_process"] == "running" for iface in pids)
+        pid = int(rt["fieldbus.server_pid"])
+        assert pid != sim.node.proc.pid and rt["fieldbus.server_process"] == "running"
         host, port = rt["fieldbus.modbus_endpoint"].rsplit(":", 1)
         mb = ModbusTcpClient(host, port=int(port), timeout=30, retries=0)
         assert mb.connect()
@@ -268,17 +263,7 @@ def test_modbus_and_opc_ua_at_once_show_one_image(tmp_path):
             assert not mb.write_coil(0, True, device_id=1).isError()       # stop channel 1
             assert not mb.write_register(0, 1, device_id=1).isError()      # the take-over
             sim.step()
-            os.kill(pids["opcua"], signal.SIGKILL)        # (not the controller's server)
-            deadline = time.monotonic() + 120.0
-            while sim.status()["real-time"]["fieldbus.opcua_server_process"] != "ended":
-                assert time.monotonic() < deadline, "the OPC UA process's end not seen"
-                sim.step()
-            for _ in range(3):
-                sim.step()
-            rt = sim.status()["real-time"]
-            assert rt.get("stop.source") in (None, "") and rt["fieldbus.outputs_owned"]
-            assert rt["fieldbus.modbus_server_process"] == "running"
-            kill_servers_and_see_the_watchdog_stop(sim, pids["modbus"], 120.0)
+            kill_servers_and_see_the_watchdog_stop(sim, pid, 120.0)
         finally:
             mb.close()
             try:

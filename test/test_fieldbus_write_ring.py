@@ -73,7 +73,7 @@ def test_a_write_comes_before_a_command_sent_after_it():
     b, q = _queue_bench()
     proc, c = _process(b)
     try:
-        proc.ring.mark_taken()            # (the node looks: no doorbell for these writes)
+        b.gw.write_ring.mark_taken()      # (the node looks: no doorbell for these writes)
         assert not c.write_coils(0, [True, True, False, True, True], device_id=1).isError()
         assert not c.write_registers(0, [1, 7000], device_id=1).isError()  # take-over, 700
         assert not c.write_coils(0, [False], device_id=1).isError()        # the stop
@@ -169,9 +169,9 @@ def test_a_servers_process_that_dies_is_a_watchdog_stop_and_leaves_no_ring():
         assert not c.write_registers(0, [1], device_id=1).isError()     # the take-over
         assert _wait(lambda: b.gw.armed)
         proc._proc.kill()                  # (as if it crashed, maybe in the middle of a put)
-        assert _wait(lambda: not b.gw.write_rings and b.gw.trips == 1)
+        assert _wait(lambda: b.gw.write_ring is None and b.gw.trips == 1)
         assert [s.source for s in b.sent] == ["fieldbus_watchdog"]
-        assert proc.status()["fieldbus.modbus_server_process"] == "ended"
+        assert proc.status()["fieldbus.server_process"] == "ended"
         b.gw.drain_writes()                # (nothing to take, nothing to wait for)
     finally:
         c.close()
@@ -212,7 +212,7 @@ def test_a_set_point_wakes_the_wall_clock_at_once_not_at_its_next_tick():
             pass
         with q.cond:
             q.take_locked()                      # (the take-over's commands)
-        wakes = proc.status()["fieldbus.modbus_ring_wakes"]
+        wakes = proc.status()["fieldbus.ring_wakes"]
         assert not c.write_registers(0, [2], device_id=1).isError()     # a heartbeat only
         assert not c.write_registers(1, [4000], device_id=1).isError()  # 400.0 rpm
         guard.start()
@@ -224,5 +224,5 @@ def test_a_set_point_wakes_the_wall_clock_at_once_not_at_its_next_tick():
     assert tick is not None, "no wake within the limit"
     assert not tick.advanced, "the clock waited for its tick"
     assert [cmd.action for cmd in tick.commands] == [SpeedCommand(400.0)]
-    assert proc.status()["fieldbus.modbus_ring_wakes"] == wakes + 1      # (not the heartbeat)
+    assert proc.status()["fieldbus.ring_wakes"] == wakes + 1      # (not the heartbeat)
     assert b.gw.outputs["heartbeat"] == 2

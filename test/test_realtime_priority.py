@@ -86,19 +86,17 @@ def test_the_node_gives_it_to_its_simulation_thread_and_one_lower_to_the_servers
                         "modbus.port": 0})
     peer = Peer(domain.domain_id, telemetry=False)
     try:
-        rt = peer.wait_status(lambda s: "fieldbus.modbus_server_pid" in s.get("real-time", {}),
+        rt = peer.wait_status(lambda s: "fieldbus.server_pid" in s.get("real-time", {}),
                               WAIT_S, "status with the servers' process")["real-time"]
-        said, server_said = rt["realtime_priority"], rt["fieldbus.modbus_server_realtime"]
+        said, server_said = rt["realtime_priority"], rt["fieldbus.server_realtime"]
         node_fifo = _fifo_threads(node.proc.pid)
-        server_fifo = _fifo_threads(int(rt["fieldbus.modbus_server_pid"]))
+        server_fifo = _fifo_threads(int(rt["fieldbus.server_pid"]))
     finally:
         peer.close()
         node.stop()
         domain.release()
     if said == "SCHED_FIFO 3":
-        # the simulation thread; one lower, the two threads answering the servers' process
-        # (its main pipe and the Modbus server's write pipe); no other
-        assert sorted(node_fifo.values()) == [2, 2, 3]
+        assert list(node_fifo.values()) == [3]        # the simulation thread, no other
         assert server_said == "SCHED_FIFO 2" and set(server_fifo.values()) == {2}
     else:
         assert said.startswith("refused: ") and server_said.startswith("refused: ")

@@ -14,10 +14,10 @@ the last finite value of a sensor that has dropped out. So a read shows exactly 
 built at each sample would show for the latest one. With the servers in a process of their
 own (:mod:`.server_process`) a read cannot build it: the simulation thread builds it as it
 notes each block and writes it to :attr:`shared_image` (:mod:`.shared_image`), and the
-servers' writes arrive in :attr:`write_rings` (:mod:`.write_ring`: one per servers'
-process), checked there, to be applied by :meth:`drain_writes` in whichever thread of the
-node looks first: the command queue's feeder, called by the clock before it takes a tick's
-commands and before any command goes in.
+servers' writes arrive in :attr:`write_ring` (:mod:`.write_ring`), checked there, to be
+applied by :meth:`drain_writes` in whichever thread of the node looks first: the command
+queue's feeder, called by the clock before it takes a tick's commands and before any command
+goes in.
 
 A write carries ``received_ns``, the steady clock where the server's socket delivered it;
 its commands carry it to the node's queue (``received_mono_ns``), which stamps them, in
@@ -184,10 +184,8 @@ class FieldbusGateway:
         # the servers' process reads the image from here (shared_image.py): built and
         # written as each block is noted; None: the image is built when it is read
         self.shared_image = None
-        # the servers' processes' writes wait here, a ring each (write_ring.py; replaced
-        # whole, never changed in place: the simulation thread iterates it); empty: they
-        # come as calls
-        self.write_rings: tuple = ()
+        # the servers' process's writes wait here (write_ring.py); None: they come as calls
+        self.write_ring = None
         self._sending = self._draining = False
         self.trips = 0
         self.last_trip = ""
@@ -222,27 +220,22 @@ class FieldbusGateway:
                 self._received_ns = 0
 
     def drain_writes(self) -> None:
-        """Apply the writes waiting in :attr:`write_rings` (the servers' processes put them
-        there, checked), in their order (:mod:`.write_ring`; across rings, in the order
-        their sockets received them). Any thread; a call while the gateway sends a command
-        (the queue's hook: :meth:`_send`) does nothing."""
-        rings = self.write_rings
-        if not rings:
+        """Apply the writes waiting in :attr:`write_ring` (the servers' process put them
+        there, checked), in their order (:mod:`.write_ring`). Any thread; a call while the
+        gateway sends a command (the queue's hook: :meth:`_send`) does nothing."""
+        ring = self.write_ring
+        if ring is None:
             return
         # (in this order: a drain in another thread has taken the ring before it is empty)
-        if not any(ring.pending() for ring in rings) and not self._draining:
-            for ring in rings:
-                ring.mark_taken()
+        if not ring.pending() and not self._draining:
+            ring.mark_taken()
             return
         with self._lock:
             if self._draining or self._sending:
                 return
             self._draining = True
             try:
-                writes = [w for ring in rings for w in ring.take()]
-                if len(rings) > 1:    # (stable: a ring's own order stays as it is)
-                    writes.sort(key=lambda w: w[3])
-                for iface, conn, values, received_ns in writes:
+                for iface, conn, values, received_ns in ring.take():
                     try:
                         self.write(iface, conn, values, received_ns)
                     except Exception as exc:  # noqa: BLE001 - (checked there already; the

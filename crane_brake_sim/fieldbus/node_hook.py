@@ -69,10 +69,9 @@ FIELDBUS_PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
                                      "only), stop,brakes or stop,brakes,drive; the others "
                                      "keep the ROS interface's behaviour",
                                  additional_constraints="one of " + ", ".join(OWNERSHIP))),
-    "fieldbus.server_process": (True, _d(_B, "run the Modbus and OPC UA servers each in a "
-                                             "process of its own (their request handling "
-                                             "then takes no GIL time from the simulation "
-                                             "thread, nor from each other)")),
+    "fieldbus.server_process": (True, _d(_B, "run the Modbus/OPC UA servers in a process of "
+                                             "their own (their request handling then takes "
+                                             "no GIL time from the simulation thread)")),
     "fieldbus.feedback_delay_ms": (20.0, _d(_D, "brake feedback contacts switch this long "
                                                 "after the armature", **_frange(0.0, 10000.0))),
 }
@@ -96,7 +95,7 @@ class GatewayHandle:
         return out
 
     def close(self) -> None:
-        for server in reversed(self.servers):    # (the last started first)
+        for server in self.servers:
             server.close()
         self.servers = []
 
@@ -151,17 +150,9 @@ def start_gateways(node, config) -> GatewayHandle | None:
         if bool(_param(node, "fieldbus.server_process")):
             from crane_brake_sim.fieldbus.server_process import GatewayServerProcess
 
-            # (a process each: one server's requests do not wait for the other's GIL; both
-            # start at once)
-            priority = int(node.get_parameter("realtime_priority").value)
-            for one in ({"modbus": modbus_kw, "opcua": None},
-                        {"modbus": None, "opcua": opcua_kw}):
-                if one["modbus"] or one["opcua"]:
-                    servers.append(GatewayServerProcess(gateway, brakes, log=log,
-                                                        realtime_priority=priority,
-                                                        **one).launch())
-            for server in servers:
-                server.wait_ready()
+            servers.append(GatewayServerProcess(
+                gateway, brakes, modbus=modbus_kw, opcua=opcua_kw, log=log,
+                realtime_priority=int(node.get_parameter("realtime_priority").value)).start())
         else:
             if modbus:
                 from crane_brake_sim.fieldbus.modbus_server import ModbusGatewayServer
@@ -172,7 +163,7 @@ def start_gateways(node, config) -> GatewayHandle | None:
 
                 servers.append(OpcUaGatewayServer(gateway, log=log, **opcua_kw).start())
     except BaseException:
-        for server in reversed(servers):
+        for server in servers:
             server.close()
         node.loop.publisher.observers.remove(gateway)
         node.queue.feeders.remove(gateway.drain_writes)

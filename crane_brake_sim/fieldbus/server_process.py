@@ -1,36 +1,32 @@
-"""The gateway's servers in processes of their own (``fieldbus.server_process``, the default).
+"""The gateway's servers in a process of their own (``fieldbus.server_process``, the default).
 
 Why: the servers' request handling is Python (pymodbus, asyncua) and, in the node's process,
 takes the GIL from the simulation thread: with a Modbus and an OPC UA client on a 10 ms cycle
 that is 100-170 ms of CPU a second (bench/fieldbus_latency.py), the node's missed ticks and
 latency. In a child process they have their own interpreter; the node keeps the gateway core
 (:class:`~crane_brake_sim.fieldbus.gateway.FieldbusGateway`: outputs, ownership, watchdog,
-commands, the input image). Each server has a child of its own: in one child the Modbus
-server's requests waited for the GIL behind the OPC UA server's thread (asyncua takes several
-times the CPU of pymodbus), which put up to a switch interval, often more, on a Modbus write
-or read. Between the node and each child:
+commands, the input image). Between the two:
 
-* the input image, node to children, in shared memory (:mod:`.shared_image`: written as each
-  block is noted; a read in a child never waits on the node; one image, any readers);
-* a controller's write, child to node, in shared memory too (:mod:`.write_ring`, a ring per
-  child): the child checks it against the I/O map (exception 02 / 03 as the node would give
-  them), keeps the outputs as written over its server, puts it in the ring and answers the
-  client without waiting for the node. The node applies the rings' writes in the order they
-  were received at its next tick, before any command enters its queue (a lockstep step after
-  the write included: lockstep stays deterministic) and before a message of the child. A node
-  that has not looked for :data:`~.write_ring.STALE_NS` (between lockstep steps, paused) is
-  sent ``drain``, which its pipe thread does at once; on the wall clock, so is a write beyond
-  the heartbeat (``wake``: it acts now, as a ROS command would, not at the next tick). A
-  write that finds the ring full goes as ``write`` over a pipe of its server's own, and
-  waits for its answer;
+* the input image, node to child, in shared memory (:mod:`.shared_image`: written as each
+  block is noted; a read in the child never waits on the node);
+* a controller's write, child to node, in shared memory too (:mod:`.write_ring`): the child
+  checks it against the I/O map (exception 02 / 03 as the node would give them), keeps the
+  outputs as written, puts it in the ring and answers the client without waiting for the
+  node. The node applies the ring's writes in their order at its next tick, before any
+  command enters its queue (a lockstep step after the write included: lockstep stays
+  deterministic) and before a message of the child. A node that has not looked for
+  :data:`~.write_ring.STALE_NS` (between lockstep steps, paused) is sent ``drain``, which
+  its pipe thread does at once; on the wall clock, so is a write beyond the heartbeat
+  (``wake``: it acts now, as a ROS command would, not at the next tick). A write that finds
+  the ring full goes as ``write`` over a pipe of its server's own, and waits for its answer;
 * over the main pipe, answered by a thread of the node: ``opened`` / ``closed`` (a
   connection; the controller's closing trips the watchdog), ``refused``, ``controller``,
   ``log``, ``drain``, ``wake`` and the servers' status when it changes (looked at every
   :data:`STATUS_PERIOD_S`).
 
 The servers (:mod:`.modbus_server`, :mod:`.opcua_server`) are the same classes as in-process:
-the child hands them a :class:`GatewayProxy` in place of the gateway. If a child dies, a
-controller on its server is lost: a watchdog stop, as for a closed connection.
+the child hands them a :class:`GatewayProxy` in place of the gateway. If the child dies, the
+controller is lost: a watchdog stop, as for a closed connection.
 """
 from __future__ import annotations
 
@@ -58,10 +54,7 @@ SWITCH_INTERVAL_S = 0.0002
 
 
 class GatewayServerProcess:
-    """Node side: starts the child, answers it, caches its status (see the module docstring).
-
-    The node starts one for each enabled server (``modbus`` or ``opcua``); given both, one
-    child serves both (their threads then share its GIL)."""
+    """Node side: starts the child, answers it, caches its status (see the module docstring)."""
 
     def __init__(self, gateway, brakes, *, modbus: dict | None, opcua: dict | None, log,
                  realtime_priority: int = 0):
@@ -70,51 +63,37 @@ class GatewayServerProcess:
         self.realtime_priority = max(int(realtime_priority) - 1, 1) if realtime_priority else 0
         self.brakes = tuple(brakes)
         self.modbus, self.opcua = modbus, opcua
-        self.ifaces = tuple(i for i, kw in (("modbus", modbus), ("opcua", opcua))
-                            if kw is not None)
         self.log = log
-        self._status: dict[str, Any] = self._state("starting")
+        self._status: dict[str, Any] = {"fieldbus.server_process": "starting"}
         self._proc = None
         self._conn = self._ctl = None
         self._writes: list = []
-        self.ring: WriteRing | None = None     # this child's writes (one of gateway.write_rings)
         self._thread: threading.Thread | None = None
         self._closing = False
-        self._switch_interval: float | None = None
         self.doorbells = 0          # the child's drain messages (the node had not looked)
         self.wakes = 0              # ... its wake messages (a write beyond the heartbeat)
 
-    def _state(self, state: str) -> dict[str, Any]:
-        return {f"fieldbus.{iface}_server_process": state for iface in self.ifaces}
-
     def start(self) -> "GatewayServerProcess":
-        """:meth:`launch`, then :meth:`wait_ready`."""
-        return self.launch().wait_ready()
-
-    def launch(self) -> "GatewayServerProcess":
-        """Start the child (it starts its servers; :meth:`wait_ready` waits for them)."""
         self._switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         ctx = multiprocessing.get_context("spawn")   # (the node has DDS threads: no fork)
         conn, child_conn = ctx.Pipe()
         ctl, child_ctl = ctx.Pipe()
-        # a pipe of its own for each server's writes: a write does not wait behind the
-        # other server's request to the node (or a log line)
-        writes = {iface: ctx.Pipe() for iface in self.ifaces}
-        # (written by the simulation thread as it notes each block, read by every child)
-        shared = self.gateway.shared_image
-        if shared is None:
-            shared = SharedImage.allocate(ctx, input_names(self.gateway.signals))
-            shared.write(self.gateway.inputs)
-            self.gateway.shared_image = shared
-        self.ring = WriteRing.allocate(ctx)
-        self.gateway.write_rings = (*self.gateway.write_rings, self.ring)
-        self._proc = ctx.Process(target=child_main, name="fieldbus-" + "-".join(self.ifaces),
-                                 daemon=True,
+        # a pipe of its own for each server's writes: a Modbus write does not wait behind
+        # an OPC UA request to the node (or a log line), nor the other way round
+        writes = {iface: ctx.Pipe() for iface, kw in (("modbus", self.modbus),
+                                                      ("opcua", self.opcua)) if kw is not None}
+        # (written by the simulation thread as it notes each block, read by the child)
+        shared = SharedImage.allocate(ctx, input_names(self.gateway.signals))
+        shared.write(self.gateway.inputs)
+        self.gateway.shared_image = shared
+        ring = WriteRing.allocate(ctx)
+        self.gateway.write_ring = ring
+        self._proc = ctx.Process(target=child_main, name="fieldbus-servers", daemon=True,
                                  args=(child_conn, child_ctl, self.brakes,
                                        dict(self.gateway.outputs), self.modbus, self.opcua,
                                        shared.memory, {k: c for k, (_, c) in writes.items()},
-                                       self.ring.shared, self.realtime_priority,
+                                       ring.shared, self.realtime_priority,
                                        self.gateway.wall_clock))
         self._proc.start()
         child_conn.close()
@@ -123,17 +102,11 @@ class GatewayServerProcess:
             child_end.close()
         self._conn, self._ctl = conn, ctl
         self._writes = [node_end for node_end, _ in writes.values()]
-        return self
-
-    def wait_ready(self) -> "GatewayServerProcess":
-        """The child's log lines until its servers are up; ValueError / OSError (the
-        child's message) if they cannot start."""
-        conn = self._conn
-        while True:
+        while True:   # the child's log lines until it is up (or why it is not)
             if not conn.poll(START_TIMEOUT_S):
                 self.close()
-                raise OSError(f"fieldbus: the {'/'.join(self.ifaces)} server process did not "
-                              f"start within {START_TIMEOUT_S:g} s")
+                raise OSError("fieldbus: the server process did not start within "
+                              f"{START_TIMEOUT_S:g} s")
             msg = conn.recv()
             if msg[0] == "log":
                 self._log(msg[1], msg[2])
@@ -190,9 +163,6 @@ class GatewayServerProcess:
     def _serve(self, conn=None, main: bool = True) -> None:
         """Answer the child on ``conn`` (the main pipe: its end is the child's end)."""
         gateway, conn = self.gateway, conn or self._conn
-        # (a write's wake passes here on its way to the simulation thread: at the child's
-        # priority, not behind the machine's other work; refused, the node has said so)
-        use_priority(self.realtime_priority)
         try:
             while True:
                 msg = conn.recv()
@@ -212,25 +182,20 @@ class GatewayServerProcess:
         except (EOFError, OSError):
             pass
         if main and not self._closing:
-            self._status = {**self._status, **self._state("ended")}
-            self.log.error(f"fieldbus: the {'/'.join(self.ifaces)} server process ended")
+            self._status = {**self._status, "fieldbus.server_process": "ended"}
+            self.log.error("fieldbus: the server process ended")
             self._release_ring()           # (its lock may have gone with it)
             with gateway._lock:
-                # (the controller is lost with its server; another server's is not)
-                if gateway.armed and gateway.controller[0] in self.ifaces:
-                    gateway._trip(f"the fieldbus {gateway.controller[0]} server process "
-                                  "ended")
+                if gateway.armed:
+                    gateway._trip("the fieldbus server process ended")
 
     def status(self) -> dict[str, Any]:
-        out = dict(self._status)
-        for iface in self.ifaces:
-            out[f"fieldbus.{iface}_ring_doorbells"] = self.doorbells
-            out[f"fieldbus.{iface}_ring_wakes"] = self.wakes
-        return out
+        return {**self._status, "fieldbus.ring_doorbells": self.doorbells,
+                "fieldbus.ring_wakes": self.wakes}
 
     def close(self) -> None:
         self._closing = True
-        if self._switch_interval is not None:
+        if getattr(self, "_switch_interval", None) is not None:
             sys.setswitchinterval(self._switch_interval)
             self._switch_interval = None
         if self._ctl is not None:
@@ -251,13 +216,10 @@ class GatewayServerProcess:
         self._release_ring()
 
     def _release_ring(self) -> None:
-        """The child has ended: apply the writes it answered before it did, then its ring
-        goes (the other children's stay)."""
-        ring, gateway = self.ring, self.gateway
-        if ring is not None and ring in gateway.write_rings:
-            gateway.drain_writes()
-            gateway.write_rings = tuple(r for r in gateway.write_rings if r is not ring)
-        self.ring = None
+        """The child has ended: apply the writes it answered before it did, then no ring."""
+        if self.gateway.write_ring is not None:
+            self.gateway.drain_writes()
+            self.gateway.write_ring = None
 
 
 class _ChildLog:
@@ -399,10 +361,9 @@ def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | No
     realtime = use_priority(realtime_priority)
     proxy = GatewayProxy(conn, brakes, outputs, shared_memory, writes, ring, wake_on_write)
     log = _ChildLog(proxy.send)
-    ifaces = [iface for iface, kw in (("modbus", modbus), ("opcua", opcua)) if kw is not None]
     if realtime.startswith(REFUSED):
-        log.warning(f"fieldbus {'/'.join(ifaces)} server process: realtime priority "
-                    f"{realtime_priority} {realtime}; it runs on the normal scheduler")
+        log.warning(f"fieldbus servers' process: realtime priority {realtime_priority} "
+                    f"{realtime}; it runs on the normal scheduler")
     servers = []
     try:
         if modbus is not None:
@@ -421,12 +382,9 @@ def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | No
         return
 
     def status() -> dict:
-        out = {}
-        for iface in ifaces:
-            out[f"fieldbus.{iface}_server_process"] = "running"
-            out[f"fieldbus.{iface}_server_pid"] = os.getpid()
-            if realtime_priority:
-                out[f"fieldbus.{iface}_server_realtime"] = realtime
+        out = {"fieldbus.server_process": "running", "fieldbus.server_pid": os.getpid()}
+        if realtime_priority:
+            out["fieldbus.server_realtime"] = realtime
         for server in servers:
             out.update(server.status())
         return out

@@ -4,8 +4,7 @@ Why: on a machine the node shares (a PLC client, a soft PLC, a CI job beside it)
 scheduler may leave a woken simulation thread waiting for a core behind other work: the tick is
 late, a fieldbus write waits. ``SCHED_FIFO`` runs it as soon as it is woken. The node's
 ``realtime_priority`` parameter gives it to the simulation thread, and one step lower to the
-fieldbus servers' processes and the node's threads that answer them (a write is received there
-and passes there on its way to the simulation thread).
+fieldbus servers' process (its request handling is on the same path: a write is received there).
 
 Linux only, and a privilege: root, ``CAP_SYS_NICE``, or an ``rtprio`` limit at least the
 priority (``ulimit -r``; ``/etc/security/limits.conf``, as real-time ROS 2 setups grant it). The
