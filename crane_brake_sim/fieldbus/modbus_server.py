@@ -19,7 +19,7 @@ Bad requests, as a PLC engineer expects them:
 
 pymodbus is pinned (``pymodbus==3.16.*``, tools/install.sh): the server uses its
 ``ModbusServerContext`` interface (``async_getValues`` / ``async_setValues``) and its
-request handler's ``callback_data`` / ``handle_request``.
+request handler's ``callback_data`` / ``handle_later`` / ``handle_request``.
 """
 from __future__ import annotations
 
@@ -106,6 +106,7 @@ class _Handler(ServerRequestHandler):
         self.opened = time.monotonic()
         self._gone = False
         self.reject = False
+        self._requests: set = set()       # (the requests being handled: handle_later)
 
     def connection_made(self, transport) -> None:
         super().connection_made(transport)
@@ -150,6 +151,16 @@ class _Handler(ServerRequestHandler):
                 return len(data)
             at += 6 + length
         return super().callback_data(data, addr)
+
+    def handle_later(self, pdu, addr=None) -> None:
+        # pymodbus hands each decoded request to the loop with run_coroutine_threadsafe,
+        # which wakes the loop through its self-pipe (two syscalls and one more turn of the
+        # loop a request); this runs in the loop's own thread, so a task now does the same.
+        # 30 % less CPU a request, 20-30 us less a round trip (bench/README.md). (The loop
+        # keeps only a weak reference to a task: the set keeps it until it is done.)
+        task = self.loop.create_task(self.handle_request(pdu, addr))
+        self._requests.add(task)
+        task.add_done_callback(self._requests.discard)
 
     async def handle_request(self, pdu, addr=None) -> None:
         token = _CONNECTION.set(self.unique_id)
