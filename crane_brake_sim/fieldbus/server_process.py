@@ -22,7 +22,7 @@ commands, the input image). Between the two:
 * over the main pipe, answered by a thread of the node: ``opened`` / ``closed`` (a
   connection; the controller's closing trips the watchdog), ``refused``, ``controller``,
   ``log``, ``drain``, ``wake`` and the servers' status when it changes (looked at every
-  :data:`STATUS_PERIOD_S`).
+  :data:`LOOK_PERIOD_S`).
 
 The servers (:mod:`.modbus_server`, :mod:`.opcua_server`) are the same classes as in-process:
 the child hands them a :class:`GatewayProxy` in place of the gateway. If the child dies, the
@@ -43,8 +43,10 @@ from crane_brake_sim.fieldbus.shared_image import SharedImage, input_names
 from crane_brake_sim.fieldbus.write_ring import STALE_NS, WriteRing, wakes_the_node
 from crane_brake_sim.runtime.realtime import REFUSED, use_priority
 
-STATUS_PERIOD_S = 0.02       # the child looks at its servers' status this often; sends changes
-DOORBELL_CHECK_S = 0.005     # ... and at the writes waiting for a node that stopped looking
+#: the child's main thread looks this often at its servers' status (it sends changes) and at
+#: the writes waiting for a node that stopped looking (its doorbell). Each look takes the GIL
+#: from the servers' threads: at 5 ms it took 19-21 ms of CPU a second
+LOOK_PERIOD_S = 0.02
 START_TIMEOUT_S = 60.0
 #: the GIL switch interval in the child and, while it runs, in the node (Python's default is
 #: 5 ms: a thread woken by a request waits for the GIL until the thread holding it blocks or
@@ -324,7 +326,7 @@ class GatewayProxy:
 
     def ring_if_stale(self) -> None:
         """Writes wait and the node has not looked for STALE_NS: ``drain`` (once until it
-        has looked again). At each write, and every :data:`DOORBELL_CHECK_S` (a write put
+        has looked again). At each write, and every :data:`LOOK_PERIOD_S` (a write put
         just after the node's last look, which then stopped looking: lockstep, paused)."""
         ring = self.ring
         last = ring.last_taken_ns()
@@ -390,18 +392,15 @@ def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | No
         return out
     last = status()
     proxy.send(("ready", last))
-    next_status = time.monotonic() + STATUS_PERIOD_S
     try:
-        while not ctl.poll(DOORBELL_CHECK_S):
+        while not ctl.poll(LOOK_PERIOD_S):
             if proxy.ring is not None:
                 with proxy.ring_lock:
                     proxy.ring_if_stale()
-            if time.monotonic() >= next_status:
-                next_status += STATUS_PERIOD_S
-                now = status()
-                if now != last:
-                    proxy.send(("status", now))
-                    last = now
+            now = status()
+            if now != last:
+                proxy.send(("status", now))
+                last = now
     except (EOFError, OSError):
         pass
     for server in servers:
