@@ -4,8 +4,8 @@
 A PLC's cycle as the fieldbus benchmark runs it (read the 19 input registers, read the 10
 discrete inputs, write the heartbeat: three requests) from pymodbus's client in a process of
 its own, back to back, against ``ModbusGatewayServer`` in this process on a gateway fed with
-the default crane's samples. Figures: the server thread's CPU per request (/proc, user +
-system) and the client's round trip of a cycle (p50 / p99). Two variants, alternately, in the
+the default crane's samples. Figures: the server thread's CPU per request (its CPU-time
+clock) and the client's round trip of a cycle (p50 / p99). Two variants, alternately, in the
 same process: ``ours`` (``_Handler.handle_later``: a task in the loop's thread) and
 ``pymodbus`` (its ``handle_later``: ``run_coroutine_threadsafe``, a wake-up of the loop
 through its self-pipe for each request).
@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import logging
 import multiprocessing
-import os
 import sys
 import time
 from pathlib import Path
@@ -65,12 +64,6 @@ def fed_gateway():
     return gw
 
 
-def thread_cpu_s(native_id: int) -> float:
-    fields = Path(f"/proc/{os.getpid()}/task/{native_id}/stat").read_text().rsplit(
-        ")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def one(variant: str, cycles: int, ctx) -> dict:
     from pymodbus.server.requesthandler import ServerRequestHandler
 
@@ -86,12 +79,14 @@ def one(variant: str, cycles: int, ctx) -> dict:
             q = ctx.Queue()
             warm = ctx.Process(target=client, args=(srv.port, 200, q))
             warm.start(), q.get(), warm.join()
-            c0 = thread_cpu_s(srv._thread.native_id)
+            # (the server thread's own CPU clock: ns, where /proc counts 10 ms ticks)
+            cpu_clock = time.pthread_getcpuclockid(srv._thread.ident)
+            c0 = time.clock_gettime(cpu_clock)
             p = ctx.Process(target=client, args=(srv.port, cycles, q))
             p.start()
             rtts = sorted(q.get())
             p.join()
-            cpu = thread_cpu_s(srv._thread.native_id) - c0
+            cpu = time.clock_gettime(cpu_clock) - c0
         finally:
             srv.close()
     finally:

@@ -156,7 +156,7 @@ class _Handler(ServerRequestHandler):
         # pymodbus hands each decoded request to the loop with run_coroutine_threadsafe,
         # which wakes the loop through its self-pipe (two syscalls and one more turn of the
         # loop a request); this runs in the loop's own thread, so a task now does the same.
-        # 30 % less CPU a request, 20-30 us less a round trip (bench/README.md). (The loop
+        # a quarter less CPU a request (bench/modbus_request_cost.py). (The loop
         # keeps only a weak reference to a task: the set keeps it until it is done.)
         task = self.loop.create_task(self.handle_request(pdu, addr))
         self._requests.add(task)
