@@ -62,6 +62,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _results  # noqa: E402
 
+from crane_brake_sim.runtime.realtime import REFUSED, use_priority  # noqa: E402
 from crane_brake_sim.testing.harness import NodeProcess, Peer, reserve_domain  # noqa: E402
 
 RATE_HZ = 1000.0
@@ -249,11 +250,15 @@ class OpcUaCycle(threading.Thread):
         return self.rtts, self.sent
 
 
-def _client_main(conn, kind: str, args: tuple) -> None:
+def _client_main(conn, kind: str, args: tuple, priority: int = 0) -> None:
     """A client's process: its cycle (a :class:`ClientThreads`), then what the benchmark asks
-    over ``conn``."""
+    over ``conn``. ``priority``: SCHED_FIFO for the process's threads (``--client-realtime-
+    priority``: a controller on a device of its own is not queued behind this machine's other
+    work; the threads started here inherit it)."""
+    held = use_priority(priority)
     client = ClientThreads(kind, *args)
-    conn.send(client.error)
+    conn.send(client.error or ("" if not held.startswith(REFUSED) else
+                               f"client_realtime_priority {priority}: {held}"))
     while True:
         msg = conn.recv()
         if msg[0] == "ages":          # the cycle ends; its input ages
@@ -272,10 +277,11 @@ def _client_main(conn, kind: str, args: tuple) -> None:
 class ClientProcess:
     """A :class:`ClientThreads` in a process of its own (spawned), with the same calls."""
 
-    def __init__(self, kind: str, *args):
+    def __init__(self, kind: str, *args, priority: int = 0):
         ctx = multiprocessing.get_context("spawn")
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_client_main, args=(child, kind, args), daemon=True)
+        self.proc = ctx.Process(target=_client_main, args=(child, kind, args, priority),
+                                daemon=True)
         self.proc.start()
         child.close()
         assert self.conn.poll(WAIT_S), f"the {kind} client did not start"
@@ -307,7 +313,8 @@ class ClientThreads:
     threads``; in a :class:`ClientProcess`, of that process): ``ages`` (ends the cycle),
     ``set_points``, ``close``."""
 
-    def __init__(self, kind: str, *args):
+    def __init__(self, kind: str, *args, priority: int = 0):
+        assert not priority, "--client-realtime-priority needs --clients processes"
         self.cycle = ModbusCycle(*args) if kind == "modbus" else OpcUaCycle(*args)
         self.cycle.start()
         ready = kind != "opcua" or self.cycle.ready.wait(WAIT_S)
@@ -387,7 +394,8 @@ def end_to_end(out: dict, timing_log: Path, sent: dict[str, dict[int, int]]) -> 
 
 def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
             server_process: bool = True, clients: str = "processes",
-            ros_reader: str = "telemetry", realtime_priority: int = 0) -> dict:
+            ros_reader: str = "telemetry", realtime_priority: int = 0,
+            client_priority: int = 0) -> dict:
     domain = reserve_domain()
     endpoint = f"opc.tcp://127.0.0.1:{free_port()}/crane_brake_sim/"
     timing_log = workdir / "timing.npz"
@@ -415,8 +423,10 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
             # the OPC UA client then joins with its own heartbeat
             host, port = rt(peer)["fieldbus.modbus_endpoint"].rsplit(":", 1)
             client = ClientProcess if clients == "processes" else ClientThreads
-            mb = client("modbus", host, int(port), int(rt(peer)["run_origin_ns"]))
-            ua_c = client("opcua", endpoint)
+            mb = client("modbus", host, int(port), int(rt(peer)["run_origin_ns"]),
+                        priority=client_priority)
+            ua_c = client("opcua", endpoint, priority=client_priority)
+            assert not mb.error, mb.error
             assert not ua_c.error, ua_c.error
         time.sleep(3.0)                                   # warm-up
         names = {}
@@ -498,6 +508,10 @@ def main(argv=None) -> int:
                          "status (default), or the status only")
     ap.add_argument("--realtime-priority", type=int, default=0,
                     help="the node's realtime_priority (0: the normal scheduler)")
+    ap.add_argument("--client-realtime-priority", type=int, default=0,
+                    help="SCHED_FIFO priority of the clients' processes (0: the normal "
+                         "scheduler), as controllers on devices of their own would not wait "
+                         "behind this machine's other work")
     args = ap.parse_args(argv)
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -507,7 +521,8 @@ def main(argv=None) -> int:
                 res = one_run(on, args.window_s, args.commands, Path(tmp) / f"r{r}_{int(on)}",
                               server_process=not args.in_process, clients=args.clients,
                               ros_reader=args.ros_reader,
-                              realtime_priority=args.realtime_priority)
+                              realtime_priority=args.realtime_priority,
+                              client_priority=args.client_realtime_priority)
                 res["round"] = r
                 runs.append(res)
                 print({k: v for k, v in res.items()}, flush=True)
@@ -517,6 +532,7 @@ def main(argv=None) -> int:
         "rate_hz": RATE_HZ, "client_cycle_ms": CYCLE_S * 1e3, "window_s": args.window_s,
         "server_process": not args.in_process, "clients": args.clients,
         "ros_reader": args.ros_reader, "realtime_priority": args.realtime_priority,
+        "client_realtime_priority": args.client_realtime_priority,
         "runs": runs,
         "missed_pct_off_mean": float(np.mean(off)),
         "missed_pct_on_mean": float(np.mean([x["missed_pct"] for x in on])),

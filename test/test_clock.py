@@ -153,3 +153,45 @@ def test_commands_taken_with_a_reset_apply_at_the_new_runs_start():
     with q.cond:
         assert q.take_locked() == [stop]
     assert stop.t_ns == 0
+
+
+def _ring_from_another_process(bell, byte: bytes) -> None:
+    import os
+    os.write(bell.fileno(), byte)
+
+
+def test_the_bell_wakes_a_waiting_wall_clock_from_another_process_and_feeds_it():
+    """Once the queue has a bell, its clock waits on it: a ring from another process (a
+    spawned one, with a duplicate of the bell's write end, as the fieldbus servers' process
+    has) wakes it, the feeders put what they have, and the clock returns with that command,
+    not at its tick an hour away. A command put by a thread wakes it as before."""
+    import multiprocessing
+    from multiprocessing.connection import Connection
+    import os
+
+    clock = WallClock(3_600_000_000_000)
+    q = _queue(clock)
+    shutdown = threading.Event()
+    assert clock.wait(q, shutdown).advanced          # the first tick; the next in an hour
+    waiting = []
+    q.feeders.append(lambda: waiting and q.put(waiting.pop()))
+    bell = Connection(os.dup(q.bell_fd()), readable=False)
+    ctx = multiprocessing.get_context("spawn")
+    give_up = threading.Timer(120.0, lambda: (shutdown.set(), q.put(Reset())))
+    give_up.start()
+    try:
+        stop = EmergencyStop(source="fieldbus")
+        waiting.append(stop)                         # (as a write waits in the ring)
+        proc = ctx.Process(target=_ring_from_another_process, args=(bell, b"w"))
+        proc.start()
+        bell.close()
+        tick = clock.wait(q, shutdown)
+        proc.join(60)
+        assert not tick.advanced and tick.commands == [stop] and q.rung == 1
+        threading.Timer(0.05, lambda: q.put(EmergencyStop(source="topic"))).start()
+        tick = clock.wait(q, shutdown)
+        assert not tick.advanced and [c.source for c in tick.commands] == ["topic"]
+        assert q.rung == 1                           # (the queue's own notice is no ring)
+    finally:
+        give_up.cancel()
+    assert not shutdown.is_set()

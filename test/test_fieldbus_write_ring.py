@@ -60,9 +60,9 @@ def _queue_bench():
     return b, q
 
 
-def _process(b) -> tuple[GatewayServerProcess, ModbusTcpClient]:
+def _process(b, queue=None) -> tuple[GatewayServerProcess, ModbusTcpClient]:
     proc = GatewayServerProcess(b.gw, BRAKES, modbus=dict(host="127.0.0.1", port=0),
-                                opcua=None, log=LOG).start()
+                                opcua=None, log=LOG, queue=queue).start()
     port = int(proc.status()["fieldbus.modbus_endpoint"].rsplit(":", 1)[1])
     client = ModbusTcpClient("127.0.0.1", port=port, timeout=30, retries=0)
     assert client.connect()
@@ -190,7 +190,7 @@ def test_a_set_point_wakes_the_wall_clock_at_once_not_at_its_next_tick():
     away, returns with the set-point's command (a wake-up, not a tick); a heartbeat alone
     leaves the clock waiting for its tick."""
     b = Bench(owns="stop,brakes,drive")
-    b.gw.wall_clock = True                       # (the servers' process then sends wake)
+    b.gw.wall_clock = True                       # (the servers' process then rings the bell)
     clock = WallClock(3_600_000_000_000)
     q = CommandQueue(clock)
     b.gw._submit = q.put
@@ -201,9 +201,9 @@ def test_a_set_point_wakes_the_wall_clock_at_once_not_at_its_next_tick():
     def give_up():                               # (no wake: the wait ends, the test fails)
         shutdown.set()
         with q.cond:
-            q.cond.notify_all()
+            q.notify_locked()
     guard = threading.Timer(WAIT_S, give_up)
-    proc, c = _process(b)
+    proc, c = _process(b, q)
     try:
         assert not c.write_coils(0, [True, True, False, True, True], device_id=1).isError()
         assert not c.write_registers(0, [1], device_id=1).isError()     # take-over
@@ -212,7 +212,9 @@ def test_a_set_point_wakes_the_wall_clock_at_once_not_at_its_next_tick():
             pass
         with q.cond:
             q.take_locked()                      # (the take-over's commands)
+            q.wait_locked(0.0)                   # (and its rings of the bell)
         wakes = proc.status()["fieldbus.ring_wakes"]
+        assert wakes >= 1                        # (the take-over released the brakes)
         assert not c.write_registers(0, [2], device_id=1).isError()     # a heartbeat only
         assert not c.write_registers(1, [4000], device_id=1).isError()  # 400.0 rpm
         guard.start()

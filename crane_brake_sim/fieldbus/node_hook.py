@@ -152,7 +152,8 @@ def start_gateways(node, config) -> GatewayHandle | None:
 
             servers.append(GatewayServerProcess(
                 gateway, brakes, modbus=modbus_kw, opcua=opcua_kw, log=log,
-                realtime_priority=int(node.get_parameter("realtime_priority").value)).start())
+                realtime_priority=int(node.get_parameter("realtime_priority").value),
+                queue=node.queue).start())
         else:
             if modbus:
                 from crane_brake_sim.fieldbus.modbus_server import ModbusGatewayServer

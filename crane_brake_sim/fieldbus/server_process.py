@@ -16,12 +16,15 @@ commands, the input image). Between the two:
   command enters its queue (a lockstep step after the write included: lockstep stays
   deterministic) and before a message of the child. A node that has not looked for
   :data:`~.write_ring.STALE_NS` (between lockstep steps, paused) is sent ``drain``, which
-  its pipe thread does at once; on the wall clock, so is a write beyond the heartbeat
-  (``wake``: it acts now, as a ROS command would, not at the next tick). A write that finds
-  the ring full goes as ``write`` over a pipe of its server's own, and waits for its answer;
+  its pipe thread does at once. On the wall clock a write beyond the heartbeat rings the
+  node's command queue's bell (:meth:`~crane_brake_sim.runtime.commands.CommandQueue.
+  bell_fd`: a byte on a pipe the simulation thread waits on), and that thread takes the
+  ring at once: it acts now, as a ROS command would, not at the next tick, and no other
+  thread of the node is woken for it. A write that finds the ring full goes as ``write``
+  over a pipe of its server's own, and waits for its answer;
 * over the main pipe, answered by a thread of the node: ``opened`` / ``closed`` (a
   connection; the controller's closing trips the watchdog), ``refused``, ``controller``,
-  ``log``, ``drain``, ``wake`` and the servers' status when it changes (looked at every
+  ``log``, ``drain`` and the servers' status when it changes (looked at every
   :data:`LOOK_PERIOD_S`).
 
 The servers (:mod:`.modbus_server`, :mod:`.opcua_server`) are the same classes as in-process:
@@ -36,11 +39,13 @@ import signal
 import sys
 import threading
 import time
+from multiprocessing.connection import Connection
 from typing import Any
 
 from crane_brake_sim.fieldbus.gateway import GatewayError, check_output, written
 from crane_brake_sim.fieldbus.shared_image import SharedImage, input_names
 from crane_brake_sim.fieldbus.write_ring import STALE_NS, WriteRing, wakes_the_node
+from crane_brake_sim.runtime.commands import NOTIFY_BYTE, ring_bell
 from crane_brake_sim.runtime.realtime import REFUSED, use_priority
 
 #: the child's main thread looks this often at its servers' status (it sends changes) and at
@@ -53,14 +58,19 @@ START_TIMEOUT_S = 60.0
 #: 5 ms pass; the node's simulation thread holds it through each tick, the OPC UA server's
 #: thread through each of its requests). A request then waits at most about this long.
 SWITCH_INTERVAL_S = 0.0002
+#: what the servers' process rings the node's bell with (not the queue's own byte)
+WAKE_BYTE = b"w"
+assert WAKE_BYTE != NOTIFY_BYTE
 
 
 class GatewayServerProcess:
     """Node side: starts the child, answers it, caches its status (see the module docstring)."""
 
     def __init__(self, gateway, brakes, *, modbus: dict | None, opcua: dict | None, log,
-                 realtime_priority: int = 0):
+                 realtime_priority: int = 0, queue=None):
         self.gateway = gateway
+        #: the node's command queue, whose bell a write that acts at once rings (wall clock)
+        self.queue = queue
         # (one below the simulation thread's: runtime/realtime.py)
         self.realtime_priority = max(int(realtime_priority) - 1, 1) if realtime_priority else 0
         self.brakes = tuple(brakes)
@@ -73,7 +83,7 @@ class GatewayServerProcess:
         self._thread: threading.Thread | None = None
         self._closing = False
         self.doorbells = 0          # the child's drain messages (the node had not looked)
-        self.wakes = 0              # ... its wake messages (a write beyond the heartbeat)
+        self._rung_before = 0       # the queue's bell: its rings before this process
 
     def start(self) -> "GatewayServerProcess":
         self._switch_interval = sys.getswitchinterval()
@@ -91,15 +101,20 @@ class GatewayServerProcess:
         self.gateway.shared_image = shared
         ring = WriteRing.allocate(ctx)
         self.gateway.write_ring = ring
+        bell = None   # (the bell's write end, duplicated for the child: the queue keeps its)
+        if self.queue is not None and self.gateway.wall_clock:
+            self._rung_before = self.queue.rung
+            bell = Connection(os.dup(self.queue.bell_fd()), readable=False)
         self._proc = ctx.Process(target=child_main, name="fieldbus-servers", daemon=True,
                                  args=(child_conn, child_ctl, self.brakes,
                                        dict(self.gateway.outputs), self.modbus, self.opcua,
                                        shared.memory, {k: c for k, (_, c) in writes.items()},
-                                       ring.shared, self.realtime_priority,
-                                       self.gateway.wall_clock))
+                                       ring.shared, self.realtime_priority, bell))
         self._proc.start()
         child_conn.close()
         child_ctl.close()
+        if bell is not None:
+            bell.close()
         for _, child_end in writes.values():
             child_end.close()
         self._conn, self._ctl = conn, ctl
@@ -137,9 +152,8 @@ class GatewayServerProcess:
     def _answer(self, msg, conn) -> None:
         gateway = self.gateway
         kind = msg[0]
-        if kind in ("write", "closed", "controller", "drain", "wake"):
+        if kind in ("write", "closed", "controller", "drain"):
             self.doorbells += kind == "drain"
-            self.wakes += kind == "wake"
             gateway.drain_writes()     # (the writes before it, in the ring, come first)
         if kind == "inputs":
             conn.send(gateway.inputs)
@@ -192,8 +206,9 @@ class GatewayServerProcess:
                     gateway._trip("the fieldbus server process ended")
 
     def status(self) -> dict[str, Any]:
+        rung = self.queue.rung - self._rung_before if self.queue is not None else 0
         return {**self._status, "fieldbus.ring_doorbells": self.doorbells,
-                "fieldbus.ring_wakes": self.wakes}
+                "fieldbus.ring_wakes": rung}
 
     def close(self) -> None:
         self._closing = True
@@ -256,7 +271,7 @@ class GatewayProxy:
     asked of the node over the pipe."""
 
     def __init__(self, conn, brakes, outputs: dict, shared_memory=None, writes=None,
-                 ring=None, wake_on_write: bool = False):
+                 ring=None, bell=None):
         from crane_brake_sim.fieldbus.io_map import by_name, io_map
 
         self._conn = conn
@@ -274,8 +289,11 @@ class GatewayProxy:
         self.ring = WriteRing(*ring) if ring is not None else None
         self.ring_lock = threading.Lock()     # (both servers' threads write)
         self._rung = 0                         # the node's last take when we rang
-        #: wall clock: a write beyond the heartbeat is sent ``wake`` (write_ring.py)
-        self.wake_on_write = bool(wake_on_write)
+        #: wall clock: the node's bell (a Connection's file descriptor), rung after a write
+        #: beyond the heartbeat (write_ring.py); None: the node takes writes at its tick
+        self._bell = bell
+        if bell is not None:
+            os.set_blocking(bell.fileno(), False)
 
     def _ask(self, msg, pipe: tuple | None = None):
         """Send ``msg`` and wait for the answer, on ``pipe`` ((connection, its lock); None:
@@ -314,8 +332,8 @@ class GatewayProxy:
             with self.ring_lock:
                 if self.ring.put(iface, conn, values, received_ns):
                     self.outputs = {**self.outputs, **written(self.sig, values)}
-                    if self.wake_on_write and wakes_the_node(values):
-                        self.send(("wake",))     # (the node takes it now, not at its tick)
+                    if self._bell is not None and wakes_the_node(values):
+                        ring_bell(self._bell.fileno(), WAKE_BYTE)   # (now, not at its tick)
                     else:
                         self.ring_if_stale()
                     return
@@ -353,7 +371,7 @@ class GatewayProxy:
 
 def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | None,
                shared_memory=None, writes=None, ring=None, realtime_priority: int = 0,
-               wake_on_write: bool = False) -> None:
+               bell=None) -> None:
     """The child process: the servers on a :class:`GatewayProxy` until told to close."""
     # Ctrl-C in a terminal reaches the whole process group: the node closes this process
     # itself on its way down (or it sees the node's end on the pipe)
@@ -361,7 +379,7 @@ def child_main(conn, ctl, brakes, outputs, modbus: dict | None, opcua: dict | No
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     # (before the servers start their threads: they inherit it)
     realtime = use_priority(realtime_priority)
-    proxy = GatewayProxy(conn, brakes, outputs, shared_memory, writes, ring, wake_on_write)
+    proxy = GatewayProxy(conn, brakes, outputs, shared_memory, writes, ring, bell)
     log = _ChildLog(proxy.send)
     if realtime.startswith(REFUSED):
         log.warning(f"fieldbus servers' process: realtime priority {realtime_priority} "

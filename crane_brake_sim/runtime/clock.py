@@ -82,7 +82,7 @@ class WallClock:
                     # advances the model to it); the ticks keep their schedule
                     return Tick(self._read(), queue.take_locked(),
                                 wake_ns=time.monotonic_ns(), advanced=False)
-                queue.cond.wait(delay * 1e-9)
+                queue.wait_locked(delay * 1e-9)
         wake = time.monotonic_ns()
         scheduled = self._t_next
         late = wake - scheduled
@@ -128,7 +128,7 @@ class SimClock:
             self._rate = float(sample_rate_hz)
             self._k = 0
             self._reanchor()
-            queue.cond.notify_all()
+            queue.notify_locked()
         return 0
 
     def _reanchor(self) -> None:
@@ -139,7 +139,7 @@ class SimClock:
         with queue.cond:
             self._factor = float(factor)
             self._reanchor()
-            queue.cond.notify_all()
+            queue.notify_locked()
 
     def set_paused(self, paused: bool, queue: CommandQueue) -> int:
         """Pause or resume; returns the simulated time at which it took effect."""
@@ -147,7 +147,7 @@ class SimClock:
             if self._paused and not paused:
                 self._reanchor()
             self._paused = bool(paused)
-            queue.cond.notify_all()
+            queue.notify_locked()
             return self.now_ns()
 
     @property
@@ -183,12 +183,12 @@ class SimClock:
                     return Tick(self.now_ns(), queue.take_locked(),
                                 wake_ns=time.monotonic_ns(), advanced=False)
                 if self._paused:
-                    queue.cond.wait(_IDLE_WAIT_S)
+                    queue.wait_locked(_IDLE_WAIT_S)
                     continue
                 wall = time.monotonic_ns()
                 k, wait_s = self._target_k(wall)
                 if wait_s > 0 or k == self._k:
-                    queue.cond.wait(min(max(wait_s, 1e-4), _IDLE_WAIT_S))
+                    queue.wait_locked(min(max(wait_s, 1e-4), _IDLE_WAIT_S))
                     continue
                 behind = k - self._k == self._batch()
                 self._k = k
@@ -239,7 +239,7 @@ class LockstepClock:
                     self._ns_now += self.step_ns
                     step.to_ns = self._ns_now
                     return Tick(self._ns_now, cmds, wake_ns=time.monotonic_ns(), step=step)
-                queue.cond.wait(_IDLE_WAIT_S)
+                queue.wait_locked(_IDLE_WAIT_S)
         return None
 
     def status(self) -> dict:

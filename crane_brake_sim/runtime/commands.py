@@ -5,9 +5,16 @@ it with the clock reading (``t_ns``: node clock in wall mode, simulated time oth
 its lock, the lock under which the loop's clock reads the time it advances the model to, so a
 command is never stamped behind the model. The loop handles each command and sets ``done``;
 a caller that needs the outcome (a service) waits on it.
+
+Another process can wake the waiting loop too, through the queue's bell (:meth:`CommandQueue.
+bell_fd`: a pipe the loop's clock then waits on with ``select``): the fieldbus servers'
+process rings it after a write that acts at once, so the simulation thread itself takes the
+write, with no thread of the node woken between the two processes.
 """
 from __future__ import annotations
 
+import os
+import select
 import threading
 import time
 from dataclasses import dataclass, field
@@ -73,6 +80,32 @@ class Step(Command):
     to_ns: int = 0
 
 
+#: the queue's own notifications on its bell; another process rings with any other byte
+NOTIFY_BYTE = b"\0"
+
+
+def ring_bell(fd: int, byte: bytes) -> None:
+    """One byte on a bell (non-blocking): a full pipe has rung already, a closed one has no
+    one left to wake."""
+    try:
+        os.write(fd, byte)
+    except (BlockingIOError, BrokenPipeError):
+        pass
+
+
+def _drain(fd: int) -> int:
+    """Read a bell empty; how many of its bytes came from another process."""
+    rung = 0
+    while True:
+        try:
+            data = os.read(fd, 4096)
+        except BlockingIOError:
+            return rung
+        rung += len(data) - data.count(NOTIFY_BYTE)
+        if len(data) < 4096:
+            return rung
+
+
 class CommandQueue:
     """Commands in arrival order, stamped by the clock under one lock."""
 
@@ -89,10 +122,51 @@ class CommandQueue:
         #: tick's commands: what came in earlier by another way goes in first (the fieldbus
         #: gateway's writes from shared memory)
         self.feeders: list = []
+        self._bell: tuple[int, int] | None = None   # (read, write) ends, once asked for
+        #: the rings of another process (the bell's bytes other than the queue's own)
+        self.rung = 0
 
     def feed(self) -> None:
         for feeder in self.feeders:
             feeder()
+
+    def bell_fd(self) -> int:
+        """The write end of the queue's bell, for another process (duplicate it for that
+        process; never close this one): a byte on it other than :data:`NOTIFY_BYTE` wakes
+        the loop's clock, which then takes what :attr:`feeders` have. From the first call on
+        the clock waits on the bell, the queue's own notifications included."""
+        with self.cond:
+            if self._bell is None:
+                read, write = os.pipe()
+                os.set_blocking(read, False)
+                os.set_blocking(write, False)
+                self._bell = (read, write)
+                self.cond.notify_all()      # (a clock waiting on the condition waits anew)
+            return self._bell[1]
+
+    def notify_locked(self) -> None:
+        """Wake the waiting clock (the lock held)."""
+        self.cond.notify_all()
+        if self._bell is not None:
+            ring_bell(self._bell[1], NOTIFY_BYTE)
+
+    def wait_locked(self, timeout_s: float) -> None:
+        """As ``cond.wait(timeout_s)`` (the lock held, released while waiting): until a
+        notification, a ring of the bell or the timeout, whichever is first. A ring from
+        another process feeds the queue before the lock is taken again."""
+        bell = self._bell
+        if bell is None:
+            self.cond.wait(timeout_s)
+            return
+        self.cond.release()
+        try:
+            if select.select([bell[0]], [], [], max(timeout_s, 0.0))[0]:
+                rung = _drain(bell[0])
+                if rung:
+                    self.rung += rung
+                    self.feed()
+        finally:
+            self.cond.acquire()
 
     def put(self, cmd: Command) -> Command:
         self.feed()
@@ -107,7 +181,7 @@ class CommandQueue:
                           self._last_ns)
             cmd.t_ns = self._last_ns = now
             self._items.append(cmd)
-            self.cond.notify_all()
+            self.notify_locked()
         return cmd
 
     def pending_locked(self) -> bool:
@@ -130,7 +204,7 @@ class CommandQueue:
         if cmds:
             with self.cond:
                 self._items[:0] = cmds
-                self.cond.notify_all()
+                self.notify_locked()
 
     def __len__(self) -> int:
         with self.cond:

@@ -110,7 +110,7 @@ class SimulationLoop:
         """Stop the thread, finish the current run's file (idempotent); the summary line."""
         self._shutdown.set()
         with self.queue.cond:
-            self.queue.cond.notify_all()
+            self.queue.notify_locked()
         thread = self._thread
         if thread is not None and thread.is_alive() and thread is not threading.current_thread():
             thread.join(timeout=10.0)
