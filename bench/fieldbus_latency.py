@@ -184,11 +184,14 @@ class ModbusCycle(threading.Thread):
 
 
 class OpcUaCycle(threading.Thread):
-    """The same cycle with asyncua's client (its own loop in this thread)."""
+    """The same cycle with asyncua's client (its own loop in this thread). ``take_over``: the
+    only client (``--interfaces opcua``), it writes the outputs the Modbus client would first
+    (stop channel healthy, brakes lifted, drive enabled at 712.0 rpm) and then its heartbeat."""
 
-    def __init__(self, endpoint: str):
+    def __init__(self, endpoint: str, take_over: bool = False):
         super().__init__(daemon=True)
         self.endpoint = endpoint
+        self.take_over = take_over
         self.stop = threading.Event()
         self.ready = threading.Event()
         self.requests: list = []
@@ -218,6 +221,11 @@ class OpcUaCycle(threading.Thread):
         node = lambda p: client.get_node(ua.NodeId(p, idx))  # noqa: E731
         hb, sim_time = node("Crane/Commands/heartbeat"), node("Crane/Link/sim_time")
         speed = node("Crane/Commands/speed_setpoint")
+        if self.take_over:
+            for name in ("stop_channel", "drive_enable", "brake_1_release", "brake_2_release"):
+                await node(f"Crane/Commands/{name}").write_value(ua.DataValue(ua.Variant(
+                    True, ua.VariantType.Boolean)))
+            await speed.write_value(ua.DataValue(ua.Variant(712.0, ua.VariantType.Double)))
         self.ready.set()
         beat = 30000   # the Modbus client counts from 0: their heartbeats never coincide
         nxt = time.monotonic()
@@ -346,12 +354,13 @@ def latency_phase(out: dict, peer, mb, ua_c, n_cmds: int) -> dict[str, dict[int,
     outputs owned meanwhile; the set-points come before any stop: after one, the wall
     clock's look-ahead would re-compute the run for each, which is not what is measured.)"""
     sent = {}
-    rtts, sent["modbus"] = mb.set_points(n_cmds)
-    out["write_rtt_ms_modbus"] = summary(rtts)
-    rtts, sent["opcua"] = ua_c.set_points(n_cmds)
-    out["write_rtt_ms_opcua"] = summary(rtts)
+    for iface, client in (("modbus", mb), ("opcua", ua_c)):
+        if client is not None:
+            rtts, sent[iface] = client.set_points(n_cmds)
+            out[f"write_rtt_ms_{iface}"] = summary(rtts)
+    last = "opcua" if ua_c is not None else "modbus"
     peer.wait_status(lambda s: int(s["real-time"].get(
-        "fieldbus.opcua_apply_latency_n", 0)) >= n_cmds, WAIT_S, "latency on status")
+        f"fieldbus.{last}_apply_latency_n", 0)) >= n_cmds, WAIT_S, "latency on status")
     r = rt(peer)
     for iface in ("modbus", "opcua"):
         for name, key in (("apply_latency", "gateway_to_applied"),
@@ -395,7 +404,7 @@ def end_to_end(out: dict, timing_log: Path, sent: dict[str, dict[int, int]]) -> 
 def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
             server_process: bool = True, clients: str = "processes",
             ros_reader: str = "telemetry", realtime_priority: int = 0,
-            client_priority: int = 0) -> dict:
+            client_priority: int = 0, interfaces: tuple = ("modbus", "opcua")) -> dict:
     domain = reserve_domain()
     endpoint = f"opc.tcp://127.0.0.1:{free_port()}/crane_brake_sim/"
     timing_log = workdir / "timing.npz"
@@ -404,7 +413,8 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
     if on:
         # (each client's heartbeat pauses while it writes its set-points: 20 ms apart, 6 s
         # for 300; the watchdog is not what is measured)
-        params.update({"modbus.enabled": True, "modbus.port": 0, "opcua.enabled": True,
+        params.update({"modbus.enabled": "modbus" in interfaces, "modbus.port": 0,
+                       "opcua.enabled": "opcua" in interfaces,
                        "opcua.endpoint": endpoint, "modbus.watchdog_ms": 60000.0,
                        "opcua.watchdog_ms": 60000.0, "fieldbus.owns": "stop,brakes,drive",
                        "fieldbus.server_process": server_process})
@@ -414,20 +424,25 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
     peer = Peer(domain.domain_id, telemetry=ros_reader == "telemetry")
     out: dict = {"gateway": on}
     sent = None
+    mb = ua_c = None
     try:
         # (asyncua builds its address space for seconds: the window starts once it is up)
         peer.wait_status(lambda s: "ticks" in s.get("real-time", {}) and (
-            not on or s["real-time"].get("fieldbus.opcua_up") == "true"), WAIT_S, "status")
+            not on or "opcua" not in interfaces
+            or s["real-time"].get("fieldbus.opcua_up") == "true"), WAIT_S, "status")
         if on:
             # the Modbus client takes the outputs over (coils, then heartbeat) and cycles;
-            # the OPC UA client then joins with its own heartbeat
-            host, port = rt(peer)["fieldbus.modbus_endpoint"].rsplit(":", 1)
+            # the OPC UA client then joins with its own heartbeat (alone, it takes them over)
             client = ClientProcess if clients == "processes" else ClientThreads
-            mb = client("modbus", host, int(port), int(rt(peer)["run_origin_ns"]),
-                        priority=client_priority)
-            ua_c = client("opcua", endpoint, priority=client_priority)
-            assert not mb.error, mb.error
-            assert not ua_c.error, ua_c.error
+            if "modbus" in interfaces:
+                host, port = rt(peer)["fieldbus.modbus_endpoint"].rsplit(":", 1)
+                mb = client("modbus", host, int(port), int(rt(peer)["run_origin_ns"]),
+                            priority=client_priority)
+                assert not mb.error, mb.error
+            if "opcua" in interfaces:
+                ua_c = client("opcua", endpoint, "modbus" not in interfaces,
+                              priority=client_priority)
+                assert not ua_c.error, ua_c.error
         time.sleep(3.0)                                   # warm-up
         names = {}
         for _ in range(3):    # (a dump can miss the threads: the node was busy; look again)
@@ -468,13 +483,15 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
             out["ring_doorbells_per_s"] = (int(rt(peer)["fieldbus.ring_doorbells"])
                                            - int(bells0)) / (w1 - w0)
         if on:
-            out["input_age_ms_modbus"] = summary(mb.ages())
+            if mb is not None:
+                out["input_age_ms_modbus"] = summary(mb.ages())
             try:
                 sent = latency_phase(out, peer, mb, ua_c, n_cmds)
             except AssertionError as exc:   # a slow machine: keep the figures there are
                 out["latency_error"] = str(exc) or "timed out"
-            ua_c.close()
-            mb.close()
+            for c in (ua_c, mb):
+                if c is not None:
+                    c.close()
     finally:
         peer.close()
         node.stop()
@@ -508,11 +525,16 @@ def main(argv=None) -> int:
                          "status (default), or the status only")
     ap.add_argument("--realtime-priority", type=int, default=0,
                     help="the node's realtime_priority (0: the normal scheduler)")
+    ap.add_argument("--interfaces", choices=("both", "modbus", "opcua"), default="both",
+                    help="the servers and clients of the gateway-on runs: both at once "
+                         "(default: two controllers on the machine) or one, as a PLC speaks "
+                         "one protocol")
     ap.add_argument("--client-realtime-priority", type=int, default=0,
                     help="SCHED_FIFO priority of the clients' processes (0: the normal "
                          "scheduler), as controllers on devices of their own would not wait "
                          "behind this machine's other work")
     args = ap.parse_args(argv)
+    interfaces = ("modbus", "opcua") if args.interfaces == "both" else (args.interfaces,)
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
@@ -522,7 +544,8 @@ def main(argv=None) -> int:
                               server_process=not args.in_process, clients=args.clients,
                               ros_reader=args.ros_reader,
                               realtime_priority=args.realtime_priority,
-                              client_priority=args.client_realtime_priority)
+                              client_priority=args.client_realtime_priority,
+                              interfaces=interfaces)
                 res["round"] = r
                 runs.append(res)
                 print({k: v for k, v in res.items()}, flush=True)
@@ -533,6 +556,7 @@ def main(argv=None) -> int:
         "server_process": not args.in_process, "clients": args.clients,
         "ros_reader": args.ros_reader, "realtime_priority": args.realtime_priority,
         "client_realtime_priority": args.client_realtime_priority,
+        "interfaces": list(interfaces),
         "runs": runs,
         "missed_pct_off_mean": float(np.mean(off)),
         "missed_pct_on_mean": float(np.mean([x["missed_pct"] for x in on])),
@@ -547,7 +571,8 @@ def main(argv=None) -> int:
             [x.get("server_process_cpu_ms_per_s", 0.0) for x in on])),
         "loadavg_1min_range": [min(min(x["loadavg_1min"]) for x in runs),
                                max(max(x["loadavg_1min"]) for x in runs)],
-        "input_age_p99_ms_modbus_worst": max(x["input_age_ms_modbus"]["p99"] for x in on),
+        "input_age_p99_ms_modbus_worst": max(
+            (x.get("input_age_ms_modbus", {}).get("p99", float("nan")) for x in on)),
         "write_to_applied_p99_ms_modbus_worst": max(
             (x.get("write_to_applied_ms_modbus", {}).get("p99", float("nan")) for x in on)),
         "write_to_applied_p99_ms_opcua_worst": max(
