@@ -428,8 +428,10 @@ def one_run(on: bool, window_s: float, n_cmds: int, workdir: Path,
     try:
         # (asyncua builds its address space for seconds: the window starts once it is up)
         peer.wait_status(lambda s: "ticks" in s.get("real-time", {}) and (
-            not on or "opcua" not in interfaces
-            or s["real-time"].get("fieldbus.opcua_up") == "true"), WAIT_S, "status")
+            not on or ("opcua" not in interfaces
+                       or s["real-time"].get("fieldbus.opcua_up") == "true")
+            and ("modbus" not in interfaces
+                 or "fieldbus.modbus_endpoint" in s["real-time"])), WAIT_S, "status")
         if on:
             # the Modbus client takes the outputs over (coils, then heartbeat) and cycles;
             # the OPC UA client then joins with its own heartbeat (alone, it takes them over)

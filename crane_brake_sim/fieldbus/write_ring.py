@@ -14,10 +14,11 @@ for :data:`STALE_NS` (a lockstep node between steps, a paused one), the servers'
 rings its doorbell: a message that has the node's pipe thread take it at once.
 
 On the wall clock a write that is more than a heartbeat (:func:`wakes_the_node`: a stop, a
-brake's release, a set-point) also has the servers' process send ``wake``: the node's pipe thread
-takes the ring at once, and the command it makes wakes the simulation loop as a ROS command does,
-instead of waiting for the next tick (up to a period). A heartbeat waits for the tick: it changes
-nothing in the model, and 200 of them a second would wake that thread again for nothing.
+brake's release, a set-point) also has the servers' process ring the bell of the node's command
+queue (:meth:`~crane_brake_sim.runtime.commands.CommandQueue.bell_fd`): the simulation thread,
+which waits on it between ticks, takes the ring at once and applies the write as it does a ROS
+command, instead of at the next tick (up to a period). A heartbeat waits for the tick: it
+changes nothing in the model, and 200 of them a second would wake that thread for nothing.
 
 One writer (the servers' process; its threads take turns under a lock of their own) and one
 reader at a time (the gateway's lock). ``head`` and ``tail`` count bytes written and taken;
