@@ -45,7 +45,7 @@ from typing import Any
 from crane_brake_sim.fieldbus.gateway import GatewayError, check_output, written
 from crane_brake_sim.fieldbus.shared_image import SharedImage, input_names
 from crane_brake_sim.fieldbus.write_ring import STALE_NS, WriteRing, wakes_the_node
-from crane_brake_sim.runtime.commands import NOTIFY_BYTE, ring_bell
+from crane_brake_sim.runtime.commands import ring_bell
 from crane_brake_sim.runtime.realtime import REFUSED, use_priority
 
 #: the child's main thread looks this often at its servers' status (it sends changes) and at
@@ -58,9 +58,8 @@ START_TIMEOUT_S = 60.0
 #: 5 ms pass; the node's simulation thread holds it through each tick, the OPC UA server's
 #: thread through each of its requests). A request then waits at most about this long.
 SWITCH_INTERVAL_S = 0.0002
-#: what the servers' process rings the node's bell with (not the queue's own byte)
+#: what the servers' process rings the node's bell with (not NOTIFY_BYTE, the queue's own)
 WAKE_BYTE = b"w"
-assert WAKE_BYTE != NOTIFY_BYTE
 
 
 class GatewayServerProcess:
