@@ -34,6 +34,12 @@ threads``: both as threads of the benchmark's process, beside its ROS peer, as b
 client's stamps then also wait for that process's GIL, up to its 5 ms switch interval).
 
     python bench/fieldbus_latency.py [--rounds 2] [--window-s 20] [--in-process]
+        [--interfaces both|modbus|opcua] [--ros-reader telemetry|status]
+        [--realtime-priority N] [--client-realtime-priority N]
+
+(``--interfaces modbus``: only the Modbus server and its client, as one PLC speaks one
+protocol; ``opcua`` likewise, its client then taking the outputs over; ``both``, the
+default: two controllers on the machine at once.)
 
 (``--in-process``: the servers as threads of the node, ``fieldbus.server_process`` false;
 figures of that to ``--out``, e.g. bench/results/fieldbus_latency_threads.json.)
