@@ -123,6 +123,7 @@ class CommandQueue:
         #: gateway's writes from shared memory)
         self.feeders: list = []
         self._bell: tuple[int, int] | None = None   # (read, write) ends, once asked for
+        self._on_bell = False       # the clock waits on the bell now (set under the lock)
         #: the rings of another process (the bell's bytes other than the queue's own)
         self.rung = 0
 
@@ -145,9 +146,11 @@ class CommandQueue:
             return self._bell[1]
 
     def notify_locked(self) -> None:
-        """Wake the waiting clock (the lock held)."""
+        """Wake the waiting clock (the lock held). The bell only while the clock waits on it:
+        a clock that is not waiting looks at the queue under the lock before it waits again
+        (no byte, then, for the next wait to read back for nothing)."""
         self.cond.notify_all()
-        if self._bell is not None:
+        if self._on_bell:
             ring_bell(self._bell[1], NOTIFY_BYTE)
 
     def wait_locked(self, timeout_s: float) -> None:
@@ -158,15 +161,22 @@ class CommandQueue:
         if bell is None:
             self.cond.wait(timeout_s)
             return
+        self._on_bell = True
         self.cond.release()
+        rung = 0
         try:
             if select.select([bell[0]], [], [], max(timeout_s, 0.0))[0]:
                 rung = _drain(bell[0])
-                if rung:
-                    self.rung += rung
-                    self.feed()
         finally:
             self.cond.acquire()
+            self._on_bell = False
+        if rung:
+            self.rung += rung
+            self.cond.release()         # (the feeders put commands: the lock is theirs)
+            try:
+                self.feed()
+            finally:
+                self.cond.acquire()
 
     def put(self, cmd: Command) -> Command:
         self.feed()
